@@ -1,0 +1,400 @@
+"""Expressions: a whitelisted operator language compiled into Python callables.
+
+An expression is built once, at load time, from the reader's nodes into a small
+syntax tree (:class:`Const`, :class:`Var`, :class:`Mismatch`, :class:`Call`,
+:class:`Cond`), checked (known operator, arity, no ``$mismatch`` outside
+``:control``), and compiled into a closure over an environment list: variable
+``?x`` becomes slot ``i`` of that list.  Nothing here ever calls ``eval`` or
+``exec``; only the operators in :data:`BUILTINS` can run.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Union
+
+from pug_agent.errors import LanguageError, Span
+from pug_agent.language.reader import Node, Number, SList, String, Symbol
+
+Value = Union[float, str, bool]
+Env = list  # slot values: float | str | bool
+Compiled = Callable[[Env], Value]
+
+
+# --------------------------------------------------------------------------- syntax
+
+
+@dataclass(frozen=True, slots=True)
+class Const:
+    value: float | str
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Var:
+    name: str  # with its leading '?'
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Mismatch:
+    """``$mismatch``: one minus the veracity of a skill's target instance."""
+
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class TrueLit:
+    """``t`` as the last test of a ``cond``."""
+
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Call:
+    op: str
+    args: tuple[Expr, ...]
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Cond:
+    clauses: tuple[tuple[Expr, Expr], ...]
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+Expr = Union[Const, Var, Mismatch, TrueLit, Call, Cond]
+
+MISMATCH = "$mismatch"
+
+
+def variables(expr: Expr) -> list[Var]:
+    """Every variable occurrence in an expression, in reading order."""
+    out: list[Var] = []
+
+    def walk(e: Expr) -> None:
+        if isinstance(e, Var):
+            out.append(e)
+        elif isinstance(e, Call):
+            for a in e.args:
+                walk(a)
+        elif isinstance(e, Cond):
+            for test, value in e.clauses:
+                walk(test)
+                walk(value)
+
+    walk(expr)
+    return out
+
+
+def uses_mismatch(expr: Expr) -> Mismatch | None:
+    if isinstance(expr, Mismatch):
+        return expr
+    children: Sequence[Expr] = ()
+    if isinstance(expr, Call):
+        children = expr.args
+    elif isinstance(expr, Cond):
+        children = [x for clause in expr.clauses for x in clause]
+    for c in children:
+        found = uses_mismatch(c)
+        if found is not None:
+            return found
+    return None
+
+
+# --------------------------------------------------------------------------- builtins
+
+
+def _sign(x: float) -> float:
+    return 1.0 if x > 0 else (-1.0 if x < 0 else 0.0)
+
+
+def _wrap180(deg: float) -> float:
+    return (deg + 180.0) % 360.0 - 180.0
+
+
+def _moved(d: float, a: float, m: float) -> tuple[float, float]:
+    """Polar position (distance, degrees left) of a point after the agent moves forward by ``m``."""
+    rad = math.radians(a)
+    x = d * math.cos(rad) - m
+    y = d * math.sin(rad)
+    return math.hypot(x, y), math.degrees(math.atan2(y, x))
+
+
+def delta_distance(d: float, a: float, m: float) -> float:
+    """``*dd``: change in an object's distance when the agent moves forward by ``m``."""
+    return _moved(d, a, m)[0] - d
+
+
+def delta_angle(d: float, a: float, m: float) -> float:
+    """``*da``: change in an object's angle (degrees, positive left) when the agent moves by ``m``."""
+    return _wrap180(_moved(d, a, m)[1] - a)
+
+
+def _sub(*xs: float) -> float:
+    if len(xs) == 1:
+        return -xs[0]
+    total = xs[0]
+    for x in xs[1:]:
+        total -= x
+    return total
+
+
+def _div(*xs: float) -> float:
+    if len(xs) == 1:
+        return 1.0 / xs[0]
+    total = xs[0]
+    for x in xs[1:]:
+        total /= x
+    return total
+
+
+def _add(*xs: float) -> float:
+    return math.fsum(xs) if len(xs) > 2 else sum(xs, 0.0)
+
+
+def _mul(*xs: float) -> float:
+    return math.prod(xs)
+
+
+def _chain(op: Callable[[Value, Value], bool]) -> Callable[..., bool]:
+    def compare(*xs: Value) -> bool:
+        return all(op(xs[i], xs[i + 1]) for i in range(len(xs) - 1))
+
+    return compare
+
+
+@dataclass(frozen=True, slots=True)
+class Builtin:
+    name: str
+    fn: Callable[..., Value]
+    min_args: int
+    max_args: int | None  # None: any number
+    binary: Callable[[Value, Value], Value] | None = None  # fast path for two arguments
+    unary: Callable[[Value], Value] | None = None  # fast path for one argument
+
+    def arity_text(self) -> str:
+        if self.max_args == self.min_args:
+            n = self.min_args
+            return f"{n} argument{'s' if n != 1 else ''}"
+        if self.max_args is None:
+            return f"at least {self.min_args} argument{'s' if self.min_args != 1 else ''}"
+        return f"{self.min_args} to {self.max_args} arguments"
+
+
+def _b(name: str, fn: Callable[..., Value], lo: int, hi: int | None, **fast: Callable[..., Value]) -> Builtin:
+    return Builtin(name, fn, lo, hi, fast.get("binary"), fast.get("unary"))
+
+
+BUILTINS: Mapping[str, Builtin] = {
+    b.name: b
+    for b in [
+        _b("+", _add, 0, None, binary=operator.add, unary=float),
+        _b("-", _sub, 1, None, binary=operator.sub, unary=operator.neg),
+        _b("*", _mul, 0, None, binary=operator.mul, unary=float),
+        _b("/", _div, 1, None, binary=operator.truediv),
+        _b("<", _chain(operator.lt), 2, None, binary=operator.lt),
+        _b(">", _chain(operator.gt), 2, None, binary=operator.gt),
+        _b("<=", _chain(operator.le), 2, None, binary=operator.le),
+        _b(">=", _chain(operator.ge), 2, None, binary=operator.ge),
+        _b("=", _chain(operator.eq), 2, None, binary=operator.eq),
+        _b("/=", _chain(operator.ne), 2, None, binary=operator.ne),
+        _b("not", operator.not_, 1, 1, unary=operator.not_),
+        _b("abs", abs, 1, 1, unary=abs),
+        _b("min", min, 1, None, binary=min),
+        _b("max", max, 1, None, binary=max),
+        _b("sqrt", math.sqrt, 1, 1, unary=math.sqrt),
+        _b("exp", math.exp, 1, 1, unary=math.exp),
+        _b("log", math.log, 1, 1, unary=math.log),
+        _b("sign", _sign, 1, 1, unary=_sign),
+        _b("*dd", delta_distance, 3, 3),
+        _b("*da", delta_angle, 3, 3),
+    ]
+}
+SPECIAL_FORMS = ("and", "or", "cond")
+COMPARISONS = frozenset({"<", ">", "<=", ">=", "=", "/="})
+SYMBOL_ARGS = frozenset({"=", "/="})  # bare symbols are constants only where equality is asked
+
+
+# --------------------------------------------------------------------------- building
+
+
+def build(node: Node, errors: list[LanguageError], *, allow_mismatch: bool, symbols_ok: bool = False) -> Expr:
+    """Build an expression from a reader node, appending every problem found to ``errors``."""
+    if isinstance(node, Number):
+        return Const(node.value, node.span)
+    if isinstance(node, String):
+        errors.append(LanguageError("strings are not values in expressions", node.span))
+        return Const(0.0, node.span)
+    if isinstance(node, Symbol):
+        name = node.name
+        if name.startswith("?") and len(name) > 1:
+            return Var(name, node.span)
+        if name == MISMATCH:
+            if not allow_mismatch:
+                errors.append(LanguageError("$mismatch may only appear in a skill's :control", node.span))
+            return Mismatch(node.span)
+        if name == "t":
+            return TrueLit(node.span)
+        if symbols_ok and not name.startswith(("$", "^", ":")):
+            return Const(name, node.span)
+        errors.append(
+            LanguageError(
+                f"unknown name '{name}' in an expression (variables start with '?')", node.span
+            )
+        )
+        return Const(0.0, node.span)
+    # a list: an operator application
+    if len(node.items) == 0 or node.bracket != "(":
+        errors.append(LanguageError("expected an expression, found an empty list", node.span))
+        return Const(0.0, node.span)
+    head = node.items[0]
+    if not isinstance(head, Symbol):
+        errors.append(LanguageError(f"expected an operator name, found {head}", head.span))
+        return Const(0.0, node.span)
+    op = head.name
+    rest = node.items[1:]
+    if op == "cond":
+        clauses = []
+        for clause in rest:
+            if not isinstance(clause, SList) or len(clause.items) != 2:
+                errors.append(LanguageError("a cond clause is (TEST VALUE)", clause.span))
+                continue
+            test = build(clause.items[0], errors, allow_mismatch=allow_mismatch)
+            value = build(clause.items[1], errors, allow_mismatch=allow_mismatch)
+            clauses.append((test, value))
+        if not rest:
+            errors.append(LanguageError("cond needs at least one clause", node.span))
+        return Cond(tuple(clauses), node.span)
+    if op in ("and", "or"):
+        args = tuple(build(a, errors, allow_mismatch=allow_mismatch) for a in rest)
+        return Call(op, args, node.span)
+    builtin = BUILTINS.get(op)
+    if builtin is None:
+        errors.append(LanguageError(f"unknown function '{op}'", head.span))
+        return Const(0.0, node.span)
+    n = len(rest)
+    if n < builtin.min_args or (builtin.max_args is not None and n > builtin.max_args):
+        errors.append(
+            LanguageError(f"'{op}' takes {builtin.arity_text()}, got {n}", node.span)
+        )
+    sym_ok = op in SYMBOL_ARGS
+    args = tuple(build(a, errors, allow_mismatch=allow_mismatch, symbols_ok=sym_ok) for a in rest)
+    return Call(op, args, node.span)
+
+
+# --------------------------------------------------------------------------- compiling
+
+_SLOT, _CONST, _FN = 0, 1, 2
+Operand = tuple[int, object]
+
+
+class EvaluationError(ArithmeticError):
+    """An expression failed on the values of one match (division by zero, log of a negative)."""
+
+
+def compile_expr(expr: Expr, slots: Mapping[str, int]) -> Compiled:
+    """Compile an expression into ``f(env) -> value``; ``slots`` maps each variable to its index."""
+    kind, payload = _operand(expr, slots)
+    if kind == _SLOT:
+        i = payload
+        return lambda e: e[i]  # type: ignore[index]
+    if kind == _CONST:
+        c = payload
+        return lambda e: c
+    return payload  # type: ignore[return-value]
+
+
+def _operand(expr: Expr, slots: Mapping[str, int]) -> Operand:
+    if isinstance(expr, Const):
+        return (_CONST, expr.value)
+    if isinstance(expr, TrueLit):
+        return (_CONST, True)
+    if isinstance(expr, Var):
+        return (_SLOT, slots[expr.name])
+    if isinstance(expr, Mismatch):
+        return (_SLOT, slots[MISMATCH])
+    if isinstance(expr, Cond):
+        return _compile_cond(expr, slots)
+    assert isinstance(expr, Call)
+    if expr.op in ("and", "or"):
+        return _compile_logic(expr, slots)
+    builtin = BUILTINS[expr.op]
+    ops = [_operand(a, slots) for a in expr.args]
+    if all(k == _CONST for k, _ in ops):  # fold constants at load time
+        try:
+            return (_CONST, builtin.fn(*[v for _, v in ops]))
+        except (ArithmeticError, ValueError):
+            pass  # leave the failure to run time, where it is reported per match
+    if len(ops) == 2 and builtin.binary is not None:
+        return (_FN, _binary(builtin.binary, ops[0], ops[1]))
+    if len(ops) == 1 and builtin.unary is not None:
+        return (_FN, _unary(builtin.unary, ops[0]))
+    fns = [_as_fn(o) for o in ops]
+    fn = builtin.fn
+    if len(fns) == 3:
+        f0, f1, f2 = fns
+        return (_FN, lambda e: fn(f0(e), f1(e), f2(e)))
+    return (_FN, lambda e: fn(*[f(e) for f in fns]))
+
+
+def _as_fn(o: Operand) -> Compiled:
+    kind, v = o
+    if kind == _SLOT:
+        return operator.itemgetter(v)  # type: ignore[call-overload,no-any-return]
+    if kind == _CONST:
+        return lambda e: v  # type: ignore[return-value]
+    return v  # type: ignore[return-value]
+
+
+def _unary(op: Callable[[Value], Value], a: Operand) -> Compiled:
+    ka, va = a
+    if ka == _SLOT:
+        return lambda e: op(e[va])  # type: ignore[index]
+    fa: Compiled = va  # type: ignore[assignment]
+    return lambda e: op(fa(e))
+
+
+def _binary(op: Callable[[Value, Value], Value], a: Operand, b: Operand) -> Compiled:
+    ka, va = a
+    kb, vb = b
+    if ka == _SLOT and kb == _SLOT:
+        return lambda e: op(e[va], e[vb])  # type: ignore[index]
+    if ka == _SLOT and kb == _CONST:
+        return lambda e: op(e[va], vb)  # type: ignore[index,arg-type]
+    if ka == _CONST and kb == _SLOT:
+        return lambda e: op(va, e[vb])  # type: ignore[index,arg-type]
+    fa, fb = _as_fn(a), _as_fn(b)
+    if kb == _CONST:
+        return lambda e: op(fa(e), vb)  # type: ignore[arg-type]
+    if ka == _CONST:
+        return lambda e: op(va, fb(e))  # type: ignore[arg-type]
+    return lambda e: op(fa(e), fb(e))
+
+
+def _compile_logic(expr: Call, slots: Mapping[str, int]) -> Operand:
+    fns = [_as_fn(_operand(a, slots)) for a in expr.args]
+    if expr.op == "and":
+        return (_FN, lambda e: all(f(e) for f in fns))
+    return (_FN, lambda e: any(f(e) for f in fns))
+
+
+def _compile_cond(expr: Cond, slots: Mapping[str, int]) -> Operand:
+    clauses = [(_operand(t, slots), _operand(v, slots)) for t, v in expr.clauses]
+    if clauses and clauses[0][0] == (_CONST, True):
+        return clauses[0][1]
+    pairs = [(_as_fn(t), _as_fn(v)) for t, v in clauses]
+    if len(pairs) == 2:
+        (t0, v0), (t1, v1) = pairs
+        return (_FN, lambda e: v0(e) if t0(e) else (v1(e) if t1(e) else 0.0))
+
+    def cond(e: Env) -> Value:
+        for test, value in pairs:
+            if test(e):
+                return value(e)
+        return 0.0  # no clause held: documented in docs/semantics.md
+
+    return (_FN, cond)

@@ -1,0 +1,140 @@
+"""The knowledge elements of PUG as frozen dataclasses.
+
+These are what the form builder makes from the reader's nodes and what the
+printer writes back.  Every element carries the span it was read from; spans
+never take part in equality.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from typing import Literal, Union
+
+from pug_agent.errors import Span
+from pug_agent.expressions import Const, Expr, Var
+
+Term = Union[Var, Const]
+
+
+@dataclass(frozen=True, slots=True)
+class IdPattern:
+    """The ``^id`` of an element: one term, or a list of terms such as ``(?r ?o)``."""
+
+    terms: tuple[Term, ...]
+    compound: bool  # written as a list
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Pattern:
+    """A typed element ``(TYPE ^id ID ^ATTR VALUE ...)``.
+
+    In ``:elements``, ``:conditions`` and ``:target`` the values are variables or
+    constants (matched); in heads, ``:control`` and ``:changes`` they are
+    expressions (computed).
+    """
+
+    type: str
+    id: IdPattern | None
+    attrs: tuple[tuple[str, Expr], ...]
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+    def attr_spans(self) -> Iterator[tuple[str, Expr]]:
+        yield from self.attrs
+
+
+@dataclass(frozen=True, slots=True)
+class Bind:
+    var: Var
+    expr: Expr
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Concept:
+    head: Pattern
+    elements: tuple[Pattern, ...]
+    tests: tuple[Expr, ...]
+    binds: tuple[Bind, ...]
+    veracity: Expr
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def name(self) -> str:
+        return self.head.type
+
+
+MotiveType = Literal["achievement", "maintenance"]
+
+
+@dataclass(frozen=True, slots=True)
+class Motive:
+    head: Pattern
+    conditions: tuple[Pattern, ...]
+    tests: tuple[Expr, ...]
+    utility: Expr
+    type: MotiveType
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+    @property
+    def name(self) -> str:
+        return self.head.type
+
+
+@dataclass(frozen=True, slots=True)
+class Skill:
+    name: str
+    args: tuple[Var, ...]
+    elements: tuple[Pattern, ...]
+    tests: tuple[Expr, ...]
+    control: tuple[Pattern, ...]
+    target: Pattern
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Process:
+    name: str
+    args: tuple[Var, ...]
+    elements: tuple[Pattern, ...]
+    tests: tuple[Expr, ...]
+    changes: tuple[Pattern, ...]
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class ControlDecl:
+    """``(TYPE ^ATTR ...)`` in a ``(controls ...)`` section: attributes skills may set."""
+
+    type: str
+    attrs: tuple[str, ...]
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+Element = Union[Concept, Motive, Skill, Process, ControlDecl]
+
+
+@dataclass(frozen=True, slots=True)
+class Section:
+    """A top-level ``(KIND ELEMENT ...)`` form, kept so the printer can write a file back."""
+
+    kind: str
+    elements: tuple[Element, ...]
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
+class KnowledgeFile:
+    path: str
+    sections: tuple[Section, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class PerceptForm:
+    """One percept as written in a percepts file: ``(TYPE ^id ID ^ATTR VALUE ...)``."""
+
+    type: str
+    id: str | tuple[str, ...]
+    attrs: tuple[tuple[str, float | str], ...]
+    span: Span | None = field(default=None, compare=False, repr=False)

@@ -1,0 +1,246 @@
+"""Matching typed elements against memory, with shared variables.
+
+A rule's elements, tests and binds are compiled once into a :class:`MatchPlan`:
+variables get slots in an environment list, each element becomes a scan (or,
+when its ``^id`` is already bound, a single index lookup), and each test or
+bind runs right after the element that binds its last variable.  The matcher
+is a nested-loop join in the written order of the elements; because bound ids
+are looked up rather than scanned, a rule that pairs one entity with each of N
+others costs O(N), not O(N^2).
+
+The matcher knows nothing of any domain: types and attributes are just names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+
+from pug_agent import expressions as ex
+from pug_agent.language.elements import Bind, IdPattern, Pattern
+from pug_agent.memory import Entity, EntityId, Memory
+
+_MISSING = object()
+
+# attribute operations, run on each candidate entity
+_CONST, _CHECK, _BIND = 0, 1, 2
+
+
+@dataclass(frozen=True, slots=True)
+class IdOp:
+    """How to treat an element's ``^id``: a lookup when fully known, else per-term checks."""
+
+    lookup: Callable[[list[object]], EntityId] | None  # computes the id from the env
+    terms: tuple[tuple[int, object], ...]  # (op, slot-or-const) per id term, when scanning
+    compound: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    type: str
+    id_op: IdOp | None
+    attr_ops: tuple[tuple[str, int, object], ...]
+    after: tuple[tuple[int, object], ...]  # ("bind", slot, fn) or ("test", fn) run after this step
+    veracity_slot: int | None  # ^veracity ?v binds the entity's veracity
+
+
+_AFTER_BIND, _AFTER_TEST = 0, 1
+
+
+class MatchPlan:
+    """A compiled conjunction of elements, tests and binds over a slot environment."""
+
+    def __init__(
+        self,
+        elements: Sequence[Pattern],
+        tests: Sequence[ex.Expr] = (),
+        binds: Sequence[Bind] = (),
+        prebound: Sequence[str] = (),
+        extra: Sequence[str] = (),
+    ) -> None:
+        self.slots: dict[str, int] = {}
+        for name in prebound:
+            self._slot(name)
+        bound: set[str] = set(prebound)
+        pending_binds = list(binds)
+        pending_tests = list(tests)
+        steps: list[Step] = []
+        pre_after = self._ready(bound, pending_binds, pending_tests)
+        for element in elements:
+            id_op = self._id_op(element.id, bound)
+            attr_ops: list[tuple[str, int, object]] = []
+            bind_ops: list[tuple[str, int, object]] = []
+            veracity_slot = None
+            for name, term in element.attrs:
+                if isinstance(term, ex.Var):
+                    if name == "veracity":
+                        veracity_slot = self._slot(term.name)
+                        bound.add(term.name)
+                    elif term.name in bound:
+                        attr_ops.append((name, _CHECK, self._slot(term.name)))
+                    else:
+                        bind_ops.append((name, _BIND, self._slot(term.name)))
+                        bound.add(term.name)
+                else:
+                    assert isinstance(term, ex.Const)
+                    attr_ops.append((name, _CONST, term.value))
+            after = self._ready(bound, pending_binds, pending_tests)
+            steps.append(Step(element.type, id_op, tuple(attr_ops + bind_ops), after, veracity_slot))
+        if pending_binds or pending_tests:  # the form builder reports unbound variables first
+            raise ValueError("unbound variables in a rule")
+        for name in extra:
+            self._slot(name)
+        self.pre_after = pre_after
+        self.steps = tuple(steps)
+        self.size = len(self.slots)
+
+    def _slot(self, name: str) -> int:
+        if name not in self.slots:
+            self.slots[name] = len(self.slots)
+        return self.slots[name]
+
+    def _id_op(self, pattern: IdPattern | None, bound: set[str]) -> IdOp | None:
+        if pattern is None:
+            return None
+        terms = pattern.terms
+        known = all(isinstance(t, ex.Const) or t.name in bound for t in terms)
+        if known:
+            getters = [self._term_getter(t) for t in terms]
+            lookup: Callable[[list[object]], EntityId]
+            if not pattern.compound:
+                g = getters[0]
+                lookup = g  # type: ignore[assignment]
+            elif len(getters) == 2:
+                g0, g1 = getters
+                lookup = lambda e: (g0(e), g1(e))  # type: ignore[assignment,return-value]  # noqa: E731
+            else:
+                lookup = lambda e: tuple(g(e) for g in getters)  # type: ignore[assignment,misc]  # noqa: E731
+            return IdOp(lookup, (), pattern.compound)
+        ops = []
+        for t in terms:
+            if isinstance(t, ex.Const):
+                ops.append((_CONST, t.value))
+            elif t.name in bound:
+                ops.append((_CHECK, self._slot(t.name)))
+            else:
+                ops.append((_BIND, self._slot(t.name)))
+                bound.add(t.name)
+        return IdOp(None, tuple(ops), pattern.compound)
+
+    def _term_getter(self, t: ex.Var | ex.Const) -> Callable[[list[object]], object]:
+        if isinstance(t, ex.Const):
+            v = t.value
+            return lambda e: v
+        i = self.slots[t.name]
+        return lambda e: e[i]
+
+    def _ready(
+        self, bound: set[str], binds: list[Bind], tests: list[ex.Expr]
+    ) -> tuple[tuple[int, object], ...]:
+        """Binds and tests whose variables are all bound now, removed from the pending lists."""
+        out: list[tuple[int, object]] = []
+        progress = True
+        while progress:
+            progress = False
+            for b in list(binds):
+                if all(v.name in bound for v in ex.variables(b.expr)):
+                    fn = ex.compile_expr(b.expr, self.slots)
+                    out.append((_AFTER_BIND, (self._slot(b.var.name), fn)))
+                    bound.add(b.var.name)
+                    binds.remove(b)
+                    progress = True
+        for t in list(tests):
+            if all(v.name in bound for v in ex.variables(t)):
+                out.append((_AFTER_TEST, ex.compile_expr(t, self.slots)))
+                tests.remove(t)
+        return tuple(out)
+
+    def compile(self, expr: ex.Expr) -> ex.Compiled:
+        return ex.compile_expr(expr, self.slots)
+
+    def new_env(self) -> list[object]:
+        return [None] * self.size
+
+    def run(
+        self, memory: Memory, env: list[object], emit: Callable[[list[object]], None]
+    ) -> None:
+        """Call ``emit(env)`` once per match; ``env`` is reused, so copy what must be kept."""
+        if not _after(self.pre_after, env):
+            return
+        steps = self.steps
+        last = len(steps)
+
+        def go(k: int) -> None:
+            if k == last:
+                emit(env)
+                return
+            step = steps[k]
+            id_op = step.id_op
+            if id_op is not None and id_op.lookup is not None:
+                one = memory.get(step.type, id_op.lookup(env))
+                candidates: Iterable[Entity] = () if one is None else (one,)
+            else:
+                candidates = memory.of_type(step.type)
+            attr_ops = step.attr_ops
+            after = step.after
+            vslot = step.veracity_slot
+            for ent in candidates:
+                if id_op is not None and id_op.lookup is None and not _match_id(id_op, ent.id, env):
+                    continue
+                attrs = ent.attrs
+                for name, op, x in attr_ops:
+                    v = attrs.get(name, _MISSING)
+                    if v is _MISSING:
+                        break
+                    if op == _BIND:
+                        env[x] = v  # type: ignore[index]
+                    elif op == _CHECK:
+                        if env[x] != v:  # type: ignore[index]
+                            break
+                    elif v != x:
+                        break
+                else:
+                    if vslot is not None:
+                        env[vslot] = ent.veracity
+                    if after and not _after(after, env):
+                        continue
+                    go(k + 1)
+
+        go(0)
+
+    def matches(self, memory: Memory, env: list[object] | None = None) -> list[list[object]]:
+        """Every match, as a copy of its environment (for tests and tools)."""
+        out: list[list[object]] = []
+        self.run(memory, env if env is not None else self.new_env(), lambda e: out.append(list(e)))
+        return out
+
+
+def _after(ops: tuple[tuple[int, object], ...], env: list[object]) -> bool:
+    for kind, payload in ops:
+        if kind == _AFTER_BIND:
+            slot, fn = payload  # type: ignore[misc]
+            env[slot] = fn(env)
+        elif not payload(env):  # type: ignore[operator]
+            return False
+    return True
+
+
+def _match_id(op: IdOp, ident: EntityId, env: list[object]) -> bool:
+    terms = op.terms
+    if op.compound:
+        if not isinstance(ident, tuple) or len(ident) != len(terms):
+            return False
+        parts: Sequence[object] = ident
+    else:
+        if isinstance(ident, tuple):
+            return False
+        parts = (ident,)
+    for (kind, x), part in zip(terms, parts):
+        if kind == _BIND:
+            env[x] = part  # type: ignore[index]
+        elif kind == _CHECK:
+            if env[x] != part:  # type: ignore[index]
+                return False
+        elif part != x:
+            return False
+    return True

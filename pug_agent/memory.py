@@ -1,0 +1,95 @@
+"""Short-term memory: percepts and beliefs, indexed for matching.
+
+An :class:`Entity` is anything an element can match: a percept (veracity 1)
+or an inferred belief.  :class:`Memory` indexes the entities that may be
+matched (percepts and *held* beliefs) by type and by ``(type, id)``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from typing import Union
+
+EntityId = Union[str, tuple[str, ...]]
+AttrValue = Union[float, str]
+
+
+class Entity:
+    """A typed entity with an id and attribute values."""
+
+    __slots__ = ("type", "id", "attrs", "veracity")
+
+    def __init__(
+        self, type: str, id: EntityId, attrs: dict[str, AttrValue], veracity: float = 1.0
+    ) -> None:
+        self.type = type
+        self.id = id
+        self.attrs = attrs
+        self.veracity = veracity
+
+    @property
+    def key(self) -> tuple[str, EntityId]:
+        return (self.type, self.id)
+
+    def copy(self) -> Entity:
+        return Entity(self.type, self.id, dict(self.attrs), self.veracity)
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, Entity)
+            and self.key == other.key
+            and self.attrs == other.attrs
+            and self.veracity == other.veracity
+        )
+
+    __hash__ = None  # type: ignore[assignment]  # mutable
+
+    def __repr__(self) -> str:
+        attrs = " ".join(f"^{k} {v}" for k, v in self.attrs.items())
+        return f"({self.type} ^id {format_id(self.id)} {attrs}) [{self.veracity:.3f}]"
+
+
+def format_id(ident: EntityId) -> str:
+    return ident if isinstance(ident, str) else "(" + " ".join(ident) + ")"
+
+
+def id_key(ident: EntityId) -> str:
+    """The text used for an id where a map key must be a string (JSON)."""
+    return ident if isinstance(ident, str) else " ".join(ident)
+
+
+class Memory:
+    """Entities available to matching, indexed by type and by (type, id)."""
+
+    __slots__ = ("by_type", "by_key")
+
+    def __init__(self, entities: Iterable[Entity] = ()) -> None:
+        self.by_type: dict[str, list[Entity]] = {}
+        self.by_key: dict[tuple[str, EntityId], Entity] = {}
+        for e in entities:
+            self.add(e)
+
+    def add(self, entity: Entity) -> None:
+        key = (entity.type, entity.id)
+        old = self.by_key.get(key)
+        if old is not None:
+            self.by_type[entity.type].remove(old)
+        self.by_key[key] = entity
+        self.by_type.setdefault(entity.type, []).append(entity)
+
+    def remove_type(self, type: str) -> None:
+        for e in self.by_type.pop(type, []):
+            del self.by_key[(e.type, e.id)]
+
+    def of_type(self, type: str) -> list[Entity]:
+        return self.by_type.get(type, [])
+
+    def get(self, type: str, ident: EntityId) -> Entity | None:
+        return self.by_key.get((type, ident))
+
+    def __iter__(self) -> Iterator[Entity]:
+        for group in self.by_type.values():
+            yield from group
+
+    def __len__(self) -> int:
+        return len(self.by_key)
