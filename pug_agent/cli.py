@@ -123,8 +123,7 @@ def _intentions(args: argparse.Namespace) -> Any:
 
 
 def cmd_infer(args: argparse.Namespace) -> int:
-    from pug_agent.motives import goals
-    from pug_agent.motives import Ledger
+    from pug_agent.motives import Ledger, goals
     from pug_agent.report import infer_json
 
     interp, percepts = _interpreter(args)
@@ -166,7 +165,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     for s in steps:
         running += s["utility"]
         s["total_utility"] = running
-    data = {"steps": steps, "final_percepts": [entity_json(e) for e in final], "total_utility": running}
+    final_json = [entity_json(e) for e in final]
+    data = {"steps": steps, "final_percepts": final_json, "total_utility": running}
     if args.json:
         _dump(data)
     else:
@@ -174,7 +174,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             print(f"== step {n}  utility {s['utility']:+.3f}  total {s['total_utility']:+.3f}")
             print_cycle(sys.stdout, s, brief=True)
         print("== final percepts")
-        print_percepts(sys.stdout, data["final_percepts"])
+        print_percepts(sys.stdout, final_json)
     return 0
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pug_agent.inference import BeliefState, Diagnostic, Inference, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
-from pug_agent.motives import Ledger, UtilityEntry, Utilities, goals
+from pug_agent.motives import Ledger, Utilities, UtilityEntry, goals
 from pug_agent.processes import Changes, Prediction, Projection
 from pug_agent.skills import Controls, Execution, Intention, IntentionResult
 

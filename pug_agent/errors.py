@@ -94,7 +94,7 @@ class LanguageError(PugError):
     """Knowledge or percept text that is not well formed (a user's mistake)."""
 
 
-class ErrorList(PugError):
+class ErrorList(PugError):  # noqa: N818  # a list of errors, raised as one
     """Several language errors found in one load, in source order."""
 
     def __init__(self, errors: list[PugError]) -> None:

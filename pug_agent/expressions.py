@@ -14,14 +14,14 @@ import math
 import operator
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Union
+from typing import Any
 
 from pug_agent.errors import LanguageError, Span
 from pug_agent.language.reader import Node, Number, SList, String, Symbol
 
-Value = Union[float, str, bool]
-Env = list  # slot values: float | str | bool
-Compiled = Callable[[Env], Value]
+Value = float | str | bool
+Env = list[Any]  # slot values: float | str | bool
+Compiled = Callable[[Env], Any]
 
 
 # --------------------------------------------------------------------------- syntax
@@ -66,7 +66,7 @@ class Cond:
     span: Span | None = field(default=None, compare=False, repr=False)
 
 
-Expr = Union[Const, Var, Mismatch, TrueLit, Call, Cond]
+Expr = Const | Var | Mismatch | TrueLit | Call | Cond
 
 MISMATCH = "$mismatch"
 
@@ -289,7 +289,7 @@ def build(node: Node, errors: list[LanguageError], *, allow_mismatch: bool, symb
 # --------------------------------------------------------------------------- compiling
 
 _SLOT, _CONST, _FN = 0, 1, 2
-Operand = tuple[int, object]
+Operand = tuple[int, Any]
 
 
 class EvaluationError(ArithmeticError):
@@ -301,11 +301,11 @@ def compile_expr(expr: Expr, slots: Mapping[str, int]) -> Compiled:
     kind, payload = _operand(expr, slots)
     if kind == _SLOT:
         i = payload
-        return lambda e: e[i]  # type: ignore[index]
+        return lambda e: e[i]
     if kind == _CONST:
         c = payload
         return lambda e: c
-    return payload  # type: ignore[return-value]
+    return payload
 
 
 def _operand(expr: Expr, slots: Mapping[str, int]) -> Operand:
@@ -344,17 +344,17 @@ def _operand(expr: Expr, slots: Mapping[str, int]) -> Operand:
 def _as_fn(o: Operand) -> Compiled:
     kind, v = o
     if kind == _SLOT:
-        return operator.itemgetter(v)  # type: ignore[call-overload,no-any-return]
+        return operator.itemgetter(v)
     if kind == _CONST:
-        return lambda e: v  # type: ignore[return-value]
-    return v  # type: ignore[return-value]
+        return lambda e: v
+    return v
 
 
 def _unary(op: Callable[[Value], Value], a: Operand) -> Compiled:
     ka, va = a
     if ka == _SLOT:
-        return lambda e: op(e[va])  # type: ignore[index]
-    fa: Compiled = va  # type: ignore[assignment]
+        return lambda e: op(e[va])
+    fa: Compiled = va
     return lambda e: op(fa(e))
 
 
@@ -362,16 +362,16 @@ def _binary(op: Callable[[Value, Value], Value], a: Operand, b: Operand) -> Comp
     ka, va = a
     kb, vb = b
     if ka == _SLOT and kb == _SLOT:
-        return lambda e: op(e[va], e[vb])  # type: ignore[index]
+        return lambda e: op(e[va], e[vb])
     if ka == _SLOT and kb == _CONST:
-        return lambda e: op(e[va], vb)  # type: ignore[index,arg-type]
+        return lambda e: op(e[va], vb)
     if ka == _CONST and kb == _SLOT:
-        return lambda e: op(va, e[vb])  # type: ignore[index,arg-type]
+        return lambda e: op(va, e[vb])
     fa, fb = _as_fn(a), _as_fn(b)
     if kb == _CONST:
-        return lambda e: op(fa(e), vb)  # type: ignore[arg-type]
+        return lambda e: op(fa(e), vb)
     if ka == _CONST:
-        return lambda e: op(va, fb(e))  # type: ignore[arg-type]
+        return lambda e: op(va, fb(e))
     return lambda e: op(fa(e), fb(e))
 
 

@@ -172,9 +172,8 @@ class Inference:
             for inst in found.values():
                 if inst.veracity >= threshold:
                     memory.add(inst)
-        diagnostics.append(
-            Diagnostic(stratum[0].where, f"recursive concepts did not settle in {MAX_RECURSIVE_PASSES} passes")
-        )
+        message = f"recursive concepts did not settle in {MAX_RECURSIVE_PASSES} passes"
+        diagnostics.append(Diagnostic(stratum[0].where, message))
         return found
 
 

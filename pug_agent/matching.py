@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from pug_agent import expressions as ex
 from pug_agent.language.elements import Bind, IdPattern, Pattern
@@ -30,8 +31,8 @@ _CONST, _CHECK, _BIND = 0, 1, 2
 class IdOp:
     """How to treat an element's ``^id``: a lookup when fully known, else per-term checks."""
 
-    lookup: Callable[[list[object]], EntityId] | None  # computes the id from the env
-    terms: tuple[tuple[int, object], ...]  # (op, slot-or-const) per id term, when scanning
+    lookup: Callable[[list[Any]], EntityId] | None  # computes the id from the env
+    terms: tuple[tuple[int, Any], ...]  # (op, slot-or-const) per id term, when scanning
     compound: bool
 
 
@@ -39,8 +40,8 @@ class IdOp:
 class Step:
     type: str
     id_op: IdOp | None
-    attr_ops: tuple[tuple[str, int, object], ...]
-    after: tuple[tuple[int, object], ...]  # ("bind", slot, fn) or ("test", fn) run after this step
+    attr_ops: tuple[tuple[str, int, Any], ...]
+    after: tuple[tuple[int, Any], ...]  # ("bind", slot, fn) or ("test", fn) run after this step
     veracity_slot: int | None  # ^veracity ?v binds the entity's veracity
 
 
@@ -68,8 +69,8 @@ class MatchPlan:
         pre_after = self._ready(bound, pending_binds, pending_tests)
         for element in elements:
             id_op = self._id_op(element.id, bound)
-            attr_ops: list[tuple[str, int, object]] = []
-            bind_ops: list[tuple[str, int, object]] = []
+            attr_ops: list[tuple[str, int, Any]] = []
+            bind_ops: list[tuple[str, int, Any]] = []
             veracity_slot = None
             for name, term in element.attrs:
                 if isinstance(term, ex.Var):
@@ -106,15 +107,15 @@ class MatchPlan:
         known = all(isinstance(t, ex.Const) or t.name in bound for t in terms)
         if known:
             getters = [self._term_getter(t) for t in terms]
-            lookup: Callable[[list[object]], EntityId]
+            lookup: Callable[[list[Any]], EntityId]
             if not pattern.compound:
                 g = getters[0]
                 lookup = g  # type: ignore[assignment]
             elif len(getters) == 2:
                 g0, g1 = getters
-                lookup = lambda e: (g0(e), g1(e))  # type: ignore[assignment,return-value]  # noqa: E731
+                lookup = lambda e: (g0(e), g1(e))  # type: ignore[assignment,return-value]
             else:
-                lookup = lambda e: tuple(g(e) for g in getters)  # type: ignore[assignment,misc]  # noqa: E731
+                lookup = lambda e: tuple(g(e) for g in getters)  # type: ignore[assignment,misc]
             return IdOp(lookup, (), pattern.compound)
         ops = []
         for t in terms:
@@ -127,7 +128,7 @@ class MatchPlan:
                 bound.add(t.name)
         return IdOp(None, tuple(ops), pattern.compound)
 
-    def _term_getter(self, t: ex.Var | ex.Const) -> Callable[[list[object]], object]:
+    def _term_getter(self, t: ex.Var | ex.Const) -> Callable[[list[Any]], object]:
         if isinstance(t, ex.Const):
             v = t.value
             return lambda e: v
@@ -136,9 +137,9 @@ class MatchPlan:
 
     def _ready(
         self, bound: set[str], binds: list[Bind], tests: list[ex.Expr]
-    ) -> tuple[tuple[int, object], ...]:
+    ) -> tuple[tuple[int, Any], ...]:
         """Binds and tests whose variables are all bound now, removed from the pending lists."""
-        out: list[tuple[int, object]] = []
+        out: list[tuple[int, Any]] = []
         progress = True
         while progress:
             progress = False
@@ -158,11 +159,11 @@ class MatchPlan:
     def compile(self, expr: ex.Expr) -> ex.Compiled:
         return ex.compile_expr(expr, self.slots)
 
-    def new_env(self) -> list[object]:
+    def new_env(self) -> list[Any]:
         return [None] * self.size
 
     def run(
-        self, memory: Memory, env: list[object], emit: Callable[[list[object]], None]
+        self, memory: Memory, env: list[Any], emit: Callable[[list[Any]], None]
     ) -> None:
         """Call ``emit(env)`` once per match; ``env`` is reused, so copy what must be kept."""
         if not _after(self.pre_after, env):
@@ -193,9 +194,9 @@ class MatchPlan:
                     if v is _MISSING:
                         break
                     if op == _BIND:
-                        env[x] = v  # type: ignore[index]
+                        env[x] = v
                     elif op == _CHECK:
-                        if env[x] != v:  # type: ignore[index]
+                        if env[x] != v:
                             break
                     elif v != x:
                         break
@@ -208,24 +209,24 @@ class MatchPlan:
 
         go(0)
 
-    def matches(self, memory: Memory, env: list[object] | None = None) -> list[list[object]]:
+    def matches(self, memory: Memory, env: list[Any] | None = None) -> list[list[Any]]:
         """Every match, as a copy of its environment (for tests and tools)."""
-        out: list[list[object]] = []
+        out: list[list[Any]] = []
         self.run(memory, env if env is not None else self.new_env(), lambda e: out.append(list(e)))
         return out
 
 
-def _after(ops: tuple[tuple[int, object], ...], env: list[object]) -> bool:
+def _after(ops: tuple[tuple[int, Any], ...], env: list[Any]) -> bool:
     for kind, payload in ops:
         if kind == _AFTER_BIND:
-            slot, fn = payload  # type: ignore[misc]
+            slot, fn = payload
             env[slot] = fn(env)
-        elif not payload(env):  # type: ignore[operator]
+        elif not payload(env):
             return False
     return True
 
 
-def _match_id(op: IdOp, ident: EntityId, env: list[object]) -> bool:
+def _match_id(op: IdOp, ident: EntityId, env: list[Any]) -> bool:
     terms = op.terms
     if op.compound:
         if not isinstance(ident, tuple) or len(ident) != len(terms):
@@ -235,11 +236,11 @@ def _match_id(op: IdOp, ident: EntityId, env: list[object]) -> bool:
         if isinstance(ident, tuple):
             return False
         parts = (ident,)
-    for (kind, x), part in zip(terms, parts):
+    for (kind, x), part in zip(terms, parts, strict=True):
         if kind == _BIND:
-            env[x] = part  # type: ignore[index]
+            env[x] = part
         elif kind == _CHECK:
-            if env[x] != part:  # type: ignore[index]
+            if env[x] != part:
                 return False
         elif part != x:
             return False

@@ -8,16 +8,15 @@ matched (percepts and *held* beliefs) by type and by ``(type, id)``.
 from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
-from typing import Union
 
-EntityId = Union[str, tuple[str, ...]]
-AttrValue = Union[float, str]
+EntityId = str | tuple[str, ...]
+AttrValue = float | str
 
 
 class Entity:
     """A typed entity with an id and attribute values."""
 
-    __slots__ = ("type", "id", "attrs", "veracity")
+    __slots__ = ("attrs", "id", "type", "veracity")
 
     def __init__(
         self, type: str, id: EntityId, attrs: dict[str, AttrValue], veracity: float = 1.0
@@ -61,7 +60,7 @@ def id_key(ident: EntityId) -> str:
 class Memory:
     """Entities available to matching, indexed by type and by (type, id)."""
 
-    __slots__ = ("by_type", "by_key")
+    __slots__ = ("by_key", "by_type")
 
     def __init__(self, entities: Iterable[Entity] = ()) -> None:
         self.by_type: dict[str, list[Entity]] = {}

@@ -85,24 +85,7 @@ class Utilities:
         new_ledger = ledger.copy()
         diagnostics = state.diagnostics
         for cm in self.motives:
-            best: dict[InstanceKey, tuple[float, dict[str, AttrValue]]] = {}
-            make_id, head_attrs, utility, predicate = cm.make_id, cm.head_attrs, cm.utility, cm.predicate
-
-            def emit(env: list[object]) -> None:
-                try:
-                    u = utility(env)
-                    if isinstance(u, bool) or not isinstance(u, (int, float)) or u != u:
-                        raise ValueError(f"utility is not a number: {u!r}")
-                    attrs = {name: fn(env) for name, fn in head_attrs}
-                except (ArithmeticError, ValueError, TypeError) as exc:
-                    diagnostics.append(Diagnostic(cm.where, f"motive {predicate}: {exc}"))  # noqa: B023
-                    return
-                key = (predicate, make_id(env))  # noqa: B023
-                old = best.get(key)
-                if old is None or u > old[0]:  # one motive, several matches: the best counts
-                    best[key] = (float(u), attrs)  # type: ignore[arg-type]
-
-            cm.plan.run(state.memory, cm.plan.new_env(), emit)
+            best = _best_matches(cm, state, diagnostics)
             for key, (u, attrs) in best.items():
                 entry = entries.get(key)
                 if entry is None:
@@ -125,6 +108,31 @@ class Utilities:
                     entry.contributions.append(Contribution(cm.motive, u))
                     entry.utility += u
         return entries, new_ledger
+
+
+def _best_matches(
+    cm: CompiledMotive, state: BeliefState, diagnostics: list[Diagnostic]
+) -> dict[InstanceKey, tuple[float, dict[str, AttrValue]]]:
+    """Each instance's utility from one motive: the highest over its matches."""
+    best: dict[InstanceKey, tuple[float, dict[str, AttrValue]]] = {}
+    make_id, head_attrs, utility, predicate = cm.make_id, cm.head_attrs, cm.utility, cm.predicate
+
+    def emit(env: list[object]) -> None:
+        try:
+            u = utility(env)
+            if isinstance(u, bool) or not isinstance(u, (int, float)) or u != u:
+                raise ValueError(f"utility is not a number: {u!r}")
+            attrs = {name: fn(env) for name, fn in head_attrs}
+        except (ArithmeticError, ValueError, TypeError) as exc:
+            diagnostics.append(Diagnostic(cm.where, f"motive {predicate}: {exc}"))
+            return
+        key = (predicate, make_id(env))
+        old = best.get(key)
+        if old is None or u > old[0]:
+            best[key] = (float(u), attrs)
+
+    cm.plan.run(state.memory, cm.plan.new_env(), emit)
+    return best
 
 
 def goals(state: BeliefState, entries: dict[InstanceKey, UtilityEntry]) -> list[UtilityEntry]:

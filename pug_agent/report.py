@@ -67,7 +67,9 @@ def by_entity(values: Changes) -> dict[str, dict[str, float]]:
     return out
 
 
-def infer_json(state: BeliefState, utilities: dict[InstanceKey, UtilityEntry], goals: Sequence[UtilityEntry]) -> Json:
+def infer_json(
+    state: BeliefState, utilities: dict[InstanceKey, UtilityEntry], goals: Sequence[UtilityEntry]
+) -> Json:
     return {
         "threshold": state.threshold,
         "beliefs": beliefs_json(state, utilities),

@@ -91,7 +91,7 @@ class CompiledSkill:
                 self.skill.span,
             )
         env = self.plan.new_env()
-        for slot, value in zip(self.arg_slots, intention.args):
+        for slot, value in zip(self.arg_slots, intention.args, strict=True):
             env[slot] = value
         return env
 

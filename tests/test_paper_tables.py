@@ -17,7 +17,7 @@ def _veracity(result, pred, *ident):  # type: ignore[no-untyped-def]
 
 def test_table1_beliefs(robot_kb) -> None:  # type: ignore[no-untyped-def]
     state = Interpreter(robot_kb).infer(read_percepts(TABLE1))
-    v = lambda *k: state.veracity((k[0], tuple(k[1:])))  # noqa: E731
+    v = lambda *k: state.veracity((k[0], tuple(k[1:])))
     assert v("robot-at", "R1", "O1") == pytest.approx(0.855, abs=1e-9)
     assert v("robot-at", "R1", "O2") == pytest.approx(0.6427, abs=1e-4)
     assert v("robot-facing", "R1", "O1") == pytest.approx(1.0)

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Literal, Union
+from typing import Literal
 
 from pug_agent.errors import Span
 from pug_agent.expressions import Const, Expr, Var
 
-Term = Union[Var, Const]
+Term = Var | Const
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,7 +112,7 @@ class ControlDecl:
     span: Span | None = field(default=None, compare=False, repr=False)
 
 
-Element = Union[Concept, Motive, Skill, Process, ControlDecl]
+Element = Concept | Motive | Skill | Process | ControlDecl
 
 
 @dataclass(frozen=True, slots=True)

@@ -365,7 +365,7 @@ class Builder:
             pairs = [(items[i], items[i + 1]) for i in range(0, len(items) - 1, 2)]
         out = []
         for var_node, expr_node in pairs:
-            if not (isinstance(var_node, Symbol) and var_node.name.startswith("?") and len(var_node.name) > 1):
+            if not (isinstance(var_node, Symbol) and _is_var(var_node.name)):
                 self.error(f"a bind names a variable such as ?d, found {_show(var_node)}", var_node.span)
                 continue
             if var_node.name in bound:
@@ -406,6 +406,10 @@ class Builder:
 
 
 Const = ex.Const
+
+
+def _is_var(name: str) -> bool:
+    return name.startswith("?") and len(name) > 1
 
 
 def _bound_by(patterns: Iterable[Pattern]) -> set[str]:

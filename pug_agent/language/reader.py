@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Union
 
 import sexpdata
 
@@ -65,7 +64,7 @@ class SList:
         return self.bracket + " ".join(str(i) for i in self.items) + close
 
 
-Node = Union[Symbol, Number, String, SList]
+Node = Symbol | Number | String | SList
 
 _UNSET = "\x00"  # a token no text can produce: disables sexpdata's nil/t/false
 
@@ -147,6 +146,7 @@ def read_source(source: Source) -> list[Node]:
             f"unbalanced parentheses: unexpected '{text[j]}' with no '(' to close",
             Span(source, j, j + 1),
         )
+    assert isinstance(items, list)
     return [_clean(x, parser) for x in items]
 
 
