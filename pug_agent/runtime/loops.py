@@ -1,0 +1,241 @@
+"""Timed loops on ``time.monotonic()`` deadlines.
+
+A :class:`PeriodicLoop` calls its step at ``start, start + T, start + 2T, ...``:
+each deadline is the previous deadline plus the period, never "now plus the
+period", so the loop does not drift however long its steps take.  A step that
+ends after the next deadline is an *overrun*; the deadlines it missed are
+*skipped* (not run late in a burst) and counted.  A loop can also be *woken*
+early (motion planning when monitoring sees the plan fail); an early run
+re-phases the deadlines from its own start.
+
+Loops take a :class:`Clock`, so tests drive them with :class:`FakeClock` and
+never sleep.  :class:`LoopStats` keeps the last periods and step durations for
+the jitter figures (median and p99) that ``status`` and the benchmark report.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+STATS_WINDOW = 2000  # periods kept for the jitter figures
+
+
+class Clock(Protocol):
+    def now(self) -> float:
+        """Seconds on a monotonic clock."""
+        ...
+
+    def wait(self, event: threading.Event, timeout: float) -> bool:
+        """Wait until ``event`` is set or ``timeout`` seconds pass; True when it was set."""
+        ...
+
+
+class MonotonicClock:
+    """The real clock: ``time.monotonic`` and ``Event.wait``."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def wait(self, event: threading.Event, timeout: float) -> bool:
+        return event.wait(max(0.0, timeout))
+
+
+class FakeClock:
+    """A clock for tests: waiting advances time at once; steps advance it with :meth:`advance`."""
+
+    def __init__(self, start: float = 1000.0) -> None:
+        self.t = start
+
+    def now(self) -> float:
+        return self.t
+
+    def advance(self, dt: float) -> None:
+        if dt < 0:
+            raise ValueError(f"time only goes forward, got {dt}")
+        self.t += dt
+
+    def wait(self, event: threading.Event, timeout: float) -> bool:
+        if event.is_set():
+            return True
+        self.t += max(0.0, timeout)
+        return event.is_set()
+
+
+def percentile(values: list[float], q: float) -> float:
+    """The q-th percentile (0..100) by nearest rank; NaN for no values."""
+    if not values:
+        return math.nan
+    s = sorted(values)
+    rank = max(1, math.ceil(q / 100.0 * len(s)))
+    return s[min(rank, len(s)) - 1]
+
+
+@dataclass
+class LoopStats:
+    """What a loop has done: runs, overruns, skipped deadlines, recent periods and durations."""
+
+    name: str
+    period: float
+    runs: int = 0
+    overruns: int = 0
+    skipped: int = 0
+    woken: int = 0
+    errors: int = 0
+    last_error: str = ""
+
+    def __post_init__(self) -> None:
+        self.periods: deque[float] = deque(maxlen=STATS_WINDOW)
+        self.durations: deque[float] = deque(maxlen=STATS_WINDOW)
+        self._last_start: float | None = None
+        self._lock = threading.Lock()
+
+    def record(self, start: float, end: float) -> None:
+        with self._lock:
+            if self._last_start is not None:
+                self.periods.append(start - self._last_start)
+            self._last_start = start
+            self.durations.append(end - start)
+            self.runs += 1
+
+    def reset_window(self) -> None:
+        """Forget the recent periods and durations (to measure a new phase)."""
+        with self._lock:
+            self.periods.clear()
+            self.durations.clear()
+            self._last_start = None
+
+    def summary(self) -> dict[str, Any]:
+        """Plain data: rates, jitter (|period - nominal|) median and p99, in milliseconds."""
+        with self._lock:
+            periods = list(self.periods)
+            durations = list(self.durations)
+        jitter = [abs(p - self.period) for p in periods] if self.period > 0 else []
+        mean_period = sum(periods) / len(periods) if periods else math.nan
+
+        def ms(x: float) -> float | None:
+            return None if math.isnan(x) else round(x * 1000.0, 4)
+
+        return {
+            "name": self.name,
+            "period_ms": ms(self.period) if self.period > 0 else None,
+            "rate_hz": round(1.0 / mean_period, 3) if periods and mean_period > 0 else None,
+            "runs": self.runs,
+            "overruns": self.overruns,
+            "skipped": self.skipped,
+            "woken": self.woken,
+            "errors": self.errors,
+            "last_error": self.last_error,
+            "period_median_ms": ms(percentile(periods, 50)),
+            "period_p99_ms": ms(percentile(periods, 99)),
+            "jitter_median_ms": ms(percentile(jitter, 50)),
+            "jitter_p99_ms": ms(percentile(jitter, 99)),
+            "step_median_ms": ms(percentile(durations, 50)),
+            "step_p99_ms": ms(percentile(durations, 99)),
+        }
+
+
+Step = Callable[[], object]
+ErrorHook = Callable[[str, BaseException], None]
+
+
+class PeriodicLoop:
+    """Run ``step`` every ``period`` seconds on deadlines, until ``stop`` is set.
+
+    ``wake`` (optional) runs the step before its deadline; ``min_interval``
+    bounds how soon after the previous start a wake may run it.  An exception
+    in the step is counted, handed to ``on_error`` and the loop goes on: a bad
+    cycle never ends a running process.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        period: float,
+        step: Step,
+        stop: threading.Event,
+        *,
+        clock: Clock | None = None,
+        wake: threading.Event | None = None,
+        min_interval: float = 0.0,
+        on_error: ErrorHook | None = None,
+    ) -> None:
+        if not period > 0 or not math.isfinite(period):
+            raise ValueError(f"loop {name}: period must be a positive number of seconds, got {period}")
+        self.name = name
+        self.period = period
+        self.step = step
+        self.stop = stop
+        self.clock: Clock = clock or MonotonicClock()
+        self.wake = wake
+        self.min_interval = min_interval
+        self.on_error = on_error
+        self.stats = LoopStats(name, period)
+
+    def _wait_until(self, deadline: float, last_start: float | None) -> bool:
+        """Wait for the deadline (or a wake); False when the loop must stop."""
+        clock = self.clock
+        while not self.stop.is_set():
+            now = clock.now()
+            if now >= deadline:
+                return True
+            wake = self.wake
+            if wake is not None and wake.is_set():
+                if last_start is None or now - last_start >= self.min_interval:
+                    wake.clear()
+                    self.stats.woken += 1
+                    return True
+                # too soon after the previous run: wait out the minimum interval
+                clock.wait(self.stop, min(deadline, last_start + self.min_interval) - now)
+                continue
+            if wake is None:
+                clock.wait(self.stop, deadline - now)
+            else:
+                # a wake must interrupt the wait, and so must stop: poll both
+                if clock.wait(wake, min(deadline - now, 0.05)):
+                    continue
+        return False
+
+    def run(self, iterations: int | None = None) -> LoopStats:
+        """Run until stopped (or for ``iterations`` steps, for tests); return the stats."""
+        clock = self.clock
+        deadline = clock.now()
+        last_start: float | None = None
+        n = 0
+        while iterations is None or n < iterations:
+            if not self._wait_until(deadline, last_start):
+                break
+            start = clock.now()
+            if start < deadline:  # woken early: re-phase from this run
+                deadline = start
+            try:
+                self.step()
+            except Exception as exc:  # a step's failure is counted, never fatal
+                self.stats.errors += 1
+                self.stats.last_error = f"{type(exc).__name__}: {exc}"
+                if self.on_error is not None:
+                    self.on_error(self.name, exc)
+            end = clock.now()
+            self.stats.record(start, end)
+            n += 1
+            deadline += self.period
+            if end > deadline:
+                self.stats.overruns += 1
+                missed = math.floor((end - deadline) / self.period) + 1
+                self.stats.skipped += missed
+                deadline += missed * self.period
+            last_start = start
+        return self.stats
+
+
+def start_thread(loop: PeriodicLoop | Callable[[], object], name: str) -> threading.Thread:
+    """Run a loop on a daemon thread named ``name``."""
+    target = loop.run if isinstance(loop, PeriodicLoop) else loop
+    t = threading.Thread(target=target, name=name, daemon=True)
+    t.start()
+    return t

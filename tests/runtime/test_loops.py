@@ -1,0 +1,129 @@
+"""Deadline loops, driven by a fake clock: no sleeps, no threads."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from pug_agent.runtime.loops import FakeClock, LoopStats, PeriodicLoop, percentile
+
+
+def make(period: float, durations: list[float], **kw: object) -> tuple[PeriodicLoop, list[float], FakeClock]:
+    clock = FakeClock(0.0)
+    starts: list[float] = []
+    it = iter(durations)
+
+    def step() -> None:
+        starts.append(clock.now())
+        clock.advance(next(it, 0.0))
+
+    loop = PeriodicLoop("t", period, step, threading.Event(), clock=clock, **kw)  # type: ignore[arg-type]
+    return loop, starts, clock
+
+
+def test_deadlines_do_not_drift_with_step_time() -> None:
+    loop, starts, _ = make(0.05, [0.01] * 100)
+    stats = loop.run(iterations=100)
+    assert starts == pytest.approx([i * 0.05 for i in range(100)])
+    assert stats.overruns == 0 and stats.skipped == 0 and stats.runs == 100
+    s = stats.summary()
+    assert s["jitter_p99_ms"] == pytest.approx(0.0, abs=1e-6)
+    assert s["rate_hz"] == pytest.approx(20.0)
+
+
+def test_overrun_skips_missed_deadlines_and_keeps_the_phase() -> None:
+    # the third step takes 0.12 s: deadlines 0.15 and 0.2 are missed, the next run is at 0.25
+    loop, starts, _ = make(0.05, [0.0, 0.0, 0.12, 0.0, 0.0])
+    stats = loop.run(iterations=5)
+    assert starts == pytest.approx([0.0, 0.05, 0.10, 0.25, 0.30])
+    assert stats.overruns == 1
+    assert stats.skipped == 2
+
+
+def test_step_ending_on_the_deadline_is_not_an_overrun() -> None:
+    loop, starts, _ = make(0.5, [0.5, 0.5, 0.5])
+    stats = loop.run(iterations=3)
+    assert starts == pytest.approx([0.0, 0.5, 1.0])
+    assert stats.overruns == 0
+
+
+def test_stop_event_ends_the_loop() -> None:
+    clock = FakeClock(0.0)
+    stop = threading.Event()
+    count = [0]
+
+    def step() -> None:
+        count[0] += 1
+        if count[0] == 7:
+            stop.set()
+
+    stats = PeriodicLoop("s", 0.1, step, stop, clock=clock).run()
+    assert count[0] == 7 and stats.runs == 7
+
+
+def test_wake_runs_early_and_rephases() -> None:
+    clock = FakeClock(0.0)
+    wake = threading.Event()
+    starts: list[float] = []
+
+    def step() -> None:
+        starts.append(clock.now())
+        if len(starts) == 1:
+            clock.advance(0.3)  # the step itself asks for a re-plan, 0.3 s into a 1 s period
+            wake.set()
+
+    loop = PeriodicLoop("p", 1.0, step, threading.Event(), clock=clock, wake=wake)
+    loop.run(iterations=3)
+    assert starts == pytest.approx([0.0, 0.3, 1.3])
+    assert loop.stats.woken == 1
+
+
+def test_wake_respects_min_interval() -> None:
+    clock = FakeClock(0.0)
+    wake = threading.Event()
+    starts: list[float] = []
+
+    def step() -> None:
+        starts.append(clock.now())
+        wake.set()  # always wants to run again at once
+
+    loop = PeriodicLoop("p", 1.0, step, threading.Event(), clock=clock, wake=wake, min_interval=0.25)
+    loop.run(iterations=4)
+    assert starts == pytest.approx([0.0, 0.25, 0.5, 0.75])
+
+
+def test_a_failing_step_is_counted_and_the_loop_goes_on() -> None:
+    clock = FakeClock(0.0)
+    seen: list[str] = []
+    n = [0]
+
+    def step() -> None:
+        n[0] += 1
+        if n[0] == 2:
+            raise ValueError("bad cycle")
+
+    loop = PeriodicLoop(
+        "e", 0.1, step, threading.Event(), clock=clock, on_error=lambda name, exc: seen.append(str(exc))
+    )
+    stats = loop.run(iterations=4)
+    assert stats.runs == 4 and stats.errors == 1 and seen == ["bad cycle"]
+    assert "ValueError" in stats.last_error
+
+
+def test_jitter_figures() -> None:
+    stats = LoopStats("j", 0.1)
+    for t, d in [(0.0, 0.01), (0.1, 0.01), (0.21, 0.01), (0.3, 0.01)]:
+        stats.record(t, t + d)
+    s = stats.summary()
+    assert s["runs"] == 4
+    assert s["jitter_median_ms"] == pytest.approx(10.0)
+    assert s["period_p99_ms"] == pytest.approx(110.0)
+    assert percentile([], 50) != percentile([], 50)  # NaN
+
+
+def test_bad_period_is_refused() -> None:
+    with pytest.raises(ValueError, match="positive"):
+        PeriodicLoop("x", 0.0, lambda: None, threading.Event())
+    with pytest.raises(ValueError, match="positive"):
+        PeriodicLoop("x", float("nan"), lambda: None, threading.Event())
