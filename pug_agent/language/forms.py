@@ -10,6 +10,7 @@ user sees them all at once.
 
 from __future__ import annotations
 
+import difflib
 from collections.abc import Iterable, Sequence
 
 from pug_agent import expressions as ex
@@ -105,15 +106,17 @@ class Builder:
         items = node.items[1:]
         i = 0
         ok = True
+        misspelt: set[str] = set()  # required fields a misspelt name stood for: reported once
         while i < len(items):
             key = items[i]
             if not isinstance(key, Symbol) or not key.name.startswith(":"):
                 self.error(f"expected a field name such as {allowed[0]}, found {_show(key)}", key.span)
                 return None
             if key.name not in allowed:
-                self.error(
-                    f"unknown field {key.name} in a {word} (expected {', '.join(allowed)})", key.span
-                )
+                near = difflib.get_close_matches(key.name, allowed, n=1)
+                hint = f"did you mean {near[0]}?" if near else f"expected {', '.join(allowed)}"
+                self.error(f"unknown field {key.name} in a {word} ({hint})", key.span)
+                misspelt.update(near)
                 ok = False
             elif key.name in out:
                 self.error(f"field {key.name} is given twice", key.span)
@@ -124,7 +127,7 @@ class Builder:
             out[key.name] = items[i + 1]
             i += 2
         for name in required:
-            if name not in out:
+            if name not in out and name not in misspelt:
                 what = "a target" if name == ":target" else f"a {name} field"
                 self.error(f"this {word} has no {name} ({word}s need {what})", node.span)
                 ok = False
