@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import jsonschema
@@ -96,13 +97,15 @@ def test_step_schema_rejects_a_wrong_shape(capsys: pytest.CaptureFixture[str]) -
 
 
 def test_simulate_json(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = run(capsys, "simulate", KB, "--percepts", P, "--intentions", INTENTIONS, "--steps", "5", "--json")
+    argv = ["simulate", KB, "--percepts", P, "--intentions", INTENTIONS, "--steps", "5", "--json"]
+    code, out, _ = run(capsys, *argv)
     assert code == 0
     data = json.loads(out)
     validate(data, "cli/simulate.json")
     assert len(data["steps"]) == 5
-    d = [next(p for p in s["next_percepts"] if p["id"] == "O3")["attributes"]["distance"] for s in data["steps"]]
-    assert all(b < a for a, b in zip(d, d[1:], strict=False))  # the robot closes on O3 every step
+    o3 = [next(p for p in s["next_percepts"] if p["id"] == "O3") for s in data["steps"]]
+    d = [p["attributes"]["distance"] for p in o3]
+    assert all(b < a for a, b in itertools.pairwise(d))  # the robot closes on O3 every step
     final = next(p for p in data["final_percepts"] if p["id"] == "O3")
     assert final["attributes"]["distance"] == d[-1]
 

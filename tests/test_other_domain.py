@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from pug_agent.cycle import Interpreter
@@ -43,7 +45,7 @@ def test_simulation_warms_the_room_until_comfort_pays() -> None:
     kb = load(THERMO)
     results = Interpreter(kb).simulate(read_percepts(KITCHEN), parse_intentions("(heat H1 kitchen)"), 60)
     temps = [next(e for e in r.state.percepts if e.id == "kitchen").attrs["temperature"] for r in results]
-    assert all(b > a for a, b in zip(temps, temps[1:], strict=False))  # monotone warming
+    assert all(b > a for a, b in itertools.pairwise(temps))  # monotone warming
     paid = [r.utility(("comfortable", "kitchen")) for r in results]
     assert paid.count(5.0) <= 1
 
