@@ -1,0 +1,591 @@
+"""The cascade: PUG's levels as objects with one ``step`` each, sharing a :class:`Board`.
+
+The levels know nothing of Zenoh or of clocks: the daemon
+(:mod:`pug_agent.runtime.agent_node`) runs each on its own loop and hands them
+an :class:`Outputs` to publish through.  From fast to slow:
+
+* :class:`BeliefLevel` infers beliefs from each new percept sample;
+* :class:`StateLevel` computes utilities and the summed controls of the
+  current intentions on the newest beliefs, and publishes the controls (zero
+  controls, said once as an event, when the percepts are stale);
+* :class:`MonitorLevel` watches the state results for the plan failing:
+  negative utility appearing, goals not progressing, an intention inapplicable;
+* :class:`MotionLevel` asks a planner for a new intention set;
+* :class:`TaskLevel` asks a task planner for the goals to pursue (optional).
+
+Each level reads a consistent snapshot of the board under its lock and writes
+its result back in one assignment, so a slow planner never holds anything the
+control loop needs.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from pug_agent import expressions as ex
+from pug_agent.cycle import Interpreter
+from pug_agent.inference import BeliefState, InstanceKey
+from pug_agent.knowledge import KnowledgeBase
+from pug_agent.memory import Entity, EntityId, id_key
+from pug_agent.motives import Ledger, UtilityEntry, goals
+from pug_agent.skills import Controls, Intention, IntentionResult
+
+# --------------------------------------------------------------------------- planners
+
+Planner = Callable[[Sequence[Entity], Interpreter, Ledger], list[Intention]]
+"""``plan(percepts, interpreter, ledger) -> intentions``: what the motion level calls."""
+
+
+def pending_goals(state: BeliefState, entries: dict[InstanceKey, UtilityEntry]) -> list[UtilityEntry]:
+    """Goals, plus instances an achievement motive has still to pay even when already held.
+
+    ``robot-at`` becomes held (veracity 0.5) long before the motive that pays for
+    reaching the target does; the agent keeps pursuing it until it has paid.
+    """
+    out = {g.key: g for g in goals(state, entries)}
+    for e in entries.values():
+        if e.pending_achievement and e.key not in out:
+            out[e.key] = e
+    return sorted(out.values(), key=lambda g: (g.key[0], id_key(g.key[1])))
+
+
+def intentions_for(kb: KnowledgeBase, key: InstanceKey) -> list[Intention]:
+    """The skills whose ``:target`` matches an instance, with arguments bound from its id."""
+    predicate, ident = key
+    parts: tuple[str, ...] = (ident,) if isinstance(ident, str) else tuple(ident)
+    out = []
+    for skill in kb.skills:
+        target = skill.target
+        if target.type != predicate or target.id is None or len(target.id.terms) != len(parts):
+            continue
+        bound: dict[str, str] = {}
+        ok = True
+        for term, value in zip(target.id.terms, parts, strict=True):
+            if isinstance(term, ex.Const):
+                ok = str(term.value) == value
+            elif bound.setdefault(term.name, value) != value:
+                ok = False
+            if not ok:
+                break
+        names = [a.name for a in skill.args]
+        if ok and all(n in bound for n in names):
+            out.append(Intention(skill.name, tuple(bound[n] for n in names)))
+    return out
+
+
+def goal_planner(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Intention]:
+    """The fallback planner: for each pending goal, the skills that target it."""
+    state = interpreter.infer(percepts)
+    entries, _ = interpreter.utilities.run(state, ledger)
+    out: list[Intention] = []
+    for g in pending_goals(state, entries):
+        for i in intentions_for(interpreter.kb, g.key):
+            if i not in out:
+                out.append(i)
+    return out
+
+
+# --------------------------------------------------------------------------- shared state
+
+
+@dataclass(frozen=True)
+class PerceptSample:
+    """One decoded percept message and when it arrived (monotonic seconds)."""
+
+    entities: list[Entity]
+    seq: int
+    stamp: float  # the sender's timestamp, as sent
+    received: float
+
+
+@dataclass(frozen=True)
+class Beliefs:
+    sample: PerceptSample
+    state: BeliefState
+    inferred: float  # monotonic seconds
+
+
+@dataclass(frozen=True)
+class Plan:
+    intentions: tuple[Intention, ...]
+    version: int
+    source: str  # "initial", "planner", "fallback", ...
+    reason: str
+    made: float  # monotonic seconds
+    plan_ms: float = 0.0
+
+
+@dataclass(frozen=True)
+class StateOutcome:
+    """What one state-processing cycle computed and published."""
+
+    beliefs: Beliefs | None
+    plan_version: int
+    utilities: dict[InstanceKey, UtilityEntry]
+    goals: list[UtilityEntry]
+    intentions: list[IntentionResult]
+    controls: Controls
+    stale: bool
+    at: float
+
+
+@dataclass
+class Board:
+    """What the levels share.  Readers take a snapshot; writers replace whole values."""
+
+    beliefs: Beliefs | None = None
+    plan: Plan = field(default_factory=lambda: Plan((), 0, "initial", "no plan yet", 0.0))
+    ledger: Ledger = field(default_factory=Ledger)
+    outcome: StateOutcome | None = None
+    task_goals: tuple[InstanceKey, ...] | None = None  # from the task level, when it runs
+    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def set_plan(
+        self, intentions: Sequence[Intention], source: str, reason: str, now: float, ms: float
+    ) -> Plan:
+        with self.lock:
+            plan = Plan(tuple(intentions), self.plan.version + 1, source, reason, now, ms)
+            self.plan = plan
+        return plan
+
+
+Value = float | str
+Item = tuple[str, str, tuple[str, ...], dict[str, Value]]
+"""A trace item: (kind, name, args, values), e.g. ``("belief", "robot-at", ("R1", "O3"), {...})``."""
+
+
+class Outputs(Protocol):
+    """Where the levels publish: the daemon sends these over Zenoh; tests collect them.
+
+    ``note`` on a control says why it is not the cycle's own (``"stale-percepts"``).
+    """
+
+    def control(self, controls: Controls, sample: PerceptSample | None, note: str) -> None: ...
+
+    def event(self, kind: str, text: str, data: dict[str, Value]) -> None: ...
+
+    def trace(self, level: str, cycle: int, items: list[Item]) -> None: ...
+
+
+class RateGate:
+    """True at most once per ``period`` seconds (for traces, which need not go out at loop rate)."""
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.last = -math.inf
+
+    def __call__(self, now: float) -> bool:
+        if self.period <= 0 or now - self.last >= self.period:
+            self.last = now
+            return True
+        return False
+
+
+def _args(ident: EntityId) -> tuple[str, ...]:
+    return (ident,) if isinstance(ident, str) else tuple(ident)
+
+
+def _values(attrs: dict[str, Any]) -> dict[str, Value]:
+    return {k: (float(v) if isinstance(v, (int, float)) else str(v)) for k, v in attrs.items()}
+
+
+def belief_items(state: BeliefState, utilities: dict[InstanceKey, UtilityEntry]) -> list[Item]:
+    out: list[Item] = []
+    for b in sorted(state.beliefs(), key=lambda b: (b.type, id_key(b.id))):
+        u = utilities.get(b.key)
+        values = _values(b.attrs)
+        values["veracity"] = b.veracity
+        values["utility"] = u.utility if u else 0.0
+        out.append(("belief", b.type, _args(b.id), values))
+    return out
+
+
+def goal_items(state: BeliefState, entries: Sequence[UtilityEntry]) -> list[Item]:
+    return [
+        ("goal", g.key[0], _args(g.key[1]), {"veracity": state.veracity(g.key), "utility": g.utility})
+        for g in entries
+    ]
+
+
+def intention_items(results: Sequence[IntentionResult]) -> list[Item]:
+    return [
+        (
+            "intention",
+            r.intention.skill,
+            r.intention.args,
+            {"applicable": 1.0 if r.applicable else 0.0, "activation": r.activation},
+        )
+        for r in results
+    ]
+
+
+def control_items(controls: Controls) -> list[Item]:
+    return [
+        ("control", t, _args(i), dict(values))
+        for (t, i), values in sorted(controls.items(), key=lambda kv: (kv[0][0], id_key(kv[0][1])))
+    ]
+
+
+# --------------------------------------------------------------------------- levels
+
+
+class BeliefLevel:
+    """Belief processing: infer from each new percept sample."""
+
+    name = "belief"
+
+    def __init__(self, interpreter: Interpreter, board: Board, out: Outputs, trace_period: float = 0.2):
+        self.interpreter = interpreter
+        self.board = board
+        self.out = out
+        self.gate = RateGate(trace_period)
+        self.count = 0
+
+    def step(self, sample: PerceptSample, now: float) -> Beliefs:
+        state = self.interpreter.infer(sample.entities)
+        beliefs = Beliefs(sample, state, now)
+        self.board.beliefs = beliefs  # one assignment: readers see the old or the new, never half
+        self.count += 1
+        if self.gate(now):
+            items = belief_items(state, {})
+            items.append(
+                ("percepts", "sample", (), {"seq": float(sample.seq), "count": float(len(sample.entities))})
+            )
+            self.out.trace("beliefs", self.count, items)
+        for d in state.diagnostics[:1]:
+            self.out.event("diagnostic", f"{d.where}: {d.message}", {})
+        return beliefs
+
+
+class StateLevel:
+    """State processing: utilities and controls of the current intentions, published every step."""
+
+    name = "state"
+
+    def __init__(
+        self,
+        interpreter: Interpreter,
+        board: Board,
+        out: Outputs,
+        robot_id: EntityId,
+        stale_after: float = 0.5,
+        trace_period: float = 0.2,
+    ) -> None:
+        self.interpreter = interpreter
+        self.board = board
+        self.out = out
+        self.robot_id = robot_id
+        self.stale_after = stale_after
+        self.gate = RateGate(trace_period)
+        self.stale = True
+        self.said_stale = False
+        self.checked_version = -1
+        self.cycles = 0
+        self.stale_cycles = 0
+
+    def zero_controls(self) -> Controls:
+        out: Controls = {}
+        for t, attrs in self.interpreter.kb.control_attrs().items():
+            out[(t, self.robot_id)] = dict.fromkeys(attrs, 0.0)
+        return out
+
+    def step(self, now: float) -> StateOutcome:
+        board = self.board
+        beliefs = board.beliefs
+        plan = board.plan
+        age = math.inf if beliefs is None else now - beliefs.sample.received
+        if age > self.stale_after:
+            return self._stale(now, beliefs, plan, age)
+        if self.stale:
+            self.stale = False
+            if self.said_stale:
+                self.out.event("percepts-resumed", "percepts are fresh again", {"age_s": age})
+                self.said_stale = False
+        assert beliefs is not None
+        interp = self.interpreter
+        if plan.version != self.checked_version:
+            interp.execution.check(plan.intentions)  # the motion level validated it; a bug otherwise
+            self.checked_version = plan.version
+        entries, ledger = interp.utilities.run(beliefs.state, board.ledger)
+        board.ledger = ledger
+        results, controls = interp.execution.run(beliefs.state, plan.intentions)
+        for values in controls.values():
+            for k, v in values.items():
+                if not math.isfinite(v):  # never send a non-finite control: zero it and say so
+                    values[k] = 0.0
+                    self.out.event("bad-control", f"control ^{k} was {v!r}; sent 0", {})
+        self.out.control(controls, beliefs.sample, "")
+        gs = goals(beliefs.state, entries)
+        outcome = StateOutcome(beliefs, plan.version, entries, gs, results, controls, False, now)
+        board.outcome = outcome
+        self.cycles += 1
+        if self.gate(now):
+            items = intention_items(results) + control_items(controls) + goal_items(beliefs.state, gs)
+            items.append(
+                (
+                    "cycle",
+                    "state",
+                    (),
+                    {
+                        "percept_seq": float(beliefs.sample.seq),
+                        "plan_version": float(plan.version),
+                        "utility": sum(e.utility for e in entries.values()),
+                    },
+                )
+            )
+            self.out.trace("intentions", self.cycles, items)
+        return outcome
+
+    def _stale(self, now: float, beliefs: Beliefs | None, plan: Plan, age: float) -> StateOutcome:
+        controls = self.zero_controls()
+        self.out.control(controls, None if beliefs is None else beliefs.sample, "stale-percepts")
+        self.stale = True
+        self.stale_cycles += 1
+        if not self.said_stale:
+            self.said_stale = True
+            reason = "no percepts yet" if beliefs is None else f"percepts {age:.3f} s old"
+            self.out.event(
+                "stale-percepts",
+                f"{reason} (limit {self.stale_after} s): publishing zero control",
+                {"stale_after_s": self.stale_after},
+            )
+            self.out.trace(
+                "intentions", self.cycles, [*control_items(controls), ("stale", "percepts", (), {})]
+            )
+        outcome = StateOutcome(beliefs, plan.version, {}, [], [], controls, True, now)
+        self.board.outcome = outcome
+        return outcome
+
+
+@dataclass
+class Failure:
+    kind: str  # "negative-utility", "no-progress", "inapplicable", "no-plan"
+    detail: str
+
+    def text(self) -> str:
+        return f"{self.kind}: {self.detail}"
+
+
+class MonitorLevel:
+    """Execution monitoring: decide whether the plan is failing, and ask for a new one.
+
+    * negative utility appearing: an instance whose utility is negative now and
+      was not on the previous check;
+    * an intention inapplicable on ``inapplicable_for`` seconds of checks in a row;
+    * no progress: the plan's largest activation (its worst mismatch) has not
+      fallen by ``progress_eps`` within ``progress_window`` seconds;
+    * no plan while goals are pending.
+
+    After reporting a failure it stays quiet until a new plan arrives or
+    ``cooldown`` seconds pass, so a failure the planner cannot fix does not
+    make it plan on every check.
+    """
+
+    name = "monitor"
+
+    def __init__(
+        self,
+        board: Board,
+        out: Outputs,
+        request_plan: Callable[[str], None],
+        *,
+        progress_window: float = 3.0,
+        progress_eps: float = 0.005,
+        inapplicable_for: float = 0.5,
+        cooldown: float = 2.0,
+    ) -> None:
+        self.board = board
+        self.out = out
+        self.request_plan = request_plan
+        self.progress_window = progress_window
+        self.progress_eps = progress_eps
+        self.inapplicable_for = inapplicable_for
+        self.cooldown = cooldown
+        self.negative: set[InstanceKey] = set()
+        self.inapplicable_since: dict[Intention, float] = {}
+        self.history: deque[tuple[float, float]] = deque()  # (time, worst activation)
+        self.plan_version = -1
+        self.last_report = -math.inf
+        self.reported_version = -1
+        self.failures = 0
+        self.checks = 0
+
+    def check(self, outcome: StateOutcome, plan: Plan, now: float) -> Failure | None:
+        """The first sign of failure on this outcome, or None."""
+        if plan.version != self.plan_version:  # a new plan: judge it afresh
+            self.plan_version = plan.version
+            self.inapplicable_since.clear()
+            self.history.clear()
+        found: Failure | None = None
+        negative = {k for k, e in outcome.utilities.items() if e.utility < 0.0}
+        new_negative = sorted(negative - self.negative, key=lambda k: (k[0], id_key(k[1])))
+        self.negative = negative
+        if new_negative:
+            k = new_negative[0]
+            found = Failure(
+                "negative-utility", f"({k[0]} {id_key(k[1])}) {outcome.utilities[k].utility:+.3g}"
+            )
+        for r in outcome.intentions:
+            if r.applicable:
+                self.inapplicable_since.pop(r.intention, None)
+            else:
+                since = self.inapplicable_since.setdefault(r.intention, now)
+                if found is None and now - since >= self.inapplicable_for:
+                    found = Failure("inapplicable", f"{r.intention} for {now - since:.2f} s")
+        if plan.intentions and outcome.intentions:
+            worst = max(r.activation for r in outcome.intentions)
+            self.history.append((now, worst))
+            while self.history and now - self.history[0][0] > self.progress_window:
+                self.history.popleft()
+            first_t, first = self.history[0]
+            if (
+                found is None
+                and worst > self.progress_eps
+                and now - first_t >= self.progress_window * 0.9
+                and first - worst < self.progress_eps
+            ):
+                found = Failure(
+                    "no-progress", f"worst mismatch {first:.3f} -> {worst:.3f} in {now - first_t:.1f} s"
+                )
+        if found is None and not plan.intentions and outcome.goals:
+            g = outcome.goals[0].key
+            found = Failure("no-plan", f"goal ({g[0]} {id_key(g[1])}) pending and no intentions")
+        return found
+
+    def step(self, now: float) -> Failure | None:
+        outcome = self.board.outcome
+        if outcome is None or outcome.stale:
+            return None
+        plan = self.board.plan
+        self.checks += 1
+        failure = self.check(outcome, plan, now)
+        if failure is None:
+            return None
+        if plan.version == self.reported_version and now - self.last_report < self.cooldown:
+            return failure
+        self.reported_version = plan.version
+        self.last_report = now
+        self.failures += 1
+        self.out.event("plan-failing", failure.text(), {"plan_version": float(plan.version)})
+        self.out.trace(
+            "monitor", self.checks, [("failure", failure.kind, (), {"plan_version": float(plan.version)})]
+        )
+        self.request_plan(failure.text())
+        return failure
+
+
+class MotionLevel:
+    """Motion planning: a new intention set from the newest percepts, on its own thread."""
+
+    name = "motion"
+
+    def __init__(
+        self,
+        planner: Planner,
+        interpreter: Interpreter,
+        board: Board,
+        out: Outputs,
+        planner_name: str = "planner",
+        fallback: Planner | None = goal_planner,
+    ) -> None:
+        self.planner = planner
+        self.interpreter = interpreter  # its own compiled copy: never shared with the control loop
+        self.board = board
+        self.out = out
+        self.planner_name = planner_name
+        self.fallback = fallback
+        self.reason = "periodic"
+        self.runs = 0
+        self.failures = 0
+        self.last_ms = 0.0
+        self.max_ms = 0.0
+
+    def request(self, reason: str) -> None:
+        """Ask for a plan on the next run (the daemon also wakes the loop)."""
+        self.reason = reason
+
+    def step(self, now: float, clock: Callable[[], float]) -> Plan | None:
+        board = self.board
+        beliefs = board.beliefs
+        if beliefs is None:
+            return None
+        with board.lock:
+            ledger = board.ledger.copy()
+        reason, self.reason = self.reason, "periodic"
+        source = self.planner_name
+        t0 = clock()
+        try:
+            intentions = self.planner(beliefs.sample.entities, self.interpreter, ledger)
+            self.interpreter.execution.check(intentions)
+        except Exception as exc:  # a planner's failure: say so and fall back
+            self.failures += 1
+            self.out.event("planner-error", f"{source}: {type(exc).__name__}: {exc}", {})
+            if self.fallback is None:
+                return None
+            intentions = self.fallback(beliefs.sample.entities, self.interpreter, ledger)
+            source = "fallback"
+        ms = (clock() - t0) * 1000.0
+        self.runs += 1
+        self.last_ms = ms
+        self.max_ms = max(self.max_ms, ms)
+        old = board.plan
+        if tuple(intentions) == old.intentions and old.version > 0:
+            return old  # the same plan: keep its version, so monitoring keeps judging it
+        plan = board.set_plan(intentions, source, reason, clock(), ms)
+        items: list[Item] = [
+            ("plan-step", i.skill, i.args, {"index": float(n)}) for n, i in enumerate(plan.intentions)
+        ]
+        items.append(
+            (
+                "plan",
+                source,
+                (),
+                {"version": float(plan.version), "plan_ms": ms, "percept_seq": float(beliefs.sample.seq)},
+            )
+        )
+        self.out.trace("plans", plan.version, items)
+        text = " ".join(str(i) for i in plan.intentions) or "(no intentions)"
+        self.out.event("new-plan", f"plan {plan.version} by {source} ({reason}): {text}", {"plan_ms": ms})
+        return plan
+
+
+TaskPlanner = Callable[[Sequence[Entity], Interpreter, Ledger], list[InstanceKey]]
+"""``agenda(percepts, interpreter, ledger) -> goal instances``: what the task level calls."""
+
+
+def goal_agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[InstanceKey]:
+    """The fallback task planner: the pending goals, in order."""
+    state = interpreter.infer(percepts)
+    entries, _ = interpreter.utilities.run(state, ledger)
+    return [g.key for g in pending_goals(state, entries)]
+
+
+class TaskLevel:
+    """Task planning: which goals to pursue, on demand or at a slow rate."""
+
+    name = "task"
+
+    def __init__(self, planner: TaskPlanner, interpreter: Interpreter, board: Board, out: Outputs) -> None:
+        self.planner = planner
+        self.interpreter = interpreter
+        self.board = board
+        self.out = out
+        self.runs = 0
+
+    def step(self, now: float) -> tuple[InstanceKey, ...] | None:
+        beliefs = self.board.beliefs
+        if beliefs is None:
+            return None
+        with self.board.lock:
+            ledger = self.board.ledger.copy()
+        agenda = tuple(self.planner(beliefs.sample.entities, self.interpreter, ledger))
+        self.runs += 1
+        if agenda != self.board.task_goals:
+            self.board.task_goals = agenda
+            self.out.trace("tasks", self.runs, [("goal", k[0], _args(k[1]), {}) for k in agenda])
+        return agenda
