@@ -1,0 +1,552 @@
+"""Wire messages: msgpack payloads decoded and validated at the boundary into typed values.
+
+Stable interface (the agent daemon, the simulator, the logger and user sensors rely on it):
+
+* ``encode(msg) -> bytes``: a message dataclass to its msgpack payload.
+* ``decode(kind, payload) -> msg``: ``kind`` is one of :data:`KINDS` (``"percepts"``, ``"control"``,
+  ``"world"``, ``"events"``, ``"trace"``, ``"status"``; see :meth:`Topics.kind_of`).  Anything that is not a
+  valid message of that kind raises :class:`DecodeError` ``(topic, reason)``: truncated or trailing
+  bytes, a payload over :data:`MAX_PAYLOAD` bytes, a field of the wrong type, a missing or unknown field,
+  NaN or infinity anywhere, an unknown schema or version, more than :data:`MAX_ENTITIES` entities, ...
+  Values are never clamped.
+* ``to_wire(msg) -> dict`` and ``from_wire(kind, obj) -> msg``: the same maps as plain Python data
+  (what ``schemas/*.json`` describe; the logger writes them as JSON).
+
+Every payload is a map with an envelope ``schema`` (e.g. ``"pug.percepts"``), ``version`` (1), ``seq``
+(the publisher's sequence number, from 0) and ``stamp`` (the publisher's wall clock, UNIX seconds), plus
+the fields of its type.  The message dataclasses validate themselves when built, so an ill-formed message
+cannot exist in the process either: building one with bad values raises :class:`MessageError`.
+``docs/topics.md`` is the contract for people; ``schemas/`` for programs.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+import msgpack
+
+from pug_agent.errors import PugError
+from pug_agent.memory import Entity, EntityId
+
+VERSION = 1
+MAX_PAYLOAD = 64 * 1024  # bytes; larger payloads are rejected before unpacking
+MAX_ENTITIES = 256  # entities in one percepts or world message
+MAX_ATTRIBUTES = 64  # attributes of one entity, controls in one message, values in a map
+MAX_ITEMS = 1024  # items of one trace message, loops and counters of one status message
+MAX_ID_PARTS = 8  # parts of a compound id such as (R1 O3)
+MAX_NAME = 64  # characters of a name (type, id part, attribute, kind, level, ...)
+MAX_TEXT = 1024  # characters of free text (event text, reject reasons, notes)
+
+KINDS = ("percepts", "control", "world", "events", "trace", "status")
+
+# A name must be readable back as a symbol of the knowledge language.
+_NAME = re.compile(r"[^\s()\[\]^\"';\\]+")
+
+AttrValue = float | str
+Number = int | float
+
+
+class MessageError(ValueError):
+    """A message value that breaks its schema (raised while building one)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+class DecodeError(PugError):
+    """A payload received on ``topic`` that is not a valid message; ``reason`` says why."""
+
+    def __init__(self, topic: str, reason: str) -> None:
+        super().__init__(f"{topic}: {reason}")
+        self.topic = topic
+        self.reason = reason
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def _fail(where: str, expected: str, got: object) -> MessageError:
+    shown = repr(got)
+    if len(shown) > 60:
+        shown = shown[:57] + "..."
+    return MessageError(f"{where}: expected {expected}, got {type(got).__name__} {shown}")
+
+
+def _name(value: object, where: str) -> str:
+    if not isinstance(value, str):
+        raise _fail(where, "a name (string)", value)
+    if not 0 < len(value) <= MAX_NAME or not _NAME.fullmatch(value):
+        raise _fail(where, f"a name of 1 to {MAX_NAME} characters without spaces or brackets", value)
+    return value
+
+
+def _text(value: object, where: str) -> str:
+    if not isinstance(value, str):
+        raise _fail(where, "a string", value)
+    if len(value) > MAX_TEXT:
+        raise MessageError(f"{where}: text of {len(value)} characters exceeds {MAX_TEXT}")
+    return value
+
+
+def _float(value: object, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _fail(where, "a number", value)
+    try:
+        out = float(value)
+    except OverflowError:
+        raise _fail(where, "a finite number", value) from None
+    if not math.isfinite(out):
+        raise _fail(where, "a finite number", value)
+    return out
+
+
+def _number(value: object, where: str) -> Number:
+    """A finite number kept as int or float (counts stay integers)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        if not -(2**63) <= value < 2**63:
+            raise _fail(where, "an integer within 64 bits", value)
+        return value
+    return _float(value, where)
+
+
+def _count(value: object, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _fail(where, "an integer", value)
+    if not 0 <= value < 2**63:
+        raise _fail(where, "an integer from 0 to 2**63-1", value)
+    return value
+
+
+def _value(value: object, where: str) -> AttrValue:
+    if isinstance(value, str):
+        return _name(value, where)
+    return _float(value, where)
+
+
+def _map(value: object, where: str, limit: int = MAX_ATTRIBUTES) -> Mapping[Any, Any]:
+    if not isinstance(value, Mapping):
+        raise _fail(where, "a map", value)
+    if len(value) > limit:
+        raise MessageError(f"{where}: {len(value)} entries exceed the limit of {limit}")
+    return value
+
+
+def _seq(value: object, where: str, limit: int) -> tuple[Any, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise _fail(where, "an array", value)
+    if len(value) > limit:
+        raise MessageError(f"{where}: {len(value)} entries exceed the limit of {limit}")
+    return tuple(value)
+
+
+def _attrs(value: object, where: str) -> Mapping[str, AttrValue]:
+    m = _map(value, where)
+    return MappingProxyType({_name(k, f"{where} key"): _value(v, f"{where}.{k}") for k, v in m.items()})
+
+
+def _floats(value: object, where: str) -> Mapping[str, float]:
+    m = _map(value, where)
+    return MappingProxyType({_name(k, f"{where} key"): _float(v, f"{where}.{k}") for k, v in m.items()})
+
+
+def _numbers(value: object, where: str) -> Mapping[str, Number]:
+    m = _map(value, where)
+    return MappingProxyType({_name(k, f"{where} key"): _number(v, f"{where}.{k}") for k, v in m.items()})
+
+
+def _id(value: object, where: str) -> EntityId:
+    if isinstance(value, str):
+        return _name(value, where)
+    if isinstance(value, (list, tuple)):
+        if not 1 <= len(value) <= MAX_ID_PARTS:
+            raise _fail(where, f"an id of 1 to {MAX_ID_PARTS} parts", value)
+        return tuple(_name(p, f"{where}[{i}]") for i, p in enumerate(value))
+    raise _fail(where, "an id (a name or an array of names)", value)
+
+
+def _set(obj: object, name: str, value: object) -> None:
+    object.__setattr__(obj, name, value)
+
+
+def _envelope(msg: Any) -> None:
+    _set(msg, "seq", _count(msg.seq, "seq"))
+    _set(msg, "stamp", _float(msg.stamp, "stamp"))
+    if msg.stamp < 0:
+        raise MessageError(f"stamp: expected seconds since the epoch (>= 0), got {msg.stamp}")
+
+
+# --------------------------------------------------------------------------- message types
+
+
+@dataclass(frozen=True, slots=True)
+class EntityMsg:
+    """One entity: ``{type, id, attributes}``; maps 1:1 to :class:`pug_agent.memory.Entity`."""
+
+    type: str
+    id: EntityId
+    attributes: Mapping[str, AttrValue] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _set(self, "type", _name(self.type, "entity type"))
+        _set(self, "id", _id(self.id, f"{self.type} id"))
+        _set(self, "attributes", _attrs(self.attributes, f"{self.type} {_shown(self.id)} attributes"))
+
+    @staticmethod
+    def from_entity(e: Entity) -> EntityMsg:
+        return EntityMsg(e.type, e.id, dict(e.attrs))
+
+    def entity(self) -> Entity:
+        return Entity(self.type, self.id, dict(self.attributes), veracity=1.0)
+
+    def wire(self) -> dict[str, Any]:
+        return {"type": self.type, "id": _wire_id(self.id), "attributes": dict(self.attributes)}
+
+
+def _shown(ident: object) -> str:
+    return " ".join(ident) if isinstance(ident, tuple) else str(ident)
+
+
+def _wire_id(ident: EntityId) -> str | list[str]:
+    return ident if isinstance(ident, str) else list(ident)
+
+
+def _entities(value: object, where: str) -> tuple[EntityMsg, ...]:
+    items = _seq(value, where, MAX_ENTITIES)
+    out = []
+    seen: set[tuple[str, EntityId]] = set()
+    for i, item in enumerate(items):
+        if isinstance(item, EntityMsg):
+            e = item
+        else:
+            m = _map(item, f"{where}[{i}]")
+            _keys(m, f"{where}[{i}]", {"type", "id", "attributes"}, {"type", "id", "attributes"})
+            e = EntityMsg(m["type"], m["id"], m["attributes"])
+        if (e.type, e.id) in seen:
+            raise MessageError(f"{where}: entity {e.type} {_shown(e.id)} is given twice")
+        seen.add((e.type, e.id))
+        out.append(e)
+    return tuple(out)
+
+
+@dataclass(frozen=True, slots=True)
+class PerceptsMsg:
+    """What the robot perceives now, egocentric (``pug/<robot>/percepts``)."""
+
+    seq: int
+    stamp: float
+    items: tuple[EntityMsg, ...]
+
+    SCHEMA = "pug.percepts"
+    KIND = "percepts"
+
+    def __post_init__(self) -> None:
+        _envelope(self)
+        _set(self, "items", _entities(self.items, "entities"))
+
+    def entities(self) -> list[Entity]:
+        """The percepts as memory entities (veracity 1)."""
+        return [e.entity() for e in self.items]
+
+    @staticmethod
+    def of(seq: int, stamp: float, entities: list[Entity]) -> PerceptsMsg:
+        return PerceptsMsg(seq, stamp, tuple(EntityMsg.from_entity(e) for e in entities))
+
+    def fields(self) -> dict[str, Any]:
+        return {"entities": [e.wire() for e in self.items]}
+
+
+@dataclass(frozen=True, slots=True)
+class ControlMsg:
+    """Control values for one robot entity (``pug/<robot>/control``).
+
+    ``percept_seq`` is the ``seq`` of the percepts the controls were computed from (None if none);
+    ``note`` says why when the controls are not the cycle's (e.g. ``"stale-percepts"``).
+    """
+
+    seq: int
+    stamp: float
+    robot: str
+    controls: Mapping[str, float]
+    percept_seq: int | None = None
+    note: str = ""
+
+    SCHEMA = "pug.control"
+    KIND = "control"
+
+    def __post_init__(self) -> None:
+        _envelope(self)
+        _set(self, "robot", _name(self.robot, "robot"))
+        _set(self, "controls", _floats(self.controls, "controls"))
+        if self.percept_seq is not None:
+            _set(self, "percept_seq", _count(self.percept_seq, "percept_seq"))
+        _set(self, "note", _text(self.note, "note"))
+
+    def fields(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"robot": self.robot, "controls": dict(self.controls)}
+        if self.percept_seq is not None:
+            out["percept_seq"] = self.percept_seq
+        if self.note:
+            out["note"] = self.note
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class WorldMsg:
+    """Ground truth in world coordinates (``pug/<robot>/world``); ``time`` is simulated seconds."""
+
+    seq: int
+    stamp: float
+    time: float
+    items: tuple[EntityMsg, ...]
+
+    SCHEMA = "pug.world"
+    KIND = "world"
+
+    def __post_init__(self) -> None:
+        _envelope(self)
+        _set(self, "time", _float(self.time, "time"))
+        _set(self, "items", _entities(self.items, "entities"))
+
+    def fields(self) -> dict[str, Any]:
+        return {"time": self.time, "entities": [e.wire() for e in self.items]}
+
+
+@dataclass(frozen=True, slots=True)
+class EventMsg:
+    """Something that happened (``pug/<robot>/events``): ``kind`` such as ``collision``, ``arrival``,
+    ``control-timeout``; ``source`` the process that says so; ``data`` named values."""
+
+    seq: int
+    stamp: float
+    kind: str
+    source: str
+    text: str = ""
+    data: Mapping[str, AttrValue] = field(default_factory=dict)
+
+    SCHEMA = "pug.event"
+    KIND = "events"
+
+    def __post_init__(self) -> None:
+        _envelope(self)
+        _set(self, "kind", _name(self.kind, "kind"))
+        _set(self, "source", _name(self.source, "source"))
+        _set(self, "text", _text(self.text, "text"))
+        _set(self, "data", _attrs(self.data, "data"))
+
+    def fields(self) -> dict[str, Any]:
+        return {"kind": self.kind, "source": self.source, "text": self.text, "data": dict(self.data)}
+
+
+@dataclass(frozen=True, slots=True)
+class TraceItem:
+    """One thing the agent thinks: ``kind`` (belief, goal, intention, plan-step, ...), ``name``
+    (predicate or skill), ``args`` (id parts or arguments) and named ``values``."""
+
+    kind: str
+    name: str
+    args: tuple[str, ...] = ()
+    values: Mapping[str, AttrValue] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        _set(self, "kind", _name(self.kind, "item kind"))
+        _set(self, "name", _name(self.name, "item name"))
+        args = _seq(self.args, f"{self.name} args", MAX_ATTRIBUTES)
+        _set(self, "args", tuple(_name(a, f"{self.name} args[{i}]") for i, a in enumerate(args)))
+        _set(self, "values", _attrs(self.values, f"{self.name} values"))
+
+    def wire(self) -> dict[str, Any]:
+        return {"kind": self.kind, "name": self.name, "args": list(self.args), "values": dict(self.values)}
+
+
+@dataclass(frozen=True, slots=True)
+class TraceMsg:
+    """The agent's beliefs, intentions or plans at one level (``pug/<robot>/trace/<level>``)."""
+
+    seq: int
+    stamp: float
+    level: str
+    cycle: int
+    items: tuple[TraceItem, ...] = ()
+
+    SCHEMA = "pug.trace"
+    KIND = "trace"
+
+    def __post_init__(self) -> None:
+        _envelope(self)
+        _set(self, "level", _name(self.level, "level"))
+        _set(self, "cycle", _count(self.cycle, "cycle"))
+        items = _seq(self.items, "items", MAX_ITEMS)
+        out = []
+        for i, item in enumerate(items):
+            if not isinstance(item, TraceItem):
+                m = _map(item, f"items[{i}]")
+                _keys(m, f"items[{i}]", {"kind", "name", "args", "values"}, {"kind", "name"})
+                item = TraceItem(m["kind"], m["name"], m.get("args", ()), m.get("values", {}))
+            out.append(item)
+        _set(self, "items", tuple(out))
+
+    def fields(self) -> dict[str, Any]:
+        return {"level": self.level, "cycle": self.cycle, "items": [i.wire() for i in self.items]}
+
+
+@dataclass(frozen=True, slots=True)
+class TopicCount:
+    """Messages accepted and rejected on one topic, and why the last one was rejected."""
+
+    accepted: int = 0
+    rejected: int = 0
+    last_reject: str = ""
+
+    def __post_init__(self) -> None:
+        _set(self, "accepted", _count(self.accepted, "accepted"))
+        _set(self, "rejected", _count(self.rejected, "rejected"))
+        _set(self, "last_reject", _text(self.last_reject, "last_reject"))
+
+    def wire(self) -> dict[str, Any]:
+        return {"accepted": self.accepted, "rejected": self.rejected, "last_reject": self.last_reject}
+
+
+@dataclass(frozen=True, slots=True)
+class StatusMsg:
+    """A process's health (reply of ``pug/<robot>/status/<process>``): per loop its named figures
+    (``rate_hz``, ``runs``, ``overruns``, ...), per topic its counts, and other named values."""
+
+    seq: int
+    stamp: float
+    process: str
+    uptime: float
+    loops: Mapping[str, Mapping[str, Number]] = field(default_factory=dict)
+    counters: Mapping[str, TopicCount] = field(default_factory=dict)
+    values: Mapping[str, AttrValue] = field(default_factory=dict)
+
+    SCHEMA = "pug.status"
+    KIND = "status"
+
+    def __post_init__(self) -> None:
+        _envelope(self)
+        _set(self, "process", _name(self.process, "process"))
+        _set(self, "uptime", _float(self.uptime, "uptime"))
+        loops = _map(self.loops, "loops", MAX_ITEMS)
+        _set(
+            self,
+            "loops",
+            MappingProxyType({_name(k, "loops key"): _numbers(v, f"loops.{k}") for k, v in loops.items()}),
+        )
+        counters = _map(self.counters, "counters", MAX_ITEMS)
+        out: dict[str, TopicCount] = {}
+        for k, v in counters.items():
+            if not isinstance(v, TopicCount):
+                m = _map(v, f"counters.{k}")
+                _keys(m, f"counters.{k}", {"accepted", "rejected", "last_reject"}, {"accepted", "rejected"})
+                v = TopicCount(m["accepted"], m["rejected"], m.get("last_reject", ""))
+            out[_topic_key(k, "counters key")] = v
+        _set(self, "counters", MappingProxyType(out))
+        _set(self, "values", _attrs(self.values, "values"))
+
+    def fields(self) -> dict[str, Any]:
+        return {
+            "process": self.process,
+            "uptime": self.uptime,
+            "loops": {k: dict(v) for k, v in self.loops.items()},
+            "counters": {k: v.wire() for k, v in self.counters.items()},
+            "values": dict(self.values),
+        }
+
+
+def _topic_key(value: object, where: str) -> str:
+    if not isinstance(value, str) or not 0 < len(value) <= 4 * MAX_NAME or any(c.isspace() for c in value):
+        raise _fail(where, "a key expression", value)
+    return value
+
+
+Message = PerceptsMsg | ControlMsg | WorldMsg | EventMsg | TraceMsg | StatusMsg
+
+_TYPES: dict[str, Any] = {
+    t.KIND: t for t in (PerceptsMsg, ControlMsg, WorldMsg, EventMsg, TraceMsg, StatusMsg)
+}
+# kind -> (all fields, required fields) besides the envelope
+_FIELDS: dict[str, tuple[set[str], set[str]]] = {
+    "percepts": ({"entities"}, {"entities"}),
+    "control": ({"robot", "controls", "percept_seq", "note"}, {"robot", "controls"}),
+    "world": ({"time", "entities"}, {"time", "entities"}),
+    "events": ({"kind", "source", "text", "data"}, {"kind", "source"}),
+    "trace": ({"level", "cycle", "items"}, {"level", "cycle"}),
+    "status": ({"process", "uptime", "loops", "counters", "values"}, {"process", "uptime"}),
+}
+_ENVELOPE = {"schema", "version", "seq", "stamp"}
+_ATTR = {"entities": "items"}  # wire field -> dataclass field where they differ
+SCHEMAS: dict[str, str] = {k: t.SCHEMA for k, t in _TYPES.items()}  # kind -> schema name
+
+
+def _keys(m: Mapping[Any, Any], where: str, allowed: set[str], required: set[str]) -> None:
+    for k in m:
+        if k not in allowed:
+            raise MessageError(f"{where}: unknown field {k!r}")
+    missing = sorted(required - set(m))
+    if missing:
+        raise MessageError(f"{where}: missing field {missing[0]!r}")
+
+
+# --------------------------------------------------------------------------- wire
+
+
+def to_wire(msg: Message) -> dict[str, Any]:
+    """The message as the map ``schemas/`` describe (plain dicts, lists, str, int, float)."""
+    return {"schema": msg.SCHEMA, "version": VERSION, "seq": msg.seq, "stamp": msg.stamp, **msg.fields()}
+
+
+def encode(msg: Message) -> bytes:
+    """The msgpack payload of a message; :class:`MessageError` if it would exceed :data:`MAX_PAYLOAD`."""
+    payload: bytes = msgpack.packb(to_wire(msg), use_bin_type=True)
+    if len(payload) > MAX_PAYLOAD:
+        raise MessageError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    return payload
+
+
+def from_wire(kind: str, obj: object) -> Message:
+    """Validate a decoded map as a message of ``kind``; :class:`MessageError` if it is not one."""
+    cls = _TYPES.get(kind)
+    if cls is None:
+        raise MessageError(f"unknown topic kind {kind!r}")
+    m = _map(obj, "payload")
+    schema = m.get("schema")
+    if schema != cls.SCHEMA:
+        raise MessageError(f"schema: expected {cls.SCHEMA!r}, got {schema!r}")
+    version = m.get("version")
+    if isinstance(version, bool) or version != VERSION:
+        raise MessageError(f"version: expected {VERSION}, got {version!r}")
+    allowed, required = _FIELDS[kind]
+    _keys(m, cls.SCHEMA, allowed | _ENVELOPE, required | _ENVELOPE)
+    body = {_ATTR.get(k, k): v for k, v in m.items() if k not in ("schema", "version")}
+    msg: Message = cls(**body)
+    return msg
+
+
+def _no_ext(code: int, data: bytes) -> object:
+    raise MessageError(f"msgpack extension type {code} is not allowed")
+
+
+def decode(kind: str, payload: bytes, topic: str | None = None) -> Message:
+    """Decode and validate a payload received for ``kind``; :class:`DecodeError` if it is not valid.
+
+    ``topic`` (the key expression) names the topic in the error; it defaults to ``kind``.
+    """
+    where = topic or kind
+    if len(payload) > MAX_PAYLOAD:
+        raise DecodeError(where, f"oversized: payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    try:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, ext_hook=_no_ext, timestamp=0)
+    except MessageError as exc:
+        raise DecodeError(where, exc.reason) from None
+    except Exception as exc:  # hostile bytes may fail inside msgpack in many ways; each is a reject
+        raise DecodeError(where, f"not msgpack: {type(exc).__name__}: {exc}"[:MAX_TEXT]) from None
+    try:
+        return from_wire(kind, obj)
+    except MessageError as exc:
+        raise DecodeError(where, exc.reason[:MAX_TEXT]) from None
