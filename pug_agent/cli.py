@@ -59,6 +59,7 @@ def register_knowledge(sub: argparse._SubParsersAction) -> None:  # type: ignore
 # Subcommand groups; other parts of the package add theirs here.
 REGISTER: list[str] = [
     "pug_agent.cli:register_knowledge",
+    "pug_agent.runtime.agent_node:register",
 ]
 
 
