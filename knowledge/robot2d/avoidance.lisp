@@ -1,0 +1,45 @@
+;;; Avoiding obstacles (the paper's avoid-on-left and avoid-on-right).
+;;;
+;;; To pass an obstacle on its left, the robot keeps the obstacle far enough to
+;;; its right that, driving straight on, it would clear it: the obstacle's angle
+;;; must be at most -?need degrees, where ?need is the angle under which the
+;;; combined radii plus a margin of 0.15 are seen at the obstacle's distance
+;;; (small-angle estimate, capped at 90).  Veracity grows linearly from 0 with
+;;; the obstacle dead ahead to 1 at -?need.  `clear-on-right` is the mirror.
+;;;
+;;; Each skill applies only while the obstacle is ahead and on the side it is
+;;; turning away from; an obstacle dead ahead (angle exactly 0) is passed on its
+;;; left, so the two never compete for it (docs/semantics.md).
+
+(concepts
+  ((clear-on-left ^id (?r ?o))
+   :elements ((robot ^id ?r ^radius ?rr)
+              (object ^id ?o ^type obstacle ^distance ?d ^angle ?a ^radius ?or))
+   :binds    (?need (min 90.0 (* 57.2958 (/ (+ ?rr ?or 0.15) ?d))))
+   :veracity (cond ((<= ?a (- ?need)) 1.0)
+                   ((>= ?a 0.0) 0.0)
+                   (t (/ (- ?a) ?need))))
+
+  ((clear-on-right ^id (?r ?o))
+   :elements ((robot ^id ?r ^radius ?rr)
+              (object ^id ?o ^type obstacle ^distance ?d ^angle ?a ^radius ?or))
+   :binds    (?need (min 90.0 (* 57.2958 (/ (+ ?rr ?or 0.15) ?d))))
+   :veracity (cond ((>= ?a ?need) 1.0)
+                   ((<= ?a 0.0) 0.0)
+                   (t (/ ?a ?need)))))
+
+(skills
+  ;; Turn left (positive turn-rate) until the obstacle is clear on the right.
+  ((avoid-on-left ?r ?o)
+   :elements ((robot ^id ?r)
+              (object ^id ?o ^type obstacle ^angle ?a ^distance ?d))
+   :tests    ((<= ?a 0.0) (> ?a -90.0) (< ?d 3.0))
+   :control  ((robot ^id ?r ^turn-rate (* 20.0 $mismatch)))
+   :target   ((clear-on-left ^id (?r ?o))))
+
+  ((avoid-on-right ?r ?o)
+   :elements ((robot ^id ?r)
+              (object ^id ?o ^type obstacle ^angle ?a ^distance ?d))
+   :tests    ((> ?a 0.0) (< ?a 90.0) (< ?d 3.0))
+   :control  ((robot ^id ?r ^turn-rate (* -20.0 $mismatch)))
+   :target   ((clear-on-right ^id (?r ?o)))))

@@ -1,0 +1,318 @@
+"""Motion planning: greedy repair search over intention sets, judged by mental simulation.
+
+The search follows the paper's "Cascaded Integration in PUG":
+
+1. **Seeds.**  From the outstanding goals (goals, and instances an achievement
+   motive has still to pay), retrieve the intentions whose skills' targets are
+   about the same entities as a goal (:func:`intentions_about`).  Each goal's
+   intentions form one seed; with several goals their union is one more.
+   Every seed is simulated and the best is the current plan.
+2. **Repairs.**  Along the current plan's trajectory, every instance with
+   negative utility, in the order it first appears, retrieves the intentions
+   about its entities (skills targeting its own predicate excluded), and every
+   goal still unpaid at the end retrieves its intentions again.  Each is added
+   to the current plan and simulated.  A repair is *effective* when the
+   instance it was retrieved for loses some of its negative utility.  The best
+   effective elaboration (ties: the one for the earliest instance) becomes the
+   current plan, even when its total is lower: removing one obstacle can
+   uncover another, which the next round repairs.
+3. **Halting.**  The best plan seen is kept.  The search halts when no
+   candidate is left, when ``patience`` rounds in a row have not improved on the
+   best, or when the budget (seconds, simulated steps, rounds, intentions) is
+   spent.  The answer is the best plan seen, without the intentions that never
+   applied along its trajectory (they changed nothing).
+
+Scores are the simulated utility, ties broken by fewer steps.  Nothing here
+knows any domain.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass, field
+
+from pug_agent import expressions as ex
+from pug_agent.cycle import Interpreter
+from pug_agent.inference import InstanceKey
+from pug_agent.knowledge import KnowledgeBase
+from pug_agent.memory import Entity
+from pug_agent.motives import Ledger
+from pug_agent.planning.rollout import Budget, Evaluator, InterpreterEvaluator, Plan, Rollout
+from pug_agent.planning.trace import Candidate, Trace, show_key, show_plan
+from pug_agent.simulation import outstanding
+from pug_agent.skills import Intention
+
+
+@dataclass(frozen=True)
+class MotionParams:
+    """Parameters of the motion planner (all configurable from the command line)."""
+
+    horizon: int = 250  # simulated steps per candidate at most
+    dt: float = 1.0  # step size, in cycles
+    patience: int = 2  # rounds without improving the best before halting
+    max_rounds: int = 12
+    max_intentions: int = 16  # plan size limit
+    max_candidates: int = 32  # candidates simulated per round
+    seconds: float = 2.0  # wall-clock budget
+    max_steps: int = 500_000  # simulated-step budget
+
+    def __post_init__(self) -> None:
+        for name in ("horizon", "max_rounds", "max_intentions", "max_candidates", "max_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.patience < 0:
+            raise ValueError(f"patience must be at least 0, got {self.patience}")
+        if not self.dt > 0.0 or not self.seconds > 0.0:
+            raise ValueError("dt and seconds must be positive")
+
+
+@dataclass
+class MotionPlan:
+    intentions: Plan
+    rollout: Rollout
+    goals: list[InstanceKey]
+    trace: Trace
+    candidates_considered: int
+    simulated_steps: int
+    seconds: float
+    halted: str
+    rounds: int = 0
+    history: list[Plan] = field(default_factory=list)  # the current plan after each round
+
+    @property
+    def utility(self) -> float:
+        return self.rollout.utility
+
+
+def _id_parts(ident: object) -> tuple[str, ...]:
+    return (ident,) if isinstance(ident, str) else tuple(ident)  # type: ignore[arg-type]
+
+
+def intentions_about(
+    kb: KnowledgeBase, key: InstanceKey, *, exclude_predicate: bool = False
+) -> list[Intention]:
+    """Intentions of the skills whose target is about the same entities as ``key``.
+
+    A skill qualifies when its target's ``^id`` unifies with the instance's id
+    and thereby binds every argument of the skill: ``(move-to ?r ?o)`` with
+    target ``(robot-at ^id (?r ?o))`` and ``(turn-to ?r ?o)`` with target
+    ``(robot-facing ^id (?r ?o))`` are both about ``(R1 O3)``.  With
+    ``exclude_predicate``, skills whose target is the instance's own predicate
+    are left out (a repair must not pursue what it removes).  Order: skills in
+    knowledge-base order.
+    """
+    predicate, ident = key
+    parts = _id_parts(ident)
+    out: list[Intention] = []
+    for skill in kb.skills:
+        target = skill.target
+        if target.id is None or len(target.id.terms) != len(parts):
+            continue
+        if exclude_predicate and target.type == predicate:
+            continue
+        bound: dict[str, str] = {}
+        ok = True
+        for term, value in zip(target.id.terms, parts, strict=True):
+            if isinstance(term, ex.Const):
+                ok = str(term.value) == value
+            else:
+                ok = bound.setdefault(term.name, value) == value
+            if not ok:
+                break
+        names = [a.name for a in skill.args]
+        if ok and all(n in bound for n in names):
+            i = Intention(skill.name, tuple(bound[n] for n in names))
+            if i not in out:
+                out.append(i)
+    return out
+
+
+def goal_keys(
+    interpreter: Interpreter, percepts: Sequence[Entity], ledger: Ledger
+) -> list[InstanceKey]:
+    """The outstanding goals at ``percepts`` (sorted)."""
+    r = interpreter.cycle(percepts, (), ledger, record=False)
+    return [g.key for g in outstanding(r)]
+
+
+def default_evaluator(interpreter: Interpreter) -> Evaluator:
+    """The batch evaluator when the knowledge compiles for it, else the interpreter."""
+    return InterpreterEvaluator(interpreter)
+
+
+def plan_motion(
+    interpreter: Interpreter,
+    percepts: Sequence[Entity],
+    ledger: Ledger | None = None,
+    params: MotionParams | None = None,
+    *,
+    goals: Collection[InstanceKey] | None = None,
+    evaluator: Evaluator | None = None,
+    budget: Budget | None = None,
+) -> MotionPlan:
+    """Find a set of intentions for ``goals`` (default: every outstanding goal)."""
+    params = params or MotionParams()
+    ledger = ledger or Ledger()
+    evaluator = evaluator or default_evaluator(interpreter)
+    budget = budget or Budget(params.seconds, params.max_steps).start()
+    steps0 = budget.steps
+    kb = interpreter.kb
+    all_goals = goal_keys(interpreter, percepts, ledger)
+    focus = [g for g in all_goals if goals is None or g in goals]
+    until = set(focus)
+    trace = Trace(
+        "Motion planning for "
+        + (", ".join(show_key(g) for g in focus) if focus else "no outstanding goal")
+    )
+
+    def run(plans: Sequence[Plan]) -> list[Rollout]:
+        return evaluator.rollouts(percepts, ledger, plans, params.horizon, until, budget, params.dt)
+
+    # 1. seeds
+    seeds: list[tuple[Plan, InstanceKey | None]] = []
+    for g in focus:
+        seed = tuple(intentions_about(kb, g))[: params.max_intentions]
+        if seed and all(seed != s for s, _ in seeds):
+            seeds.append((seed, g))
+    if len(focus) > 1:
+        union: list[Intention] = []
+        for s, _ in seeds:
+            union.extend(i for i in s if i not in union)
+        u = tuple(union[: params.max_intentions])
+        if all(u != s for s, _ in seeds):
+            seeds.append((u, None))
+    if not seeds:
+        seeds = [((), None)]
+    rnd = trace.round("seed")
+    results = run([s for s, _ in seeds])
+    for (plan, g), ro in zip(seeds, results, strict=True):
+        rnd.candidates.append(Candidate(plan, None, "goal", g, None, ro.utility, ro.steps))
+    best_i = max(range(len(results)), key=lambda n: results[n].score())
+    current = _pruned(results[best_i])
+    best = current
+    rnd.chosen = best_i
+    rnd.decision = f"start from {show_plan(current.plan)} (utility {current.utility:+.2f})"
+    history = [current.plan]
+
+    # 2. repairs
+    stale = 0
+    rounds = 0
+    halted = "no candidate improves the best plan"
+    while True:
+        if budget.spent():
+            halted = budget.exhausted
+            break
+        if rounds >= params.max_rounds:
+            halted = f"round limit ({params.max_rounds}) reached"
+            break
+        if len(current.plan) >= params.max_intentions:
+            halted = f"plan size limit ({params.max_intentions}) reached"
+            break
+        cands: list[tuple[Intention, str, InstanceKey, int | None]] = []
+        seen = set(current.plan)
+        for key, (first, _) in sorted(current.negative.items(), key=lambda kv: (kv[1][0], show_key(kv[0]))):
+            for i in intentions_about(kb, key, exclude_predicate=True):
+                if i not in seen:
+                    seen.add(i)
+                    cands.append((i, "repair", key, first))
+        for key in sorted(current.pending & until, key=show_key):
+            for i in intentions_about(kb, key):
+                if i not in seen:
+                    seen.add(i)
+                    cands.append((i, "goal", key, None))
+        cands = cands[: params.max_candidates]
+        if not cands:
+            halted = "nothing left to repair" if best is current else halted
+            break
+        rounds += 1
+        rnd = trace.round("repair")
+        results = run([(*current.plan, c[0]) for c in cands])
+        pick: int | None = None
+        for n, ((i, purpose, key, first), ro) in enumerate(zip(cands, results, strict=True)):
+            if purpose == "repair":
+                before = current.negative.get(key, (0, 0.0))[1]
+                after = ro.negative.get(key, (0, 0.0))[1]
+                effective = after > before + 1e-9
+            else:
+                effective = ro.score() > current.score()
+            rnd.candidates.append(
+                Candidate(ro.plan, i, purpose, key, first, ro.utility, ro.steps, effective)
+            )
+            if effective and (pick is None or ro.score() > results[pick].score()):
+                pick = n
+        if pick is None:
+            rnd.decision = "no candidate removed what it was retrieved for; halt"
+            halted = "no effective repair"
+            break
+        rnd.chosen = pick
+        current = _pruned(results[pick])
+        history.append(current.plan)
+        c = rnd.candidates[pick]
+        why = (
+            f"it removes negative utility of {show_key(c.about)}"
+            if c.purpose == "repair" and c.about is not None
+            else f"it serves goal {show_key(c.about)}" if c.about is not None else ""
+        )
+        if current.score() > best.score():
+            best = current
+            stale = 0
+            rnd.decision = f"keep {c.added}: {why}; new best, utility {current.utility:+.2f}"
+        else:
+            stale += 1
+            rnd.decision = (
+                f"keep {c.added}: {why}; utility {current.utility:+.2f} does not beat the best "
+                f"({best.utility:+.2f}) yet, {params.patience - stale} more round(s) to try"
+            )
+            if stale > params.patience:
+                halted = f"{params.patience} round(s) without improving the best plan"
+                break
+    trace.outcome = (
+        f"Chose {show_plan(best.plan)}: utility {best.utility:+.2f} over {best.steps} simulated steps; "
+        f"halted because {halted}."
+    )
+    return MotionPlan(
+        best.plan,
+        best,
+        focus,
+        trace,
+        trace.candidates_considered,
+        budget.steps - steps0,
+        budget.elapsed(),
+        halted,
+        rounds,
+        history,
+    )
+
+
+def _pruned(ro: Rollout) -> Rollout:
+    """The rollout without the intentions that never applied (the trajectory is the same)."""
+    plan = tuple(i for i in ro.plan if i in ro.applicable)
+    if plan == ro.plan:
+        return ro
+    return Rollout(
+        plan,
+        ro.utility,
+        ro.steps,
+        ro.negative,
+        ro.pending,
+        ro.applicable,
+        ro.final_percepts,
+        ro.final_ledger,
+        ro.stopped,
+    )
+
+
+def motion_planner(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Intention]:
+    """The planner signature the runtime's motion level calls."""
+    return list(plan_motion(interpreter, percepts, ledger).intentions)
+
+
+__all__ = [
+    "InterpreterEvaluator",
+    "MotionParams",
+    "MotionPlan",
+    "goal_keys",
+    "intentions_about",
+    "motion_planner",
+    "plan_motion",
+]
