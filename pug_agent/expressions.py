@@ -383,13 +383,25 @@ def _compile_logic(expr: Call, slots: Mapping[str, int]) -> Operand:
 
 
 def _compile_cond(expr: Cond, slots: Mapping[str, int]) -> Operand:
-    clauses = [(_operand(t, slots), _operand(v, slots)) for t, v in expr.clauses]
+    clauses = []
+    for t, v in expr.clauses:
+        clauses.append((_operand(t, slots), _operand(v, slots)))
+        if clauses[-1][0] == (_CONST, True):
+            break  # clauses after an always-true test can never be reached
     if clauses and clauses[0][0] == (_CONST, True):
         return clauses[0][1]
     pairs = [(_as_fn(t), _as_fn(v)) for t, v in clauses]
-    if len(pairs) == 2:
+    otherwise: Compiled | None = None
+    if clauses and clauses[-1][0] == (_CONST, True):
+        otherwise = pairs.pop()[1]
+    if len(pairs) == 1 and otherwise is not None:
+        (t0, v0), v1 = pairs[0], otherwise
+        return (_FN, lambda e: v0(e) if t0(e) else v1(e))
+    if len(pairs) == 2 and otherwise is None:
         (t0, v0), (t1, v1) = pairs
         return (_FN, lambda e: v0(e) if t0(e) else (v1(e) if t1(e) else 0.0))
+    if otherwise is not None:
+        pairs.append((lambda e: True, otherwise))
 
     def cond(e: Env) -> Value:
         for test, value in pairs:

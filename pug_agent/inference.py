@@ -32,6 +32,16 @@ class Diagnostic:
 
 
 def id_builder(pattern: IdPattern, plan: MatchPlan) -> Callable[[list[object]], EntityId]:
+    """A function of the environment giving the id a pattern names."""
+    terms = pattern.terms
+    if all(isinstance(t, ex.Var) for t in terms):
+        idx = [plan.slots[t.name] for t in terms]  # type: ignore[union-attr]
+        if not pattern.compound:
+            (i,) = idx
+            return lambda e: e[i]  # type: ignore[return-value]
+        if len(idx) == 2:
+            i, j = idx
+            return lambda e: (e[i], e[j])  # type: ignore[return-value]
     getters = []
     for t in pattern.terms:
         if isinstance(t, ex.Const):
@@ -86,7 +96,9 @@ class CompiledConcept:
 
         def emit(env: list[object]) -> None:
             try:
-                v = as_veracity(veracity(env))
+                v = veracity(env)
+                if v.__class__ is not float or not 0.0 <= v <= 1.0:
+                    v = as_veracity(v)
                 attrs = {name: fn(env) for name, fn in head_attrs}
             except (ArithmeticError, ValueError, TypeError) as exc:
                 diagnostics.append(Diagnostic(self.where, f"concept {predicate}: {exc}"))

@@ -13,7 +13,7 @@ The matcher knows nothing of any domain: types and attributes are just names.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -94,6 +94,10 @@ class MatchPlan:
         self.pre_after = pre_after
         self.steps = tuple(steps)
         self.size = len(self.slots)
+        scan: Scan = _emit
+        for step in reversed(self.steps):
+            scan = _make_scan(step, scan, last=scan is _emit)
+        self._entry = scan
 
     def _slot(self, name: str) -> int:
         if name not in self.slots:
@@ -162,58 +166,115 @@ class MatchPlan:
     def new_env(self) -> list[Any]:
         return [None] * self.size
 
-    def run(
-        self, memory: Memory, env: list[Any], emit: Callable[[list[Any]], None]
-    ) -> None:
+    def run(self, memory: Memory, env: list[Any], emit: Callable[[list[Any]], None]) -> None:
         """Call ``emit(env)`` once per match; ``env`` is reused, so copy what must be kept."""
-        if not _after(self.pre_after, env):
+        if self.pre_after and not _after(self.pre_after, env):
             return
-        steps = self.steps
-        last = len(steps)
-
-        def go(k: int) -> None:
-            if k == last:
-                emit(env)
-                return
-            step = steps[k]
-            id_op = step.id_op
-            if id_op is not None and id_op.lookup is not None:
-                one = memory.get(step.type, id_op.lookup(env))
-                candidates: Iterable[Entity] = () if one is None else (one,)
-            else:
-                candidates = memory.of_type(step.type)
-            attr_ops = step.attr_ops
-            after = step.after
-            vslot = step.veracity_slot
-            for ent in candidates:
-                if id_op is not None and id_op.lookup is None and not _match_id(id_op, ent.id, env):
-                    continue
-                attrs = ent.attrs
-                for name, op, x in attr_ops:
-                    v = attrs.get(name, _MISSING)
-                    if v is _MISSING:
-                        break
-                    if op == _BIND:
-                        env[x] = v
-                    elif op == _CHECK:
-                        if env[x] != v:
-                            break
-                    elif v != x:
-                        break
-                else:
-                    if vslot is not None:
-                        env[vslot] = ent.veracity
-                    if after and not _after(after, env):
-                        continue
-                    go(k + 1)
-
-        go(0)
+        self._entry(memory.by_type, memory.by_key, env, emit)
 
     def matches(self, memory: Memory, env: list[Any] | None = None) -> list[list[Any]]:
         """Every match, as a copy of its environment (for tests and tools)."""
         out: list[list[Any]] = []
         self.run(memory, env if env is not None else self.new_env(), lambda e: out.append(list(e)))
         return out
+
+
+# A scan runs one element over its candidates and calls the next scan per match;
+# the last one calls the sink.  Built once per plan from closures (no code generation).
+Sink = Callable[[list[Any]], None]
+Scan = Callable[[dict[str, list[Entity]], dict[Any, Entity], list[Any], Sink], None]
+
+
+def _emit(by_type: Any, by_key: Any, env: list[Any], sink: Sink) -> None:
+    sink(env)
+
+
+def _make_scan(step: Step, nxt: Scan, last: bool = False) -> Scan:
+    t = step.type
+    consts = tuple((n, x) for n, op, x in step.attr_ops if op == _CONST)
+    checks = tuple((n, x) for n, op, x in step.attr_ops if op == _CHECK)
+    binds = tuple((n, x) for n, op, x in step.attr_ops if op == _BIND)
+    after = step.after
+    vslot = step.veracity_slot
+    missing = _MISSING
+
+    def accept(ent: Entity, env: list[Any]) -> bool:
+        attrs = ent.attrs
+        for name, value in consts:
+            if attrs.get(name, missing) != value:
+                return False
+        for name, slot in checks:
+            if attrs.get(name, missing) != env[slot]:
+                return False
+        for name, slot in binds:
+            v = attrs.get(name, missing)
+            if v is missing:
+                return False
+            env[slot] = v
+        if vslot is not None:
+            env[vslot] = ent.veracity
+        return not after or _after(after, env)
+
+    id_op = step.id_op
+    if id_op is not None and id_op.lookup is not None:
+        lookup = id_op.lookup
+
+        def scan_lookup(by_type: Any, by_key: Any, env: list[Any], sink: Sink) -> None:
+            ent = by_key.get((t, lookup(env)))
+            if ent is not None and accept(ent, env):
+                nxt(by_type, by_key, env, sink)
+
+        return scan_lookup
+    if id_op is not None and not id_op.compound:
+        (_, id_slot), = id_op.terms  # an unknown single id: always a new variable
+
+        def scan_bind_id(by_type: Any, by_key: Any, env: list[Any], sink: Sink) -> None:
+            # accept() inlined: this is the innermost loop of most rules
+            for ent in by_type.get(t, ()):
+                ident = ent.id
+                if ident.__class__ is tuple:
+                    continue
+                attrs = ent.attrs
+                for name, value in consts:
+                    if attrs.get(name, missing) != value:
+                        break
+                else:
+                    for name, slot in checks:
+                        if attrs.get(name, missing) != env[slot]:
+                            break
+                    else:
+                        for name, slot in binds:
+                            v = attrs.get(name, missing)
+                            if v is missing:
+                                break
+                            env[slot] = v
+                        else:
+                            env[id_slot] = ident
+                            if vslot is not None:
+                                env[vslot] = ent.veracity
+                            if not after or _after(after, env):
+                                if last:
+                                    sink(env)
+                                else:
+                                    nxt(by_type, by_key, env, sink)
+
+        return scan_bind_id
+    if id_op is not None:
+        op = id_op
+
+        def scan_compound(by_type: Any, by_key: Any, env: list[Any], sink: Sink) -> None:
+            for ent in by_type.get(t, ()):
+                if _match_id(op, ent.id, env) and accept(ent, env):
+                    nxt(by_type, by_key, env, sink)
+
+        return scan_compound
+
+    def scan_all(by_type: Any, by_key: Any, env: list[Any], sink: Sink) -> None:
+        for ent in by_type.get(t, ()):
+            if accept(ent, env):
+                nxt(by_type, by_key, env, sink)
+
+    return scan_all
 
 
 def _after(ops: tuple[tuple[int, Any], ...], env: list[Any]) -> bool:

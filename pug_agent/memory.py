@@ -65,8 +65,24 @@ class Memory:
     def __init__(self, entities: Iterable[Entity] = ()) -> None:
         self.by_type: dict[str, list[Entity]] = {}
         self.by_key: dict[tuple[str, EntityId], Entity] = {}
+        by_type, by_key = self.by_type, self.by_key
         for e in entities:
-            self.add(e)
+            key = (e.type, e.id)
+            if key in by_key:
+                self.add(e)
+                continue
+            by_key[key] = e
+            group = by_type.get(e.type)
+            if group is None:
+                by_type[e.type] = [e]
+            else:
+                group.append(e)
+
+    def copy(self) -> Memory:
+        new = Memory()
+        new.by_type = {t: list(g) for t, g in self.by_type.items()}
+        new.by_key = dict(self.by_key)
+        return new
 
     def add(self, entity: Entity) -> None:
         key = (entity.type, entity.id)

@@ -10,8 +10,9 @@ rate: the paper's move-relative predicts -0.121 for one cycle at move rate 0.145
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from pug_agent.inference import BeliefState, Diagnostic, attr_builder, id_builder, where
 from pug_agent.language.elements import Process
@@ -43,17 +44,16 @@ class CompiledProcess:
 
 def with_controls(state: BeliefState, controls: Controls) -> tuple[list[Entity], Memory]:
     """The percepts with this cycle's control values written onto their entities."""
-    percepts = []
-    for p in state.percepts:
+    percepts = list(state.percepts)
+    memory = state.memory
+    copied = False
+    for i, p in enumerate(percepts):
         values = controls.get((p.type, p.id))
         if values:
-            p = Entity(p.type, p.id, {**p.attrs, **values}, p.veracity)
-        percepts.append(p)
-    memory = Memory(percepts)
-    held = state.threshold
-    for inst in state.instances.values():
-        if inst.veracity >= held:
-            memory.add(inst)
+            if not copied:
+                memory, copied = memory.copy(), True
+            percepts[i] = q = Entity(p.type, p.id, {**p.attrs, **values}, p.veracity)
+            memory.add(q)
     return percepts, memory
 
 
@@ -72,6 +72,10 @@ class Projection:
             arg_slots = cp.arg_slots
             change_fns = cp.changes
 
+            if not record:
+                cp.plan.run(memory, cp.plan.new_env(), _accumulate(cp, totals, state))
+                continue
+
             def emit(env: list[object]) -> None:
                 produced: Changes = {}
                 try:
@@ -79,7 +83,7 @@ class Projection:
                         values = produced.setdefault((ctype, make_id(env)), {})
                         for attr, fn in attr_fns:
                             v = fn(env)
-                            if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v:
+                            if not _is_number(v):
                                 raise ValueError(f"change ^{attr} is not a number: {v!r}")
                             values[attr] = values.get(attr, 0.0) + float(v)
                 except (ArithmeticError, ValueError, TypeError) as exc:
@@ -97,6 +101,41 @@ class Projection:
 
             cp.plan.run(memory, cp.plan.new_env(), emit)
         return predictions, totals, apply_changes(percepts, totals)
+
+
+def _accumulate(cp: CompiledProcess, totals: Changes, state: BeliefState) -> Callable[[list[Any]], None]:
+    """A sink that adds each match's changes straight into ``totals`` (no per-prediction record)."""
+    change_fns = cp.changes
+
+    def emit(env: list[Any]) -> None:
+        values = []  # evaluate everything first: a failing match adds nothing
+        for ctype, make_id, attr_fns in change_fns:
+            key = (ctype, make_id(env))
+            for attr, fn in attr_fns:
+                try:
+                    v = fn(env)
+                except (ArithmeticError, ValueError, TypeError) as exc:
+                    state.diagnostics.append(Diagnostic(cp.where, f"process {cp.process.name}: {exc}"))
+                    return
+                if not _is_number(v):
+                    message = f"process {cp.process.name}: change ^{attr} is not a number: {v!r}"
+                    state.diagnostics.append(Diagnostic(cp.where, message))
+                    return
+                values.append((key, attr, v))
+        for key, attr, v in values:
+            total = totals.get(key)
+            if total is None:
+                total = totals[key] = {}
+            total[attr] = total.get(attr, 0.0) + v
+
+    return emit
+
+
+def _is_number(v: object) -> bool:
+    """A float or int (not a bool), and not NaN."""
+    if v.__class__ is float:
+        return v == v
+    return isinstance(v, int) and not isinstance(v, bool)
 
 
 def apply_changes(percepts: Sequence[Entity], changes: Changes) -> list[Entity]:
