@@ -105,13 +105,23 @@ class Mailbox:
 
 
 def resolve_planners() -> tuple[Planner, str, TaskPlanner, str]:
-    """The motion and task planners: ``pug_agent.planning``'s when it provides them, else the fallbacks."""
-    try:
-        from pug_agent.planning import live  # type: ignore[attr-defined]
-    except ImportError:
-        return goal_planner, "goal-fallback", goal_agenda, "goal-agenda"
-    motion = getattr(live, "motion_planner", None)
-    task = getattr(live, "task_planner", None)
+    """The motion and task planners: ``pug_agent.planning``'s when it provides them, else the fallbacks.
+
+    The motion planner is ``pug_agent.planning.motion.motion_planner(percepts, interpreter, ledger)``;
+    a task planner, ``pug_agent.planning.task.task_agenda`` with the same arguments, returns the goal
+    instances to pursue.  Either missing (or failing to import) leaves the fallback in its place.
+    """
+    import importlib
+
+    def find(module: str, name: str) -> Any:
+        try:
+            return getattr(importlib.import_module(module), name, None)
+        except ImportError as exc:
+            log.info("no %s.%s (%s): using the fallback", module, name, exc)
+            return None
+
+    motion = find("pug_agent.planning.motion", "motion_planner")
+    task = find("pug_agent.planning.task", "task_agenda")
     return (
         motion or goal_planner,
         "motion-planner" if motion else "goal-fallback",

@@ -376,7 +376,10 @@ class MonitorLevel:
 
     * negative utility appearing: an instance whose utility is negative now and
       was not on the previous check;
-    * an intention inapplicable on ``inapplicable_for`` seconds of checks in a row;
+    * an intention inapplicable for ``inapplicable_for`` seconds after it had applied under
+      this plan, its target still unmet (skills apply only in their conditions, so one that
+      has not applied yet is waiting, not failing), or no intention of the plan applying
+      for that long;
     * no progress: the plan's largest activation (its worst mismatch) has not
       fallen by ``progress_eps`` within ``progress_window`` seconds;
     * no plan while goals are pending.
@@ -408,6 +411,8 @@ class MonitorLevel:
         self.cooldown = cooldown
         self.negative: set[InstanceKey] = set()
         self.inapplicable_since: dict[Intention, float] = {}
+        self.applied: set[Intention] = set()  # intentions that have applied under the current plan
+        self.none_since: float | None = None
         self.history: deque[tuple[float, float]] = deque()  # (time, worst activation)
         self.plan_version = -1
         self.last_report = -math.inf
@@ -420,6 +425,8 @@ class MonitorLevel:
         if plan.version != self.plan_version:  # a new plan: judge it afresh
             self.plan_version = plan.version
             self.inapplicable_since.clear()
+            self.applied.clear()
+            self.none_since = None
             self.history.clear()
         found: Failure | None = None
         negative = {k for k, e in outcome.utilities.items() if e.utility < 0.0}
@@ -432,11 +439,21 @@ class MonitorLevel:
             )
         for r in outcome.intentions:
             if r.applicable:
+                self.applied.add(r.intention)
                 self.inapplicable_since.pop(r.intention, None)
-            else:
+            elif r.intention in self.applied and r.activation > self.progress_eps:
                 since = self.inapplicable_since.setdefault(r.intention, now)
                 if found is None and now - since >= self.inapplicable_for:
-                    found = Failure("inapplicable", f"{r.intention} for {now - since:.2f} s")
+                    found = Failure("inapplicable", f"{r.intention} stopped applying {now - since:.2f} s ago")
+        if outcome.intentions and not any(r.applicable for r in outcome.intentions):
+            if self.none_since is None:
+                self.none_since = now
+            if found is None and now - self.none_since >= self.inapplicable_for:
+                found = Failure(
+                    "inapplicable", f"no intention of the plan applies, for {now - self.none_since:.2f} s"
+                )
+        else:
+            self.none_since = None
         if plan.intentions and outcome.intentions:
             worst = max(r.activation for r in outcome.intentions)
             self.history.append((now, worst))
@@ -452,7 +469,7 @@ class MonitorLevel:
                 found = Failure(
                     "no-progress", f"worst mismatch {first:.3f} -> {worst:.3f} in {now - first_t:.1f} s"
                 )
-        if found is None and not plan.intentions and outcome.goals:
+        if found is None and not plan.intentions and outcome.goals and plan.version > 0:
             g = outcome.goals[0].key
             found = Failure("no-plan", f"goal ({g[0]} {id_key(g[1])}) pending and no intentions")
         return found
