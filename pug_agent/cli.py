@@ -60,6 +60,8 @@ def register_knowledge(sub: argparse._SubParsersAction) -> None:  # type: ignore
 REGISTER: list[str] = [
     "pug_agent.cli:register_knowledge",
     "pug_agent.runtime.agent_node:register",
+    "pug_agent.runtime.run:register",
+    "pug_sim.cli:register",
 ]
 
 

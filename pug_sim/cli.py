@@ -1,0 +1,131 @@
+"""``pug sim``: the simulator daemon.  ``register(sub)`` adds it to ``pug``; ``main(argv)`` runs it alone.
+
+    pug sim [--world FILE] [--robot ID] [--rate HZ] [--agent-rate HZ] [--control-timeout S]
+            [--noise SD SA] [--seed N] [--max-time S] [zenoh flags]
+
+``--robot`` renames the world's robot (its entity id and its topics ``pug/<ID>/...``), so one world file
+serves several robots on one network.  SIGINT or SIGTERM stops it cleanly (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+
+from pug_agent.transport.session import add_zenoh_args, config_from_args
+from pug_agent.transport.topics import check_chunk
+
+DEFAULT_WORLD = (
+    Path(__file__).resolve().parents[1] / "knowledge" / "robot2d" / "scenes" / "figure1.world.lisp"
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("sim", help="run the 2-D simulator as a daemon over Zenoh")
+    add_args(p)
+    p.set_defaults(func=cmd_sim)
+
+
+def add_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--world", metavar="FILE", default=str(DEFAULT_WORLD), help="a world file (default: Figure 1)"
+    )
+    p.add_argument(
+        "--robot", metavar="ID", help="the robot's id and topic prefix (default: the world's robot)"
+    )
+    p.add_argument(
+        "--rate", type=float, default=50.0, metavar="HZ", help="simulation and publication rate (50)"
+    )
+    p.add_argument(
+        "--agent-rate",
+        type=float,
+        default=20.0,
+        metavar="HZ",
+        help="the agent's state-processing rate: move-rate and turn-rate are per cycle of it (20)",
+    )
+    p.add_argument(
+        "--control-timeout",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="zero the controls after S seconds without a valid control (0.5)",
+    )
+    p.add_argument(
+        "--noise",
+        type=float,
+        nargs=2,
+        default=(0.0, 0.0),
+        metavar=("SD", "SA"),
+        help="Gaussian sensor noise: sigma of distance (m) and of angle (degrees)",
+    )
+    p.add_argument("--seed", type=int, help="seed of the sensor noise")
+    p.add_argument("--max-time", type=float, metavar="S", help="stop after S simulated seconds")
+    add_zenoh_args(p)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from pug_agent.errors import PugError
+    from pug_sim.node import SimNode, SimOptions
+    from pug_sim.world import load_world
+
+    state = load_world(args.world)
+    try:
+        if args.robot:
+            state = replace(state, robot=replace(state.robot, id=check_chunk(args.robot, "--robot")))
+        check_chunk(state.robot.id, "the robot's id")
+        options = SimOptions(
+            rate=args.rate,
+            agent_rate=args.agent_rate,
+            control_timeout=args.control_timeout,
+            noise=(args.noise[0], args.noise[1]),
+            seed=args.seed,
+            max_time=args.max_time,
+        )
+        if min(options.noise) < 0:
+            raise ValueError(f"--noise sigmas must be >= 0, got {args.noise}")
+        conf = config_from_args(args)
+    except ValueError as exc:
+        raise PugError(str(exc)) from None
+    _logging()
+    stop = threading.Event()
+    _on_signals(stop)
+    with zenoh.open(conf) as session:
+        return SimNode(session, state, options).run(stop)
+
+
+def _logging() -> None:
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr
+    )
+
+
+def _on_signals(stop: threading.Event) -> None:
+    if threading.current_thread() is not threading.main_thread():
+        return  # in-process tests run the command from another thread; they set `stop` themselves
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from pug_agent.errors import PugError
+
+    parser = argparse.ArgumentParser(prog="pug sim", description="the 2-D simulator daemon")
+    add_args(parser)
+    args = parser.parse_args(argv)
+    try:
+        return cmd_sim(args)
+    except PugError as exc:
+        print(exc.render(), file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,324 @@
+"""The simulated world: a world file, a frozen state and a pure transition function.
+
+Stable interface: ``load_world(path) -> WorldState``, ``parse_world(text, name)``, ``WorldState``,
+``Control``, ``transition(state, control, dt, *, agent_rate=20.0) -> WorldState``,
+``percepts(state) -> list[Entity]``, ``events(before, after) -> list[SimEvent]``, ``touching(state)``,
+``arrived(state)``.
+
+A world file holds one form::
+
+    (world (robot  ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 0.15)
+           (object ^id O1 ^type obstacle ^x 2 ^y 0 ^radius 0.4) ...)
+
+in world coordinates: metres, heading in degrees, counter-clockwise (to the left) positive, 0 along +x.
+The robot may also give ``^move-rate`` and ``^turn-rate`` (its controls at the start, default 0).
+
+Units of the controls (docs/semantics.md, "The live system"): the knowledge predicts changes *per agent
+state cycle*, so ``move-rate`` is a distance per agent cycle and ``turn-rate`` degrees per agent cycle;
+the robot moves at ``move-rate * agent_rate`` metres per second and turns at ``turn-rate * agent_rate``
+degrees per second, whatever the simulator's own step ``dt``.  Objects do not block the robot: overlapping
+one is reported (a collision) and the robot moves on.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import TypeGuard
+
+from pug_agent.errors import ErrorList, LanguageError, PugError, Span
+from pug_agent.language.reader import Node, Number, SList, Symbol, read_file, read_text
+from pug_agent.memory import Entity
+
+AGENT_RATE = 20.0  # Hz, the agent's state-processing loop: controls are per cycle of it
+ARRIVAL_MARGIN = 0.25  # as the achievement motive in knowledge/robot2d/motives.lisp
+
+
+@dataclass(frozen=True, slots=True)
+class Robot:
+    id: str
+    x: float
+    y: float
+    heading: float  # degrees, positive counter-clockwise, in (-180, 180]
+    radius: float
+    move_rate: float = 0.0  # distance per agent cycle
+    turn_rate: float = 0.0  # degrees per agent cycle
+
+
+@dataclass(frozen=True, slots=True)
+class Obj:
+    id: str
+    type: str
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True, slots=True)
+class WorldState:
+    robot: Robot
+    objects: tuple[Obj, ...]
+    time: float = 0.0  # simulated seconds
+
+
+@dataclass(frozen=True, slots=True)
+class Control:
+    """Controls as the knowledge sets them: per agent cycle."""
+
+    move_rate: float = 0.0
+    turn_rate: float = 0.0
+
+    @staticmethod
+    def of(values: Mapping[str, float]) -> Control:
+        """From a control message's map; a missing attribute is 0, other attributes are ignored."""
+        return Control(float(values.get("move-rate", 0.0)), float(values.get("turn-rate", 0.0)))
+
+
+ZERO = Control()
+
+
+@dataclass(frozen=True, slots=True)
+class SimEvent:
+    kind: str  # "collision" or "arrival"
+    object: str
+    time: float
+    distance: float
+
+
+# --------------------------------------------------------------------------- world files
+
+
+_ROBOT = {"x", "y", "heading", "radius"}
+_ROBOT_OPTIONAL = {"move-rate", "turn-rate"}
+_OBJECT = {"type", "x", "y", "radius"}
+
+
+def load_world(path: str | Path) -> WorldState:
+    """Read a world file; :class:`LanguageError` (with ``file:line:col``) for anything ill-formed."""
+    return _world(read_file(path), str(path))
+
+
+def parse_world(text: str, name: str = "<world>") -> WorldState:
+    return _world(read_text(text, name), name)
+
+
+def _world(nodes: list[Node], name: str) -> WorldState:
+    if len(nodes) != 1 or not _is_form(nodes[0], "world"):
+        span = nodes[1].span if len(nodes) > 1 else (nodes[0].span if nodes else None)
+        raise LanguageError(f"{name}: expected one (world (robot ...) (object ...) ...) form", span)
+    form = nodes[0]
+    robot: Robot | None = None
+    objects: list[Obj] = []
+    seen: dict[str, Span | None] = {}
+    errors: list[PugError] = []
+    for item in form.items[1:]:
+        try:
+            if _is_form(item, "robot"):
+                if robot is not None:
+                    raise LanguageError("a world has one robot; this is a second", item.span)
+                robot = _robot(item)
+                ident, span = robot.id, item.span
+            elif _is_form(item, "object"):
+                obj = _object(item)
+                objects.append(obj)
+                ident, span = obj.id, item.span
+            else:
+                raise LanguageError(f"expected (robot ...) or (object ...), got {item}", item.span)
+            if ident in seen:
+                raise LanguageError(f"id {ident} is given twice", span)
+            seen[ident] = span
+        except LanguageError as exc:
+            errors.append(exc)
+    if robot is None and not errors:
+        errors.append(LanguageError("the world has no (robot ^id ... ) form", form.span))
+    if errors:
+        raise errors[0] if len(errors) == 1 else ErrorList(errors)
+    assert robot is not None
+    return WorldState(robot, tuple(objects))
+
+
+def _is_form(node: Node, head: str) -> TypeGuard[SList]:
+    return (
+        isinstance(node, SList)
+        and len(node.items) > 0
+        and isinstance(node.items[0], Symbol)
+        and node.items[0].name == head
+    )
+
+
+def _attrs(form: SList) -> tuple[dict[str, float | str], dict[str, Span | None]]:
+    kind = str(form.items[0])
+    items = form.items[1:]
+    values: dict[str, float | str] = {}
+    spans: dict[str, Span | None] = {}
+    i = 0
+    while i < len(items):
+        key = items[i]
+        if not isinstance(key, Symbol) or not key.name.startswith("^") or len(key.name) < 2:
+            raise LanguageError(f"{kind}: expected an attribute such as ^x, got {key}", key.span)
+        if i + 1 >= len(items):
+            raise LanguageError(f"{kind}: attribute {key.name} has no value", key.span)
+        value = items[i + 1]
+        attr = key.name[1:]
+        if attr in values:
+            raise LanguageError(f"{kind}: attribute {key.name} is given twice", key.span)
+        if isinstance(value, Number):
+            values[attr] = value.value
+        elif isinstance(value, Symbol) and not value.name.startswith("^"):
+            values[attr] = value.name
+        else:
+            raise LanguageError(f"{kind}: {key.name} expects a number or a name, got {value}", value.span)
+        spans[attr] = value.span
+        spans["^" + attr] = key.span
+        i += 2
+    return values, spans
+
+
+def _check(
+    form: SList, values: dict[str, float | str], spans: dict[str, Span | None], need: set[str], opt: set[str]
+) -> None:
+    kind = str(form.items[0])
+    for attr in values:
+        if attr != "id" and attr not in need | opt:
+            allowed = " ".join(f"^{a}" for a in sorted(need | opt | {"id"}))
+            raise LanguageError(f"{kind}: unknown attribute ^{attr} (expected {allowed})", spans["^" + attr])
+    for attr in sorted(need | {"id"}):
+        if attr not in values:
+            raise LanguageError(f"{kind}: missing ^{attr}", form.span)
+    if not isinstance(values["id"], str):
+        raise LanguageError(f"{kind}: ^id expects a name, got {values['id']}", spans["id"])
+    for attr in (need | opt) - {"type"}:
+        if attr in values and not isinstance(values[attr], float):
+            raise LanguageError(f"{kind}: ^{attr} expects a number, got {values[attr]}", spans[attr])
+    if "type" in values and not isinstance(values["type"], str):
+        raise LanguageError(f"{kind}: ^type expects a name, got {values['type']}", spans["type"])
+    radius = values["radius"]
+    assert isinstance(radius, float)
+    if radius <= 0:
+        raise LanguageError(f"{kind}: ^radius must be positive, got {radius:g}", spans["radius"])
+
+
+def _robot(form: SList) -> Robot:
+    values, spans = _attrs(form)
+    _check(form, values, spans, _ROBOT, _ROBOT_OPTIONAL)
+    num = {k: v for k, v in values.items() if isinstance(v, float)}
+    return Robot(
+        str(values["id"]),
+        num["x"],
+        num["y"],
+        wrap180(num["heading"]),
+        num["radius"],
+        num.get("move-rate", 0.0),
+        num.get("turn-rate", 0.0),
+    )
+
+
+def _object(form: SList) -> Obj:
+    values, spans = _attrs(form)
+    _check(form, values, spans, _OBJECT, set())
+    num = {k: v for k, v in values.items() if isinstance(v, float)}
+    return Obj(str(values["id"]), str(values["type"]), num["x"], num["y"], num["radius"])
+
+
+# --------------------------------------------------------------------------- dynamics
+
+
+def wrap180(angle: float) -> float:
+    """An angle in degrees wrapped into (-180, 180]."""
+    a = math.fmod(angle, 360.0)
+    if a > 180.0:
+        a -= 360.0
+    elif a <= -180.0:
+        a += 360.0
+    return a
+
+
+def transition(
+    state: WorldState, control: Control, dt: float, *, agent_rate: float = AGENT_RATE
+) -> WorldState:
+    """The state ``dt`` seconds later with ``control`` held throughout (exact unicycle integration).
+
+    Pure: no clock, no randomness, the input is not changed.
+    """
+    if not (math.isfinite(dt) and dt >= 0):
+        raise ValueError(f"dt must be a finite number >= 0, got {dt}")
+    if not (math.isfinite(control.move_rate) and math.isfinite(control.turn_rate)):
+        raise ValueError(f"controls must be finite, got {control}")
+    r = state.robot
+    v = control.move_rate * agent_rate  # metres per second
+    w = math.radians(control.turn_rate * agent_rate)  # radians per second
+    th = math.radians(r.heading)
+    if abs(w * dt) < 1e-9:
+        x = r.x + v * dt * math.cos(th + w * dt / 2)
+        y = r.y + v * dt * math.sin(th + w * dt / 2)
+    else:
+        x = r.x + v / w * (math.sin(th + w * dt) - math.sin(th))
+        y = r.y - v / w * (math.cos(th + w * dt) - math.cos(th))
+    heading = wrap180(r.heading + math.degrees(w * dt))
+    robot = replace(r, x=x, y=y, heading=heading, move_rate=control.move_rate, turn_rate=control.turn_rate)
+    return WorldState(robot, state.objects, state.time + dt)
+
+
+def distance(state: WorldState, obj: Obj) -> float:
+    return math.hypot(obj.x - state.robot.x, obj.y - state.robot.y)
+
+
+def percepts(state: WorldState) -> list[Entity]:
+    """What the robot perceives, egocentric: its own radius and controls, and per object its ``type``,
+    ``distance`` (centre to centre), ``angle`` (degrees, positive left, in [-180, 180]) and ``radius``."""
+    r = state.robot
+    out = [Entity("robot", r.id, {"radius": r.radius, "move-rate": r.move_rate, "turn-rate": r.turn_rate})]
+    for o in state.objects:
+        bearing = math.degrees(math.atan2(o.y - r.y, o.x - r.x))
+        out.append(
+            Entity(
+                "object",
+                o.id,
+                {
+                    "type": o.type,
+                    "distance": distance(state, o),
+                    "angle": wrap180(bearing - r.heading),
+                    "radius": o.radius,
+                },
+            )
+        )
+    return out
+
+
+def touching(state: WorldState) -> frozenset[str]:
+    """Objects (other than targets) whose circle overlaps the robot's."""
+    r = state.robot
+    return frozenset(
+        o.id for o in state.objects if o.type != "target" and distance(state, o) < r.radius + o.radius
+    )
+
+
+def arrived(state: WorldState) -> frozenset[str]:
+    """Targets within ``robot radius + target radius + 0.25`` of the robot's centre."""
+    r = state.robot
+    return frozenset(
+        o.id
+        for o in state.objects
+        if o.type == "target" and distance(state, o) < r.radius + o.radius + ARRIVAL_MARGIN
+    )
+
+
+def events(before: WorldState, after: WorldState) -> list[SimEvent]:
+    """A collision when the robot starts to overlap an object, an arrival when it comes within reach of
+    a target (each once per entry)."""
+    out: list[SimEvent] = []
+    by_id = {o.id: o for o in after.objects}
+    for kind, now, then in (
+        ("collision", touching(after), touching(before)),
+        ("arrival", arrived(after), arrived(before)),
+    ):
+        for ident in sorted(now - then):
+            out.append(SimEvent(kind, ident, after.time, distance(after, by_id[ident])))
+    return out
+
+
+def initial_events(state: WorldState) -> list[SimEvent]:
+    """Events already true at the start (a robot placed on an obstacle or at its target)."""
+    return events(replace(state, objects=()), state)

@@ -1,0 +1,127 @@
+"""The simulator node over loopback Zenoh: controls applied, bad ones counted, zeroed after the timeout."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+
+import msgpack
+import pytest
+import zenoh
+
+from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, WorldMsg, decode, encode
+from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched
+from pug_agent.transport.topics import Topics
+from pug_sim.node import SimNode, SimOptions
+from pug_sim.world import load_world
+
+from ..transport.loopback import Collector
+from .test_world import FIGURE1
+
+T = Topics("R1")
+
+
+@pytest.fixture
+def sim() -> Iterator[tuple[zenoh.Session, SimNode]]:
+    port = free_tcp_port()
+    stop = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as sim_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as test_session,
+    ):
+        node = SimNode(sim_session, load_world(FIGURE1), SimOptions(rate=100.0, control_timeout=0.3))
+        thread = threading.Thread(target=node.run, args=(stop,), daemon=True)
+        thread.start()
+        try:
+            yield test_session, node
+        finally:
+            stop.set()
+            thread.join(5.0)
+            assert not thread.is_alive()
+
+
+def _kinds(c: Collector) -> list[str]:
+    return [e.kind for e in c.messages(EventMsg)]
+
+
+def test_controls_move_the_robot_then_time_out(sim: tuple[zenoh.Session, SimNode]) -> None:
+    session, node = sim
+    events = Collector(session, T.events)
+    percepts = Collector(session, T.percepts)
+    world = Collector(session, T.world)
+    pub = session.declare_publisher(T.control)
+    assert wait_matched(pub)
+    assert percepts.wait_for(lambda c: len(c.messages(PerceptsMsg)) > 3)
+
+    # valid controls, interleaved with garbage the node must count and drop
+    bad = [
+        b"\x93\x01",  # truncated
+        msgpack.packb({"schema": "pug.control", "version": 1, "seq": 0, "stamp": 1.0, "robot": "R1",
+                       "controls": {"move-rate": float("nan")}}),
+        encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0})),  # another robot's
+    ]  # fmt: skip
+    for i in range(10):
+        pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01, "turn-rate": 0.0})))
+        pub.put(bad[i % len(bad)])
+    assert events.wait_for(lambda c: "control-resumed" in _kinds(c))
+    assert world.wait_for(lambda c: any(w.items[0].attributes["x"] > 0 for w in c.messages(WorldMsg)))
+
+    # no more controls: within the timeout (0.3 s) plus a tick, the robot stops and an event says so
+    last_control = time.monotonic()
+    assert events.wait_for(lambda c: "control-timeout" in _kinds(c), timeout=5.0)
+    waited = time.monotonic() - last_control
+    assert 0.25 < waited < 1.0
+    n = len(percepts.messages(PerceptsMsg))
+    assert percepts.wait_for(lambda c: len(c.messages(PerceptsMsg)) > n + 2)
+    latest = percepts.messages(PerceptsMsg)[-1].entities()[0]
+    assert latest.type == "robot" and latest.attrs["move-rate"] == 0.0
+
+    count = node.counters.get(T.control)
+    assert (count.accepted, count.rejected) == (10, 10)
+    assert "not msgpack" in count.last_reject  # the last one sent was truncated
+
+    # the status queryable
+    replies = list(session.get(T.status("sim"), timeout=5.0))
+    assert len(replies) == 1 and replies[0].ok is not None
+    status = decode("status", replies[0].ok.payload.to_bytes())
+    assert isinstance(status, StatusMsg) and status.process == "sim"
+    assert status.counters[T.control].rejected == 10
+    assert status.loops["step"]["runs"] > 0
+
+
+def test_liveliness_token(sim: tuple[zenoh.Session, SimNode]) -> None:
+    session, _ = sim
+    deadline = time.monotonic() + 5.0
+    keys: list[str] = []
+    while not keys and time.monotonic() < deadline:  # bounded: the token appears once linked
+        keys = [str(r.ok.key_expr) for r in session.liveliness().get(T.alive_all, timeout=1.0) if r.ok]
+    assert keys == [T.alive("sim")]
+
+
+def test_cli_runs_and_stops(capsys: pytest.CaptureFixture[str]) -> None:
+    from pug_agent.cli import main
+
+    port = free_tcp_port()
+    argv = [
+        "sim",
+        "--rate",
+        "100",
+        "--max-time",
+        "0.2",
+        "--listen",
+        endpoint(port),
+        "--no-multicast-scouting",
+    ]
+    assert main(argv) == 0
+
+
+def test_cli_bad_world(tmp_path: object, capsys: pytest.CaptureFixture[str]) -> None:
+    from pathlib import Path
+
+    from pug_agent.cli import main
+
+    bad = Path(str(tmp_path)) / "bad.world.lisp"
+    bad.write_text("(world (robot ^id R1 ^x 0))\n")
+    assert main(["sim", "--world", str(bad), "--no-multicast-scouting"]) == 2
+    assert "bad.world.lisp:1:8: error: robot: missing ^heading" in capsys.readouterr().err

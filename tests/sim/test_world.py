@@ -1,0 +1,149 @@
+"""The world file, the pure transition, percepts, collisions and arrivals."""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from pug_agent.errors import PugError
+from pug_agent.knowledge import read_percepts
+from pug_sim.world import (
+    Control,
+    arrived,
+    events,
+    initial_events,
+    load_world,
+    parse_world,
+    percepts,
+    touching,
+    transition,
+    wrap180,
+)
+
+from ..conftest import ROBOT2D, TABLE1
+
+FIGURE1 = ROBOT2D / "scenes" / "figure1.world.lisp"
+
+
+def test_figure1_seen_from_the_robot_is_table1() -> None:
+    seen = {e.key: e for e in percepts(load_world(FIGURE1))}
+    table = {e.key: e for e in read_percepts(TABLE1)}
+    assert seen.keys() == table.keys()
+    for key, want in table.items():
+        got = seen[key].attrs
+        assert got.keys() == want.attrs.keys()
+        for attr, value in want.attrs.items():
+            if isinstance(value, float):
+                assert got[attr] == pytest.approx(value, abs=5e-3), (key, attr)
+            else:
+                assert got[attr] == value
+
+
+def test_units_are_per_agent_cycle() -> None:
+    s = load_world(FIGURE1)
+    # move-rate 0.05 per agent cycle at 20 Hz is 1 m/s: one second of 50 steps of 0.02 s moves 1 m
+    for _ in range(50):
+        s = transition(s, Control(0.05, 0.0), 0.02, agent_rate=20.0)
+    assert s.robot.x == pytest.approx(1.0) and s.robot.y == pytest.approx(0.0, abs=1e-12)
+    assert s.time == pytest.approx(1.0)
+    # turn-rate 1 degree per agent cycle is 20 degrees per second, counter-clockwise
+    s = transition(s, Control(0.0, 1.0), 1.0)
+    assert s.robot.heading == pytest.approx(20.0)
+    assert s.robot.turn_rate == 1.0 and s.robot.move_rate == 0.0
+
+
+def test_turning_left_moves_objects_right() -> None:
+    s = load_world(FIGURE1)
+    before = {e.id: e.attrs["angle"] for e in percepts(s)[1:]}
+    after = {e.id: e.attrs["angle"] for e in percepts(transition(s, Control(0.0, 2.0), 1 / 20))[1:]}
+    for ident, angle in before.items():  # turn-relative: the angle changes by -turn-rate per cycle
+        assert after[ident] == pytest.approx(angle - 2.0)
+
+
+@given(
+    st.floats(-0.2, 0.2),
+    st.floats(-10, 10),
+    st.floats(0, 0.5),
+)
+def test_transition_is_pure_and_deterministic(move: float, turn: float, dt: float) -> None:
+    s = load_world(FIGURE1)
+    frozen = copy.deepcopy(s)
+    a = transition(s, Control(move, turn), dt)
+    b = transition(s, Control(move, turn), dt)
+    assert a == b and s == frozen
+    # integrating in pieces gives the same pose (exact unicycle integration)
+    c = transition(transition(s, Control(move, turn), dt / 2), Control(move, turn), dt / 2)
+    assert (c.robot.x, c.robot.y) == pytest.approx((a.robot.x, a.robot.y), abs=1e-9)
+    assert wrap180(c.robot.heading - a.robot.heading) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_transition_rejects_nan() -> None:
+    s = load_world(FIGURE1)
+    with pytest.raises(ValueError, match="finite"):
+        transition(s, Control(math.nan, 0.0), 0.02)
+
+
+@pytest.mark.parametrize(("angle", "wrapped"), [(190, -170), (-180, 180), (540, 180), (-190, 170), (45, 45)])
+def test_wrap180(angle: float, wrapped: float) -> None:
+    assert wrap180(angle) == pytest.approx(wrapped)
+
+
+def test_collision_then_arrival() -> None:
+    s = load_world(FIGURE1)
+    seen: list[tuple[str, str]] = []
+    for _ in range(400):  # straight ahead at 1 m/s through O1 to O3
+        after = transition(s, Control(0.05, 0.0), 0.02)
+        seen += [(e.kind, e.object) for e in events(s, after)]
+        s = after
+        if arrived(s):
+            break
+    assert seen == [("collision", "O1"), ("arrival", "O3")]
+    # the robot touches O1 from x = 2 - 0.55 and arrives within 0.15 + 0.4 + 0.25 of O3
+    assert s.robot.x == pytest.approx(6 - 0.8, abs=0.021)
+
+
+def test_touching_and_initial_events() -> None:
+    s = parse_world(
+        "(world (robot ^id R ^x 0 ^y 0 ^heading 0 ^radius 0.5)"
+        " (object ^id B ^type obstacle ^x 0.8 ^y 0 ^radius 0.4))"
+    )
+    assert touching(s) == {"B"}
+    assert [(e.kind, e.object) for e in initial_events(s)] == [("collision", "B")]
+
+
+BAD = [
+    ("(robot ^id R1)", "<world>:1:1", "expected one (world"),
+    ("(world (object ^id O1 ^type t ^x 0 ^y 0 ^radius 1))", "<world>:1:1", "no (robot"),
+    ("(world (robot ^id R1 ^x 0 ^y 0 ^heading 0))", "<world>:1:8", "missing ^radius"),
+    ("(world (robot ^id R1 ^x zero ^y 0 ^heading 0 ^radius 1))", "<world>:1:25", "^x expects a number"),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1 ^speed 3))",
+        "<world>:1:53",
+        "unknown attribute ^speed",
+    ),
+    ("(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius -1))", "<world>:1:51", "^radius must be positive"),
+    ("(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1 ^x))", "<world>:1:53", "^x has no value"),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1) (wall))",
+        "<world>:1:54",
+        "expected (robot ...) or",
+    ),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)\n (object ^id R1 ^type t ^x 1 ^y 0 ^radius 1))",
+        "<world>:2:2",
+        "id R1 is given twice",
+    ),
+    ("(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)", "<world>:1:1", "unbalanced"),
+]
+
+
+@pytest.mark.parametrize(("text", "where", "message"), BAD, ids=[b[2] for b in BAD])
+def test_bad_world_files(text: str, where: str, message: str) -> None:
+    with pytest.raises(PugError) as info:
+        parse_world(text)
+    assert info.value.headline().startswith(f"{where}: error: ")
+    assert message in info.value.headline()
