@@ -1,0 +1,481 @@
+"""``pug run``: the simulator, the agent and the logger as three child processes on loopback.
+
+The processes form a full mesh of Zenoh peers on ``tcp/127.0.0.1``, multicast
+scouting off: each listens on its own free port and connects to those started
+before it (``pug run`` itself first, then the logger, the agent, the
+simulator), waiting for each one's liveliness token before starting the next,
+so the logger hears everything and the agent is ready when the world starts
+moving.  ``pug run`` watches the events and the ground truth, prints progress
+once a second, and ends with a summary: reached or not, collisions, simulated
+time, and where the log is.
+
+Children run in their own sessions (a Ctrl-C reaches ``pug run`` only, which
+stops them in order: simulator, agent, then logger), and get SIGTERM if
+``pug run`` dies.  Only the PIDs started here are ever signalled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import json
+import logging
+import math
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+log = logging.getLogger("pug.run")
+
+START_TIMEOUT = 20.0  # seconds for a child to declare its liveliness token
+STOP_TIMEOUT = 5.0  # seconds for a child to exit after SIGINT, before SIGTERM and SIGKILL
+SETTLE = 0.5  # seconds to keep running after arrival, so the log holds the robot at rest
+
+
+def _pdeathsig() -> None:  # runs in the child between fork and exec
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+@dataclass
+class Child:
+    name: str
+    argv: list[str]
+    output: Path
+    proc: subprocess.Popen[bytes] | None = None
+    _file: Any = None
+
+    def start(self) -> None:
+        self._file = self.output.open("wb")
+        self.proc = subprocess.Popen(
+            self.argv,
+            stdin=subprocess.DEVNULL,
+            stdout=self._file,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            preexec_fn=_pdeathsig if sys.platform.startswith("linux") else None,
+        )
+
+    @property
+    def pid(self) -> int | None:
+        return None if self.proc is None else self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def stop(self, timeout: float = STOP_TIMEOUT) -> int | None:
+        """SIGINT, then SIGTERM, then SIGKILL, to this child's PID only; its exit code."""
+        p = self.proc
+        if p is None:
+            return None
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if p.poll() is not None:
+                break
+            with contextlib.suppress(ProcessLookupError):
+                p.send_signal(sig)
+            try:
+                p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                log.warning("%s (pid %d) ignored %s", self.name, p.pid, sig.name)
+        if self._file is not None:
+            self._file.close()
+        return p.returncode
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            text = self.output.read_text(errors="replace").splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+@dataclass
+class Watch:
+    """What ``pug run`` learns from the topics."""
+
+    targets: set[str]
+    robot: str
+    alive: set[str] = field(default_factory=set)
+    arrived: set[str] = field(default_factory=set)
+    collisions: list[str] = field(default_factory=list)
+    sim_time: float = 0.0
+    pose: tuple[float, float, float] | None = None
+    gaps: dict[str, float] = field(default_factory=dict)
+    events: list[tuple[str, str, str]] = field(default_factory=list)  # (source, kind, text)
+    plans: int = 0
+    rejected: int = 0
+    changed: threading.Condition = field(default_factory=threading.Condition)
+    pending_lines: list[str] = field(default_factory=list)
+
+    def done(self) -> bool:
+        return bool(self.targets) and self.targets <= self.arrived
+
+
+def default_out_dir() -> Path:
+    return Path("pug-runs") / time.strftime("run-%Y%m%d-%H%M%S")
+
+
+def _zenoh_flags(listen: str, connect: Sequence[str]) -> list[str]:
+    flags = ["--mode", "peer", "--no-multicast-scouting", "--listen", listen]
+    for c in connect:
+        flags += ["--connect", c]
+    return flags
+
+
+class Runner:
+    def __init__(self, args: argparse.Namespace, out: TextIO) -> None:
+        self.args = args
+        self.out = out
+        self.stop = threading.Event()
+        self.children: list[Child] = []
+
+    def say(self, text: str) -> None:
+        if not self.args.json and not self.args.quiet:
+            print(text, file=self.out, flush=True)
+
+    # ------------------------------------------------------------------ checks
+
+    def prepare(self) -> tuple[Path, list[str], Any]:
+        from pug_agent.errors import PugError
+        from pug_agent.knowledge import load
+        from pug_agent.runtime.defaults import figure1_world, knowledge_dir
+        from pug_sim.world import load_world
+
+        world_path = Path(self.args.world) if self.args.world else figure1_world()
+        kb_paths = [str(p) for p in (self.args.knowledge or [knowledge_dir("robot2d")])]
+        load(kb_paths)  # fail here, with the knowledge's own error text, not inside a child
+        try:
+            world = load_world(world_path)
+        except OSError as exc:
+            raise PugError(f"--world {world_path}: {exc.strerror or exc}") from None
+        if not (math.isfinite(self.args.timeout) and self.args.timeout > 0):
+            raise PugError(f"--timeout must be a positive number of seconds, got {self.args.timeout}")
+        return world_path, kb_paths, world
+
+    # ------------------------------------------------------------------ topics
+
+    def _subscribe(self, session: Any, watch: Watch) -> list[Any]:
+        import zenoh
+
+        from pug_agent.transport.codec import EventMsg, WorldMsg
+        from pug_agent.transport.counters import Counters
+        from pug_agent.transport.topics import Topics
+
+        topics = Topics(watch.robot)
+        counters = Counters()
+
+        def on_event(sample: zenoh.Sample) -> None:
+            msg = counters.decode("events", str(sample.key_expr), sample.payload.to_bytes())
+            if not isinstance(msg, EventMsg):
+                return
+            with watch.changed:
+                watch.events.append((msg.source, msg.kind, msg.text))
+                obj = msg.data.get("object")
+                if msg.kind == "arrival" and isinstance(obj, str):
+                    watch.arrived.add(obj)
+                    watch.pending_lines.append(f"  {msg.source}: {msg.text}")
+                elif msg.kind == "collision" and isinstance(obj, str):
+                    watch.collisions.append(obj)
+                    watch.pending_lines.append(f"  {msg.source}: {msg.text}")
+                elif msg.kind == "new-plan":
+                    watch.plans += 1
+                    watch.pending_lines.append(f"  {msg.source}: {msg.text}")
+                elif msg.kind in ("control-timeout", "stale-percepts", "planner-error", "plan-failing"):
+                    watch.pending_lines.append(f"  {msg.source}: {msg.kind}: {msg.text}")
+                watch.changed.notify_all()
+
+        def on_world(sample: zenoh.Sample) -> None:
+            msg = counters.decode("world", str(sample.key_expr), sample.payload.to_bytes())
+            if not isinstance(msg, WorldMsg):
+                return
+
+            def nums(e: Any, names: tuple[str, ...]) -> tuple[float, ...] | None:
+                vals = [e.attributes.get(n) for n in names]
+                return tuple(vals) if all(isinstance(v, float) for v in vals) else None
+
+            robot: tuple[float, ...] | None = None
+            objects: dict[str, tuple[float, ...] | None] = {}
+            for e in msg.items:
+                if e.type == "robot":
+                    robot = nums(e, ("x", "y", "heading", "radius"))
+                else:
+                    objects[str(e.id)] = nums(e, ("x", "y", "radius"))
+            with watch.changed:
+                watch.sim_time = msg.time
+                if robot is not None:
+                    rx, ry, rh, rr = robot
+                    watch.pose = (rx, ry, rh)
+                    for oid in watch.targets:
+                        o = objects.get(oid)
+                        if o is not None:
+                            watch.gaps[oid] = math.hypot(o[0] - rx, o[1] - ry) - o[2] - rr
+
+        def on_alive(sample: zenoh.Sample) -> None:
+            name = str(sample.key_expr).rsplit("/", 1)[-1]
+            with watch.changed:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    watch.alive.add(name)
+                else:
+                    watch.alive.discard(name)
+                watch.changed.notify_all()
+
+        return [
+            session.declare_subscriber(topics.events, on_event),
+            session.declare_subscriber(topics.world, on_world),
+            session.liveliness().declare_subscriber(topics.alive_all, on_alive, history=True),
+        ]
+
+    def _wait_alive(self, watch: Watch, child: Child, token: str) -> bool:
+        deadline = time.monotonic() + START_TIMEOUT
+        with watch.changed:
+            while token not in watch.alive:
+                left = deadline - time.monotonic()
+                if left <= 0 or self.stop.is_set() or not child.alive():
+                    return False
+                watch.changed.wait(min(left, 0.2))
+        return True
+
+    def _query_status(self, session: Any, robot: str, process: str) -> dict[str, Any] | None:
+        from pug_agent.transport.codec import StatusMsg, decode, to_wire
+        from pug_agent.transport.topics import Topics
+
+        try:
+            for reply in session.get(Topics(robot).status(process), timeout=2.0):
+                if reply.ok is not None:
+                    msg = decode("status", reply.ok.payload.to_bytes())
+                    if isinstance(msg, StatusMsg):
+                        return to_wire(msg)
+        except Exception as exc:  # a child that is gone answers nothing
+            log.debug("status of %s: %s", process, exc)
+        return None
+
+    # ------------------------------------------------------------------ the run
+
+    def run(self) -> int:
+        import zenoh
+
+        from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
+
+        world_path, kb_paths, world = self.prepare()
+        robot = self.args.robot or world.robot.id
+        targets = {o.id for o in world.objects if o.type == "target"}
+        out_dir = Path(self.args.out) if self.args.out else default_out_dir()
+        out_dir.mkdir(parents=True, exist_ok=True)
+        log_path = out_dir / "run.mcap"
+        ports = [free_tcp_port() for _ in range(4)]
+        eps = [endpoint(p) for p in ports]  # run, logger, agent, sim
+        py = [sys.executable, "-m", "pug_agent.cli"]
+        logger_argv = [*py, "log", "record", "--robot", robot, "--out", str(log_path)]
+        agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *self.args.agent_arg]
+        sim_argv = [*py, "sim", "--world", str(world_path), "--robot", robot, *self.args.sim_arg]
+        plan = [
+            ("logger", logger_argv, eps[1], eps[:1]),
+            ("agent", agent_argv, eps[2], eps[:2]),
+            ("sim", sim_argv, eps[3], eps[:3]),
+        ]
+        if self.args.no_log:
+            plan = plan[1:]
+        watch = Watch(targets, robot)
+        result: dict[str, Any] = {}
+        started = time.monotonic()
+        with zenoh.open(loopback_config([eps[0]], [])) as session:
+            subs = self._subscribe(session, watch)
+            try:
+                names = " ".join(sorted(targets)) or "none"
+                self.say(f"pug run: world {world_path}, robot {robot}, targets {names}")
+                for name, argv, listen, connect in plan:
+                    child = Child(name, [*argv, *_zenoh_flags(listen, connect)], out_dir / f"{name}.txt")
+                    child.start()
+                    self.children.append(child)
+                    self.say(f"  started {name} (pid {child.pid})")
+                    if not self._wait_alive(watch, child, name):
+                        if self.stop.is_set():
+                            break
+                        raise ChildError(child, "did not start (no liveliness token)")
+                ok = not self.stop.is_set() and self._progress(watch, started)
+                statuses = {
+                    name: self._query_status(session, robot, name) for name in ("agent", "sim", "logger")
+                }
+            finally:
+                codes = self._stop_children()
+                for s in subs:
+                    with contextlib.suppress(Exception):
+                        s.undeclare()
+        result = self._summary(watch, started, log_path, statuses, codes, ok)
+        self._print_summary(result)
+        return 0 if result["reached"] and not result["collisions"] else 1
+
+    def _progress(self, watch: Watch, started: float) -> bool:
+        """Wait for arrival, the timeout, a signal or a child's death; print progress meanwhile."""
+        deadline = started + self.args.timeout
+        next_line = time.monotonic()
+        arrived_at: float | None = None
+        while not self.stop.is_set():
+            now = time.monotonic()
+            for c in self.children:
+                if not c.alive():
+                    raise ChildError(c, f"exited with code {c.proc.returncode if c.proc else '?'}")
+            with watch.changed:
+                lines, watch.pending_lines = watch.pending_lines, []
+                done = watch.done()
+            for line in lines:
+                self.say(line)
+            if done and arrived_at is None:
+                arrived_at = now
+            if arrived_at is not None and now - arrived_at >= SETTLE:
+                return True
+            if now >= deadline:
+                self.say(f"  timeout after {self.args.timeout:.0f} s")
+                return False
+            if now >= next_line:
+                next_line += 1.0
+                self.say(self._progress_line(watch))
+            with watch.changed:
+                watch.changed.wait(0.1)
+        return False
+
+    def _progress_line(self, watch: Watch) -> str:
+        with watch.changed:
+            pose, gaps, t = watch.pose, dict(watch.gaps), watch.sim_time
+        where = (
+            "robot not seen yet"
+            if pose is None
+            else f"x {pose[0]:6.2f}  y {pose[1]:6.2f}  heading {pose[2]:7.1f}"
+        )
+        gap = "  ".join(f"gap to {k} {v:5.2f}" for k, v in sorted(gaps.items()))
+        return f"  t {t:6.2f} s  {where}  {gap}"
+
+    def _stop_children(self) -> dict[str, int | None]:
+        codes: dict[str, int | None] = {}
+        order = {"sim": 0, "agent": 1, "logger": 2}
+        for c in sorted(self.children, key=lambda c: order.get(c.name, 9)):
+            codes[c.name] = c.stop()
+        return codes
+
+    def _summary(
+        self,
+        watch: Watch,
+        started: float,
+        log_path: Path,
+        statuses: dict[str, dict[str, Any] | None],
+        codes: dict[str, int | None],
+        ok: bool,
+    ) -> dict[str, Any]:
+        agent = statuses.get("agent") or {}
+        sim = statuses.get("sim") or {}
+        state_loop = (agent.get("loops") or {}).get("state", {})
+        rejected = {}
+        for name, st in statuses.items():
+            for topic, c in ((st or {}).get("counters") or {}).items():
+                if c.get("rejected"):
+                    rejected[f"{name}:{topic}"] = c["rejected"]
+        return {
+            "reached": watch.done(),
+            "targets": sorted(watch.targets),
+            "arrived": sorted(watch.arrived),
+            "collisions": watch.collisions,
+            "sim_time": round(watch.sim_time, 3),
+            "wall_time": round(time.monotonic() - started, 3),
+            "log": str(log_path) if log_path.exists() else None,
+            "log_bytes": log_path.stat().st_size if log_path.exists() else 0,
+            "plans": watch.plans,
+            "control_loop": {
+                k: state_loop.get(k)
+                for k in ("rate_hz", "overruns", "jitter_median_ms", "jitter_p99_ms", "step_p99_ms")
+            },
+            "rejected": rejected,
+            "sim_collisions": sim.get("values", {}).get("collisions"),
+            "exit_codes": codes,
+            "finished": ok,
+        }
+
+    def _print_summary(self, r: dict[str, Any]) -> None:
+        if self.args.json:
+            json.dump(r, self.out, indent=2, allow_nan=False)
+            self.out.write("\n")
+            return
+        verdict = "reached" if r["reached"] else "NOT reached"
+        cl = r["control_loop"]
+        arrived = ", ".join(r["arrived"]) or "nothing"
+        of = ", ".join(r["targets"]) or "no targets"
+        hit = f" ({', '.join(r['collisions'])})" if r["collisions"] else ""
+        self.say(
+            f"{verdict}: {arrived} of {of}; collisions {len(r['collisions'])}{hit}; "
+            f"simulated {r['sim_time']:.2f} s in {r['wall_time']:.2f} s; {r['plans']} plans"
+        )
+        self.say(
+            f"control loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
+            f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms"
+        )
+        if r["rejected"]:
+            self.say("rejected messages: " + ", ".join(f"{k} {v}" for k, v in r["rejected"].items()))
+        self.say(f"log: {r['log'] or '(none)'}")
+
+
+class ChildError(Exception):
+    def __init__(self, child: Child, what: str) -> None:
+        super().__init__(f"{child.name} (pid {child.pid}) {what}")
+        self.child = child
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser(
+        "run",
+        help="run simulator, agent and logger as three processes on the Figure 1 world",
+        description="Start pug sim, pug agent and pug log as child processes on loopback Zenoh, run "
+        "until the robot reaches its target (or the timeout), and print a summary.  "
+        "Exit 0 when the target is reached without collision.",
+    )
+    p.add_argument("--world", metavar="FILE", help="a world file (default: the packaged Figure 1 world)")
+    p.add_argument(
+        "--knowledge", metavar="KB", action="append", help="knowledge files or folders (default: robot2d)"
+    )
+    p.add_argument("--robot", metavar="ID", help="the robot id (default: the world's robot)")
+    p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="give up after S seconds (60)")
+    p.add_argument("--out", metavar="DIR", help="where the log and child outputs go (pug-runs/run-<time>)")
+    p.add_argument("--json", action="store_true", help="print one JSON object at the end, nothing else")
+    p.add_argument("--quiet", action="store_true", help="no progress, only the summary")
+    p.add_argument("--no-log", action="store_true", help="do not start the logger")
+    p.add_argument(
+        "--agent-arg", action="append", default=[], metavar="ARG", help="pass ARG to pug agent (repeatable)"
+    )
+    p.add_argument(
+        "--sim-arg", action="append", default=[], metavar="ARG", help="pass ARG to pug sim (repeatable)"
+    )
+    p.set_defaults(func=cmd_run)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.WARNING, format="pug run: %(message)s", stream=sys.stderr)
+    runner = Runner(args, sys.stdout)
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: runner.stop.set())
+    try:
+        return runner.run()
+    except ChildError as exc:
+        print(f"pug run: {exc}", file=sys.stderr)
+        tail = exc.child.tail()
+        if tail:
+            print(f"--- last lines of {exc.child.output}:\n{tail}", file=sys.stderr)
+        return 1
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for c in runner.children:
+            if c.alive():
+                c.stop()
