@@ -1,0 +1,37 @@
+"""pug: PUG, a cognitive architecture for embodied agents.
+
+The public API for programs that embed the agent::
+
+    import pug_agent as pug
+
+    kb = pug.load("knowledge/robot2d")                  # files or folders of .lisp knowledge
+    percepts = pug.read_percepts("scene.percepts.lisp")  # or pug.Entity(...) values
+    agent = pug.Agent(kb)
+    result = agent.step(percepts, pug.parse_intentions("(move-to R1 O3) (turn-to R1 O3)"))
+    result.beliefs, result.goals, result.intentions, result.controls, result.next_percepts
+"""
+
+from pug_agent.cycle import Agent, CycleResult, Interpreter
+from pug_agent.errors import ErrorList, LanguageError, PugError
+from pug_agent.knowledge import KnowledgeBase, load, loads, parse_percepts, read_percepts
+from pug_agent.memory import Entity
+from pug_agent.motives import Ledger
+from pug_agent.skills import Intention, parse_intentions
+
+__all__ = [
+    "Agent",
+    "CycleResult",
+    "Entity",
+    "ErrorList",
+    "Intention",
+    "Interpreter",
+    "KnowledgeBase",
+    "LanguageError",
+    "Ledger",
+    "PugError",
+    "load",
+    "loads",
+    "parse_intentions",
+    "parse_percepts",
+    "read_percepts",
+]

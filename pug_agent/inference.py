@@ -93,6 +93,7 @@ class CompiledConcept:
     ) -> None:
         predicate = self.predicate
         make_id, head_attrs, veracity = self.make_id, self.head_attrs, self.veracity
+        value_where = where(self.concept.veracity)
 
         def emit(env: list[object]) -> None:
             try:
@@ -101,7 +102,7 @@ class CompiledConcept:
                     v = as_veracity(v)
                 attrs = {name: fn(env) for name, fn in head_attrs}
             except (ArithmeticError, ValueError, TypeError) as exc:
-                diagnostics.append(Diagnostic(self.where, f"concept {predicate}: {exc}"))
+                diagnostics.append(Diagnostic(value_where, f"concept {predicate}: {exc}"))
                 return
             ident = make_id(env)
             key = (predicate, ident)
@@ -109,7 +110,8 @@ class CompiledConcept:
             if old is None or v > old.veracity or (v == old.veracity and _later(attrs, old.attrs)):
                 out[key] = Entity(predicate, ident, attrs, v)  # type: ignore[arg-type]
 
-        self.plan.run(memory, self.plan.new_env(), emit)
+        for message in self.plan.run(memory, self.plan.new_env(), emit):
+            diagnostics.append(Diagnostic(self.where, f"concept {predicate}: {message}"))
 
 
 def _later(a: dict[str, AttrValue], b: dict[str, AttrValue]) -> bool:

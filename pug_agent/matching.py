@@ -91,6 +91,8 @@ class MatchPlan:
             raise ValueError("unbound variables in a rule")
         for name in extra:
             self._slot(name)
+        # the last slot holds the run's list of evaluation errors (a test or bind that failed)
+        self.error_slot = self._slot("%errors")
         self.pre_after = pre_after
         self.steps = tuple(steps)
         self.size = len(self.slots)
@@ -164,13 +166,21 @@ class MatchPlan:
         return ex.compile_expr(expr, self.slots)
 
     def new_env(self) -> list[Any]:
-        return [None] * self.size
+        env: list[Any] = [None] * self.size
+        env[self.error_slot] = []
+        return env
 
-    def run(self, memory: Memory, env: list[Any], emit: Callable[[list[Any]], None]) -> None:
-        """Call ``emit(env)`` once per match; ``env`` is reused, so copy what must be kept."""
+    def run(self, memory: Memory, env: list[Any], emit: Callable[[list[Any]], None]) -> list[str]:
+        """Call ``emit(env)`` once per match; ``env`` is reused, so copy what must be kept.
+
+        A test or bind that fails to evaluate (division by zero, a name compared with a
+        number) rejects that match only; the messages are returned for the caller to report.
+        """
+        errors: list[str] = env[self.error_slot]
         if self.pre_after and not _after(self.pre_after, env):
-            return
+            return errors
         self._entry(memory.by_type, memory.by_key, env, emit)
+        return errors
 
     def matches(self, memory: Memory, env: list[Any] | None = None) -> list[list[Any]]:
         """Every match, as a copy of its environment (for tests and tools)."""
@@ -278,12 +288,16 @@ def _make_scan(step: Step, nxt: Scan, last: bool = False) -> Scan:
 
 
 def _after(ops: tuple[tuple[int, Any], ...], env: list[Any]) -> bool:
-    for kind, payload in ops:
-        if kind == _AFTER_BIND:
-            slot, fn = payload
-            env[slot] = fn(env)
-        elif not payload(env):
-            return False
+    try:
+        for kind, payload in ops:
+            if kind == _AFTER_BIND:
+                slot, fn = payload
+                env[slot] = fn(env)
+            elif not payload(env):
+                return False
+    except (ArithmeticError, ValueError, TypeError) as exc:
+        env[-1].append(str(exc))  # the error slot is always the last
+        return False
     return True
 
 

@@ -44,8 +44,8 @@ class Entity:
     __hash__ = None  # type: ignore[assignment]  # mutable
 
     def __repr__(self) -> str:
-        attrs = " ".join(f"^{k} {v}" for k, v in self.attrs.items())
-        return f"({self.type} ^id {format_id(self.id)} {attrs}) [{self.veracity:.3f}]"
+        parts = [self.type, "^id", format_id(self.id), *(f"^{k} {v}" for k, v in self.attrs.items())]
+        return f"({' '.join(parts)}) [{self.veracity:.3f}]"
 
 
 def format_id(ident: EntityId) -> str:

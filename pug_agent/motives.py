@@ -131,7 +131,8 @@ def _best_matches(
         if old is None or u > old[0]:
             best[key] = (float(u), attrs)
 
-    cm.plan.run(state.memory, cm.plan.new_env(), emit)
+    for message in cm.plan.run(state.memory, cm.plan.new_env(), emit):
+        diagnostics.append(Diagnostic(cm.where, f"motive {predicate}: {message}"))
     return best
 
 

@@ -73,7 +73,8 @@ class Projection:
             change_fns = cp.changes
 
             if not record:
-                cp.plan.run(memory, cp.plan.new_env(), _accumulate(cp, totals, state))
+                errors = cp.plan.run(memory, cp.plan.new_env(), _accumulate(cp, totals, state))
+                state.diagnostics.extend(Diagnostic(cp.where, f"process {name}: {m}") for m in errors)
                 continue
 
             def emit(env: list[object]) -> None:
@@ -99,7 +100,8 @@ class Projection:
                 if record:
                     predictions.append(Prediction(name, tuple(env[i] for i in arg_slots), produced))  # noqa: B023
 
-            cp.plan.run(memory, cp.plan.new_env(), emit)
+            errors = cp.plan.run(memory, cp.plan.new_env(), emit)
+            state.diagnostics.extend(Diagnostic(cp.where, f"process {name}: {m}") for m in errors)
         return predictions, totals, apply_changes(percepts, totals)
 
 

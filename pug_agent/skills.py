@@ -159,5 +159,6 @@ class Execution:
                     mine[name] = mine.get(name, 0.0) + v
                     total[name] = total.get(name, 0.0) + v
 
-        cs.plan.run(state.memory, env, emit)
+        for message in cs.plan.run(state.memory, env, emit):
+            state.diagnostics.append(Diagnostic(cs.where, f"skill {cs.skill.name}: {message}"))
         return result
