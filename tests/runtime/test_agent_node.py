@@ -1,0 +1,218 @@
+"""The agent daemon in-process, over loopback Zenoh: controls, status, rejects, staleness, timing."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import msgpack
+import pytest
+import zenoh
+
+from pug_agent.cycle import Interpreter
+from pug_agent.knowledge import read_percepts
+from pug_agent.memory import Entity
+from pug_agent.motives import Ledger
+from pug_agent.runtime.agent_node import AgentNode, Rates
+from pug_agent.skills import Intention, parse_intentions
+from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, decode, encode
+from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched
+from pug_agent.transport.topics import Topics
+from tests.conftest import TABLE1
+from tests.transport.loopback import Collector
+
+T = Topics("R1")
+
+
+@pytest.fixture
+def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    port = free_tcp_port()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as agent_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as test_session,
+    ):
+        yield agent_session, test_session
+
+
+def fixed_plan(*_: object) -> list[Intention]:
+    return parse_intentions("(move-to R1 O3) (turn-to R1 O3)")
+
+
+class Feeder:
+    """Publishes Table 1's percepts at a fixed rate from its own thread until stopped."""
+
+    def __init__(self, session: zenoh.Session, rate: float = 50.0, robot: str = "R1") -> None:
+        self.pub = session.declare_publisher(Topics(robot).percepts)
+        assert wait_matched(self.pub)
+        self.percepts = read_percepts(TABLE1)
+        self.rate = rate
+        self.stop = threading.Event()
+        self.sent: dict[int, float] = {}
+        self.extra: list[bytes] = []  # payloads to slip in between valid ones
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        seq = 0
+        period = 1.0 / self.rate
+        next_t = time.monotonic()
+        while not self.stop.is_set():
+            if self.extra:
+                self.pub.put(self.extra.pop(0))
+            self.sent[seq] = time.monotonic()
+            self.pub.put(encode(PerceptsMsg.of(seq, time.time(), self.percepts)))
+            seq += 1
+            next_t += period
+            self.stop.wait(max(0.0, next_t - time.monotonic()))  # pacing the publisher
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(2.0)
+        self.pub.undeclare()
+
+
+def start_node(session: zenoh.Session, robot_kb: Any, **kw: Any) -> AgentNode:
+    kw.setdefault("planner", fixed_plan)
+    node = AgentNode(robot_kb, "R1", session, **kw)
+    node.start()
+    return node
+
+
+def query_status(session: zenoh.Session, process: str = "agent") -> StatusMsg:
+    for reply in session.get(T.status(process), timeout=3.0):
+        if reply.ok is not None:
+            msg = decode("status", reply.ok.payload.to_bytes())
+            assert isinstance(msg, StatusMsg)
+            return msg
+    raise AssertionError("no status reply")
+
+
+def test_controls_follow_percepts_and_status_counts(sessions: Any, robot_kb: Any) -> None:
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    node = start_node(agent_session, robot_kb)
+    feeder = Feeder(test_session)
+    try:
+        assert controls.wait_for(
+            lambda c: sum(1 for m in c.messages(ControlMsg) if m.percept_seq is not None) >= 10
+        )
+        fresh = [m for m in controls.messages(ControlMsg) if m.percept_seq is not None]
+        assert all(m.robot == "R1" for m in fresh)
+        assert fresh[-1].controls["move-rate"] == pytest.approx(0.3 * 0.545)
+        status = query_status(test_session)
+        assert status.counters[T.percepts].accepted > 0
+        assert status.counters[T.percepts].rejected == 0
+        assert set(status.loops) >= {"state", "monitor", "motion", "task", "belief"}
+        assert status.values["plan_size"] == 2.0
+    finally:
+        feeder.close()
+        node.stop()
+
+
+def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any) -> None:
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    node = start_node(agent_session, robot_kb)
+    feeder = Feeder(test_session, rate=20.0)
+    good = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1))))
+    nan = dict(good, entities=[dict(good["entities"][1], attributes={"distance": float("nan")})])
+    wrong = dict(good, entities=[dict(good["entities"][1], attributes={"distance": [1, 2]})])
+    bad = [
+        encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1)))[:-3],  # truncated
+        msgpack.packb(nan),
+        msgpack.packb(wrong),
+        msgpack.packb(dict(good, schema="pug.nonsense")),
+        b"\x00" * 70_000,  # oversized
+        msgpack.packb(good) + b"\x01",  # trailing bytes
+    ]
+    try:
+        feeder.extra.extend(bad)
+        assert controls.wait_for(lambda c: len(c.messages(ControlMsg)) > 5 and not feeder.extra)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            counts = query_status(test_session).counters[T.percepts]
+            # the mailbox keeps the newest sample only: a bad payload may be replaced before it is read
+            if counts.rejected >= 3 and counts.accepted > 0:
+                break
+        assert counts.rejected >= 3, counts
+        assert counts.last_reject
+        assert all(m.robot == "R1" for m in controls.messages(ControlMsg))
+    finally:
+        feeder.close()
+        node.stop()
+
+
+def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: Any) -> None:
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    events = Collector(test_session, T.events)
+    node = start_node(agent_session, robot_kb, stale_after=0.3)
+    feeder = Feeder(test_session)
+    try:
+        assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
+        feeder.close()
+        stopped = time.monotonic()
+        assert events.wait_for(
+            lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2, timeout=3.0
+        )
+        assert time.monotonic() - stopped < 1.5
+        last = controls.messages(ControlMsg)[-1]
+        assert last.note == "stale-percepts" and set(last.controls.values()) == {0.0}
+    finally:
+        node.stop()
+
+
+def slow_planner(percepts: Any, interpreter: Interpreter, ledger: Ledger) -> list[Intention]:
+    """A planner that computes for 300 ms in pure Python (holding the GIL in slices)."""
+    end = time.perf_counter() + 0.3
+    x = 0
+    while time.perf_counter() < end:
+        for i in range(1000):
+            x += i * i
+    return fixed_plan()
+
+
+def test_control_loop_keeps_its_rate_while_the_planner_runs(sessions: Any, robot_kb: Any) -> None:
+    agent_session, test_session = sessions
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(0.001)  # as `pug agent` does
+    controls = Collector(test_session, T.control)
+    node = start_node(agent_session, robot_kb, planner=slow_planner, rates=Rates(motion=2.0))
+    feeder = Feeder(test_session)
+    try:
+        assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
+        state = node.loops["state"].stats
+        motion = node.loops["motion"].stats
+        state.reset_window()
+        runs0, over0, plans0 = state.runs, state.overruns, motion.runs
+        # a measurement window of 3 s, the planner busy 60% of it (not a synchronisation)
+        threading.Event().wait(3.0)
+        s = state.summary()
+        print("control loop while planning:", s)
+        assert motion.runs - plans0 >= 4
+        assert s["rate_hz"] == pytest.approx(20.0, rel=0.05)
+        assert state.overruns - over0 <= 2
+        assert s["jitter_p99_ms"] < 25.0, s
+        assert state.runs - runs0 >= 55
+    finally:
+        feeder.close()
+        node.stop()
+        sys.setswitchinterval(old)
+
+
+def test_percepts_of_another_robot_entity_do_not_crash(sessions: Any, robot_kb: Any) -> None:
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    node = start_node(agent_session, robot_kb)
+    pub = test_session.declare_publisher(T.percepts)
+    assert wait_matched(pub)
+    try:
+        strange = [Entity("robot", "Z9", {"radius": 0.1}), Entity("thing", "X", {"colour": "red"})]
+        pub.put(encode(PerceptsMsg.of(0, time.time(), strange)))
+        assert controls.wait_for(lambda c: any(m.percept_seq == 0 for m in c.messages(ControlMsg)))
+        assert node.belief_errors == 0
+    finally:
+        node.stop()
