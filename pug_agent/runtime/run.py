@@ -275,13 +275,13 @@ class Runner:
         ports = [free_tcp_port() for _ in range(4)]
         eps = [endpoint(p) for p in ports]  # run, logger, agent, sim
         py = [sys.executable, "-m", "pug_agent.cli"]
-        logger_argv = [*py, "log", "record", "--robot", robot, "--out", str(log_path)]
+        logger_argv = [*py, "log", "--robot", robot, "--out", str(log_path)]
         agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *self.args.agent_arg]
         sim_argv = [*py, "sim", "--world", str(world_path), "--robot", robot, *self.args.sim_arg]
-        plan = [
-            ("logger", logger_argv, eps[1], eps[:1]),
-            ("agent", agent_argv, eps[2], eps[:2]),
-            ("sim", sim_argv, eps[3], eps[:3]),
+        plan = [  # (child, its liveliness token's process name, argv, listen, connect)
+            ("logger", "log", logger_argv, eps[1], eps[:1]),
+            ("agent", "agent", agent_argv, eps[2], eps[:2]),
+            ("sim", "sim", sim_argv, eps[3], eps[:3]),
         ]
         if self.args.no_log:
             plan = plan[1:]
@@ -293,18 +293,18 @@ class Runner:
             try:
                 names = " ".join(sorted(targets)) or "none"
                 self.say(f"pug run: world {world_path}, robot {robot}, targets {names}")
-                for name, argv, listen, connect in plan:
+                for name, token, argv, listen, connect in plan:
                     child = Child(name, [*argv, *_zenoh_flags(listen, connect)], out_dir / f"{name}.txt")
                     child.start()
                     self.children.append(child)
                     self.say(f"  started {name} (pid {child.pid})")
-                    if not self._wait_alive(watch, child, name):
+                    if not self._wait_alive(watch, child, token):
                         if self.stop.is_set():
                             break
                         raise ChildError(child, "did not start (no liveliness token)")
                 ok = not self.stop.is_set() and self._progress(watch, started)
                 statuses = {
-                    name: self._query_status(session, robot, name) for name in ("agent", "sim", "logger")
+                    name: self._query_status(session, robot, name) for name in ("agent", "sim", "log")
                 }
             finally:
                 codes = self._stop_children()
