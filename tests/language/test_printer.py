@@ -56,3 +56,16 @@ def test_printer_layout_matches_the_paper() -> None:
         "   :control    ((robot ^id ?r ^move-rate (* 0.3 $mismatch)))\n"
         "   :target     ((robot-at ^id (?r ?o))))"
     )
+
+
+PERCEPT_FILES = sorted(KNOWLEDGE.rglob("*.percepts.lisp"))
+
+
+@pytest.mark.parametrize("path", PERCEPT_FILES, ids=lambda p: p.name)
+def test_percept_files_round_trip(path: Path) -> None:
+    builder = Builder()
+    forms = builder.percepts(read_file(path))
+    assert forms and not builder.errors
+    text = "\n".join(printer.percept(f) for f in forms)
+    again = Builder()
+    assert again.percepts(read_text(text)) == forms and not again.errors
