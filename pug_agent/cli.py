@@ -62,6 +62,7 @@ REGISTER: list[str] = [
     "pug_agent.runtime.agent_node:register",
     "pug_agent.runtime.run:register",
     "pug_sim.cli:register",
+    "pug_agent.logger:register",
 ]
 
 
