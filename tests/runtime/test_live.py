@@ -1,0 +1,226 @@
+"""The live system as separate processes on loopback Zenoh.
+
+Each test starts only the daemons it needs, stops them by PID, and waits on
+liveliness tokens and message conditions with bounds.  Marked ``live``
+(``-m "not live"`` skips them); each takes a few seconds on two cores.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import pytest
+
+from pug_agent.knowledge import read_percepts
+from pug_agent.memory import Entity
+from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, WorldMsg, encode
+from pug_agent.transport.session import wait_matched
+from pug_agent.transport.topics import Topics
+from tests.conftest import ROOT, TABLE1
+from tests.schema_util import validate
+from tests.transport.loopback import Collector
+
+from .mesh import PUG, Mesh
+
+pytestmark = pytest.mark.live
+
+R1 = Topics("R1")
+FIGURE1 = ROOT / "knowledge" / "robot2d" / "scenes" / "figure1.world.lisp"
+
+
+@pytest.fixture
+def mesh(tmp_path: Path) -> Iterator[Mesh]:
+    m = Mesh(tmp_path)
+    try:
+        yield m
+    finally:
+        m.close()
+
+
+def arrived(c: Collector, target: str = "O3") -> bool:
+    return any(m.kind == "arrival" and m.data.get("object") == target for m in c.messages(EventMsg))
+
+
+def collisions(c: Collector) -> list[EventMsg]:
+    return [m for m in c.messages(EventMsg) if m.kind == "collision"]
+
+
+# --------------------------------------------------------------------------- pug run
+
+
+def test_pug_run_reaches_o3_without_collision(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [*PUG, "run", "--json", "--out", str(tmp_path), "--timeout", "45"],
+        capture_output=True,
+        text=True,
+        timeout=90,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["reached"] is True
+    assert result["collisions"] == []
+    assert 2.0 < result["sim_time"] < 20.0
+    assert set(result["exit_codes"]) == {"sim", "agent", "logger"}
+    assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
+    log = Path(result["log"])
+    assert log.is_file() and log.stat().st_size > 1000
+    stats = subprocess.run(
+        [*PUG, "log", "stats", str(log), "--json"], capture_output=True, text=True, timeout=30
+    )
+    assert stats.returncode == 0, stats.stderr
+    assert "pug/R1/control" in stats.stdout and "pug/R1/percepts" in stats.stdout
+
+
+# --------------------------------------------------------------------------- two robots
+
+
+def test_two_agents_for_two_robots_do_not_hear_each_other(mesh: Mesh) -> None:
+    for robot in ("R1", "R2"):
+        mesh.spawn(f"agent-{robot}", ["agent", "--robot", robot], wait_for=f"pug/{robot}/alive/agent")
+    controls = {r: Collector(mesh.session, Topics(r).control, r) for r in ("R1", "R2")}
+    pubs = {r: mesh.session.declare_publisher(Topics(r).percepts) for r in ("R1", "R2")}
+    for p in pubs.values():
+        assert wait_matched(p)
+    scenes = {
+        "R1": read_percepts(TABLE1),
+        "R2": [Entity("robot", "R2", {"radius": 0.15, "move-rate": 0.0, "turn-rate": 0.0})]
+        + [e for e in read_percepts(TABLE1) if e.type == "object"],
+    }
+    base = {"R1": 0, "R2": 100_000}  # disjoint sequence numbers tell whose percepts a control used
+
+    def fresh(r: str) -> list[ControlMsg]:
+        return [m for m in controls[r].messages(ControlMsg) if m.percept_seq is not None]
+
+    stop = threading.Event()
+    for n in range(200):  # 50 Hz for at most 4 s
+        for r in ("R1", "R2"):
+            pubs[r].put(encode(PerceptsMsg.of(base[r] + n, time.time(), scenes[r])))
+        if len(fresh("R1")) >= 10 and len(fresh("R2")) >= 10:
+            break
+        stop.wait(0.02)  # pacing the publisher
+    for r, other in (("R1", "R2"), ("R2", "R1")):
+        msgs = fresh(r)
+        assert len(msgs) >= 10
+        assert all(m.robot == r for m in controls[r].messages(ControlMsg))
+        lo = base[r]
+        assert all(lo <= (m.percept_seq or 0) < lo + 100_000 for m in msgs), f"{r} used {other}'s percepts"
+        status = mesh.status(r, "agent")
+        assert status is not None
+        topics = set(status["counters"])
+        assert f"pug/{r}/percepts" in topics
+        assert not any(t.startswith(f"pug/{other}/") for t in topics), topics
+    for p in pubs.values():
+        p.undeclare()
+
+
+# --------------------------------------------------------------------------- malformed input
+
+
+def _garbage() -> list[tuple[str, bytes]]:
+    good_p = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1))))
+    good_c = msgpack.unpackb(encode(ControlMsg(0, 1.0, "R1", {"move-rate": 0.0, "turn-rate": 0.0})))
+    obj = good_p["entities"][1]
+    return [
+        (R1.percepts, encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1)))[:-4]),  # truncated
+        (R1.percepts, msgpack.packb(dict(good_p, entities=[dict(obj, attributes={"distance": "far"})]))),
+        (R1.percepts, msgpack.packb(dict(good_p, entities=[dict(obj, attributes={"distance": math.nan})]))),
+        (R1.percepts, msgpack.packb(dict(good_p, schema="pug.unknown"))),
+        (R1.percepts, b"\x91" + b"\x00" * 80_000),  # oversized
+        (R1.control, msgpack.packb(good_c)[:-2]),  # truncated
+        (R1.control, msgpack.packb(dict(good_c, controls={"move-rate": "fast"}))),
+        (R1.control, msgpack.packb(dict(good_c, controls={"move-rate": math.inf, "turn-rate": 0.0}))),
+        (R1.control, msgpack.packb(dict(good_c, controls={"move-rate": math.nan, "turn-rate": 0.0}))),
+        (R1.control, msgpack.packb(dict(good_c, schema="pug.unknown"))),
+        (R1.control, b"\x00" * 70_000),  # oversized
+    ]
+
+
+def test_malformed_payloads_are_counted_and_the_robot_still_arrives(mesh: Mesh) -> None:
+    events = Collector(mesh.session, R1.events)
+    mesh.spawn("agent", ["agent"], wait_for="pug/R1/alive/agent")
+    mesh.spawn("sim", ["sim", "--world", str(FIGURE1)], wait_for="pug/R1/alive/sim")
+    pubs = {k: mesh.session.declare_publisher(k) for k in (R1.percepts, R1.control)}
+    garbage = _garbage()
+    pace = threading.Event()
+    deadline = time.monotonic() + 40.0
+    n = 0
+    while not arrived(events) and time.monotonic() < deadline:
+        key, payload = garbage[n % len(garbage)]
+        pubs[key].put(payload)
+        n += 1
+        pace.wait(0.03)  # pacing the attacker: about 33 bad messages a second
+    assert arrived(events), [m.text for m in events.messages(EventMsg)]
+    assert collisions(events) == []
+    agent, sim = mesh.status("R1", "agent"), mesh.status("R1", "sim")
+    assert agent is not None and sim is not None
+    assert agent["counters"][R1.percepts]["rejected"] > 0
+    assert agent["counters"][R1.percepts]["accepted"] > 0
+    assert sim["counters"][R1.control]["rejected"] > 0
+    assert sim["counters"][R1.control]["accepted"] > 0
+    assert all(c.alive() for c in mesh.children)
+    for p in pubs.values():
+        p.undeclare()
+
+
+# --------------------------------------------------------------------------- safety
+
+
+def test_killing_the_agent_makes_the_simulator_stop_the_robot(mesh: Mesh) -> None:
+    events = Collector(mesh.session, R1.events)
+    world = Collector(mesh.session, R1.world)
+    agent = mesh.spawn("agent", ["agent"], wait_for="pug/R1/alive/agent")
+    mesh.spawn(
+        "sim", ["sim", "--world", str(FIGURE1), "--control-timeout", "0.5"], wait_for="pug/R1/alive/sim"
+    )
+
+    def robot_x(m: WorldMsg) -> tuple[float, float]:
+        r = next(e for e in m.items if e.type == "robot")
+        return (float(r.attributes["x"]), float(r.attributes["y"]))
+
+    assert world.wait_for(lambda c: any(robot_x(m)[0] > 0.5 for m in c.messages(WorldMsg)), timeout=20.0)
+    assert agent.proc is not None
+    agent.proc.kill()  # SIGKILL to the agent's PID only
+    killed = time.monotonic()
+    assert events.wait_for(
+        lambda c: any(m.kind == "control-timeout" for m in c.messages(EventMsg)), timeout=3.0
+    ), "the simulator did not time out the controls"
+    stopped_after = time.monotonic() - killed
+    assert stopped_after < 0.5 + 0.5, stopped_after  # the timeout plus one control period and delivery
+    seen = len(world.messages(WorldMsg))
+    assert world.wait_for(lambda c: len(c.messages(WorldMsg)) >= seen + 10, timeout=3.0)
+    after = [robot_x(m) for m in world.messages(WorldMsg)[seen:]]
+    assert max(abs(a[0] - after[0][0]) + abs(a[1] - after[0][1]) for a in after) < 1e-9
+    assert mesh.wait(lambda alive: "pug/R1/alive/agent" not in alive, timeout=3.0)
+
+
+# --------------------------------------------------------------------------- an external sensor
+
+
+def test_external_sensor_drives_the_agent_and_controls_match_the_schema(mesh: Mesh) -> None:
+    raw = Collector(mesh.session, R1.control)
+    mesh.spawn("agent", ["agent"], wait_for="pug/R1/alive/agent")
+    sensor = mesh.spawn_argv(
+        "sensor", [sys.executable, str(ROOT / "examples" / "sensor_publisher.py"), "--duration", "30"]
+    )
+    assert sensor.proc is not None
+    code = sensor.proc.wait(timeout=45)
+    out = sensor.output.read_text()
+    result: dict[str, Any] = json.loads(out.strip().splitlines()[-1])
+    assert code == 0 and result["reached"], out
+    assert result["controls_received"] > 20 and result["controls_rejected"] == 0
+    payloads = [p for _, p in raw.raw]
+    assert len(payloads) > 20
+    for p in payloads:
+        validate(msgpack.unpackb(p, raw=False), "control.json")
+    used = [m for m in raw.messages(ControlMsg) if m.percept_seq is not None]
+    assert len(used) > 20
