@@ -127,17 +127,17 @@ def intentions_about(
     return out
 
 
-def goal_keys(
-    interpreter: Interpreter, percepts: Sequence[Entity], ledger: Ledger
-) -> list[InstanceKey]:
+def goal_keys(interpreter: Interpreter, percepts: Sequence[Entity], ledger: Ledger) -> list[InstanceKey]:
     """The outstanding goals at ``percepts`` (sorted)."""
     r = interpreter.cycle(percepts, (), ledger, record=False)
     return [g.key for g in outstanding(r)]
 
 
 def default_evaluator(interpreter: Interpreter) -> Evaluator:
-    """The batch evaluator when the knowledge compiles for it, else the interpreter."""
-    return InterpreterEvaluator(interpreter)
+    """The batch evaluator (it falls back to the interpreter for knowledge it cannot ground)."""
+    from pug_agent.planning.batch import BatchEvaluator
+
+    return BatchEvaluator(interpreter)
 
 
 def plan_motion(
@@ -161,8 +161,7 @@ def plan_motion(
     focus = [g for g in all_goals if goals is None or g in goals]
     until = set(focus)
     trace = Trace(
-        "Motion planning for "
-        + (", ".join(show_key(g) for g in focus) if focus else "no outstanding goal")
+        "Motion planning for " + (", ".join(show_key(g) for g in focus) if focus else "no outstanding goal")
     )
 
     def run(plans: Sequence[Plan]) -> list[Rollout]:
@@ -185,8 +184,8 @@ def plan_motion(
         seeds = [((), None)]
     rnd = trace.round("seed")
     results = run([s for s, _ in seeds])
-    for (plan, g), ro in zip(seeds, results, strict=True):
-        rnd.candidates.append(Candidate(plan, None, "goal", g, None, ro.utility, ro.steps))
+    for (plan, about), ro in zip(seeds, results, strict=True):
+        rnd.candidates.append(Candidate(plan, None, "goal", about, None, ro.utility, ro.steps))
     best_i = max(range(len(results)), key=lambda n: results[n].score())
     current = _pruned(results[best_i])
     best = current
@@ -228,7 +227,7 @@ def plan_motion(
         rnd = trace.round("repair")
         results = run([(*current.plan, c[0]) for c in cands])
         pick: int | None = None
-        for n, ((i, purpose, key, first), ro) in enumerate(zip(cands, results, strict=True)):
+        for n, ((i, purpose, key, first_step), ro) in enumerate(zip(cands, results, strict=True)):
             if purpose == "repair":
                 before = current.negative.get(key, (0, 0.0))[1]
                 after = ro.negative.get(key, (0, 0.0))[1]
@@ -236,7 +235,7 @@ def plan_motion(
             else:
                 effective = ro.score() > current.score()
             rnd.candidates.append(
-                Candidate(ro.plan, i, purpose, key, first, ro.utility, ro.steps, effective)
+                Candidate(ro.plan, i, purpose, key, first_step, ro.utility, ro.steps, effective)
             )
             if effective and (pick is None or ro.score() > results[pick].score()):
                 pick = n
@@ -251,7 +250,9 @@ def plan_motion(
         why = (
             f"it removes negative utility of {show_key(c.about)}"
             if c.purpose == "repair" and c.about is not None
-            else f"it serves goal {show_key(c.about)}" if c.about is not None else ""
+            else f"it serves goal {show_key(c.about)}"
+            if c.about is not None
+            else ""
         )
         if current.score() > best.score():
             best = current

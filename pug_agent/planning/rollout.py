@@ -29,7 +29,7 @@ class Rollout:
     plan: Plan
     utility: float
     steps: int
-    negative: dict[InstanceKey, tuple[int, float]]  # instance -> (first negative step, total negative utility)
+    negative: dict[InstanceKey, tuple[int, float]]  # instance -> (first negative step, its total)
     pending: set[InstanceKey]  # achievement instances still unpaid at the end
     applicable: set[Intention]  # intentions that applied on some step
     final_percepts: list[Entity]

@@ -21,6 +21,14 @@ def show_key(key: InstanceKey) -> str:
     return f"({key[0]} {format_id(key[1])})"
 
 
+def intention_json(i: Intention) -> dict[str, Any]:
+    return {"skill": i.skill, "args": list(i.args)}
+
+
+def key_json(key: InstanceKey) -> dict[str, Any]:
+    return {"predicate": key[0], "id": json_id(key[1])}
+
+
 def show_plan(plan: tuple[Intention, ...] | list[Intention]) -> str:
     return " ".join(str(i) for i in plan) if plan else "(no intentions)"
 
@@ -41,10 +49,10 @@ class Candidate:
 
     def to_json(self) -> dict[str, Any]:
         return {
-            "intentions": [{"skill": i.skill, "args": list(i.args)} for i in self.plan],
-            "added": None if self.added is None else {"skill": self.added.skill, "args": list(self.added.args)},
+            "intentions": [intention_json(i) for i in self.plan],
+            "added": None if self.added is None else intention_json(self.added),
             "purpose": self.purpose,
-            "about": None if self.about is None else {"predicate": self.about[0], "id": json_id(self.about[1])},
+            "about": None if self.about is None else key_json(self.about),
             "first_step": self.first_step,
             "utility": self.utility,
             "steps": self.steps,
@@ -103,7 +111,9 @@ class Trace:
             out.append(f"Round {r.number} ({r.kind}): {len(r.candidates)} candidate(s) simulated")
             for n, c in enumerate(r.candidates):
                 mark = "*" if n == r.chosen else " "
-                if c.added is None:
+                if r.kind == "task":
+                    what = f"motion plan {show_plan(c.plan)}"
+                elif c.added is None:
                     what = f"start from {show_plan(c.plan)}"
                 else:
                     what = f"add {c.added}"
@@ -119,8 +129,8 @@ class Trace:
                 out.append(f" {mark} {what} {why}: utility {c.utility:+.2f} in {c.steps} steps{tail}{note}")
             if r.decision:
                 out.append(f"   => {r.decision}")
-        for n in self.notes:
-            out.append(f"note: {n}")
+        for text in self.notes:
+            out.append(f"note: {text}")
         if self.outcome:
             out.append("")
             out.append(self.outcome)
