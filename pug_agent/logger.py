@@ -7,8 +7,9 @@
 Recording: a subscriber on ``pug/<robot>/**`` hands each sample (with its arrival time) to a writer
 thread, which decodes and validates it with the codec and writes it as JSON on an MCAP channel named by
 its key expression, with the JSON Schema of its type from ``schemas/`` (so Foxglove can open the file:
-it does not decode msgpack).  A sample that fails validation is written on ``pug/<robot>/_rejected``
-(its key, the reason, its size and first bytes) and counted; liveliness changes of
+it does not decode msgpack) in the plain form Foxglove's schema reader takes (:func:`viewer_schema`).
+A sample that fails validation is written on ``pug/<robot>/_rejected`` (its key, the reason, its size
+and first bytes) and counted; liveliness changes of
 ``pug/<robot>/alive/*`` go on ``pug/<robot>/_alive``.  MCAP's writer holds a chunk in memory until it
 is full and never flushes on its own, so the writer thread closes the chunk and flushes the file every
 ``--flush`` seconds (default 0.1): a logger killed with ``kill -9`` loses at most that, plus what is
@@ -74,6 +75,42 @@ ALIVE_SCHEMA = {
     "type": "object",
     "properties": {"key": {"type": "string"}, "alive": {"type": "boolean"}},
 }
+
+
+def viewer_schema(strict: dict[str, Any]) -> dict[str, Any]:
+    """The shape of a strict schema in the subset Foxglove's JSON Schema reader takes: ``$ref`` resolved,
+    ``oneOf`` reduced to its first typed alternative, ``const`` to its type, every object with
+    ``properties`` and every array with ``items``; the validation rules (patterns, limits) are left to
+    the strict schema in ``schemas/``.  (Where ``oneOf`` allowed two types, such as an id that is a name
+    or an array of names, the view shows the first.)"""
+    defs = strict.get("$defs", {})
+
+    def simplify(node: dict[str, Any], depth: int = 0) -> dict[str, Any]:
+        if depth > 32:
+            raise ValueError("schema nests too deeply")
+        while "$ref" in node:
+            node = {**defs[node["$ref"].rsplit("/", 1)[-1]], **{k: v for k, v in node.items() if k != "$ref"}}
+        if "oneOf" in node:
+            alternatives = [simplify(a, depth + 1) for a in node["oneOf"]]
+            typed = [a for a in alternatives if a["type"] != "null"]
+            node = {**(typed or alternatives)[0], **{k: v for k, v in node.items() if k == "description"}}
+        t = node.get("type")
+        if t is None and "const" in node:
+            t = {str: "string", bool: "boolean", int: "integer", float: "number"}.get(
+                type(node["const"]), "string"
+            )
+        out: dict[str, Any] = {"type": t or "object"}
+        for key in ("title", "description"):
+            if key in node:
+                out[key] = node[key]
+        if out["type"] == "object":
+            props = node.get("properties", {})
+            out["properties"] = {k: simplify(v, depth + 1) for k, v in props.items()}
+        elif out["type"] == "array":
+            out["items"] = simplify(node.get("items", {"type": "string"}), depth + 1)
+        return out
+
+    return simplify(strict)
 
 
 def schema_dir() -> Path | None:

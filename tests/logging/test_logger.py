@@ -152,3 +152,28 @@ def test_sigkilled_logger_keeps_what_it_logged(tmp_path: Path) -> None:
           f"the last kept was published {window * 1000:.0f} ms before the kill")  # fmt: skip
     assert window < 0.5  # at most a fraction of a second is lost
     assert main(["log", "stats", str(path)]) == 0
+
+
+def _foxglove_subset(node: dict[str, object], where: str) -> None:
+    """What Foxglove's JSON Schema reader needs: a type on every field, properties on every object,
+    items on every array, and no $ref, oneOf or const."""
+    assert not {"$ref", "oneOf", "anyOf", "const"} & set(node), where
+    t = node.get("type")
+    assert t in ("object", "array", "string", "number", "integer", "boolean"), where
+    if t == "object":
+        props = node.get("properties")
+        assert isinstance(props, dict), where
+        for k, v in props.items():
+            _foxglove_subset(v, f"{where}.{k}")
+    if t == "array":
+        items = node.get("items")
+        assert isinstance(items, dict), where
+        _foxglove_subset(items, f"{where}[]")
+
+
+@pytest.mark.parametrize("name", ["percepts", "control", "world", "event", "trace", "status"])
+def test_viewer_schemas_are_in_foxglove_s_subset(name: str) -> None:
+    from pug_agent.logger import viewer_schema
+
+    view = viewer_schema(json.loads((SCHEMAS / f"{name}.json").read_text()))
+    _foxglove_subset(view, name)
