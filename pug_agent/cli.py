@@ -63,6 +63,7 @@ REGISTER: list[str] = [
     "pug_agent.runtime.run:register",
     "pug_sim.cli:register",
     "pug_agent.logger:register",
+    "pug_agent.planning.cli:register",
 ]
 
 

@@ -1,0 +1,414 @@
+"""``pug plan`` and ``pug plot``: motion and task planning from the command line.
+
+``pug plan KB... --percepts FILE [--task] [--explain] [--json]`` plans and
+prints the plan (schemas/cli/plan.json, schemas/cli/plan-task.json).
+``pug plot KB... --percepts FILE --out PNG`` plans (or takes ``--intentions``),
+simulates and draws the trajectory (needs the ``plot`` extra, matplotlib).
+
+Exit codes: 0 the goals were reached (motion) or a plan of high enough utility
+was found (task); 1 not; 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from pug_agent.errors import PugError
+from pug_agent.planning.motion import MotionParams
+from pug_agent.planning.task import TaskParams
+
+Json = dict[str, Any]
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("kb", nargs="+", metavar="KB", help="knowledge files or folders of .lisp files")
+    p.add_argument("--percepts", required=True, metavar="FILE", help="the starting percepts")
+    p.add_argument(
+        "--threshold", type=float, default=0.5, metavar="X", help="veracity at which a belief is held"
+    )
+    d = MotionParams()
+    g = p.add_argument_group("motion planning")
+    g.add_argument(
+        "--horizon", type=int, default=d.horizon, metavar="N", help=f"steps per simulation ({d.horizon})"
+    )
+    g.add_argument("--dt", type=float, default=d.dt, metavar="X", help=f"step size in cycles ({d.dt:g})")
+    g.add_argument(
+        "--patience",
+        type=int,
+        default=d.patience,
+        metavar="N",
+        help=f"rounds without improvement before halting ({d.patience})",
+    )
+    g.add_argument("--max-rounds", type=int, default=d.max_rounds, metavar="N", help=f"({d.max_rounds})")
+    g.add_argument(
+        "--max-intentions",
+        type=int,
+        default=d.max_intentions,
+        metavar="N",
+        help=f"plan size limit ({d.max_intentions})",
+    )
+    g.add_argument(
+        "--max-candidates",
+        type=int,
+        default=d.max_candidates,
+        metavar="N",
+        help=f"candidates per round ({d.max_candidates})",
+    )
+    g.add_argument(
+        "--seconds",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"time budget (motion {d.seconds:g}, task {TaskParams().seconds:g})",
+    )
+    g.add_argument("--max-steps", type=int, default=None, metavar="N", help="simulated-step budget")
+    g.add_argument(
+        "--interpreter",
+        action="store_true",
+        help="simulate with the generic interpreter instead of the numpy batch",
+    )
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("plan", help="find a motion plan (or with --task, task plans) by mental simulation")
+    _common(p)
+    t = p.add_argument_group("task planning")
+    t.add_argument("--task", action="store_true", help="search sequences of motion plans")
+    t.add_argument(
+        "--max-length",
+        type=int,
+        default=TaskParams().max_length,
+        metavar="N",
+        help=f"motion plans per task plan ({TaskParams().max_length})",
+    )
+    t.add_argument(
+        "--plans",
+        type=int,
+        default=TaskParams().n_plans,
+        metavar="N",
+        help=f"stop after N plans of high enough utility ({TaskParams().n_plans})",
+    )
+    t.add_argument(
+        "--min-utility",
+        type=float,
+        default=TaskParams().min_utility,
+        metavar="U",
+        help="what counts as high enough (0)",
+    )
+    t.add_argument(
+        "--max-nodes",
+        type=int,
+        default=TaskParams().max_nodes,
+        metavar="N",
+        help=f"motion-planning calls at most ({TaskParams().max_nodes})",
+    )
+    p.add_argument("--explain", action="store_true", help="print the planning trace for a person to read")
+    p.add_argument("--json", action="store_true", help="print one JSON object (schemas/cli/plan*.json)")
+    p.set_defaults(func=cmd_plan)
+
+    q = sub.add_parser("plot", help="draw a planned trajectory to a PNG (needs matplotlib)")
+    _common(q)
+    q.add_argument(
+        "--intentions", default=None, metavar="TEXT", help="draw these intentions instead of planning"
+    )
+    q.add_argument("--out", required=True, metavar="PNG", help="the picture to write")
+    q.add_argument("--poses", type=int, default=16, metavar="N", help="poses drawn at equal intervals (16)")
+    q.set_defaults(func=cmd_plot)
+
+
+# --------------------------------------------------------------------------- plan
+
+
+def _setup(args: argparse.Namespace) -> tuple[Any, Any, Any]:
+    from pug_agent.cycle import Interpreter
+    from pug_agent.knowledge import load, read_percepts
+    from pug_agent.planning.rollout import InterpreterEvaluator
+
+    if not 0.0 <= args.threshold <= 1.0:
+        raise PugError(f"--threshold must be within [0, 1], got {args.threshold}")
+    interp = Interpreter(load(args.kb), args.threshold)
+    percepts = read_percepts(args.percepts)
+    evaluator = InterpreterEvaluator(interp) if args.interpreter else None
+    return interp, percepts, evaluator
+
+
+def _motion_params(args: argparse.Namespace) -> MotionParams:
+    d = MotionParams()
+    try:
+        return MotionParams(
+            horizon=args.horizon,
+            dt=args.dt,
+            patience=args.patience,
+            max_rounds=args.max_rounds,
+            max_intentions=args.max_intentions,
+            max_candidates=args.max_candidates,
+            seconds=args.seconds
+            if args.seconds is not None and not getattr(args, "task", False)
+            else d.seconds,
+            max_steps=args.max_steps if args.max_steps is not None else d.max_steps,
+        )
+    except ValueError as exc:
+        raise PugError(f"bad planning parameter: {exc}") from exc
+
+
+def intention_json(i: Any) -> Json:
+    return {"skill": i.skill, "args": list(i.args)}
+
+
+def trajectory_json(traj: Any) -> list[Json]:
+    from pug_agent.report import beliefs_json, entity_json
+
+    return [
+        {
+            "step": s.index,
+            "percepts": [entity_json(e) for e in s.percepts],
+            "beliefs": beliefs_json(s.result.state, s.result.utilities),
+            "utility": s.utility,
+            "total_utility": s.total,
+        }
+        for s in traj.steps
+    ]
+
+
+def _key_json(key: Any) -> Json:
+    from pug_agent.planning.trace import key_json
+
+    return key_json(key)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from pug_agent.planning.motion import plan_motion
+    from pug_agent.planning.task import plan_task
+    from pug_agent.simulation import simulate
+
+    interp, percepts, evaluator = _setup(args)
+    motion = _motion_params(args)
+    if args.task:
+        d = TaskParams()
+        try:
+            params = TaskParams(
+                max_length=args.max_length,
+                n_plans=args.plans,
+                min_utility=args.min_utility,
+                max_nodes=args.max_nodes,
+                seconds=args.seconds if args.seconds is not None else d.seconds,
+                max_steps=args.max_steps if args.max_steps is not None else d.max_steps,
+                motion=motion,
+            )
+        except ValueError as exc:
+            raise PugError(f"bad planning parameter: {exc}") from exc
+        result = plan_task(interp, percepts, params=params, evaluator=evaluator)
+        data: Json = {
+            "plans": [
+                {
+                    "motion_plans": [[intention_json(i) for i in s.intentions] for s in p.segments],
+                    "goals": [_key_json(s.goal) for s in p.segments],
+                    "segment_utilities": [s.utility for s in p.segments],
+                    "utility": p.utility,
+                    "steps": p.steps,
+                }
+                for p in result.plans
+            ],
+            "found": result.found,
+            "nodes": result.nodes,
+            "simulated_steps": result.simulated_steps,
+            "seconds": result.seconds,
+            "halted": result.halted,
+        }
+        if args.explain:
+            data["trace"] = result.trace.to_json()
+        if args.json:
+            _dump(data)
+        else:
+            if args.explain:
+                print(result.trace.render())
+                print()
+            for n, p in enumerate(result.plans):
+                print(f"plan {n + 1}: utility {p.utility:+.2f} in {p.steps} steps")
+                for s in p.segments:
+                    from pug_agent.planning.trace import show_key, show_plan
+
+                    print(f"  for {show_key(s.goal)}: {show_plan(s.intentions)}  ({s.utility:+.2f})")
+            if not result.plans:
+                print("no task plan found")
+            print(
+                f"({result.nodes} motion plans, {result.simulated_steps} simulated steps, "
+                f"{result.seconds:.3f} s; {result.halted})"
+            )
+        return 0 if result.found > 0 else 1
+
+    mp = plan_motion(interp, percepts, params=motion, evaluator=evaluator)
+    traj = simulate(interp, percepts, mp.intentions, motion.horizon, until=set(mp.goals), dt=motion.dt)
+    reached = not (set(mp.goals) & mp.rollout.pending)
+    data = {
+        "intentions": [intention_json(i) for i in mp.intentions],
+        "utility": mp.utility,
+        "steps": mp.rollout.steps,
+        "goals": [_key_json(g) for g in mp.goals],
+        "reached": reached,
+        "trajectory": trajectory_json(traj),
+        "candidates_considered": mp.candidates_considered,
+        "simulated_steps": mp.simulated_steps,
+        "seconds": mp.seconds,
+        "halted": mp.halted,
+    }
+    if args.explain:
+        data["trace"] = mp.trace.to_json()
+    if args.json:
+        _dump(data)
+    else:
+        if args.explain:
+            print(mp.trace.render())
+            print()
+        print("intentions:")
+        for i in mp.intentions:
+            print(f"  {i}")
+        if not mp.intentions:
+            print("  (none)")
+        print(
+            f"utility {mp.utility:+.2f} over {mp.rollout.steps} simulated steps; goals "
+            f"{'reached' if reached else 'not reached'}"
+        )
+        print(
+            f"({mp.candidates_considered} candidates, {mp.simulated_steps} simulated steps, "
+            f"{mp.seconds:.3f} s; {mp.halted})"
+        )
+    return 0 if reached else 1
+
+
+def _dump(data: object) -> None:
+    json.dump(data, sys.stdout, indent=2, allow_nan=False)
+    sys.stdout.write("\n")
+
+
+# --------------------------------------------------------------------------- plot
+
+
+def world_poses(
+    steps: Sequence[Sequence[Any]],
+) -> tuple[dict[Any, tuple[float, float]], list[tuple[float, float, float]]]:
+    """Object positions and the agent's poses in the frame of its first pose.
+
+    The percepts are egocentric: every entity with ``^distance`` and ``^angle``
+    (degrees, positive to the left) is seen from the agent.  The first step fixes
+    the world frame (agent at the origin facing +x); each later pose is the rigid
+    transform that best maps the objects seen then onto their first positions
+    (least squares over all objects, so it needs at least two that stay put).
+    """
+
+    def polar(ents: Sequence[Any]) -> dict[Any, tuple[float, float]]:
+        out = {}
+        for e in ents:
+            d, a = e.attrs.get("distance"), e.attrs.get("angle")
+            if isinstance(d, (int, float)) and isinstance(a, (int, float)):
+                r = math.radians(a)
+                out[e.key] = (d * math.cos(r), d * math.sin(r))
+        return out
+
+    world = polar(steps[0])
+    if len(world) < 2:
+        raise PugError("plot needs at least two entities with ^distance and ^angle to place the agent")
+    poses = []
+    for ents in steps:
+        seen = polar(ents)
+        keys = [k for k in seen if k in world]
+        qx = sum(seen[k][0] for k in keys) / len(keys)
+        qy = sum(seen[k][1] for k in keys) / len(keys)
+        px = sum(world[k][0] for k in keys) / len(keys)
+        py = sum(world[k][1] for k in keys) / len(keys)
+        s_dot = s_cross = 0.0
+        for k in keys:
+            ax, ay = seen[k][0] - qx, seen[k][1] - qy
+            bx, by = world[k][0] - px, world[k][1] - py
+            s_dot += ax * bx + ay * by
+            s_cross += ax * by - ay * bx
+        th = math.atan2(s_cross, s_dot)
+        c, s = math.cos(th), math.sin(th)
+        poses.append((px - (c * qx - s * qy), py - (s * qx + c * qy), math.degrees(th)))
+    return world, poses
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from pug_agent.planning.motion import plan_motion
+    from pug_agent.simulation import simulate
+    from pug_agent.skills import parse_intentions
+
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("pug plot needs matplotlib: pip install 'pug[plot]'", file=sys.stderr)
+        return 2
+    interp, percepts, evaluator = _setup(args)
+    motion = _motion_params(args)
+    if args.intentions is not None:
+        intentions = parse_intentions(args.intentions, "--intentions")
+        until = None
+    else:
+        mp = plan_motion(interp, percepts, params=motion, evaluator=evaluator)
+        intentions, until = list(mp.intentions), set(mp.goals)
+    traj = simulate(interp, percepts, intentions, motion.horizon, until=until, dt=motion.dt)
+    frames = [s.percepts for s in traj.steps] + [traj.final_percepts]
+    world, poses = world_poses(frames)
+    goal_ids = {p for s in traj.steps[:1] for g in _goal_keys(s) for p in _parts(g[1])}
+    bad_ids = {p for s in traj.steps for k, u in s.utilities.items() if u < 0 for p in _parts(k[1])}
+    for s in traj.steps:  # objects a negative-utility motive is about, held or not
+        for k, entry in s.result.utilities.items():
+            if any(c.motive.type == "maintenance" for c in entry.contributions) and entry.utility <= 0:
+                bad_ids.update(_parts(k[1]))
+    first = {e.key: e for e in frames[0]}
+    agent = next((e for e in frames[0] if e.key not in world), None)
+    ar = float(agent.attrs.get("radius", 0.15)) if agent is not None else 0.15  # type: ignore[arg-type]
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for key, (x, y) in world.items():
+        e = first[key]
+        r = float(e.attrs.get("radius", 0.2))  # type: ignore[arg-type]
+        name = str(e.id)
+        if e.id in goal_ids:
+            ax.add_patch(plt.Circle((x, y), r, color="tab:green", alpha=0.35))
+            ax.plot([x], [y], marker="*", color="tab:green", markersize=14)
+        elif e.id in bad_ids:
+            ax.add_patch(plt.Circle((x, y), r, color="tab:red", alpha=0.35))
+        else:
+            ax.add_patch(plt.Circle((x, y), r, color="tab:gray", alpha=0.35))
+        ax.annotate(name, (x, y), ha="center", va="center", fontsize=9)
+    n = max(1, args.poses)
+    idx = sorted({round(k * (len(poses) - 1) / max(1, n - 1)) for k in range(n)})
+    ax.plot([p[0] for p in poses], [p[1] for p in poses], color="tab:blue", linewidth=0.8)
+    for k in idx:
+        x, y, th = poses[k]
+        ax.add_patch(plt.Circle((x, y), ar, fill=False, color="tab:blue"))
+        ax.plot(
+            [x, x + ar * 1.6 * math.cos(math.radians(th))],
+            [y, y + ar * 1.6 * math.sin(math.radians(th))],
+            color="tab:blue",
+            linewidth=1.2,
+        )
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_title(" ".join(str(i) for i in intentions) or "(no intentions)", fontsize=8)
+    ax.set_xlabel("x (start frame)")
+    ax.set_ylabel("y")
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=120)
+    plt.close(fig)
+    print(f"wrote {args.out}: {len(traj.steps)} steps, {len(idx)} poses, utility {traj.total_utility:+.2f}")
+    return 0
+
+
+def _goal_keys(step: Any) -> list[Any]:
+    from pug_agent.simulation import outstanding
+
+    return [g.key for g in outstanding(step.result)]
+
+
+def _parts(ident: Any) -> tuple[str, ...]:
+    return (ident,) if isinstance(ident, str) else tuple(ident)
