@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
@@ -78,11 +78,21 @@ def _fail(where: str, expected: str, got: object) -> MessageError:
     return MessageError(f"{where}: expected {expected}, got {type(got).__name__} {shown}")
 
 
+# Names seen valid before (the same few dozen recur in every message); bounded, so hostile input cannot
+# grow it without limit.
+_VALID_NAMES: set[str] = set()
+_VALID_NAMES_MAX = 4096
+
+
 def _name(value: object, where: str) -> str:
+    if value.__class__ is str and value in _VALID_NAMES:
+        return value  # type: ignore[return-value]  # checked just above
     if not isinstance(value, str):
         raise _fail(where, "a name (string)", value)
     if not 0 < len(value) <= MAX_NAME or not _NAME.fullmatch(value):
         raise _fail(where, f"a name of 1 to {MAX_NAME} characters without spaces or brackets", value)
+    if len(_VALID_NAMES) < _VALID_NAMES_MAX:
+        _VALID_NAMES.add(value)
     return value
 
 
@@ -95,6 +105,8 @@ def _text(value: object, where: str) -> str:
 
 
 def _float(value: object, where: str) -> float:
+    if value.__class__ is float and math.isfinite(value):  # type: ignore[arg-type]  # a float
+        return value  # type: ignore[return-value]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _fail(where, "a number", value)
     try:
@@ -145,9 +157,23 @@ def _seq(value: object, where: str, limit: int) -> tuple[Any, ...]:
     return tuple(value)
 
 
-def _attrs(value: object, where: str) -> Mapping[str, AttrValue]:
-    m = _map(value, where)
-    return MappingProxyType({_name(k, f"{where} key"): _value(v, f"{where}.{k}") for k, v in m.items()})
+def _attrs(value: object, where: str | Callable[[], str]) -> Mapping[str, AttrValue]:
+    """A map of names to numbers or names.  ``where`` may be a function, called only to report a fault
+    (this is the hot path of every percept)."""
+    if value.__class__ is dict and len(value) <= MAX_ATTRIBUTES:  # type: ignore[arg-type]
+        valid = _VALID_NAMES
+        fast = True
+        for k, v in value.items():  # type: ignore[attr-defined]
+            if k not in valid or not (
+                (v.__class__ is float and math.isfinite(v)) or (v.__class__ is str and v in valid)
+            ):
+                fast = False
+                break
+        if fast:
+            return MappingProxyType(dict(value))  # type: ignore[call-overload]
+    w = where() if callable(where) else where
+    m = _map(value, w)
+    return MappingProxyType({_name(k, f"{w} key"): _value(v, f"{w}.{k}") for k, v in m.items()})
 
 
 def _floats(value: object, where: str) -> Mapping[str, float]:
@@ -194,8 +220,8 @@ class EntityMsg:
 
     def __post_init__(self) -> None:
         _set(self, "type", _name(self.type, "entity type"))
-        _set(self, "id", _id(self.id, f"{self.type} id"))
-        _set(self, "attributes", _attrs(self.attributes, f"{self.type} {_shown(self.id)} attributes"))
+        _set(self, "id", _id(self.id, "entity id"))
+        _set(self, "attributes", _attrs(self.attributes, lambda: f"{self.type} {_shown(self.id)} attributes"))
 
     @staticmethod
     def from_entity(e: Entity) -> EntityMsg:
@@ -216,6 +242,9 @@ def _wire_id(ident: EntityId) -> str | list[str]:
     return ident if isinstance(ident, str) else list(ident)
 
 
+_ENTITY_KEYS = {"type", "id", "attributes"}
+
+
 def _entities(value: object, where: str) -> tuple[EntityMsg, ...]:
     items = _seq(value, where, MAX_ENTITIES)
     out = []
@@ -224,9 +253,10 @@ def _entities(value: object, where: str) -> tuple[EntityMsg, ...]:
         if isinstance(item, EntityMsg):
             e = item
         else:
-            m = _map(item, f"{where}[{i}]")
-            _keys(m, f"{where}[{i}]", {"type", "id", "attributes"}, {"type", "id", "attributes"})
-            e = EntityMsg(m["type"], m["id"], m["attributes"])
+            if not (item.__class__ is dict and item.keys() == _ENTITY_KEYS):
+                m = _map(item, f"{where}[{i}]")
+                _keys(m, f"{where}[{i}]", _ENTITY_KEYS, _ENTITY_KEYS)
+            e = EntityMsg(item["type"], item["id"], item["attributes"])
         if (e.type, e.id) in seen:
             raise MessageError(f"{where}: entity {e.type} {_shown(e.id)} is given twice")
         seen.add((e.type, e.id))
