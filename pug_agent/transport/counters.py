@@ -25,7 +25,7 @@ class Counters:
         logger: logging.Logger | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
-        self._lock = threading.Lock()
+        self._lock = threading.Condition()
         self._counts: dict[str, list[int]] = {}  # topic -> [accepted, rejected]
         self._last: dict[str, str] = {}
         self._logged_at: dict[str, float] = {}
@@ -37,11 +37,13 @@ class Counters:
     def accept(self, topic: str) -> None:
         with self._lock:
             self._counts.setdefault(topic, [0, 0])[0] += 1
+            self._lock.notify_all()
 
     def reject(self, topic: str, reason: str) -> None:
         with self._lock:
             self._counts.setdefault(topic, [0, 0])[1] += 1
             self._last[topic] = reason
+            self._lock.notify_all()
             now = self.clock()
             last = self._logged_at.get(topic)
             if last is not None and now - last < self.interval:
@@ -66,6 +68,16 @@ class Counters:
         with self._lock:
             a, r = self._counts.get(topic, (0, 0))
             return TopicCount(a, r, self._last.get(topic, ""))
+
+    def wait(self, topic: str, accepted: int = 0, rejected: int = 0, timeout: float = 10.0) -> bool:
+        """Wait until ``topic`` has at least ``accepted`` and ``rejected`` messages (bounded)."""
+
+        def done() -> bool:
+            a, r = self._counts.get(topic, (0, 0))
+            return a >= accepted and r >= rejected
+
+        with self._lock:
+            return self._lock.wait_for(done, timeout)
 
     def snapshot(self) -> dict[str, TopicCount]:
         """Counts per topic, for a :class:`StatusMsg`."""

@@ -18,7 +18,7 @@ from mcap.reader import make_reader
 
 from pug_agent.cli import main
 from pug_agent.logger import McapLog, read_log, stats
-from pug_agent.transport.codec import PerceptsMsg, encode
+from pug_agent.transport.codec import ControlMsg, PerceptsMsg, encode
 from pug_agent.transport.counters import Counters
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched
 from pug_agent.transport.topics import Topics
@@ -177,3 +177,40 @@ def test_viewer_schemas_are_in_foxglove_s_subset(name: str) -> None:
 
     view = viewer_schema(json.loads((SCHEMAS / f"{name}.json").read_text()))
     _foxglove_subset(view, name)
+
+
+def test_log_node_records_and_answers_status(tmp_path: Path) -> None:
+    from pug_agent.logger import LogNode
+    from pug_agent.transport.codec import StatusMsg, decode
+
+    port = free_tcp_port()
+    path = tmp_path / "node.mcap"
+    stop = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as log_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as session,
+    ):
+        node = LogNode(log_session, "R1", path, flush_interval=0.05)
+        thread = threading.Thread(target=node.run, args=(stop,), daemon=True)
+        thread.start()
+        try:
+            pub = session.declare_publisher(T.control)
+            assert wait_matched(pub)
+            for i in range(20):
+                pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01 * i})))
+            pub.put(b"garbage")
+            other = session.declare_publisher("pug/R2/control")  # another robot's: not recorded
+            other.put(encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0})))
+            assert node.counters.wait(T.control, accepted=20, rejected=1)
+            replies = list(session.get(T.status("log"), timeout=5.0))
+            status = decode("status", replies[0].ok.payload.to_bytes())
+            assert isinstance(status, StatusMsg) and status.process == "log"
+            assert status.counters[T.control].accepted == 20 and status.counters[T.control].rejected == 1
+        finally:
+            stop.set()
+            thread.join(10.0)
+    lf = read_log(path)
+    assert lf.complete
+    controls = [r.data for r in lf.records if r.topic == T.control]
+    assert [c["seq"] for c in controls] == list(range(20))
+    assert not any("R2" in r.topic for r in lf.records)

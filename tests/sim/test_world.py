@@ -147,3 +147,25 @@ def test_bad_world_files(text: str, where: str, message: str) -> None:
         parse_world(text)
     assert info.value.headline().startswith(f"{where}: error: ")
     assert message in info.value.headline()
+
+
+@given(
+    st.floats(-10, 10),
+    st.floats(-10, 10),
+    st.floats(-1000, 1000),
+)
+def test_percepts_are_egocentric(x: float, y: float, heading: float) -> None:
+    from dataclasses import replace
+
+    s = load_world(FIGURE1)
+    s = replace(s, robot=replace(s.robot, x=x, y=y, heading=wrap180(heading)))
+    for e in percepts(s)[1:]:
+        a = e.attrs["angle"]
+        assert isinstance(a, float) and -180.0 <= a <= 180.0
+        obj = next(o for o in s.objects if o.id == e.id)
+        # the object lies at `distance` along heading + angle from the robot
+        th = math.radians(s.robot.heading + a)
+        d = e.attrs["distance"]
+        assert isinstance(d, float)
+        assert x + d * math.cos(th) == pytest.approx(obj.x, abs=1e-6)
+        assert y + d * math.sin(th) == pytest.approx(obj.y, abs=1e-6)

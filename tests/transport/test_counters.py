@@ -34,3 +34,10 @@ def test_counts_and_last_reason(caplog: pytest.LogCaptureFixture) -> None:
     assert lines[0].startswith("reject on pug/R1/control: not msgpack")
     assert "(4 more rejects not logged)" in lines[1]
     assert set(c.snapshot()) == {"pug/R1/control"}
+
+
+def test_wait_is_bounded() -> None:
+    c = Counters()
+    c.accept("t")
+    assert c.wait("t", accepted=1)
+    assert not c.wait("t", accepted=2, timeout=0.01)
