@@ -200,6 +200,7 @@ class McapLog:
 
 
 _STOP = object()
+QUEUE_MAX = 100_000  # samples waiting for the writer; beyond, new ones are dropped and counted
 
 
 class LogNode:
@@ -215,19 +216,29 @@ class LogNode:
         self.path = Path(path)
         self.flush_interval = flush_interval
         self.counters = Counters()
-        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._queue: queue.Queue[Any] = queue.Queue(maxsize=QUEUE_MAX)
         self._started = time.monotonic()
+        self.dropped = 0  # samples dropped because the writer fell QUEUE_MAX behind
+        self.failure = ""  # why writing stopped (disk full, ...), if it did
         self.flushes = 0
         self.written = 0
         self._status_seq = 0
 
+    def _enqueue(self, item: tuple[str, str, Any, int]) -> None:
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += 1
+            if self.dropped == 1 or self.dropped % 10_000 == 0:
+                log.warning("the writer is %d samples behind: %d dropped so far", QUEUE_MAX, self.dropped)
+
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
-            self._queue.put(("sample", str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
+            self._enqueue(("sample", str(sample.key_expr), sample.payload.to_bytes(), time.time_ns()))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         alive = sample.kind == zenoh.SampleKind.PUT
-        self._queue.put(("alive", str(sample.key_expr), alive, time.time_ns()))
+        self._enqueue(("alive", str(sample.key_expr), alive, time.time_ns()))
 
     def _on_query(self, query: zenoh.Query) -> None:
         self._status_seq += 1
@@ -237,14 +248,32 @@ class LogNode:
             PROCESS,
             time.monotonic() - self._started,
             loops={
-                "write": {"flush_s": self.flush_interval, "flushes": self.flushes, "written": self.written}
+                "write": {
+                    "flush_s": self.flush_interval,
+                    "flushes": self.flushes,
+                    "written": self.written,
+                    "dropped": self.dropped,
+                    "queued": self._queue.qsize(),
+                }
             },
             counters=self.counters.snapshot(),
             values={"file": self.path.name} if _is_name(self.path.name) else {},
         )
         query.reply(self.topics.status(PROCESS), encode(status))
 
-    def _write(self, out: McapLog) -> None:
+    def _write(self, out: McapLog, stop: threading.Event) -> None:
+        try:
+            self._write_loop(out)
+        except OSError as exc:  # disk full, file gone: nothing more can be logged
+            self.failure = f"cannot write {self.path}: {exc.strerror or exc}"
+            log.error("%s", self.failure)
+            stop.set()
+        except Exception:  # a bug: say so and stop, rather than let the queue fill in silence
+            self.failure = "the writer failed"
+            log.exception("the writer failed")
+            stop.set()
+
+    def _write_loop(self, out: McapLog) -> None:
         next_flush = time.monotonic() + self.flush_interval
         dirty = False
         while True:
@@ -272,7 +301,7 @@ class LogNode:
 
     def run(self, stop: threading.Event) -> int:
         out = McapLog(self.path, self.topics.robot)
-        writer = threading.Thread(target=self._write, args=(out,), name="pug-log-writer", daemon=True)
+        writer = threading.Thread(target=self._write, args=(out, stop), name="pug-log-writer", daemon=True)
         writer.start()
         s, t = self.session, self.topics
         sub = s.declare_subscriber(t.all, self._on_sample)
@@ -287,11 +316,13 @@ class LogNode:
             queryable.undeclare()
             alive.undeclare()
             sub.undeclare()
-            self._queue.put(_STOP)
-            writer.join()
-            out.close()
+            if writer.is_alive():
+                self._queue.put(_STOP)  # blocks at worst until the writer has made room
+                writer.join()
+            if not self.failure:
+                out.close()
             log.info("log %s: %d messages in %s", t.robot, out.messages, self.path)
-        return 0
+        return 1 if self.failure else 0
 
 
 def _is_name(text: str) -> bool:
