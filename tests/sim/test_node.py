@@ -125,3 +125,22 @@ def test_cli_bad_world(tmp_path: object, capsys: pytest.CaptureFixture[str]) -> 
     bad.write_text("(world (robot ^id R1 ^x 0))\n")
     assert main(["sim", "--world", str(bad), "--no-multicast-scouting"]) == 2
     assert "bad.world.lisp:1:8: error: robot: missing ^heading" in capsys.readouterr().err
+
+
+def test_cli_robot_renames_the_robot_and_its_topics() -> None:
+    from pug_agent.cli import main
+
+    port = free_tcp_port()
+    argv = ["sim", "--robot", "R2", "--rate", "100", "--max-time", "3", "--listen", endpoint(port),
+            "--no-multicast-scouting"]  # fmt: skip
+    rc: list[int] = []
+    thread = threading.Thread(target=lambda: rc.append(main(argv)), daemon=True)
+    with zenoh.open(loopback_config([], [endpoint(port)])) as session:
+        r1 = Collector(session, "pug/R1/**")
+        r2 = Collector(session, "pug/R2/percepts", robot="R2")
+        thread.start()
+        assert r2.wait_for(lambda c: len(c.messages(PerceptsMsg)) > 0)
+        robot = r2.messages(PerceptsMsg)[0].entities()[0]
+        assert (robot.type, robot.id) == ("robot", "R2")
+        thread.join(10.0)
+    assert rc == [0] and r1.raw == []
