@@ -70,3 +70,75 @@ def test_codec_rejects_what_schemas_reject(case: str, kind: str, payload: bytes,
         assert not validator(kind).is_valid(obj), f"the schema accepts {case}"
     with pytest.raises(DecodeError):
         decode(kind, payload)
+
+
+# --------------------------------------------------------------------------- mutations
+
+_POOL: list[Any] = [None, True, False, -1, 0, 7, 1.5, -2.25, 2**64, "", "ok", "a b", "x" * 65, "R(1)",
+                    [], ["A"], {}, {"k": 1.0}, {"k": "v"}, "pug.control"]  # fmt: skip
+
+
+def _paths(obj: Any, prefix: tuple[Any, ...] = ()) -> list[tuple[Any, ...]]:
+    out = [prefix]
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out += _paths(v, (*prefix, k))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            out += _paths(v, (*prefix, i))
+    return out
+
+
+def _mutate(obj: Any, path: tuple[Any, ...], how: str, value: Any) -> Any:
+    if not path:
+        return value if how == "set" else obj
+    head, rest = path[0], path[1:]
+    if isinstance(obj, dict):
+        copy = dict(obj)
+        if not rest and how == "delete":
+            del copy[head]
+        elif not rest and how == "add":
+            copy["extra"] = value
+        else:
+            copy[head] = _mutate(obj[head], rest, how, value)
+        return copy
+    copy_list = list(obj)
+    if not rest and how == "delete":
+        del copy_list[head]
+    else:
+        copy_list[head] = _mutate(obj[head], rest, how, value)
+    return copy_list
+
+
+def _codec_accepts(kind: str, obj: Any) -> bool:
+    try:
+        decode(kind, msgpack.packb(obj))
+    except DecodeError:
+        return False
+    except (TypeError, OverflowError, ValueError):  # msgpack cannot even pack it (2**64 as a key, ...)
+        return False
+    return True
+
+
+@pytest.mark.parametrize("kind", sorted(SAMPLES))
+def test_schema_and_codec_agree_on_mutations(kind: str) -> None:
+    import random
+
+    rng = random.Random(kind)
+    base = msgpack.unpackb(encode(SAMPLES[kind]))
+    check = validator(kind)
+    paths = _paths(base)
+    disagreements = []
+    for _ in range(1500):
+        path = rng.choice(paths)
+        how = rng.choice(["set", "set", "delete", "add"])
+        mutated = _mutate(base, path, how, rng.choice(_POOL))
+        try:
+            packed = msgpack.packb(mutated)
+        except (TypeError, OverflowError, ValueError):
+            continue
+        if len(packed) > 65536:
+            continue
+        if check.is_valid(mutated) != _codec_accepts(kind, mutated):
+            disagreements.append((path, how, mutated))
+    assert not disagreements, disagreements[:3]
