@@ -286,14 +286,16 @@ class AgentNode:
         self.belief_errors = 0
         now = self.clock.now
         self.loops = {
+            # on percepts: each new belief runs the step at once (but not sooner than 0.8 of a period
+            # after the last run); deadlines two periods apart keep it going when percepts stop
             "state": PeriodicLoop(
                 "state",
-                1.0 / self.rates.state,
+                (2.0 if state_on_percepts else 1.0) / self.rates.state,
                 lambda: self.state.step(now()),
                 self.stop_event,
                 clock=self.clock,
                 wake=self.state_wake,
-                min_interval=0.5 / self.rates.state,
+                min_interval=0.8 / self.rates.state,
                 on_error=self._loop_error,
             ),
             "monitor": PeriodicLoop(
@@ -500,7 +502,15 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--state-on-percepts",
         action="store_true",
-        help="run state processing as soon as new beliefs arrive (at most twice the state rate)",
+        help="run state processing as soon as new beliefs arrive (at most 1.25 times the state rate, "
+        "at least half of it); default: on the state rate's deadlines",
+    )
+    p.add_argument(
+        "--planner",
+        choices=["auto", "goals"],
+        default="auto",
+        help="motion planner: auto (pug_agent.planning's when present) or goals (the skills that "
+        "target each goal, no search)",
     )
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0: never)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
@@ -556,6 +566,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
                 threshold=args.threshold,
                 stale_after=args.stale_after,
                 state_on_percepts=args.state_on_percepts,
+                planner=goal_planner if args.planner == "goals" else None,
+                planner_name="goal-fallback" if args.planner == "goals" else "",
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None

@@ -1,0 +1,382 @@
+"""Latency of the live system, side by side in one run.
+
+    python bench/latency.py [--quick] [--json]
+
+1. Raw Zenoh round trip between two Python processes on loopback (an echo
+   child), with a percept-sized msgpack payload (the Figure 1 percepts as
+   ``pug_sim`` sends them): back to back, and paced at 20, 50 and 100 Hz.
+2. The agent's reaction time: from a percept's publication to the arrival back
+   of the first control computed from it (``percept_seq``), with ``pug agent``
+   as a child process.  With the default state loop (20 Hz deadlines) a percept
+   waits for the next tick, up to one period; ``--state-on-percepts`` runs the
+   state step on each new belief.  The same table gives the agent's own
+   compute per cycle (belief processing plus state processing).
+3. The control loop's period jitter (|period - 50 ms|, median and p99) and
+   overruns, with the cheap goal planner (no search), with the motion planner
+   at its 1 Hz, and with the motion planner running back to back (5 Hz).
+
+Times are wall-clock on this machine (two cores); they move with which cores
+the processes land on, so compare rows of the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pug_agent.transport.codec import ControlMsg, PerceptsMsg, StatusMsg, decode, encode  # noqa: E402
+from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched  # noqa: E402
+from pug_agent.transport.topics import Topics  # noqa: E402
+
+PING, PONG = "bench/ping", "bench/pong"
+T = Topics("R1")
+
+
+def percentile(xs: list[float], q: float) -> float:
+    if not xs:
+        return math.nan
+    s = sorted(xs)
+    return s[min(len(s) - 1, max(0, math.ceil(q / 100 * len(s)) - 1))]
+
+
+def figure1_percepts() -> list[Any]:
+    from pug_sim.world import load_world, percepts
+
+    state = load_world(ROOT / "knowledge" / "robot2d" / "scenes" / "figure1.world.lisp")
+    return list(percepts(state))
+
+
+def percept_payload(seq: int, entities: list[Any]) -> bytes:
+    return encode(PerceptsMsg.of(seq, time.time(), entities))
+
+
+# --------------------------------------------------------------------------- raw round trip
+
+
+def echo(listen: str) -> int:
+    """The echo child: every ping comes back as a pong, unchanged."""
+    stop = threading.Event()
+    with zenoh.open(loopback_config([listen], [])) as s:
+        pub = s.declare_publisher(PONG)
+        sub = s.declare_subscriber(PING, lambda smp: pub.put(smp.payload.to_bytes()))
+        token = s.liveliness().declare_token("bench/alive/echo")
+        sys.stdout.write("ready\n")
+        sys.stdout.flush()
+        sys.stdin.read()  # until the parent closes our stdin
+        stop.set()
+        token.undeclare()
+        sub.undeclare()
+    return 0
+
+
+class Pinger:
+    def __init__(self, session: zenoh.Session, body: bytes) -> None:
+        self.body = body
+        self.sent: dict[int, float] = {}
+        self.rtt: list[float] = []
+        self.got = threading.Event()
+        self.lock = threading.Lock()
+        self.pub = session.declare_publisher(PING)
+        self.sub = session.declare_subscriber(PONG, self._on)
+
+    def _on(self, smp: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        (seq,) = struct.unpack_from("<Q", smp.payload.to_bytes())
+        with self.lock:
+            t = self.sent.pop(seq, None)
+            if t is not None:
+                self.rtt.append(now - t)
+        self.got.set()
+
+    def run(self, n: int, rate: float | None) -> list[float]:
+        self.rtt = []
+        pace = threading.Event()
+        period = 1.0 / rate if rate else 0.0
+        next_t = time.perf_counter()
+        for seq in range(n):
+            if rate:
+                next_t += period
+                pace.wait(max(0.0, next_t - time.perf_counter()))  # pacing, not synchronisation
+            self.got.clear()
+            with self.lock:
+                self.sent[seq] = time.perf_counter()
+            self.pub.put(struct.pack("<Q", seq) + self.body)
+            if not rate:
+                self.got.wait(1.0)
+        self.got.wait(0.5)
+        return list(self.rtt)
+
+
+def raw_round_trips(quick: bool) -> list[dict[str, Any]]:
+    body = percept_payload(0, figure1_percepts())
+    port = free_tcp_port()
+    child = subprocess.Popen(
+        [sys.executable, __file__, "--echo", endpoint(port)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    rows = []
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "ready"
+        with zenoh.open(loopback_config([], [endpoint(port)])) as s:
+            pinger = Pinger(s, body)
+            if not wait_matched(pinger.pub):
+                raise RuntimeError("the echo process never matched")
+            pinger.run(200, None)  # warm up
+            seconds = 2.0 if quick else 5.0
+            for label, n, rate in [
+                ("back to back", 500 if quick else 2000, None),
+                ("20 Hz", int(20 * seconds), 20.0),
+                ("50 Hz", int(50 * seconds), 50.0),
+                ("100 Hz", int(100 * seconds), 100.0),
+            ]:
+                rtt = pinger.run(n, rate)
+                rows.append(row("zenoh round trip, raw", label, rtt, f"{len(body) + 8} B msgpack"))
+    finally:
+        if child.stdin:
+            child.stdin.close()
+        child.wait(10)
+    return rows
+
+
+def row(what: str, pacing: str, samples: list[float], note: str = "") -> dict[str, Any]:
+    return {
+        "measurement": what,
+        "pacing": pacing,
+        "n": len(samples),
+        "median_us": round(percentile(samples, 50) * 1e6, 1),
+        "p99_us": round(percentile(samples, 99) * 1e6, 1),
+        "note": note,
+    }
+
+
+# --------------------------------------------------------------------------- the agent
+
+
+class AgentProc:
+    """``pug agent`` as a child process connected to this process's session."""
+
+    def __init__(self, session: zenoh.Session, listen: str, extra: list[str]) -> None:
+        self.session = session
+        self.alive = threading.Event()
+        self._tok = session.liveliness().declare_subscriber(
+            T.alive("agent"), lambda smp: self.alive.set() if smp.kind == zenoh.SampleKind.PUT else None
+        )
+        self.proc = subprocess.Popen(
+            [
+                *(sys.executable, "-m", "pug_agent.cli", "agent", "--log-level", "WARNING"),
+                *extra,
+                *("--mode", "peer", "--no-multicast-scouting", "--connect", listen),
+            ],
+            stdin=subprocess.DEVNULL,
+        )
+        if not self.alive.wait(30.0):
+            self.stop()
+            raise RuntimeError("pug agent did not start")
+
+    def status(self) -> StatusMsg:
+        for reply in self.session.get(T.status("agent"), timeout=3.0):
+            if reply.ok is not None:
+                msg = decode("status", reply.ok.payload.to_bytes())
+                assert isinstance(msg, StatusMsg)
+                return msg
+        raise RuntimeError("no status from the agent")
+
+    def stop(self) -> None:
+        self._tok.undeclare()
+        if self.proc.poll() is None:
+            self.proc.terminate()  # this child's PID only
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+class Reactions:
+    def __init__(self, session: zenoh.Session) -> None:
+        self.sent: dict[int, float] = {}
+        self.reaction: list[float] = []
+        self.lock = threading.Lock()
+        self.pub = session.declare_publisher(T.percepts)
+        self.sub = session.declare_subscriber(T.control, self._on)
+
+    def _on(self, smp: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        try:
+            msg = decode("control", smp.payload.to_bytes())
+        except Exception:  # the bench only counts valid controls
+            return
+        if isinstance(msg, ControlMsg) and msg.percept_seq is not None:
+            with self.lock:
+                t = self.sent.pop(msg.percept_seq, None)  # the first control from this percept
+                if t is not None:
+                    self.reaction.append(now - t)
+
+    def run(self, seconds: float, rate: float, entities: list[Any], seq0: int) -> list[float]:
+        self.reaction = []
+        pace = threading.Event()
+        n = int(seconds * rate)
+        next_t = time.perf_counter()
+        for k in range(n):
+            next_t += 1.0 / rate
+            pace.wait(max(0.0, next_t - time.perf_counter()))  # pacing the sensor
+            payload = percept_payload(seq0 + k, entities)
+            with self.lock:
+                self.sent[seq0 + k] = time.perf_counter()
+            self.pub.put(payload)
+        pace.wait(0.2)
+        with self.lock:
+            self.sent.clear()
+            return list(self.reaction)
+
+
+def agent_rows(quick: bool) -> list[dict[str, Any]]:
+    port = free_tcp_port()
+    listen = endpoint(port)
+    entities = figure1_percepts()
+    seconds = 3.0 if quick else 8.0
+    rng = random.Random(4)
+    rows: list[dict[str, Any]] = []
+    jitter_rows: list[dict[str, Any]] = []
+    with zenoh.open(loopback_config([listen], [])) as s:
+        react = Reactions(s)
+        seq = 0
+        for mode, extra in [("state on percepts", ["--state-on-percepts"]), ("20 Hz state loop", [])]:
+            agent = AgentProc(s, listen, ["--planner", "goals", *extra])
+            try:
+                if not wait_matched(react.pub):
+                    raise RuntimeError("the agent never subscribed")
+                react.run(1.0, 20.0, entities, seq)  # warm up
+                seq += 1000
+                for rate in (20.0, 50.0):
+                    note = "percept out -> control back"
+                    if extra:
+                        r = react.run(seconds, rate, entities, seq)
+                        seq += 10_000
+                    else:
+                        # percepts wait for the next tick: at 20 Hz the phase between the two clocks stays
+                        # fixed for a run, so sample it in chunks of 1 s, each at a random phase
+                        note += "; waits for the next tick"
+                        r = []
+                        for _ in range(int(seconds)):
+                            threading.Event().wait(rng.uniform(0.0, 0.05))
+                            r += react.run(1.0, rate, entities, seq)
+                            seq += 1000
+                    rows.append(row(f"agent reaction, {mode}", f"{rate:.0f} Hz", r, note))
+                st = agent.status()
+                belief = st.loops["belief"].get("step_median_ms", math.nan)
+                state = st.loops["state"].get("step_median_ms", math.nan)
+                rows.append(
+                    {
+                        "measurement": f"agent compute per cycle, {mode}",
+                        "pacing": "",
+                        "n": int(st.loops["state"].get("runs", 0)),
+                        "median_us": round((float(belief) + float(state)) * 1000, 1),
+                        "p99_us": round(
+                            (
+                                float(st.loops["belief"].get("step_p99_ms", math.nan))
+                                + float(st.loops["state"].get("step_p99_ms", math.nan))
+                            )
+                            * 1000,
+                            1,
+                        ),
+                        "note": "belief + state step",
+                    }
+                )
+            finally:
+                agent.stop()
+        for label, extra in [
+            ("goal planner (no search)", ["--planner", "goals"]),
+            ("motion planner at 1 Hz", []),
+            ("motion planner at 5 Hz", ["--motion-rate", "5"]),
+        ]:
+            agent = AgentProc(s, listen, extra)
+            try:
+                wait_matched(react.pub)
+                react.run(seconds + 1.0, 50.0, entities, seq)
+                seq += 10_000
+                st = agent.status()
+                sl = st.loops["state"]
+                ml = st.loops["motion"]
+                busy = float(ml.get("step_median_ms", 0.0)) * float(ml.get("rate_hz") or 0.0) / 1000
+                jitter_rows.append(
+                    {
+                        "planning": label,
+                        "state_runs": int(sl.get("runs", 0)),
+                        "rate_hz": sl.get("rate_hz"),
+                        "jitter_median_ms": sl.get("jitter_median_ms"),
+                        "jitter_p99_ms": sl.get("jitter_p99_ms"),
+                        "overruns": int(sl.get("overruns", 0)),
+                        "plan_ms_median": ml.get("step_median_ms"),
+                        "planner_busy": round(busy, 2),
+                    }
+                )
+            finally:
+                agent.stop()
+    return [*rows, {"jitter": jitter_rows}]
+
+
+# --------------------------------------------------------------------------- output
+
+
+def print_tables(rows: list[dict[str, Any]], jitter: list[dict[str, Any]]) -> None:
+    head = f"{'measurement':<44} {'pacing':>12} {'n':>6} {'median':>10} {'p99':>10}  note"
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        med = f"{r['median_us']:.0f} us" if r["median_us"] < 10_000 else f"{r['median_us'] / 1000:.1f} ms"
+        p99 = f"{r['p99_us']:.0f} us" if r["p99_us"] < 10_000 else f"{r['p99_us'] / 1000:.1f} ms"
+        print(f"{r['measurement']:<44} {r['pacing']:>12} {r['n']:>6} {med:>10} {p99:>10}  {r['note']}")
+    print()
+    head = (
+        f"{'control loop (20 Hz) while':<28} {'runs':>6} {'rate Hz':>8} {'jitter med':>11} "
+        f"{'jitter p99':>11} {'overruns':>9} {'plan ms':>8} {'busy':>5}"
+    )
+    print(head)
+    print("-" * len(head))
+    for j in jitter:
+        print(
+            f"{j['planning']:<28} {j['state_runs']:>6} {j['rate_hz']!s:>8} "
+            f"{j['jitter_median_ms']!s:>8} ms {j['jitter_p99_ms']!s:>8} ms {j['overruns']:>9} "
+            f"{j['plan_ms_median']!s:>8} {j['planner_busy']:>5}"
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="fewer samples (for a smoke run)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--echo", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.echo:
+        return echo(args.echo)
+    rows = raw_round_trips(args.quick)
+    more = agent_rows(args.quick)
+    jitter = more.pop()["jitter"]
+    rows += more
+    if args.json:
+        json.dump({"latency": rows, "control_loop": jitter}, sys.stdout, indent=2)
+        print()
+    else:
+        print_tables(rows, jitter)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

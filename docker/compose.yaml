@@ -1,0 +1,53 @@
+# Simulator, agent and logger as three containers talking over Zenoh.
+#
+#   docker compose -f docker/compose.yaml up --build      (Ctrl-C stops all three)
+#   docker compose -f docker/compose.yaml run --rm tools log stats /logs/R1.mcap
+#
+# Zenoh peers, multicast scouting off, explicit endpoints by service name: every service listens on
+# 7447 in its own container and connects to the ones listed before it, so the three form a full mesh
+# (Zenoh peers do not relay for each other).  Peers retry a connect that fails, so start order does not
+# matter.  The log is written to the `logs` volume.
+x-pug: &pug
+  image: pug:local
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+    args:
+      BASE: ${PUG_BASE:-python:3.11-slim}
+      PIP_ARGS: ${PUG_PIP_ARGS:-}
+  pull_policy: build          # no registry is needed once the base image is there
+  init: true                  # forwards SIGTERM and SIGINT, so every daemon stops cleanly
+  stop_grace_period: 10s
+  networks: [pug]
+
+services:
+  logger:
+    <<: *pug
+    command: [log, --robot, R1, --out, /logs/R1.mcap,
+              --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447"]
+    volumes: [logs:/logs]
+
+  agent:
+    <<: *pug
+    command: [agent, --robot, R1,
+              --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447",
+              --connect, "tcp/logger:7447"]
+    depends_on: [logger]
+
+  sim:
+    <<: *pug
+    command: [sim, --robot, R1,
+              --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447",
+              --connect, "tcp/logger:7447", --connect, "tcp/agent:7447"]
+    depends_on: [logger, agent]
+
+  tools:                      # one-off commands on the logs: `run --rm tools log show /logs/R1.mcap`
+    <<: *pug
+    profiles: [tools]
+    volumes: [logs:/logs]
+
+networks:
+  pug: {}
+
+volumes:
+  logs: {}
