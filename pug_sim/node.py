@@ -98,6 +98,7 @@ class SimNode:
         self._seq = {"percepts": 0, "world": 0, "events": 0, "status": 0}
         self._started = time.monotonic()
         self.ticks = 0
+        self._loop_start = time.monotonic()
         self.overruns = 0
         self.max_late = 0.0
         self.timed_out = True  # no control yet: the robot stands still
@@ -145,6 +146,7 @@ class SimNode:
                     "runs": self.ticks,
                     "overruns": self.overruns,
                     "max_late_ms": self.max_late * 1000.0,
+                    "achieved_hz": self.ticks / max(1e-9, time.monotonic() - self._loop_start),
                 }
             },
             counters=self.counters.snapshot(),
@@ -228,7 +230,7 @@ class SimNode:
             for e in initial_events(self.env.state):
                 self._sim_event(e)
             period = 1.0 / self.options.rate
-            start = time.monotonic()
+            start = self._loop_start = time.monotonic()
             k = 0
             while not stop.is_set():
                 max_time = self.options.max_time
