@@ -80,7 +80,9 @@ def test_stats_counts_per_topic(tmp_path: Path, capsys: pytest.CaptureFixture[st
     }
     assert data["rejected"] == {T.control: 1}
     assert main(["log", "stats", str(path), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["messages"] == 10
+    out = json.loads(capsys.readouterr().out)
+    assert out["messages"] == 10
+    jsonschema.validate(out, json.loads((SCHEMAS / "cli" / "log-stats.json").read_text()))
     assert main(["log", "stats", str(path)]) == 0
     text = capsys.readouterr().out
     assert "10 messages" in text and "rejected on pug/R1/control: 1" in text
