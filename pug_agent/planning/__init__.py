@@ -2,5 +2,5 @@
 
 The planners know nothing of any domain.  They find goals and negative-utility
 instances through the cycle's utilities, retrieve intentions by matching skill
-targets against those instances, and judge candidates by simulating them.
+``:target`` patterns against those instances, and judge candidates by simulating them.
 """

@@ -393,11 +393,11 @@ def ground(
     )
 
 
-def _scatter(targets: Sequence[Arr], width: int) -> Arr:
-    """A (terms x matches, width) 0/1 matrix adding each term's values into its target column."""
-    n = len(targets[0]) if targets else 0
-    out = np.zeros((len(targets) * n, width))
-    for k, tc in enumerate(targets):
+def _scatter(dests: Sequence[Arr], width: int) -> Arr:
+    """A (terms x matches, width) 0/1 matrix adding each term's values into its column."""
+    n = len(dests[0]) if dests else 0
+    out = np.zeros((len(dests) * n, width))
+    for k, tc in enumerate(dests):
         for j, c in enumerate(tc):
             if c >= 0:
                 out[k * n + j, c] = 1.0
@@ -612,20 +612,21 @@ class BatchSimulator:
             pre = [dict(zip(cs.arg_names, i.args, strict=True)) for _, i in mine]
             g = ground(skill.elements, skill.tests, (), sources, cols, pre, extra=[ex.MISMATCH])
             owners = [mine[int(o)][0] for o in g.origin]
-            assert skill.target.id is not None
+            aim = skill.target
+            assert aim.id is not None
             tcols = []
             for s in g.statics:
-                key = (skill.target.type, _make_id(skill.target.id, s))
+                key = (aim.type, _make_id(aim.id, s))
                 tcols.append(self.inst_cols.get(key, cols.const(0.0)))
             controls: list[tuple[Arr, VecFn]] = []
             for p in skill.control:
                 assert p.id is not None
                 for a, expr in p.attrs:
-                    targets = []
+                    dests = []
                     for s in g.statics:
                         c = self.pcols.get((p.type, _make_id(p.id, s), a))
-                        targets.append(-1 if c is None or c not in self.ctrl_cols else c)
-                    controls.append((np.array(targets, dtype=np.intp), compile_vec(expr, g.var_slots)))
+                        dests.append(-1 if c is None or c not in self.ctrl_cols else c)
+                    controls.append((np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots)))
             self.skills.append((g, np.array(owners, dtype=np.intp), np.array(tcols, dtype=np.intp), controls))
 
     def _processes(self, interpreter: Interpreter, sources: dict[str, list[Source]], cols: Columns) -> None:
@@ -638,7 +639,7 @@ class BatchSimulator:
             for p in pr.changes:
                 assert p.id is not None
                 for a, expr in p.attrs:
-                    targets = []
+                    dests = []
                     for s in g.statics:
                         ident = _make_id(p.id, s)
                         c = self.pcols.get((p.type, ident, a))
@@ -646,8 +647,8 @@ class BatchSimulator:
                             raise GroundingError(
                                 f"process {pr.name} changes ^{a}, missing from {p.type} {ident}"
                             )
-                        targets.append(-1 if c is None else c)
-                    changes.append((np.array(targets, dtype=np.intp), compile_vec(expr, g.var_slots)))
+                        dests.append(-1 if c is None else c)
+                    changes.append((np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots)))
             self.processes.append((g, changes))
 
     # ------------------------------------------------------------------ running

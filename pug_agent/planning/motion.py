@@ -3,18 +3,20 @@
 The search follows the paper's "Cascaded Integration in PUG":
 
 1. **Seeds.**  From the outstanding goals (goals, and instances an achievement
-   motive has still to pay), retrieve the intentions whose skills' targets are
+   motive has still to pay), retrieve the intentions whose skills' ``:target`` is
    about the same entities as a goal (:func:`intentions_about`).  Each goal's
    intentions form one seed; with several goals their union is one more.
    Every seed is simulated and the best is the current plan.
 2. **Repairs.**  Along the current plan's trajectory, every instance with
    negative utility, in the order it first appears, retrieves the intentions
-   about its entities (skills targeting its own predicate excluded), and every
+   about its entities (skills aiming at its own predicate excluded), and every
    goal still unpaid at the end retrieves its intentions again.  Each is added
    to the current plan and simulated.  A repair is *effective* when the
-   instance it was retrieved for loses some of its negative utility.  The best
-   effective elaboration (ties: the one for the earliest instance) becomes the
-   current plan, even when its total is lower: removing one obstacle can
+   instance it was retrieved for loses some of its negative utility.  The
+   chosen elaboration is an effective one that removes its instance's negative
+   utility altogether if there is one, and the best scoring among those (ties:
+   the one for the earliest instance); it becomes the current plan even when
+   its total is lower, because removing one source of negative utility can
    uncover another, which the next round repairs.
 3. **Halting.**  The best plan seen is kept.  The search halts when no
    candidate is left, when ``patience`` rounds in a row have not improved on the
@@ -91,13 +93,13 @@ def _id_parts(ident: object) -> tuple[str, ...]:
 def intentions_about(
     kb: KnowledgeBase, key: InstanceKey, *, exclude_predicate: bool = False
 ) -> list[Intention]:
-    """Intentions of the skills whose target is about the same entities as ``key``.
+    """Intentions of the skills whose ``:target`` is about the same entities as ``key``.
 
-    A skill qualifies when its target's ``^id`` unifies with the instance's id
-    and thereby binds every argument of the skill: ``(move-to ?r ?o)`` with
-    target ``(robot-at ^id (?r ?o))`` and ``(turn-to ?r ?o)`` with target
-    ``(robot-facing ^id (?r ?o))`` are both about ``(R1 O3)``.  With
-    ``exclude_predicate``, skills whose target is the instance's own predicate
+    A skill qualifies when the ``^id`` of its ``:target`` unifies with the
+    instance's id and thereby binds every argument of the skill: a skill
+    ``(go ?a ?b)`` aiming at ``(at ^id (?a ?b))`` and a skill ``(face ?a ?b)``
+    aiming at ``(facing ^id (?a ?b))`` are both about ``(A1 B2)``.  With
+    ``exclude_predicate``, skills aiming at the instance's own predicate
     are left out (a repair must not pursue what it removes).  Order: skills in
     knowledge-base order.
     """
@@ -105,14 +107,14 @@ def intentions_about(
     parts = _id_parts(ident)
     out: list[Intention] = []
     for skill in kb.skills:
-        target = skill.target
-        if target.id is None or len(target.id.terms) != len(parts):
+        aim = skill.target
+        if aim.id is None or len(aim.id.terms) != len(parts):
             continue
-        if exclude_predicate and target.type == predicate:
+        if exclude_predicate and aim.type == predicate:
             continue
         bound: dict[str, str] = {}
         ok = True
-        for term, value in zip(target.id.terms, parts, strict=True):
+        for term, value in zip(aim.id.terms, parts, strict=True):
             if isinstance(term, ex.Const):
                 ok = str(term.value) == value
             else:
@@ -227,18 +229,23 @@ def plan_motion(
         rnd = trace.round("repair")
         results = run([(*current.plan, c[0]) for c in cands])
         pick: int | None = None
+        pick_rank: tuple[bool, tuple[float, int]] = (False, (0.0, 0))
         for n, ((i, purpose, key, first_step), ro) in enumerate(zip(cands, results, strict=True)):
+            removed = False
             if purpose == "repair":
                 before = current.negative.get(key, (0, 0.0))[1]
                 after = ro.negative.get(key, (0, 0.0))[1]
                 effective = after > before + 1e-9
+                removed = key not in ro.negative
             else:
                 effective = ro.score() > current.score()
+            note = "removes it" if removed else ""
             rnd.candidates.append(
-                Candidate(ro.plan, i, purpose, key, first_step, ro.utility, ro.steps, effective)
+                Candidate(ro.plan, i, purpose, key, first_step, ro.utility, ro.steps, effective, note)
             )
-            if effective and (pick is None or ro.score() > results[pick].score()):
-                pick = n
+            rank = (removed, ro.score())  # eliminating beats merely reducing, then utility
+            if effective and (pick is None or rank > pick_rank):
+                pick, pick_rank = n, rank
         if pick is None:
             rnd.decision = "no candidate removed what it was retrieved for; halt"
             halted = "no effective repair"

@@ -1,0 +1,134 @@
+"""The numpy batch simulator agrees with the generic interpreter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pug_agent.cycle import Interpreter
+from pug_agent.knowledge import load, loads, parse_percepts, read_percepts
+from pug_agent.motives import Ledger
+from pug_agent.planning.batch import BatchEvaluator, BatchSimulator, GroundingError
+from pug_agent.planning.rollout import Budget, InterpreterEvaluator
+from pug_agent.skills import parse_intentions
+
+from ..conftest import KNOWLEDGE, TABLE1
+from .scenes import scene
+
+PLANS = [
+    "",
+    "(move-to R1 O3) (turn-to R1 O3)",
+    "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1)",
+    "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)",
+    "(turn-to R1 O1) (move-to R1 O2)",
+    "(avoid-on-right R1 O3) (move-to R1 O1)",
+]
+
+
+def _compare(interp, percepts, plans, horizon=250, ledger=None, until=None):  # type: ignore[no-untyped-def]
+    ps = [tuple(parse_intentions(t)) for t in plans]
+    ledger = ledger or Ledger()
+    a = InterpreterEvaluator(interp).rollouts(percepts, ledger, ps, horizon, until, Budget(60, 10**8).start())
+    ev = BatchEvaluator(interp)
+    b = ev.rollouts(percepts, ledger, ps, horizon, until, Budget(60, 10**8).start())
+    assert ev.fallbacks == 0, ev.last_unsupported
+    for x, y in zip(a, b, strict=True):
+        assert x.plan == y.plan
+        assert x.utility == y.utility
+        assert x.steps == y.steps
+        assert x.negative.keys() == y.negative.keys()
+        for k in x.negative:
+            assert x.negative[k][0] == y.negative[k][0]
+            assert x.negative[k][1] == pytest.approx(y.negative[k][1])
+        assert x.pending == y.pending
+        assert x.applicable == y.applicable
+        assert x.stopped == y.stopped
+        assert x.final_ledger.paid == y.final_ledger.paid
+        for e, f in zip(x.final_percepts, y.final_percepts, strict=True):
+            assert e.key == f.key
+            for k, v in e.attrs.items():
+                if isinstance(v, float):
+                    assert f.attrs[k] == pytest.approx(v, abs=1e-9)
+                else:
+                    assert f.attrs[k] == v
+
+
+def test_figure1_candidates_agree(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    _compare(Interpreter(robot_kb), read_percepts(TABLE1), PLANS)
+
+
+def test_agree_with_a_paid_ledger_and_a_focus(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    interp = Interpreter(robot_kb)
+    index = next(m.index for m in interp.utilities.motives if m.achievement)
+    paid = Ledger({(index, ("robot-at", ("R1", "O3")))})
+    _compare(interp, read_percepts(TABLE1), PLANS[1:4], horizon=60, ledger=paid)
+    _compare(interp, read_percepts(TABLE1), PLANS[1:4], until=set())
+
+
+def test_agree_on_a_crowded_scene(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    objects = [(f"O{i}", "obstacle", 1.0 + i, (-1) ** i * 0.3) for i in range(1, 6)]
+    objects.append(("O9", "target", 7.0, 0.5))
+    plans = [
+        "(move-to R1 O9) (turn-to R1 O9) " + " ".join(f"(avoid-on-left R1 O{i})" for i in range(1, k))
+        for k in range(1, 6)
+    ]
+    _compare(Interpreter(robot_kb), scene(objects), plans, horizon=120)
+
+
+def test_agree_on_errands_with_a_process_that_changes_the_agent() -> None:
+    interp = Interpreter(load([KNOWLEDGE / "robot2d", KNOWLEDGE / "errands"]))
+    p = read_percepts(KNOWLEDGE / "errands" / "scenes" / "deliver.percepts.lisp")
+    _compare(
+        interp,
+        p,
+        [
+            "(move-to R1 P) (turn-to R1 P)",
+            "(move-to R1 D) (turn-to R1 D)",
+            "(move-to R1 P) (turn-to R1 P) (move-to R1 D) (turn-to R1 D)",
+        ],
+    )
+
+
+def test_threshold_matters_to_both(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    _compare(Interpreter(robot_kb, threshold=0.8), read_percepts(TABLE1), PLANS[1:4])
+
+
+def test_batch_is_vectorised_over_candidates(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    interp = Interpreter(robot_kb)
+    full = parse_intentions(PLANS[3])
+    sim = BatchSimulator(interp, read_percepts(TABLE1), full)
+    include = np.ones((5, len(sim.intentions)), dtype=bool)
+    include[1:, 2:] = False  # four copies of the straight plan
+    out = sim.run(include, 250, Ledger(), None)
+    assert out["total"][0] == 10.0
+    assert np.all(out["total"][1:] == out["total"][1])
+    assert out["total"][1] < 0.0
+
+
+def test_what_cannot_be_grounded_falls_back_to_the_interpreter() -> None:
+    kb = loads(
+        """
+        (controls (agent ^speed))
+        (concepts ((near ^id (?a ?b)) :elements ((agent ^id ?a) (thing ^id ?b ^d ?d))
+                   :veracity (- 1.0 ?d)))
+        (motives ((near ^id (?a ?b)) :conditions ((agent ^id ?a) (thing ^id ?b ^d ?d))
+                  :utility (cond ((< ?d 0.1) 1.0) (t 0.0)) :type achievement))
+        (skills ((go ?a ?b) :elements ((agent ^id ?a) (thing ^id ?b))
+                 :control ((agent ^id ?a ^speed (* 0.1 $mismatch))) :target ((near ^id (?a ?b)))))
+        (processes ((step ?a ?b) :elements ((agent ^id ?a ^speed ?s) (thing ^id ?b ^d ?d))
+                    :changes ((thing ^id ?b ^d (- ?s)))))
+        """
+    )
+    interp = Interpreter(kb)
+    percepts = parse_percepts("(agent ^id A) (thing ^id B ^d 0.9)")  # no ^speed yet
+    with pytest.raises(GroundingError, match="speed"):
+        BatchSimulator(interp, percepts, parse_intentions("(go A B)"))
+    ev = BatchEvaluator(interp)
+    plans = [tuple(parse_intentions("(go A B)"))]
+    got = ev.rollouts(percepts, Ledger(), plans, 100, None, Budget(10, 10**6).start())
+    want = InterpreterEvaluator(interp).rollouts(
+        percepts, Ledger(), plans, 100, None, Budget(10, 10**6).start()
+    )
+    assert ev.fallbacks == 1
+    assert got[0].utility == want[0].utility == 1.0
+    assert got[0].steps == want[0].steps

@@ -1,0 +1,118 @@
+"""``pug plan`` and ``pug plot`` in-process, with JSON checked against schemas/cli/."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from pug_agent.cli import main
+
+from ..conftest import KNOWLEDGE, ROBOT2D, TABLE1
+from ..schema_util import validate
+
+ERRANDS = [
+    "plan",
+    str(ROBOT2D),
+    str(KNOWLEDGE / "errands"),
+    "--percepts",
+    str(KNOWLEDGE / "errands" / "scenes" / "deliver.percepts.lisp"),
+]
+
+
+def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str]:
+    code = main(list(argv))
+    return code, capsys.readouterr().out
+
+
+def test_plan_json_follows_its_schema(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out = _run(capsys, "plan", str(ROBOT2D), "--percepts", str(TABLE1), "--json", "--explain")
+    assert code == 0
+    data = json.loads(out)
+    validate(data, "cli/plan.json")
+    assert {(i["skill"], *i["args"]) for i in data["intentions"]} >= {
+        ("move-to", "R1", "O3"),
+        ("turn-to", "R1", "O3"),
+        ("avoid-on-left", "R1", "O1"),
+        ("avoid-on-right", "R1", "O2"),
+    }
+    assert data["utility"] == 10.0 and data["reached"] is True
+    assert len(data["trajectory"]) == data["steps"]
+    assert data["trajectory"][-1]["total_utility"] == 10.0
+    assert data["candidates_considered"] == sum(len(r["candidates"]) for r in data["trace"]["rounds"])
+
+
+def test_plan_task_json_follows_its_schema(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out = _run(capsys, *ERRANDS, "--task", "--max-length", "2", "--plans", "5", "--json")
+    assert code == 0
+    data = json.loads(out)
+    validate(data, "cli/plan-task.json")
+    assert [p["utility"] for p in data["plans"]] == sorted(
+        (p["utility"] for p in data["plans"]), reverse=True
+    )
+    assert data["plans"][0]["goals"][0]["id"] == ["R1", "P"]
+    assert all(len(p["motion_plans"]) <= 2 for p in data["plans"])
+
+
+def test_explain_prints_a_readable_trace(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out = _run(capsys, "plan", str(ROBOT2D), "--percepts", str(TABLE1), "--explain")
+    assert code == 0
+    assert "Round 1 (repair)" in out
+    assert re.search(r"\* add \(avoid-on-left R1 O1\) to remove \(approaching \(R1 O1\)\)", out)
+    assert "Chose (move-to R1 O3)" in out
+
+
+def test_unreached_goal_exits_1(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out = _run(capsys, "plan", str(ROBOT2D), "--percepts", str(TABLE1), "--horizon", "20")
+    assert code == 1
+    assert "not reached" in out
+
+
+def test_bad_parameter_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["plan", str(ROBOT2D), "--percepts", str(TABLE1), "--horizon", "0"]) == 2
+    assert "horizon" in capsys.readouterr().err
+
+
+def test_plot_writes_a_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "figure1.png"
+    code, text = _run(capsys, "plot", str(ROBOT2D), "--percepts", str(TABLE1), "--out", str(out))
+    assert code == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "16 poses" in text
+
+
+def test_world_poses_recover_the_path() -> None:
+    from pug_agent.cycle import Interpreter
+    from pug_agent.knowledge import load, read_percepts
+    from pug_agent.planning.cli import world_poses
+    from pug_agent.simulation import simulate
+    from pug_agent.skills import parse_intentions
+
+    from .scenes import path
+
+    interp = Interpreter(load(ROBOT2D))
+    plan = "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)"
+    traj = simulate(interp, read_percepts(TABLE1), parse_intentions(plan), 200)
+    world, poses = world_poses([s.percepts for s in traj.steps] + [traj.final_percepts])
+    assert world[("object", "O2")] == pytest.approx((4.0, 1.0), abs=1e-3)
+    for (x, y, th), (x2, y2, th2) in zip(poses, path(traj), strict=False):
+        assert (x, y) == pytest.approx((x2, y2), abs=1e-3)
+        assert th == pytest.approx(th2, abs=0.05)
+
+
+PLANNER = Path(__file__).resolve().parents[2] / "pug_agent" / "planning"
+
+
+def test_planner_code_has_no_domain_words() -> None:
+    # ``:target`` is the language's name for a skill's target concept (the paper's term),
+    # reached as ``skill.target``; every other use of the three words is a domain word.
+    files = [*sorted(PLANNER.glob("*.py")), PLANNER.parent / "simulation.py"]
+    assert len(files) >= 7
+    for f in files:
+        text = re.sub(r"(\.|``:)target\b", "", f.read_text())
+        for word in ("robot", "obstacle", "target"):
+            hits = [n for n, line in enumerate(text.splitlines(), 1) if word in line.lower()]
+            assert not hits, f"{f.name}:{hits[0]}: domain word {word!r}"
