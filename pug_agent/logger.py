@@ -134,6 +134,11 @@ class McapLog:
         self._file = open(self.path, "wb")  # noqa: SIM115  # closed in close()
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="pug")
+        from importlib.metadata import version
+
+        started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+        meta = {"robot": robot, "keys": self.topics.all, "started": started}
+        self._writer.add_metadata("pug", {**meta, "pug": version("pug"), "zenoh": version("eclipse-zenoh")})
         self._file.flush()  # the header is on disk even if no message ever comes
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

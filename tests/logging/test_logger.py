@@ -216,3 +216,11 @@ def test_log_node_records_and_answers_status(tmp_path: Path) -> None:
     controls = [r.data for r in lf.records if r.topic == T.control]
     assert [c["seq"] for c in controls] == list(range(20))
     assert not any("R2" in r.topic for r in lf.records)
+
+
+def test_metadata_says_what_was_recorded(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    _write(path)
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert meta["pug"]["robot"] == "R1" and meta["pug"]["keys"] == "pug/R1/**"
