@@ -13,8 +13,8 @@ nothing depends on dict or set ordering that the input does not fix.
 
 *Outstanding goals* (docs/semantics.md, "Mental simulation and planning") are
 the goals of :func:`pug_agent.motives.goals` plus every instance an achievement
-motive has still to pay, held or not: the paper's ``robot-at`` is held (veracity
-0.5) long before its achievement motive pays.
+motive has still to pay, held or not: an instance of a graded concept can be held
+(veracity 0.5) long before the achievement motive about it pays.
 """
 
 from __future__ import annotations

@@ -660,8 +660,14 @@ class BatchSimulator:
         ledger: Ledger,
         until: Collection[InstanceKey] | None,
         dt: float = 1.0,
+        *,
+        stop_on_goals: bool = True,
     ) -> dict[str, Arr]:
-        """Simulate ``include.shape[0]`` candidates; ``include[b, i]``: plan b has intention i."""
+        """Simulate ``include.shape[0]`` candidates; ``include[b, i]``: plan b has intention i.
+
+        Each candidate stops as :func:`pug_agent.simulation.simulate` would, or
+        runs the whole horizon without ``stop_on_goals``.
+        """
         b_n = include.shape[0]
         w = np.tile(self.init, (b_n, 1))
         n_u = len(self.ukeys)
@@ -747,7 +753,7 @@ class BatchSimulator:
                 pending_end = np.where(a[:, None], pending, pending_end)
                 paid = new_paid
                 done = ~(pending if focus is None else pending[:, focus]).any(axis=1)
-                stop = np.logical_and(a, done)
+                stop = np.logical_and(a, done) if stop_on_goals else np.zeros_like(a)
                 final_w[a] = w_next[a]
                 final_paid[:, a] = paid[:, a]
                 alive = np.logical_and(alive, ~stop)

@@ -1,0 +1,226 @@
+"""Benchmark: motion planning and mental simulation on the robot2d knowledge.
+
+Prints, in one run:
+
+1. the time to plan the paper's Figure 1 (batch evaluator, and the generic
+   interpreter for comparison);
+2. simulated steps per second of mental simulation of the Figure 1 plan: the
+   generic interpreter, the numpy batch simulator at several batch sizes, and
+   side by side hand-written loops that integrate the same dynamics (a plain
+   Python loop, and a numpy loop batched over the same number of candidates),
+   all checked to give the same total utility before timing;
+3. how plan time grows with 1, 2, 4 and 8 obstacles along the way.
+
+    python bench/planning.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from pug_agent.cycle import Interpreter  # noqa: E402
+from pug_agent.knowledge import load, parse_percepts, read_percepts  # noqa: E402
+from pug_agent.memory import Entity  # noqa: E402
+from pug_agent.motives import Ledger  # noqa: E402
+from pug_agent.planning.batch import BatchSimulator  # noqa: E402
+from pug_agent.planning.motion import plan_motion  # noqa: E402
+from pug_agent.planning.rollout import InterpreterEvaluator  # noqa: E402
+from pug_agent.simulation import simulate  # noqa: E402
+from pug_agent.skills import parse_intentions  # noqa: E402
+
+TABLE1 = ROOT / "knowledge" / "robot2d" / "scenes" / "table1.percepts.lisp"
+PLAN = "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)"
+RR, OR = 0.15, 0.4
+
+
+def best_of(fn: Callable[[], object], runs: int) -> float:
+    times = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def scene(objects: list[tuple[str, str, float, float]]) -> list[Entity]:
+    lines = [f"(robot ^id R1 ^radius {RR} ^move-rate 0.0 ^turn-rate 0.0)"]
+    for ident, kind, x, y in objects:
+        lines.append(
+            f"(object ^id {ident} ^type {kind} ^distance {math.hypot(x, y)!r} "
+            f"^angle {math.degrees(math.atan2(y, x))!r} ^radius {OR})"
+        )
+    return parse_percepts("\n".join(lines))
+
+
+# --------------------------------------------------------------------------- hand-written dynamics
+
+
+def _moved(d: float, a: float, m: float) -> tuple[float, float]:
+    rad = math.radians(a)
+    x = d * math.cos(rad) - m
+    y = d * math.sin(rad)
+    return math.hypot(x, y), math.degrees(math.atan2(y, x))
+
+
+def _clear(d: float, s: float) -> float:
+    """clear-on-left veracity with s = -angle (clear-on-right: s = angle)."""
+    need = min(90.0, 57.2958 * (RR + OR + 0.15) / d)
+    if s >= need:
+        return 1.0
+    if s <= 0.0:
+        return 0.0
+    return s / need
+
+
+def python_loop(steps: int) -> float:
+    """The Figure 1 plan, integrated by hand: O3 the target, O1 avoided on the left, O2 on the right."""
+    d = [2.0, 4.123, 6.0]
+    a = [0.0, 14.032, 0.0]
+    paid = False
+    total = 0.0
+    for _ in range(steps):
+        gap3 = d[2] - (RR + OR)
+        at3 = 0.0 if gap3 > 10.0 else min(1.0, max(0.0, 1.0 - gap3 / 10.0))
+        a3 = a[2]
+        facing3 = 1.0 - a3 / -180.0 if a3 < 0.0 else (1.0 - a3 / 180.0 if a3 > 0.0 else 1.0)
+        u = 0.0
+        if not paid and d[2] < RR + OR + 0.25:
+            u += 10.0
+            paid = True
+        for k in (0, 1):
+            if d[k] < RR + OR:
+                u -= 20.0
+        total += u
+        move = 0.3 * (1.0 - at3) if -90.0 < a3 < 90.0 else 0.0
+        turn = 5.0 * (1.0 if a3 > 0 else (-1.0 if a3 < 0 else 0.0)) * (1.0 - facing3)
+        if -90.0 < a[0] <= 0.0 and d[0] < 3.0:
+            turn += 20.0 * (1.0 - _clear(d[0], -a[0]))
+        if 0.0 < a[1] < 90.0 and d[1] < 3.0:
+            turn -= 20.0 * (1.0 - _clear(d[1], a[1]))
+        for k in range(3):
+            nd, na = _moved(d[k], a[k], move)
+            da = (na - a[k] + 180.0) % 360.0 - 180.0
+            d[k], a[k] = nd, a[k] + da - turn
+    return total
+
+
+def numpy_loop(steps: int, b: int) -> np.ndarray:
+    """The same dynamics for ``b`` copies at once, as arrays (b, 3)."""
+    d = np.tile([2.0, 4.123, 6.0], (b, 1))
+    a = np.tile([0.0, 14.032, 0.0], (b, 1))
+    paid = np.zeros(b, dtype=bool)
+    total = np.zeros(b)
+    for _ in range(steps):
+        gap3 = d[:, 2] - (RR + OR)
+        at3 = np.where(gap3 > 10.0, 0.0, np.clip(1.0 - gap3 / 10.0, 0.0, 1.0))
+        a3 = a[:, 2]
+        facing3 = 1.0 - np.abs(a3) / 180.0
+        pays = np.logical_and(~paid, d[:, 2] < RR + OR + 0.25)
+        paid |= pays
+        total += np.where(pays, 10.0, 0.0) - 20.0 * (d[:, :2] < RR + OR).sum(axis=1)
+        move = np.where(np.abs(a3) < 90.0, 0.3 * (1.0 - at3), 0.0)
+        turn = 5.0 * np.sign(a3) * (1.0 - facing3)
+        need = np.minimum(90.0, 57.2958 * (RR + OR + 0.15) / d[:, :2])
+        s = np.stack([-a[:, 0], a[:, 1]], axis=1)
+        clear = np.where(s >= need, 1.0, np.where(s <= 0.0, 0.0, s / need))
+        left = np.logical_and.reduce([a[:, 0] <= 0.0, a[:, 0] > -90.0, d[:, 0] < 3.0])
+        right = np.logical_and.reduce([a[:, 1] > 0.0, a[:, 1] < 90.0, d[:, 1] < 3.0])
+        turn = (
+            turn
+            + np.where(left, 20.0 * (1.0 - clear[:, 0]), 0.0)
+            - np.where(right, 20.0 * (1.0 - clear[:, 1]), 0.0)
+        )
+        rad = np.radians(a)
+        x = d * np.cos(rad) - move[:, None]
+        y = d * np.sin(rad)
+        nd = np.hypot(x, y)
+        da = np.remainder(np.degrees(np.arctan2(y, x)) - a + 180.0, 360.0) - 180.0
+        d, a = nd, a + da - turn[:, None]
+    return total
+
+
+# --------------------------------------------------------------------------- the benchmark
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = ap.parse_args(argv)
+    runs = 2 if args.quick else 5
+    interp = Interpreter(load(ROOT / "knowledge" / "robot2d"))
+    percepts = read_percepts(TABLE1)
+    intentions = parse_intentions(PLAN)
+
+    print("== 1. plan Figure 1 (Table 1(b) percepts)")
+    mp = plan_motion(interp, percepts)
+    t_batch = best_of(lambda: plan_motion(interp, percepts), runs)
+    t_interp = best_of(lambda: plan_motion(interp, percepts, evaluator=InterpreterEvaluator(interp)), runs)
+    print(f"  plan: {' '.join(str(i) for i in mp.intentions)}; utility {mp.utility:+.1f}")
+    print(f"  {'evaluator':<28} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
+    for name, t in (("numpy batch (default)", t_batch), ("generic interpreter", t_interp)):
+        print(f"  {name:<28} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
+
+    print("\n== 2. mental simulation of the Figure 1 plan, simulated steps per second")
+    steps = 150
+    want = simulate(interp, percepts, intentions, steps, stop_on_goals=False).total_utility
+    assert want == 10.0, want
+    assert python_loop(steps) == want, (python_loop(steps), want)
+    rows = []
+    t = best_of(lambda: simulate(interp, percepts, intentions, steps, stop_on_goals=False), runs)
+    rows.append(("generic interpreter", 1, steps / t))
+    t = best_of(lambda: python_loop(steps), runs)
+    py_rate = steps / t
+    rows.append(("hand-written Python loop", 1, py_rate))
+    for b in (1, 16, 64, 256):
+        sim = BatchSimulator(interp, percepts, intentions)
+        include = np.ones((b, len(sim.intentions)), dtype=bool)
+        out = sim.run(include, steps, Ledger(), None, stop_on_goals=False)
+        assert np.all(out["total"] == want), (out["total"][:3], want)
+        assert np.all(numpy_loop(steps, b) == want)
+        t = best_of(
+            lambda sim=sim, include=include: sim.run(include, steps, Ledger(), None, stop_on_goals=False),
+            runs,
+        )
+        rows.append(("pug numpy batch", b, b * steps / t))
+        t = best_of(lambda b=b: numpy_loop(steps, b), runs)
+        rows.append(("hand-written numpy loop", b, b * steps / t))
+    print(f"  {'simulator':<28} {'batch':>6} {'steps/s':>12} {'vs hand loop':>13}")
+    hand = {b: r for name, b, r in rows if name == "hand-written numpy loop"}
+    for name, b, rate in rows:
+        if name == "pug numpy batch":
+            ratio = f"{hand[b] / rate:>12.1f}x"
+        elif name == "generic interpreter":
+            ratio = f"{py_rate / rate:>12.1f}x"
+        else:
+            ratio = ""
+        print(f"  {name:<28} {b:>6} {rate:>12,.0f} {ratio:>13}")
+    print("  (vs hand loop: how many times faster the hand-written loop of the same kind and batch is)")
+
+    print("\n== 3. plan time with more obstacles along the way")
+    head = ("obstacles", "seconds", "candidates", "sim. steps", "intentions")
+    print("  " + " ".join(f"{h:>{max(9, len(h))}}" for h in head) + f" {'utility':>8}")
+    for n in (1, 2, 4, 8):
+        objects = [(f"O{k + 1}", "obstacle", 1.5 + 1.25 * k, 0.3 * (-1) ** k) for k in range(n)]
+        objects.append(("T", "target", 1.5 + 1.25 * n + 1.0, 0.0))
+        p = scene(objects)
+        res = plan_motion(interp, p)
+        t = best_of(lambda p=p: plan_motion(interp, p), max(1, runs // 2))
+        print(
+            f"  {n:>9} {t:>9.3f} {res.candidates_considered:>11} {res.simulated_steps:>11} "
+            f"{len(res.intentions):>11} {res.utility:>+8.1f}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
