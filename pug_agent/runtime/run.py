@@ -399,6 +399,9 @@ class Runner:
             "finished": ok,
         }
 
+    def _line(self, text: str) -> None:
+        print(text, file=self.out, flush=True)
+
     def _print_summary(self, r: dict[str, Any]) -> None:
         if self.args.json:
             json.dump(r, self.out, indent=2, allow_nan=False)
@@ -409,17 +412,17 @@ class Runner:
         arrived = ", ".join(r["arrived"]) or "nothing"
         of = ", ".join(r["targets"]) or "no targets"
         hit = f" ({', '.join(r['collisions'])})" if r["collisions"] else ""
-        self.say(
+        self._line(
             f"{verdict}: {arrived} of {of}; collisions {len(r['collisions'])}{hit}; "
             f"simulated {r['sim_time']:.2f} s in {r['wall_time']:.2f} s; {r['plans']} plans"
         )
-        self.say(
+        self._line(
             f"control loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
             f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms"
         )
         if r["rejected"]:
-            self.say("rejected messages: " + ", ".join(f"{k} {v}" for k, v in r["rejected"].items()))
-        self.say(f"log: {r['log'] or '(none)'}")
+            self._line("rejected messages: " + ", ".join(f"{k} {v}" for k, v in r["rejected"].items()))
+        self._line(f"log: {r['log'] or '(none)'}")
 
 
 class ChildError(Exception):

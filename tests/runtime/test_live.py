@@ -224,3 +224,41 @@ def test_external_sensor_drives_the_agent_and_controls_match_the_schema(mesh: Me
         validate(msgpack.unpackb(p, raw=False), "control.json")
     used = [m for m in raw.messages(ControlMsg) if m.percept_seq is not None]
     assert len(used) > 20
+
+
+def test_sigterm_to_pug_run_stops_every_child(tmp_path: Path) -> None:
+    import os
+    import re
+    import signal
+
+    proc = subprocess.Popen(
+        [*PUG, "run", "--out", str(tmp_path), "--timeout", "60"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    assert proc.stdout is not None
+    pids: dict[str, int] = {}
+    try:
+        for line in proc.stdout:  # bounded: pug run prints a line a second and ends by its timeout
+            m = re.search(r"started (\w+) \(pid (\d+)\)", line)
+            if m:
+                pids[m.group(1)] = int(m.group(2))
+            if "sim" in pids and line.lstrip().startswith("t "):  # the world is running
+                break
+        assert set(pids) == {"logger", "agent", "sim"}
+        proc.send_signal(signal.SIGTERM)  # pug run's own PID
+        rest = proc.communicate(timeout=30)[0]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    assert proc.returncode == 1, rest  # stopped before arrival: not reached
+    assert "NOT reached" in rest
+    for pid in pids.values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)  # gone (pug run waited for it), not merely signalled
+    for name in ("sim", "agent", "logger"):
+        assert "Traceback" not in (tmp_path / f"{name}.txt").read_text()
+    stats = subprocess.run([*PUG, "log", "stats", str(tmp_path / "run.mcap")], capture_output=True, text=True)
+    assert stats.returncode == 0 and "pug/R1/percepts" in stats.stdout, stats.stdout + stats.stderr
