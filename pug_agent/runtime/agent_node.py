@@ -48,10 +48,9 @@ from pug_agent.runtime.cascade import (
     TaskLevel,
     TaskPlanner,
     Value,
-    goal_agenda,
-    goal_planner,
 )
 from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop
+from pug_agent.runtime.planners import resolve_planners
 from pug_agent.skills import Controls
 
 log = logging.getLogger("pug.agent")
@@ -102,32 +101,6 @@ class Mailbox:
             item, self._item = self._item, None
             self.ready.clear()
             return item
-
-
-def resolve_planners() -> tuple[Planner, str, TaskPlanner, str]:
-    """The motion and task planners: ``pug_agent.planning``'s when it provides them, else the fallbacks.
-
-    The motion planner is ``pug_agent.planning.motion.motion_planner(percepts, interpreter, ledger)``;
-    a task planner, ``pug_agent.planning.task.task_agenda`` with the same arguments, returns the goal
-    instances to pursue.  Either missing (or failing to import) leaves the fallback in its place.
-    """
-    import importlib
-
-    def find(module: str, name: str) -> Any:
-        try:
-            return getattr(importlib.import_module(module), name, None)
-        except ImportError as exc:
-            log.info("no %s.%s (%s): using the fallback", module, name, exc)
-            return None
-
-    motion = find("pug_agent.planning.motion", "motion_planner")
-    task = find("pug_agent.planning.task", "task_agenda")
-    return (
-        motion or goal_planner,
-        "motion-planner" if motion else "goal-fallback",
-        task or goal_agenda,
-        "task-planner" if task else "goal-agenda",
-    )
 
 
 class ZenohOutputs:
@@ -246,6 +219,7 @@ class AgentNode:
         task_planner: TaskPlanner | None = None,
         clock: Clock | None = None,
         state_on_percepts: bool = False,
+        planner_kind: str = "auto",
     ) -> None:
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.topics import Topics
@@ -264,7 +238,7 @@ class AgentNode:
         self.started = time.monotonic()
         self.mailbox = Mailbox()
         self.board = Board()
-        default_motion, default_name, default_task, task_name = resolve_planners()
+        default_motion, default_name, default_task, task_name = resolve_planners(planner_kind)
         if planner is None:
             planner, planner_name = default_motion, default_name
         self.planner_name = planner_name or "planner"
@@ -566,8 +540,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
                 threshold=args.threshold,
                 stale_after=args.stale_after,
                 state_on_percepts=args.state_on_percepts,
-                planner=goal_planner if args.planner == "goals" else None,
-                planner_name="goal-fallback" if args.planner == "goals" else "",
+                planner_kind=args.planner,
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None

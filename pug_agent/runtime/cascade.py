@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -37,8 +37,21 @@ from pug_agent.skills import Controls, Intention, IntentionResult
 
 # --------------------------------------------------------------------------- planners
 
-Planner = Callable[[Sequence[Entity], Interpreter, Ledger], list[Intention]]
-"""``plan(percepts, interpreter, ledger) -> intentions``: what the motion level calls."""
+
+class Planner(Protocol):
+    """``plan(percepts, interpreter, ledger, goals=None) -> intentions``: what the motion level calls.
+
+    ``goals``, when given, are the goal instances to plan for now (the task level's agenda); None
+    means every outstanding goal.
+    """
+
+    def __call__(
+        self,
+        percepts: Sequence[Entity],
+        interpreter: Interpreter,
+        ledger: Ledger,
+        goals: Collection[InstanceKey] | None = None,
+    ) -> list[Intention]: ...
 
 
 def pending_goals(state: BeliefState, entries: dict[InstanceKey, UtilityEntry]) -> list[UtilityEntry]:
@@ -78,12 +91,19 @@ def intentions_for(kb: KnowledgeBase, key: InstanceKey) -> list[Intention]:
     return out
 
 
-def goal_planner(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Intention]:
-    """The fallback planner: for each pending goal, the skills that target it."""
+def goal_planner(
+    percepts: Sequence[Entity],
+    interpreter: Interpreter,
+    ledger: Ledger,
+    goals: Collection[InstanceKey] | None = None,
+) -> list[Intention]:
+    """The fallback planner: for each pending goal (of ``goals``), the skills that target it."""
     state = interpreter.infer(percepts)
     entries, _ = interpreter.utilities.run(state, ledger)
     out: list[Intention] = []
     for g in pending_goals(state, entries):
+        if goals is not None and g.key not in goals:
+            continue
         for i in intentions_for(interpreter.kb, g.key):
             if i not in out:
                 out.append(i)
@@ -526,6 +546,17 @@ class MotionLevel:
         """Ask for a plan on the next run (the daemon also wakes the loop)."""
         self.reason = reason
 
+    def focus(self) -> frozenset[InstanceKey] | None:
+        """The first goal of the task agenda still pending, or None (plan for every pending goal)."""
+        agenda, outcome = self.board.task_goals, self.board.outcome
+        if not agenda or outcome is None or outcome.beliefs is None:
+            return None
+        pending = {g.key for g in pending_goals(outcome.beliefs.state, outcome.utilities)}
+        for key in agenda:
+            if key in pending:
+                return frozenset((key,))
+        return None
+
     def step(self, now: float, clock: Callable[[], float]) -> Plan | None:
         board = self.board
         beliefs = board.beliefs
@@ -534,23 +565,29 @@ class MotionLevel:
         with board.lock:
             ledger = board.ledger.copy()
         reason, self.reason = self.reason, "periodic"
+        focus = self.focus()
         source = self.planner_name
         t0 = clock()
         try:
-            intentions = self.planner(beliefs.sample.entities, self.interpreter, ledger)
+            if focus is None:
+                intentions = self.planner(beliefs.sample.entities, self.interpreter, ledger)
+            else:
+                intentions = self.planner(beliefs.sample.entities, self.interpreter, ledger, goals=focus)
             self.interpreter.execution.check(intentions)
         except Exception as exc:  # a planner's failure: say so and fall back
             self.failures += 1
             self.out.event("planner-error", f"{source}: {type(exc).__name__}: {exc}", {})
             if self.fallback is None:
                 return None
-            intentions = self.fallback(beliefs.sample.entities, self.interpreter, ledger)
+            intentions = self.fallback(beliefs.sample.entities, self.interpreter, ledger, focus)
             source = "fallback"
         ms = (clock() - t0) * 1000.0
         self.runs += 1
         self.last_ms = ms
         self.max_ms = max(self.max_ms, ms)
         old = board.plan
+        if focus is not None:
+            reason = f"{reason}; for {' '.join(f'({k[0]} {id_key(k[1])})' for k in sorted(focus, key=str))}"
         if tuple(intentions) == old.intentions and old.version > 0:
             return old  # the same plan: keep its version, so monitoring keeps judging it
         plan = board.set_plan(intentions, source, reason, clock(), ms)

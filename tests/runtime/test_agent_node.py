@@ -37,7 +37,7 @@ def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
         yield agent_session, test_session
 
 
-def fixed_plan(*_: object) -> list[Intention]:
+def fixed_plan(*_: object, **__: object) -> list[Intention]:
     return parse_intentions("(move-to R1 O3) (turn-to R1 O3)")
 
 
@@ -166,7 +166,9 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
         node.stop()
 
 
-def slow_planner(percepts: Any, interpreter: Interpreter, ledger: Ledger) -> list[Intention]:
+def slow_planner(
+    percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
+) -> list[Intention]:
     """A planner that computes for 300 ms in pure Python (holding the GIL in slices)."""
     end = time.perf_counter() + 0.3
     x = 0

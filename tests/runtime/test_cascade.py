@@ -169,3 +169,35 @@ def test_task_level_sets_the_agenda(interp: Interpreter) -> None:
     agenda = TaskLevel(goal_agenda, interp, board, out).step(0.0)
     assert agenda == (("robot-at", ("R1", "O3")),)
     assert board.task_goals == agenda
+
+
+def test_motion_level_plans_for_the_first_pending_goal_of_the_agenda(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1)), 0.0)
+    StateLevel(interp, board, out, "R1").step(0.0)
+    seen: list[object] = []
+
+    def planner(
+        percepts: object, interpreter: Interpreter, ledger: Ledger, goals: object = None
+    ) -> list[Intention]:
+        seen.append(goals)
+        return goal_planner(read_percepts(TABLE1), interpreter, ledger, goals)  # type: ignore[arg-type]
+
+    motion = MotionLevel(planner, interp, board, out)
+    motion.step(0.0, lambda: 0.0)  # no agenda yet: every pending goal
+    board.task_goals = (("robot-at", ("R1", "O2")), ("robot-at", ("R1", "O3")))  # O2 is no goal: skipped
+    plan = motion.step(1.0, lambda: 1.0)
+    assert seen == [None, frozenset({("robot-at", ("R1", "O3"))})]
+    assert plan is not None and plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
+
+
+def test_the_planning_package_adapters(interp: Interpreter) -> None:
+    from pug_agent.runtime.planners import resolve_planners
+
+    motion, mname, task, tname = resolve_planners()
+    assert (mname, tname) == ("motion-planner", "task-planner")
+    percepts = read_percepts(TABLE1)
+    assert task(percepts, interp, Ledger()) == [("robot-at", ("R1", "O3"))]
+    plan = motion(percepts, interp, Ledger(), goals={("robot-at", ("R1", "O3"))})
+    assert Intention("move-to", ("R1", "O3")) in plan
+    assert resolve_planners("goals")[1] == "goal-fallback"

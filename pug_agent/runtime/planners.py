@@ -1,0 +1,83 @@
+"""The planners the agent's planning levels call: ``pug_agent.planning``'s, or the fallbacks.
+
+The motion level calls ``plan(percepts, interpreter, ledger, goals=None) -> intentions``
+(:class:`pug_agent.runtime.cascade.Planner`); the task level calls
+``agenda(percepts, interpreter, ledger) -> goal instances`` in the order to pursue them.  Here they
+are adapters over :func:`pug_agent.planning.motion.plan_motion` and
+:func:`pug_agent.planning.task.plan_task` (the task plan's budget cut to a few seconds); when the
+planning package is missing, the goal planner and the goal agenda of :mod:`pug_agent.runtime.cascade`
+stand in.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+from collections.abc import Collection, Sequence
+from typing import Any
+
+from pug_agent.cycle import Interpreter
+from pug_agent.inference import InstanceKey
+from pug_agent.memory import Entity
+from pug_agent.motives import Ledger
+from pug_agent.runtime.cascade import Planner, TaskPlanner, goal_agenda, goal_planner
+from pug_agent.skills import Intention
+
+log = logging.getLogger("pug.agent")
+
+# The motion planner keeps its own budget (2 s): it finishes Figure 1 in a few hundred ms, and a
+# budget it never reaches keeps its plans independent of the machine's load.  The task planner's
+# default (20 s) is cut to what an on-demand call may take.
+TASK_SECONDS = 3.0
+
+
+def _module(name: str) -> Any:
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:
+        log.info("no %s (%s): using the fallback", name, exc)
+        return None
+
+
+def motion_adapter(motion: Any) -> Planner:
+    params = motion.MotionParams()
+
+    def plan(
+        percepts: Sequence[Entity],
+        interpreter: Interpreter,
+        ledger: Ledger,
+        goals: Collection[InstanceKey] | None = None,
+    ) -> list[Intention]:
+        return list(motion.plan_motion(interpreter, percepts, ledger, params, goals=goals).intentions)
+
+    return plan
+
+
+def task_adapter(task: Any) -> TaskPlanner:
+    params = task.TaskParams(n_plans=1, seconds=TASK_SECONDS)
+
+    def agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[InstanceKey]:
+        result = task.plan_task(interpreter, percepts, ledger, params)
+        if not result.plans:
+            return goal_agenda(percepts, interpreter, ledger)
+        out: list[InstanceKey] = []
+        for seg in result.plans[0].segments:
+            if seg.goal not in out:
+                out.append(seg.goal)
+        return out
+
+    return agenda
+
+
+def resolve_planners(kind: str = "auto") -> tuple[Planner, str, TaskPlanner, str]:
+    """(motion planner, its name, task planner, its name); ``kind`` ``"goals"`` forces the fallbacks."""
+    if kind == "goals":
+        return goal_planner, "goal-fallback", goal_agenda, "goal-agenda"
+    motion = _module("pug_agent.planning.motion")
+    task = _module("pug_agent.planning.task")
+    return (
+        motion_adapter(motion) if motion else goal_planner,
+        "motion-planner" if motion else "goal-fallback",
+        task_adapter(task) if task else goal_agenda,
+        "task-planner" if task else "goal-agenda",
+    )
