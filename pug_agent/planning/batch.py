@@ -23,7 +23,7 @@ then uses the generic interpreter.
 from __future__ import annotations
 
 from collections.abc import Callable, Collection, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -134,6 +134,22 @@ def _truth(x: Any) -> Any:
     return bool(x)
 
 
+RISKY = frozenset({"/", "log", "sqrt", "exp"})
+
+
+def may_fail(expr: ex.Expr) -> bool:
+    """Could the expression give a non-finite value from finite inputs?"""
+    if isinstance(expr, ex.Call):
+        return expr.op in RISKY or any(may_fail(a) for a in expr.args)
+    if isinstance(expr, ex.Cond):
+        return any(may_fail(x) for clause in expr.clauses for x in clause)
+    return False
+
+
+def _checked(ok: Any, v: Arr, risky: bool) -> Any:
+    return np.logical_and(ok, np.isfinite(v)) if risky else ok
+
+
 def compile_vec(expr: ex.Expr, slots: dict[str, int]) -> VecFn:
     """Compile an expression into ``f(values) -> array`` over per-match value arrays."""
     if isinstance(expr, ex.Const):
@@ -213,24 +229,39 @@ class Grounded:
     n: int
     var_slots: dict[str, int]
     gathers: list[tuple[int, Arr | None, Arr | None]]  # per var slot: (slot, column indices, statics)
-    checks_a: Arr  # (P, n) columns that must equal ...
-    checks_b: Arr  # (P, n) ... these columns
-    held: Arr  # (Q, n) columns that must be > 0.5
+    checks_a: Arr  # (n, P) columns that must equal ...
+    checks_b: Arr  # (n, P) ... these columns
+    held: Arr  # (n, Q) columns that must be > 0.5
     statics: list[dict[str, object]]  # per match: var name -> static value (strings, ids)
     binds: list[tuple[int, VecFn]]
     tests: list[VecFn]
     origin: Arr  # (n,) which prebound environment each match came from
+    num_slots: list[int] = field(default_factory=list)
+    num_idx: Arr | None = None
+    static_vals: list[tuple[int, Any]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        numeric = [(slot, cols) for slot, cols, _ in self.gathers if cols is not None]
+        self.num_slots = [slot for slot, _ in numeric]
+        self.num_idx = np.stack([cols for _, cols in numeric]) if numeric and self.n else None
+        self.static_vals = [(slot, stat) for slot, cols, stat in self.gathers if cols is None]
+        if self.num_idx is None:
+            self.static_vals += [(slot, np.zeros(0)) for slot in self.num_slots]
 
     def values(self, w: Arr) -> tuple[list[Any], Any]:
         """Per-slot values (B, n) or (n,) and the match mask (B, n) for working array ``w``."""
         vals: list[Any] = [None] * len(self.var_slots)
-        for slot, cols, stat in self.gathers:
-            vals[slot] = w[:, cols] if cols is not None else stat
+        if self.num_idx is not None:
+            g3 = w[:, self.num_idx]  # (B, V, n), one gather for every numeric variable
+            for k, slot in enumerate(self.num_slots):
+                vals[slot] = g3[:, k]
+        for slot, stat in self.static_vals:
+            vals[slot] = stat
         mask: Any = True
         if len(self.checks_a):
-            mask = np.all(w[:, self.checks_a] == w[:, self.checks_b], axis=1)
+            mask = np.all(w[:, self.checks_a] == w[:, self.checks_b], axis=2)  # (B, n, P) -> (B, n)
         if len(self.held):
-            mask = np.logical_and(mask, np.all(w[:, self.held] > 0.5, axis=1))
+            mask = np.logical_and(mask, np.all(w[:, self.held] > 0.5, axis=2))
         for slot, fn in self.binds:
             vals[slot] = fn(vals)
         for t in self.tests:
@@ -430,6 +461,7 @@ class _Concept:
     attrs: list[tuple[str, VecFn]]  # numeric head attributes
     static: list[tuple[str, ex.Expr]]  # head attributes fixed by the grounding
     ids: list[EntityId]  # instance id per match
+    risky: bool = True  # an expression may give a non-finite value
 
 
 @dataclass
@@ -444,6 +476,12 @@ class _InstanceGroup:
     held_cols: Arr
     exist_cols: Arr
     num_attrs: list[tuple[str, Arr]]  # attr -> (n_inst,) columns
+    # what later rules read (filled in once everything is grounded)
+    needed: bool = True
+    need_ver: bool = True
+    need_held: bool = True
+    single: bool = False
+    identity: bool = False
 
 
 @dataclass
@@ -453,6 +491,7 @@ class _Motive:
     g: Grounded
     utility: VecFn
     inst: Arr  # (n,) utility-instance index per match
+    risky: bool = True
 
 
 class BatchSimulator:
@@ -488,13 +527,35 @@ class BatchSimulator:
         self.ctrl_idx = np.array(self.ctrl_cols, dtype=np.intp)
         self.init = np.array(cols.init, dtype=float)
         width = len(self.init)
-        self.skill_scatter = [_scatter([tc for tc, _ in ctl], width) for _, _, _, ctl in self.skills]
-        self.owner_scatter = []
-        for g, owners, _, _ in self.skills:
-            o = np.zeros((g.n, len(self.intentions)))
-            o[np.arange(g.n), owners] = 1.0
-            self.owner_scatter.append(o)
-        self.process_scatter = [_scatter([tc for tc, _ in ch], width) for _, ch in self.processes]
+        # instance columns nobody reads are not computed
+        needed: set[int] = set()
+        for g in self._all_grounded():
+            if g.num_idx is not None:
+                needed.update(int(c) for c in g.num_idx.ravel())
+            needed.update(int(c) for c in np.ravel(g.checks_a))
+            needed.update(int(c) for c in np.ravel(g.checks_b))
+            needed.update(int(c) for c in np.ravel(g.held))
+        for _, _, tcols, _, _ in self.skills:
+            needed.update(int(c) for c in tcols)
+        self.needed = needed
+        for grp in self.groups:
+            grp.need_ver = any(int(c) in needed for c in grp.ver_cols)
+            grp.need_held = any(int(c) in needed for c in grp.held_cols)
+            need_attr = any(int(c) in needed for _, acols in grp.num_attrs for c in acols)
+            grp.needed = grp.need_ver or grp.need_held or need_attr
+            grp.single = grp.pad.shape[1] == 1 and bool((grp.pad >= 0).all())
+            grp.identity = grp.single and np.array_equal(grp.pad[:, 0], np.arange(len(grp.keys)))
+        # every skill's control terms, side by side, scatter into control columns in one product
+        blocks = [_scatter([tc for tc, _ in ctl], width) for _, _, _, ctl, _ in self.skills]
+        self.skill_scatter = np.concatenate(blocks) if blocks else np.zeros((0, width))
+        self.all_owners = (
+            np.concatenate([owners for _, owners, _, _, _ in self.skills])
+            if self.skills
+            else np.zeros(0, dtype=np.intp)
+        )
+        self.owner_scatter = np.zeros((len(self.all_owners), len(self.intentions)))
+        self.owner_scatter[np.arange(len(self.all_owners)), self.all_owners] = 1.0
+        self.process_scatter = [_scatter([tc for tc, _ in ch], width) for _, ch, _ in self.processes]
         self.motive_unique = [len(set(m.inst.tolist())) == len(m.inst) for m in self.motives]
 
     def _concepts(self, interpreter: Interpreter, sources: dict[str, list[Source]], cols: Columns) -> None:
@@ -511,7 +572,15 @@ class BatchSimulator:
                 numeric = [(a, compile_vec(e, g.var_slots)) for a, e in c.head.attrs if not _is_static(e, g)]
                 static = [(a, e) for a, e in c.head.attrs if _is_static(e, g)]
                 by_pred.setdefault(c.head.type, []).append(
-                    _Concept(c.head.type, g, compile_vec(c.veracity, g.var_slots), numeric, static, ids)
+                    _Concept(
+                        c.head.type,
+                        g,
+                        compile_vec(c.veracity, g.var_slots),
+                        numeric,
+                        static,
+                        ids,
+                        may_fail(c.veracity) or any(may_fail(e) for _, e in c.head.attrs),
+                    )
                 )
             new_sources: dict[str, list[Source]] = {}
             for pred, rules in by_pred.items():
@@ -581,6 +650,7 @@ class BatchSimulator:
                     g,
                     compile_vec(m.utility, g.var_slots),
                     np.array(inst, dtype=np.intp),
+                    may_fail(m.utility),
                 )
             )
         self.uindex = uindex
@@ -603,7 +673,7 @@ class BatchSimulator:
                 if c is None:
                     raise GroundingError(f"percept {e.type} {e.id} has no control attribute ^{a}")
                 self.ctrl_cols.append(c)
-        self.skills: list[tuple[Grounded, Arr, Arr, list[tuple[Arr, VecFn]]]] = []
+        self.skills: list[tuple[Grounded, Arr, Arr, list[tuple[Arr, VecFn]], bool]] = []
         for name, cs in interpreter.execution.skills.items():
             mine = [(n, i) for n, i in enumerate(self.intentions) if i.skill == name]
             if not mine:
@@ -619,6 +689,7 @@ class BatchSimulator:
                 key = (aim.type, _make_id(aim.id, s))
                 tcols.append(self.inst_cols.get(key, cols.const(0.0)))
             controls: list[tuple[Arr, VecFn]] = []
+            risky = any(may_fail(e) for p in skill.control for _, e in p.attrs)
             for p in skill.control:
                 assert p.id is not None
                 for a, expr in p.attrs:
@@ -627,11 +698,13 @@ class BatchSimulator:
                         c = self.pcols.get((p.type, _make_id(p.id, s), a))
                         dests.append(-1 if c is None or c not in self.ctrl_cols else c)
                     controls.append((np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots)))
-            self.skills.append((g, np.array(owners, dtype=np.intp), np.array(tcols, dtype=np.intp), controls))
+            self.skills.append(
+                (g, np.array(owners, dtype=np.intp), np.array(tcols, dtype=np.intp), controls, risky)
+            )
 
     def _processes(self, interpreter: Interpreter, sources: dict[str, list[Source]], cols: Columns) -> None:
         # processes
-        self.processes: list[tuple[Grounded, list[tuple[Arr, VecFn]]]] = []
+        self.processes: list[tuple[Grounded, list[tuple[Arr, VecFn]], bool]] = []
         for cp in interpreter.projection.processes:
             pr = cp.process
             g = ground(pr.elements, pr.tests, (), sources, cols)
@@ -649,7 +722,7 @@ class BatchSimulator:
                             )
                         dests.append(-1 if c is None else c)
                     changes.append((np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots)))
-            self.processes.append((g, changes))
+            self.processes.append((g, changes, any(may_fail(e) for p in pr.changes for _, e in p.attrs)))
 
     # ------------------------------------------------------------------ running
 
@@ -701,7 +774,7 @@ class BatchSimulator:
                 for mi, m in enumerate(self.motives):
                     vals, mask = m.g.values(w)
                     u = _bn(m.utility(vals), b_n, m.g.n)
-                    ok = np.logical_and(_bn(mask, b_n, m.g.n) > 0, np.isfinite(u))
+                    ok = _bn(_checked(mask, u, m.risky), b_n, m.g.n)
                     best = np.full((b_n, n_u), -np.inf)
                     if self.motive_unique[mi]:
                         best[:, m.inst] = np.where(ok, u, -np.inf)
@@ -718,28 +791,31 @@ class BatchSimulator:
                     else:
                         util += best * dt
                 # controls
-                ctrl = np.zeros_like(w)
-                for (g, owners, tcols, controls), sc, osc in zip(
-                    self.skills, self.skill_scatter, self.owner_scatter, strict=True
-                ):
+                terms: list[Arr] = []
+                oks: list[Arr] = []
+                for g, owners, tcols, controls, risky in self.skills:
                     vals, mask = g.values(w)
                     vals[g.var_slots[ex.MISMATCH]] = 1.0 - w[:, tcols]
                     ok = np.logical_and(mask, include[:, owners])
                     outs = [_bn(fn(vals), b_n, g.n) for _, fn in controls]
-                    for v in outs:
-                        ok = np.logical_and(ok, np.isfinite(v))
-                    if outs:
-                        ctrl += np.concatenate([np.where(ok, v, 0.0) for v in outs], axis=1) @ sc
-                    app = (ok @ osc) > 0.0
+                    if risky:
+                        for v in outs:
+                            ok = np.logical_and(ok, np.isfinite(v))
+                    terms.extend(np.where(ok, v, 0.0) for v in outs)
+                    oks.append(ok)
+                ctrl = np.concatenate(terms, axis=1) @ self.skill_scatter if terms else np.zeros_like(w)
+                if oks:
+                    app = (np.concatenate(oks, axis=1) @ self.owner_scatter) > 0.0
                     applicable |= np.logical_and(app, alive[:, None])
                 wc = np.where(ctrl_mask, ctrl, w)
                 delta = np.zeros_like(w)
-                for (g, changes), sc in zip(self.processes, self.process_scatter, strict=True):
+                for (g, changes, risky), sc in zip(self.processes, self.process_scatter, strict=True):
                     vals, mask = g.values(wc)
-                    ok = _bn(mask, b_n, g.n) > 0
+                    ok = _bn(mask, b_n, g.n)
                     outs = [_bn(fn(vals), b_n, g.n) for _, fn in changes]
-                    for v in outs:
-                        ok = np.logical_and(ok, np.isfinite(v))
+                    if risky:
+                        for v in outs:
+                            ok = np.logical_and(ok, np.isfinite(v))
                     if outs:
                         delta += np.concatenate([np.where(ok, v, 0.0) for v in outs], axis=1) @ sc
                 w_next = wc + delta * dt
@@ -754,8 +830,13 @@ class BatchSimulator:
                 paid = new_paid
                 done = ~(pending if focus is None else pending[:, focus]).any(axis=1)
                 stop = np.logical_and(a, done) if stop_on_goals else np.zeros_like(a)
-                final_w[a] = w_next[a]
-                final_paid[:, a] = paid[:, a]
+                if a.all():
+                    final_w, final_paid = w_next, paid
+                else:
+                    final_w = final_w.copy()
+                    final_w[a] = w_next[a]
+                    final_paid = final_paid.copy()
+                    final_paid[:, a] = paid[:, a]
                 alive = np.logical_and(alive, ~stop)
                 w = w_next
                 if not alive.any():
@@ -772,57 +853,62 @@ class BatchSimulator:
             "alive": alive,
         }
 
+    def _all_grounded(self) -> list[Grounded]:
+        out = [r.g for grp in self.groups for r in grp.rules]
+        out += [m.g for m in self.motives]
+        out += [g for g, *_ in self.skills]
+        out += [g for g, *_ in self.processes]
+        return out
+
     def _infer(self, w: Arr) -> None:
         b_n = w.shape[0]
         thr = self.threshold
         for grp in self.groups:
+            if not grp.needed:
+                continue
             vs, oks, attr_vals = [], [], []
             for r in grp.rules:
                 vals, mask = r.g.values(w)
                 v = _bn(r.veracity(vals), b_n, r.g.n)
-                ok = np.logical_and(_bn(mask, b_n, r.g.n) > 0, np.isfinite(v))
+                ok = _bn(_checked(mask, v, r.risky), b_n, r.g.n)
                 hv = []
                 for _, fn in r.attrs:
                     x = _bn(fn(vals), b_n, r.g.n)
-                    ok = np.logical_and(ok, np.isfinite(x))
+                    ok = _checked(ok, x, r.risky)
                     hv.append(x)
-                vs.append(np.clip(v, 0.0, 1.0))
+                vs.append(np.minimum(np.maximum(v, 0.0), 1.0))
                 oks.append(ok)
                 attr_vals.append(dict(zip([a for a, _ in r.attrs], hv, strict=True)))
             v = np.concatenate(vs, axis=1) if len(vs) > 1 else vs[0]
             ok = np.concatenate(oks, axis=1) if len(oks) > 1 else oks[0]
-            scored = np.where(ok, v, -1.0)
-            if grp.pad.shape[1] == 1 and (grp.pad >= 0).all():  # one match per instance
-                top = scored[:, grp.pad[:, 0]]
-                exists = top >= 0.0
-                ver = np.where(exists, top, 0.0)
-                w[:, grp.ver_cols] = ver
-                w[:, grp.exist_cols] = exists
-                w[:, grp.held_cols] = np.logical_and(exists, ver >= thr)
-                for a, acols in grp.num_attrs:
-                    allv = (
-                        np.concatenate([d[a] for d in attr_vals], axis=1)
-                        if len(attr_vals) > 1
-                        else attr_vals[0][a]
-                    )
-                    w[:, acols] = allv[:, grp.pad[:, 0]]
-                continue
-            scored = np.concatenate([scored, np.full((b_n, 1), -1.0)], axis=1)
-            cand = scored[:, grp.pad]  # (B, n_inst, k); pad -1 picks the sentinel column
-            best = cand.argmax(axis=2)
-            top = np.take_along_axis(cand, best[:, :, None], axis=2)[:, :, 0]
-            exists = top >= 0.0
-            ver = np.where(exists, top, 0.0)
-            w[:, grp.ver_cols] = ver
-            w[:, grp.exist_cols] = exists
-            w[:, grp.held_cols] = np.logical_and(exists, ver >= thr)
-            if grp.num_attrs:
+            scored = np.where(ok, v, -1.0)  # -1: no match gives the instance
+            if grp.single:  # one match per instance
+                top = scored if grp.identity else scored[:, grp.pad[:, 0]]
+                which = None
+            else:
+                scored = np.concatenate([scored, np.full((b_n, 1), -1.0)], axis=1)
+                cand = scored[:, grp.pad]  # (B, n_inst, k); pad -1 picks the sentinel column
+                best = cand.argmax(axis=2)
+                top = np.take_along_axis(cand, best[:, :, None], axis=2)[:, :, 0]
                 which = np.take_along_axis(np.broadcast_to(grp.pad, cand.shape), best[:, :, None], axis=2)[
                     :, :, 0
                 ]
-                for a, acols in grp.num_attrs:
-                    pieces = [d[a] for d in attr_vals]
-                    allv = np.concatenate([*pieces, np.zeros((b_n, 1))], axis=1)
+            if grp.need_ver:
+                w[:, grp.ver_cols] = np.maximum(top, 0.0)  # an instance no match gives has veracity 0
+            if grp.need_held:
+                w[:, grp.held_cols] = top >= thr
+            for a, acols in grp.num_attrs:
+                if acols[0] not in self.needed:
+                    continue
+                allv = (
+                    np.concatenate([d[a] for d in attr_vals], axis=1)
+                    if len(attr_vals) > 1
+                    else attr_vals[0][a]
+                )
+                if which is None:
+                    w[:, acols] = allv if grp.identity else allv[:, grp.pad[:, 0]]
+                else:
+                    allv = np.concatenate([allv, np.zeros((b_n, 1))], axis=1)
                     w[:, acols] = np.take_along_axis(allv, np.maximum(which, 0), axis=1)
 
     def percepts_at(self, row: Arr) -> list[Entity]:

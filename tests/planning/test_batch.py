@@ -132,3 +132,43 @@ def test_what_cannot_be_grounded_falls_back_to_the_interpreter() -> None:
     assert ev.fallbacks == 1
     assert got[0].utility == want[0].utility == 1.0
     assert got[0].steps == want[0].steps
+
+
+LAYERED = """
+(controls (agent ^speed))
+(concepts
+  ((close ^id (?a ?b) ^d ?d) :elements ((agent ^id ?a) (thing ^id ?b ^d ?d)) :veracity (- 1.0 (/ ?d 5.0)))
+  ((close ^id (?a ?b) ^d ?d) :elements ((agent ^id ?a) (thing ^id ?b ^d ?d ^bonus ?x))
+   :veracity (- (+ 1.0 (* 0.1 ?x)) (/ ?d 4.0)))
+  ((calm ^id ?a ^d ?d) :elements ((agent ^id ?a) (close ^id (?a ?b) ^d ?d ^veracity ?v))
+   :tests ((> ?v 0.2)) :veracity (- 1.0 (/ ?d 5.0)))
+  ((pair ^id (?b ?c)) :elements ((thing ^id ?b ^bonus ?x ^d ?d) (thing ^id ?c ^bonus ?x))
+   :tests ((< ?d 2.0)) :veracity 1.0))
+(motives
+  ((pair ^id (?b ?c)) :conditions ((pair ^id (?b ?c))) :utility -0.5 :type maintenance)
+  ((calm ^id ?a) :conditions ((agent ^id ?a) (calm ^id ?a ^d ?d))
+   :utility (cond ((< ?d 1.5) -1.0) (t 0.0)) :type maintenance)
+  ((close ^id (?a ?b)) :conditions ((agent ^id ?a) (thing ^id ?b ^d ?d))
+   :utility (cond ((< ?d 0.5) 5.0) (t 0.0)) :type achievement))
+(skills
+  ((go ?a ?b) :elements ((agent ^id ?a) (thing ^id ?b))
+   :control ((agent ^id ?a ^speed (* 0.2 $mismatch))) :target ((close ^id (?a ?b)))))
+(processes
+  ((approach ?a ?b) :elements ((agent ^id ?a ^speed ?s) (thing ^id ?b ^d ?d))
+   :changes ((thing ^id ?b ^d (- ?s)))))
+"""
+
+
+@pytest.mark.parametrize("threshold", [0.3, 0.5, 0.7])
+def test_agree_on_beliefs_built_on_beliefs(threshold: float) -> None:
+    # two rules for one predicate, a concept over held beliefs with ^veracity, a motive on it
+    interp = Interpreter(loads(LAYERED), threshold)
+    percepts = parse_percepts(
+        "(agent ^id A ^speed 0.0) (thing ^id B ^d 3.0 ^bonus 1.0) (thing ^id C ^d 4.0)"
+        " (thing ^id D ^d 5 ^bonus 1.0)"
+    )
+    sim = BatchSimulator(interp, percepts, parse_intentions("(go A B) (go A C)"))
+    assert any(not g.single for g in sim.groups)  # several matches give one instance
+    assert any(len(g.held) for g in sim._all_grounded())  # a rule reads held beliefs
+    assert any(len(g.checks_a) for g in sim._all_grounded())  # a numeric join
+    _compare(interp, percepts, ["", "(go A B)", "(go A C)", "(go A B) (go A C)"], horizon=80)
