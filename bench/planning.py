@@ -103,10 +103,10 @@ def python_loop(steps: int) -> float:
         total += u
         move = 0.3 * (1.0 - at3) if -90.0 < a3 < 90.0 else 0.0
         turn = 5.0 * (1.0 if a3 > 0 else (-1.0 if a3 < 0 else 0.0)) * (1.0 - facing3)
-        if -90.0 < a[0] <= 0.0 and d[0] < 3.0:
-            turn += 20.0 * (1.0 - _clear(d[0], -a[0]))
-        if 0.0 < a[1] < 90.0 and d[1] < 3.0:
-            turn -= 20.0 * (1.0 - _clear(d[1], a[1]))
+        if -90.0 < a[0] <= 0.0 and d[0] < 2.5:
+            turn += 30.0 * (1.0 - _clear(d[0], -a[0])) * min(1.0, 1.5 / d[0])
+        if 0.0 < a[1] < 90.0 and d[1] < 2.5:
+            turn -= 30.0 * (1.0 - _clear(d[1], a[1])) * min(1.0, 1.5 / d[1])
         for k in range(3):
             nd, na = _moved(d[k], a[k], move)
             da = (na - a[k] + 180.0) % 360.0 - 180.0
@@ -133,12 +133,13 @@ def numpy_loop(steps: int, b: int) -> np.ndarray:
         need = np.minimum(90.0, 57.2958 * (RR + OR + 0.15) / d[:, :2])
         s = np.stack([-a[:, 0], a[:, 1]], axis=1)
         clear = np.where(s >= need, 1.0, np.where(s <= 0.0, 0.0, s / need))
-        left = np.logical_and.reduce([a[:, 0] <= 0.0, a[:, 0] > -90.0, d[:, 0] < 3.0])
-        right = np.logical_and.reduce([a[:, 1] > 0.0, a[:, 1] < 90.0, d[:, 1] < 3.0])
+        left = np.logical_and.reduce([a[:, 0] <= 0.0, a[:, 0] > -90.0, d[:, 0] < 2.5])
+        right = np.logical_and.reduce([a[:, 1] > 0.0, a[:, 1] < 90.0, d[:, 1] < 2.5])
+        near = np.minimum(1.0, 1.5 / d[:, :2])
         turn = (
             turn
-            + np.where(left, 20.0 * (1.0 - clear[:, 0]), 0.0)
-            - np.where(right, 20.0 * (1.0 - clear[:, 1]), 0.0)
+            + np.where(left, 30.0 * (1.0 - clear[:, 0]) * near[:, 0], 0.0)
+            - np.where(right, 30.0 * (1.0 - clear[:, 1]) * near[:, 1], 0.0)
         )
         rad = np.radians(a)
         x = d * np.cos(rad) - move[:, None]

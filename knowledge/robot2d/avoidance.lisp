@@ -7,9 +7,11 @@
 ;;; (small-angle estimate, capped at 90).  Veracity grows linearly from 0 with
 ;;; the obstacle dead ahead to 1 at -?need.  `clear-on-right` is the mirror.
 ;;;
-;;; Each skill applies only while the obstacle is ahead and on the side it is
-;;; turning away from; an obstacle dead ahead (angle exactly 0) is passed on its
-;;; left, so the two never compete for it (docs/semantics.md).
+;;; Each skill applies only while the obstacle is ahead, nearer than 2.5 and on
+;;; the side it is turning away from; an obstacle dead ahead (angle exactly 0)
+;;; is passed on its left, so the two never compete for it (docs/semantics.md).
+;;; The turn rate grows with the mismatch and, within 1.5, with nearness, so the
+;;; nearest obstacle wins when two pull opposite ways.
 
 (concepts
   ((clear-on-left ^id (?r ?o))
@@ -33,13 +35,13 @@
   ((avoid-on-left ?r ?o)
    :elements ((robot ^id ?r)
               (object ^id ?o ^type obstacle ^angle ?a ^distance ?d))
-   :tests    ((<= ?a 0.0) (> ?a -90.0) (< ?d 3.0))
-   :control  ((robot ^id ?r ^turn-rate (* 20.0 $mismatch)))
+   :tests    ((<= ?a 0.0) (> ?a -90.0) (< ?d 2.5))
+   :control  ((robot ^id ?r ^turn-rate (* 30.0 $mismatch (min 1.0 (/ 1.5 ?d)))))
    :target   ((clear-on-left ^id (?r ?o))))
 
   ((avoid-on-right ?r ?o)
    :elements ((robot ^id ?r)
               (object ^id ?o ^type obstacle ^angle ?a ^distance ?d))
-   :tests    ((> ?a 0.0) (< ?a 90.0) (< ?d 3.0))
-   :control  ((robot ^id ?r ^turn-rate (* -20.0 $mismatch)))
+   :tests    ((> ?a 0.0) (< ?a 90.0) (< ?d 2.5))
+   :control  ((robot ^id ?r ^turn-rate (* -30.0 $mismatch (min 1.0 (/ 1.5 ?d)))))
    :target   ((clear-on-right ^id (?r ?o)))))
