@@ -138,9 +138,18 @@ RISKY = frozenset({"/", "log", "sqrt", "exp"})
 
 
 def may_fail(expr: ex.Expr) -> bool:
-    """Could the expression give a non-finite value from finite inputs?"""
+    """Could the expression give a non-finite value from finite inputs?
+
+    Division by a non-zero constant cannot; division by anything else, ``log``,
+    ``sqrt`` and ``exp`` of anything but a constant can.
+    """
     if isinstance(expr, ex.Call):
-        return expr.op in RISKY or any(may_fail(a) for a in expr.args)
+        if any(may_fail(a) for a in expr.args):
+            return True
+        if expr.op == "/":
+            rest = expr.args[1:] if len(expr.args) > 1 else expr.args
+            return not all(isinstance(a, ex.Const) and a.value != 0 for a in rest)
+        return expr.op in RISKY and not all(isinstance(a, ex.Const) for a in expr.args)
     if isinstance(expr, ex.Cond):
         return any(may_fail(x) for clause in expr.clauses for x in clause)
     return False
@@ -238,25 +247,28 @@ class Grounded:
     origin: Arr  # (n,) which prebound environment each match came from
     num_slots: list[int] = field(default_factory=list)
     num_idx: Arr | None = None
-    static_vals: list[tuple[int, Any]] = field(default_factory=list)
+    static_vals: list[Any] = field(default_factory=list)
+    rest: list[None] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         numeric = [(slot, cols) for slot, cols, _ in self.gathers if cols is not None]
         self.num_slots = [slot for slot, _ in numeric]
-        self.num_idx = np.stack([cols for _, cols in numeric]) if numeric and self.n else None
-        self.static_vals = [(slot, stat) for slot, cols, stat in self.gathers if cols is None]
-        if self.num_idx is None:
-            self.static_vals += [(slot, np.zeros(0)) for slot in self.num_slots]
+        if self.num_slots != list(range(len(numeric))):
+            raise AssertionError("numeric variables must take the first slots")
+        self.num_idx = np.stack([cols for _, cols in numeric]) if numeric else None
+        statics = sorted((slot, stat) for slot, cols, stat in self.gathers if cols is None)
+        if [slot for slot, _ in statics] != list(range(len(numeric), len(numeric) + len(statics))):
+            raise AssertionError("matched variables must come before bound ones")
+        self.static_vals = [stat for _, stat in statics]
+        self.rest = [None] * (len(self.var_slots) - len(numeric) - len(statics))
 
     def values(self, w: Arr) -> tuple[list[Any], Any]:
         """Per-slot values (B, n) or (n,) and the match mask (B, n) for working array ``w``."""
-        vals: list[Any] = [None] * len(self.var_slots)
         if self.num_idx is not None:
-            g3 = w[:, self.num_idx]  # (B, V, n), one gather for every numeric variable
-            for k, slot in enumerate(self.num_slots):
-                vals[slot] = g3[:, k]
-        for slot, stat in self.static_vals:
-            vals[slot] = stat
+            # one gather for every numeric variable: (B, V, n), split into V views
+            vals: list[Any] = [*w[:, self.num_idx].swapaxes(0, 1), *self.static_vals, *self.rest]
+        else:
+            vals = [*self.static_vals, *self.rest]
         mask: Any = True
         if len(self.checks_a):
             mask = np.all(w[:, self.checks_a] == w[:, self.checks_b], axis=2)  # (B, n, P) -> (B, n)
@@ -369,16 +381,9 @@ def ground(
         names.extend(t.name for t in terms if isinstance(t, ex.Var) and t.name not in names)
     for env, _, _ in matches:
         names.extend(v for v in env if v not in names)
-    for b in binds:
-        if b.var.name not in names:
-            names.append(b.var.name)
-    names.extend(x for x in extra if x not in names)
-    slots = {v: i for i, v in enumerate(names)}
-    gathers: list[tuple[int, Arr | None, Arr | None]] = []
-    statics: list[dict[str, object]] = [{} for _ in range(n)]
-    for v in names:
-        if v in bind_vars or v in extra:
-            continue
+    matched = [v for v in names if v not in bind_vars and v not in extra]
+    kinds_of: dict[str, set[str]] = {}
+    for v in matched:
         kinds = {env[v][0] for env, _, _ in matches if v in env}
         if len(kinds) > 1:
             # a number in some matches, a string in others: numbers become constant columns
@@ -388,7 +393,17 @@ def ground(
                 if env[v][0] == "static":
                     env[v] = ("col", cols.const(float(env[v][1])))  # type: ignore[arg-type]
             kinds = {"col"}
-        if kinds == {"col"}:
+        kinds_of[v] = kinds
+    # numeric variables take the first slots, so one gather fills them in order
+    numeric = [v for v in matched if kinds_of[v] == {"col"}]
+    names = numeric + [v for v in matched if v not in numeric]
+    names += [b.var.name for b in binds if b.var.name not in names]
+    names += [x for x in extra if x not in names]
+    slots = {v: i for i, v in enumerate(names)}
+    gathers: list[tuple[int, Arr | None, Arr | None]] = []
+    statics: list[dict[str, object]] = [{} for _ in range(n)]
+    for v in matched:
+        if kinds_of[v] == {"col"}:
             gathers.append((slots[v], np.array([env[v][1] for env, _, _ in matches], dtype=np.intp), None))
         else:
             values = [env[v][1] for env, _, _ in matches]
