@@ -104,6 +104,23 @@ def parse_world(text: str, name: str = "<world>") -> WorldState:
     return _world(read_text(text, name), name)
 
 
+def format_world(state: WorldState) -> str:
+    """A world file for a state: the inverse of :func:`parse_world` (time is not part of a file)."""
+    from pug_agent.language.printer import number
+
+    r = state.robot
+    lines = [
+        f"(world (robot ^id {r.id} ^x {number(r.x)} ^y {number(r.y)} ^heading {number(r.heading)}"
+        f" ^radius {number(r.radius)} ^move-rate {number(r.move_rate)} ^turn-rate {number(r.turn_rate)})"
+    ]
+    for o in state.objects:
+        lines.append(
+            f"       (object ^id {o.id} ^type {o.type} ^x {number(o.x)} ^y {number(o.y)}"
+            f" ^radius {number(o.radius)})"
+        )
+    return "\n".join(lines) + ")\n"
+
+
 def _world(nodes: list[Node], name: str) -> WorldState:
     if len(nodes) != 1 or not _is_form(nodes[0], "world"):
         span = nodes[1].span if len(nodes) > 1 else (nodes[0].span if nodes else None)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -169,3 +170,16 @@ def test_percepts_are_egocentric(x: float, y: float, heading: float) -> None:
         assert isinstance(d, float)
         assert x + d * math.cos(th) == pytest.approx(obj.x, abs=1e-6)
         assert y + d * math.sin(th) == pytest.approx(obj.y, abs=1e-6)
+
+
+WORLD_FILES = sorted((Path(__file__).resolve().parents[2] / "knowledge").rglob("*.world.lisp"))
+
+
+@pytest.mark.parametrize("path", WORLD_FILES, ids=lambda p: p.name)
+def test_world_files_round_trip_through_the_printer(path: Path) -> None:
+    from pug_sim.world import format_world, load_world, parse_world
+
+    state = load_world(path)
+    text = format_world(state)
+    assert parse_world(text) == state
+    assert format_world(parse_world(text)) == text
