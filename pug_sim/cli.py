@@ -18,11 +18,15 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from pug_agent.runtime.defaults import CANDIDATES
 from pug_agent.transport.session import add_zenoh_args, config_from_args
 from pug_agent.transport.topics import check_chunk
 
-DEFAULT_WORLD = (
-    Path(__file__).resolve().parents[1] / "knowledge" / "robot2d" / "scenes" / "figure1.world.lisp"
+_FIGURE1 = Path("robot2d") / "scenes" / "figure1.world.lisp"
+# the packaged copy (pug_agent/data/knowledge; pug_agent/runtime/defaults.py) when installed, else the repo's
+DEFAULT_WORLD = next(
+    (c / _FIGURE1 for c in CANDIDATES if (c / _FIGURE1).is_file()),
+    Path(__file__).resolve().parents[1] / "knowledge" / _FIGURE1,
 )
 
 
