@@ -30,7 +30,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -121,7 +121,6 @@ class ZenohOutputs:
         self.sent: dict[str, int] = {}
         self.dropped = 0
         self.last_control: dict[str, float] = {}
-        self.on_control: Callable[[Any], None] | None = None  # tests and benchmarks watch controls here
 
     def _next(self, key: str) -> int:
         with self._lock:
@@ -153,8 +152,6 @@ class ZenohOutputs:
             log.error("control not sent: %s", exc)
             return
         self.last_control = values
-        if self.on_control is not None:
-            self.on_control(msg)
 
     def event(self, kind: str, text: str, data: dict[str, Value]) -> None:
         try:
@@ -177,9 +174,9 @@ class ZenohOutputs:
         pub = self.trace_pubs.get(level)
         if pub is None:
             with self._lock:
-                pub = self.trace_pubs.setdefault(
-                    level, self.session.declare_publisher(self.topics.trace(level))
-                )
+                pub = self.trace_pubs.get(level)
+                if pub is None:
+                    pub = self.trace_pubs[level] = self.session.declare_publisher(self.topics.trace(level))
         c = self.codec
         try:
             msg = c.TraceMsg(
