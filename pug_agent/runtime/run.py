@@ -138,6 +138,7 @@ class Runner:
         self.out = out
         self.stop = threading.Event()
         self.children: list[Child] = []
+        self.failed: ChildError | None = None
 
     def say(self, text: str) -> None:
         if not self.args.json and not self.args.quiet:
@@ -286,33 +287,40 @@ class Runner:
         if self.args.no_log:
             plan = plan[1:]
         watch = Watch(targets, robot)
-        result: dict[str, Any] = {}
         started = time.monotonic()
         with zenoh.open(loopback_config([eps[0]], [])) as session:
             subs = self._subscribe(session, watch)
+            statuses: dict[str, dict[str, Any] | None] = {}
+            ok = False
             try:
-                names = " ".join(sorted(targets)) or "none"
-                self.say(f"pug run: world {world_path}, robot {robot}, targets {names}")
-                for name, token, argv, listen, connect in plan:
-                    child = Child(name, [*argv, *_zenoh_flags(listen, connect)], out_dir / f"{name}.txt")
-                    child.start()
-                    self.children.append(child)
-                    self.say(f"  started {name} (pid {child.pid})")
-                    if not self._wait_alive(watch, child, token):
-                        if self.stop.is_set():
-                            break
-                        raise ChildError(child, "did not start (no liveliness token)")
-                ok = not self.stop.is_set() and self._progress(watch, started)
-                statuses = {
-                    name: self._query_status(session, robot, name) for name in ("agent", "sim", "log")
-                }
+                try:
+                    names = " ".join(sorted(targets)) or "none"
+                    self.say(f"pug run: world {world_path}, robot {robot}, targets {names}")
+                    for name, token, argv, listen, connect in plan:
+                        argv = [*argv, *_zenoh_flags(listen, connect)]
+                        child = Child(name, argv, out_dir / f"{name}.txt")
+                        child.start()
+                        self.children.append(child)
+                        self.say(f"  started {name} (pid {child.pid})")
+                        if not self._wait_alive(watch, child, token):
+                            if self.stop.is_set():
+                                break
+                            raise ChildError(child, "did not start (no liveliness token)")
+                    ok = not self.stop.is_set() and self._progress(watch, started)
+                except ChildError as exc:  # summarised like any other ending, then reported
+                    self.failed = exc
+                statuses = {n: self._query_status(session, robot, n) for n in ("agent", "sim", "log")}
             finally:
                 codes = self._stop_children()
                 for s in subs:
                     with contextlib.suppress(Exception):
                         s.undeclare()
         result = self._summary(watch, started, log_path, statuses, codes, ok)
+        if self.failed is not None:
+            result["error"] = str(self.failed)
         self._print_summary(result)
+        if self.failed is not None:
+            raise self.failed
         return 0 if result["reached"] and not result["collisions"] else 1
 
     def _progress(self, watch: Watch, started: float) -> bool:

@@ -262,3 +262,19 @@ def test_sigterm_to_pug_run_stops_every_child(tmp_path: Path) -> None:
         assert "Traceback" not in (tmp_path / f"{name}.txt").read_text()
     stats = subprocess.run([*PUG, "log", "stats", str(tmp_path / "run.mcap")], capture_output=True, text=True)
     assert stats.returncode == 0 and "pug/R1/percepts" in stats.stdout, stats.stdout + stats.stderr
+
+
+def test_a_child_that_fails_is_reported_and_the_others_stopped(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [*PUG, "run", "--json", "--out", str(tmp_path), "--timeout", "30", "--agent-arg=--no-such-flag"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert proc.returncode == 1
+    result = json.loads(proc.stdout)
+    assert result["reached"] is False
+    assert "agent" in result["error"] and "did not start" in result["error"]
+    assert "--no-such-flag" in proc.stderr  # the agent's own complaint, from its output file
+    assert result["exit_codes"]["logger"] == 0
