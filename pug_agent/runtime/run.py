@@ -457,7 +457,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--robot", metavar="ID", help="the robot id (default: the world's robot)")
     p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="give up after S seconds (60)")
     p.add_argument("--out", metavar="DIR", help="where the log and child outputs go (pug-runs/run-<time>)")
-    p.add_argument("--json", action="store_true", help="print one JSON object at the end, nothing else")
+    p.add_argument(
+        "--json", action="store_true", help="print one JSON object at the end (schemas/cli/run.json)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress, only the summary")
     p.add_argument("--no-log", action="store_true", help="do not start the logger")
     p.add_argument(

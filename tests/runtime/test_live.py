@@ -67,6 +67,7 @@ def test_pug_run_reaches_o3_without_collision(tmp_path: Path) -> None:
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     result = json.loads(proc.stdout)
+    validate(result, "cli/run.json")
     assert result["reached"] is True
     assert result["collisions"] == []
     assert 2.0 < result["sim_time"] < 20.0
@@ -274,6 +275,7 @@ def test_a_child_that_fails_is_reported_and_the_others_stopped(tmp_path: Path) -
     )
     assert proc.returncode == 1
     result = json.loads(proc.stdout)
+    validate(result, "cli/run.json")
     assert result["reached"] is False
     assert "agent" in result["error"] and "did not start" in result["error"]
     assert "--no-such-flag" in proc.stderr  # the agent's own complaint, from its output file
