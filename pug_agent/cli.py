@@ -61,6 +61,7 @@ REGISTER: list[str] = [
     "pug_agent.cli:register_knowledge",
     "pug_agent.runtime.agent_node:register",
     "pug_agent.runtime.run:register",
+    "pug_agent.runtime.watch:register",
     "pug_sim.cli:register",
     "pug_agent.logger:register",
     "pug_agent.planning.cli:register",

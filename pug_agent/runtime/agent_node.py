@@ -297,6 +297,8 @@ class AgentNode:
                 on_error=self._loop_error,
             ),
         }
+        if self.rates.task == 0:
+            self.loops["task"].stats.period = 0.0  # on demand: no period to jitter around
         self.threads: list[threading.Thread] = []
         self._declared: list[Any] = []
         self._first_beliefs = True

@@ -1,0 +1,65 @@
+"""``pug watch`` and ``pug status`` against an in-process agent on loopback Zenoh."""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+from pug_agent.runtime.watch import Watcher, format_event, format_status, format_trace, query_status
+from pug_agent.transport.codec import EventMsg, StatusMsg, TopicCount, TraceItem, TraceMsg
+
+from .test_agent_node import Feeder, sessions, start_node  # noqa: F401  (the fixture)
+
+
+def test_formats() -> None:
+    trace = TraceMsg(
+        0,
+        1.0,
+        "intentions",
+        7,
+        (
+            TraceItem("intention", "move-to", ("R1", "O3"), {"applicable": 1.0, "activation": 0.5}),
+            TraceItem("control", "robot", ("R1",), {"move-rate": 0.15}),
+        ),
+    )
+    assert format_trace(trace) == (
+        "[intentions 7] intention: (move-to R1 O3) applicable 1 activation 0.5; "
+        "control: (robot R1) move-rate 0.15"
+    )
+    event = EventMsg(0, 1.0, "arrival", "sim", "R1 reaches O3", {"object": "O3"})
+    assert format_event(event) == "<sim> arrival: R1 reaches O3"
+    status = StatusMsg(
+        0,
+        1.0,
+        "agent",
+        2.5,
+        {"state": {"rate_hz": 20.0, "overruns": 0}},
+        {"pug/R1/percepts": TopicCount(5, 1, "bad")},
+    )
+    assert format_status(status) == [
+        "agent: up 2.5 s",
+        "  loop state: rate_hz 20, overruns 0",
+        "  pug/R1/percepts: 5 accepted, 1 rejected (last: bad)",
+    ]
+
+
+def test_watch_and_status_of_a_running_agent(sessions: Any, robot_kb: Any) -> None:  # noqa: F811
+    agent_session, test_session = sessions
+    out = io.StringIO()
+    watcher = Watcher(test_session, "R1", out, levels=("beliefs", "intentions"), count=6)
+    node = start_node(agent_session, robot_kb)
+    feeder = Feeder(test_session)
+    try:
+        assert watcher.done.wait(10.0)
+        lines = out.getvalue().splitlines()
+        assert len(lines) == 6
+        assert any(line.startswith("[beliefs ") for line in lines)
+        assert any(line.startswith("[intentions ") for line in lines)
+        replies = query_status(test_session, "R1")
+        assert [m.process for m in replies] == ["agent"]
+        assert replies[0].counters["pug/R1/percepts"].accepted > 0
+        assert "period_ms" not in replies[0].loops["task"]  # on demand: no period
+    finally:
+        watcher.close()
+        feeder.close()
+        node.stop()
