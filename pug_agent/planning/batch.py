@@ -22,6 +22,7 @@ then uses the generic interpreter.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -155,6 +156,12 @@ def may_fail(expr: ex.Expr) -> bool:
     return False
 
 
+def _failed_as_nan(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return np.where(np.isfinite(x), x, np.nan)
+    return x if math.isfinite(x) else math.nan
+
+
 def _checked(ok: Any, v: Arr, risky: bool) -> Any:
     return np.logical_and(ok, np.isfinite(v)) if risky else ok
 
@@ -189,6 +196,13 @@ def compile_vec(expr: ex.Expr, slots: dict[str, int]) -> VecFn:
         return cond
     assert isinstance(expr, ex.Call)
     fn = VEC[expr.op]
+    if expr.op in RISKY and may_fail(
+        ex.Call(expr.op, tuple(a if not may_fail(a) else ex.Const(1.0) for a in expr.args))
+    ):
+        # where the interpreter would raise (x/0, log of a negative), give NaN, which every
+        # later arithmetic step keeps, so the match's result is not finite and it is dropped
+        raw = fn
+        fn = lambda *xs: _failed_as_nan(raw(*xs))
     args = [compile_vec(a, slots) for a in expr.args]
     if len(args) == 1:
         (a0,) = args
@@ -751,12 +765,15 @@ class BatchSimulator:
         *,
         stop_on_goals: bool = True,
     ) -> dict[str, Arr]:
-        """Simulate ``include.shape[0]`` candidates; ``include[b, i]``: plan b has intention i.
+        """Simulate ``include.shape[0]`` candidates; ``include[b, i]``: how many times plan b has
+        intention i (a boolean mask for once; the interpreter sums a repeated intention's controls).
 
         Each candidate stops as :func:`pug_agent.simulation.simulate` would, or
         runs the whole horizon without ``stop_on_goals``.
         """
         b_n = include.shape[0]
+        counts = include.astype(float)
+        repeated = bool(counts.max(initial=0.0) > 1.0)
         w = np.tile(self.init, (b_n, 1))
         n_u = len(self.ukeys)
         paid = np.zeros((len(self.motives), b_n, n_u), dtype=bool)
@@ -811,8 +828,10 @@ class BatchSimulator:
                 for g, owners, tcols, controls, risky in self.skills:
                     vals, mask = g.values(w)
                     vals[g.var_slots[ex.MISMATCH]] = 1.0 - w[:, tcols]
-                    ok = np.logical_and(mask, include[:, owners])
+                    ok = np.logical_and(mask, counts[:, owners] > 0.0)
                     outs = [_bn(fn(vals), b_n, g.n) for _, fn in controls]
+                    if repeated:
+                        outs = [v * counts[:, owners] for v in outs]
                     if risky:
                         for v in outs:
                             ok = np.logical_and(ok, np.isfinite(v))
@@ -986,10 +1005,10 @@ class BatchEvaluator:
             self.last_unsupported = str(exc)
             return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt)
         index = {i: n for n, i in enumerate(sim.intentions)}
-        include = np.zeros((len(plans), len(sim.intentions)), dtype=bool)
+        include = np.zeros((len(plans), len(sim.intentions)))
         for b, p in enumerate(plans):
             for i in p:
-                include[b, index[i]] = True
+                include[b, index[i]] += 1.0
         out = sim.run(include, horizon, ledger, until, dt)
         rollouts = []
         for b, plan in enumerate(plans):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import load, loads, parse_percepts, read_percepts
@@ -172,3 +174,35 @@ def test_agree_on_beliefs_built_on_beliefs(threshold: float) -> None:
     assert any(len(g.held) for g in sim._all_grounded())  # a rule reads held beliefs
     assert any(len(g.checks_a) for g in sim._all_grounded())  # a numeric join
     _compare(interp, percepts, ["", "(go A B)", "(go A C)", "(go A B) (go A C)"], horizon=80)
+
+
+_coord = st.floats(min_value=-6.0, max_value=6.0, allow_nan=False)
+
+
+_ROBOT: list[Interpreter] = []
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(
+    obstacles=st.lists(st.tuples(_coord, _coord), min_size=0, max_size=4),
+    goal=st.tuples(_coord, _coord),
+    avoid=st.lists(
+        st.tuples(st.sampled_from(["avoid-on-left", "avoid-on-right"]), st.integers(1, 4)), max_size=3
+    ),
+)
+def test_agree_on_random_scenes(obstacles, goal, avoid) -> None:  # type: ignore[no-untyped-def]
+    # repeated intentions included: the interpreter sums their controls, and so must the batch
+    if not _ROBOT:
+        _ROBOT.append(Interpreter(load(KNOWLEDGE / "robot2d")))
+    objects = [(f"O{i + 1}", "obstacle", x, y) for i, (x, y) in enumerate(obstacles)]
+    objects.append(("T", "target", goal[0] + 0.01, goal[1]))  # never exactly at the robot
+    ids = {o[0] for o in objects}
+    extra = " ".join(f"({s} R1 O{k})" for s, k in avoid if f"O{k}" in ids)
+    plans = ["(move-to R1 T) (turn-to R1 T)", f"(move-to R1 T) (turn-to R1 T) {extra}", extra]
+    _compare(_ROBOT[0], scene(objects), plans, horizon=60)
+
+
+def test_repeated_intentions_count_twice(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    _compare(
+        Interpreter(robot_kb), read_percepts(TABLE1), ["(turn-to R1 O2) (turn-to R1 O2) (move-to R1 O3)"]
+    )
