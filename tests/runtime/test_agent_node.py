@@ -160,8 +160,10 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
             lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2, timeout=3.0
         )
         assert time.monotonic() - stopped < 1.5
+        # controls and events are separate subscriptions: wait on the controls' own condition
+        assert controls.wait_for(lambda c: c.messages(ControlMsg)[-1].note == "stale-percepts", timeout=2.0)
         last = controls.messages(ControlMsg)[-1]
-        assert last.note == "stale-percepts" and set(last.controls.values()) == {0.0}
+        assert set(last.controls.values()) == {0.0} and last.robot == "R1"
     finally:
         node.stop()
 

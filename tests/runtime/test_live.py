@@ -199,7 +199,8 @@ def test_killing_the_agent_makes_the_simulator_stop_the_robot(mesh: Mesh) -> Non
     assert stopped_after < 0.5 + 0.5, stopped_after  # the timeout plus one control period and delivery
     seen = len(world.messages(WorldMsg))
     assert world.wait_for(lambda c: len(c.messages(WorldMsg)) >= seen + 10, timeout=3.0)
-    after = [robot_x(m) for m in world.messages(WorldMsg)[seen:]]
+    # world and events are separate subscriptions: allow a few world samples still in flight
+    after = [robot_x(m) for m in world.messages(WorldMsg)[seen + 3 :]]
     assert max(abs(a[0] - after[0][0]) + abs(a[1] - after[0][1]) for a in after) < 1e-9
     assert mesh.wait(lambda alive: "pug/R1/alive/agent" not in alive, timeout=3.0)
 
