@@ -118,6 +118,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     q.add_argument("--out", required=True, metavar="PNG", help="the picture to write")
     q.add_argument("--poses", type=int, default=16, metavar="N", help="poses drawn at equal intervals (16)")
+    q.add_argument("--task", action="store_true", help="draw the best task plan, segment after segment")
+    q.add_argument(
+        "--max-length",
+        type=int,
+        default=TaskParams().max_length,
+        metavar="N",
+        help=f"with --task: motion plans per task plan ({TaskParams().max_length})",
+    )
     q.set_defaults(func=cmd_plot)
 
 
@@ -346,20 +354,38 @@ def cmd_plot(args: argparse.Namespace) -> int:
     except ImportError:
         print("pug plot needs matplotlib: pip install 'pug[plot]'", file=sys.stderr)
         return 2
+    from pug_agent.planning.task import plan_task
+
     interp, percepts, evaluator = _setup(args)
     motion = _motion_params(args)
+    segments: list[tuple[Any, Any]] = []  # (intentions, goals to wait for)
     if args.intentions is not None:
-        intentions = parse_intentions(args.intentions, "--intentions")
-        until = None
+        segments.append((parse_intentions(args.intentions, "--intentions"), None))
+    elif args.task:
+        params = TaskParams(max_length=args.max_length, n_plans=1, motion=motion)
+        result = plan_task(interp, percepts, params=params, evaluator=evaluator)
+        if not result.plans:
+            print("no task plan found", file=sys.stderr)
+            return 1
+        segments.extend((list(seg.intentions), {seg.goal}) for seg in result.plans[0].segments)
     else:
         mp = plan_motion(interp, percepts, params=motion, evaluator=evaluator)
-        intentions, until = list(mp.intentions), set(mp.goals)
-    traj = simulate(interp, percepts, intentions, motion.horizon, until=until, dt=motion.dt)
-    frames = [s.percepts for s in traj.steps] + [traj.final_percepts]
+        segments.append((list(mp.intentions), set(mp.goals)))
+    trajs = []
+    here, ledger = list(percepts), None
+    for intentions, until in segments:
+        traj = simulate(interp, here, intentions, motion.horizon, ledger, until=until, dt=motion.dt)
+        trajs.append(traj)
+        here, ledger = traj.final_percepts, traj.final_ledger
+    steps = [s for t in trajs for s in t.steps]
+    if not steps:
+        print("nothing to draw: the simulation has no step", file=sys.stderr)
+        return 1
+    frames = [s.percepts for s in steps] + [trajs[-1].final_percepts]
     world, poses = world_poses(frames)
-    goal_ids = {p for s in traj.steps[:1] for g in _goal_keys(s) for p in _parts(g[1])}
-    bad_ids = {p for s in traj.steps for k, u in s.utilities.items() if u < 0 for p in _parts(k[1])}
-    for s in traj.steps:  # objects a negative-utility motive is about, held or not
+    goal_ids = {p for s in steps[:1] for g in _goal_keys(s) for p in _parts(g[1])}
+    bad_ids = {p for s in steps for k, u in s.utilities.items() if u < 0 for p in _parts(k[1])}
+    for s in steps:  # objects a negative-utility motive is about, held or not
         for k, entry in s.result.utilities.items():
             if any(c.motive.type == "maintenance" for c in entry.contributions) and entry.utility <= 0:
                 bad_ids.update(_parts(k[1]))
@@ -393,14 +419,16 @@ def cmd_plot(args: argparse.Namespace) -> int:
         )
     ax.set_aspect("equal")
     ax.autoscale_view()
-    ax.set_title(" ".join(str(i) for i in intentions) or "(no intentions)", fontsize=8)
+    title = " then ".join(" ".join(str(i) for i in ints) or "(no intentions)" for ints, _ in segments)
+    ax.set_title(title, fontsize=8, wrap=True)
     ax.set_xlabel("x (start frame)")
     ax.set_ylabel("y")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(args.out, dpi=120)
     plt.close(fig)
-    print(f"wrote {args.out}: {len(traj.steps)} steps, {len(idx)} poses, utility {traj.total_utility:+.2f}")
+    total = sum(t.total_utility for t in trajs)
+    print(f"wrote {args.out}: {len(steps)} steps, {len(idx)} poses, utility {total:+.2f}")
     return 0
 
 

@@ -116,3 +116,19 @@ def test_planner_code_has_no_domain_words() -> None:
         for word in ("robot", "obstacle", "target"):
             hits = [n for n, line in enumerate(text.splitlines(), 1) if word in line.lower()]
             assert not hits, f"{f.name}:{hits[0]}: domain word {word!r}"
+
+
+def test_plan_with_the_interpreter_gives_the_same_plan(capsys: pytest.CaptureFixture[str]) -> None:
+    _, a = _run(capsys, "plan", str(ROBOT2D), "--percepts", str(TABLE1), "--json")
+    _, b = _run(capsys, "plan", str(ROBOT2D), "--percepts", str(TABLE1), "--json", "--interpreter")
+    assert json.loads(a)["intentions"] == json.loads(b)["intentions"]
+    assert json.loads(a)["utility"] == json.loads(b)["utility"]
+
+
+def test_plot_a_task_plan(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "errands.png"
+    code, text = _run(capsys, "plot", *ERRANDS[1:], "--task", "--max-length", "2", "--out", str(out))
+    assert code == 0
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    assert "utility +25.00" in text

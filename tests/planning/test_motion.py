@@ -180,3 +180,22 @@ def test_explanation_names_what_each_repair_removed(figure1) -> None:  # type: i
     assert "add (avoid-on-right R1 O2) to remove (approaching (R1 O2))" in text
     assert "[did not help]" in text
     assert text.count("Round ") == len(mp.trace.rounds) == 3
+
+
+def test_planning_is_deterministic(interp) -> None:  # type: ignore[no-untyped-def]
+    runs = [plan_motion(interp, read_percepts(TABLE1)) for _ in range(3)]
+    assert len({r.intentions for r in runs}) == 1
+    assert len({r.trace.render() for r in runs}) == 1
+
+
+def test_motion_planner_has_the_runtime_signature(interp) -> None:  # type: ignore[no-untyped-def]
+    from pug_agent.motives import Ledger
+    from pug_agent.planning.motion import motion_planner
+
+    got = motion_planner(read_percepts(TABLE1), interp, Ledger())
+    assert _i("(avoid-on-left R1 O1)") in got and _i("(move-to R1 O3)") in got
+
+
+def test_no_goal_gives_no_plan(interp) -> None:  # type: ignore[no-untyped-def]
+    mp = plan_motion(interp, scene([("O1", "obstacle", 3.0, 0.0)]))
+    assert mp.goals == [] and mp.intentions == ()
