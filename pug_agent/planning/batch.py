@@ -855,16 +855,24 @@ class BatchSimulator:
                 w_next = wc + delta * dt
                 # bookkeeping for the live candidates
                 a = alive
-                total = np.where(a, total + util.sum(axis=1), total)
-                neg = np.logical_and(util < 0.0, a[:, None])
-                neg_total += np.where(neg, util, 0.0)
-                neg_first = np.where(np.logical_and(neg, neg_first < 0), t, neg_first)
-                steps = np.where(a, t + 1, steps)
-                pending_end = np.where(a[:, None], pending, pending_end)
+                every = bool(a.all())
+                if every:
+                    total = total + util.sum(axis=1)
+                    neg = util < 0.0
+                    steps = np.full_like(steps, t + 1)
+                    pending_end = pending
+                else:
+                    total = np.where(a, total + util.sum(axis=1), total)
+                    neg = np.logical_and(util < 0.0, a[:, None])
+                    steps = np.where(a, t + 1, steps)
+                    pending_end = np.where(a[:, None], pending, pending_end)
+                if neg.any():
+                    neg_total += np.where(neg, util, 0.0)
+                    neg_first = np.where(np.logical_and(neg, neg_first < 0), t, neg_first)
                 paid = new_paid
                 done = ~(pending if focus is None else pending[:, focus]).any(axis=1)
                 stop = np.logical_and(a, done) if stop_on_goals else np.zeros_like(a)
-                if a.all():
+                if every:
                     final_w, final_paid = w_next, paid
                 else:
                     final_w = final_w.copy()

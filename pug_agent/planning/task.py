@@ -178,7 +178,9 @@ def plan_task(
                     ro.utility,
                     ro.steps,
                     bool(mp.intentions),
-                    "goal paid" if achieved else "goal not paid",
+                    ("goal paid" if achieved else "goal not paid")
+                    + f"; motion planning: {mp.candidates_considered} candidates in {mp.rounds} repair"
+                    + f" round(s), {mp.halted}",
                 )
             )
             if mp.intentions:
