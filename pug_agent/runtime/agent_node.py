@@ -34,6 +34,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import zenoh
+
 from pug_agent.cycle import DEFAULT_THRESHOLD, Interpreter
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.runtime.cascade import (
@@ -307,6 +309,8 @@ class AgentNode:
 
     def _on_percepts(self, sample: Any) -> None:
         # Zenoh's thread: keep it short; decoding happens on the belief thread
+        if sample.kind != zenoh.SampleKind.PUT:
+            return  # a DELETE on the key carries no percepts
         try:
             payload = sample.payload.to_bytes()
         except Exception as exc:  # a payload Zenoh cannot hand over is a reject like any other
@@ -501,8 +505,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
-    import zenoh
-
     from pug_agent.errors import PugError
     from pug_agent.knowledge import load
     from pug_agent.runtime.defaults import knowledge_dir
