@@ -400,7 +400,7 @@ class MonitorLevel:
       this plan, its target still unmet (skills apply only in their conditions, so one that
       has not applied yet is waiting, not failing), or no intention of the plan applying
       for that long;
-    * no progress: the plan's largest activation (its worst mismatch) has not
+    * no progress: the summed mismatch (one minus veracity) of the pending goals has not
       fallen by ``progress_eps`` within ``progress_window`` seconds;
     * no plan while goals are pending.
 
@@ -433,7 +433,7 @@ class MonitorLevel:
         self.inapplicable_since: dict[Intention, float] = {}
         self.applied: set[Intention] = set()  # intentions that have applied under the current plan
         self.none_since: float | None = None
-        self.history: deque[tuple[float, float]] = deque()  # (time, worst activation)
+        self.history: deque[tuple[float, float]] = deque()  # (time, goal mismatch)
         self.plan_version = -1
         self.last_report = -math.inf
         self.reported_version = -1
@@ -474,21 +474,25 @@ class MonitorLevel:
                 )
         else:
             self.none_since = None
-        if plan.intentions and outcome.intentions:
-            worst = max(r.activation for r in outcome.intentions)
-            self.history.append((now, worst))
+        state = outcome.beliefs.state if outcome.beliefs is not None else None
+        pending = pending_goals(state, outcome.utilities) if state is not None else []
+        if plan.intentions and pending and state is not None:
+            # how far the pending goals are from held: their summed mismatch should fall
+            gap = sum(1.0 - state.veracity(g.key) for g in pending)
+            self.history.append((now, gap))
             while self.history and now - self.history[0][0] > self.progress_window:
                 self.history.popleft()
             first_t, first = self.history[0]
             if (
                 found is None
-                and worst > self.progress_eps
                 and now - first_t >= self.progress_window * 0.9
-                and first - worst < self.progress_eps
+                and first - gap < self.progress_eps
             ):
                 found = Failure(
-                    "no-progress", f"worst mismatch {first:.3f} -> {worst:.3f} in {now - first_t:.1f} s"
+                    "no-progress", f"goal mismatch {first:.3f} -> {gap:.3f} in {now - first_t:.1f} s"
                 )
+        else:
+            self.history.clear()
         if found is None and not plan.intentions and outcome.goals and plan.version > 0:
             g = outcome.goals[0].key
             found = Failure("no-plan", f"goal ({g[0]} {id_key(g[1])}) pending and no intentions")
