@@ -1,0 +1,183 @@
+"""Expressions compiled into numpy functions over arrays of (candidates, matches).
+
+The batch simulator's counterpart of :mod:`pug_agent.expressions`: the same
+syntax trees and builtins, evaluated elementwise.  An operation that would
+raise in the interpreter (division by zero, log of a negative) gives NaN, so
+that the match it belongs to can be dropped (docs/semantics.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from pug_agent import expressions as ex
+
+Arr = np.ndarray
+VecFn = Callable[[list[Any]], Any]
+
+
+def _wrap180(x: Arr) -> Arr:
+    return np.remainder(x + 180.0, 360.0) - 180.0
+
+
+def _moved(d: Arr, a: Arr, m: Arr) -> tuple[Arr, Arr]:
+    rad = np.radians(a)
+    x = d * np.cos(rad) - m
+    y = d * np.sin(rad)
+    return np.hypot(x, y), np.degrees(np.arctan2(y, x))
+
+
+def _reduce(fn: Callable[[Any, Any], Any]) -> Callable[..., Any]:
+    def run(*xs: Any) -> Any:
+        out = xs[0]
+        for x in xs[1:]:
+            out = fn(out, x)
+        return out
+
+    return run
+
+
+def _sub(*xs: Any) -> Any:
+    if len(xs) == 1:
+        return np.negative(xs[0])
+    return _reduce(np.subtract)(*xs)
+
+
+def _div(*xs: Any) -> Any:
+    if len(xs) == 1:
+        return np.divide(1.0, xs[0])
+    return _reduce(np.divide)(*xs)
+
+
+def _chain(op: Callable[[Any, Any], Any]) -> Callable[..., Any]:
+    def run(*xs: Any) -> Any:
+        out = op(xs[0], xs[1])
+        for i in range(1, len(xs) - 1):
+            out = np.logical_and(out, op(xs[i], xs[i + 1]))
+        return out
+
+    return run
+
+
+def _eq(a: Any, b: Any) -> Any:
+    return np.equal(a, b) if not (isinstance(a, str) and isinstance(b, str)) else a == b
+
+
+def _ne(a: Any, b: Any) -> Any:
+    return np.logical_not(_eq(a, b))
+
+
+VEC: dict[str, Callable[..., Any]] = {
+    "+": lambda *xs: _reduce(np.add)(*xs) if xs else 0.0,
+    "-": _sub,
+    "*": lambda *xs: _reduce(np.multiply)(*xs) if xs else 1.0,
+    "/": _div,
+    "<": _chain(np.less),
+    ">": _chain(np.greater),
+    "<=": _chain(np.less_equal),
+    ">=": _chain(np.greater_equal),
+    "=": _chain(_eq),
+    "/=": _chain(_ne),
+    "not": np.logical_not,
+    "abs": np.abs,
+    "min": _reduce(np.minimum),
+    "max": _reduce(np.maximum),
+    "sqrt": np.sqrt,
+    "exp": np.exp,
+    "log": np.log,
+    "sign": np.sign,
+    "*dd": lambda d, a, m: _moved(d, a, m)[0] - d,
+    "*da": lambda d, a, m: _wrap180(_moved(d, a, m)[1] - a),
+    "and": _reduce(np.logical_and),
+    "or": _reduce(np.logical_or),
+}
+if set(VEC) - {"and", "or"} != set(ex.BUILTINS):  # a builtin added to the language must be added here
+    raise ImportError(f"batch simulator builtins out of date: {sorted(set(ex.BUILTINS) ^ set(VEC))}")
+
+
+def truth(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x if x.dtype == bool else x.astype(bool)
+    return bool(x)
+
+
+RISKY = frozenset({"/", "log", "sqrt", "exp"})
+
+
+def may_fail(expr: ex.Expr) -> bool:
+    """Could the expression give a non-finite value from finite inputs?
+
+    Division by a non-zero constant cannot; division by anything else, ``log``,
+    ``sqrt`` and ``exp`` of anything but a constant can.
+    """
+    if isinstance(expr, ex.Call):
+        if any(may_fail(a) for a in expr.args):
+            return True
+        if expr.op == "/":
+            rest = expr.args[1:] if len(expr.args) > 1 else expr.args
+            return not all(isinstance(a, ex.Const) and a.value != 0 for a in rest)
+        return expr.op in RISKY and not all(isinstance(a, ex.Const) for a in expr.args)
+    if isinstance(expr, ex.Cond):
+        return any(may_fail(x) for clause in expr.clauses for x in clause)
+    return False
+
+
+def _failed_as_nan(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return np.where(np.isfinite(x), x, np.nan)
+    return x if math.isfinite(x) else math.nan
+
+
+def checked(ok: Any, v: Arr, risky: bool) -> Any:
+    return np.logical_and(ok, np.isfinite(v)) if risky else ok
+
+
+def compile_vec(expr: ex.Expr, slots: dict[str, int]) -> VecFn:
+    """Compile an expression into ``f(values) -> array`` over per-match value arrays."""
+    if isinstance(expr, ex.Const):
+        v = expr.value
+        return lambda vals: v
+    if isinstance(expr, ex.TrueLit):
+        return lambda vals: True
+    if isinstance(expr, ex.Var):
+        i = slots[expr.name]
+        return lambda vals: vals[i]
+    if isinstance(expr, ex.Mismatch):
+        i = slots[ex.MISMATCH]
+        return lambda vals: vals[i]
+    if isinstance(expr, ex.Cond):
+        pairs = [(compile_vec(t, slots), compile_vec(v, slots)) for t, v in expr.clauses]
+
+        last_true = bool(expr.clauses) and isinstance(expr.clauses[-1][0], ex.TrueLit)
+        rest = pairs[:-1] if last_true else pairs
+        default: VecFn = pairs[-1][1] if last_true else (lambda vals: 0.0)
+
+        def cond(vals: list[Any]) -> Any:
+            # the first clause whose test holds: nested where, from the last clause back
+            out = default(vals)
+            for t, v in reversed(rest):
+                out = np.where(t(vals), v(vals), out)
+            return out
+
+        return cond
+    assert isinstance(expr, ex.Call)
+    fn = VEC[expr.op]
+    if expr.op in RISKY and may_fail(
+        ex.Call(expr.op, tuple(a if not may_fail(a) else ex.Const(1.0) for a in expr.args))
+    ):
+        # where the interpreter would raise (x/0, log of a negative), give NaN, which every
+        # later arithmetic step keeps, so the match's result is not finite and it is dropped
+        raw = fn
+        fn = lambda *xs: _failed_as_nan(raw(*xs))
+    args = [compile_vec(a, slots) for a in expr.args]
+    if len(args) == 1:
+        (a0,) = args
+        return lambda vals: fn(a0(vals))
+    if len(args) == 2:
+        a0, a1 = args
+        return lambda vals: fn(a0(vals), a1(vals))
+    return lambda vals: fn(*[a(vals) for a in args])
