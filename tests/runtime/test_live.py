@@ -71,6 +71,9 @@ def test_pug_run_reaches_o3_without_collision(tmp_path: Path) -> None:
     assert result["reached"] is True
     assert result["collisions"] == []
     assert 2.0 < result["sim_time"] < 20.0
+    loop = result["control_loop"]  # the planner ran on its own thread meanwhile
+    assert loop["rate_hz"] == pytest.approx(20.0, rel=0.05)
+    assert loop["overruns"] <= 2
     assert set(result["exit_codes"]) == {"sim", "agent", "logger"}
     assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
     log = Path(result["log"])
