@@ -284,3 +284,24 @@ def test_a_child_that_fails_is_reported_and_the_others_stopped(tmp_path: Path) -
     assert "agent" in result["error"] and "did not start" in result["error"]
     assert "--no-such-flag" in proc.stderr  # the agent's own complaint, from its output file
     assert result["exit_codes"]["logger"] == 0
+
+
+def test_pug_run_with_another_world_and_explicit_knowledge(tmp_path: Path) -> None:
+    world = tmp_path / "straight.world.lisp"
+    world.write_text(
+        "(world (robot ^id R7 ^x 0 ^y 0 ^heading 90 ^radius 0.15)\n"
+        "       (object ^id T1 ^type target ^x 0 ^y 2 ^radius 0.3))\n"
+    )
+    flags = ["--json", "--no-log", "--out", str(tmp_path / "out"), "--timeout", "40", "--world", str(world)]
+    proc = subprocess.run(
+        [*PUG, "run", *flags, "--knowledge", str(ROOT / "knowledge" / "robot2d")],
+        capture_output=True,
+        text=True,
+        timeout=80,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    result = json.loads(proc.stdout)
+    validate(result, "cli/run.json")
+    assert result["targets"] == ["T1"] and result["arrived"] == ["T1"]
+    assert result["log"] is None and set(result["exit_codes"]) == {"sim", "agent"}
