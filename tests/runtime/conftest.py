@@ -1,6 +1,11 @@
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
+import zenoh
+
+from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -8,3 +13,14 @@ def pytest_configure(config: pytest.Config) -> None:
         "markers",
         "live: starts pug daemons as child processes on loopback Zenoh (bounded, a few seconds each)",
     )
+
+
+@pytest.fixture
+def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    """Two loopback peers: (the agent's session, the test's session)."""
+    port = free_tcp_port()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as agent_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as test_session,
+    ):
+        yield agent_session, test_session

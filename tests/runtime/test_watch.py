@@ -8,7 +8,7 @@ from typing import Any
 from pug_agent.runtime.watch import Watcher, format_event, format_status, format_trace, query_status
 from pug_agent.transport.codec import EventMsg, StatusMsg, TopicCount, TraceItem, TraceMsg
 
-from .test_agent_node import Feeder, sessions, start_node  # noqa: F401  (the fixture)
+from .feeding import Feeder, start_node
 
 
 def test_formats() -> None:
@@ -43,7 +43,7 @@ def test_formats() -> None:
     ]
 
 
-def test_watch_and_status_of_a_running_agent(sessions: Any, robot_kb: Any) -> None:  # noqa: F811
+def test_watch_and_status_of_a_running_agent(sessions: Any, robot_kb: Any) -> None:
     agent_session, test_session = sessions
     out = io.StringIO()
     watcher = Watcher(test_session, "R1", out, levels=("beliefs", "intentions"), count=6)
