@@ -231,11 +231,3 @@ class PeriodicLoop:
                 deadline += missed * self.period
             last_start = start
         return self.stats
-
-
-def start_thread(loop: PeriodicLoop | Callable[[], object], name: str) -> threading.Thread:
-    """Run a loop on a daemon thread named ``name``."""
-    target = loop.run if isinstance(loop, PeriodicLoop) else loop
-    t = threading.Thread(target=target, name=name, daemon=True)
-    t.start()
-    return t
