@@ -21,8 +21,11 @@ The search follows the paper's "Cascaded Integration in PUG":
 3. **Halting.**  The best plan seen is kept.  The search halts when no
    candidate is left, when ``patience`` rounds in a row have not improved on the
    best, or when the budget (seconds, simulated steps, rounds, intentions) is
-   spent.  The answer is the best plan seen, without the intentions that never
-   applied along its trajectory (they changed nothing).
+   spent.  A round simulates at most ``horizon`` steps per candidate and takes
+   no more candidates than the step budget has room for, so the steps simulated
+   never pass ``max_steps`` after the seeds; time is checked between rounds.
+   The answer is the best plan seen, without the intentions that never applied
+   along its trajectory (they changed nothing).
 
 Scores are the simulated utility, ties broken by fewer steps.  Nothing here
 knows any domain.
@@ -221,10 +224,15 @@ def plan_motion(
                 if i not in seen:
                     seen.add(i)
                     cands.append((i, "goal", key, None))
-        cands = cands[: params.max_candidates]
         if not cands:
             halted = "nothing left to repair" if best is current else halted
             break
+        # a round simulates at most horizon steps per candidate: keep within the step budget
+        room = (budget.max_steps - budget.steps) // params.horizon
+        if room < 1:
+            halted = f"simulated-step limit ({budget.max_steps}) reached"
+            break
+        cands = cands[: min(params.max_candidates, room)]
         rounds += 1
         rnd = trace.round("repair")
         results = run([(*current.plan, c[0]) for c in cands])

@@ -142,9 +142,13 @@ def test_unbeaten_repairs_are_abandoned_without_patience(interp) -> None:  # typ
 
 
 def test_budget_bounds_the_search(interp) -> None:  # type: ignore[no-untyped-def]
-    mp = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(max_steps=150))
-    assert "simulated-step limit" in mp.halted
-    assert mp.simulated_steps < 150 + 4 * 250
+    for limit in (150, 400):
+        mp = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(max_steps=limit))
+        assert "simulated-step limit" in mp.halted
+        seed_steps = mp.trace.rounds[0].candidates[0].steps
+        assert mp.simulated_steps <= max(limit, seed_steps)
+    free = plan_motion(interp, read_percepts(TABLE1))
+    assert free.simulated_steps > 1000  # so the limits above did cut the search
     small = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(max_intentions=3))
     assert len(small.intentions) <= 3
     one = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(max_rounds=1))
