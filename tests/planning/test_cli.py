@@ -45,7 +45,7 @@ def test_plan_json_follows_its_schema(capsys: pytest.CaptureFixture[str]) -> Non
 
 
 def test_plan_task_json_follows_its_schema(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out = _run(capsys, *ERRANDS, "--task", "--max-length", "2", "--plans", "5", "--json")
+    code, out = _run(capsys, *ERRANDS, "--task", "--max-length", "2", "--plans", "5", "--json", "--explain")
     assert code == 0
     data = json.loads(out)
     validate(data, "cli/plan-task.json")
