@@ -10,8 +10,9 @@ it cannot compile.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Collection, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 from pug_agent.cycle import Interpreter
@@ -43,24 +44,20 @@ class Rollout:
 
 @dataclass
 class Budget:
-    """Bounds on a planning run: wall-clock seconds and simulated steps."""
+    """Bounds on a planning run: wall-clock seconds (from creation, or :meth:`start`) and simulated steps."""
 
     seconds: float
     max_steps: int
-    started: float = 0.0
+    started: float = field(default_factory=time.perf_counter)
     steps: int = 0
     sims: int = 0
     exhausted: str = ""
 
     def start(self) -> Budget:
-        import time
-
         self.started = time.perf_counter()
         return self
 
     def elapsed(self) -> float:
-        import time
-
         return time.perf_counter() - self.started
 
     def spent(self) -> bool:

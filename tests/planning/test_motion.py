@@ -149,6 +149,9 @@ def test_budget_bounds_the_search(interp) -> None:  # type: ignore[no-untyped-de
         assert mp.simulated_steps <= max(limit, seed_steps)
     free = plan_motion(interp, read_percepts(TABLE1))
     assert free.simulated_steps > 1000  # so the limits above did cut the search
+    hurried = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(seconds=1e-6))
+    assert "time limit" in hurried.halted and hurried.rounds == 0
+    assert hurried.intentions  # the seed plan still comes back
     small = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(max_intentions=3))
     assert len(small.intentions) <= 3
     one = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(max_rounds=1))
