@@ -99,6 +99,22 @@ if set(VEC) - {"and", "or"} != set(ex.BUILTINS):  # a builtin added to the langu
     raise ImportError(f"batch simulator builtins out of date: {sorted(set(ex.BUILTINS) ^ set(VEC))}")
 
 
+BINARY: dict[str, Callable[[Any, Any], Any]] = {
+    "+": np.add,
+    "-": np.subtract,
+    "*": np.multiply,
+    "/": np.divide,
+    "<": np.less,
+    ">": np.greater,
+    "<=": np.less_equal,
+    ">=": np.greater_equal,
+    "min": np.minimum,
+    "max": np.maximum,
+    "and": np.logical_and,
+    "or": np.logical_or,
+}
+
+
 def truth(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return x if x.dtype == bool else x.astype(bool)
@@ -108,6 +124,14 @@ def truth(x: Any) -> Any:
 RISKY = frozenset({"/", "log", "sqrt", "exp"})
 
 
+def _node_may_fail(expr: ex.Call) -> bool:
+    """This operation itself (not its arguments) could fail on finite inputs."""
+    if expr.op == "/":
+        rest = expr.args[1:] if len(expr.args) > 1 else expr.args
+        return not all(isinstance(a, ex.Const) and a.value != 0 for a in rest)
+    return expr.op in RISKY and not all(isinstance(a, ex.Const) for a in expr.args)
+
+
 def may_fail(expr: ex.Expr) -> bool:
     """Could the expression give a non-finite value from finite inputs?
 
@@ -115,12 +139,7 @@ def may_fail(expr: ex.Expr) -> bool:
     ``sqrt`` and ``exp`` of anything but a constant can.
     """
     if isinstance(expr, ex.Call):
-        if any(may_fail(a) for a in expr.args):
-            return True
-        if expr.op == "/":
-            rest = expr.args[1:] if len(expr.args) > 1 else expr.args
-            return not all(isinstance(a, ex.Const) and a.value != 0 for a in rest)
-        return expr.op in RISKY and not all(isinstance(a, ex.Const) for a in expr.args)
+        return _node_may_fail(expr) or any(may_fail(a) for a in expr.args)
     if isinstance(expr, ex.Cond):
         return any(may_fail(x) for clause in expr.clauses for x in clause)
     return False
@@ -166,9 +185,9 @@ def compile_vec(expr: ex.Expr, slots: dict[str, int]) -> VecFn:
         return cond
     assert isinstance(expr, ex.Call)
     fn = VEC[expr.op]
-    if expr.op in RISKY and may_fail(
-        ex.Call(expr.op, tuple(a if not may_fail(a) else ex.Const(1.0) for a in expr.args))
-    ):
+    if len(expr.args) == 2 and expr.op in BINARY:
+        fn = BINARY[expr.op]  # the ufunc itself: one Python call less per operation
+    if _node_may_fail(expr):
         # where the interpreter would raise (x/0, log of a negative), give NaN, which every
         # later arithmetic step keeps, so the match's result is not finite and it is dropped
         raw = fn
