@@ -251,6 +251,7 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
     listen = endpoint(port)
     entities = figure1_percepts()
     seconds = 3.0 if quick else 8.0
+    jitter_seconds = 4.0 if quick else 20.0  # per planning configuration
     rng = random.Random(4)
     rows: list[dict[str, Any]] = []
     jitter_rows: list[dict[str, Any]] = []
@@ -309,7 +310,7 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
             agent = AgentProc(s, listen, extra)
             try:
                 wait_matched(react.pub)
-                react.run(seconds + 1.0, 50.0, entities, seq)
+                react.run(jitter_seconds, 50.0, entities, seq)
                 seq += 10_000
                 st = agent.status()
                 sl = st.loops["state"]
