@@ -132,3 +132,15 @@ def test_plot_a_task_plan(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert code == 0
     assert out.read_bytes()[:4] == b"\x89PNG"
     assert "utility +25.00" in text
+
+
+def test_plot_without_matplotlib_says_how_to_get_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib now raises ImportError
+    code = main(["plot", str(ROBOT2D), "--percepts", str(TABLE1), "--out", str(tmp_path / "x.png")])
+    assert code == 2
+    assert "pip install 'pug[plot]'" in capsys.readouterr().err
+    assert not (tmp_path / "x.png").exists()
