@@ -67,7 +67,7 @@ class Trajectory:
     steps: list[SimStep]
     final_percepts: list[Entity]
     final_ledger: Ledger
-    stopped: str  # "goals" (none outstanding), "horizon"
+    stopped: str  # "goals" (none outstanding), "horizon", "gave up"
     running: dict[InstanceKey, float] = field(default_factory=dict)  # total per instance
 
     @property
@@ -98,6 +98,7 @@ def simulate(
     until: Collection[InstanceKey] | None = None,
     stop_on_goals: bool = True,
     dt: float = 1.0,
+    give_up: tuple[InstanceKey, float] | None = None,
 ) -> Trajectory:
     """Simulate ``intentions`` from ``percepts`` for at most ``horizon`` steps.
 
@@ -109,6 +110,10 @@ def simulate(
     ``dt`` is the step size in cycles: each step's predicted changes are scaled
     by it, and so are maintenance utilities (a maintenance motive pays per
     cycle); an achievement still pays once.
+
+    ``give_up=(key, floor)`` stops the run (``stopped == "gave up"``) as soon as
+    the negative utility of ``key`` summed so far is at or below ``floor``: a
+    planner's way to drop a candidate that can no longer beat another.
     """
     if not dt > 0.0:
         raise ValueError(f"dt must be positive, got {dt}")
@@ -119,6 +124,7 @@ def simulate(
     focus = set(until) if until is not None else None
     steps: list[SimStep] = []
     running: dict[InstanceKey, float] = {}
+    negative: dict[InstanceKey, float] = {}  # negative utilities only, per instance
     total = 0.0
     stopped = "horizon"
     current = list(percepts)
@@ -135,8 +141,13 @@ def simulate(
         total += step_u
         for k, u in per.items():
             running[k] = running.get(k, 0.0) + u
+            if u < 0.0:
+                negative[k] = negative.get(k, 0.0) + u
         steps.append(SimStep(n, r, per, step_u, total))
         current, ledger = nxt, r.ledger
+        if give_up is not None and negative.get(give_up[0], 0.0) <= give_up[1]:
+            stopped = "gave up"
+            break
         if stop_on_goals:
             pending = pending_keys(r)
             if not (pending & focus if focus is not None else pending):

@@ -106,3 +106,14 @@ def test_bad_arguments(interp) -> None:  # type: ignore[no-untyped-def]
     with pytest.raises(ValueError, match="dt"):
         simulate(interp, p, [], 5, dt=0.0)
     assert simulate(interp, p, [], 0).steps == []
+
+
+def test_give_up_stops_once_the_negative_sum_reaches_the_floor(interp) -> None:  # type: ignore[no-untyped-def]
+    p = read_percepts(TABLE1)
+    t = simulate(interp, p, parse_intentions(STRAIGHT), 200, give_up=(NEAR_O1, -40.0))
+    assert t.stopped == "gave up"
+    assert t.running[NEAR_O1] == -40.0
+    full = simulate(interp, p, parse_intentions(STRAIGHT), 200)
+    assert full.running[NEAR_O1] < -40.0 and len(full.steps) > len(t.steps)
+    for a, b in zip(t.steps, full.steps[: len(t.steps)], strict=True):  # the same steps up to the cut
+        assert a.percepts == b.percepts

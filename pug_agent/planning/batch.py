@@ -334,14 +334,23 @@ class BatchSimulator:
         dt: float = 1.0,
         *,
         stop_on_goals: bool = True,
+        give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
     ) -> dict[str, Arr]:
         """Simulate ``include.shape[0]`` candidates; ``include[b, i]``: how many times plan b has
         intention i (a boolean mask for once; the interpreter sums a repeated intention's controls).
 
         Each candidate stops as :func:`pug_agent.simulation.simulate` would, or
-        runs the whole horizon without ``stop_on_goals``.
+        runs the whole horizon without ``stop_on_goals``; ``give_up`` as in
+        :func:`pug_agent.simulation.simulate`, per candidate.
         """
         b_n = include.shape[0]
+        cut_k = np.full(b_n, -1, dtype=np.intp)
+        cut_floor = np.zeros(b_n)
+        for b, cut in enumerate(give_up or ()):
+            if cut is not None and cut[0] in self.uindex:
+                cut_k[b], cut_floor[b] = self.uindex[cut[0]], cut[1]
+        cutting = bool((cut_k >= 0).any())
+        gave_up = np.zeros(b_n, dtype=bool)
         counts = include.astype(float)
         repeated = bool(counts.max(initial=0.0) > 1.0)
         w = np.tile(self.init, (b_n, 1))
@@ -442,6 +451,11 @@ class BatchSimulator:
                 paid = new_paid
                 done = ~(pending if focus is None else pending[:, focus]).any(axis=1)
                 stop = np.logical_and(a, done) if stop_on_goals else np.zeros_like(a)
+                if cutting:
+                    floor = neg_total[np.arange(b_n), np.maximum(cut_k, 0)]
+                    quit_ = np.logical_and.reduce([a, cut_k >= 0, floor <= cut_floor])
+                    gave_up |= quit_
+                    stop = np.logical_or(stop, quit_)
                 if every:
                     final_w, final_paid = w_next, paid
                 else:
@@ -463,6 +477,7 @@ class BatchSimulator:
             "final_w": final_w,
             "paid": final_paid,
             "alive": alive,
+            "gave_up": gave_up,
         }
 
     def _all_grounded(self) -> list[Grounded]:
@@ -572,6 +587,7 @@ class BatchEvaluator:
         until: Collection[InstanceKey] | None,
         budget: Budget,
         dt: float = 1.0,
+        give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
     ) -> list[Rollout]:
         if not plans:
             return []
@@ -581,13 +597,13 @@ class BatchEvaluator:
         except GroundingError as exc:
             self.fallbacks += 1
             self.last_unsupported = str(exc)
-            return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt)
+            return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
         index = {i: n for n, i in enumerate(sim.intentions)}
         include = np.zeros((len(plans), len(sim.intentions)))
         for b, p in enumerate(plans):
             for i in p:
                 include[b, index[i]] += 1.0
-        out = sim.run(include, horizon, ledger, until, dt)
+        out = sim.run(include, horizon, ledger, until, dt, give_up=give_up)
         rollouts = []
         for b, plan in enumerate(plans):
             negative = {
@@ -611,7 +627,7 @@ class BatchEvaluator:
                     applicable,
                     sim.percepts_at(out["final_w"][b]),
                     Ledger(paid),
-                    "horizon" if out["alive"][b] else "goals",
+                    "gave up" if out["gave_up"][b] else ("horizon" if out["alive"][b] else "goals"),
                 )
             )
             budget.steps += int(out["steps"][b])

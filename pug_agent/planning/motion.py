@@ -60,6 +60,7 @@ class MotionParams:
     max_candidates: int = 32  # candidates simulated per round
     seconds: float = 2.0  # wall-clock budget
     max_steps: int = 500_000  # simulated-step budget
+    give_up: bool = True  # stop simulating a repair as soon as it can no longer be effective
 
     def __post_init__(self) -> None:
         for name in ("horizon", "max_rounds", "max_intentions", "max_candidates", "max_steps"):
@@ -169,8 +170,10 @@ def plan_motion(
         "Motion planning for " + (", ".join(show_key(g) for g in focus) if focus else "no outstanding goal")
     )
 
-    def run(plans: Sequence[Plan]) -> list[Rollout]:
-        return evaluator.rollouts(percepts, ledger, plans, params.horizon, until, budget, params.dt)
+    def run(
+        plans: Sequence[Plan], give_up: Sequence[tuple[InstanceKey, float] | None] | None = None
+    ) -> list[Rollout]:
+        return evaluator.rollouts(percepts, ledger, plans, params.horizon, until, budget, params.dt, give_up)
 
     # 1. seeds
     seeds: list[tuple[Plan, InstanceKey | None]] = []
@@ -235,7 +238,15 @@ def plan_motion(
         cands = cands[: min(params.max_candidates, room)]
         rounds += 1
         rnd = trace.round("repair")
-        results = run([(*current.plan, c[0]) for c in cands])
+        # A repair whose instance has gathered as much negative utility as in the current plan can
+        # no longer be effective (negative utility only accumulates): its simulation stops there.
+        floors = [
+            (key, current.negative[key][1] + 1e-9)
+            if params.give_up and purpose == "repair" and key in current.negative
+            else None
+            for _, purpose, key, _ in cands
+        ]
+        results = run([(*current.plan, c[0]) for c in cands], floors)
         pick: int | None = None
         pick_rank: tuple[bool, tuple[float, int]] = (False, (0.0, 0))
         for n, ((i, purpose, key, first_step), ro) in enumerate(zip(cands, results, strict=True)):
@@ -248,6 +259,8 @@ def plan_motion(
             else:
                 effective = ro.score() > current.score()
             note = "removes it" if removed else ""
+            if ro.stopped == "gave up":
+                note = f"stopped at step {ro.steps}: no less negative than the current plan"
             rnd.candidates.append(
                 Candidate(ro.plan, i, purpose, key, first_step, ro.utility, ro.steps, effective, note)
             )

@@ -82,7 +82,10 @@ class Evaluator(Protocol):
         until: Collection[InstanceKey] | None,
         budget: Budget,
         dt: float = 1.0,
-    ) -> list[Rollout]: ...
+        give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
+    ) -> list[Rollout]:
+        """Simulate each plan; ``give_up[b]`` as in :func:`pug_agent.simulation.simulate`."""
+        ...
 
 
 class InterpreterEvaluator:
@@ -100,10 +103,12 @@ class InterpreterEvaluator:
         until: Collection[InstanceKey] | None,
         budget: Budget,
         dt: float = 1.0,
+        give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
     ) -> list[Rollout]:
         out = []
-        for plan in plans:
-            t = simulate(self.interpreter, percepts, plan, horizon, ledger, until=until, dt=dt)
+        for n, plan in enumerate(plans):
+            cut = give_up[n] if give_up is not None else None
+            t = simulate(self.interpreter, percepts, plan, horizon, ledger, until=until, dt=dt, give_up=cut)
             negative: dict[InstanceKey, tuple[int, float]] = {}
             for s in t.steps:
                 for key, u in s.utilities.items():

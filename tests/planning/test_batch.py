@@ -206,3 +206,16 @@ def test_repeated_intentions_count_twice(robot_kb) -> None:  # type: ignore[no-u
     _compare(
         Interpreter(robot_kb), read_percepts(TABLE1), ["(turn-to R1 O2) (turn-to R1 O2) (move-to R1 O3)"]
     )
+
+
+def test_agree_on_giving_up(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    interp = Interpreter(robot_kb)
+    ps = [tuple(parse_intentions(t)) for t in PLANS[1:4]]
+    near = ("approaching", ("R1", "O1"))
+    floors = [(near, -40.0), (("approaching", ("R1", "O2")), -100.0), None]
+    args = (read_percepts(TABLE1), Ledger(), ps, 250, None)
+    a = InterpreterEvaluator(interp).rollouts(*args, Budget(60, 10**8), 1.0, floors)
+    b = BatchEvaluator(interp).rollouts(*args, Budget(60, 10**8), 1.0, floors)
+    assert [r.stopped for r in a] == [r.stopped for r in b] == ["gave up", "gave up", "goals"]
+    assert [r.steps for r in a] == [r.steps for r in b]
+    assert [r.utility for r in a] == [r.utility for r in b]

@@ -14,7 +14,7 @@ from pug_agent.simulation import simulate
 from pug_agent.skills import Intention
 
 from ..conftest import TABLE1
-from .scenes import Obj, distances, mirrored, path, scene, y_at
+from .scenes import FIGURE1, Obj, distances, mirrored, path, scene, y_at
 
 AT_O3 = ("robot-at", ("R1", "O3"))
 
@@ -142,13 +142,13 @@ def test_unbeaten_repairs_are_abandoned_without_patience(interp) -> None:  # typ
 
 
 def test_budget_bounds_the_search(interp) -> None:  # type: ignore[no-untyped-def]
-    for limit in (150, 400):
+    for limit in (150, 300):
         mp = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(max_steps=limit))
         assert "simulated-step limit" in mp.halted
         seed_steps = mp.trace.rounds[0].candidates[0].steps
         assert mp.simulated_steps <= max(limit, seed_steps)
     free = plan_motion(interp, read_percepts(TABLE1))
-    assert free.simulated_steps > 1000  # so the limits above did cut the search
+    assert free.simulated_steps > 500  # so the limits above did cut the search
     hurried = plan_motion(interp, read_percepts(TABLE1), params=MotionParams(seconds=1e-6))
     assert "time limit" in hurried.halted and hurried.rounds == 0
     assert hurried.intentions  # the seed plan still comes back
@@ -206,3 +206,17 @@ def test_motion_planner_has_the_runtime_signature(interp) -> None:  # type: igno
 def test_no_goal_gives_no_plan(interp) -> None:  # type: ignore[no-untyped-def]
     mp = plan_motion(interp, scene([("O1", "obstacle", 3.0, 0.0)]))
     assert mp.goals == [] and mp.intentions == ()
+
+
+def test_giving_up_on_hopeless_repairs_changes_no_decision(interp) -> None:  # type: ignore[no-untyped-def]
+    for objects in (
+        FIGURE1,
+        [(f"O{k + 1}", "obstacle", 1.5 + 1.25 * k, 0.3 * (-1) ** k) for k in range(4)]
+        + [("T", "target", 7.5, 0.0)],
+    ):
+        fast = plan_motion(interp, scene(objects))
+        slow = plan_motion(interp, scene(objects), params=MotionParams(give_up=False))
+        assert fast.intentions == slow.intentions and fast.utility == slow.utility
+        flags = [[(c.added, c.effective) for c in r.candidates] for r in fast.trace.rounds]
+        assert flags == [[(c.added, c.effective) for c in r.candidates] for r in slow.trace.rounds]
+        assert fast.simulated_steps < slow.simulated_steps
