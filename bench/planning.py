@@ -32,7 +32,7 @@ from pug_agent.cycle import Interpreter  # noqa: E402
 from pug_agent.knowledge import load, parse_percepts, read_percepts  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
 from pug_agent.motives import Ledger  # noqa: E402
-from pug_agent.planning.batch import BatchSimulator  # noqa: E402
+from pug_agent.planning.batch import MIN_BATCH, BatchEvaluator, BatchSimulator  # noqa: E402
 from pug_agent.planning.motion import plan_motion  # noqa: E402
 from pug_agent.planning.rollout import InterpreterEvaluator  # noqa: E402
 from pug_agent.simulation import simulate  # noqa: E402
@@ -164,12 +164,20 @@ def main(argv: list[str] | None = None) -> int:
 
     print("== 1. plan Figure 1 (Table 1(b) percepts)")
     mp = plan_motion(interp, percepts)
-    t_batch = best_of(lambda: plan_motion(interp, percepts), runs)
+    t_default = best_of(lambda: plan_motion(interp, percepts), runs)
+    t_batch = best_of(
+        lambda: plan_motion(interp, percepts, evaluator=BatchEvaluator(interp, min_batch=1)), runs
+    )
     t_interp = best_of(lambda: plan_motion(interp, percepts, evaluator=InterpreterEvaluator(interp)), runs)
     print(f"  plan: {' '.join(str(i) for i in mp.intentions)}; utility {mp.utility:+.1f}")
-    print(f"  {'evaluator':<28} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
-    for name, t in (("numpy batch (default)", t_batch), ("generic interpreter", t_interp)):
-        print(f"  {name:<28} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
+    print(f"  {'evaluator':<40} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
+    rows = (
+        (f"default (batch from {MIN_BATCH} candidates)", t_default),
+        ("numpy batch always", t_batch),
+        ("generic interpreter always", t_interp),
+    )
+    for name, t in rows:
+        print(f"  {name:<40} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
 
     print("\n== 2. mental simulation of the Figure 1 plan, simulated steps per second")
     steps = 150
@@ -207,18 +215,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:<28} {b:>6} {rate:>12,.0f} {ratio:>13}")
     print("  (vs hand loop: how many times faster the hand-written loop of the same kind and batch is)")
 
-    print("\n== 3. plan time with more obstacles along the way")
-    head = ("obstacles", "seconds", "candidates", "sim. steps", "intentions")
+    print("\n== 3. plan time with more obstacles along the way (seconds: default, batch always, interpreter)")
+    head = ("obstacles", "default", "batch", "interp.", "candidates", "sim. steps", "intentions")
     print("  " + " ".join(f"{h:>{max(9, len(h))}}" for h in head) + f" {'utility':>8}")
     for n in (1, 2, 4, 8):
         objects = [(f"O{k + 1}", "obstacle", 1.5 + 1.25 * k, 0.3 * (-1) ** k) for k in range(n)]
         objects.append(("T", "target", 1.5 + 1.25 * n + 1.0, 0.0))
         p = scene(objects)
         res = plan_motion(interp, p)
-        t = best_of(lambda p=p: plan_motion(interp, p), max(1, runs // 2))
+        k = max(1, runs // 2)
+        t = best_of(lambda p=p: plan_motion(interp, p), k)
+        tb = best_of(lambda p=p: plan_motion(interp, p, evaluator=BatchEvaluator(interp, min_batch=1)), k)
+        ti = best_of(lambda p=p: plan_motion(interp, p, evaluator=InterpreterEvaluator(interp)), k)
         print(
-            f"  {n:>9} {t:>9.3f} {res.candidates_considered:>11} {res.simulated_steps:>11} "
-            f"{len(res.intentions):>11} {res.utility:>+8.1f}"
+            f"  {n:>9} {t:>9.3f} {tb:>9.3f} {ti:>9.3f} {res.candidates_considered:>10} "
+            f"{res.simulated_steps:>10} {len(res.intentions):>10} {res.utility:>+8.1f}"
         )
     return 0
 

@@ -569,13 +569,24 @@ def _static_value(expr: ex.Expr, g: Grounded, j: int) -> object:
     raise GroundingError("a computed head attribute that is not a number")
 
 
-class BatchEvaluator:
-    """Evaluate candidate plans in one numpy batch; the interpreter for what does not ground."""
+# A batch step costs about as much as two or three interpreter cycles whatever the batch size
+# (bench/planning.py), and a batch runs until its longest candidate stops: below this many
+# candidates the interpreter, one plan after another, is faster.
+MIN_BATCH = 6
 
-    def __init__(self, interpreter: Interpreter) -> None:
+
+class BatchEvaluator:
+    """Evaluate candidate plans in one numpy batch; the interpreter for what does not ground.
+
+    Calls with fewer than ``min_batch`` plans go to the interpreter too (same results, faster).
+    """
+
+    def __init__(self, interpreter: Interpreter, min_batch: int = MIN_BATCH) -> None:
         self.interpreter = interpreter
         self.fallback = InterpreterEvaluator(interpreter)
-        self.fallbacks = 0
+        self.min_batch = min_batch
+        self.fallbacks = 0  # calls the knowledge could not be grounded for
+        self.small = 0  # calls too small to batch
         self.last_unsupported = ""
 
     def rollouts(
@@ -591,6 +602,9 @@ class BatchEvaluator:
     ) -> list[Rollout]:
         if not plans:
             return []
+        if len(plans) < self.min_batch:
+            self.small += 1
+            return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
         union = list(dict.fromkeys(i for p in plans for i in p))
         try:
             sim = BatchSimulator(self.interpreter, percepts, union)

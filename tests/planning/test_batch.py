@@ -31,7 +31,7 @@ def _compare(interp, percepts, plans, horizon=250, ledger=None, until=None):  # 
     ps = [tuple(parse_intentions(t)) for t in plans]
     ledger = ledger or Ledger()
     a = InterpreterEvaluator(interp).rollouts(percepts, ledger, ps, horizon, until, Budget(60, 10**8).start())
-    ev = BatchEvaluator(interp)
+    ev = BatchEvaluator(interp, min_batch=1)
     b = ev.rollouts(percepts, ledger, ps, horizon, until, Budget(60, 10**8).start())
     assert ev.fallbacks == 0, ev.last_unsupported
     for x, y in zip(a, b, strict=True):
@@ -125,7 +125,7 @@ def test_what_cannot_be_grounded_falls_back_to_the_interpreter() -> None:
     percepts = parse_percepts("(agent ^id A) (thing ^id B ^d 0.9)")  # no ^speed yet
     with pytest.raises(GroundingError, match="speed"):
         BatchSimulator(interp, percepts, parse_intentions("(go A B)"))
-    ev = BatchEvaluator(interp)
+    ev = BatchEvaluator(interp, min_batch=1)
     plans = [tuple(parse_intentions("(go A B)"))]
     got = ev.rollouts(percepts, Ledger(), plans, 100, None, Budget(10, 10**6).start())
     want = InterpreterEvaluator(interp).rollouts(
@@ -215,7 +215,7 @@ def test_agree_on_giving_up(robot_kb) -> None:  # type: ignore[no-untyped-def]
     floors = [(near, -40.0), (("approaching", ("R1", "O2")), -100.0), None]
     args = (read_percepts(TABLE1), Ledger(), ps, 250, None)
     a = InterpreterEvaluator(interp).rollouts(*args, Budget(60, 10**8), 1.0, floors)
-    b = BatchEvaluator(interp).rollouts(*args, Budget(60, 10**8), 1.0, floors)
+    b = BatchEvaluator(interp, min_batch=1).rollouts(*args, Budget(60, 10**8), 1.0, floors)
     assert [r.stopped for r in a] == [r.stopped for r in b] == ["gave up", "gave up", "goals"]
     assert [r.steps for r in a] == [r.steps for r in b]
     assert [r.utility for r in a] == [r.utility for r in b]

@@ -8,6 +8,7 @@ import pytest
 
 from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
+from pug_agent.planning.batch import BatchEvaluator
 from pug_agent.planning.motion import MotionParams, intentions_about, plan_motion
 from pug_agent.planning.rollout import InterpreterEvaluator
 from pug_agent.simulation import simulate
@@ -160,7 +161,7 @@ def test_budget_bounds_the_search(interp) -> None:  # type: ignore[no-untyped-de
 
 def test_interpreter_and_batch_evaluators_plan_alike(interp) -> None:  # type: ignore[no-untyped-def]
     p = read_percepts(TABLE1)
-    a = plan_motion(interp, p)
+    a = plan_motion(interp, p, evaluator=BatchEvaluator(interp, min_batch=1))
     b = plan_motion(interp, p, evaluator=InterpreterEvaluator(interp))
     assert a.intentions == b.intentions
     assert a.utility == b.utility
