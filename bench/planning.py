@@ -170,14 +170,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     t_interp = best_of(lambda: plan_motion(interp, percepts, evaluator=InterpreterEvaluator(interp)), runs)
     print(f"  plan: {' '.join(str(i) for i in mp.intentions)}; utility {mp.utility:+.1f}")
-    print(f"  {'evaluator':<40} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
+    print(f"  {'evaluator':<46} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
     rows = (
-        (f"default (batch from {MIN_BATCH} candidates)", t_default),
+        (f"default (batch from {MIN_BATCH} candidates x percepts)", t_default),
         ("numpy batch always", t_batch),
         ("generic interpreter always", t_interp),
     )
     for name, t in rows:
-        print(f"  {name:<40} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
+        print(f"  {name:<46} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
 
     print("\n== 2. mental simulation of the Figure 1 plan, simulated steps per second")
     steps = 150

@@ -569,16 +569,18 @@ def _static_value(expr: ex.Expr, g: Grounded, j: int) -> object:
     raise GroundingError("a computed head attribute that is not a number")
 
 
-# A batch step costs about as much as two or three interpreter cycles whatever the batch size
-# (bench/planning.py), and a batch runs until its longest candidate stops: below this many
-# candidates the interpreter, one plan after another, is faster.
-MIN_BATCH = 6
+# A batch step costs about as much as two or three interpreter cycles of a small scene whatever the
+# batch size, an interpreter cycle grows with the entities perceived, and a batch runs until its
+# longest candidate stops (bench/planning.py): with fewer than this many candidates x percepts, the
+# interpreter, one plan after another, is faster.
+MIN_BATCH = 24
 
 
 class BatchEvaluator:
     """Evaluate candidate plans in one numpy batch; the interpreter for what does not ground.
 
-    Calls with fewer than ``min_batch`` plans go to the interpreter too (same results, faster).
+    Calls where plans x percepts is below ``min_batch`` go to the interpreter too (same results,
+    faster).
     """
 
     def __init__(self, interpreter: Interpreter, min_batch: int = MIN_BATCH) -> None:
@@ -602,7 +604,7 @@ class BatchEvaluator:
     ) -> list[Rollout]:
         if not plans:
             return []
-        if len(plans) < self.min_batch:
+        if len(plans) * len(percepts) < self.min_batch:
             self.small += 1
             return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
         union = list(dict.fromkeys(i for p in plans for i in p))
