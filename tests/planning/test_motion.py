@@ -99,18 +99,23 @@ def test_figure1_plans_well_under_a_second(figure1) -> None:  # type: ignore[no-
     assert mp.candidates_considered >= 9
 
 
-def test_mirrored_scene_gives_the_mirrored_plan(interp) -> None:  # type: ignore[no-untyped-def]
-    objects: list[Obj] = [
-        ("O1", "obstacle", 2.0, -0.15),
-        ("O2", "obstacle", 4.0, 1.0),
-        ("O3", "target", 6.0, 0.0),
-    ]
+MIRROR_SCENES: list[list[Obj]] = [
+    [("O1", "obstacle", 2.0, -0.15), ("O2", "obstacle", 4.0, 1.0), ("O3", "target", 6.0, 0.0)],
+    [("O1", "obstacle", 2.5, 0.2), ("O3", "target", 5.0, 0.5)],
+    [(f"O{k + 1}", "obstacle", 1.5 + 1.25 * k, 0.3 * (-1) ** k) for k in range(3)]
+    + [("O9", "target", 6.25, 0.0)],
+]
+
+
+@pytest.mark.parametrize("objects", MIRROR_SCENES, ids=["two", "one", "slalom"])
+def test_mirrored_scene_gives_the_mirrored_plan(interp, objects) -> None:  # type: ignore[no-untyped-def]
     swap = {"avoid-on-left": "avoid-on-right", "avoid-on-right": "avoid-on-left"}
     a, ta = _plan_and_fly(interp, objects)
     b, tb = _plan_and_fly(interp, mirrored(objects))
     assert any(i.skill.startswith("avoid") for i in a.intentions)
     assert {Intention(swap.get(i.skill, i.skill), i.args) for i in a.intentions} == set(b.intentions)
     assert a.utility == b.utility == 10.0
+    assert min(min(distances(ta, o[0])) for o in objects if o[1] == "obstacle") > 0.55
     pa, pb = path(ta), path(tb)
     assert len(pa) == len(pb)
     for (xa, ya, _), (xb, yb, _) in zip(pa, pb, strict=False):
