@@ -353,6 +353,8 @@ class BatchSimulator:
         gave_up = np.zeros(b_n, dtype=bool)
         counts = include.astype(float)
         repeated = bool(counts.max(initial=0.0) > 1.0)
+        skill_cnt = [counts[:, owners] for _, owners, _, _, _ in self.skills]  # fixed for the run
+        skill_inc = [c > 0.0 for c in skill_cnt]
         w = np.tile(self.init, (b_n, 1))
         n_u = len(self.ukeys)
         paid = np.zeros((len(self.motives), b_n, n_u), dtype=bool)
@@ -385,12 +387,13 @@ class BatchSimulator:
                 for mi, m in enumerate(self.motives):
                     vals, mask = m.g.values(w)
                     u = full_shape(m.utility(vals), b_n, m.g.n)
-                    ok = full_shape(checked(mask, u, m.risky), b_n, m.g.n)
+                    ok = checked(mask, u, m.risky)
+                    scored = u if ok is True else np.where(ok, u, -np.inf)  # True: every match holds
                     best = np.full((b_n, n_u), -np.inf)
                     if self.motive_unique[mi]:
-                        best[:, m.inst] = np.where(ok, u, -np.inf)
+                        best[:, m.inst] = scored
                     else:
-                        np.maximum.at(best, (slice(None), m.inst), np.where(ok, u, -np.inf))  # type: ignore[arg-type]
+                        np.maximum.at(best, (slice(None), m.inst), scored)  # type: ignore[arg-type]
                     matched = best > -np.inf
                     best = np.where(matched, best, 0.0)
                     if m.achievement:
@@ -404,13 +407,15 @@ class BatchSimulator:
                 # controls
                 terms: list[Arr] = []
                 oks: list[Arr] = []
-                for g, owners, tcols, controls, risky in self.skills:
+                for (g, _, tcols, controls, risky), inc, cnt in zip(
+                    self.skills, skill_inc, skill_cnt, strict=True
+                ):
                     vals, mask = g.values(w)
                     vals[g.var_slots[ex.MISMATCH]] = 1.0 - w[:, tcols]
-                    ok = np.logical_and(mask, counts[:, owners] > 0.0)
+                    ok = inc if mask is True else np.logical_and(mask, inc)
                     outs = [full_shape(fn(vals), b_n, g.n) for _, fn in controls]
                     if repeated:
-                        outs = [v * counts[:, owners] for v in outs]
+                        outs = [v * cnt for v in outs]
                     if risky:
                         for v in outs:
                             ok = np.logical_and(ok, np.isfinite(v))
@@ -424,13 +429,14 @@ class BatchSimulator:
                 delta = np.zeros_like(w)
                 for (g, changes, risky), sc in zip(self.processes, self.process_scatter, strict=True):
                     vals, mask = g.values(wc)
-                    ok = full_shape(mask, b_n, g.n)
+                    ok = mask
                     outs = [full_shape(fn(vals), b_n, g.n) for _, fn in changes]
                     if risky:
                         for v in outs:
                             ok = np.logical_and(ok, np.isfinite(v))
                     if outs:
-                        delta += np.concatenate([np.where(ok, v, 0.0) for v in outs], axis=1) @ sc
+                        kept = outs if ok is True else [np.where(ok, v, 0.0) for v in outs]
+                        delta += np.concatenate(kept, axis=1) @ sc
                 w_next = wc + delta * dt
                 # bookkeeping for the live candidates
                 a = alive
@@ -493,22 +499,21 @@ class BatchSimulator:
         for grp in self.groups:
             if not grp.needed:
                 continue
-            vs, oks, attr_vals = [], [], []
+            vs, attr_vals = [], []
             for r in grp.rules:
                 vals, mask = r.g.values(w)
                 v = full_shape(r.veracity(vals), b_n, r.g.n)
-                ok = full_shape(checked(mask, v, r.risky), b_n, r.g.n)
+                ok = checked(mask, v, r.risky)
                 hv = []
                 for _, fn in r.attrs:
                     x = full_shape(fn(vals), b_n, r.g.n)
                     ok = checked(ok, x, r.risky)
                     hv.append(x)
-                vs.append(np.minimum(np.maximum(v, 0.0), 1.0))
-                oks.append(ok)
+                v = np.minimum(np.maximum(v, 0.0), 1.0)
+                # -1: the match does not hold (True: every match holds)
+                vs.append(v if ok is True else np.where(full_shape(ok, b_n, r.g.n), v, -1.0))
                 attr_vals.append(dict(zip([a for a, _ in r.attrs], hv, strict=True)))
-            v = np.concatenate(vs, axis=1) if len(vs) > 1 else vs[0]
-            ok = np.concatenate(oks, axis=1) if len(oks) > 1 else oks[0]
-            scored = np.where(ok, v, -1.0)  # -1: no match gives the instance
+            scored = np.concatenate(vs, axis=1) if len(vs) > 1 else vs[0]
             if grp.single:  # one match per instance
                 top = scored if grp.identity else scored[:, grp.pad[:, 0]]
                 which = None
