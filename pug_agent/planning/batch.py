@@ -156,6 +156,11 @@ class BatchSimulator:
         self.owner_scatter[np.arange(len(self.all_owners)), self.all_owners] = 1.0
         self.process_scatter = [scatter_matrix([tc for tc, _ in ch], width) for _, ch, _ in self.processes]
         self.motive_unique = [len(set(m.inst.tolist())) == len(m.inst) for m in self.motives]
+        self.motive_cols = []  # the instances each motive has a match for
+        for m in self.motives:
+            has = np.zeros(len(self.ukeys), dtype=bool)
+            has[m.inst] = True
+            self.motive_cols.append(has)
 
     def _concepts(self, interpreter: Interpreter, sources: dict[str, list[Source]], cols: Columns) -> None:
         # concepts, stratum by stratum
@@ -388,14 +393,19 @@ class BatchSimulator:
                     vals, mask = m.g.values(w)
                     u = full_shape(m.utility(vals), b_n, m.g.n)
                     ok = checked(mask, u, m.risky)
-                    scored = u if ok is True else np.where(ok, u, -np.inf)  # True: every match holds
-                    best = np.full((b_n, n_u), -np.inf)
-                    if self.motive_unique[mi]:
-                        best[:, m.inst] = scored
+                    if ok is True and self.motive_unique[mi]:  # every match holds, one per instance
+                        best = np.zeros((b_n, n_u))
+                        best[:, m.inst] = u
+                        matched = self.motive_cols[mi]
                     else:
-                        np.maximum.at(best, (slice(None), m.inst), scored)  # type: ignore[arg-type]
-                    matched = best > -np.inf
-                    best = np.where(matched, best, 0.0)
+                        scored = u if ok is True else np.where(ok, u, -np.inf)
+                        best = np.full((b_n, n_u), -np.inf)
+                        if self.motive_unique[mi]:
+                            best[:, m.inst] = scored
+                        else:
+                            np.maximum.at(best, (slice(None), m.inst), scored)  # type: ignore[arg-type]
+                        matched = best > -np.inf
+                        best = np.where(matched, best, 0.0)
                     if m.achievement:
                         fresh = np.logical_and(matched, ~paid[mi])
                         pays = np.logical_and(fresh, best != 0.0)
@@ -500,6 +510,7 @@ class BatchSimulator:
             if not grp.needed:
                 continue
             vs, attr_vals = [], []
+            all_hold = True
             for r in grp.rules:
                 vals, mask = r.g.values(w)
                 v = full_shape(r.veracity(vals), b_n, r.g.n)
@@ -511,7 +522,11 @@ class BatchSimulator:
                     hv.append(x)
                 v = np.minimum(np.maximum(v, 0.0), 1.0)
                 # -1: the match does not hold (True: every match holds)
-                vs.append(v if ok is True else np.where(full_shape(ok, b_n, r.g.n), v, -1.0))
+                if ok is True:
+                    vs.append(v)
+                else:
+                    all_hold = False
+                    vs.append(np.where(full_shape(ok, b_n, r.g.n), v, -1.0))
                 attr_vals.append(dict(zip([a for a, _ in r.attrs], hv, strict=True)))
             scored = np.concatenate(vs, axis=1) if len(vs) > 1 else vs[0]
             if grp.single:  # one match per instance
@@ -525,8 +540,8 @@ class BatchSimulator:
                 which = np.take_along_axis(np.broadcast_to(grp.pad, cand.shape), best[:, :, None], axis=2)[
                     :, :, 0
                 ]
-            if grp.need_ver:
-                w[:, grp.ver_cols] = np.maximum(top, 0.0)  # an instance no match gives has veracity 0
+            if grp.need_ver:  # an instance no match gives has veracity 0
+                w[:, grp.ver_cols] = top if all_hold and grp.single else np.maximum(top, 0.0)
             if grp.need_held:
                 w[:, grp.held_cols] = top >= thr
             for a, acols in grp.num_attrs:
