@@ -102,7 +102,8 @@ class Grounded:
         for slot, fn in self.binds:
             vals[slot] = fn(vals)
         for t in self.tests:
-            mask = np.logical_and(mask, truth(t(vals)))
+            held = truth(t(vals))
+            mask = held if mask is True else np.logical_and(mask, held)
         return vals, mask
 
 
