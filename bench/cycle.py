@@ -12,6 +12,7 @@ for the same percepts (checked equal before timing).
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import random
 import sys
@@ -138,11 +139,16 @@ def best_time(fn: Callable[[], object], budget: float) -> float:
     one = max(time.perf_counter() - t0, 1e-7)
     calls = max(1, int(budget / 7 / one))
     samples = []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            fn()
-        samples.append((time.perf_counter() - t0) / calls)
+    gc.collect()
+    gc.disable()  # a collection landing in one side's batch and not the other's is noise, not speed
+    try:
+        for _ in range(7):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            samples.append((time.perf_counter() - t0) / calls)
+    finally:
+        gc.enable()
     return min(samples)
 
 

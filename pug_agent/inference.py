@@ -62,6 +62,20 @@ def attr_builder(pattern: Pattern, plan: MatchPlan) -> tuple[tuple[str, ex.Compi
     return tuple((name, plan.compile(expr)) for name, expr in pattern.attrs)
 
 
+def attrs_maker(pattern: Pattern, plan: MatchPlan) -> Callable[[list[object]], dict[str, object]]:
+    """A function of the environment giving a head's attribute values (specialised for 0 to 2)."""
+    pairs = attr_builder(pattern, plan)
+    if not pairs:
+        return lambda e: {}
+    if len(pairs) == 1:
+        ((n0, f0),) = pairs
+        return lambda e: {n0: f0(e)}
+    if len(pairs) == 2:
+        (n0, f0), (n1, f1) = pairs
+        return lambda e: {n0: f0(e), n1: f1(e)}
+    return lambda e: {name: fn(e) for name, fn in pairs}
+
+
 def where(element: object) -> str:
     span = getattr(element, "span", None)
     return span.where() if span is not None else "<knowledge>"
@@ -83,7 +97,7 @@ class CompiledConcept:
         self.plan = MatchPlan(concept.elements, concept.tests, concept.binds)
         assert concept.head.id is not None
         self.make_id = id_builder(concept.head.id, self.plan)
-        self.head_attrs = attr_builder(concept.head, self.plan)
+        self.head_attrs = attrs_maker(concept.head, self.plan)
         self.veracity = self.plan.compile(concept.veracity)
         self.depends = {p.type for p in concept.elements}
         self.where = where(concept)
@@ -100,7 +114,7 @@ class CompiledConcept:
                 v = veracity(env)
                 if v.__class__ is not float or not 0.0 <= v <= 1.0:
                     v = as_veracity(v)
-                attrs = {name: fn(env) for name, fn in head_attrs}
+                attrs = head_attrs(env)
             except (ArithmeticError, ValueError, TypeError) as exc:
                 diagnostics.append(Diagnostic(value_where, f"concept {predicate}: {exc}"))
                 return

@@ -22,7 +22,7 @@ from pug_agent.inference import (
     BeliefState,
     Diagnostic,
     InstanceKey,
-    attr_builder,
+    attrs_maker,
     id_builder,
     where,
 )
@@ -68,7 +68,7 @@ class CompiledMotive:
         self.plan = MatchPlan(motive.conditions, motive.tests)
         assert motive.head.id is not None
         self.make_id = id_builder(motive.head.id, self.plan)
-        self.head_attrs = attr_builder(motive.head, self.plan)
+        self.head_attrs = attrs_maker(motive.head, self.plan)
         self.utility = self.plan.compile(motive.utility)
         self.where = where(motive)
 
@@ -122,7 +122,7 @@ def _best_matches(
             u = utility(env)
             if isinstance(u, bool) or not isinstance(u, (int, float)) or u != u:
                 raise ValueError(f"utility is not a number: {u!r}")
-            attrs = {name: fn(env) for name, fn in head_attrs}
+            attrs = head_attrs(env)
         except (ArithmeticError, ValueError, TypeError) as exc:
             diagnostics.append(Diagnostic(cm.where, f"motive {predicate}: {exc}"))
             return
