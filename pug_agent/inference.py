@@ -62,7 +62,7 @@ def attr_builder(pattern: Pattern, plan: MatchPlan) -> tuple[tuple[str, ex.Compi
     return tuple((name, plan.compile(expr)) for name, expr in pattern.attrs)
 
 
-def attrs_maker(pattern: Pattern, plan: MatchPlan) -> Callable[[list[object]], dict[str, object]]:
+def attrs_maker(pattern: Pattern, plan: MatchPlan) -> Callable[[list[object]], dict[str, AttrValue]]:
     """A function of the environment giving a head's attribute values (specialised for 0 to 2)."""
     pairs = attr_builder(pattern, plan)
     if not pairs:

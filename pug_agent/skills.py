@@ -34,6 +34,45 @@ class Intention:
         return "(" + " ".join((self.skill, *self.args)) + ")"
 
 
+def intentions_for(
+    skills: Sequence[Skill], key: tuple[str, EntityId], *, predicate: str = "same"
+) -> list[Intention]:
+    """Intentions of the skills whose ``:target`` names the instance ``key``, arguments bound from its id.
+
+    A skill qualifies when the ``^id`` of its ``:target`` unifies with the instance's id and
+    thereby binds every argument: ``(go ?a ?b)`` aiming at ``(at ^id (?a ?b))`` gives
+    ``(go A1 B2)`` for ``(at (A1 B2))``.  ``predicate`` says which targets count: ``"same"``
+    (the target's predicate is the instance's: the skills that achieve it), ``"any"`` (any
+    target about the same entities) or ``"other"`` (those, less the same predicate).
+    Skills in knowledge-base order, each intention once.
+    """
+    pred, ident = key
+    parts: tuple[str, ...] = (ident,) if isinstance(ident, str) else tuple(ident)
+    out: list[Intention] = []
+    for skill in skills:
+        aim = skill.target
+        if aim.id is None or len(aim.id.terms) != len(parts):
+            continue
+        same = aim.type == pred
+        if (predicate == "same" and not same) or (predicate == "other" and same):
+            continue
+        bound: dict[str, str] = {}
+        ok = True
+        for term, value in zip(aim.id.terms, parts, strict=True):
+            if isinstance(term, ex.Const):
+                ok = str(term.value) == value
+            else:
+                ok = bound.setdefault(term.name, value) == value
+            if not ok:
+                break
+        names = [a.name for a in skill.args]
+        if ok and all(n in bound for n in names):
+            i = Intention(skill.name, tuple(bound[n] for n in names))
+            if i not in out:
+                out.append(i)
+    return out
+
+
 def parse_intentions(text: str, name: str = "<intentions>") -> list[Intention]:
     """``"(move-to R1 O3) (turn-to R1 O3)"`` to intentions."""
     out = []

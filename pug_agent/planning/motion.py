@@ -36,7 +36,6 @@ from __future__ import annotations
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 
-from pug_agent import expressions as ex
 from pug_agent.cycle import Interpreter
 from pug_agent.inference import InstanceKey
 from pug_agent.knowledge import KnowledgeBase
@@ -45,7 +44,7 @@ from pug_agent.motives import Ledger
 from pug_agent.planning.rollout import Budget, Evaluator, InterpreterEvaluator, Plan, Rollout
 from pug_agent.planning.trace import Candidate, Trace, show_key, show_plan
 from pug_agent.simulation import outstanding
-from pug_agent.skills import Intention
+from pug_agent.skills import Intention, intentions_for
 
 
 @dataclass(frozen=True)
@@ -90,10 +89,6 @@ class MotionPlan:
         return self.rollout.utility
 
 
-def _id_parts(ident: object) -> tuple[str, ...]:
-    return (ident,) if isinstance(ident, str) else tuple(ident)  # type: ignore[arg-type]
-
-
 def intentions_about(
     kb: KnowledgeBase, key: InstanceKey, *, exclude_predicate: bool = False
 ) -> list[Intention]:
@@ -107,30 +102,7 @@ def intentions_about(
     are left out (a repair must not pursue what it removes).  Order: skills in
     knowledge-base order.
     """
-    predicate, ident = key
-    parts = _id_parts(ident)
-    out: list[Intention] = []
-    for skill in kb.skills:
-        aim = skill.target
-        if aim.id is None or len(aim.id.terms) != len(parts):
-            continue
-        if exclude_predicate and aim.type == predicate:
-            continue
-        bound: dict[str, str] = {}
-        ok = True
-        for term, value in zip(aim.id.terms, parts, strict=True):
-            if isinstance(term, ex.Const):
-                ok = str(term.value) == value
-            else:
-                ok = bound.setdefault(term.name, value) == value
-            if not ok:
-                break
-        names = [a.name for a in skill.args]
-        if ok and all(n in bound for n in names):
-            i = Intention(skill.name, tuple(bound[n] for n in names))
-            if i not in out:
-                out.append(i)
-    return out
+    return intentions_for(kb.skills, key, predicate="other" if exclude_predicate else "any")
 
 
 def goal_keys(interpreter: Interpreter, percepts: Sequence[Entity], ledger: Ledger) -> list[InstanceKey]:

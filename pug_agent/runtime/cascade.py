@@ -27,7 +27,7 @@ from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from pug_agent import expressions as ex
+from pug_agent import skills
 from pug_agent.cycle import Interpreter
 from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
@@ -69,26 +69,7 @@ def pending_goals(state: BeliefState, entries: dict[InstanceKey, UtilityEntry]) 
 
 def intentions_for(kb: KnowledgeBase, key: InstanceKey) -> list[Intention]:
     """The skills whose ``:target`` matches an instance, with arguments bound from its id."""
-    predicate, ident = key
-    parts: tuple[str, ...] = (ident,) if isinstance(ident, str) else tuple(ident)
-    out = []
-    for skill in kb.skills:
-        target = skill.target
-        if target.type != predicate or target.id is None or len(target.id.terms) != len(parts):
-            continue
-        bound: dict[str, str] = {}
-        ok = True
-        for term, value in zip(target.id.terms, parts, strict=True):
-            if isinstance(term, ex.Const):
-                ok = str(term.value) == value
-            elif bound.setdefault(term.name, value) != value:
-                ok = False
-            if not ok:
-                break
-        names = [a.name for a in skill.args]
-        if ok and all(n in bound for n in names):
-            out.append(Intention(skill.name, tuple(bound[n] for n in names)))
-    return out
+    return skills.intentions_for(kb.skills, key, predicate="same")
 
 
 def goal_planner(
