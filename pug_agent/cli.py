@@ -137,7 +137,7 @@ def cmd_infer(args: argparse.Namespace) -> int:
     utilities, _ = interp.utilities.run(state, Ledger())
     data = infer_json(state, utilities, goals(state, utilities))
     if args.json:
-        _dump(data)
+        dump_json(data)
     else:
         print_instances(sys.stdout, "beliefs", data["beliefs"])
         print_instances(sys.stdout, "goals", data["goals"])
@@ -152,7 +152,7 @@ def cmd_step(args: argparse.Namespace) -> int:
     result = interp.cycle(percepts, _intentions(args))
     data = cycle_json(result)
     if args.json:
-        _dump(data)
+        dump_json(data)
     else:
         print_cycle(sys.stdout, data)
     return 0
@@ -174,7 +174,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     final_json = [entity_json(e) for e in final]
     data = {"steps": steps, "final_percepts": final_json, "total_utility": running}
     if args.json:
-        _dump(data)
+        dump_json(data)
     else:
         for n, s in enumerate(steps):
             print(f"== step {n}  utility {s['utility']:+.3f}  total {s['total_utility']:+.3f}")
@@ -187,7 +187,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- printing
 
 
-def _dump(data: object) -> None:
+def dump_json(data: object) -> None:
+    """Print one JSON object: what every command's ``--json`` writes (NaN is refused, never printed)."""
     json.dump(data, sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
 

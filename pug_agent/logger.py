@@ -43,6 +43,7 @@ from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from pug_agent.cli import dump_json
 from pug_agent.errors import PugError
 from pug_agent.transport.codec import (
     SCHEMAS,
@@ -564,8 +565,7 @@ def cmd_stats(args: argparse.Namespace) -> int:
     except McapError as exc:
         raise PugError(f"{args.file}: {exc}") from None
     if args.json:
-        json.dump(data, sys.stdout, indent=2, allow_nan=False)
-        sys.stdout.write("\n")
+        dump_json(data)
         return 0
     print(f"{data['file']}: {data['messages']} messages over {data['duration']:.3f} s")
     if not data["complete"]:

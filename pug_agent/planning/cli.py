@@ -12,12 +12,12 @@ was found (task); 1 not; 2 bad input.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from collections.abc import Sequence
 from typing import Any
 
+from pug_agent.cli import dump_json
 from pug_agent.errors import PugError
 from pug_agent.planning.motion import MotionParams
 from pug_agent.planning.task import TaskParams
@@ -231,7 +231,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         if args.explain:
             data["trace"] = result.trace.to_json()
         if args.json:
-            _dump(data)
+            dump_json(data)
         else:
             if args.explain:
                 print(result.trace.render())
@@ -268,7 +268,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.explain:
         data["trace"] = mp.trace.to_json()
     if args.json:
-        _dump(data)
+        dump_json(data)
     else:
         if args.explain:
             print(mp.trace.render())
@@ -287,11 +287,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
             f"{mp.seconds:.3f} s; {mp.halted})"
         )
     return 0 if reached else 1
-
-
-def _dump(data: object) -> None:
-    json.dump(data, sys.stdout, indent=2, allow_nan=False)
-    sys.stdout.write("\n")
 
 
 # --------------------------------------------------------------------------- plot

@@ -12,7 +12,6 @@ they never publish on the robot's topics.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import signal
 import sys
@@ -21,6 +20,7 @@ import time
 from collections.abc import Sequence
 from typing import Any, TextIO
 
+from pug_agent.cli import dump_json
 from pug_agent.transport.codec import EventMsg, StatusMsg, TraceItem, TraceMsg, to_wire
 
 
@@ -201,8 +201,7 @@ def cmd_status(args: argparse.Namespace) -> int:
     with _open(args) as session:
         replies = query_status(session, args.robot, args.timeout)
     if args.json:
-        json.dump([to_wire(m) for m in replies], sys.stdout, indent=2, allow_nan=False)
-        print()
+        dump_json([to_wire(m) for m in replies])
     elif not replies:
         print(f"no process of {args.robot} answered", file=sys.stderr)
     else:
