@@ -4,7 +4,7 @@ The public API for programs that embed the agent::
 
     import pug_agent as pug
 
-    kb = pug.load("knowledge/robot2d")                  # files or folders of .lisp knowledge
+    kb = pug.load("my-domain/")                         # files or folders of .lisp knowledge
     percepts = pug.read_percepts("scene.percepts.lisp")  # or pug.Entity(...) values
     agent = pug.Agent(kb)
     result = agent.step(percepts, pug.parse_intentions("(move-to R1 O3) (turn-to R1 O3)"))
