@@ -93,7 +93,9 @@ class _SpanParser(sexpdata.Parser):  # type: ignore[misc]  # sexpdata ships no t
             raise LanguageError("a backslash ends the text", self._span(i, i + 1)) from None
         token = self.string[i:j]
         span = self._span(i, j)
-        if isinstance(value, (int, float)) and math.isfinite(value):
+        if isinstance(value, (int, float)):
+            if not math.isfinite(value):  # nan, inf, 1e999: refused, never read as a name or clamped
+                raise LanguageError(f"{token} is not a finite number", span)
             return j, Number(float(value), span, token)
         return j, Symbol(token if not isinstance(value, str) else str(value), span)
 

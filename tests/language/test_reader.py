@@ -31,10 +31,15 @@ def test_comments_are_skipped() -> None:
     assert [str(f) for f in forms] == ["(a)", "(b)"]
 
 
-def test_nan_and_inf_are_not_numbers() -> None:
-    forms = read_text("nan inf -inf 1e3")
-    assert forms[:3] == [Symbol("nan"), Symbol("inf"), Symbol("-inf")]
-    assert forms[3] == Number(1000.0)
+@pytest.mark.parametrize("token", ["nan", "inf", "-inf", "1e999", "Infinity"])
+def test_non_finite_numbers_are_errors(token: str) -> None:
+    with pytest.raises(LanguageError) as info:
+        read_text(f"(object ^id O1 ^distance {token})", "p.lisp")
+    assert info.value.headline() == f"p.lisp:1:26: error: {token} is not a finite number"
+
+
+def test_finite_numbers_in_any_notation() -> None:
+    assert read_text("1e3 -2 .5") == [Number(1000.0), Number(-2.0), Number(0.5)]
 
 
 def test_spans_do_not_take_part_in_equality() -> None:
