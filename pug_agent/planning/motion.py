@@ -240,7 +240,7 @@ def plan_motion(
             if effective and (pick is None or rank > pick_rank):
                 pick, pick_rank = n, rank
         if pick is None:
-            rnd.decision = "no candidate removed what it was retrieved for; halt"
+            rnd.decision = "no candidate reduced what it was retrieved for; halt"
             halted = "no effective repair"
             break
         rnd.chosen = pick
@@ -248,7 +248,7 @@ def plan_motion(
         history.append(current.plan)
         c = rnd.candidates[pick]
         why = (
-            f"it removes negative utility of {show_key(c.about)}"
+            f"it {'removes' if pick_rank[0] else 'reduces'} the negative utility of {show_key(c.about)}"
             if c.purpose == "repair" and c.about is not None
             else f"it serves goal {show_key(c.about)}"
             if c.about is not None

@@ -20,6 +20,7 @@ result).  Nothing here knows any domain.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -48,6 +49,8 @@ class TaskParams:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not self.seconds > 0.0:
             raise ValueError(f"seconds must be positive, got {self.seconds}")
+        if not math.isfinite(self.min_utility):
+            raise ValueError(f"min_utility must be a finite number, got {self.min_utility}")
 
 
 @dataclass

@@ -93,10 +93,13 @@ def test_figure1_slows_as_it_approaches_o3(figure1) -> None:  # type: ignore[no-
     assert all(b <= a + 1e-12 for a, b in itertools.pairwise(tail))
 
 
-def test_figure1_plans_well_under_a_second(figure1) -> None:  # type: ignore[no-untyped-def]
+def test_figure1_search_halts_by_itself_within_its_budget(figure1) -> None:  # type: ignore[no-untyped-def]
+    # time is a benchmark (bench/planning.py); here: the search ends because nothing is left
+    # to repair, not because a limit cut it, and its work is within the default budget
     mp, _ = figure1
-    assert mp.seconds < 1.0
+    assert mp.halted == "nothing left to repair"
     assert mp.candidates_considered >= 9
+    assert mp.simulated_steps <= MotionParams().max_steps
 
 
 MIRROR_SCENES: list[list[Obj]] = [

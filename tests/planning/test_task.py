@@ -76,3 +76,10 @@ def test_trace_explains_the_order(result) -> None:  # type: ignore[no-untyped-de
     text = result.trace.render()
     assert "try (robot-at (R1 P)) (+5.00), (robot-at (R1 D)) (+0.00)" in text
     assert "goal not paid" in text
+
+
+def test_a_non_finite_utility_threshold_is_refused() -> None:
+    from pug_agent.planning.task import TaskParams
+
+    with pytest.raises(ValueError, match="min_utility must be a finite number"):
+        TaskParams(min_utility=float("nan"))

@@ -19,6 +19,7 @@ from typing import Any
 
 import msgpack
 import pytest
+import zenoh
 
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
@@ -136,7 +137,8 @@ def _garbage() -> list[tuple[str, bytes]]:
     obj = good_p["entities"][1]
     return [
         (R1.percepts, encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1)))[:-4]),  # truncated
-        (R1.percepts, msgpack.packb(dict(good_p, entities=[dict(obj, attributes={"distance": "far"})]))),
+        # wrong types (a name is a valid attribute value, so "far" would be accepted: use a map)
+        (R1.percepts, msgpack.packb(dict(good_p, entities=[dict(obj, attributes={"distance": {"m": 1}})]))),
         (R1.percepts, msgpack.packb(dict(good_p, entities=[dict(obj, attributes={"distance": math.nan})]))),
         (R1.percepts, msgpack.packb(dict(good_p, schema="pug.unknown"))),
         (R1.percepts, b"\x91" + b"\x00" * 80_000),  # oversized
@@ -153,24 +155,33 @@ def test_malformed_payloads_are_counted_and_the_robot_still_arrives(mesh: Mesh) 
     events = Collector(mesh.session, R1.events)
     mesh.spawn("agent", ["agent"], wait_for="pug/R1/alive/agent")
     mesh.spawn("sim", ["sim", "--world", str(FIGURE1)], wait_for="pug/R1/alive/sim")
-    pubs = {k: mesh.session.declare_publisher(k) for k in (R1.percepts, R1.control)}
+    # BLOCK, not Zenoh's default DROP: every bad sample sent must reach the receivers to be counted
+    block = zenoh.CongestionControl.BLOCK
+    pubs = {k: mesh.session.declare_publisher(k, congestion_control=block) for k in (R1.percepts, R1.control)}
     garbage = _garbage()
     pace = threading.Event()
     deadline = time.monotonic() + 40.0
     n = 0
+    sent = {R1.percepts: 0, R1.control: 0}
     while not arrived(events) and time.monotonic() < deadline:
         key, payload = garbage[n % len(garbage)]
         pubs[key].put(payload)
+        sent[key] += 1
         n += 1
         pace.wait(0.03)  # pacing the attacker: about 33 bad messages a second
     assert arrived(events), [m.text for m in events.messages(EventMsg)]
     assert collisions(events) == []
     agent, sim = mesh.status("R1", "agent"), mesh.status("R1", "sim")
     assert agent is not None and sim is not None
-    assert agent["counters"][R1.percepts]["rejected"] > 0
-    assert agent["counters"][R1.percepts]["accepted"] > 0
-    assert sim["counters"][R1.control]["rejected"] > 0
+    # the simulator decodes every control sample: each bad one is rejected, none slips through
+    assert sim["counters"][R1.control]["rejected"] == sent[R1.control]
     assert sim["counters"][R1.control]["accepted"] > 0
+    # the agent decodes only the newest percepts (older ones are replaced unread), so every bad
+    # sample is either rejected or replaced, and none is accepted as percepts
+    rejected = agent["counters"][R1.percepts]["rejected"]
+    assert rejected > 0
+    assert rejected + agent["values"]["percepts_replaced"] >= sent[R1.percepts]
+    assert agent["counters"][R1.percepts]["accepted"] > 0
     assert all(c.alive() for c in mesh.children)
     for p in pubs.values():
         p.undeclare()
