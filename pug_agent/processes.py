@@ -68,46 +68,19 @@ class Projection:
         totals: Changes = {}
         predictions: list[Prediction] = []
         for cp in self.processes:
-            name = cp.process.name
-            arg_slots = cp.arg_slots
-            change_fns = cp.changes
-
-            if not record:
-                errors = cp.plan.run(memory, cp.plan.new_env(), _accumulate(cp, totals, state))
-                state.diagnostics.extend(Diagnostic(cp.where, f"process {name}: {m}") for m in errors)
-                continue
-
-            def emit(env: list[object]) -> None:
-                produced: Changes = {}
-                try:
-                    for ctype, make_id, attr_fns in change_fns:  # noqa: B023
-                        values = produced.setdefault((ctype, make_id(env)), {})
-                        for attr, fn in attr_fns:
-                            v = fn(env)
-                            if not _is_number(v):
-                                raise ValueError(f"change ^{attr} is not a number: {v!r}")
-                            values[attr] = values.get(attr, 0.0) + float(v)
-                except (ArithmeticError, ValueError, TypeError) as exc:
-                    state.diagnostics.append(Diagnostic(cp.where, f"process {name}: {exc}"))  # noqa: B023
-                    return
-                for key, values in produced.items():
-                    total = totals.get(key)
-                    if total is None:
-                        totals[key] = dict(values)
-                    else:
-                        for attr, v in values.items():
-                            total[attr] = total.get(attr, 0.0) + v
-                if record:
-                    predictions.append(Prediction(name, tuple(env[i] for i in arg_slots), produced))  # noqa: B023
-
-            errors = cp.plan.run(memory, cp.plan.new_env(), emit)
-            state.diagnostics.extend(Diagnostic(cp.where, f"process {name}: {m}") for m in errors)
+            sink = _sink(cp, totals, state, predictions if record else None)
+            errors = cp.plan.run(memory, cp.plan.new_env(), sink)
+            state.diagnostics.extend(Diagnostic(cp.where, f"process {cp.process.name}: {m}") for m in errors)
         return predictions, totals, apply_changes(percepts, totals)
 
 
-def _accumulate(cp: CompiledProcess, totals: Changes, state: BeliefState) -> Callable[[list[Any]], None]:
-    """A sink that adds each match's changes straight into ``totals`` (no per-prediction record)."""
+def _sink(
+    cp: CompiledProcess, totals: Changes, state: BeliefState, predictions: list[Prediction] | None
+) -> Callable[[list[Any]], None]:
+    """Per match: evaluate every change, add them into ``totals`` and, if asked, record the prediction."""
     change_fns = cp.changes
+    name = cp.process.name
+    arg_slots = cp.arg_slots
 
     def emit(env: list[Any]) -> None:
         values = []  # evaluate everything first: a failing match adds nothing
@@ -117,10 +90,10 @@ def _accumulate(cp: CompiledProcess, totals: Changes, state: BeliefState) -> Cal
                 try:
                     v = fn(env)
                 except (ArithmeticError, ValueError, TypeError) as exc:
-                    state.diagnostics.append(Diagnostic(cp.where, f"process {cp.process.name}: {exc}"))
+                    state.diagnostics.append(Diagnostic(cp.where, f"process {name}: {exc}"))
                     return
                 if not _is_number(v):
-                    message = f"process {cp.process.name}: change ^{attr} is not a number: {v!r}"
+                    message = f"process {name}: change ^{attr} is not a number: {v!r}"
                     state.diagnostics.append(Diagnostic(cp.where, message))
                     return
                 values.append((key, attr, v))
@@ -129,6 +102,12 @@ def _accumulate(cp: CompiledProcess, totals: Changes, state: BeliefState) -> Cal
             if total is None:
                 total = totals[key] = {}
             total[attr] = total.get(attr, 0.0) + v
+        if predictions is not None:
+            produced: Changes = {}
+            for key, attr, v in values:
+                mine = produced.setdefault(key, {})
+                mine[attr] = mine.get(attr, 0.0) + float(v)
+            predictions.append(Prediction(name, tuple(env[i] for i in arg_slots), produced))
 
     return emit
 
