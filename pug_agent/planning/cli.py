@@ -190,70 +190,87 @@ def _key_json(key: Any) -> Json:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from pug_agent.planning.motion import plan_motion
-    from pug_agent.planning.task import plan_task
-    from pug_agent.simulation import simulate
-
     interp, percepts, evaluator = _setup(args)
     motion = _motion_params(args)
     if args.task:
-        d = TaskParams()
-        try:
-            params = TaskParams(
-                max_length=args.max_length,
-                n_plans=args.plans,
-                min_utility=args.min_utility,
-                max_nodes=args.max_nodes,
-                seconds=args.seconds if args.seconds is not None else d.seconds,
-                max_steps=args.max_steps if args.max_steps is not None else d.max_steps,
-                motion=motion,
-            )
-        except ValueError as exc:
-            raise PugError(f"bad planning parameter: {exc}") from exc
-        result = plan_task(interp, percepts, params=params, evaluator=evaluator)
-        data: Json = {
-            "plans": [
-                {
-                    "motion_plans": [[intention_json(i) for i in s.intentions] for s in p.segments],
-                    "goals": [_key_json(s.goal) for s in p.segments],
-                    "segment_utilities": [s.utility for s in p.segments],
-                    "utility": p.utility,
-                    "steps": p.steps,
-                }
-                for p in result.plans
-            ],
-            "found": result.found,
-            "nodes": result.nodes,
-            "simulated_steps": result.simulated_steps,
-            "seconds": result.seconds,
-            "halted": result.halted,
-        }
-        if args.explain:
-            data["trace"] = result.trace.to_json()
-        if args.json:
-            dump_json(data)
-        else:
-            if args.explain:
-                print(result.trace.render())
-                print()
-            for n, p in enumerate(result.plans):
-                print(f"plan {n + 1}: utility {p.utility:+.2f} in {p.steps} steps")
-                for s in p.segments:
-                    from pug_agent.planning.trace import show_key, show_plan
+        data, trace, lines, code = _task_plan(args, interp, percepts, evaluator, motion)
+    else:
+        data, trace, lines, code = _motion_plan(interp, percepts, evaluator, motion)
+    if args.explain:
+        data["trace"] = trace.to_json()
+    if args.json:
+        dump_json(data)
+        return code
+    if args.explain:
+        print(trace.render())
+        print()
+    for line in lines:
+        print(line)
+    return code
 
-                    print(f"  for {show_key(s.goal)}: {show_plan(s.intentions)}  ({s.utility:+.2f})")
-            if not result.plans:
-                print("no task plan found")
-            print(
-                f"({result.nodes} motion plans, {result.simulated_steps} simulated steps, "
-                f"{result.seconds:.3f} s; {result.halted})"
-            )
-        return 0 if result.found > 0 else 1
+
+Planned = tuple[Json, Any, list[str], int]  # JSON output, trace, text lines, exit code
+
+
+def _task_plan(
+    args: argparse.Namespace, interp: Any, percepts: Any, evaluator: Any, motion: MotionParams
+) -> Planned:
+    from pug_agent.planning.task import plan_task
+    from pug_agent.planning.trace import show_key, show_plan
+
+    d = TaskParams()
+    try:
+        params = TaskParams(
+            max_length=args.max_length,
+            n_plans=args.plans,
+            min_utility=args.min_utility,
+            max_nodes=args.max_nodes,
+            seconds=args.seconds if args.seconds is not None else d.seconds,
+            max_steps=args.max_steps if args.max_steps is not None else d.max_steps,
+            motion=motion,
+        )
+    except ValueError as exc:
+        raise PugError(f"bad planning parameter: {exc}") from exc
+    result = plan_task(interp, percepts, params=params, evaluator=evaluator)
+    data: Json = {
+        "plans": [
+            {
+                "motion_plans": [[intention_json(i) for i in s.intentions] for s in p.segments],
+                "goals": [_key_json(s.goal) for s in p.segments],
+                "segment_utilities": [s.utility for s in p.segments],
+                "utility": p.utility,
+                "steps": p.steps,
+            }
+            for p in result.plans
+        ],
+        "found": result.found,
+        "nodes": result.nodes,
+        "simulated_steps": result.simulated_steps,
+        "seconds": result.seconds,
+        "halted": result.halted,
+    }
+    lines = []
+    for n, p in enumerate(result.plans):
+        lines.append(f"plan {n + 1}: utility {p.utility:+.2f} in {p.steps} steps")
+        for s in p.segments:
+            lines.append(f"  for {show_key(s.goal)}: {show_plan(s.intentions)}  ({s.utility:+.2f})")
+    if not result.plans:
+        lines.append("no task plan found")
+    lines.append(
+        f"({result.nodes} motion plans, {result.simulated_steps} simulated steps, "
+        f"{result.seconds:.3f} s; {result.halted})"
+    )
+    return data, result.trace, lines, 0 if result.found > 0 else 1
+
+
+def _motion_plan(interp: Any, percepts: Any, evaluator: Any, motion: MotionParams) -> Planned:
+    from pug_agent.planning.motion import plan_motion
+    from pug_agent.simulation import simulate
 
     mp = plan_motion(interp, percepts, params=motion, evaluator=evaluator)
     traj = simulate(interp, percepts, mp.intentions, motion.horizon, until=set(mp.goals), dt=motion.dt)
     reached = not (set(mp.goals) & mp.rollout.pending)
-    data = {
+    data: Json = {
         "intentions": [intention_json(i) for i in mp.intentions],
         "utility": mp.utility,
         "steps": mp.rollout.steps,
@@ -265,28 +282,18 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "seconds": mp.seconds,
         "halted": mp.halted,
     }
-    if args.explain:
-        data["trace"] = mp.trace.to_json()
-    if args.json:
-        dump_json(data)
-    else:
-        if args.explain:
-            print(mp.trace.render())
-            print()
-        print("intentions:")
-        for i in mp.intentions:
-            print(f"  {i}")
-        if not mp.intentions:
-            print("  (none)")
-        print(
-            f"utility {mp.utility:+.2f} over {mp.rollout.steps} simulated steps; goals "
-            f"{'reached' if reached else 'not reached'}"
-        )
-        print(
-            f"({mp.candidates_considered} candidates, {mp.simulated_steps} simulated steps, "
-            f"{mp.seconds:.3f} s; {mp.halted})"
-        )
-    return 0 if reached else 1
+    lines = ["intentions:", *(f"  {i}" for i in mp.intentions)]
+    if not mp.intentions:
+        lines.append("  (none)")
+    lines.append(
+        f"utility {mp.utility:+.2f} over {mp.rollout.steps} simulated steps; goals "
+        f"{'reached' if reached else 'not reached'}"
+    )
+    lines.append(
+        f"({mp.candidates_considered} candidates, {mp.simulated_steps} simulated steps, "
+        f"{mp.seconds:.3f} s; {mp.halted})"
+    )
+    return data, mp.trace, lines, 0 if reached else 1
 
 
 # --------------------------------------------------------------------------- plot
