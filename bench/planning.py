@@ -11,7 +11,7 @@ Prints, in one run:
    all checked to give the same total utility before timing;
 3. how plan time grows with 1, 2, 4 and 8 obstacles along the way.
 
-    python bench/planning.py [--quick]
+    python bench/planning.py [--quick] [--section N ...]
 """
 
 from __future__ import annotations
@@ -153,15 +153,7 @@ def numpy_loop(steps: int, b: int) -> np.ndarray:
 # --------------------------------------------------------------------------- the benchmark
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
-    args = ap.parse_args(argv)
-    runs = 2 if args.quick else 5
-    interp = Interpreter(load(ROOT / "knowledge" / "robot2d"))
-    percepts = read_percepts(TABLE1)
-    intentions = parse_intentions(PLAN)
-
+def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     print("== 1. plan Figure 1 (Table 1(b) percepts)")
     mp = plan_motion(interp, percepts)
     t_default = best_of(lambda: plan_motion(interp, percepts), runs)
@@ -179,7 +171,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, t in rows:
         print(f"  {name:<46} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
 
+
+def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     print("\n== 2. mental simulation of the Figure 1 plan, simulated steps per second")
+    intentions = parse_intentions(PLAN)
     steps = 150
     want = simulate(interp, percepts, intentions, steps, stop_on_goals=False).total_utility
     assert want == 10.0, want
@@ -215,6 +210,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {name:<28} {b:>6} {rate:>12,.0f} {ratio:>13}")
     print("  (vs hand loop: how many times faster the hand-written loop of the same kind and batch is)")
 
+
+def section3(interp: Interpreter, runs: int) -> None:
     print("\n== 3. plan time with more obstacles along the way (seconds: default, batch always, interpreter)")
     head = ("obstacles", "default", "batch", "interp.", "candidates", "sim. steps", "intentions")
     print("  " + " ".join(f"{h:>{max(9, len(h))}}" for h in head) + f" {'utility':>8}")
@@ -231,6 +228,25 @@ def main(argv: list[str] | None = None) -> int:
             f"  {n:>9} {t:>9.3f} {tb:>9.3f} {ti:>9.3f} {res.candidates_considered:>10} "
             f"{res.simulated_steps:>10} {len(res.intentions):>10} {res.utility:>+8.1f}"
         )
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument(
+        "--section", type=int, action="append", choices=(1, 2, 3), help="run only this section (repeatable)"
+    )
+    args = ap.parse_args(argv)
+    sections = set(args.section or (1, 2, 3))
+    runs = 2 if args.quick else 5
+    interp = Interpreter(load(ROOT / "knowledge" / "robot2d"))
+    percepts = read_percepts(TABLE1)
+    if 1 in sections:
+        section1(interp, percepts, runs)
+    if 2 in sections:
+        section2(interp, percepts, runs)
+    if 3 in sections:
+        section3(interp, runs)
     return 0
 
 
