@@ -115,9 +115,10 @@ def viewer_schema(strict: dict[str, Any]) -> dict[str, Any]:
 
 
 def schema_dir() -> Path | None:
-    """Where the JSON Schemas are: ``$PUG_SCHEMAS``, else ``schemas/`` beside the package."""
+    """Where the JSON Schemas are: ``$PUG_SCHEMAS``, else the copy packaged in ``pug_agent/data/``."""
     env = os.environ.get("PUG_SCHEMAS")
-    for d in ([Path(env)] if env else []) + [Path(__file__).resolve().parents[1] / "schemas"]:
+    packaged = Path(__file__).resolve().parent / "data" / "schemas"  # a link to schemas/ in a checkout
+    for d in ([Path(env)] if env else []) + [packaged]:
         if (d / "percepts.json").is_file():
             return d
     return None
