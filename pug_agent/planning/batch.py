@@ -155,6 +155,12 @@ class BatchSimulator:
         self.owner_scatter = np.zeros((len(self.all_owners), len(self.intentions)))
         self.owner_scatter[np.arange(len(self.all_owners)), self.all_owners] = 1.0
         self.process_scatter = [scatter_matrix([tc for tc, _ in ch], width) for _, ch, _ in self.processes]
+        # every process's changes in one product, when that adds the same numbers: at most two terms per
+        # column, whose sum does not depend on the order
+        self.process_stack = (
+            np.concatenate(self.process_scatter) if self.process_scatter else np.zeros((0, width))
+        )
+        self.fused_processes = bool(self.process_scatter) and self.process_stack.sum(axis=0).max() <= 2.0
         self.motive_unique = [len(set(m.inst.tolist())) == len(m.inst) for m in self.motives]
         self.motive_cols = []  # the instances each motive has a match for
         for m in self.motives:
@@ -313,6 +319,7 @@ class BatchSimulator:
             pr = cp.process
             g = ground(pr.elements, pr.tests, (), sources, cols)
             changes = []
+            shared: dict[object, object] = {}  # one displacement for a *dd and a *da of the same match
             for p in pr.changes:
                 assert p.id is not None
                 for a, expr in p.attrs:
@@ -325,7 +332,7 @@ class BatchSimulator:
                                 f"process {pr.name} changes ^{a}, missing from {p.type} {ident}"
                             )
                         dests.append(-1 if c is None else c)
-                    changes.append((np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots)))
+                    changes.append((np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots, shared)))
             self.processes.append((g, changes, any(may_fail(e) for p in pr.changes for _, e in p.attrs)))
 
     # ------------------------------------------------------------------ running
@@ -436,7 +443,8 @@ class BatchSimulator:
                     app = (np.concatenate(oks, axis=1) @ self.owner_scatter) > 0.0
                     applicable |= np.logical_and(app, alive[:, None])
                 wc = np.where(ctrl_mask, ctrl, w)
-                delta = np.zeros_like(w)
+                delta = None if self.fused_processes else np.zeros_like(w)
+                changed: list[Arr] = []
                 for (g, changes, risky), sc in zip(self.processes, self.process_scatter, strict=True):
                     vals, mask = g.values(wc)
                     ok = mask
@@ -446,8 +454,15 @@ class BatchSimulator:
                             ok = np.logical_and(ok, np.isfinite(v))
                     if outs:
                         kept = outs if ok is True else [np.where(ok, v, 0.0) for v in outs]
-                        delta += np.concatenate(kept, axis=1) @ sc
-                w_next = wc + delta * dt
+                        if delta is None:
+                            changed.extend(kept)
+                        else:
+                            delta += np.concatenate(kept, axis=1) @ sc
+                if delta is None:
+                    delta = (
+                        np.concatenate(changed, axis=1) @ self.process_stack if changed else np.zeros_like(w)
+                    )
+                w_next = wc + (delta if dt == 1.0 else delta * dt)
                 # bookkeeping for the live candidates
                 a = alive
                 every = bool(a.all())

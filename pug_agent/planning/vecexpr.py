@@ -155,8 +155,13 @@ def checked(ok: Any, v: Arr, risky: bool) -> Any:
     return np.logical_and(ok, np.isfinite(v)) if risky else ok
 
 
-def compile_vec(expr: ex.Expr, slots: dict[str, int]) -> VecFn:
-    """Compile an expression into ``f(values) -> array`` over per-match value arrays."""
+def compile_vec(expr: ex.Expr, slots: dict[str, int], shared: dict[Any, Any] | None = None) -> VecFn:
+    """Compile an expression into ``f(values) -> array`` over per-match value arrays.
+
+    Expressions compiled with one ``shared`` dict, and evaluated on the same ``values`` list (a
+    list made afresh for each evaluation), compute a ``*dd`` and a ``*da`` of the same arguments
+    once: both come from one displacement.
+    """
     if isinstance(expr, ex.Const):
         v = expr.value
         return lambda vals: v
@@ -169,7 +174,7 @@ def compile_vec(expr: ex.Expr, slots: dict[str, int]) -> VecFn:
         i = slots[ex.MISMATCH]
         return lambda vals: vals[i]
     if isinstance(expr, ex.Cond):
-        pairs = [(compile_vec(t, slots), compile_vec(v, slots)) for t, v in expr.clauses]
+        pairs = [(compile_vec(t, slots, shared), compile_vec(v, slots, shared)) for t, v in expr.clauses]
 
         last_true = bool(expr.clauses) and isinstance(expr.clauses[-1][0], ex.TrueLit)
         rest = pairs[:-1] if last_true else pairs
@@ -184,6 +189,8 @@ def compile_vec(expr: ex.Expr, slots: dict[str, int]) -> VecFn:
 
         return cond
     assert isinstance(expr, ex.Call)
+    if expr.op in ("*dd", "*da") and shared is not None:
+        return _displacement(expr, slots, shared)
     fn = VEC[expr.op]
     if len(expr.args) == 2 and expr.op in BINARY:
         fn = BINARY[expr.op]  # the ufunc itself: one Python call less per operation
@@ -192,11 +199,89 @@ def compile_vec(expr: ex.Expr, slots: dict[str, int]) -> VecFn:
         # later arithmetic step keeps, so the match's result is not finite and it is dropped
         raw = fn
         fn = lambda *xs: _failed_as_nan(raw(*xs))
-    args = [compile_vec(a, slots) for a in expr.args]
-    if len(args) == 1:
-        (a0,) = args
+    if len(expr.args) == 1:
+        (x,) = expr.args
+        if isinstance(x, (ex.Var, ex.Mismatch)):
+            i = slots[x.name if isinstance(x, ex.Var) else ex.MISMATCH]
+            return lambda vals: fn(vals[i])
+        a0 = compile_vec(x, slots, shared)
         return lambda vals: fn(a0(vals))
-    if len(args) == 2:
-        a0, a1 = args
-        return lambda vals: fn(a0(vals), a1(vals))
+    if len(expr.args) == 2:
+        return _binary(fn, expr.args[0], expr.args[1], slots, shared)
+    args = [compile_vec(a, slots, shared) for a in expr.args]
     return lambda vals: fn(*[a(vals) for a in args])
+
+
+def _slot(expr: ex.Expr, slots: dict[str, int]) -> int | None:
+    if isinstance(expr, ex.Var):
+        return slots[expr.name]
+    if isinstance(expr, ex.Mismatch):
+        return slots[ex.MISMATCH]
+    return None
+
+
+def _binary(
+    fn: Callable[[Any, Any], Any],
+    x: ex.Expr,
+    y: ex.Expr,
+    slots: dict[str, int],
+    shared: dict[Any, Any] | None,
+) -> VecFn:
+    """``fn(x, y)`` with variables and constants read in place: one Python call per operation."""
+
+    def sub(e: ex.Expr) -> VecFn:
+        return compile_vec(e, slots, shared)
+
+    i, j = _slot(x, slots), _slot(y, slots)
+    if i is not None and j is not None:
+        return lambda vals: fn(vals[i], vals[j])
+    if i is not None and isinstance(y, ex.Const):
+        c = y.value
+        return lambda vals: fn(vals[i], c)
+    if j is not None and isinstance(x, ex.Const):
+        c = x.value
+        return lambda vals: fn(c, vals[j])
+    if isinstance(y, ex.Const):
+        c, a0 = y.value, sub(x)
+        return lambda vals: fn(a0(vals), c)
+    if isinstance(x, ex.Const):
+        c, a1 = x.value, sub(y)
+        return lambda vals: fn(c, a1(vals))
+    if i is not None:
+        a1 = sub(y)
+        return lambda vals: fn(vals[i], a1(vals))
+    if j is not None:
+        a0 = sub(x)
+        return lambda vals: fn(a0(vals), vals[j])
+    a0, a1 = sub(x), sub(y)
+    return lambda vals: fn(a0(vals), a1(vals))
+
+
+def _displacement(expr: ex.Call, slots: dict[str, int], shared: dict[Any, Any]) -> VecFn:
+    """``*dd`` or ``*da``, from a displacement computed once per ``values`` for the same arguments."""
+    moved = shared.get(("*moved", expr.args))
+    if moved is None:
+        d_fn, a_fn, m_fn = (compile_vec(a, slots, shared) for a in expr.args)
+        cell: list[Any] = [None, None]
+
+        def moved(vals: list[Any]) -> Any:
+            if cell[0] is not vals:
+                d, a = d_fn(vals), a_fn(vals)
+                cell[1] = (*_moved(d, a, m_fn(vals)), d, a)
+                cell[0] = vals
+            return cell[1]
+
+        shared[("*moved", expr.args)] = moved
+    if expr.op == "*dd":
+
+        def dd(vals: list[Any]) -> Any:
+            dist, _, d, _ = moved(vals)
+            return dist - d
+
+        return dd
+
+    def da(vals: list[Any]) -> Any:
+        _, ang, _, a = moved(vals)
+        return _wrap180(ang - a)
+
+    return da
