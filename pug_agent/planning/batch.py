@@ -152,6 +152,17 @@ class BatchSimulator:
             if self.skills
             else np.zeros(0, dtype=np.intp)
         )
+        self.target_cols = (
+            np.concatenate([tcols for _, _, tcols, _, _ in self.skills])
+            if self.skills
+            else np.zeros(0, dtype=np.intp)
+        )
+        self.target_slices = []
+        offset = 0
+        for g, *_ in self.skills:
+            self.target_slices.append(slice(offset, offset + g.n))
+            offset += g.n
+        self.one_term_per_skill = all(len(controls) == 1 for _, _, _, controls, _ in self.skills)
         self.owner_scatter = np.zeros((len(self.all_owners), len(self.intentions)))
         self.owner_scatter[np.arange(len(self.all_owners)), self.all_owners] = 1.0
         self.process_scatter = [scatter_matrix([tc for tc, _ in ch], width) for _, ch, _ in self.processes]
@@ -380,6 +391,7 @@ class BatchSimulator:
             else np.array([i for i, k in enumerate(self.ukeys) if k in set(until)], dtype=np.intp)
         )
         alive = np.ones(b_n, dtype=bool)
+        all_alive, any_alive = True, b_n > 0
         total = np.zeros(b_n)
         steps = np.zeros(b_n, dtype=np.intp)
         neg_first = np.full((b_n, n_u), -1, dtype=np.intp)
@@ -423,12 +435,14 @@ class BatchSimulator:
                         util += best * dt
                 # controls
                 terms: list[Arr] = []
+                term_oks: list[Arr] = []  # per term, whether its match applies
                 oks: list[Arr] = []
-                for (g, _, tcols, controls, risky), inc, cnt in zip(
-                    self.skills, skill_inc, skill_cnt, strict=True
+                mismatch = 1.0 - w[:, self.target_cols]  # every skill's $mismatch, one slice each
+                for (g, _, _, controls, risky), inc, cnt, cut in zip(
+                    self.skills, skill_inc, skill_cnt, self.target_slices, strict=True
                 ):
                     vals, mask = g.values(w)
-                    vals[g.var_slots[ex.MISMATCH]] = 1.0 - w[:, tcols]
+                    vals[g.var_slots[ex.MISMATCH]] = mismatch[:, cut]
                     ok = inc if mask is True else np.logical_and(mask, inc)
                     outs = [full_shape(fn(vals), b_n, g.n) for _, fn in controls]
                     if repeated:
@@ -436,12 +450,19 @@ class BatchSimulator:
                     if risky:
                         for v in outs:
                             ok = np.logical_and(ok, np.isfinite(v))
-                    terms.extend(np.where(ok, v, 0.0) for v in outs)
+                    terms.extend(outs)
+                    term_oks.extend(ok for _ in outs)
                     oks.append(ok)
-                ctrl = np.concatenate(terms, axis=1) @ self.skill_scatter if terms else np.zeros_like(w)
+                if terms:
+                    every_ok = np.concatenate(oks, axis=1)
+                    ok_terms = every_ok if self.one_term_per_skill else np.concatenate(term_oks, axis=1)
+                    ctrl = np.where(ok_terms, np.concatenate(terms, axis=1), 0.0) @ self.skill_scatter
+                else:
+                    ctrl = np.zeros_like(w)
                 if oks:
-                    app = (np.concatenate(oks, axis=1) @ self.owner_scatter) > 0.0
-                    applicable |= np.logical_and(app, alive[:, None])
+                    every_ok = every_ok if terms else np.concatenate(oks, axis=1)
+                    app = (every_ok @ self.owner_scatter) > 0.0
+                    applicable |= app if all_alive else np.logical_and(app, alive[:, None])
                 wc = np.where(ctrl_mask, ctrl, w)
                 delta = None if self.fused_processes else np.zeros_like(w)
                 changed: list[Arr] = []
@@ -465,11 +486,11 @@ class BatchSimulator:
                 w_next = wc + (delta if dt == 1.0 else delta * dt)
                 # bookkeeping for the live candidates
                 a = alive
-                every = bool(a.all())
+                every = all_alive
                 if every:
                     total = total + util.sum(axis=1)
                     neg = util < 0.0
-                    steps = np.full_like(steps, t + 1)
+                    steps.fill(t + 1)
                     pending_end = pending
                 else:
                     total = np.where(a, total + util.sum(axis=1), total)
@@ -480,13 +501,15 @@ class BatchSimulator:
                     neg_total += np.where(neg, util, 0.0)
                     neg_first = np.where(np.logical_and(neg, neg_first < 0), t, neg_first)
                 paid = new_paid
-                done = ~(pending if focus is None else pending[:, focus]).any(axis=1)
-                stop = np.logical_and(a, done) if stop_on_goals else np.zeros_like(a)
+                stop = None  # None: no candidate stops
+                if stop_on_goals:
+                    done = ~(pending if focus is None else pending[:, focus]).any(axis=1)
+                    stop = np.logical_and(a, done)
                 if cutting:
                     floor = neg_total[np.arange(b_n), np.maximum(cut_k, 0)]
                     quit_ = np.logical_and.reduce([a, cut_k >= 0, floor <= cut_floor])
                     gave_up |= quit_
-                    stop = np.logical_or(stop, quit_)
+                    stop = quit_ if stop is None else np.logical_or(stop, quit_)
                 if every:
                     final_w, final_paid = w_next, paid
                 else:
@@ -494,9 +517,12 @@ class BatchSimulator:
                     final_w[a] = w_next[a]
                     final_paid = final_paid.copy()
                     final_paid[:, a] = paid[:, a]
-                alive = np.logical_and(alive, ~stop)
+                if stop is not None:
+                    alive = np.logical_and(alive, ~stop)
+                    all_alive = bool(alive.all())
+                    any_alive = bool(alive.any())
                 w = w_next
-                if not alive.any():
+                if not any_alive:
                     break
         return {
             "total": total,
