@@ -152,15 +152,15 @@ class BatchSimulator:
             if self.skills
             else np.zeros(0, dtype=np.intp)
         )
-        self.target_cols = (
+        self.aim_cols = (
             np.concatenate([tcols for _, _, tcols, _, _ in self.skills])
             if self.skills
             else np.zeros(0, dtype=np.intp)
         )
-        self.target_slices = []
+        self.aim_slices = []
         offset = 0
         for g, *_ in self.skills:
-            self.target_slices.append(slice(offset, offset + g.n))
+            self.aim_slices.append(slice(offset, offset + g.n))
             offset += g.n
         self.one_term_per_skill = all(len(controls) == 1 for _, _, _, controls, _ in self.skills)
         self.owner_scatter = np.zeros((len(self.all_owners), len(self.intentions)))
@@ -437,12 +437,12 @@ class BatchSimulator:
                 terms: list[Arr] = []
                 term_oks: list[Arr] = []  # per term, whether its match applies
                 oks: list[Arr] = []
-                mismatch = 1.0 - w[:, self.target_cols]  # every skill's $mismatch, one slice each
-                for (g, _, _, controls, risky), inc, cnt, cut in zip(
-                    self.skills, skill_inc, skill_cnt, self.target_slices, strict=True
+                mismatch = 1.0 - w[:, self.aim_cols]  # every skill's $mismatch, one slice each
+                for (g, _, _, controls, risky), inc, cnt, part in zip(
+                    self.skills, skill_inc, skill_cnt, self.aim_slices, strict=True
                 ):
                     vals, mask = g.values(w)
-                    vals[g.var_slots[ex.MISMATCH]] = mismatch[:, cut]
+                    vals[g.var_slots[ex.MISMATCH]] = mismatch[:, part]
                     ok = inc if mask is True else np.logical_and(mask, inc)
                     outs = [full_shape(fn(vals), b_n, g.n) for _, fn in controls]
                     if repeated:
