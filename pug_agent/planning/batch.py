@@ -22,7 +22,7 @@ then uses the generic interpreter.
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +34,7 @@ from pug_agent.memory import Entity, EntityId
 from pug_agent.motives import Ledger
 from pug_agent.planning.grounding import (
     Columns,
+    Gather,
     Grounded,
     GroundingError,
     Source,
@@ -152,6 +153,11 @@ class BatchSimulator:
             if self.skills
             else np.zeros(0, dtype=np.intp)
         )
+        # one gather per phase of a step: each stratum of concepts, motives and skills, processes
+        self.strata = [[grp for grp in stratum if grp.needed] for stratum in self.concept_strata]
+        self.stratum_gathers = [Gather([r.g for grp in st for r in grp.rules]) for st in self.strata]
+        self.choice_gather = Gather([m.g for m in self.motives] + [g for g, *_ in self.skills])
+        self.process_gather = Gather([g for g, *_ in self.processes])
         self.aim_cols = (
             np.concatenate([tcols for _, _, tcols, _, _ in self.skills])
             if self.skills
@@ -183,7 +189,9 @@ class BatchSimulator:
         # concepts, stratum by stratum
         self.groups: list[_InstanceGroup] = []
         self.inst_cols: dict[InstanceKey, int] = {}
+        self.concept_strata: list[list[_InstanceGroup]] = []
         for stratum, _ in interpreter.inference.strata:
+            self.concept_strata.append([])
             by_pred: dict[str, list[_Concept]] = {}
             for cc in stratum:
                 c = cc.concept
@@ -245,6 +253,7 @@ class BatchSimulator:
                         Source(pred, k[1], src_attrs, ("col", int(ver[i])), int(held[i]))
                     )
                 self.groups.append(_InstanceGroup(pred, rules, keys, pad, ver, held, exist, num_attrs))
+                self.concept_strata[-1].append(self.groups[-1])
             for pred, srcs in new_sources.items():
                 sources.setdefault(pred, []).extend(srcs)
 
@@ -402,14 +411,19 @@ class BatchSimulator:
         final_paid = paid.copy()
         ctrl_mask = np.zeros(w.shape[1], dtype=bool)
         ctrl_mask[self.ctrl_idx] = True
+        strata = [gather.bind(b_n) for gather in self.stratum_gathers]
+        choice_bound = self.choice_gather.bind(b_n)
+        process_bound = self.process_gather.bind(b_n)
         with np.errstate(all="ignore"):
             for t in range(horizon):
-                self._infer(w)
+                self._infer(w, strata)
+                choice_nums = self.choice_gather.read(w, choice_bound)
+                motive_nums, skill_nums = choice_nums[: len(self.motives)], choice_nums[len(self.motives) :]
                 util = np.zeros((b_n, n_u))
                 pending = np.zeros((b_n, n_u), dtype=bool)
                 new_paid = paid.copy()
                 for mi, m in enumerate(self.motives):
-                    vals, mask = m.g.values(w)
+                    vals, mask = m.g.values_from(motive_nums[mi], w)
                     u = full_shape(m.utility(vals), b_n, m.g.n)
                     ok = checked(mask, u, m.risky)
                     if ok is True and self.motive_unique[mi]:  # every match holds, one per instance
@@ -438,10 +452,10 @@ class BatchSimulator:
                 term_oks: list[Arr] = []  # per term, whether its match applies
                 oks: list[Arr] = []
                 mismatch = 1.0 - w[:, self.aim_cols]  # every skill's $mismatch, one slice each
-                for (g, _, _, controls, risky), inc, cnt, part in zip(
-                    self.skills, skill_inc, skill_cnt, self.aim_slices, strict=True
+                for (g, _, _, controls, risky), inc, cnt, part, nums in zip(
+                    self.skills, skill_inc, skill_cnt, self.aim_slices, skill_nums, strict=True
                 ):
-                    vals, mask = g.values(w)
+                    vals, mask = g.values_from(nums, w)
                     vals[g.var_slots[ex.MISMATCH]] = mismatch[:, part]
                     ok = inc if mask is True else np.logical_and(mask, inc)
                     outs = [full_shape(fn(vals), b_n, g.n) for _, fn in controls]
@@ -466,8 +480,11 @@ class BatchSimulator:
                 wc = np.where(ctrl_mask, ctrl, w)
                 delta = None if self.fused_processes else np.zeros_like(w)
                 changed: list[Arr] = []
-                for (g, changes, risky), sc in zip(self.processes, self.process_scatter, strict=True):
-                    vals, mask = g.values(wc)
+                process_nums = self.process_gather.read(wc, process_bound)
+                for (g, changes, risky), sc, nums in zip(
+                    self.processes, self.process_scatter, process_nums, strict=True
+                ):
+                    vals, mask = g.values_from(nums, wc)
                     ok = mask
                     outs = [full_shape(fn(vals), b_n, g.n) for _, fn in changes]
                     if risky:
@@ -544,16 +561,20 @@ class BatchSimulator:
         out += [g for g, *_ in self.processes]
         return out
 
-    def _infer(self, w: Arr) -> None:
+    def _infer(self, w: Arr, strata: list[tuple[Arr, list[list[Arr]]] | None]) -> None:
         b_n = w.shape[0]
         thr = self.threshold
-        for grp in self.groups:
-            if not grp.needed:
-                continue
+        for stratum, gather, bound in zip(self.strata, self.stratum_gathers, strata, strict=True):
+            self._infer_stratum(w, stratum, iter(gather.read(w, bound)), b_n, thr)
+
+    def _infer_stratum(
+        self, w: Arr, stratum: list[_InstanceGroup], nums: Iterator[list[Arr]], b_n: int, thr: float
+    ) -> None:
+        for grp in stratum:
             vs, attr_vals = [], []
             all_hold = True
             for r in grp.rules:
-                vals, mask = r.g.values(w)
+                vals, mask = r.g.values_from(next(nums), w)
                 v = full_shape(r.veracity(vals), b_n, r.g.n)
                 ok = checked(mask, v, r.risky)
                 hv = []

@@ -89,11 +89,13 @@ class Grounded:
 
     def values(self, w: Arr) -> tuple[list[Any], Any]:
         """Per-slot values (B, n) or (n,) and the match mask (B, n) for working array ``w``."""
-        if self.num_idx is not None:
-            # one gather for every numeric variable: (B, V, n), split into V views
-            vals: list[Any] = [*w[:, self.num_idx].swapaxes(0, 1), *self.static_vals, *self.rest]
-        else:
-            vals = [*self.static_vals, *self.rest]
+        # one gather for every numeric variable: (B, V, n), split into V views
+        nums = list(w[:, self.num_idx].swapaxes(0, 1)) if self.num_idx is not None else []
+        return self.values_from(nums, w)
+
+    def values_from(self, nums: list[Arr], w: Arr) -> tuple[list[Any], Any]:
+        """:meth:`values`, the numeric variables already gathered from ``w`` (one (B, n) each)."""
+        vals: list[Any] = [*nums, *self.static_vals, *self.rest]
         mask: Any = True
         if len(self.checks_a):
             mask = np.all(w[:, self.checks_a] == w[:, self.checks_b], axis=2)  # (B, n, P) -> (B, n)
@@ -263,6 +265,47 @@ def ground(
         [compile_vec(t, slots) for t in tests],
         np.array(origin, dtype=np.intp),
     )
+
+
+class Gather:
+    """The numeric variables of several rules read from one working array in one gather.
+
+    For a few candidates, :meth:`bind` allocates a buffer that each :meth:`read` overwrites in place
+    (``take`` into it, the per-rule views made once); for many, a fresh fancy index is faster.
+    What a step computes from the views must not be kept past the next read without a copy.
+    """
+
+    SMALL = 8  # candidates up to which a bound buffer pays
+
+    def __init__(self, rules: Sequence[Grounded]) -> None:
+        parts: list[Arr] = []
+        self.cuts: list[list[slice]] = []
+        offset = 0
+        for g in rules:
+            cuts = []
+            if g.num_idx is not None:
+                v, n = g.num_idx.shape
+                cuts = [slice(offset + k * n, offset + (k + 1) * n) for k in range(v)]
+                parts.append(g.num_idx.ravel())
+                offset += v * n
+            self.cuts.append(cuts)
+        self.idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
+
+    def bind(self, b: int) -> tuple[Arr, list[list[Arr]]] | None:
+        """A buffer for ``b`` candidates and, per rule, the views of its variables into it."""
+        if b > self.SMALL:
+            return None
+        buf = np.empty((b, len(self.idx)))
+        return buf, [[buf[:, c] for c in cuts] for cuts in self.cuts]
+
+    def read(self, w: Arr, bound: tuple[Arr, list[list[Arr]]] | None) -> list[list[Arr]]:
+        """Per rule, its numeric variables in ``w``, one (B, n) array each."""
+        if bound is not None:
+            if len(self.idx):
+                np.take(w, self.idx, axis=1, out=bound[0], mode="clip")
+            return bound[1]
+        buf = w[:, self.idx]
+        return [[buf[:, c] for c in cuts] for cuts in self.cuts]
 
 
 def scatter_matrix(dests: Sequence[Arr], width: int) -> Arr:

@@ -219,3 +219,19 @@ def test_agree_on_giving_up(robot_kb) -> None:  # type: ignore[no-untyped-def]
     assert [r.stopped for r in a] == [r.stopped for r in b] == ["gave up", "gave up", "goals"]
     assert [r.steps for r in a] == [r.steps for r in b]
     assert [r.utility for r in a] == [r.utility for r in b]
+
+
+def test_agree_on_a_large_batch(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    # more candidates than Gather.SMALL: the per-step gathers take their other path
+    from pug_agent.planning.grounding import Gather
+
+    plans = (PLANS * 3)[: Gather.SMALL + 5]
+    _compare(Interpreter(robot_kb), read_percepts(TABLE1), plans, horizon=120)
+
+
+def test_agree_on_errands_in_a_large_batch() -> None:
+    interp = Interpreter(load([KNOWLEDGE / "robot2d", KNOWLEDGE / "errands"]))
+    p = read_percepts(KNOWLEDGE / "errands" / "scenes" / "deliver.percepts.lisp")
+    plans = ["", "(move-to R1 P) (turn-to R1 P)", "(move-to R1 D) (turn-to R1 D)"] * 4
+    plans.append("(move-to R1 P) (turn-to R1 P) (move-to R1 D) (turn-to R1 D)")
+    _compare(interp, p, plans)
