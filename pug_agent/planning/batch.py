@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -82,6 +83,19 @@ class _InstanceGroup:
     need_held: bool = True
     single: bool = False
     identity: bool = False
+
+
+@dataclass
+class _Level:
+    """Concept groups evaluated together from one gather; those with one match per instance
+    (``fused``) have their veracities clipped, picked and written together."""
+
+    fused: list[_InstanceGroup]
+    others: list[_InstanceGroup]
+    gather: Gather
+    pick: Arr | None  # column of each fused instance in the concatenated scores; None: in order
+    ver_cols: Arr  # of the fused instances
+    held_cols: Arr | None  # of the fused instances, when some are read
 
 
 @dataclass
@@ -153,9 +167,8 @@ class BatchSimulator:
             if self.skills
             else np.zeros(0, dtype=np.intp)
         )
-        # one gather per phase of a step: each stratum of concepts, motives and skills, processes
-        self.strata = [[grp for grp in stratum if grp.needed] for stratum in self.concept_strata]
-        self.stratum_gathers = [Gather([r.g for grp in st for r in grp.rules]) for st in self.strata]
+        # one gather per phase of a step: each level of concepts, motives and skills, processes
+        self.levels = self._levels(interpreter)
         self.choice_gather = Gather([m.g for m in self.motives] + [g for g, *_ in self.skills])
         self.process_gather = Gather([g for g, *_ in self.processes])
         self.aim_cols = (
@@ -256,6 +269,42 @@ class BatchSimulator:
                 self.concept_strata[-1].append(self.groups[-1])
             for pred, srcs in new_sources.items():
                 sources.setdefault(pred, []).extend(srcs)
+
+    def _levels(self, interpreter: Interpreter) -> list[_Level]:
+        """Strata that do not depend on one another, evaluated together: a level of concepts reads
+        only concepts of earlier levels."""
+        level_of: dict[str, int] = {}
+        by_level: list[list[_InstanceGroup]] = []
+        for (stratum, _), groups in zip(interpreter.inference.strata, self.concept_strata, strict=True):
+            deps = {d for cc in stratum for d in cc.depends if d in level_of}
+            level = 1 + max((level_of[d] for d in deps), default=-1)
+            for cc in stratum:
+                level_of[cc.predicate] = level
+            while len(by_level) <= level:
+                by_level.append([])
+            by_level[level].extend(grp for grp in groups if grp.needed)
+        levels = []
+        for groups in by_level:
+            fused = [grp for grp in groups if grp.single]
+            others = [grp for grp in groups if not grp.single]
+            pick, offset = [], 0
+            for grp in fused:
+                pick.append(grp.pad[:, 0] + offset)
+                offset += sum(r.g.n for r in grp.rules)
+            flat = np.concatenate(pick) if pick else np.zeros(0, dtype=np.intp)
+            levels.append(
+                _Level(
+                    fused,
+                    others,
+                    Gather([r.g for grp in fused + others for r in grp.rules]),
+                    None if np.array_equal(flat, np.arange(offset)) else flat,
+                    np.concatenate([grp.ver_cols for grp in fused]) if fused else flat,
+                    np.concatenate([grp.held_cols for grp in fused])
+                    if any(grp.need_held for grp in fused)
+                    else None,
+                )
+            )
+        return levels
 
     def _motives(self, interpreter: Interpreter, sources: dict[str, list[Source]], cols: Columns) -> None:
         # motives
@@ -411,7 +460,7 @@ class BatchSimulator:
         final_paid = paid.copy()
         ctrl_mask = np.zeros(w.shape[1], dtype=bool)
         ctrl_mask[self.ctrl_idx] = True
-        strata = [gather.bind(b_n) for gather in self.stratum_gathers]
+        strata = [lv.gather.bind(b_n) for lv in self.levels]
         choice_bound = self.choice_gather.bind(b_n)
         process_bound = self.process_gather.bind(b_n)
         with np.errstate(all="ignore"):
@@ -564,15 +613,20 @@ class BatchSimulator:
     def _infer(self, w: Arr, strata: list[tuple[Arr, list[list[Arr]]] | None]) -> None:
         b_n = w.shape[0]
         thr = self.threshold
-        for stratum, gather, bound in zip(self.strata, self.stratum_gathers, strata, strict=True):
-            self._infer_stratum(w, stratum, iter(gather.read(w, bound)), b_n, thr)
+        for lv, bound in zip(self.levels, strata, strict=True):
+            nums = iter(lv.gather.read(w, bound))
+            if lv.fused:
+                self._infer_fused(w, lv, nums, b_n, thr)
+            for grp in lv.others:
+                self._infer_group(w, grp, nums, b_n, thr)
 
-    def _infer_stratum(
-        self, w: Arr, stratum: list[_InstanceGroup], nums: Iterator[list[Arr]], b_n: int, thr: float
-    ) -> None:
-        for grp in stratum:
-            vs, attr_vals = [], []
-            all_hold = True
+    def _infer_fused(self, w: Arr, lv: _Level, nums: Iterator[list[Arr]], b_n: int, thr: float) -> None:
+        vs: list[Arr] = []
+        oks: list[Any] = []
+        attr_sets: list[list[list[Arr]]] = []
+        all_hold = True
+        for grp in lv.fused:
+            attr_vals = []
             for r in grp.rules:
                 vals, mask = r.g.values_from(next(nums), w)
                 v = full_shape(r.veracity(vals), b_n, r.g.n)
@@ -582,43 +636,82 @@ class BatchSimulator:
                     x = full_shape(fn(vals), b_n, r.g.n)
                     ok = checked(ok, x, r.risky)
                     hv.append(x)
-                v = np.minimum(np.maximum(v, 0.0), 1.0)
-                # -1: the match does not hold (True: every match holds)
-                if ok is True:
-                    vs.append(v)
-                else:
-                    all_hold = False
-                    vs.append(np.where(full_shape(ok, b_n, r.g.n), v, -1.0))
-                attr_vals.append(dict(zip([a for a, _ in r.attrs], hv, strict=True)))
-            scored = np.concatenate(vs, axis=1) if len(vs) > 1 else vs[0]
-            if grp.single:  # one match per instance
-                top = scored if grp.identity else scored[:, grp.pad[:, 0]]
-                which = None
-            else:
-                scored = np.concatenate([scored, np.full((b_n, 1), -1.0)], axis=1)
-                cand = scored[:, grp.pad]  # (B, n_inst, k); pad -1 picks the sentinel column
-                best = cand.argmax(axis=2)
-                top = np.take_along_axis(cand, best[:, :, None], axis=2)[:, :, 0]
-                which = np.take_along_axis(np.broadcast_to(grp.pad, cand.shape), best[:, :, None], axis=2)[
-                    :, :, 0
-                ]
-            if grp.need_ver:  # an instance no match gives has veracity 0
-                w[:, grp.ver_cols] = top if all_hold and grp.single else np.maximum(top, 0.0)
-            if grp.need_held:
-                w[:, grp.held_cols] = top >= thr
-            for a, acols in grp.num_attrs:
+                vs.append(v)
+                oks.append(ok)
+                all_hold = all_hold and ok is True
+                attr_vals.append(hv)
+            attr_sets.append(attr_vals)
+        top = np.maximum(np.concatenate(vs, axis=1) if len(vs) > 1 else vs[0], 0.0)
+        np.minimum(top, 1.0, out=top)
+        if not all_hold:  # -1: the match does not hold
+            held = [_full_mask(ok, v.shape) for ok, v in zip(oks, vs, strict=True)]
+            top = np.where(np.concatenate(held, axis=1) if len(held) > 1 else held[0], top, -1.0)
+        if lv.pick is not None:
+            top = top[:, lv.pick]
+        # an instance no match gives has veracity 0
+        w[:, lv.ver_cols] = top if all_hold else np.maximum(top, 0.0)
+        if lv.held_cols is not None:
+            w[:, lv.held_cols] = top >= thr
+        for grp, attr_vals in zip(lv.fused, attr_sets, strict=True):
+            for k, (_, acols) in enumerate(grp.num_attrs):
                 if acols[0] not in self.needed:
                     continue
                 allv = (
-                    np.concatenate([d[a] for d in attr_vals], axis=1)
+                    np.concatenate([hv[k] for hv in attr_vals], axis=1)
                     if len(attr_vals) > 1
-                    else attr_vals[0][a]
+                    else attr_vals[0][k]
                 )
-                if which is None:
-                    w[:, acols] = allv if grp.identity else allv[:, grp.pad[:, 0]]
-                else:
-                    allv = np.concatenate([allv, np.zeros((b_n, 1))], axis=1)
-                    w[:, acols] = np.take_along_axis(allv, np.maximum(which, 0), axis=1)
+                w[:, acols] = allv if grp.identity else allv[:, grp.pad[:, 0]]
+
+    def _infer_group(
+        self, w: Arr, grp: _InstanceGroup, nums: Iterator[list[Arr]], b_n: int, thr: float
+    ) -> None:
+        vs, attr_vals = [], []
+        all_hold = True
+        for r in grp.rules:
+            vals, mask = r.g.values_from(next(nums), w)
+            v = full_shape(r.veracity(vals), b_n, r.g.n)
+            ok = checked(mask, v, r.risky)
+            hv = []
+            for _, fn in r.attrs:
+                x = full_shape(fn(vals), b_n, r.g.n)
+                ok = checked(ok, x, r.risky)
+                hv.append(x)
+            v = np.minimum(np.maximum(v, 0.0), 1.0)
+            # -1: the match does not hold (True: every match holds)
+            if ok is True:
+                vs.append(v)
+            else:
+                all_hold = False
+                vs.append(np.where(full_shape(ok, b_n, r.g.n), v, -1.0))
+            attr_vals.append(dict(zip([a for a, _ in r.attrs], hv, strict=True)))
+        scored = np.concatenate(vs, axis=1) if len(vs) > 1 else vs[0]
+        if grp.single:  # one match per instance
+            top = scored if grp.identity else scored[:, grp.pad[:, 0]]
+            which = None
+        else:
+            scored = np.concatenate([scored, np.full((b_n, 1), -1.0)], axis=1)
+            cand = scored[:, grp.pad]  # (B, n_inst, k); pad -1 picks the sentinel column
+            best = cand.argmax(axis=2)
+            top = np.take_along_axis(cand, best[:, :, None], axis=2)[:, :, 0]
+            which = np.take_along_axis(np.broadcast_to(grp.pad, cand.shape), best[:, :, None], axis=2)[
+                :, :, 0
+            ]
+        if grp.need_ver:  # an instance no match gives has veracity 0
+            w[:, grp.ver_cols] = top if all_hold and grp.single else np.maximum(top, 0.0)
+        if grp.need_held:
+            w[:, grp.held_cols] = top >= thr
+        for a, acols in grp.num_attrs:
+            if acols[0] not in self.needed:
+                continue
+            allv = (
+                np.concatenate([d[a] for d in attr_vals], axis=1) if len(attr_vals) > 1 else attr_vals[0][a]
+            )
+            if which is None:
+                w[:, acols] = allv if grp.identity else allv[:, grp.pad[:, 0]]
+            else:
+                allv = np.concatenate([allv, np.zeros((b_n, 1))], axis=1)
+                w[:, acols] = np.take_along_axis(allv, np.maximum(which, 0), axis=1)
 
     def percepts_at(self, row: Arr) -> list[Entity]:
         """The percepts with the numbers of one row of the working array."""
@@ -631,6 +724,14 @@ class BatchSimulator:
                     attrs[k] = float(row[c])
             out.append(Entity(e.type, e.id, attrs, e.veracity))
         return out
+
+
+def _full_mask(ok: Any, shape: tuple[int, ...]) -> Arr:
+    if isinstance(ok, np.ndarray) and ok.shape == shape:
+        return ok
+    if ok is True:
+        return np.ones(shape, dtype=bool)
+    return np.broadcast_to(ok, shape)
 
 
 def _is_static(expr: ex.Expr, g: Grounded) -> bool:

@@ -115,6 +115,9 @@ BINARY: dict[str, Callable[[Any, Any], Any]] = {
 }
 
 
+FOLDED = frozenset({"+", "-", "*", "min", "max", "and", "or"})  # left folds of a binary operation
+
+
 def truth(x: Any) -> Any:
     if isinstance(x, np.ndarray):
         return x if x.dtype == bool else x.astype(bool)
@@ -208,6 +211,10 @@ def compile_vec(expr: ex.Expr, slots: dict[str, int], shared: dict[Any, Any] | N
         return lambda vals: fn(a0(vals))
     if len(expr.args) == 2:
         return _binary(fn, expr.args[0], expr.args[1], slots, shared)
+    if len(expr.args) > 2 and expr.op in FOLDED and not _node_may_fail(expr):
+        # (+ a b c) as (+ (+ a b) c): the same operations in the same order, one call each
+        head = ex.Call(expr.op, expr.args[:-1])
+        return _binary(BINARY[expr.op], head, expr.args[-1], slots, shared)
     args = [compile_vec(a, slots, shared) for a in expr.args]
     return lambda vals: fn(*[a(vals) for a in args])
 
