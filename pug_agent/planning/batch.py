@@ -191,6 +191,7 @@ class BatchSimulator:
             np.concatenate(self.process_scatter) if self.process_scatter else np.zeros((0, width))
         )
         self.fused_processes = bool(self.process_scatter) and self.process_stack.sum(axis=0).max() <= 2.0
+        self._true_masks: dict[tuple[int, ...], Arr] = {}
         self.motive_unique = [len(set(m.inst.tolist())) == len(m.inst) for m in self.motives]
         self.motive_cols = []  # the instances each motive has a match for
         for m in self.motives:
@@ -211,13 +212,17 @@ class BatchSimulator:
                 g = ground(c.elements, c.tests, c.binds, sources, cols)
                 assert c.head.id is not None
                 ids = [make_id(c.head.id, st) for st in g.statics]
-                numeric = [(a, compile_vec(e, g.var_slots)) for a, e in c.head.attrs if not _is_static(e, g)]
+                numeric = [
+                    (a, compile_vec(e, g.var_slots, checked=True))
+                    for a, e in c.head.attrs
+                    if not _is_static(e, g)
+                ]
                 static = [(a, e) for a, e in c.head.attrs if _is_static(e, g)]
                 by_pred.setdefault(c.head.type, []).append(
                     _Concept(
                         c.head.type,
                         g,
-                        compile_vec(c.veracity, g.var_slots),
+                        compile_vec(c.veracity, g.var_slots, checked=True),
                         numeric,
                         static,
                         ids,
@@ -327,7 +332,7 @@ class BatchSimulator:
                     cm.index,
                     cm.achievement,
                     g,
-                    compile_vec(m.utility, g.var_slots),
+                    compile_vec(m.utility, g.var_slots, checked=True),
                     np.array(inst, dtype=np.intp),
                     may_fail(m.utility),
                 )
@@ -376,7 +381,9 @@ class BatchSimulator:
                     for s in g.statics:
                         c = self.pcols.get((p.type, make_id(p.id, s), a))
                         dests.append(-1 if c is None or c not in self.ctrl_cols else c)
-                    controls.append((np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots)))
+                    controls.append(
+                        (np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots, checked=True))
+                    )
             self.skills.append(
                 (g, np.array(owners, dtype=np.intp), np.array(tcols, dtype=np.intp), controls, risky)
             )
@@ -401,7 +408,9 @@ class BatchSimulator:
                                 f"process {pr.name} changes ^{a}, missing from {p.type} {ident}"
                             )
                         dests.append(-1 if c is None else c)
-                    changes.append((np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots, shared)))
+                    changes.append(
+                        (np.array(dests, dtype=np.intp), compile_vec(expr, g.var_slots, shared, checked=True))
+                    )
             self.processes.append((g, changes, any(may_fail(e) for p in pr.changes for _, e in p.attrs)))
 
     # ------------------------------------------------------------------ running
@@ -460,9 +469,10 @@ class BatchSimulator:
         final_paid = paid.copy()
         ctrl_mask = np.zeros(w.shape[1], dtype=bool)
         ctrl_mask[self.ctrl_idx] = True
-        strata = [lv.gather.bind(b_n) for lv in self.levels]
-        choice_bound = self.choice_gather.bind(b_n)
-        process_bound = self.process_gather.bind(b_n)
+        width = w.shape[1]
+        strata = [lv.gather.bind(b_n, width) for lv in self.levels]
+        choice_bound = self.choice_gather.bind(b_n, width)
+        process_bound = self.process_gather.bind(b_n, width)
         with np.errstate(all="ignore"):
             for t in range(horizon):
                 self._infer(w, strata)
@@ -495,7 +505,7 @@ class BatchSimulator:
                         pending |= np.logical_and(fresh, best == 0.0)
                         new_paid[mi] |= pays
                     else:
-                        util += best * dt
+                        util += best if dt == 1.0 else best * dt
                 # controls
                 terms: list[Arr] = []
                 term_oks: list[Arr] = []  # per term, whether its match applies
@@ -610,7 +620,7 @@ class BatchSimulator:
         out += [g for g, *_ in self.processes]
         return out
 
-    def _infer(self, w: Arr, strata: list[tuple[Arr, list[list[Arr]]] | None]) -> None:
+    def _infer(self, w: Arr, strata: list[tuple[Arr, Arr, list[list[Arr]]]]) -> None:
         b_n = w.shape[0]
         thr = self.threshold
         for lv, bound in zip(self.levels, strata, strict=True):
@@ -644,7 +654,7 @@ class BatchSimulator:
         top = np.maximum(np.concatenate(vs, axis=1) if len(vs) > 1 else vs[0], 0.0)
         np.minimum(top, 1.0, out=top)
         if not all_hold:  # -1: the match does not hold
-            held = [_full_mask(ok, v.shape) for ok, v in zip(oks, vs, strict=True)]
+            held = [self._full_mask(ok, v.shape) for ok, v in zip(oks, vs, strict=True)]
             top = np.where(np.concatenate(held, axis=1) if len(held) > 1 else held[0], top, -1.0)
         if lv.pick is not None:
             top = top[:, lv.pick]
@@ -662,6 +672,18 @@ class BatchSimulator:
                     else attr_vals[0][k]
                 )
                 w[:, acols] = allv if grp.identity else allv[:, grp.pad[:, 0]]
+
+    def _full_mask(self, ok: Any, shape: tuple[int, ...]) -> Arr:
+        """A match mask as an array of ``shape``; all-true masks made once (read only)."""
+        if isinstance(ok, np.ndarray) and ok.shape == shape:
+            return ok
+        if ok is not True:
+            return np.broadcast_to(ok, shape)
+        got = self._true_masks.get(shape)
+        if got is None:
+            got = self._true_masks[shape] = np.ones(shape, dtype=bool)
+            got.flags.writeable = False
+        return got
 
     def _infer_group(
         self, w: Arr, grp: _InstanceGroup, nums: Iterator[list[Arr]], b_n: int, thr: float
@@ -724,14 +746,6 @@ class BatchSimulator:
                     attrs[k] = float(row[c])
             out.append(Entity(e.type, e.id, attrs, e.veracity))
         return out
-
-
-def _full_mask(ok: Any, shape: tuple[int, ...]) -> Arr:
-    if isinstance(ok, np.ndarray) and ok.shape == shape:
-        return ok
-    if ok is True:
-        return np.ones(shape, dtype=bool)
-    return np.broadcast_to(ok, shape)
 
 
 def _is_static(expr: ex.Expr, g: Grounded) -> bool:

@@ -268,44 +268,43 @@ def ground(
 
 
 class Gather:
-    """The numeric variables of several rules read from one working array in one gather.
+    """The numeric variables of several rules read from one working array in one ``take``.
 
-    For a few candidates, :meth:`bind` allocates a buffer that each :meth:`read` overwrites in place
-    (``take`` into it, the per-rule views made once); for many, a fresh fancy index is faster.
-    What a step computes from the views must not be kept past the next read without a copy.
+    :meth:`bind` allocates, for a batch size, a buffer holding each variable as a contiguous
+    (B, n) block (faster to compute with than a strided view) and makes the views once; each
+    :meth:`read` overwrites the buffer in place.  What a step computes from the views must not be
+    kept past the next read without a copy.
     """
 
-    SMALL = 8  # candidates up to which a bound buffer pays
-
     def __init__(self, rules: Sequence[Grounded]) -> None:
-        parts: list[Arr] = []
-        self.cuts: list[list[slice]] = []
-        offset = 0
+        self.blocks: list[list[Arr]] = []  # per rule, the columns of each numeric variable
         for g in rules:
-            cuts = []
-            if g.num_idx is not None:
-                v, n = g.num_idx.shape
-                cuts = [slice(offset + k * n, offset + (k + 1) * n) for k in range(v)]
-                parts.append(g.num_idx.ravel())
-                offset += v * n
-            self.cuts.append(cuts)
-        self.idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
+            self.blocks.append(list(g.num_idx) if g.num_idx is not None else [])
 
-    def bind(self, b: int) -> tuple[Arr, list[list[Arr]]] | None:
-        """A buffer for ``b`` candidates and, per rule, the views of its variables into it."""
-        if b > self.SMALL:
-            return None
-        buf = np.empty((b, len(self.idx)))
-        return buf, [[buf[:, c] for c in cuts] for cuts in self.cuts]
+    def bind(self, b: int, width: int) -> tuple[Arr, Arr, list[list[Arr]]]:
+        """For ``b`` candidates and a working array ``width`` wide: the flat indices, the buffer
+        and, per rule, the views of its variables into it."""
+        rows = np.arange(b, dtype=np.intp)[:, None] * width
+        parts = [(rows + cols[None, :]).ravel() for blocks in self.blocks for cols in blocks]
+        flat = np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
+        buf = np.empty(len(flat))
+        views: list[list[Arr]] = []
+        offset = 0
+        for blocks in self.blocks:
+            mine = []
+            for cols in blocks:
+                mine.append(buf[offset : offset + b * len(cols)].reshape(b, len(cols)))
+                offset += b * len(cols)
+            views.append(mine)
+        return flat, buf, views
 
-    def read(self, w: Arr, bound: tuple[Arr, list[list[Arr]]] | None) -> list[list[Arr]]:
-        """Per rule, its numeric variables in ``w``, one (B, n) array each."""
-        if bound is not None:
-            if len(self.idx):
-                np.take(w, self.idx, axis=1, out=bound[0], mode="clip")
-            return bound[1]
-        buf = w[:, self.idx]
-        return [[buf[:, c] for c in cuts] for cuts in self.cuts]
+    @staticmethod
+    def read(w: Arr, bound: tuple[Arr, Arr, list[list[Arr]]]) -> list[list[Arr]]:
+        """Per rule, its numeric variables in ``w`` (B, width), one (B, n) array each."""
+        flat, buf, views = bound
+        if len(flat):
+            np.take(w.reshape(-1), flat, out=buf, mode="wrap")  # indices in range: wrap never wraps
+        return views
 
 
 def scatter_matrix(dests: Sequence[Arr], width: int) -> Arr:

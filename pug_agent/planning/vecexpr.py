@@ -155,11 +155,20 @@ def _failed_as_nan(x: Any) -> Any:
 
 
 def checked(ok: Any, v: Arr, risky: bool) -> Any:
-    return np.logical_and(ok, np.isfinite(v)) if risky else ok
+    if not risky:
+        return ok
+    finite = np.isfinite(v)
+    return finite if ok is True else np.logical_and(ok, finite)
 
 
-def compile_vec(expr: ex.Expr, slots: dict[str, int], shared: dict[Any, Any] | None = None) -> VecFn:
+def compile_vec(
+    expr: ex.Expr, slots: dict[str, int], shared: dict[Any, Any] | None = None, *, checked: bool = False
+) -> VecFn:
     """Compile an expression into ``f(values) -> array`` over per-match value arrays.
+
+    ``checked``: the caller drops a match whose result is not finite (:func:`checked`), so an
+    operation that fails at the root (or in a value of a ``cond`` there) may give infinity as well
+    as NaN: nothing computes with it.
 
     Expressions compiled with one ``shared`` dict, and evaluated on the same ``values`` list (a
     list made afresh for each evaluation), compute a ``*dd`` and a ``*da`` of the same arguments
@@ -177,7 +186,10 @@ def compile_vec(expr: ex.Expr, slots: dict[str, int], shared: dict[Any, Any] | N
         i = slots[ex.MISMATCH]
         return lambda vals: vals[i]
     if isinstance(expr, ex.Cond):
-        pairs = [(compile_vec(t, slots, shared), compile_vec(v, slots, shared)) for t, v in expr.clauses]
+        pairs = [
+            (compile_vec(t, slots, shared), compile_vec(v, slots, shared, checked=checked))
+            for t, v in expr.clauses
+        ]
 
         last_true = bool(expr.clauses) and isinstance(expr.clauses[-1][0], ex.TrueLit)
         rest = pairs[:-1] if last_true else pairs
@@ -197,7 +209,7 @@ def compile_vec(expr: ex.Expr, slots: dict[str, int], shared: dict[Any, Any] | N
     fn = VEC[expr.op]
     if len(expr.args) == 2 and expr.op in BINARY:
         fn = BINARY[expr.op]  # the ufunc itself: one Python call less per operation
-    if _node_may_fail(expr):
+    if _node_may_fail(expr) and not checked:
         # where the interpreter would raise (x/0, log of a negative), give NaN, which every
         # later arithmetic step keeps, so the match's result is not finite and it is dropped
         raw = fn

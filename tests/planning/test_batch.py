@@ -222,10 +222,8 @@ def test_agree_on_giving_up(robot_kb) -> None:  # type: ignore[no-untyped-def]
 
 
 def test_agree_on_a_large_batch(robot_kb) -> None:  # type: ignore[no-untyped-def]
-    # more candidates than Gather.SMALL: the per-step gathers take their other path
-    from pug_agent.planning.grounding import Gather
-
-    plans = (PLANS * 3)[: Gather.SMALL + 5]
+    # more candidates than a few: the per-step arrays have many rows
+    plans = (PLANS * 3)[:13]
     _compare(Interpreter(robot_kb), read_percepts(TABLE1), plans, horizon=120)
 
 
