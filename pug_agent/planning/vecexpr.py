@@ -3,7 +3,8 @@
 The batch simulator's counterpart of :mod:`pug_agent.expressions`: the same
 syntax trees and builtins, evaluated elementwise.  An operation that would
 raise in the interpreter (division by zero, log of a negative) gives NaN, so
-that the match it belongs to can be dropped (docs/semantics.md).
+that the match it belongs to can be dropped (docs/semantics.md); at the root of
+a result the caller checks for finiteness, infinity does as well, and is left.
 """
 
 from __future__ import annotations
