@@ -233,3 +233,41 @@ def test_agree_on_errands_in_a_large_batch() -> None:
     plans = ["", "(move-to R1 P) (turn-to R1 P)", "(move-to R1 D) (turn-to R1 D)"] * 4
     plans.append("(move-to R1 P) (turn-to R1 P) (move-to R1 D) (turn-to R1 D)")
     _compare(interp, p, plans)
+
+
+SUMMED = """
+(controls (agent ^speed))
+(concepts
+  ((close ^id (?a ?b)) :elements ((agent ^id ?a) (thing ^id ?b ^d ?d)) :veracity (- 1.0 (/ ?d 5.0))))
+(motives
+  ((close ^id (?a ?b)) :conditions ((agent ^id ?a) (thing ^id ?b ^d ?d))
+   :utility (cond ((< ?d 0.5) 5.0) (t 0.0)) :type achievement)
+  ((far ^id ?a) :conditions ((agent ^id ?a ^odo ?o)) :utility (cond ((> ?o 2.0) -1.0) (t 0.0))
+   :type maintenance))
+(skills
+  ((go ?a ?b) :elements ((agent ^id ?a) (thing ^id ?b))
+   :control ((agent ^id ?a ^speed (* 0.2 $mismatch))) :target ((close ^id (?a ?b)))))
+(processes
+  ((approach ?a ?b) :elements ((agent ^id ?a ^speed ?s) (thing ^id ?b ^d ?d))
+   :changes ((thing ^id ?b ^d (- ?s)) (agent ^id ?a ^odo (* 0.1 ?s)))))
+"""
+
+
+def test_agree_when_several_matches_change_one_attribute() -> None:
+    # three matches add to the agent's ^odo each step: the processes' changes are summed one
+    # process after another, not in one product
+    interp = Interpreter(loads(SUMMED))
+    percepts = parse_percepts(
+        "(agent ^id A ^speed 0.0 ^odo 0.0) (thing ^id B ^d 3.0) (thing ^id C ^d 4.0) (thing ^id D ^d 2.5)"
+    )
+    sim = BatchSimulator(interp, percepts, parse_intentions("(go A B) (go A C)"))
+    assert not sim.fused_processes
+    _compare(interp, percepts, ["", "(go A B)", "(go A C)", "(go A B) (go A C)"], horizon=80)
+
+
+def test_robot_knowledge_takes_the_fused_paths(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    # what the agreement tests above cover on this knowledge: one product for every process's
+    # changes, and every concept needed evaluated in one level from one gather
+    sim = BatchSimulator(Interpreter(robot_kb), read_percepts(TABLE1), parse_intentions(PLANS[3]))
+    assert sim.fused_processes
+    assert len(sim.levels) == 1 and sim.levels[0].fused and not sim.levels[0].others
