@@ -75,7 +75,6 @@ class _InstanceGroup:
     pad: Arr  # (n_inst, k) match index into the concatenation, -1 padded
     ver_cols: Arr
     held_cols: Arr
-    exist_cols: Arr
     num_attrs: list[tuple[str, Arr]]  # attr -> (n_inst,) columns
     # what later rules read (filled in once everything is grounded)
     needed: bool = True
@@ -256,7 +255,6 @@ class BatchSimulator:
                             static_attrs[(pred, ident)][a] = _static_value(e, r.g, j)
                 ver = np.array([cols.col(("v", k)) for k in keys], dtype=np.intp)
                 held = np.array([cols.col(("h", k)) for k in keys], dtype=np.intp)
-                exist = np.array([cols.col(("e", k)) for k in keys], dtype=np.intp)
                 num_attrs = [
                     (a, np.array([cols.col(("a", k, a)) for k in keys], dtype=np.intp)) for a in num_names
                 ]
@@ -270,7 +268,7 @@ class BatchSimulator:
                     new_sources.setdefault(pred, []).append(
                         Source(pred, k[1], src_attrs, ("col", int(ver[i])), int(held[i]))
                     )
-                self.groups.append(_InstanceGroup(pred, rules, keys, pad, ver, held, exist, num_attrs))
+                self.groups.append(_InstanceGroup(pred, rules, keys, pad, ver, held, num_attrs))
                 self.concept_strata[-1].append(self.groups[-1])
             for pred, srcs in new_sources.items():
                 sources.setdefault(pred, []).extend(srcs)
