@@ -764,11 +764,11 @@ def _static_value(expr: ex.Expr, g: Grounded, j: int) -> object:
     raise GroundingError("a computed head attribute that is not a number")
 
 
-# A batch step costs about as much as two or three interpreter cycles of a small scene whatever the
-# batch size, an interpreter cycle grows with the entities perceived, and a batch runs until its
-# longest candidate stops (bench/planning.py): with fewer than this many candidates x percepts, the
-# interpreter, one plan after another, is faster.
-MIN_BATCH = 24
+# A batch step costs about as much as one interpreter cycle of a small scene whatever the batch
+# size, an interpreter cycle grows with the entities perceived, and a batch runs until its longest
+# candidate stops (bench/planning.py): with fewer than this many candidates x percepts, the
+# interpreter, one plan after another, is as fast or faster.
+MIN_BATCH = 8
 
 
 class BatchEvaluator:
