@@ -65,6 +65,19 @@ class _Concept:
     risky: bool = True  # an expression may give a non-finite value
 
 
+def _rule_values(r: _Concept, nums: list[Arr], w: Arr, b_n: int) -> tuple[Arr, Any, list[Arr]]:
+    """One concept's veracities, match mask and head attributes over a batch, each (B, matches)."""
+    vals, mask = r.g.values_from(nums, w)
+    v = full_shape(r.veracity(vals), b_n, r.g.n)
+    ok = checked(mask, v, r.risky)
+    hv = []
+    for _, fn in r.attrs:
+        x = full_shape(fn(vals), b_n, r.g.n)
+        ok = checked(ok, x, r.risky)
+        hv.append(x)
+    return v, ok, hv
+
+
 @dataclass
 class _InstanceGroup:
     """The instances of one predicate and the matches (over all its rules) that give them."""
@@ -636,14 +649,7 @@ class BatchSimulator:
         for grp in lv.fused:
             attr_vals = []
             for r in grp.rules:
-                vals, mask = r.g.values_from(next(nums), w)
-                v = full_shape(r.veracity(vals), b_n, r.g.n)
-                ok = checked(mask, v, r.risky)
-                hv = []
-                for _, fn in r.attrs:
-                    x = full_shape(fn(vals), b_n, r.g.n)
-                    ok = checked(ok, x, r.risky)
-                    hv.append(x)
+                v, ok, hv = _rule_values(r, next(nums), w, b_n)
                 vs.append(v)
                 oks.append(ok)
                 all_hold = all_hold and ok is True
@@ -689,14 +695,7 @@ class BatchSimulator:
         vs, attr_vals = [], []
         all_hold = True
         for r in grp.rules:
-            vals, mask = r.g.values_from(next(nums), w)
-            v = full_shape(r.veracity(vals), b_n, r.g.n)
-            ok = checked(mask, v, r.risky)
-            hv = []
-            for _, fn in r.attrs:
-                x = full_shape(fn(vals), b_n, r.g.n)
-                ok = checked(ok, x, r.risky)
-                hv.append(x)
+            v, ok, hv = _rule_values(r, next(nums), w, b_n)
             v = np.minimum(np.maximum(v, 0.0), 1.0)
             # -1: the match does not hold (True: every match holds)
             if ok is True:
