@@ -1,4 +1,9 @@
-"""The interpreter knows no domain: every fact about robots lives in knowledge/."""
+"""The interpreter knows no domain: every fact about robots lives in knowledge/.
+
+Two places are views of domains by design and are named here with their reason: the live system's wire
+contract is per robot (``pug/<robot-id>/...``), and ``pug plot`` draws two-dimensional egocentric
+scenes (it reads ``^distance``, ``^angle`` and ``^radius``, and assumes no value of any of them).
+"""
 
 from __future__ import annotations
 
@@ -7,10 +12,13 @@ import re
 from .conftest import ROOT
 
 PACKAGE = ROOT / "pug_agent"
-# The live system's wire contract is per robot by design (pug/<robot-id>/...); the interpreter is not.
 LIVE = {"runtime", "transport"}
 LIVE_FILES = {"logger.py"}
-WORDS = re.compile(r"robot|obstacle", re.IGNORECASE)
+VIEWS = {"planning/plot.py"}
+# names and attributes of the robot domain (knowledge/robot2d and its scenes)
+WORDS = re.compile(r"robot|obstacle|radius|heading|move-rate|turn-rate", re.IGNORECASE)
+# the robot domain's sizes, as literals: a default radius in code is a fact about one robot
+SIZES = re.compile(r"(?<![\w.])0\.(15|4|25)(?![\w.])")
 
 
 def test_no_domain_word_in_the_interpreter() -> None:
@@ -21,5 +29,7 @@ def test_no_domain_word_in_the_interpreter() -> None:
             continue
         checked += 1
         for n, line in enumerate(path.read_text().splitlines(), 1):
-            assert not WORDS.search(line), f"{rel}:{n}: {line.strip()}"
+            assert not SIZES.search(line), f"{rel}:{n}: {line.strip()}"
+            if rel.as_posix() not in VIEWS:
+                assert not WORDS.search(line), f"{rel}:{n}: {line.strip()}"
     assert checked >= 15  # the language, the cycle's modules and the planners were all read

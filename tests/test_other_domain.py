@@ -7,7 +7,7 @@ import itertools
 import pytest
 
 from pug_agent.cycle import Interpreter
-from pug_agent.knowledge import load, read_percepts
+from pug_agent.knowledge import load, loads, read_percepts
 from pug_agent.skills import parse_intentions
 
 from .conftest import FIXTURES, KNOWLEDGE
@@ -41,13 +41,31 @@ def test_one_cycle_through_concepts_motives_skills_processes() -> None:
     assert room.attrs["temperature"] == pytest.approx(18.27)
 
 
-def test_simulation_warms_the_room_until_comfort_pays() -> None:
+def test_simulation_warms_the_room_but_proportional_control_stays_short_of_the_setpoint() -> None:
     kb = load(THERMO)
     results = Interpreter(kb).simulate(read_percepts(KITCHEN), parse_intentions("(heat H1 kitchen)"), 60)
     temps = [next(e for e in r.state.percepts if e.id == "kitchen").attrs["temperature"] for r in results]
     assert all(b > a for a, b in itertools.pairwise(temps))  # monotone warming
+    # the heater's power falls with the gap while the window leaks: a steady error, comfort never pays
+    assert 19.0 < temps[-1] < 20.0
+    assert all(r.utility(("comfortable", "kitchen")) == 0.0 for r in results)
+
+
+def test_an_achievement_pays_once_when_first_reached_though_it_stays_reached() -> None:
+    # the same domain with a heater that keeps a bias of 0.5: it overshoots the setpoint of 20
+    text = (THERMO / "thermostat.lisp").read_text()
+    biased = text.replace("(* 2.0 $mismatch)", "(+ 0.5 (* 2.0 $mismatch))")
+    assert biased != text
+    results = Interpreter(loads(biased)).simulate(
+        read_percepts(KITCHEN), parse_intentions("(heat H1 kitchen)"), 30
+    )
+    temps = [next(e for e in r.state.percepts if e.id == "kitchen").attrs["temperature"] for r in results]
     paid = [r.utility(("comfortable", "kitchen")) for r in results]
-    assert paid.count(5.0) <= 1
+    first = next(i for i, t in enumerate(temps) if t >= 20.0)
+    assert first > 0 and all(t >= 20.0 for t in temps[first:])  # reached, then held to the end
+    assert paid[first] == 5.0
+    assert paid.count(5.0) == 1
+    assert sum(paid) == 5.0
 
 
 def test_recursive_concepts_reach_a_fixpoint() -> None:

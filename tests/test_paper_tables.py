@@ -53,18 +53,26 @@ def test_skill_text_move_rate_from_veracity_0_518(robot_kb) -> None:  # type: ig
     assert r.controls[("robot", "R1")]["turn-rate"] == 0.0  # declared, set by nobody
 
 
-def test_process_text_changes(robot_kb) -> None:  # type: ignore[no-untyped-def]
+def test_process_text_changes_summed_over_both_processes(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    # the paper's numbers: move-rate 0.145 at distance 5.105 and angle 33.189 to O1 predicts -0.121 for
+    # distance and 0.913 for angle (move-relative); a turn toward O1 adds -turn-rate to every angle
+    # (turn-relative), and the two processes' effects on one attribute are summed
     percepts = parse_percepts(
-        "(robot ^id R1 ^radius 0.15 ^move-rate 0.145 ^turn-rate 0.0)"
+        "(robot ^id R1 ^radius 0.15 ^move-rate 0.0 ^turn-rate 0.0)"
+        "(object ^id O3 ^type target ^distance 5.383333 ^angle 0.0 ^radius 0.4)"
         "(object ^id O1 ^type obstacle ^distance 5.105 ^angle 33.189 ^radius 0.4)"
     )
-    r = Interpreter(robot_kb).cycle(percepts, [])
-    # no intention sets move-rate, so the cycle's control is 0: use the process directly
-    assert r.changes[("object", "O1")]["distance"] == pytest.approx(0.0)
-    from pug_agent.expressions import delta_angle, delta_distance
-
-    assert delta_distance(5.105, 33.189, 0.145) == pytest.approx(-0.121, abs=0.002)
-    assert delta_angle(5.105, 33.189, 0.145) == pytest.approx(0.913, abs=0.002)
+    r = Interpreter(robot_kb).cycle(percepts, parse_intentions("(move-to R1 O3) (turn-to R1 O1)"))
+    controls = r.controls[("robot", "R1")]
+    assert controls["move-rate"] == pytest.approx(0.145, abs=1e-6)
+    turn = controls["turn-rate"]
+    assert turn == pytest.approx(5.0 * 33.189 / 180.0)  # 5 * sign(a) * mismatch of robot-facing
+    o1, o3 = r.changes[("object", "O1")], r.changes[("object", "O3")]
+    assert o1["distance"] == pytest.approx(-0.121, abs=0.002)
+    assert o1["angle"] == pytest.approx(0.913 - turn, abs=0.002)
+    assert o3["distance"] == pytest.approx(-0.145, abs=1e-6)  # straight ahead: the full step
+    assert o3["angle"] == pytest.approx(-turn)
+    assert {p.process for p in r.predictions} >= {"move-relative", "turn-relative"}
 
 
 def test_process_changes_through_the_cycle(robot_kb) -> None:  # type: ignore[no-untyped-def]

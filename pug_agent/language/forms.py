@@ -217,7 +217,7 @@ class Builder:
             if isinstance(a, Symbol) and a.name.startswith("^") and len(a.name) > 1 and a.name != "^id":
                 attrs.append(a.name[1:])
             else:
-                self.error(f"expected a control attribute such as ^move-rate, found {_show(a)}", a.span)
+                self.error(f"expected a control attribute (^NAME), found {_show(a)}", a.span)
         if not attrs:
             self.error("a control declaration names at least one ^attribute", node.span)
         return ControlDecl(node.items[0].name, tuple(attrs), node.span)
@@ -270,7 +270,7 @@ class Builder:
         while i < len(rest):
             key = rest[i]
             if not isinstance(key, Symbol) or not key.name.startswith("^") or len(key.name) < 2:
-                self.error(f"expected an attribute such as ^distance, found {_show(key)}", key.span)
+                self.error(f"expected an attribute (^NAME), found {_show(key)}", key.span)
                 return None
             if i + 1 >= len(rest):
                 self.error(f"attribute {key.name} has no value", key.span)

@@ -12,9 +12,7 @@ was found (task); 1 not; 2 bad input.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-from collections.abc import Sequence
 from typing import Any
 
 from pug_agent.cli import dump_json
@@ -299,65 +297,18 @@ def _motion_plan(interp: Any, percepts: Any, evaluator: Any, motion: MotionParam
 # --------------------------------------------------------------------------- plot
 
 
-def world_poses(
-    steps: Sequence[Sequence[Any]],
-) -> tuple[dict[Any, tuple[float, float]], list[tuple[float, float, float]]]:
-    """Object positions and the agent's poses in the frame of its first pose.
-
-    The percepts are egocentric: every entity with ``^distance`` and ``^angle``
-    (degrees, positive to the left) is seen from the agent.  The first step fixes
-    the world frame (agent at the origin facing +x); each later pose is the rigid
-    transform that best maps the objects seen then onto their first positions
-    (least squares over all objects, so it needs at least two that stay put).
-    """
-
-    def polar(ents: Sequence[Any]) -> dict[Any, tuple[float, float]]:
-        out = {}
-        for e in ents:
-            d, a = e.attrs.get("distance"), e.attrs.get("angle")
-            if isinstance(d, (int, float)) and isinstance(a, (int, float)):
-                r = math.radians(a)
-                out[e.key] = (d * math.cos(r), d * math.sin(r))
-        return out
-
-    world = polar(steps[0])
-    if len(world) < 2:
-        raise PugError("plot needs at least two entities with ^distance and ^angle to place the agent")
-    poses = []
-    for ents in steps:
-        seen = polar(ents)
-        keys = [k for k in seen if k in world]
-        qx = sum(seen[k][0] for k in keys) / len(keys)
-        qy = sum(seen[k][1] for k in keys) / len(keys)
-        px = sum(world[k][0] for k in keys) / len(keys)
-        py = sum(world[k][1] for k in keys) / len(keys)
-        s_dot = s_cross = 0.0
-        for k in keys:
-            ax, ay = seen[k][0] - qx, seen[k][1] - qy
-            bx, by = world[k][0] - px, world[k][1] - py
-            s_dot += ax * bx + ay * by
-            s_cross += ax * by - ay * bx
-        th = math.atan2(s_cross, s_dot)
-        c, s = math.cos(th), math.sin(th)
-        poses.append((px - (c * qx - s * qy), py - (s * qx + c * qy), math.degrees(th)))
-    return world, poses
-
-
 def cmd_plot(args: argparse.Namespace) -> int:
+    from pug_agent.planning import plot
     from pug_agent.planning.motion import plan_motion
+    from pug_agent.planning.task import plan_task
     from pug_agent.simulation import simulate
     from pug_agent.skills import parse_intentions
 
     try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        plot.pyplot()
     except ImportError:
         print("pug plot needs matplotlib: pip install 'pug[plot]'", file=sys.stderr)
         return 2
-    from pug_agent.planning.task import plan_task
-
     interp, percepts, evaluator = _setup(args)
     motion = _motion_params(args)
     segments: list[tuple[Any, Any]] = []  # (intentions, goals to wait for)
@@ -379,66 +330,11 @@ def cmd_plot(args: argparse.Namespace) -> int:
         traj = simulate(interp, here, intentions, motion.horizon, ledger, until=until, dt=motion.dt)
         trajs.append(traj)
         here, ledger = traj.final_percepts, traj.final_ledger
-    steps = [s for t in trajs for s in t.steps]
-    if not steps:
+    if not any(t.steps for t in trajs):
         print("nothing to draw: the simulation has no step", file=sys.stderr)
         return 1
-    frames = [s.percepts for s in steps] + [trajs[-1].final_percepts]
-    world, poses = world_poses(frames)
-    goal_ids = {p for s in steps[:1] for g in _goal_keys(s) for p in _parts(g[1])}
-    bad_ids = {p for s in steps for k, u in s.utilities.items() if u < 0 for p in _parts(k[1])}
-    for s in steps:  # objects a negative-utility motive is about, held or not
-        for k, entry in s.result.utilities.items():
-            if any(c.motive.type == "maintenance" for c in entry.contributions) and entry.utility <= 0:
-                bad_ids.update(_parts(k[1]))
-    first = {e.key: e for e in frames[0]}
-    agent = next((e for e in frames[0] if e.key not in world), None)
-    ar = float(agent.attrs.get("radius", 0.15)) if agent is not None else 0.15  # type: ignore[arg-type]
-    fig, ax = plt.subplots(figsize=(8, 5))
-    for key, (x, y) in world.items():
-        e = first[key]
-        r = float(e.attrs.get("radius", 0.2))  # type: ignore[arg-type]
-        name = str(e.id)
-        if e.id in goal_ids:
-            ax.add_patch(plt.Circle((x, y), r, color="tab:green", alpha=0.35))
-            ax.plot([x], [y], marker="*", color="tab:green", markersize=14)
-        elif e.id in bad_ids:
-            ax.add_patch(plt.Circle((x, y), r, color="tab:red", alpha=0.35))
-        else:
-            ax.add_patch(plt.Circle((x, y), r, color="tab:gray", alpha=0.35))
-        ax.annotate(name, (x, y), ha="center", va="center", fontsize=9)
-    n = max(1, args.poses)
-    idx = sorted({round(k * (len(poses) - 1) / max(1, n - 1)) for k in range(n)})
-    ax.plot([p[0] for p in poses], [p[1] for p in poses], color="tab:blue", linewidth=0.8)
-    for k in idx:
-        x, y, th = poses[k]
-        ax.add_patch(plt.Circle((x, y), ar, fill=False, color="tab:blue"))
-        ax.plot(
-            [x, x + ar * 1.6 * math.cos(math.radians(th))],
-            [y, y + ar * 1.6 * math.sin(math.radians(th))],
-            color="tab:blue",
-            linewidth=1.2,
-        )
-    ax.set_aspect("equal")
-    ax.autoscale_view()
-    title = " then ".join(" ".join(str(i) for i in ints) or "(no intentions)" for ints, _ in segments)
-    ax.set_title(title, fontsize=8, wrap=True)
-    ax.set_xlabel("x (start frame)")
-    ax.set_ylabel("y")
-    ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(args.out, dpi=120)
-    plt.close(fig)
+    titles = [" ".join(str(i) for i in ints) or "(no intentions)" for ints, _ in segments]
+    steps, poses = plot.draw(trajs, titles, args.out, args.poses)
     total = sum(t.total_utility for t in trajs)
-    print(f"wrote {args.out}: {len(steps)} steps, {len(idx)} poses, utility {total:+.2f}")
+    print(f"wrote {args.out}: {steps} steps, {poses} poses, utility {total:+.2f}")
     return 0
-
-
-def _goal_keys(step: Any) -> list[Any]:
-    from pug_agent.simulation import outstanding
-
-    return [g.key for g in outstanding(step.result)]
-
-
-def _parts(ident: Any) -> tuple[str, ...]:
-    return (ident,) if isinstance(ident, str) else tuple(ident)

@@ -5,11 +5,13 @@ from __future__ import annotations
 import ast
 import builtins
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from pug_agent.cycle import Interpreter
 from pug_agent.errors import ErrorList, PugError
-from pug_agent.knowledge import load
+from pug_agent.knowledge import load, loads, parse_percepts
 
 from ..conftest import FIXTURES
 
@@ -54,19 +56,37 @@ def test_rendered_error_shows_the_line_and_a_caret(monkeypatch: pytest.MonkeyPat
     assert lines[2].index("^") == lines[1].index("frobnicate")
 
 
-def test_python_names_are_rejected_and_never_run(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_python_names_are_rejected_as_functions(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(ERRORS)
-    calls: list[str] = []
-    real_import = builtins.__import__
+    for name in ("__import__", "eval", "exec", "open", "getattr"):
+        text = f"(concepts ((near ^id ?x) :elements ((thing ^id ?x)) :veracity ({name} ?x)))"
+        with pytest.raises(PugError, match=f"unknown function '{name}'"):
+            loads(text, "python.lisp")
 
-    def spy(name: str, *args: object, **kwargs: object) -> object:
-        calls.append(name)
-        return real_import(name, *args, **kwargs)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(builtins, "__import__", spy)
-    with pytest.raises(PugError, match="unknown function '__import__'"):
-        load("python_import.lisp")
-    assert "os" not in calls
+def test_knowledge_and_percept_text_never_reaches_an_evaluator(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Symbols of a file are data: never imported, never part of any source that is evaluated."""
+    seen: list[str] = []
+    real = {name: getattr(builtins, name) for name in ("__import__", "eval", "exec", "compile")}
+
+    def spy(name: str) -> Any:
+        def call(*args: Any, **kwargs: Any) -> Any:
+            seen.extend(repr(a) for a in args[:1])  # the module name, or the source text
+            return real[name](*args, **kwargs)
+
+        return call
+
+    for name in real:
+        monkeypatch.setattr(builtins, name, spy(name))
+    kb = loads(
+        "(concepts ((chosen ^id ?x) :elements ((thing ^id ?x ^tag ?t)) :tests ((= ?t antigravity))"
+        " :veracity 1.0))"
+    )
+    percepts = parse_percepts("(thing ^id this ^tag antigravity) (thing ^id that ^tag other)")
+    state = Interpreter(kb).infer(percepts)
+    monkeypatch.undo()
+    assert state.held(("chosen", "this")) and not state.held(("chosen", "that"))  # the symbols were used
+    assert not [s for s in seen if "antigravity" in s or s == "'this'"], seen
 
 
 def test_the_interpreter_never_calls_eval_or_exec() -> None:

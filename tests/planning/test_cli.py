@@ -87,7 +87,7 @@ def test_plot_writes_a_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
 def test_world_poses_recover_the_path() -> None:
     from pug_agent.cycle import Interpreter
     from pug_agent.knowledge import load, read_percepts
-    from pug_agent.planning.cli import world_poses
+    from pug_agent.planning.plot import world_poses
     from pug_agent.simulation import simulate
     from pug_agent.skills import parse_intentions
 

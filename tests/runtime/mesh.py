@@ -18,9 +18,8 @@ from typing import Any
 import zenoh
 
 from pug_agent.runtime.run import Child, _zenoh_flags
-from pug_agent.transport.codec import StatusMsg, decode, to_wire
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
-from pug_agent.transport.topics import Topics
+from tests import routes
 
 PUG = [sys.executable, "-m", "pug_agent.cli"]
 
@@ -78,13 +77,9 @@ class Mesh:
         with self._cond:
             return set(self._alive)
 
-    def status(self, robot: str, process: str) -> dict[str, Any] | None:
-        for reply in self.session.get(Topics(robot).status(process), timeout=3.0):
-            if reply.ok is not None:
-                msg = decode("status", reply.ok.payload.to_bytes())
-                assert isinstance(msg, StatusMsg)
-                return to_wire(msg)
-        return None
+    def status(self, robot: str, process: str) -> dict[str, Any]:
+        """The process's status, the query retried until it answers (bounded)."""
+        return routes.wire_status(self.session, robot, process)
 
     def close(self) -> None:
         for child in reversed(self.children):

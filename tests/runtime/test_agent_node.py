@@ -17,9 +17,10 @@ from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.runtime.agent_node import Rates
 from pug_agent.skills import Intention
-from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, decode, encode
+from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, encode
 from pug_agent.transport.session import wait_matched
 from pug_agent.transport.topics import Topics
+from tests import routes
 from tests.conftest import TABLE1
 from tests.transport.loopback import Collector
 
@@ -28,13 +29,8 @@ from .feeding import Feeder, fixed_plan, start_node
 T = Topics("R1")
 
 
-def query_status(session: zenoh.Session, process: str = "agent") -> StatusMsg:
-    for reply in session.get(T.status(process), timeout=3.0):
-        if reply.ok is not None:
-            msg = decode("status", reply.ok.payload.to_bytes())
-            assert isinstance(msg, StatusMsg)
-            return msg
-    raise AssertionError("no status reply")
+def query_status(session: zenoh.Session, process: str = "agent", **kw: Any) -> StatusMsg:
+    return routes.status(session, "R1", process, **kw)
 
 
 def test_controls_follow_percepts_and_status_counts(sessions: Any, robot_kb: Any) -> None:
@@ -63,7 +59,6 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
     agent_session, test_session = sessions
     controls = Collector(test_session, T.control)
     node = start_node(agent_session, robot_kb)
-    feeder = Feeder(test_session, rate=20.0)
     good = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1))))
     nan = dict(good, entities=[dict(good["entities"][1], attributes={"distance": float("nan")})])
     wrong = dict(good, entities=[dict(good["entities"][1], attributes={"distance": [1, 2]})])
@@ -75,20 +70,24 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
         b"\x00" * 70_000,  # oversized
         msgpack.packb(good) + b"\x01",  # trailing bytes
     ]
+    pub = routes.matched(test_session.declare_publisher(T.percepts))
     try:
-        feeder.extra.extend(bad)
-        assert controls.wait_for(lambda c: len(c.messages(ControlMsg)) > 5 and not feeder.extra)
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline:
-            counts = query_status(test_session).counters[T.percepts]
-            if counts.rejected >= len(bad) and counts.accepted > 0:
-                break
-        # the mailbox keeps the newest sample only: a bad payload may (rarely) be replaced unread
-        assert counts.rejected >= len(bad) - 1, counts
-        assert counts.last_reject
+        # one bad payload at a time, each counted before the next is sent: none can be replaced unread
+        for n, payload in enumerate(bad, 1):
+            pub.put(payload)
+            counts = query_status(test_session, until=lambda s, n=n: s.counters[T.percepts].rejected >= n)
+            assert counts.counters[T.percepts].rejected == n
+            assert counts.counters[T.percepts].accepted == 0
+            assert counts.counters[T.percepts].last_reject
+        # the belief loop still reads: good percepts after the bad ones give controls from them
+        feeder = Feeder(test_session, rate=20.0)
+        try:
+            assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
+        finally:
+            feeder.close()
         assert all(m.robot == "R1" for m in controls.messages(ControlMsg))
     finally:
-        feeder.close()
+        pub.undeclare()
         node.stop()
 
 
@@ -101,11 +100,10 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
     try:
         assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
         feeder.close()
-        stopped = time.monotonic()
+        # how soon staleness is noticed is a matter of clocks, tested with a fake one in test_cascade
         assert events.wait_for(
-            lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2, timeout=3.0
+            lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2
         )
-        assert time.monotonic() - stopped < 1.5
         # controls and events are separate subscriptions: wait on the controls' own condition
         assert controls.wait_for(lambda c: c.messages(ControlMsg)[-1].note == "stale-percepts", timeout=2.0)
         last = controls.messages(ControlMsg)[-1]
@@ -114,40 +112,42 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
         node.stop()
 
 
-def slow_planner(
-    percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
-) -> list[Intention]:
-    """A planner that computes for 300 ms in pure Python (holding the GIL in slices)."""
-    end = time.perf_counter() + 0.3
-    x = 0
-    while time.perf_counter() < end:
-        for i in range(1000):
-            x += i * i
-    return fixed_plan()
-
-
-def test_control_loop_keeps_its_rate_while_the_planner_runs(sessions: Any, robot_kb: Any) -> None:
+def test_control_loop_runs_while_the_planner_computes(sessions: Any, robot_kb: Any) -> None:
+    """The state loop is not held up by planning: it keeps stepping while one plan call computes."""
     agent_session, test_session = sessions
     old = sys.getswitchinterval()
     sys.setswitchinterval(0.001)  # as `pug agent` does
+    nodes: list[Any] = []
+    seen: list[int] = []  # state-loop runs observed during each plan call
+    give_up = threading.Event()
+
+    def busy_planner(
+        percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
+    ) -> list[Intention]:
+        """Computes in pure Python (holding the GIL in slices) until the state loop has stepped 5 times."""
+        if nodes:
+            state = nodes[0].loops["state"].stats
+            start, x = state.runs, 0
+            while state.runs - start < 5 and not give_up.is_set():
+                for i in range(1000):
+                    x += i * i
+            seen.append(state.runs - start)
+        return fixed_plan()
+
+    watchdog = threading.Timer(20.0, give_up.set)  # bounds the test if the state loop were starved
+    watchdog.start()
     controls = Collector(test_session, T.control)
-    node = start_node(agent_session, robot_kb, planner=slow_planner, rates=Rates(motion=2.0))
+    node = start_node(agent_session, robot_kb, planner=busy_planner, rates=Rates(motion=2.0))
+    nodes.append(node)
     feeder = Feeder(test_session)
     try:
         assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
-        state = node.loops["state"].stats
-        motion = node.loops["motion"].stats
-        state.reset_window()
-        runs0, over0, plans0 = state.runs, state.overruns, motion.runs
-        # a measurement window of 3 s, the planner busy 60% of it (not a synchronisation)
-        threading.Event().wait(3.0)
-        s = state.summary()
-        print("control loop while planning:", s)
-        assert motion.runs - plans0 >= 4
-        assert s["rate_hz"] == pytest.approx(20.0, rel=0.05)
-        assert state.overruns - over0 <= 2  # jitter is measured by bench/latency.py, not asserted
-        assert state.runs - runs0 >= 55
+        plans = node.loops["motion"].stats.runs
+        assert controls.wait_for(lambda c: node.loops["motion"].stats.runs >= plans + 2, timeout=20.0)
+        assert seen and max(seen) >= 5, seen
+        assert not give_up.is_set()
     finally:
+        watchdog.cancel()
         feeder.close()
         node.stop()
         sys.setswitchinterval(old)

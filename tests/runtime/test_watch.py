@@ -7,6 +7,7 @@ from typing import Any
 
 from pug_agent.runtime.watch import Watcher, format_event, format_status, format_trace, query_status
 from pug_agent.transport.codec import EventMsg, StatusMsg, TopicCount, TraceItem, TraceMsg
+from tests import routes
 
 from .feeding import Feeder, start_node
 
@@ -55,6 +56,7 @@ def test_watch_and_status_of_a_running_agent(sessions: Any, robot_kb: Any) -> No
         assert len(lines) == 6
         assert any(line.startswith("[beliefs ") for line in lines)
         assert any(line.startswith("[intentions ") for line in lines)
+        routes.status(test_session, "R1", "agent")  # the queryable is reachable: one query finds it
         replies = query_status(test_session, "R1")
         assert [m.process for m in replies] == ["agent"]
         assert replies[0].counters["pug/R1/percepts"].accepted > 0

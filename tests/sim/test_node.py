@@ -10,12 +10,13 @@ import msgpack
 import pytest
 import zenoh
 
-from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, WorldMsg, decode, encode
+from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, WorldMsg, encode
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched
 from pug_agent.transport.topics import Topics
 from pug_sim.node import SimNode, SimOptions
 from pug_sim.world import load_world
 
+from .. import routes
 from ..transport.loopback import Collector
 from .test_world import FIGURE1
 
@@ -67,11 +68,12 @@ def test_controls_move_the_robot_then_time_out(sim: tuple[zenoh.Session, SimNode
     assert events.wait_for(lambda c: "control-resumed" in _kinds(c))
     assert world.wait_for(lambda c: any(w.items[0].attributes["x"] > 0 for w in c.messages(WorldMsg)))
 
-    # no more controls: within the timeout (0.3 s) plus a tick, the robot stops and an event says so
-    last_control = time.monotonic()
-    assert events.wait_for(lambda c: "control-timeout" in _kinds(c), timeout=5.0)
-    waited = time.monotonic() - last_control
-    assert 0.25 < waited < 1.0
+    # no more controls: once the last one is older than the timeout (0.3 s), the robot stops and an
+    # event says so, with the age the simulator measured on its own clock
+    assert events.wait_for(lambda c: "control-timeout" in _kinds(c))
+    timeout = next(e for e in events.messages(EventMsg) if e.kind == "control-timeout")
+    assert timeout.data["timeout"] == 0.3
+    assert float(timeout.data["age"]) > 0.3
     n = len(percepts.messages(PerceptsMsg))
     assert percepts.wait_for(lambda c: len(c.messages(PerceptsMsg)) > n + 2)
     latest = percepts.messages(PerceptsMsg)[-1].entities()[0]
@@ -82,20 +84,16 @@ def test_controls_move_the_robot_then_time_out(sim: tuple[zenoh.Session, SimNode
     assert "not msgpack" in count.last_reject  # the last one sent was truncated
 
     # the status queryable
-    replies = list(session.get(T.status("sim"), timeout=5.0))
-    assert len(replies) == 1 and replies[0].ok is not None
-    status = decode("status", replies[0].ok.payload.to_bytes())
-    assert isinstance(status, StatusMsg) and status.process == "sim"
+    status = routes.status(session, "R1", "sim")
+    assert status.process == "sim"
     assert status.counters[T.control].rejected == 10
     assert status.loops["step"]["runs"] > 0
 
 
 def test_liveliness_token(sim: tuple[zenoh.Session, SimNode]) -> None:
     session, _ = sim
-    deadline = time.monotonic() + 5.0
-    keys: list[str] = []
-    while not keys and time.monotonic() < deadline:  # bounded: the token appears once linked
-        keys = [str(r.ok.key_expr) for r in session.liveliness().get(T.alive_all, timeout=1.0) if r.ok]
+    routes.token(session, T.alive_all)
+    keys = [str(r.ok.key_expr) for r in session.liveliness().get(T.alive_all, timeout=5.0) if r.ok]
     assert keys == [T.alive("sim")]
 
 
