@@ -92,6 +92,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PugError as exc:
         print(exc.render(), file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        return _closed_pipe()
+
+
+EXIT_PIPE = 128 + 13  # what a shell reports for a writer stopped by SIGPIPE (`pug ... | head`)
+
+
+def _closed_pipe() -> int:
+    """The reader of our output went away: stop quietly, as Unix tools do, with no traceback."""
+    import os
+
+    # Python flushes stdout again at exit and would print "Exception ignored ... BrokenPipeError"
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # stdout is not a file (an embedding program's stream)
+        pass
+    return EXIT_PIPE
 
 
 # --------------------------------------------------------------------------- commands

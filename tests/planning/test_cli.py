@@ -142,5 +142,5 @@ def test_plot_without_matplotlib_says_how_to_get_it(
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib now raises ImportError
     code = main(["plot", str(ROBOT2D), "--percepts", str(TABLE1), "--out", str(tmp_path / "x.png")])
     assert code == 2
-    assert "pip install 'pug[plot]'" in capsys.readouterr().err
+    assert "pip install 'pug-agent[plot]'" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
