@@ -125,10 +125,12 @@ def default_out_dir() -> Path:
     return Path("pug-runs") / time.strftime("run-%Y%m%d-%H%M%S")
 
 
-def _zenoh_flags(listen: str, connect: Sequence[str]) -> list[str]:
+def _zenoh_flags(listen: str, connect: Sequence[str], config: Path | None = None) -> list[str]:
     flags = ["--mode", "peer", "--no-multicast-scouting", "--listen", listen]
     for c in connect:
         flags += ["--connect", c]
+    if config is not None:
+        flags += ["--config", str(config)]
     return flags
 
 
@@ -265,6 +267,7 @@ class Runner:
     def run(self) -> int:
         import zenoh
 
+        from pug_agent.transport.security import init_profile
         from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
 
         world_path, kb_paths, world = self.prepare()
@@ -273,8 +276,12 @@ class Runner:
         out_dir = Path(self.args.out) if self.args.out else default_out_dir()
         out_dir.mkdir(parents=True, exist_ok=True)
         log_path = out_dir / "run.mcap"
+        # --secure: a new authority and role certificates for this run only, mutual TLS on loopback
+        profile = init_profile(out_dir / "secure", force=True) if self.args.secure else None
+        roles = {"run": "tools", "logger": "log", "agent": "agent", "sim": "sim"}
+        configs = {k: profile.config(r) if profile else None for k, r in roles.items()}
         ports = [free_tcp_port() for _ in range(4)]
-        eps = [endpoint(p) for p in ports]  # run, logger, agent, sim
+        eps = [endpoint(p, "tls" if profile else "tcp") for p in ports]  # run, logger, agent, sim
         py = [sys.executable, "-m", "pug_agent.cli"]
         logger_argv = [*py, "log", "--robot", robot, "--out", str(log_path)]
         agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *self.args.agent_arg]
@@ -288,7 +295,8 @@ class Runner:
             plan = plan[1:]
         watch = Watch(targets, robot)
         started = time.monotonic()
-        with zenoh.open(loopback_config([eps[0]], [])) as session:
+        own = configs["run"]
+        with zenoh.open(loopback_config([eps[0]], [], str(own) if own else None)) as session:
             subs = self._subscribe(session, watch)
             statuses: dict[str, dict[str, Any] | None] = {}
             ok = False
@@ -297,7 +305,7 @@ class Runner:
                     names = " ".join(sorted(targets)) or "none"
                     self.say(f"pug run: world {world_path}, robot {robot}, targets {names}")
                     for name, token, argv, listen, connect in plan:
-                        argv = [*argv, *_zenoh_flags(listen, connect)]
+                        argv = [*argv, *_zenoh_flags(listen, connect, configs[name])]
                         child = Child(name, argv, out_dir / f"{name}.txt")
                         child.start()
                         self.children.append(child)
@@ -462,6 +470,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--quiet", action="store_true", help="no progress, only the summary")
     p.add_argument("--no-log", action="store_true", help="do not start the logger")
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="the secured profile: a new authority and role certificates in OUT/secure, mutual TLS "
+        "between the processes and access control per role (docs/security.md)",
+    )
     p.add_argument(
         "--agent-arg", action="append", default=[], metavar="ARG", help="pass ARG to pug agent (repeatable)"
     )

@@ -5,11 +5,14 @@ Stable interface:
 * ``add_zenoh_args(parser)`` adds the flags of zenoh-python's examples, long forms only (so they never
   clash with a subcommand's short options): ``--mode {peer,client}``, ``--connect ENDPOINT`` and
   ``--listen ENDPOINT`` (repeatable), ``--config FILE`` (a Zenoh JSON5 configuration),
-  ``--no-multicast-scouting``, and ``--cfg KEY:VALUE`` (any configuration path, VALUE in JSON5).
-* ``config_from_args(args) -> zenoh.Config``: the file first, then each flag on top of it.
-* ``loopback_config(listen, connect) -> zenoh.Config``: peer mode, multicast scouting off, the given
-  ``tcp/127.0.0.1:PORT`` endpoints; what tests and ``pug run`` use.
-* ``free_tcp_port()``: a TCP port on 127.0.0.1 that was free a moment ago; ``endpoint(port)``.
+  ``--no-multicast-scouting``, ``--cfg KEY:VALUE`` (any configuration path, VALUE in JSON5), and
+  ``--insecure`` (leave protected mode).
+* ``config_from_args(args) -> zenoh.Config``: the file first, then each flag on top of it, then protected
+  mode (:mod:`.protected`): without a security configuration or ``--insecure``, loopback only.
+* ``loopback_config(listen, connect, config=None) -> zenoh.Config``: peer mode, multicast scouting off,
+  the given ``tcp/127.0.0.1:PORT`` (or ``tls/...``) endpoints, on top of a configuration file if given
+  (a role's file of the secured profile); what tests and ``pug run`` use.
+* ``free_tcp_port()``: a TCP port on 127.0.0.1 that was free a moment ago; ``endpoint(port, protocol)``.
 * ``wait_matched(publisher, timeout) -> bool``: wait until a subscriber matches the publisher, since
   samples put before that are lost.
 
@@ -26,6 +29,8 @@ import socket
 import threading
 
 import zenoh
+
+from pug_agent.transport.protected import protect
 
 
 def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
@@ -48,6 +53,12 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         help="set a Zenoh configuration path to a JSON5 value, e.g. --cfg 'transport/link/tx/lease:2000'",
+    )
+    g.add_argument(
+        "--insecure",
+        action="store_true",
+        help="with no security configuration, still listen beyond loopback or scout by multicast (only on "
+        "a private network; see `pug secure` and docs/security.md)",
     )
 
 
@@ -77,12 +88,16 @@ def config_from_args(args: argparse.Namespace) -> zenoh.Config:
             conf.insert_json5(key, value)
         except zenoh.ZError as exc:
             raise ValueError(f"zenoh configuration {key}={value}: {exc}") from None
+    protect(conf, insecure=bool(getattr(args, "insecure", False)))
     return conf
 
 
-def loopback_config(listen: list[str], connect: list[str]) -> zenoh.Config:
-    """Peer mode, multicast scouting off, listening on ``listen`` and connecting to ``connect``."""
-    conf = zenoh.Config()
+def loopback_config(listen: list[str], connect: list[str], config: str | None = None) -> zenoh.Config:
+    """Peer mode, multicast scouting off, listening on ``listen`` and connecting to ``connect``.
+
+    ``config`` is a Zenoh configuration file to start from (e.g. a role's file of the secured profile).
+    """
+    conf = zenoh.Config.from_file(config) if config else zenoh.Config()
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
@@ -98,8 +113,8 @@ def free_tcp_port() -> int:
         return port
 
 
-def endpoint(port: int) -> str:
-    return f"tcp/127.0.0.1:{port}"
+def endpoint(port: int, protocol: str = "tcp") -> str:
+    return f"{protocol}/127.0.0.1:{port}"
 
 
 def wait_matched(publisher: zenoh.Publisher, timeout: float = 5.0) -> bool:
