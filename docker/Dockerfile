@@ -27,8 +27,10 @@ RUN python3 -m venv /opt/pug \
  && rm -rf /src/build /wheels \
  && pug check /opt/pug/lib/python3*/site-packages/pug_agent/data/knowledge/robot2d
 
-# unprivileged at run time; logs go to /logs (a volume in compose.yaml)
-RUN useradd --create-home --uid 1000 pug && mkdir -p /logs && chown pug /logs
+# unprivileged at run time; logs go to /logs (a volume in compose.yaml), the secured profile of
+# compose.secure.yaml to /secure and its authority's key to /ca (volumes that take this ownership)
+RUN useradd --create-home --uid 1000 pug && mkdir -p /logs /secure /ca && chown pug /logs /secure /ca \
+ && chmod 700 /secure /ca
 USER pug
 WORKDIR /logs
 ENTRYPOINT ["pug"]

@@ -7,6 +7,11 @@
 # 7447 in its own container and connects to the ones listed before it, so the three form a full mesh
 # (Zenoh peers do not relay for each other).  Peers retry a connect that fails, so start order does not
 # matter.  The log is written to the `logs` volume.
+#
+# Not secured: anyone on the `pug` network could publish controls.  Each daemon passes --insecure, since
+# protected mode refuses to listen beyond loopback without a security configuration; that is acceptable
+# only because this bridge network is private to the project.  compose.secure.yaml is the secured
+# variant (mutual TLS and access control per role, docs/security.md).
 x-pug: &pug
   image: pug:local
   build:
@@ -24,20 +29,20 @@ services:
   logger:
     <<: *pug
     command: [log, --robot, R1, --out, /logs/R1.mcap,
-              --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447"]
+              --insecure, --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447"]
     volumes: [logs:/logs]
 
   agent:
     <<: *pug
     command: [agent, --robot, R1,
-              --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447",
+              --insecure, --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447",
               --connect, "tcp/logger:7447"]
     depends_on: [logger]
 
   sim:
     <<: *pug
     command: [sim, --robot, R1,
-              --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447",
+              --insecure, --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447",
               --connect, "tcp/logger:7447", --connect, "tcp/agent:7447"]
     depends_on: [logger, agent]
 

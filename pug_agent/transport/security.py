@@ -153,6 +153,7 @@ class Profile:
 
     folder: Path
     configs: dict[str, Path]
+    kept: bool = False  # True when ``keep`` left a profile already there
 
     def config(self, role: str) -> Path:
         return self.configs[role]
@@ -200,7 +201,7 @@ def init_profile(
     configs = {role: folder / f"{role}.json5" for role in ROLES}
     if present and not force:
         if keep and len(present) == len(files):
-            return Profile(folder, configs)
+            return Profile(folder, configs, kept=True)
         names = ", ".join(p.name for p in present[:3]) + (", ..." if len(present) > 3 else "")
         what = "holds part of a profile" if keep else "already holds a profile"
         raise FileExistsError(
@@ -340,7 +341,7 @@ def cmd_init(args: argparse.Namespace) -> int:
         )
     except (OSError, ValueError) as exc:
         raise PugError(str(exc)) from None
-    print(f"secured profile in {profile.folder}:")
+    print(f"secured profile in {profile.folder}{' (kept as it was)' if profile.kept else ''}:")
     for role in ROLES:
         print(f"  {role:<6} --config {profile.config(role)}")
     print("listen and connect with tls/HOST:PORT endpoints; docs/security.md says what each role may do")
