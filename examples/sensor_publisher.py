@@ -12,6 +12,12 @@ speeds are the control values times the agent's state rate (20 Hz).
     pug agent --listen tcp/127.0.0.1:7447 --no-multicast-scouting &
     python examples/sensor_publisher.py --connect tcp/127.0.0.1:7447 --duration 20
 
+With the secured profile (docs/security.md), the sensor holds a certificate of the ``sim`` role:
+
+    pug secure issue DIR sim --name sensor
+    pug agent --config DIR/agent.json5 --listen tls/127.0.0.1:7447 --no-multicast-scouting &
+    python examples/sensor_publisher.py --config DIR/sensor.json5 --connect tls/127.0.0.1:7447
+
 Prints one line per second and a final JSON line (``reached``, distance left,
 controls received).  Exit 0 when the target was reached.
 """
@@ -115,12 +121,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot", default="R1")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT")
+    p.add_argument("--config", metavar="FILE", help="a Zenoh configuration to start from (JSON5)")
     p.add_argument("--rate", type=float, default=50.0, help="percepts per second (50)")
     p.add_argument("--state-rate", type=float, default=20.0, help="the agent's state rate (20)")
     p.add_argument("--duration", type=float, default=30.0, help="give up after S seconds (30)")
     args = p.parse_args(argv)
 
-    conf = zenoh.Config()
+    conf = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("connect/endpoints", json.dumps(args.connect))

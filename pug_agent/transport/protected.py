@@ -8,8 +8,8 @@ As Redis does it: unless its Zenoh configuration is secured, or ``--insecure`` i
   listen on an address that is not loopback, or to scout by multicast (which links it to any peer of the
   network that answers, and lets that peer publish to it).
 
-A configuration is *secured* when every link is mutual TLS: ``transport/link/protocols`` names only
-``tls`` or ``quic``, ``transport/link/tls/enable_mtls`` is true and a root certificate is set, so that
+A configuration is *secured* when every link is mutual TLS: ``transport/link/protocols`` is ``["tls"]``,
+``transport/link/tls/enable_mtls`` is true and a root certificate is set, so that
 only peers holding a certificate of that authority can link at all (``pug secure init`` writes such
 configurations, with access control on top).  Loopback is ``localhost``, ``127.0.0.0/8`` and ``::1``;
 Unix sockets are local too.  Any other address, a host name included, counts as beyond loopback.
@@ -27,7 +27,7 @@ from typing import Any
 
 import zenoh
 
-SECURE_PROTOCOLS = frozenset({"tls", "quic"})
+SECURE_PROTOCOLS = frozenset({"tls"})
 LOCAL_PROTOCOLS = frozenset({"unixsock-stream", "unixpipe"})
 LOOPBACK_LISTEN = ["tcp/127.0.0.1:0"]
 

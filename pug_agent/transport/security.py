@@ -128,6 +128,7 @@ def role_config(role: str, paths: RolePaths) -> dict[str, Any]:
                     "connect_private_key": paths.key,
                     "enable_mtls": True,
                     "verify_name_on_connect": True,
+                    "close_link_on_expiration": True,
                 },
             }
         },

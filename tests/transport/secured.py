@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import threading
+import time
+from collections.abc import Callable
 
 import zenoh
 
@@ -65,6 +67,17 @@ class Tokens:
     def now(self) -> set[str]:
         with self._cond:
             return set(self.alive)
+
+
+def until(condition: Callable[[], bool], timeout: float = 10.0) -> bool:
+    """Poll ``condition`` (a state Zenoh offers no event for, such as a peer's link) up to ``timeout``."""
+    deadline = time.monotonic() + timeout
+    pause = threading.Event()
+    while not condition():
+        if time.monotonic() >= deadline:
+            return False
+        pause.wait(0.02)
+    return True
 
 
 def replies(session: zenoh.Session, key: str, timeout: float = 5.0) -> list[tuple[str, bytes]]:

@@ -11,6 +11,7 @@ before it, on the same link, and the receiver's callbacks run on Zenoh's own thr
 from __future__ import annotations
 
 import ipaddress
+import json
 import stat
 import threading
 from collections.abc import Callable, Iterator
@@ -27,7 +28,7 @@ from pug_agent.transport.protected import is_secured
 from pug_agent.transport.security import ROLES, Profile, init_profile, issue
 from pug_agent.transport.session import endpoint, free_tcp_port, wait_matched
 
-from .secured import Tokens, replies, role_config
+from .secured import Tokens, replies, role_config, until
 
 TOPICS = ("percepts", "world", "control", "events", "trace/beliefs")
 
@@ -262,3 +263,51 @@ def test_every_role_may_listen_and_ask(profile: Profile, receiver: Receiver) -> 
     finally:
         for s in sessions:
             s.close()
+
+
+def test_a_sensor_with_an_issued_sim_certificate_is_heard_as_the_simulator(
+    profile: Profile, receiver: Receiver
+) -> None:
+    config = issue(profile.folder, "sim", name="lidar")
+    try:
+        conf = zenoh.Config.from_file(str(config))  # as a program of the user's would take it
+        conf.insert_json5("connect/endpoints", json.dumps([receiver.endpoint]))
+        with zenoh.open(conf) as sensor:
+            pub = sensor.declare_publisher(
+                "pug/R1/percepts", congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            assert wait_matched(pub)
+            pub.put(b"lidar")
+            assert replies(sensor, "pug/R1/status/log") == [("pug/R1/status/log", b"log")]
+        assert receiver.received() == [("pug/R1/percepts", b"lidar")]
+    finally:
+        for ext in ("pem", "key", "json5"):
+            (profile.folder / f"lidar.{ext}").unlink()
+
+
+def test_a_certificate_of_the_authority_with_no_role_links_and_may_do_nothing(
+    profile: Profile, receiver: Receiver, tmp_path: Path
+) -> None:
+    from pug_agent.transport.certificates import cert_pem, issue_certificate, key_pem, load_ca
+
+    ca_key, ca_cert = load_ca(profile.folder / "ca.pem", profile.folder / "ca.key")
+    key, cert = issue_certificate(ca_key, ca_cert, "robot-owner")  # CN of no role
+    (tmp_path / "odd.key").write_bytes(key_pem(key))
+    (tmp_path / "odd.pem").write_bytes(cert_pem(cert))
+    conf = role_config(profile, "tools", [], [receiver.endpoint], own_rules=False)
+    for side in ("listen", "connect"):
+        conf.insert_json5(f"transport/link/tls/{side}_certificate", json.dumps(str(tmp_path / "odd.pem")))
+        conf.insert_json5(f"transport/link/tls/{side}_private_key", json.dumps(str(tmp_path / "odd.key")))
+    with zenoh.open(conf) as odd:
+        assert list(odd.info.peers_zid()), "a certificate of the authority links"
+        _token = odd.liveliness().declare_token("pug/R2/alive/robot-owner")
+        pub = odd.declare_publisher("pug/R1/control", congestion_control=zenoh.CongestionControl.BLOCK)
+        for _ in range(3):
+            pub.put(b"odd")
+        assert replies(odd, "pug/R1/status/log", timeout=2.0) == []  # not even a query gets through
+        zid = str(odd.info.zid())
+    # the link's close comes after its puts, handled in order on the receiver's thread: once the peer
+    # is gone, whatever it sent has been handled
+    assert until(lambda: zid not in {str(z) for z in receiver.session.info.peers_zid()})
+    assert receiver.received() == []
+    assert not any(k.startswith("pug/R2/") for k in receiver.tokens.now())
