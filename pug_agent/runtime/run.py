@@ -304,6 +304,8 @@ class Runner:
                 try:
                     names = " ".join(sorted(targets)) or "none"
                     self.say(f"pug run: world {world_path}, robot {robot}, targets {names}")
+                    if profile is not None:
+                        self.say(f"  secured: mutual TLS, access control per role ({profile.folder})")
                     for name, token, argv, listen, connect in plan:
                         argv = [*argv, *_zenoh_flags(listen, connect, configs[name])]
                         child = Child(name, argv, out_dir / f"{name}.txt")
