@@ -138,9 +138,11 @@ class McapLog:
         self._writer.start(profile="", library="pug")
         from importlib.metadata import version
 
+        from pug_agent import __version__
+
         started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
         meta = {"robot": robot, "keys": self.topics.all, "started": started}
-        self._writer.add_metadata("pug", {**meta, "pug": version("pug"), "zenoh": version("eclipse-zenoh")})
+        self._writer.add_metadata("pug", {**meta, "pug": __version__, "zenoh": version("eclipse-zenoh")})
         self._file.flush()  # the header is on disk even if no message ever comes
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

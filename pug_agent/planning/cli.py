@@ -307,7 +307,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     try:
         plot.pyplot()
     except ImportError:
-        print("pug plot needs matplotlib: pip install 'pug-agent[plot]' (bash scripts/setup.sh includes it)", file=sys.stderr)
+        print(
+            "pug plot needs matplotlib: pip install 'pug-agent[plot]' (bash scripts/setup.sh includes it)",
+            file=sys.stderr,
+        )
         return 2
     interp, percepts, evaluator = _setup(args)
     motion = _motion_params(args)

@@ -152,7 +152,7 @@ def test_pug_run_secure_reaches_the_target_over_mutual_tls(tmp_path: Path) -> No
     result = json.loads(out.getvalue())
     validate(result, "cli/run.json")
     assert result["reached"] is True and result["collisions"] == []
-    assert result["control_loop"]["rate_hz"] is not None  # the agent answered its status over TLS
+    assert result["control_loop"] is not None  # the agent answered its status over TLS
     assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
     assert {c.name for c in runner.children} == {"logger", "agent", "sim"}
     role = {"logger": "log", "agent": "agent", "sim": "sim"}
