@@ -56,6 +56,7 @@ from pug_agent.transport.codec import (
 from pug_agent.transport.counters import Counters
 from pug_agent.transport.session import add_zenoh_args, config_from_args
 from pug_agent.transport.topics import Topics, check_chunk
+from pug_agent.view.recording import McapView
 
 log = logging.getLogger("pug.log")
 PROCESS = "log"
@@ -159,6 +160,7 @@ class McapLog:
             self._schemas[kind] = self._writer.register_schema(
                 name, "jsonschema", json.dumps(schema).encode()
             )
+        self.view = McapView(self._writer, robot)  # Foxglove's scene and tables, as `pug view` serves them
 
     def _channel(self, topic: str, kind: str) -> int:
         cid = self._channels.get(topic)
@@ -190,6 +192,7 @@ class McapLog:
             return
         counters.accept(key)
         self._add(key, kind, to_wire(msg), log_ns, int(msg.stamp * 1e9))
+        self.messages += self.view.write(kind, msg, log_ns)
 
     def rejected(self, key: str, reason: str, payload: bytes, log_ns: int) -> None:
         data = {"key": key, "reason": reason, "size": len(payload), "head": payload[:64].hex()}

@@ -242,7 +242,9 @@ class AgentNode:
             planner, planner_name = default_motion, default_name
         self.planner_name = planner_name or "planner"
         self.task_name = task_name if task_planner is None else "task-planner"
-        self.out = ZenohOutputs(session, self.topics, robot, ("beliefs", "intentions", "plans", "monitor"))
+        self.out = ZenohOutputs(
+            session, self.topics, robot, ("beliefs", "intentions", "plans", "trajectory", "monitor")
+        )
         trace_period = 1.0 / self.rates.trace if self.rates.trace > 0 else math.inf
         control_interp = Interpreter(kb, threshold)
         self.belief = BeliefLevel(control_interp, self.board, self.out, trace_period)

@@ -10,7 +10,8 @@ an :class:`Outputs` to publish through.  From fast to slow:
   controls, said once as an event, when the percepts are stale);
 * :class:`MonitorLevel` watches the state results for the plan failing:
   negative utility appearing, goals not progressing, an intention inapplicable;
-* :class:`MotionLevel` asks a planner for a new intention set;
+* :class:`MotionLevel` asks a planner for a new intention set, and publishes it with its simulated
+  trajectory (the percepts the plan predicts, step by step);
 * :class:`TaskLevel` asks a task planner for the goals to pursue (optional).
 
 Each level reads a consistent snapshot of the board under its lock and writes
@@ -33,6 +34,7 @@ from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity, EntityId, id_key
 from pug_agent.motives import Ledger, UtilityEntry, goals
+from pug_agent.simulation import DEFAULT_HORIZON, Trajectory, simulate
 from pug_agent.skills import Controls, Intention, IntentionResult
 
 # --------------------------------------------------------------------------- planners
@@ -230,6 +232,40 @@ def control_items(controls: Controls) -> list[Item]:
         ("control", t, _args(i), dict(values))
         for (t, i), values in sorted(controls.items(), key=lambda kv: (kv[0][0], id_key(kv[0][1])))
     ]
+
+
+TRAJECTORY_ITEMS = 256  # simulated percepts in one trace message at most ...
+TRAJECTORY_VALUES = 2048  # ... and values: about 40 KB, well under a message's 64 KiB
+
+
+def trajectory_items(traj: Trajectory, plan_version: int, percept_seq: int) -> list[Item]:
+    """A plan's simulated trajectory: a ``trajectory`` item (the plan's version, the percepts it was
+    made from, its steps and utility), then the predicted percepts of evenly spaced steps, the first and
+    the last always, as one ``simulated`` item per entity with its ``step`` among its values."""
+    frames = [s.percepts for s in traj.steps] + [traj.final_percepts]
+    width = max(1, len(frames[0]))
+    values = max(1, sum(len(e.attrs) + 1 for e in frames[0]))
+    n = max(2, min(len(frames), TRAJECTORY_ITEMS // width, TRAJECTORY_VALUES // values))
+    last = len(frames) - 1
+    picked = sorted({round(k * last / (n - 1)) for k in range(n)}) if last > 0 else [0]
+    out: list[Item] = [
+        (
+            "trajectory",
+            "plan",
+            (),
+            {
+                "version": float(plan_version),
+                "percept_seq": float(percept_seq),
+                "steps": float(len(traj.steps)),
+                "utility": traj.total_utility,
+            },
+        )
+    ]
+    for step in picked:
+        for e in frames[step]:
+            attrs = dict(list(_values(e.attrs).items())[:63])  # 64 values at most, with the step
+            out.append(("simulated", e.type, _args(e.id), {"step": float(step), **attrs}))
+    return out
 
 
 # --------------------------------------------------------------------------- levels
@@ -524,6 +560,7 @@ class MotionLevel:
         self.reason = "periodic"
         self.runs = 0
         self.failures = 0
+        self.trajectory_errors = 0
         self.last_ms = 0.0
         self.max_ms = 0.0
 
@@ -590,7 +627,22 @@ class MotionLevel:
         self.out.trace("plans", plan.version, items)
         text = " ".join(str(i) for i in plan.intentions) or "(no intentions)"
         self.out.event("new-plan", f"plan {plan.version} by {source} ({reason}): {text}", {"plan_ms": ms})
+        self._trajectory(plan, beliefs, focus)
         return plan
+
+    def _trajectory(self, plan: Plan, beliefs: Beliefs, focus: Collection[InstanceKey] | None) -> None:
+        """Publish what the new plan predicts (``trace/trajectory``): one more simulation of it, with
+        this level's own interpreter, once per new plan."""
+        with self.board.lock:
+            ledger = self.board.ledger.copy()
+        try:
+            percepts = beliefs.sample.entities
+            traj = simulate(self.interpreter, percepts, plan.intentions, DEFAULT_HORIZON, ledger, until=focus)
+        except Exception as exc:  # the plan stands; only its picture is missing
+            self.trajectory_errors += 1
+            self.out.event("trajectory-error", f"plan {plan.version}: {type(exc).__name__}: {exc}", {})
+            return
+        self.out.trace("trajectory", plan.version, trajectory_items(traj, plan.version, beliefs.sample.seq))
 
 
 TaskPlanner = Callable[[Sequence[Entity], Interpreter, Ledger], list[InstanceKey]]

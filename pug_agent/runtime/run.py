@@ -292,11 +292,14 @@ class Runner:
             subs = self._subscribe(session, watch)
             statuses: dict[str, dict[str, Any] | None] = {}
             ok = False
+            view = self._view(session, robot) if self.args.view else None
             try:
                 try:
                     names = " ".join(sorted(targets)) or "none"
                     self.say(f"pug run: world {world_path}, robot {robot}, targets {names}")
                     for name, token, argv, listen, connect in plan:
+                        if self.stop.is_set():  # interrupted while the view waited for Foxglove
+                            break
                         argv = [*argv, *_zenoh_flags(listen, connect)]
                         child = Child(name, argv, out_dir / f"{name}.txt")
                         child.start()
@@ -312,6 +315,8 @@ class Runner:
                 statuses = {n: self._query_status(session, robot, n) for n in ("agent", "sim", "log")}
             finally:
                 codes = self._stop_children()
+                if view is not None:
+                    view.stop()
                 for s in subs:
                     with contextlib.suppress(Exception):
                         s.undeclare()
@@ -322,6 +327,18 @@ class Runner:
         if self.failed is not None:
             raise self.failed
         return 0 if result["reached"] and not result["collisions"] else 1
+
+    def _view(self, session: Any, robot: str) -> Any:
+        """``--view``: serve the live view from this session, and wait for a Foxglove client to subscribe
+        (or a signal) before anything starts, so the run is seen from its start."""
+        from pug_agent.view.node import ViewNode
+
+        view = ViewNode(session, robot, self.args.view_host, self.args.view_port)
+        view.start()
+        print(f"pug run: the view is on {view.address}; waiting for Foxglove to connect", file=sys.stderr)
+        while not view.listener.subscribed.wait(0.2) and not self.stop.is_set():
+            pass
+        return view
 
     def _progress(self, watch: Watch, started: float) -> bool:
         """Wait for arrival, the timeout, a signal or a child's death; print progress meanwhile."""
@@ -443,6 +460,8 @@ class ChildError(Exception):
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from pug_agent.view.node import add_view_args
+
     p = sub.add_parser(
         "run",
         help="run simulator, agent and logger as three processes on the Figure 1 world",
@@ -462,6 +481,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--quiet", action="store_true", help="no progress, only the summary")
     p.add_argument("--no-log", action="store_true", help="do not start the logger")
+    p.add_argument(
+        "--view", action="store_true", help="serve the live view for Foxglove (as pug view) and start once "
+        "a Foxglove client is connected",
+    )  # fmt: skip
+    add_view_args(p, "view-")
     p.add_argument(
         "--agent-arg", action="append", default=[], metavar="ARG", help="pass ARG to pug agent (repeatable)"
     )

@@ -62,6 +62,8 @@ def test_log_round_trip(tmp_path: Path) -> None:
         assert summary is not None and summary.statistics is not None
         assert summary.statistics.message_count == len(lf.records)
         for schema, channel, message in reader.iter_messages():
+            if channel.topic.startswith("/pug/R1/view/"):  # Foxglove's schemas: tests/view
+                continue
             assert channel.message_encoding == "json" and schema is not None
             if schema.encoding == "jsonschema":
                 jsonschema.validate(json.loads(message.data), json.loads(schema.data))
@@ -71,7 +73,7 @@ def test_stats_counts_per_topic(tmp_path: Path, capsys: pytest.CaptureFixture[st
     path = tmp_path / "run.mcap"
     _write(path)
     data = stats(path)
-    assert {t: v["messages"] for t, v in data["topics"].items()} == {
+    assert {t: v["messages"] for t, v in data["topics"].items() if not t.startswith("/pug/R1/view/")} == {
         T.percepts: 5,
         T.control: 1,
         T.events: 1,
@@ -82,11 +84,11 @@ def test_stats_counts_per_topic(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert data["rejected"] == {T.control: 1}
     assert main(["log", "stats", str(path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["messages"] == 10
+    assert out["messages"] == 12  # with the view's log line of the event and table of the beliefs
     jsonschema.validate(out, json.loads((SCHEMAS / "cli" / "log-stats.json").read_text()))
     assert main(["log", "stats", str(path)]) == 0
     text = capsys.readouterr().out
-    assert "10 messages" in text and "rejected on pug/R1/control: 1" in text
+    assert "12 messages" in text and "rejected on pug/R1/control: 1" in text
     assert main(["log", "show", str(path)]) == 0
     text = capsys.readouterr().out
     assert "REJECTED pug/R1/control: not msgpack" in text
