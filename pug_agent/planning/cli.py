@@ -2,8 +2,8 @@
 
 ``pug plan KB... --percepts FILE [--task] [--explain] [--json]`` plans and
 prints the plan (schemas/cli/plan.json, schemas/cli/plan-task.json).
-``pug plot KB... --percepts FILE --out PNG`` plans (or takes ``--intentions``),
-simulates and draws the trajectory (needs the ``plot`` extra, matplotlib).
+``pug plot KB... --percepts FILE --out FILE`` plans (or takes ``--intentions``),
+simulates and draws the trajectory as a PNG, PDF or SVG (needs the ``plot`` extra, matplotlib).
 
 Exit codes: 0 the goals were reached (motion) or a plan of high enough utility
 was found (task); 1 not; 2 bad input.
@@ -109,12 +109,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", action="store_true", help="print one JSON object (schemas/cli/plan*.json)")
     p.set_defaults(func=cmd_plan)
 
-    q = sub.add_parser("plot", help="draw a planned trajectory to a PNG (needs matplotlib)")
+    q = sub.add_parser(
+        "plot", help="draw a planned trajectory as a PNG, PDF or SVG figure (needs matplotlib)"
+    )
     _common(q)
     q.add_argument(
         "--intentions", default=None, metavar="TEXT", help="draw these intentions instead of planning"
     )
-    q.add_argument("--out", required=True, metavar="PNG", help="the picture to write")
+    q.add_argument(
+        "--out", required=True, metavar="FILE", help="the figure to write: PNG, PDF or SVG, by its extension"
+    )
     q.add_argument("--poses", type=int, default=16, metavar="N", help="poses drawn at equal intervals (16)")
     q.add_argument("--task", action="store_true", help="draw the best task plan, segment after segment")
     q.add_argument(
@@ -309,6 +313,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     except ImportError:
         print("pug plot needs matplotlib: pip install 'pug[plot]'", file=sys.stderr)
         return 2
+    plot.check_format(args.out)
     interp, percepts, evaluator = _setup(args)
     motion = _motion_params(args)
     segments: list[tuple[Any, Any]] = []  # (intentions, goals to wait for)
