@@ -29,7 +29,7 @@ import zenoh
 from foxglove.websocket import ChannelView, Client, ServerListener
 
 from pug_agent.errors import PugError
-from pug_agent.view.scene import SceneView, channels
+from pug_agent.view.scene import SceneView, channels, topic
 
 log = logging.getLogger("pug.view")
 PROCESS = "view"
@@ -38,15 +38,20 @@ DEFAULT_PORT = 8765
 
 
 class _Listener(ServerListener):
-    """Counts the clients' subscriptions, so ``pug run --view`` can wait for the first."""
+    """Counts the clients' subscriptions (``pug run --view`` waits for the first) and hands each new one
+    to ``replay``, on a thread of its own (never the server's)."""
 
-    def __init__(self) -> None:
+    def __init__(self, replay: Any) -> None:
         self.subscribed = threading.Event()
         self.subscriptions = 0
+        self.replay = replay
 
     def on_subscribe(self, client: Client, channel: ChannelView) -> None:
         self.subscriptions += 1
         self.subscribed.set()
+        threading.Thread(
+            target=self.replay, args=(channel.topic,), name="pug-view-replay", daemon=True
+        ).start()
 
     def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
         self.subscriptions = max(0, self.subscriptions - 1)
@@ -69,7 +74,8 @@ class ViewNode:
         self.port = port
         self.scene = SceneView(robot)
         self.counters = Counters()
-        self.listener = _Listener()
+        self.listener = _Listener(self.replay)
+        self._last: dict[str, bytes] = {}  # of the channels whose messages are rare: the newest one
         self.context = foxglove.Context()
         self.channels = {
             c.topic: foxglove.Channel(
@@ -81,6 +87,7 @@ class ViewNode:
             for c in channels(robot)
         }
         self._lock = threading.Lock()
+        self._replayed = {topic(robot, "plan")}
         self._declared: list[Any] = []
         self.server: Any = None
         self.started = time.monotonic()
@@ -134,7 +141,18 @@ class ViewNode:
                 return 0
             for o in outputs:
                 self.channels[o.topic].log(o.data, log_time=time.time_ns())
+                if o.topic in self._replayed:
+                    self._last[o.topic] = o.data
         return len(outputs)
+
+    def replay(self, topic: str) -> None:
+        """Send a channel's newest message again when a client subscribes to it: the plan comes only with
+        a new plan, and a client that comes later should see the current one (each plan message is the
+        whole picture, so the others that see it twice lose nothing)."""
+        with self._lock:
+            data = self._last.get(topic)
+            if data is not None:
+                self.channels[topic].log(data, log_time=time.time_ns())
 
     def _on_status(self, query: zenoh.Query) -> None:
         from pug_agent.transport import codec

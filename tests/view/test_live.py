@@ -79,9 +79,14 @@ def test_pug_view_serves_the_scene_to_a_websocket_client(
 
         _, trajectory = planned(robot_kb, percept_seq=0)
         trace_pub.put(encode(trajectory))
-        plan = client.wait_for(topic("R1", "plan"), lambda m: True)
+        t, plan_bytes, plan = client.next_message()
+        assert t == topic("R1", "plan")
         (predicted,) = plan["entities"]
         assert predicted["id"] == "predicted" and len(predicted["lines"][0]["points"]) > 10
+        with FoxgloveClient("127.0.0.1", port) as late:  # comes after the plan: it is sent again
+            late.advertised({topic("R1", "plan")})
+            late.subscribe(topic("R1", "plan"))
+            assert late.next_message()[:2] == (topic("R1", "plan"), plan_bytes)
 
         status = routes.status(session, "R1", "view", until=lambda s: s.counters[T.world].rejected >= 1)
         assert status.counters[T.world].accepted == 1

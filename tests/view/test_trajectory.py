@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 from pug_agent.knowledge import read_percepts
@@ -48,5 +47,5 @@ def test_a_long_trajectory_is_thinned_to_fit_one_message() -> None:
     simulated = [i for i in items if i[0] == "simulated"]
     steps = sorted({i[3]["step"] for i in simulated})
     assert len(simulated) <= TRAJECTORY_ITEMS and steps[0] == 0.0 and steps[-1] == 200.0
-    msg = TraceMsg(0, time.time(), "trajectory", 3, tuple(TraceItem(*i) for i in items))
+    msg = TraceMsg(0, 0.0, "trajectory", 3, tuple(TraceItem(*i) for i in items))
     assert len(encode(msg)) < MAX_PAYLOAD
