@@ -213,3 +213,18 @@ def test_what_cannot_be_drawn_is_counted_not_raised(robot_kb: Any) -> None:
     (update,) = decoded(view, view.feed("world", odd), "scene")
     assert set(entities(update)) == {"object/O9"}
     assert view.feed("percepts", odd) == []
+
+
+def test_the_observed_path_stays_bounded() -> None:
+    from pug_agent.view.scene import OBSERVED_MAX
+
+    view = SceneView("R1")
+    for n in range(3 * OBSERVED_MAX):  # a long run: 0.1 m a step along +x (drawn every 100 steps)
+        robot = EntityMsg("robot", "R1", {"x": 0.1 * n, "y": 0.0, "heading": 0.0, "radius": 0.2})
+        view.feed("world", WorldMsg(n, 0.0, n * 0.001, (robot,)))
+    assert len(view.observed) <= OBSERVED_MAX
+    assert view.observed[0] == (0.0, 0.0) and view.observed[-1][0] == pytest.approx(
+        0.1 * (3 * OBSERVED_MAX - 1)
+    )
+    xs = [p[0] for p in view.observed]
+    assert xs == sorted(xs)  # thinned, never reordered
