@@ -65,7 +65,7 @@ REGISTER: list[str] = [
     "pug_sim.cli:register",
     "pug_agent.logger:register",
     "pug_agent.planning.cli:register",
-    "pug_agent.view.node:register",
+    "pug_agent.view.cli:register",
 ]
 
 

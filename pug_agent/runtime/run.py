@@ -460,7 +460,7 @@ class ChildError(Exception):
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from pug_agent.view.node import add_view_args
+    from pug_agent.view.cli import add_view_args
 
     p = sub.add_parser(
         "run",

@@ -1,7 +1,4 @@
-"""``pug view``: a robot's world and the agent's mind, served live on Foxglove's WebSocket protocol.
-
-    pug view [--robot R1] [--host 127.0.0.1] [--port 8765] [--duration S] [zenoh flags]
-    pug view --robot R1 --write-layout FILE                     write the Foxglove layout and exit
+"""The live view's process: a robot's world and the agent's mind on Foxglove's WebSocket protocol.
 
 :class:`ViewNode` subscribes to ``pug/<robot>/world``, ``pug/<robot>/events`` and
 ``pug/<robot>/trace/*``, decodes each sample at the boundary (a bad one is counted and logged, never
@@ -9,19 +6,14 @@ drawn), turns it into Foxglove's messages with :class:`~pug_agent.view.scene.Sce
 on the channels of :func:`~pug_agent.view.scene.channels`, which the Foxglove SDK's server
 (``foxglove-sdk``) advertises to every client.  Like the other daemons it declares
 ``pug/<robot>/alive/view`` and answers ``pug/<robot>/status/view``.  ``pug run --view`` runs one in
-``pug run``'s own session.
+``pug run``'s own session.  The command line is :mod:`pug_agent.view.cli`.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
-import math
-import signal
-import sys
 import threading
 import time
-from pathlib import Path
 from typing import Any
 
 import foxglove
@@ -29,12 +21,11 @@ import zenoh
 from foxglove.websocket import ChannelView, Client, ServerListener
 
 from pug_agent.errors import PugError
+from pug_agent.view.cli import DEFAULT_HOST, DEFAULT_PORT
 from pug_agent.view.scene import SceneView, channels, topic
 
 log = logging.getLogger("pug.view")
 PROCESS = "view"
-DEFAULT_HOST = "127.0.0.1"
-DEFAULT_PORT = 8765
 
 
 class _Listener(ServerListener):
@@ -189,83 +180,3 @@ class ViewNode:
         if self.server is not None:
             self.server.stop()
             self.server = None
-
-
-# --------------------------------------------------------------------------- command line
-
-
-def add_view_args(p: argparse.ArgumentParser, prefix: str = "") -> None:
-    """``--host`` and ``--port`` (``--view-host``, ``--view-port`` with ``prefix="view-"``)."""
-    p.add_argument(
-        f"--{prefix}host", default=DEFAULT_HOST, metavar="HOST",
-        help=f"serve Foxglove's WebSocket protocol on this address ({DEFAULT_HOST}; 0.0.0.0 for every one)",
-    )  # fmt: skip
-    p.add_argument(
-        f"--{prefix}port", type=int, default=DEFAULT_PORT, metavar="PORT",
-        help=f"... and this port ({DEFAULT_PORT}; 0 for any free one)",
-    )  # fmt: skip
-
-
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    from pug_agent.transport.session import add_zenoh_args
-
-    p = sub.add_parser(
-        "view",
-        help="show a robot's world and the agent's mind live in Foxglove",
-        description="Serve Foxglove's WebSocket protocol: the scene of pug/<robot>/world (robot, objects, "
-        "target, observed and predicted paths) and tables of the agent's beliefs, goals, intentions and "
-        "controls, until SIGINT or SIGTERM.  In Foxglove: Open connection, Foxglove WebSocket, "
-        "ws://HOST:PORT; docs/foxglove.md says more.",
-    )
-    p.add_argument("--robot", default="R1", metavar="ID", help="the robot to show (R1)")
-    add_view_args(p)
-    p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0: never)")
-    p.add_argument(
-        "--write-layout", metavar="FILE", help="write the Foxglove layout for --robot to FILE and exit"
-    )
-    add_zenoh_args(p)
-    p.set_defaults(func=cmd_view)
-
-
-def cmd_view(args: argparse.Namespace) -> int:
-    from pug_agent.transport.session import config_from_args
-    from pug_agent.transport.topics import check_chunk
-    from pug_agent.view.layout import layout_json
-
-    try:
-        robot = check_chunk(args.robot, "--robot")
-        if args.write_layout:
-            Path(args.write_layout).write_text(layout_json(robot))
-            print(f"wrote {args.write_layout}: the Foxglove layout for robot {robot}")
-            return 0
-        if not (math.isfinite(args.duration) and args.duration >= 0):
-            raise ValueError(f"--duration must be 0 or more seconds, got {args.duration}")
-        conf = config_from_args(args)
-    except ValueError as exc:
-        raise PugError(str(exc)) from None
-    except OSError as exc:
-        raise PugError(f"cannot write {args.write_layout}: {exc.strerror or exc}") from None
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s view %(levelname)s %(message)s", stream=sys.stderr
-    )
-    stop = threading.Event()
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: stop.set())
-    try:
-        with zenoh.open(conf) as session:
-            node = ViewNode(session, robot, args.host, args.port)
-            node.start()
-            print(f"pug view: robot {robot} on {node.address} (in Foxglove: Open connection, Foxglove "
-                  "WebSocket)", flush=True)  # fmt: skip
-            try:
-                end = time.monotonic() + args.duration if args.duration > 0 else math.inf
-                while not stop.wait(min(0.5, max(0.0, end - time.monotonic()))) and time.monotonic() < end:
-                    pass
-            finally:
-                node.stop()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-    return 0

@@ -13,8 +13,6 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from pug_agent.view.scene import SceneView, channels
-
 log = logging.getLogger("pug.view")
 
 
@@ -22,6 +20,8 @@ class McapView:
     """Writes the view of ``robot`` through ``writer``.  Not thread-safe: the logger's writer thread."""
 
     def __init__(self, writer: Any, robot: str) -> None:
+        from pug_agent.view.scene import SceneView, channels  # the Foxglove SDK: loaded when a log is written
+
         self.writer = writer
         self.scene = SceneView(robot)
         self._channels: dict[str, int] = {}
