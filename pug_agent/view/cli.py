@@ -28,7 +28,7 @@ def add_view_args(p: argparse.ArgumentParser, prefix: str = "") -> None:
     """``--host`` and ``--port`` (``--view-host``, ``--view-port`` with ``prefix="view-"``)."""
     p.add_argument(
         f"--{prefix}host", default=DEFAULT_HOST, metavar="HOST",
-        help=f"serve Foxglove's WebSocket protocol on this address ({DEFAULT_HOST}; 0.0.0.0 for every one)",
+        help=f"serve Foxglove's WebSocket protocol on this host ({DEFAULT_HOST}; 0.0.0.0: all interfaces)",
     )  # fmt: skip
     p.add_argument(
         f"--{prefix}port", type=int, default=DEFAULT_PORT, metavar="PORT",
