@@ -66,6 +66,7 @@ REGISTER: list[str] = [
     "pug_agent.logger:register",
     "pug_agent.planning.cli:register",
     "pug_agent.transport.security:register",
+    "pug_agent.view.cli:register",
 ]
 
 
