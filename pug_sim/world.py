@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import TypeGuard
 
 from pug_agent.errors import ErrorList, LanguageError, PugError, Span
-from pug_agent.language.reader import Node, Number, SList, Symbol, read_file, read_text
+from pug_agent.language.reader import Node, Number, SList, Symbol, brief, read_file, read_text
 from pug_agent.memory import Entity
 
 AGENT_RATE = 20.0  # Hz, the agent's state-processing loop: controls are per cycle of it
@@ -142,7 +142,7 @@ def _world(nodes: list[Node], name: str) -> WorldState:
                 objects.append(obj)
                 ident, span = obj.id, item.span
             else:
-                raise LanguageError(f"expected (robot ...) or (object ...), got {item}", item.span)
+                raise LanguageError(f"expected (robot ...) or (object ...), got {brief(item)}", item.span)
             if ident in seen:
                 raise LanguageError(f"id {ident} is given twice", span)
             seen[ident] = span
@@ -174,7 +174,7 @@ def _attrs(form: SList) -> tuple[dict[str, float | str], dict[str, Span | None]]
     while i < len(items):
         key = items[i]
         if not isinstance(key, Symbol) or not key.name.startswith("^") or len(key.name) < 2:
-            raise LanguageError(f"{kind}: expected an attribute such as ^x, got {key}", key.span)
+            raise LanguageError(f"{kind}: expected an attribute such as ^x, got {brief(key)}", key.span)
         if i + 1 >= len(items):
             raise LanguageError(f"{kind}: attribute {key.name} has no value", key.span)
         value = items[i + 1]
@@ -186,7 +186,9 @@ def _attrs(form: SList) -> tuple[dict[str, float | str], dict[str, Span | None]]
         elif isinstance(value, Symbol) and not value.name.startswith("^"):
             values[attr] = value.name
         else:
-            raise LanguageError(f"{kind}: {key.name} expects a number or a name, got {value}", value.span)
+            raise LanguageError(
+                f"{kind}: {key.name} expects a number or a name, got {brief(value)}", value.span
+            )
         spans[attr] = value.span
         spans["^" + attr] = key.span
         i += 2
