@@ -23,7 +23,9 @@ x-pug: &pug
 services:
   logger:
     <<: *pug
-    command: [log, --robot, R1, --out, /logs/R1.mcap,
+    # a new file per start: /logs/R1.mcap, then R1-1.mcap, R1-2.mcap, ... (never one over another);
+    # after a crash, `run --rm tools log recover /logs/R1-N.mcap` makes a cut log complete
+    command: [log, record, --robot, R1, --out, /logs/R1.mcap,
               --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447"]
     volumes: [logs:/logs]
 

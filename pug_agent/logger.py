@@ -1,8 +1,9 @@
-"""``pug log``: record everything of a robot to MCAP, and read it back.
+"""``pug log``: record everything of a robot to MCAP, and read, count or recover a log.
 
-    pug log [--robot R1] [--out FILE] [--flush S] [zenoh flags]      record until SIGINT/SIGTERM
-    pug log show FILE [--topic TEXT] [--limit N]                     print a log as a person reads it
-    pug log stats FILE [--json]                                      messages per topic
+    pug log record [--robot R1] [--out FILE] [--overwrite] [--flush S] [zenoh flags]   until SIGINT/SIGTERM
+    pug log show FILE [--topic TEXT] [--limit N]            print a log as a person reads it
+    pug log stats FILE [--json]                             messages per topic
+    pug log recover FILE [--out FILE]                       make a log cut short by a crash complete
 
 Recording: a subscriber on ``pug/<robot>/**`` hands each sample (with its arrival time) to a writer
 thread, which decodes and validates it with the codec and writes it as JSON on an MCAP channel named by
@@ -13,13 +14,20 @@ and first bytes) and counted; liveliness changes of
 ``pug/<robot>/alive/*`` go on ``pug/<robot>/_alive``.  MCAP's writer holds a chunk in memory until it
 is full and never flushes on its own, so the writer thread closes the chunk and flushes the file every
 ``--flush`` seconds (default 0.1): a logger killed with ``kill -9`` loses at most that, plus what is
-still queued.  A clean stop writes MCAP's summary and footer.
+still queued.  A clean stop writes MCAP's summary and footer; ``pug log recover`` writes them for a
+file that a crash cut short (:mod:`pug_agent.logs.recover`).
 
-Reading uses MCAP's streaming reader, which also reads a file cut short (a killed logger's):
-``read_log`` yields what is there and records that the file ends early.
+A log never replaces another: each start creates a new file, ``--out``'s name when it is free, else
+the first free ``STEM-1.mcap``, ``STEM-2.mcap``, ... (:mod:`pug_agent.logs.paths`), unless
+``--overwrite`` is given.
+
+The writer thread is supervised: an unexpected exception while writing one sample is logged, counted
+(``errors`` in the ``write`` loop of ``status``, its type in ``write_last_error``) and the writer goes
+on.  When it cannot go on (the disk is full, the file is gone, or :data:`MAX_CONSECUTIVE_ERRORS`
+samples in a row failed) the process withdraws its liveliness token and exits 1.
 
 Stable interface: ``register(sub)`` (the ``pug log`` subcommands), ``LogNode(session, robot, path)``
-with ``run(stop)``, ``read_log(path) -> LogFile``, ``stats(path) -> dict``.
+with ``run(stop)``, ``read_log(path) -> LogFile``, ``stats(path) -> dict`` (from :mod:`pug_agent.logs`).
 """
 
 from __future__ import annotations
@@ -32,19 +40,19 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any
 
 import zenoh
-from mcap.exceptions import InvalidMagic, McapError
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.exceptions import McapError
 from mcap.writer import CompressionType, Writer
 
 from pug_agent.cli import dump_json
 from pug_agent.errors import PugError
+from pug_agent.logs import paths
+from pug_agent.logs.read import LogFile, LogRecord, iter_log, read_log, show, stats, summary
+from pug_agent.logs.recover import recover
 from pug_agent.transport.codec import (
     SCHEMAS,
     DecodeError,
@@ -56,6 +64,9 @@ from pug_agent.transport.codec import (
 from pug_agent.transport.counters import Counters
 from pug_agent.transport.session import add_zenoh_args, config_from_args
 from pug_agent.transport.topics import Topics, check_chunk
+
+__all__ = ["LogFile", "LogNode", "LogRecord", "McapLog", "iter_log", "read_log", "recover", "register",
+           "show", "stats", "summary", "viewer_schema"]  # fmt: skip
 
 log = logging.getLogger("pug.log")
 PROCESS = "log"
@@ -130,10 +141,10 @@ def schema_dir() -> Path | None:
 class McapLog:
     """An MCAP file of JSON channels, one per key expression.  Not thread-safe: one writer thread."""
 
-    def __init__(self, path: str | Path, robot: str) -> None:
-        self.path = Path(path)
+    def __init__(self, path: str | Path, robot: str, overwrite: bool = False) -> None:
         self.topics = Topics(robot)
-        self._file = open(self.path, "wb")  # noqa: SIM115  # closed in close()
+        # a new file: ``path`` if it is free (or ``overwrite``), else STEM-1.mcap, ...; closed in close()
+        self.path, self._file = paths.create(path, overwrite)
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="pug")
         from importlib.metadata import version
@@ -145,7 +156,8 @@ class McapLog:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
-        self.messages = 0
+        self.messages = 0  # added to the writer
+        self.durable = 0  # of them, handed to the operating system (they survive a crash of this process)
         d = schema_dir()
         if d is None:
             log.warning("no schemas/ directory found (set PUG_SCHEMAS): channels are written without schemas")
@@ -200,6 +212,7 @@ class McapLog:
 
     def flush(self) -> None:
         self._writer.flush()
+        self.durable = self.messages
 
     def close(self) -> None:
         self._writer.finish()
@@ -208,19 +221,26 @@ class McapLog:
 
 _STOP = object()
 QUEUE_MAX = 100_000  # samples waiting for the writer; beyond, new ones are dropped and counted
+MAX_CONSECUTIVE_ERRORS = 100  # unexpected failures in a row after which the writer cannot go on
 
 
 class LogNode:
     """The recording process: a Zenoh subscriber feeding a writer thread."""
 
     def __init__(
-        self, session: zenoh.Session, robot: str, path: str | Path, flush_interval: float = 0.1
+        self,
+        session: zenoh.Session,
+        robot: str,
+        path: str | Path,
+        flush_interval: float = 0.1,
+        overwrite: bool = False,
     ) -> None:
         if not flush_interval > 0:
             raise ValueError(f"the flush interval must be positive, got {flush_interval}")
         self.session = session
         self.topics = Topics(robot)
-        self.path = Path(path)
+        self.path = Path(path)  # the file asked for; once running, the file written (see paths.create)
+        self.overwrite = overwrite
         self.flush_interval = flush_interval
         self.counters = Counters()
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=QUEUE_MAX)
@@ -229,6 +249,10 @@ class LogNode:
         self.failure = ""  # why writing stopped (disk full, ...), if it did
         self.flushes = 0
         self.written = 0
+        self.durable = 0  # messages handed to the operating system: a SIGKILL no longer loses them
+        self.errors = 0  # unexpected exceptions in the writer, each logged; the writer went on
+        self.last_error = ""  # the type of the last of them
+        self._failing = 0  # of them, in a row
         self._status_seq = 0
 
     def _enqueue(self, item: tuple[str, str, Any, int]) -> None:
@@ -249,6 +273,11 @@ class LogNode:
 
     def _on_query(self, query: zenoh.Query) -> None:
         self._status_seq += 1
+        values: dict[str, str] = {}
+        if _is_name(self.path.name):
+            values["file"] = self.path.name
+        if self.last_error:
+            values["write_last_error"] = self.last_error
         status = StatusMsg(
             self._status_seq,
             time.time(),
@@ -259,30 +288,65 @@ class LogNode:
                     "flush_s": self.flush_interval,
                     "flushes": self.flushes,
                     "written": self.written,
+                    "durable": self.durable,
                     "dropped": self.dropped,
                     "queued": self._queue.qsize(),
+                    "errors": self.errors,
                 }
             },
             counters=self.counters.snapshot(),
-            values={"file": self.path.name} if _is_name(self.path.name) else {},
+            values=values,
         )
         query.reply(self.topics.status(PROCESS), encode(status))
 
     def _write(self, out: McapLog, stop: threading.Event) -> None:
+        """The writer thread: only a failure it cannot go on from ends it, and that stops the process."""
         try:
             self._write_loop(out)
         except OSError as exc:  # disk full, file gone: nothing more can be logged
             self.failure = f"cannot write {self.path}: {exc.strerror or exc}"
             log.error("%s", self.failure)
-            stop.set()
-        except Exception:  # a bug: say so and stop, rather than let the queue fill in silence
-            self.failure = "the writer failed"
+        except Exception as exc:  # outside the guard of one sample: the loop itself is broken
+            self.failure = f"the writer failed: {type(exc).__name__}: {exc}"
             log.exception("the writer failed")
-            stop.set()
+        finally:
+            if self.failure:
+                stop.set()
+
+    def _guarded(self, step: Callable[[], None]) -> None:
+        """Run one step of the writer (a sample, a flush).  An unexpected exception is logged and counted
+        and the writer goes on; an :class:`OSError` (nothing more can be written) ends it, and so does a
+        run of :data:`MAX_CONSECUTIVE_ERRORS` failures in a row."""
+        try:
+            step()
+        except OSError:
+            raise
+        except Exception as exc:
+            self.errors += 1
+            self._failing += 1
+            self.last_error = type(exc).__name__ if _is_name(type(exc).__name__) else "Exception"
+            if self.errors <= 10 or self.errors % 1000 == 0:  # every one is counted; the first ones logged
+                log.exception("the writer failed on one item (%d so far); it goes on", self.errors)
+            if self._failing >= MAX_CONSECUTIVE_ERRORS:
+                raise RuntimeError(f"{self._failing} items in a row failed, the last with {exc!r}") from exc
+        else:
+            self._failing = 0
 
     def _write_loop(self, out: McapLog) -> None:
         next_flush = time.monotonic() + self.flush_interval
         dirty = False
+
+        def write(item: tuple[str, str, Any, int]) -> Callable[[], None]:
+            what, key, value, log_ns = item
+            if what == "sample":
+                return lambda: out.sample(key, value, log_ns, self.counters)
+            return lambda: out.alive(key, value, log_ns)
+
+        def flush() -> None:
+            out.flush()
+            self.flushes += 1
+            self.durable = out.durable
+
         while True:
             timeout = max(0.0, next_flush - time.monotonic())
             try:
@@ -292,22 +356,20 @@ class LogNode:
             if item is _STOP:
                 return
             if item is not None:
-                what, key, value, log_ns = item
-                if what == "sample":
-                    out.sample(key, value, log_ns, self.counters)
-                else:
-                    out.alive(key, value, log_ns)
+                self._guarded(write(item))
                 self.written = out.messages
                 dirty = True
             if time.monotonic() >= next_flush:
                 if dirty:
-                    out.flush()
-                    self.flushes += 1
+                    self._guarded(flush)
                     dirty = False
                 next_flush = time.monotonic() + self.flush_interval
 
     def run(self, stop: threading.Event) -> int:
-        out = McapLog(self.path, self.topics.robot)
+        """Record until ``stop`` is set; 0, or 1 when the writer could not go on (its token is withdrawn
+        at once, so a supervisor sees the process go)."""
+        out = McapLog(self.path, self.topics.robot, self.overwrite)
+        self.path = out.path
         writer = threading.Thread(target=self._write, args=(out, stop), name="pug-log-writer", daemon=True)
         writer.start()
         s, t = self.session, self.topics
@@ -326,179 +388,47 @@ class LogNode:
             if writer.is_alive():
                 self._queue.put(_STOP)  # blocks at worst until the writer has made room
                 writer.join()
-            if not self.failure:
-                out.close()
+            self._close(out)
             log.info("log %s: %d messages in %s", t.robot, out.messages, self.path)
         return 1 if self.failure else 0
+
+    def _close(self, out: McapLog) -> None:
+        try:
+            out.close()
+        except Exception as exc:  # after a failure the file may not take its summary: say so
+            if not self.failure:
+                self.failure = f"cannot finish {self.path}: {exc}"
+            log.error("cannot finish %s (%s): `pug log recover` makes it complete", self.path, exc)
 
 
 def _is_name(text: str) -> bool:
     return 0 < len(text) <= 64 and not any(c.isspace() or c in "()[]^\"';\\" for c in text)
 
 
-# --------------------------------------------------------------------------- reading
-
-
-@dataclass
-class LogRecord:
-    topic: str
-    schema: str
-    log_time: float  # seconds, UNIX
-    publish_time: float
-    sequence: int
-    data: Any  # the decoded JSON (None if it is not JSON)
-
-
-@dataclass
-class LogFile:
-    path: Path
-    records: list[LogRecord] = field(default_factory=list)
-    complete: bool = False  # the file ends with MCAP's footer (a clean stop)
-    problem: str = ""  # why reading stopped early
-
-
-def iter_log(path: str | Path, into: LogFile) -> Iterator[LogRecord]:
-    """The messages of an MCAP file in file order; a file cut short ends the iteration (``into`` says
-    so) instead of raising."""
-    schemas: dict[int, str] = {}
-    channels: dict[int, tuple[str, str]] = {}
-    with open(path, "rb") as f:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=False, validate_crcs=True)
-        try:
-            for rec in reader.records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec.name
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
-                elif isinstance(rec, Message):
-                    topic, schema = channels.get(rec.channel_id, (f"<channel {rec.channel_id}>", ""))
-                    try:
-                        data = json.loads(rec.data)
-                    except ValueError:
-                        data = None
-                    yield LogRecord(
-                        topic, schema, rec.log_time / 1e9, rec.publish_time / 1e9, rec.sequence, data
-                    )
-            into.complete = True
-        except InvalidMagic:
-            raise  # not MCAP at all
-        except Exception as exc:  # a file cut short fails in many ways (EndOfFile, struct, zstd, CRC)
-            into.problem = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-
-
-def read_log(path: str | Path) -> LogFile:
-    out = LogFile(Path(path))
-    out.records = list(iter_log(path, out))
-    return out
-
-
-def stats(path: str | Path) -> dict[str, Any]:
-    """Messages per topic (and rejected samples per key), first and last log times."""
-    lf = LogFile(Path(path))
-    topics: dict[str, dict[str, Any]] = {}
-    rejected: dict[str, int] = {}
-    first = last = None
-    for r in iter_log(path, lf):
-        t = topics.setdefault(
-            r.topic, {"messages": 0, "first": r.log_time, "last": r.log_time, "schema": r.schema}
-        )
-        t["messages"] += 1
-        t["last"] = r.log_time
-        first = r.log_time if first is None else min(first, r.log_time)
-        last = r.log_time if last is None else max(last, r.log_time)
-        if r.schema == "pug.rejected" and isinstance(r.data, dict):
-            key = str(r.data.get("key", "?"))
-            rejected[key] = rejected.get(key, 0) + 1
-    span = (last - first) if first is not None and last is not None else 0.0
-    for t in topics.values():
-        dur = t["last"] - t["first"]
-        t["rate_hz"] = (t["messages"] - 1) / dur if dur > 0 else 0.0
-    return {
-        "file": str(path),
-        "complete": lf.complete,
-        "problem": lf.problem,
-        "messages": sum(t["messages"] for t in topics.values()),
-        "duration": span,
-        "topics": dict(sorted(topics.items())),
-        "rejected": dict(sorted(rejected.items())),
-    }
-
-
-# --------------------------------------------------------------------------- printing
-
-
-def _num(x: Any) -> str:
-    return f"{x:.3f}".rstrip("0").rstrip(".") if isinstance(x, float) else str(x)
-
-
-def _attrs(a: dict[str, Any]) -> str:
-    return " ".join(f"{k}={_num(v)}" for k, v in a.items())
-
-
-def _id(x: Any) -> str:
-    return " ".join(x) if isinstance(x, list) else str(x)
-
-
-def _item(i: dict[str, Any]) -> str:
-    head = " ".join([i["name"], *i.get("args", [])])
-    return f"{i['kind']} ({head}) {_attrs(i.get('values', {}))}".rstrip()
-
-
-def summary(rec: LogRecord) -> str:
-    d = rec.data
-    if not isinstance(d, dict):
-        return "(not JSON)"
-    s = rec.schema
-    if s in ("pug.percepts", "pug.world"):
-        head = f"t={_num(d['time'])}  " if s == "pug.world" else ""
-        return head + " | ".join(f"{_id(e['id'])} {_attrs(e['attributes'])}" for e in d.get("entities", []))
-    if s == "pug.control":
-        extra = f"  (from percepts #{d['percept_seq']})" if d.get("percept_seq") is not None else ""
-        note = f"  [{d['note']}]" if d.get("note") else ""
-        return f"{d['robot']} {_attrs(d['controls'])}{extra}{note}"
-    if s == "pug.event":
-        return f"{d['kind']} from {d['source']}: {d.get('text', '')}  {_attrs(d.get('data', {}))}".rstrip()
-    if s == "pug.trace":
-        items = "; ".join(_item(i) for i in d.get("items", []))
-        return f"{d['level']} cycle {d['cycle']}: {items or '(nothing)'}"
-    if s == "pug.status":
-        loops = "; ".join(f"{k} {_attrs(v)}" for k, v in d.get("loops", {}).items())
-        return f"{d['process']} up {_num(d['uptime'])} s  {loops}"
-    if s == "pug.rejected":
-        return f"REJECTED {d.get('key')}: {d.get('reason')} ({d.get('size')} bytes)"
-    if s == "pug.alive":
-        return f"{d.get('key')} {'appears' if d.get('alive') else 'is gone'}"
-    return json.dumps(d)[:200]
-
-
-def show(path: str | Path, out: TextIO, topic: str = "", limit: int | None = None) -> LogFile:
-    lf = LogFile(Path(path))
-    t0: float | None = None
-    shown = 0
-    for r in iter_log(path, lf):
-        if t0 is None:
-            t0 = r.log_time
-            print(f"# {path}: starts {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(t0))} UTC", file=out)
-        if topic and topic not in r.topic:
-            continue
-        if limit is not None and shown >= limit:
-            break
-        seq = r.data.get("seq", r.sequence) if isinstance(r.data, dict) else r.sequence
-        print(f"{r.log_time - t0:9.3f}  {r.topic:<22} #{seq:<6} {summary(r)}", file=out)
-        shown += 1
-    if lf.problem:
-        print(f"# the file ends early ({lf.problem}): a logger stopped without finishing it", file=out)
-    return lf
-
-
 # --------------------------------------------------------------------------- command line
+
+COMMANDS = ("record", "show", "stats", "recover")
+LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("log", help="record a robot's topics to MCAP; show or count a log")
-    add_args(p)
-    p.set_defaults(func=cmd_record)
-    inner = p.add_subparsers(dest="log_command", metavar="{show,stats}")
+    p = sub.add_parser(
+        "log",
+        help="record a robot's topics to MCAP; show, count or recover a log",
+        description="Record a robot's topics to an MCAP file (pug log record), or read one back.",
+    )
+    _log_level(p, "INFO")
+    p.set_defaults(func=lambda args: _no_command(p))
+    inner = p.add_subparsers(dest="log_command", title="commands", metavar="{" + ",".join(COMMANDS) + "}")
+    r = inner.add_parser(
+        "record",
+        help="record pug/ROBOT/** until SIGINT or SIGTERM",
+        description="Record every topic of a robot to a new MCAP file, until SIGINT or SIGTERM. A log "
+        "never replaces another: when FILE exists, the log goes to the first free FILE-1.mcap, "
+        "FILE-2.mcap, ... unless --overwrite is given.",
+    )
+    add_args(r)
+    r.set_defaults(func=cmd_record)
     s = inner.add_parser("show", help="print a log as a person reads it")
     s.add_argument("file", metavar="FILE")
     s.add_argument("--topic", default="", metavar="TEXT", help="only topics containing TEXT")
@@ -508,11 +438,54 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("file", metavar="FILE")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=cmd_stats)
+    s = inner.add_parser(
+        "recover",
+        help="make a log cut short by a crash a complete MCAP file",
+        description="Rewrite a log that a crash cut short (no summary, no footer) into a complete MCAP "
+        "file that every MCAP reader and Foxglove open, with every message that reached the file. The "
+        "new file replaces FILE only once it is complete (or goes to --out).",
+    )
+    s.add_argument("file", metavar="FILE")
+    s.add_argument("--out", metavar="FILE", help="write the complete log there, leaving FILE as it is")
+    s.set_defaults(func=cmd_recover)
+    for command in inner.choices.values():
+        _log_level(command, argparse.SUPPRESS)  # given after the subcommand, it wins over the one before
+
+
+def _log_level(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument(
+        "--log-level",
+        type=str.upper,
+        choices=LEVELS,
+        default=default,
+        metavar="LEVEL",
+        help=f"what the logger says on stderr: {', '.join(LEVELS)} (INFO)",
+    )
+
+
+def _no_command(p: argparse.ArgumentParser) -> int:
+    p.print_usage(sys.stderr)
+    print(f"pug log: error: choose a command: {', '.join(COMMANDS)} (pug log --help)", file=sys.stderr)
+    return 2
+
+
+def _setup_logging(args: argparse.Namespace) -> None:
+    logging.basicConfig(
+        level=getattr(logging, args.log_level),
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
+    logging.getLogger("pug").setLevel(getattr(logging, args.log_level))
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="R1", metavar="ID", help="the robot whose topics to record (R1)")
-    p.add_argument("--out", metavar="FILE", help="the MCAP file (default: pug-ROBOT-YYYYmmdd-HHMMSS.mcap)")
+    p.add_argument(
+        "--out",
+        metavar="FILE",
+        help="the MCAP file (default: pug-ROBOT-YYYYmmdd-HHMMSS.mcap); if it exists, FILE-1.mcap, ...",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
     p.add_argument(
         "--flush", type=float, default=0.1, metavar="S", help="flush the file every S seconds (0.1)"
     )
@@ -527,20 +500,18 @@ def cmd_record(args: argparse.Namespace) -> int:
         conf = config_from_args(args)
     except ValueError as exc:
         raise PugError(str(exc)) from None
-    path = Path(args.out or f"pug-{robot}-{time.strftime('%Y%m%d-%H%M%S')}.mcap")
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr
-    )
+    path = Path(args.out) if args.out else paths.default_name(robot)
+    _setup_logging(args)
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
     try:
         with zenoh.open(conf) as session:
-            node = LogNode(session, robot, path, args.flush)
+            node = LogNode(session, robot, path, args.flush, args.overwrite)
             return node.run(stop)
     except OSError as exc:
-        raise PugError(f"cannot write {path}: {exc.strerror}") from None
+        raise PugError(f"cannot write {path}: {exc.strerror or exc}") from None
     except ValueError as exc:
         raise PugError(str(exc)) from None
 
@@ -551,15 +522,17 @@ def _readable(path: str) -> None:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
+    _setup_logging(args)
     _readable(args.file)
     try:
-        lf = show(args.file, sys.stdout, args.topic, args.limit)
+        show(args.file, sys.stdout, args.topic, args.limit)
     except McapError as exc:  # not MCAP at all (bad magic)
         raise PugError(f"{args.file}: {exc}") from None
-    return 0 if lf.complete or lf.problem else 1
+    return 0  # a file cut short is shown up to the cut, and says so
 
 
 def cmd_stats(args: argparse.Namespace) -> int:
+    _setup_logging(args)
     _readable(args.file)
     try:
         data = stats(args.file)
@@ -577,6 +550,20 @@ def cmd_stats(args: argparse.Namespace) -> int:
         print(f"  {topic:<{width}}  {t['messages']:>8}  {t['rate_hz']:>8.1f}")
     for key, n in data["rejected"].items():
         print(f"  rejected on {key}: {n}")
+    return 0
+
+
+def cmd_recover(args: argparse.Namespace) -> int:
+    _setup_logging(args)
+    _readable(args.file)
+    result = recover(args.file, args.out)
+    if result.written is None:
+        print(f"{args.file}: complete, {result.messages} messages: nothing to recover")
+        return 0
+    print(
+        f"{args.file}: recovered {result.messages} messages on {result.channels} channels "
+        f"(the file ended early: {result.problem}); complete log in {result.written}"
+    )
     return 0
 
 

@@ -265,6 +265,7 @@ class Runner:
     def run(self) -> int:
         import zenoh
 
+        from pug_agent.logs.paths import next_free
         from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
 
         world_path, kb_paths, world = self.prepare()
@@ -272,11 +273,11 @@ class Runner:
         targets = {o.id for o in world.objects if o.type == "target"}
         out_dir = Path(self.args.out) if self.args.out else default_out_dir()
         out_dir.mkdir(parents=True, exist_ok=True)
-        log_path = out_dir / "run.mcap"
+        log_path = next_free(out_dir / "run.mcap")  # never the log of an earlier run in this folder
         ports = [free_tcp_port() for _ in range(4)]
         eps = [endpoint(p) for p in ports]  # run, logger, agent, sim
         py = [sys.executable, "-m", "pug_agent.cli"]
-        logger_argv = [*py, "log", "--robot", robot, "--out", str(log_path)]
+        logger_argv = [*py, "log", "record", "--robot", robot, "--out", str(log_path)]
         agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *self.args.agent_arg]
         sim_argv = [*py, "sim", "--world", str(world_path), "--robot", robot, *self.args.sim_arg]
         plan = [  # (child, its liveliness token's process name, argv, listen, connect)

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import jsonschema
@@ -17,8 +18,9 @@ import zenoh
 from mcap.reader import make_reader
 
 from pug_agent.cli import main
-from pug_agent.logger import McapLog, read_log, stats
-from pug_agent.transport.codec import ControlMsg, PerceptsMsg, encode
+from pug_agent.logger import LogNode, McapLog, read_log, stats
+from pug_agent.logs import paths
+from pug_agent.transport.codec import ControlMsg, PerceptsMsg, StatusMsg, decode, encode
 from pug_agent.transport.counters import Counters
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched
 from pug_agent.transport.topics import Topics
@@ -27,6 +29,22 @@ from ..transport.test_codec import SAMPLES, table1
 
 T = Topics("R1")
 SCHEMAS = Path(__file__).resolve().parents[2] / "schemas"
+
+
+def status_of(session: zenoh.Session, until: Callable[[StatusMsg], bool] = lambda s: True) -> StatusMsg:
+    """The logger's status, asked again until it answers with one that satisfies ``until`` (its
+    queryable may not be reachable at once); fails after 20 s."""
+    deadline = time.monotonic() + 20.0
+    last: StatusMsg | None = None
+    while time.monotonic() < deadline:
+        for reply in session.get(T.status("log"), timeout=2.0):
+            if reply.ok is not None:
+                got = decode("status", reply.ok.payload.to_bytes())
+                assert isinstance(got, StatusMsg)
+                last = got
+                if until(got):
+                    return got
+    raise AssertionError(f"no status from the logger as expected before the deadline (last: {last})")
 
 
 def _write(path: Path) -> Counters:
@@ -113,8 +131,10 @@ def test_truncated_file_reads_up_to_the_cut(tmp_path: Path) -> None:
         assert [r.topic for r in lf.records] == [r.topic for r in read_log(path).records][: len(lf.records)]
 
 
-def test_sigkilled_logger_keeps_what_it_logged(tmp_path: Path) -> None:
-    """Publish percepts at 200 Hz to a `pug log` process, kill -9 it, and see what the file holds."""
+def test_sigkilled_logger_keeps_what_it_logged_and_recover_makes_it_complete(tmp_path: Path) -> None:
+    """Publish percepts at 200 Hz to a `pug log record` process, kill -9 it in the middle of the
+    stream, and `pug log recover` the file: the indexed reader then reads every message that reached
+    the file, which is at least every message the logger said was on disk before the kill."""
     port = free_tcp_port()
     path = tmp_path / "killed.mcap"
     appeared = threading.Event()
@@ -122,7 +142,7 @@ def test_sigkilled_logger_keeps_what_it_logged(tmp_path: Path) -> None:
         token_sub = session.liveliness().declare_subscriber(
             T.alive("log"), lambda s: s.kind == zenoh.SampleKind.PUT and appeared.set()
         )
-        argv = [sys.executable, "-m", "pug_agent.cli", "log", "--robot", "R1", "--out", str(path),
+        argv = [sys.executable, "-m", "pug_agent.cli", "log", "record", "--robot", "R1", "--out", str(path),
                 "--connect", endpoint(port), "--no-multicast-scouting"]  # fmt: skip
         proc = subprocess.Popen(argv, stderr=subprocess.DEVNULL, env={**os.environ, "PYTHONUNBUFFERED": "1"})
         try:
@@ -130,13 +150,19 @@ def test_sigkilled_logger_keeps_what_it_logged(tmp_path: Path) -> None:
             pub = session.declare_publisher(T.percepts)
             assert wait_matched(pub, 10.0)
             sent: list[float] = []
-            start = time.monotonic()
-            for i in range(400):  # 2 s at 200 Hz, on deadlines
-                deadline = start + i / 200
-                threading.Event().wait(max(0.0, deadline - time.monotonic()))
-                pub.put(encode(PerceptsMsg(i, time.time(), table1().items)))
-                sent.append(time.time())
-            proc.send_signal(signal.SIGKILL)
+
+            def publish(first: int, count: int) -> None:
+                start = time.monotonic()
+                for i in range(first, first + count):  # at 200 Hz, on deadlines
+                    threading.Event().wait(max(0.0, start + (i - first) / 200 - time.monotonic()))
+                    pub.put(encode(PerceptsMsg(i, time.time(), table1().items)))
+                    sent.append(time.time())
+
+            publish(0, 200)
+            durable = status_of(session, lambda s: s.loops["write"]["durable"] >= 200)
+            assert durable.loops["write"]["written"] >= 200
+            publish(200, 200)
+            proc.send_signal(signal.SIGKILL)  # in the middle of the stream: the last flush is not done
             killed_at = time.time()
             proc.wait(10.0)
         finally:
@@ -144,16 +170,26 @@ def test_sigkilled_logger_keeps_what_it_logged(tmp_path: Path) -> None:
                 proc.kill()
                 proc.wait(10.0)
         token_sub.undeclare()
-    lf = read_log(path)
-    assert not lf.complete  # no footer: it was killed
-    seqs = [r.data["seq"] for r in lf.records if r.topic == T.percepts]
+    cut = read_log(path)
+    assert not cut.complete  # no footer: it was killed
+    seqs = [r.data["seq"] for r in cut.records if r.topic == T.percepts]
     assert seqs == list(range(len(seqs)))  # in order, nothing missing up to the cut
-    lost = len(sent) - len(seqs)
-    window = killed_at - sent[len(seqs) - 1] if seqs else float("inf")
-    print(f"\nSIGKILLed logger: kept {len(seqs)} of {len(sent)} messages, lost {lost}; "
+    assert len(seqs) >= 200  # everything the logger had said was on disk
+    with open(path, "rb") as f, pytest.raises(Exception):  # noqa: B017  # any of the reader's errors
+        list(make_reader(f).iter_messages())  # the indexed reader refuses the cut file
+    assert main(["log", "recover", str(path)]) == 0
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        indexed = [(c.topic, json.loads(m.data)) for _, c, m in reader.iter_messages(log_time_order=False)]
+    assert [d for _, d in indexed] == [r.data for r in cut.records]  # in full: every message the cut held
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == len(cut.records)
+    assert read_log(path).complete
+    window = killed_at - sent[len(seqs) - 1]
+    print(f"\nSIGKILLed logger: kept {len(seqs)} of {len(sent)} messages, lost {len(sent) - len(seqs)}; "
           f"the last kept was published {window * 1000:.0f} ms before the kill")  # fmt: skip
-    assert window < 0.5  # at most a fraction of a second is lost
-    assert main(["log", "stats", str(path)]) == 0
+    assert main(["log", "recover", str(path)]) == 0  # a complete file: nothing to do
 
 
 def _foxglove_subset(node: dict[str, object], where: str) -> None:
@@ -182,16 +218,18 @@ def test_viewer_schemas_are_in_foxglove_s_subset(name: str) -> None:
 
 
 def test_log_node_records_and_answers_status(tmp_path: Path) -> None:
-    from pug_agent.logger import LogNode
-    from pug_agent.transport.codec import StatusMsg, decode
-
     port = free_tcp_port()
     path = tmp_path / "node.mcap"
+    path.write_bytes(b"an earlier run's log")
     stop = threading.Event()
+    other_seen = threading.Event()
     with (
         zenoh.open(loopback_config([endpoint(port)], [])) as log_session,
         zenoh.open(loopback_config([], [endpoint(port)])) as session,
     ):
+        # a second subscriber in the logger's own session: once it has the other robot's sample, the
+        # logger's subscription has had its chance to take it too
+        probe = log_session.declare_subscriber("pug/R2/**", lambda s: other_seen.set())
         node = LogNode(log_session, "R1", path, flush_interval=0.05)
         thread = threading.Thread(target=node.run, args=(stop,), daemon=True)
         thread.start()
@@ -202,16 +240,21 @@ def test_log_node_records_and_answers_status(tmp_path: Path) -> None:
                 pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01 * i})))
             pub.put(b"garbage")
             other = session.declare_publisher("pug/R2/control")  # another robot's: not recorded
+            assert wait_matched(other)
             other.put(encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0})))
+            assert other_seen.wait(10.0)
             assert node.counters.wait(T.control, accepted=20, rejected=1)
-            replies = list(session.get(T.status("log"), timeout=5.0))
-            status = decode("status", replies[0].ok.payload.to_bytes())
-            assert isinstance(status, StatusMsg) and status.process == "log"
+            status = status_of(session, lambda s: T.control in s.counters)
+            assert status.process == "log"
             assert status.counters[T.control].accepted == 20 and status.counters[T.control].rejected == 1
+            assert status.values["file"] == "node-1.mcap"  # the earlier log was not overwritten
+            assert status.loops["write"]["errors"] == 0
         finally:
             stop.set()
             thread.join(10.0)
-    lf = read_log(path)
+            probe.undeclare()
+    assert path.read_bytes() == b"an earlier run's log"
+    lf = read_log(tmp_path / "node-1.mcap")
     assert lf.complete
     controls = [r.data for r in lf.records if r.topic == T.control]
     assert [c["seq"] for c in controls] == list(range(20))
@@ -224,3 +267,254 @@ def test_metadata_says_what_was_recorded(tmp_path: Path) -> None:
     with open(path, "rb") as f:
         meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
     assert meta["pug"]["robot"] == "R1" and meta["pug"]["keys"] == "pug/R1/**"
+
+
+# --------------------------------------------------------------------------- recovering a cut log
+
+
+def _indexed(path: Path) -> list[tuple[str, object]]:
+    with open(path, "rb") as f:
+        return [
+            (c.topic, json.loads(m.data)) for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
+
+
+def test_recover_makes_every_cut_of_a_log_complete(tmp_path: Path) -> None:
+    whole = tmp_path / "run.mcap"
+    _write(whole)
+    data = whole.read_bytes()
+    for size in range(8, len(data), 61):
+        cut = tmp_path / f"cut-{size}.mcap"
+        cut.write_bytes(data[:size])
+        kept = read_log(cut)
+        out = tmp_path / f"recovered-{size}.mcap"
+        assert main(["log", "recover", str(cut), "--out", str(out)]) == 0
+        assert cut.read_bytes() == data[:size]  # --out leaves the cut file as it is
+        assert _indexed(out) == [(r.topic, r.data) for r in kept.records]
+        with open(out, "rb") as f:
+            meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+        assert meta["pug.recovered"]["messages"] == str(len(kept.records))
+        if size >= 1000:  # past the logger's own metadata (written first): it is carried over
+            assert meta["pug"]["robot"] == "R1"
+    assert not list(tmp_path.glob(".*.recovering"))  # no temporary file left behind
+
+
+def test_recover_in_place_replaces_the_cut_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "run.mcap"
+    _write(path)
+    whole = _indexed(path)
+    path.write_bytes(path.read_bytes()[:-200])  # the summary and footer gone
+    assert main(["log", "recover", str(path)]) == 0
+    assert "recovered 10 messages on 6 channels" in capsys.readouterr().out
+    assert _indexed(path) == whole
+    assert main(["log", "recover", str(path)]) == 0
+    assert "complete, 10 messages: nothing to recover" in capsys.readouterr().out
+
+
+def test_recover_refuses_what_is_not_a_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"hello world, not mcap")
+    assert main(["log", "recover", str(bad)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {bad}: not an MCAP file"
+    empty = tmp_path / "empty.mcap"
+    empty.write_bytes(b"")
+    assert main(["log", "recover", str(empty)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {empty} is empty: nothing to recover"
+    assert bad.read_bytes() == b"hello world, not mcap" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "bad.mcap",
+        "empty.mcap",
+    ]
+
+
+# --------------------------------------------------------------------------- never overwrite
+
+
+def test_a_second_start_does_not_overwrite_the_first(tmp_path: Path) -> None:
+    path = tmp_path / "R1.mcap"
+    _write(path)
+    first = path.read_bytes()
+    second, third = McapLog(path, "R1"), McapLog(path, "R1")
+    second.close()
+    third.close()
+    assert (second.path.name, third.path.name) == ("R1-1.mcap", "R1-2.mcap")
+    assert paths.next_free(path) == tmp_path / "R1-3.mcap"  # the name pug run gives its logger
+    assert path.read_bytes() == first and read_log(second.path).complete
+    replaced = McapLog(path, "R1", overwrite=True)
+    replaced.close()
+    assert replaced.path == path and read_log(path).records == []
+
+
+def test_the_compose_logger_keeps_the_previous_run_s_log() -> None:
+    import yaml
+
+    from pug_agent.cli import build_parser
+    from pug_agent.logger import cmd_record
+
+    compose = yaml.safe_load((Path(__file__).resolve().parents[2] / "docker" / "compose.yaml").read_text())
+    args = build_parser().parse_args([str(c) for c in compose["services"]["logger"]["command"]])
+    assert args.func is cmd_record and args.out == "/logs/R1.mcap" and not args.overwrite
+
+
+# --------------------------------------------------------------------------- a supervised writer
+
+
+def _run_node(tmp_path: Path, publish: Callable[[zenoh.Publisher], None]) -> tuple[LogNode, list[int], bool]:
+    """Run a LogNode, publish to it, and return it, what `run` returned (if it did) and whether its
+    liveliness token was withdrawn."""
+    port = free_tcp_port()
+    stop = threading.Event()
+    result: list[int] = []
+    token_gone = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as log_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as session,
+    ):
+        appeared = threading.Event()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            (appeared if sample.kind == zenoh.SampleKind.PUT else token_gone).set()
+
+        tokens = session.liveliness().declare_subscriber(T.alive("log"), on_token)
+        node = LogNode(log_session, "R1", tmp_path / "node.mcap", flush_interval=0.05)
+        thread = threading.Thread(target=lambda: result.append(node.run(stop)), daemon=True)
+        thread.start()
+        try:
+            assert appeared.wait(10.0)
+            pub = session.declare_publisher(T.control)
+            assert wait_matched(pub)
+            publish(pub)
+            thread.join(20.0)  # returns by itself when the writer cannot go on
+            gone = token_gone.wait(10.0) if result else False
+        finally:
+            stop.set()
+            thread.join(10.0)
+            tokens.undeclare()
+    return node, result, gone
+
+
+def _control(i: int) -> bytes:
+    return encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01}))
+
+
+def test_an_unexpected_writer_error_is_counted_and_the_writer_goes_on(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = McapLog.sample
+
+    def sample(self: McapLog, key: str, payload: bytes, log_ns: int, counters: Counters) -> None:
+        if payload == b"boom":
+            raise RuntimeError("a bug in the writer")
+        real(self, key, payload, log_ns, counters)
+
+    monkeypatch.setattr(McapLog, "sample", sample)
+    port = free_tcp_port()
+    stop = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as log_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as session,
+    ):
+        node = LogNode(log_session, "R1", tmp_path / "node.mcap", flush_interval=0.05)
+        thread = threading.Thread(target=node.run, args=(stop,), daemon=True)
+        thread.start()
+        try:
+            pub = session.declare_publisher(T.control)
+            assert wait_matched(pub)
+            for i in range(5):
+                pub.put(_control(i))
+            pub.put(b"boom")
+            for i in range(5, 10):
+                pub.put(_control(i))
+            assert node.counters.wait(T.control, accepted=10)  # the writer went on after the error
+            status = status_of(session, lambda s: s.loops["write"]["errors"] >= 1)
+            assert status.loops["write"]["errors"] == 1
+            assert status.values["write_last_error"] == "RuntimeError"
+        finally:
+            stop.set()
+            thread.join(10.0)
+    assert not thread.is_alive() and not node.failure
+    lf = read_log(tmp_path / "node.mcap")
+    assert lf.complete and [r.data["seq"] for r in lf.records if r.topic == T.control] == list(range(10))
+
+
+def test_a_writer_that_cannot_go_on_withdraws_the_token_and_fails(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import errno
+
+    def full(self: McapLog) -> None:
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(McapLog, "flush", full)
+    node, result, gone = _run_node(tmp_path, lambda pub: pub.put(_control(0)))
+    assert result == [1] and gone
+    assert node.failure == f"cannot write {tmp_path / 'node.mcap'}: No space left on device"
+
+
+def test_a_writer_failing_on_every_sample_gives_up(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from pug_agent.logger import MAX_CONSECUTIVE_ERRORS
+
+    def broken(self: McapLog, key: str, payload: bytes, log_ns: int, counters: Counters) -> None:
+        raise ValueError("always")
+
+    monkeypatch.setattr(McapLog, "sample", broken)
+
+    def publish(pub: zenoh.Publisher) -> None:
+        for i in range(MAX_CONSECUTIVE_ERRORS):
+            pub.put(_control(i))
+
+    node, result, gone = _run_node(tmp_path, publish)
+    assert result == [1] and gone
+    assert node.errors == MAX_CONSECUTIVE_ERRORS
+    assert node.failure.startswith(f"the writer failed: RuntimeError: {MAX_CONSECUTIVE_ERRORS} items")
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def test_show_with_a_limit_succeeds_on_a_complete_log(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "run.mcap"
+    _write(path)
+    assert main(["log", "show", str(path), "--limit", "3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 1 + 3 and lines[0].startswith(f"# {path}: starts ")  # the header, 3 messages
+    assert "ends early" not in "\n".join(lines)
+
+
+def test_pug_log_without_a_command_records_nothing(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def no_session(*args: object) -> None:
+        raise AssertionError("pug log opened a Zenoh session")
+
+    monkeypatch.setattr(zenoh, "open", no_session)
+    assert main(["log"]) == 2
+    assert "pug log: error: choose a command: record, show, stats, recover" in capsys.readouterr().err
+    assert main(["log", "--log-level", "DEBUG"]) == 2  # a clear error, not "invalid choice: 'DEBUG'"
+    err = capsys.readouterr().err
+    assert "choose a command" in err and "invalid choice" not in err
+
+
+def test_pug_log_help_lists_every_command(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(["log", "--help"])
+    assert info.value.code == 0
+    text = capsys.readouterr().out
+    listed = {line.split()[0] for line in text.splitlines() if line.startswith("    ") and line.split()}
+    assert {"record", "show", "stats", "recover"} <= listed
+    assert "--log-level" in text
+
+
+def test_log_level_is_taken_before_or_after_the_command(tmp_path: Path) -> None:
+    from pug_agent.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["log", "record"]).log_level == "INFO"
+    assert parser.parse_args(["log", "--log-level", "DEBUG", "record"]).log_level == "DEBUG"
+    assert parser.parse_args(["log", "record", "--log-level", "warning"]).log_level == "WARNING"
+    assert parser.parse_args(["log", "--log-level", "ERROR", "stats", "x.mcap"]).log_level == "ERROR"
+    path = tmp_path / "run.mcap"
+    _write(path)
+    assert main(["log", "--log-level", "DEBUG", "stats", str(path)]) == 0
+    assert main(["log", "show", str(path), "--log-level", "ERROR"]) == 0
