@@ -111,7 +111,7 @@ class PugError(Exception):
         if self.span is None:
             return self.headline()
         line, col = self.span.source.line_col(self.span.start)
-        text = self.span.source.line_text(line)
+        text = self.span.source.line_text(line).removesuffix("\r")  # a CRLF file's line
         start = max(0, min(col - 1 - LINE_WINDOW // 2, len(text) - LINE_WINDOW))
         shown = text[start : start + LINE_WINDOW]
         caret = col - 1 - start

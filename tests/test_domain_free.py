@@ -8,7 +8,7 @@ from .conftest import ROOT
 
 PACKAGE = ROOT / "pug_agent"
 # The live system's wire contract is per robot by design (pug/<robot-id>/...); the interpreter is not.
-LIVE = {"runtime", "transport"}
+LIVE = {"runtime", "transport", "logs"}  # logs/: the logger's files, named and read per robot
 LIVE_FILES = {"logger.py"}
 WORDS = re.compile(r"robot|obstacle", re.IGNORECASE)
 

@@ -185,6 +185,20 @@ def test_a_rendered_error_never_sends_control_characters_to_the_terminal() -> No
     assert "\u241b]0;owned\u2407" in rendered
 
 
+def test_a_lone_surrogate_in_a_text_is_refused() -> None:
+    assert _headline(lambda: read_text('(a "\ud83d")', "s.lisp")) == (
+        "s.lisp:1:5: error: U+D83D is a lone surrogate, not a character"
+    )
+
+
+def test_a_crlf_file_renders_its_line_without_the_carriage_return() -> None:
+    with pytest.raises(PugError) as info:
+        loads("(concepts\r\n  ((near ^id ?x) :elements ((thing ^id ?x)) :veracity ?q))\r\n", "crlf.lisp")
+    _, shown, caret = info.value.render().splitlines()
+    assert shown == "    ((near ^id ?x) :elements ((thing ^id ?x)) :veracity ?q))"
+    assert shown[caret.index("^") :] == "?q))"
+
+
 def test_a_long_line_is_shown_as_a_window_with_the_caret_under_the_column() -> None:
     text = "(concepts ((near ^id ?x) :elements ((thing ^id ?x)) :veracity (+ " + "1 " * 5000 + "?q)))"
     with pytest.raises(PugError) as info:

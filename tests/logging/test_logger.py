@@ -174,7 +174,7 @@ def test_sigkilled_logger_keeps_what_it_logged_and_recover_makes_it_complete(tmp
     assert not cut.complete  # no footer: it was killed
     seqs = [r.data["seq"] for r in cut.records if r.topic == T.percepts]
     assert seqs == list(range(len(seqs)))  # in order, nothing missing up to the cut
-    assert len(seqs) >= 200  # everything the logger had said was on disk
+    assert len(cut.records) >= durable.loops["write"]["durable"]  # all the logger had said was on disk
     with open(path, "rb") as f, pytest.raises(Exception):  # noqa: B017  # any of the reader's errors
         list(make_reader(f).iter_messages())  # the indexed reader refuses the cut file
     assert main(["log", "recover", str(path)]) == 0
