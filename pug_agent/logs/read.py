@@ -10,6 +10,7 @@ into one that has them.
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -48,7 +49,13 @@ def iter_log(path: str | Path, into: LogFile) -> Iterator[LogRecord]:
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}
     with open(path, "rb") as f:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=False, validate_crcs=True)
+        reader = StreamReader(  # no record is longer than the file: a corrupt length allocates nothing
+            f,
+            skip_magic=False,
+            emit_chunks=False,
+            validate_crcs=True,
+            record_size_limit=os.fstat(f.fileno()).st_size,
+        )
         try:
             for rec in reader.records:
                 if isinstance(rec, Schema):

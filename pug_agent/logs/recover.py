@@ -76,7 +76,13 @@ def _rewrite(path: Path, f: BinaryIO) -> tuple[int, int, str]:
     problem = ""
     started = False
     with open(path, "rb") as src:
-        reader = StreamReader(src, skip_magic=False, emit_chunks=False, validate_crcs=True)
+        reader = StreamReader(  # no record is longer than the file: a corrupt length allocates nothing
+            src,
+            skip_magic=False,
+            emit_chunks=False,
+            validate_crcs=True,
+            record_size_limit=os.fstat(src.fileno()).st_size,
+        )
         try:
             for rec in reader.records:
                 if isinstance(rec, Header):

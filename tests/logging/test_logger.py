@@ -311,6 +311,18 @@ def test_recover_in_place_replaces_the_cut_file(tmp_path: Path, capsys: pytest.C
     assert "complete, 10 messages: nothing to recover" in capsys.readouterr().out
 
 
+def test_a_corrupt_record_length_allocates_nothing(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    _write(path)
+    data = path.read_bytes()
+    at = data.index(b"pug.percepts") - 64  # somewhere in the first chunk
+    forged = tmp_path / "forged.mcap"
+    forged.write_bytes(data[:8] + b"\x01" + (3 * 2**30).to_bytes(8, "little") + data[at:])
+    assert read_log(forged).problem.startswith("RecordLengthLimitExceeded")
+    assert main(["log", "recover", str(forged)]) == 0
+    assert _indexed(forged) == []
+
+
 def test_recover_refuses_what_is_not_a_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"hello world, not mcap")
