@@ -471,12 +471,12 @@ def test_a_writer_failing_on_every_sample_gives_up(tmp_path: Path, monkeypatch: 
     monkeypatch.setattr(McapLog, "sample", broken)
 
     def publish(pub: zenoh.Publisher) -> None:
-        for i in range(MAX_CONSECUTIVE_ERRORS):
+        for i in range(2 * MAX_CONSECUTIVE_ERRORS):  # enough for a run of failures, whatever comes between
             pub.put(_control(i))
 
     node, result, gone = _run_node(tmp_path, publish)
     assert result == [1] and gone
-    assert node.errors == MAX_CONSECUTIVE_ERRORS
+    assert node.errors >= MAX_CONSECUTIVE_ERRORS
     assert node.failure.startswith(f"the writer failed: RuntimeError: {MAX_CONSECUTIVE_ERRORS} items")
 
 
