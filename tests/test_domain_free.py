@@ -14,7 +14,8 @@ import re
 from .conftest import ROOT
 
 PACKAGE = ROOT / "pug_agent"
-LIVE = {"runtime", "transport"}
+# The live system's wire contract is per robot by design (pug/<robot-id>/...); the interpreter is not.
+LIVE = {"runtime", "transport", "logs"}  # logs/: the logger's files, named and read per robot
 LIVE_FILES = {"logger.py"}
 VIEWS = {"planning/plot.py"}
 VIEW_PACKAGES = {"view"}  # pug view: every module of it draws one domain's world

@@ -95,6 +95,8 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
     agent_session, test_session = sessions
     controls = Collector(test_session, T.control)
     events = Collector(test_session, T.events)
+    for key in (T.control, T.events):  # the agent's session knows both subscriptions before it starts
+        routes.matched(agent_session.declare_publisher(key)).undeclare()
     node = start_node(agent_session, robot_kb, stale_after=0.3)
     feeder = Feeder(test_session)
     try:
@@ -105,7 +107,7 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
             lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2
         )
         # controls and events are separate subscriptions: wait on the controls' own condition
-        assert controls.wait_for(lambda c: c.messages(ControlMsg)[-1].note == "stale-percepts", timeout=2.0)
+        assert controls.wait_for(lambda c: c.messages(ControlMsg)[-1].note == "stale-percepts")
         last = controls.messages(ControlMsg)[-1]
         assert set(last.controls.values()) == {0.0} and last.robot == "R1"
     finally:

@@ -148,7 +148,7 @@ def test_what_is_not_secured(tmp_path: Path, change: tuple[str, str]) -> None:
         protect(conf)
 
 
-@pytest.mark.parametrize("daemon", [["sim"], ["agent"], ["log", "--out", "unused.mcap"]])
+@pytest.mark.parametrize("daemon", [["sim"], ["agent"], ["log", "record", "--out", "unused.mcap"]])
 def test_each_daemon_refuses_an_open_listen_with_exit_2(daemon: list[str], tmp_path: Path) -> None:
     argv = [sys.executable, "-m", "pug_agent.cli", *daemon, "--listen", wide(free_tcp_port()),
             "--no-multicast-scouting"]  # fmt: skip
