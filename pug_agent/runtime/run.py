@@ -267,8 +267,8 @@ class Runner:
     def run(self) -> int:
         import zenoh
 
-        from pug_agent.transport.security import init_profile
         from pug_agent.logs.paths import next_free
+        from pug_agent.transport.security import init_profile
         from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
 
         world_path, kb_paths, world = self.prepare()
