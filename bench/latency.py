@@ -39,10 +39,12 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from pug_agent.transport.codec import ControlMsg, PerceptsMsg, StatusMsg, decode, encode  # noqa: E402
+from pug_agent.transport.order import new_publisher_id  # noqa: E402
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched  # noqa: E402
 from pug_agent.transport.topics import Topics  # noqa: E402
 
 PING, PONG = "bench/ping", "bench/pong"
+PUBLISHER = new_publisher_id("bench")  # the sensor's id in its percepts' envelope
 T = Topics("R1")
 
 
@@ -61,7 +63,7 @@ def figure1_percepts() -> list[Any]:
 
 
 def percept_payload(seq: int, entities: list[Any]) -> bytes:
-    return encode(PerceptsMsg.of(seq, time.time(), entities))
+    return encode(PerceptsMsg.of(seq, time.time(), entities, publisher=PUBLISHER))
 
 
 # --------------------------------------------------------------------------- raw round trip

@@ -1,8 +1,11 @@
 """An external sensor driving the pug agent instead of ``pug_sim``.
 
 It uses only Zenoh and msgpack and the contract of ``docs/topics.md``: it
-publishes ``pug.percepts`` messages on ``pug/<robot>/percepts`` and reads the
-agent's ``pug.control`` messages on ``pug/<robot>/control``.  Here the
+publishes ``pug.percepts`` messages on ``pug/<robot>/percepts`` (each with
+this run's own random publisher id and an increasing ``seq``, so the agent
+can tell a restarted sensor from a replay) and reads the agent's
+``pug.control`` messages on ``pug/<robot>/control``, dropping a control that
+is not newer than the last one taken from the same agent.  Here the
 "sensor" is a toy robot: a pose in the plane and the objects of the paper's
 Table 1 at fixed world positions, seen egocentrically (distance from the
 robot's centre, angle in degrees, positive to the left).  It moves by the
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import secrets
 import sys
 import threading
 import time
@@ -47,6 +51,8 @@ class ToyRobot:
         self.lock = threading.Lock()
         self.controls = 0
         self.rejected = 0
+        self.stale = 0  # controls not newer than the last taken from their publisher
+        self.last_seq: dict[str, int] = {}  # publisher id -> last seq taken
         self.last_control_at = -math.inf
 
     def on_control(self, sample: zenoh.Sample) -> None:
@@ -56,11 +62,16 @@ class ToyRobot:
             move, turn = float(c.get("move-rate", 0.0)), float(c.get("turn-rate", 0.0))
             if msg.get("schema") != "pug.control" or not (math.isfinite(move) and math.isfinite(turn)):
                 raise ValueError("not a finite pug.control")
+            publisher, seq = str(msg["publisher"]), int(msg["seq"])
         except (ValueError, TypeError, KeyError, AttributeError, msgpack.ExtraData) as exc:
             self.rejected += 1
             print(f"rejected control: {exc}", file=sys.stderr)
             return
         with self.lock:
+            if seq <= self.last_seq.get(publisher, -1):  # a replay, or overtaken by a newer one
+                self.stale += 1
+                return
+            self.last_seq[publisher] = seq
             self.move_rate, self.turn_rate = move, turn
             self.controls += 1
             self.last_control_at = time.monotonic()
@@ -127,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     conf.insert_json5("listen/endpoints", json.dumps(args.listen))
     robot = ToyRobot(args.state_rate)
     prefix = f"pug/{args.robot}"
+    publisher = f"sensor-{secrets.token_hex(8)}"  # a new id each run: the agent then sees a restart
     with zenoh.open(conf) as session:
         sub = session.declare_subscriber(f"{prefix}/control", robot.on_control)
         pub = session.declare_publisher(f"{prefix}/percepts")
@@ -142,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             payload = {
                 "schema": "pug.percepts",
                 "version": 1,
+                "publisher": publisher,
                 "seq": seq,
                 "stamp": time.time(),
                 "entities": robot.percepts(),
@@ -167,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
             "percepts_sent": seq,
             "controls_received": robot.controls,
             "controls_rejected": robot.rejected,
+            "controls_stale": robot.stale,
             "time": round(time.monotonic() - start, 3),
         }
         print(json.dumps(result), flush=True)

@@ -47,13 +47,13 @@ from pug_agent.cli import dump_json
 from pug_agent.errors import PugError
 from pug_agent.transport.codec import (
     SCHEMAS,
-    DecodeError,
+    Reject,
     StatusMsg,
-    decode,
     encode,
     to_wire,
 )
 from pug_agent.transport.counters import Counters
+from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.session import add_zenoh_args, config_from_args
 from pug_agent.transport.topics import Topics, check_chunk
 
@@ -179,16 +179,13 @@ class McapLog:
         kind = self.topics.kind_of(key)
         if kind is None or kind == "alive":
             reason = f"not a pug key expression of robot {self.topics.robot}"
-            counters.reject(key, reason)
+            counters.reject(key, reason, "refused")
             self.rejected(key, reason, payload, log_ns)
             return
-        try:
-            msg = decode(kind, payload, key)
-        except DecodeError as exc:
-            counters.reject(key, exc.reason)
-            self.rejected(key, exc.reason, payload, log_ns)
+        msg = counters.admit(kind, key, payload)
+        if isinstance(msg, Reject):
+            self.rejected(key, msg.reason, payload, log_ns)
             return
-        counters.accept(key)
         self._add(key, kind, to_wire(msg), log_ns, int(msg.stamp * 1e9))
 
     def rejected(self, key: str, reason: str, payload: bytes, log_ns: int) -> None:
@@ -230,6 +227,7 @@ class LogNode:
         self.flushes = 0
         self.written = 0
         self._status_seq = 0
+        self.publisher = new_publisher_id(PROCESS)  # this run's id in its status replies
 
     def _enqueue(self, item: tuple[str, str, Any, int]) -> None:
         try:
@@ -265,6 +263,7 @@ class LogNode:
             },
             counters=self.counters.snapshot(),
             values={"file": self.path.name} if _is_name(self.path.name) else {},
+            publisher=self.publisher,
         )
         query.reply(self.topics.status(PROCESS), encode(status))
 

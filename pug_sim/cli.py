@@ -19,6 +19,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from pug_agent.runtime.defaults import CANDIDATES
+from pug_agent.transport.order import add_window_args, window_from_args
 from pug_agent.transport.session import add_zenoh_args, config_from_args
 from pug_agent.transport.topics import check_chunk
 
@@ -70,6 +71,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=int, help="seed of the sensor noise")
     p.add_argument("--max-time", type=float, metavar="S", help="stop after S simulated seconds")
+    add_window_args(p)
     add_zenoh_args(p)
 
 
@@ -92,6 +94,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
             noise=(args.noise[0], args.noise[1]),
             seed=args.seed,
             max_time=args.max_time,
+            window=window_from_args(args),
         )
         if min(options.noise) < 0:
             raise ValueError(f"--noise sigmas must be >= 0, got {args.noise}")

@@ -22,22 +22,22 @@ import logging
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import zenoh
 
 from pug_agent.transport.codec import (
     ControlMsg,
-    DecodeError,
     EntityMsg,
     EventMsg,
+    Message,
     PerceptsMsg,
     StatusMsg,
     WorldMsg,
-    decode,
     encode,
 )
 from pug_agent.transport.counters import Counters
+from pug_agent.transport.order import Order, Window, new_publisher_id
 from pug_agent.transport.topics import Topics
 from pug_sim.env import Env
 from pug_sim.world import AGENT_RATE, ZERO, Control, SimEvent, WorldState, initial_events
@@ -54,6 +54,7 @@ class SimOptions:
     noise: tuple[float, float] = (0.0, 0.0)  # sigma of distance (m) and angle (degrees)
     seed: int | None = None
     max_time: float | None = None  # simulated seconds, then the node stops
+    window: Window = field(default_factory=Window)  # how far a control's stamp may be from this clock
 
     def __post_init__(self) -> None:
         for name in ("rate", "agent_rate", "control_timeout"):
@@ -92,6 +93,8 @@ class SimNode:
             state, dt=1.0 / self.options.rate, agent_rate=self.options.agent_rate, noise=self.options.noise
         )
         self.counters = Counters()
+        self.order = Order(self.options.window)
+        self.publisher = new_publisher_id(PROCESS)  # this run's id in every message's envelope
         self._lock = threading.Lock()
         self._control: ControlMsg | None = None
         self._control_at = -math.inf  # monotonic time of the last valid control
@@ -111,21 +114,19 @@ class SimNode:
         if sample.kind != zenoh.SampleKind.PUT:
             return
         topic = str(sample.key_expr)
-        try:
-            msg = decode("control", sample.payload.to_bytes(), topic)
-        except DecodeError as exc:
-            self.counters.reject(topic, exc.reason)
-            return
-        assert isinstance(msg, ControlMsg)
-        if msg.robot != self.topics.robot:
-            self.counters.reject(
-                topic, f"controls for robot {msg.robot}, this simulator's robot is {self.topics.robot}"
-            )
-            return
-        self.counters.accept(topic)
+        msg = self.counters.decode(
+            "control", topic, sample.payload.to_bytes(), check=self._for_this_robot, order=self.order
+        )
+        if not isinstance(msg, ControlMsg):
+            return  # counted and logged by the counters
         with self._lock:
             self._control = msg
             self._control_at = time.monotonic()
+
+    def _for_this_robot(self, msg: Message) -> str | None:
+        if isinstance(msg, ControlMsg) and msg.robot != self.topics.robot:
+            return f"controls for robot {msg.robot}, this simulator's robot is {self.topics.robot}"
+        return None
 
     def _on_query(self, query: zenoh.Query) -> None:
         query.reply(self.topics.status(PROCESS), encode(self.status()))
@@ -156,6 +157,7 @@ class SimNode:
                 "arrived": self.arrivals[0] if self.arrivals else "none",
                 "controls": "timed-out" if self.timed_out else "active",
             },
+            publisher=self.publisher,
         )
 
     # ------------------------------------------------------------------ the loop
@@ -187,7 +189,7 @@ class SimNode:
 
     def _event(self, kind: str, text: str, data: dict[str, float | str]) -> None:
         data = {"time": self.env.state.time, **data}
-        msg = EventMsg(self._next("events"), time.time(), kind, PROCESS, text, data)
+        msg = EventMsg(self._next("events"), time.time(), kind, PROCESS, text, data, publisher=self.publisher)
         self._events_pub.put(encode(msg))
         log.info("event %s: %s", kind, text)
 
@@ -202,8 +204,11 @@ class SimNode:
 
     def _publish(self, obs: list) -> None:  # type: ignore[type-arg]
         stamp = time.time()
-        self._percepts_pub.put(encode(PerceptsMsg.of(self._next("percepts"), stamp, obs)))
-        world = WorldMsg(self._next("world"), stamp, self.env.state.time, world_entities(self.env.state))
+        pub = self.publisher
+        self._percepts_pub.put(encode(PerceptsMsg.of(self._next("percepts"), stamp, obs, publisher=pub)))
+        world = WorldMsg(
+            self._next("world"), stamp, self.env.state.time, world_entities(self.env.state), publisher=pub
+        )
         self._world_pub.put(encode(world))
 
     def tick(self) -> None:

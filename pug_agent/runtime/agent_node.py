@@ -32,7 +32,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
@@ -54,6 +54,9 @@ from pug_agent.runtime.cascade import (
 from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop
 from pug_agent.runtime.planners import resolve_planners
 from pug_agent.skills import Controls
+
+if TYPE_CHECKING:
+    from pug_agent.transport.order import Window
 
 log = logging.getLogger("pug.agent")
 
@@ -110,8 +113,10 @@ class ZenohOutputs:
 
     def __init__(self, session: Any, topics: Any, robot: str, trace_levels: Sequence[str]) -> None:
         from pug_agent.transport import codec
+        from pug_agent.transport.order import new_publisher_id
 
         self.codec = codec
+        self.publisher = new_publisher_id(PROCESS)  # this run's id in every message's envelope
         self.session = session
         self.topics = topics
         self.robot = robot
@@ -147,6 +152,7 @@ class ZenohOutputs:
                 values,
                 None if sample is None else sample.seq,
                 note,
+                publisher=self.publisher,
             )
             self._put(self.control_pub, msg)
         except self.codec.MessageError as exc:  # a bug upstream; never a crash
@@ -164,6 +170,7 @@ class ZenohOutputs:
                 PROCESS,
                 text[: self.codec.MAX_TEXT],
                 {k: v for k, v in data.items() if not isinstance(v, float) or math.isfinite(v)},
+                publisher=self.publisher,
             )
             self._put(self.event_pub, msg)
         except self.codec.MessageError as exc:
@@ -187,6 +194,7 @@ class ZenohOutputs:
                 level,
                 cycle,
                 tuple(c.TraceItem(k, n, a, v) for k, n, a, v in items[: c.MAX_ITEMS]),
+                publisher=self.publisher,
             )
             self._put(pub, msg)
         except c.MessageError as exc:
@@ -219,8 +227,10 @@ class AgentNode:
         clock: Clock | None = None,
         state_on_percepts: bool = False,
         planner_kind: str = "auto",
+        window: Window | None = None,
     ) -> None:
         from pug_agent.transport.counters import Counters
+        from pug_agent.transport.order import Order
         from pug_agent.transport.topics import Topics
 
         self.rates = rates or Rates()
@@ -233,6 +243,8 @@ class AgentNode:
         self.topics = Topics(robot)
         self.clock: Clock = clock or MonotonicClock()
         self.counters = Counters()
+        # seq and stamp of percepts; `order.on_restart` is called when a new publisher takes over
+        self.order = Order(window)
         self.stop_event = threading.Event()
         self.started = time.monotonic()
         self.mailbox = Mailbox()
@@ -314,7 +326,7 @@ class AgentNode:
         try:
             payload = sample.payload.to_bytes()
         except Exception as exc:  # a payload Zenoh cannot hand over is a reject like any other
-            self.counters.reject(self.topics.percepts, f"unreadable payload: {exc}")
+            self.counters.reject(self.topics.percepts, f"unreadable payload: {exc}", "not-msgpack")
             return
         self.mailbox.put(payload, time.monotonic())
 
@@ -350,7 +362,7 @@ class AgentNode:
             if item is None:
                 continue
             payload, received = item
-            msg = self.counters.decode("percepts", topic, payload)
+            msg = self.counters.decode("percepts", topic, payload, order=self.order)
             if msg is None:
                 continue
             if not isinstance(msg, PerceptsMsg):  # decode("percepts") returns nothing else
@@ -452,6 +464,7 @@ class AgentNode:
             loops,
             self.counters.snapshot(),
             values,
+            publisher=self.out.publisher,
         )
 
 
@@ -459,6 +472,7 @@ class AgentNode:
 
 
 def add_agent_args(p: argparse.ArgumentParser) -> None:
+    from pug_agent.transport.order import add_window_args
     from pug_agent.transport.session import add_zenoh_args
 
     p.add_argument("kb", nargs="*", metavar="KB", help="knowledge files or folders (default: robot2d)")
@@ -491,6 +505,7 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0: never)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    add_window_args(p)
     add_zenoh_args(p)
 
 
@@ -508,6 +523,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from pug_agent.errors import PugError
     from pug_agent.knowledge import load
     from pug_agent.runtime.defaults import knowledge_dir
+    from pug_agent.transport.order import window_from_args
     from pug_agent.transport.session import config_from_args
 
     logging.basicConfig(
@@ -520,6 +536,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
         conf = config_from_args(args)
         rates = Rates(args.state_rate, args.monitor_rate, args.motion_rate, args.task_rate, args.trace_rate)
         rates.check()
+        window = window_from_args(args)
     except ValueError as exc:
         raise PugError(str(exc)) from None
     stop = threading.Event()
@@ -542,6 +559,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
                 stale_after=args.stale_after,
                 state_on_percepts=args.state_on_percepts,
                 planner_kind=args.planner,
+                window=window,
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None

@@ -5,18 +5,26 @@ Stable interface (the agent daemon, the simulator, the logger and user sensors r
 * ``encode(msg) -> bytes``: a message dataclass to its msgpack payload.
 * ``decode(kind, payload) -> msg``: ``kind`` is one of :data:`KINDS` (``"percepts"``, ``"control"``,
   ``"world"``, ``"events"``, ``"trace"``, ``"status"``; see :meth:`Topics.kind_of`).  Anything that is not a
-  valid message of that kind raises :class:`DecodeError` ``(topic, reason)``: truncated or trailing
-  bytes, a payload over :data:`MAX_PAYLOAD` bytes, a field of the wrong type, a missing or unknown field,
-  NaN or infinity anywhere, an unknown schema or version, more than :data:`MAX_ENTITIES` entities, ...
-  Values are never clamped.
+  valid message of that kind raises :class:`DecodeError` ``(topic, reason, code)``, and nothing else ever
+  escapes, whatever the bytes: truncated or trailing bytes, a payload over :data:`MAX_PAYLOAD` bytes,
+  containers nested deeper than :data:`MAX_DEPTH`, a field of the wrong type, a missing or unknown
+  field, NaN or infinity anywhere, an unknown schema or version, more than :data:`MAX_ENTITIES`
+  entities, ...  ``code`` is one of :data:`REJECTS`.  Values are never clamped.
 * ``to_wire(msg) -> dict`` and ``from_wire(kind, obj) -> msg``: the same maps as plain Python data
   (what ``schemas/*.json`` describe; the logger writes them as JSON).
+* ``brief(value) -> str``: any value shown in at most about 60 characters, without recursion (the only
+  way error text shows a received value).
 
-Every payload is a map with an envelope ``schema`` (e.g. ``"pug.percepts"``), ``version`` (1), ``seq``
-(the publisher's sequence number, from 0) and ``stamp`` (the publisher's wall clock, UNIX seconds), plus
+Every payload is a map with an envelope ``schema`` (e.g. ``"pug.percepts"``), ``version`` (1),
+``publisher`` (an id its publisher picks at random when it starts), ``seq`` (that publisher's sequence
+number on the topic, from 0, increasing) and ``stamp`` (the publisher's wall clock, UNIX seconds), plus
 the fields of its type.  The message dataclasses validate themselves when built, so an ill-formed message
 cannot exist in the process either: building one with bad values raises :class:`MessageError`.
 ``docs/topics.md`` is the contract for people; ``schemas/`` for programs.
+
+Hostile input is bounded before anything is copied or walked: the payload's size first, then msgpack's
+own limits on every string, array and map while it unpacks (it stops nesting at 1024 by itself), then
+the nesting depth, level by level without recursion, and only then the fields.
 """
 
 from __future__ import annotations
@@ -41,41 +49,122 @@ MAX_ITEMS = 1024  # items of one trace message, loops and counters of one status
 MAX_ID_PARTS = 8  # parts of a compound id such as (R1 O3)
 MAX_NAME = 64  # characters of a name (type, id part, attribute, kind, level, ...)
 MAX_TEXT = 1024  # characters of free text (event text, reject reasons, notes)
+MAX_DEPTH = 8  # containers nested in one payload (the messages use 4)
+MAX_STRING = 4 * MAX_TEXT  # bytes of one msgpack string or binary (UTF-8: up to 4 bytes a character)
+MAX_CONTAINER = MAX_ITEMS  # entries of one msgpack array or map, checked while unpacking
+MAX_STAMP = 2.0**32  # stamps are UNIX seconds before 2106 (so nanoseconds fit 64 bits)
 
 KINDS = ("percepts", "control", "world", "events", "trace", "status")
 
 # A name must be readable back as a symbol of the knowledge language.
 _NAME = re.compile(r"[^\s()\[\]^\"';\\]+")
 
+# Why a received message was dropped: the code of every reject, counted per topic in ``status``.
+REJECTS: dict[str, str] = {
+    "oversized": f"a payload over {MAX_PAYLOAD} bytes (refused before it is unpacked)",
+    "not-msgpack": "not one complete msgpack value: truncated, trailing bytes, a bad type byte, bad "
+    "UTF-8, a map key that is not a string, an extension type",
+    "limit": f"containers nested deeper than {MAX_DEPTH}, or a string, array, map or text longer than "
+    "its limit",
+    "schema": "another schema or version than the topic's",
+    "field": "a missing or unknown field",
+    "type": "a value of the wrong type, or a name or id that is not one",
+    "not-finite": "NaN or infinity",
+    "range": "a number out of its range (a negative seq, a stamp before 1970 or after 2106, an integer "
+    "over 64 bits)",
+    "duplicate": "the same (type, id) twice in one message",
+    "refused": "a valid message this receiver does not take (another robot's controls, a key that is "
+    "not one of the robot's)",
+    "stale": "a seq not newer than the last accepted from the same publisher (a replay, or out of order)",
+    "stamp-old": "a stamp further behind the receiver's clock than its window allows",
+    "stamp-future": "a stamp further ahead of the receiver's clock than its window allows",
+    "internal": "an unexpected failure while decoding (a bug): counted, never raised",
+}
+
 AttrValue = float | str
 Number = int | float
 
 
 class MessageError(ValueError):
-    """A message value that breaks its schema (raised while building one)."""
+    """A message value that breaks its schema (raised while building one); ``code`` is one of
+    :data:`REJECTS`."""
 
-    def __init__(self, reason: str) -> None:
+    def __init__(self, reason: str, code: str = "type") -> None:
         super().__init__(reason)
         self.reason = reason
+        self.code = code
 
 
 class DecodeError(PugError):
-    """A payload received on ``topic`` that is not a valid message; ``reason`` says why."""
+    """A payload received on ``topic`` that is not a valid message; ``reason`` says why, ``code`` (one of
+    :data:`REJECTS`) in one word."""
 
-    def __init__(self, topic: str, reason: str) -> None:
+    def __init__(self, topic: str, reason: str, code: str = "type") -> None:
         super().__init__(f"{topic}: {reason}")
         self.topic = topic
         self.reason = reason
+        self.code = code
+
+
+@dataclass(frozen=True, slots=True)
+class Reject:
+    """Why a received message was dropped: ``code`` (one of :data:`REJECTS`) and a reason for people."""
+
+    code: str
+    reason: str
 
 
 # --------------------------------------------------------------------------- checks
 
+_BRIEF = 40  # characters of a string or bytes shown in an error
 
-def _fail(where: str, expected: str, got: object) -> MessageError:
-    shown = repr(got)
-    if len(shown) > 60:
-        shown = shown[:57] + "..."
-    return MessageError(f"{where}: expected {expected}, got {type(got).__name__} {shown}")
+
+def brief(value: object) -> str:
+    """``value`` for an error message, in at most about 60 characters: scalars by their repr (strings cut
+    short), containers by their size only.  Never recursive, never raises, whatever ``value`` is."""
+    cls = value.__class__
+    if value is None or cls is bool or cls is float:
+        return repr(value)
+    if cls is int:
+        bits = value.bit_length()  # type: ignore[attr-defined]  # an int
+        return repr(value) if bits <= 64 else f"<an integer of {bits} bits>"
+    if cls is str or cls is bytes:
+        n = len(value)  # type: ignore[arg-type]  # a str or bytes
+        head = repr(value[:_BRIEF])  # type: ignore[index]
+        return head if n <= _BRIEF else f"{head}... ({n} {'characters' if cls is str else 'bytes'})"
+    if isinstance(value, (list, tuple)):
+        return f"<an array of {len(value)} items>"
+    if isinstance(value, Mapping):
+        try:
+            return f"<a map of {len(value)} entries>"
+        except Exception:  # a mapping whose len fails: its type is all there is to say
+            return "<a map>"
+    return f"<{cls.__name__[:_BRIEF]}>"
+
+
+def _fail(where: str, expected: str, got: object, code: str = "type") -> MessageError:
+    return MessageError(f"{where}: expected {expected}, got {type(got).__name__} {brief(got)}", code)
+
+
+_NESTED = frozenset((dict, list, tuple))
+
+
+def _check_depth(obj: object) -> None:
+    """Containers nested at most :data:`MAX_DEPTH` deep, checked level by level (no recursion), so a
+    hostile payload never reaches code that recurses (repr, equality, the checks below)."""
+    level: list[Any] = [obj] if obj.__class__ in _NESTED else []
+    depth = 0
+    while level:
+        depth += 1
+        if depth > MAX_DEPTH:
+            raise MessageError(f"payload: containers nested deeper than {MAX_DEPTH}", "limit")
+        nested = _NESTED
+        level = [
+            v
+            for c in level
+            for v in (c.values() if c.__class__ is dict else c)  # type: ignore[attr-defined]
+            if v.__class__ in nested
+        ]
 
 
 # Names seen valid before (the same few dozen recur in every message); bounded, so hostile input cannot
@@ -100,7 +189,7 @@ def _text(value: object, where: str) -> str:
     if not isinstance(value, str):
         raise _fail(where, "a string", value)
     if len(value) > MAX_TEXT:
-        raise MessageError(f"{where}: text of {len(value)} characters exceeds {MAX_TEXT}")
+        raise MessageError(f"{where}: text of {len(value)} characters exceeds {MAX_TEXT}", "limit")
     return value
 
 
@@ -112,9 +201,9 @@ def _float(value: object, where: str) -> float:
     try:
         out = float(value)
     except OverflowError:
-        raise _fail(where, "a finite number", value) from None
+        raise _fail(where, "a finite number", value, "range") from None
     if not math.isfinite(out):
-        raise _fail(where, "a finite number", value)
+        raise _fail(where, "a finite number", value, "not-finite")
     return out
 
 
@@ -122,16 +211,19 @@ def _number(value: object, where: str) -> Number:
     """A finite number kept as int or float (counts stay integers)."""
     if isinstance(value, int) and not isinstance(value, bool):
         if not -(2**63) <= value < 2**63:
-            raise _fail(where, "an integer within 64 bits", value)
+            raise _fail(where, "an integer within 64 bits", value, "range")
         return value
     return _float(value, where)
 
 
 def _count(value: object, where: str) -> int:
+    """An integer from 0 to 2**63-1; a float with no fraction counts too (JSON Schema's "integer")."""
+    if value.__class__ is float and value.is_integer():  # type: ignore[attr-defined]  # a float
+        value = int(value)  # type: ignore[call-overload]  # finite: is_integer() is False for inf and NaN
     if isinstance(value, bool) or not isinstance(value, int):
         raise _fail(where, "an integer", value)
     if not 0 <= value < 2**63:
-        raise _fail(where, "an integer from 0 to 2**63-1", value)
+        raise _fail(where, "an integer from 0 to 2**63-1", value, "range")
     return value
 
 
@@ -145,7 +237,7 @@ def _map(value: object, where: str, limit: int = MAX_ATTRIBUTES) -> Mapping[Any,
     if not isinstance(value, Mapping):
         raise _fail(where, "a map", value)
     if len(value) > limit:
-        raise MessageError(f"{where}: {len(value)} entries exceed the limit of {limit}")
+        raise MessageError(f"{where}: {len(value)} entries exceed the limit of {limit}", "limit")
     return value
 
 
@@ -153,7 +245,7 @@ def _seq(value: object, where: str, limit: int) -> tuple[Any, ...]:
     if not isinstance(value, (list, tuple)):
         raise _fail(where, "an array", value)
     if len(value) > limit:
-        raise MessageError(f"{where}: {len(value)} entries exceed the limit of {limit}")
+        raise MessageError(f"{where}: {len(value)} entries exceed the limit of {limit}", "limit")
     return tuple(value)
 
 
@@ -186,6 +278,11 @@ def _numbers(value: object, where: str) -> Mapping[str, Number]:
     return MappingProxyType({_name(k, f"{where} key"): _number(v, f"{where}.{k}") for k, v in m.items()})
 
 
+def _counts(value: object, where: str) -> Mapping[str, int]:
+    m = _map(value, where)
+    return MappingProxyType({_name(k, f"{where} key"): _count(v, f"{where}.{k}") for k, v in m.items()})
+
+
 def _id(value: object, where: str) -> EntityId:
     if isinstance(value, str):
         return _name(value, where)
@@ -201,10 +298,13 @@ def _set(obj: object, name: str, value: object) -> None:
 
 
 def _envelope(msg: Any) -> None:
+    _set(msg, "publisher", _name(msg.publisher, "publisher"))
     _set(msg, "seq", _count(msg.seq, "seq"))
     _set(msg, "stamp", _float(msg.stamp, "stamp"))
-    if msg.stamp < 0:
-        raise MessageError(f"stamp: expected seconds since the epoch (>= 0), got {msg.stamp}")
+    if not 0 <= msg.stamp < MAX_STAMP:
+        raise MessageError(
+            f"stamp: expected seconds since the epoch (0 to {MAX_STAMP:.0f}), got {msg.stamp}", "range"
+        )
 
 
 # --------------------------------------------------------------------------- message types
@@ -258,7 +358,7 @@ def _entities(value: object, where: str) -> tuple[EntityMsg, ...]:
                 _keys(m, f"{where}[{i}]", _ENTITY_KEYS, _ENTITY_KEYS)
             e = EntityMsg(item["type"], item["id"], item["attributes"])
         if (e.type, e.id) in seen:
-            raise MessageError(f"{where}: entity {e.type} {_shown(e.id)} is given twice")
+            raise MessageError(f"{where}: entity {e.type} {_shown(e.id)} is given twice", "duplicate")
         seen.add((e.type, e.id))
         out.append(e)
     return tuple(out)
@@ -271,6 +371,7 @@ class PerceptsMsg:
     seq: int
     stamp: float
     items: tuple[EntityMsg, ...]
+    publisher: str = field(kw_only=True)
 
     SCHEMA = "pug.percepts"
     KIND = "percepts"
@@ -284,8 +385,8 @@ class PerceptsMsg:
         return [e.entity() for e in self.items]
 
     @staticmethod
-    def of(seq: int, stamp: float, entities: list[Entity]) -> PerceptsMsg:
-        return PerceptsMsg(seq, stamp, tuple(EntityMsg.from_entity(e) for e in entities))
+    def of(seq: int, stamp: float, entities: list[Entity], *, publisher: str) -> PerceptsMsg:
+        return PerceptsMsg(seq, stamp, tuple(EntityMsg.from_entity(e) for e in entities), publisher=publisher)
 
     def fields(self) -> dict[str, Any]:
         return {"entities": [e.wire() for e in self.items]}
@@ -305,6 +406,7 @@ class ControlMsg:
     controls: Mapping[str, float]
     percept_seq: int | None = None
     note: str = ""
+    publisher: str = field(kw_only=True)
 
     SCHEMA = "pug.control"
     KIND = "control"
@@ -334,6 +436,7 @@ class WorldMsg:
     stamp: float
     time: float
     items: tuple[EntityMsg, ...]
+    publisher: str = field(kw_only=True)
 
     SCHEMA = "pug.world"
     KIND = "world"
@@ -358,6 +461,7 @@ class EventMsg:
     source: str
     text: str = ""
     data: Mapping[str, AttrValue] = field(default_factory=dict)
+    publisher: str = field(kw_only=True)
 
     SCHEMA = "pug.event"
     KIND = "events"
@@ -403,6 +507,7 @@ class TraceMsg:
     level: str
     cycle: int
     items: tuple[TraceItem, ...] = ()
+    publisher: str = field(kw_only=True)
 
     SCHEMA = "pug.trace"
     KIND = "trace"
@@ -427,19 +532,33 @@ class TraceMsg:
 
 @dataclass(frozen=True, slots=True)
 class TopicCount:
-    """Messages accepted and rejected on one topic, and why the last one was rejected."""
+    """Messages accepted and rejected on one topic, why the last one was rejected, the rejects by code
+    (:data:`REJECTS`) and how many times a new publisher took over the topic (``restarts``)."""
 
     accepted: int = 0
     rejected: int = 0
     last_reject: str = ""
+    reasons: Mapping[str, int] = field(default_factory=dict)
+    restarts: int = 0
 
     def __post_init__(self) -> None:
         _set(self, "accepted", _count(self.accepted, "accepted"))
         _set(self, "rejected", _count(self.rejected, "rejected"))
         _set(self, "last_reject", _text(self.last_reject, "last_reject"))
+        _set(self, "reasons", _counts(self.reasons, "reasons"))
+        _set(self, "restarts", _count(self.restarts, "restarts"))
 
     def wire(self) -> dict[str, Any]:
-        return {"accepted": self.accepted, "rejected": self.rejected, "last_reject": self.last_reject}
+        return {
+            "accepted": self.accepted,
+            "rejected": self.rejected,
+            "last_reject": self.last_reject,
+            "reasons": dict(self.reasons),
+            "restarts": self.restarts,
+        }
+
+
+_COUNT_KEYS = {"accepted", "rejected", "last_reject", "reasons", "restarts"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -454,6 +573,7 @@ class StatusMsg:
     loops: Mapping[str, Mapping[str, Number]] = field(default_factory=dict)
     counters: Mapping[str, TopicCount] = field(default_factory=dict)
     values: Mapping[str, AttrValue] = field(default_factory=dict)
+    publisher: str = field(kw_only=True)
 
     SCHEMA = "pug.status"
     KIND = "status"
@@ -473,8 +593,11 @@ class StatusMsg:
         for k, v in counters.items():
             if not isinstance(v, TopicCount):
                 m = _map(v, f"counters.{k}")
-                _keys(m, f"counters.{k}", {"accepted", "rejected", "last_reject"}, {"accepted", "rejected"})
-                v = TopicCount(m["accepted"], m["rejected"], m.get("last_reject", ""))
+                _keys(m, f"counters.{k}", _COUNT_KEYS, {"accepted", "rejected"})
+                v = TopicCount(
+                    m["accepted"], m["rejected"], m.get("last_reject", ""), m.get("reasons", {}),
+                    m.get("restarts", 0),
+                )  # fmt: skip
             out[_topic_key(k, "counters key")] = v
         _set(self, "counters", MappingProxyType(out))
         _set(self, "values", _attrs(self.values, "values"))
@@ -509,7 +632,7 @@ _FIELDS: dict[str, tuple[set[str], set[str]]] = {
     "trace": ({"level", "cycle", "items"}, {"level", "cycle"}),
     "status": ({"process", "uptime", "loops", "counters", "values"}, {"process", "uptime"}),
 }
-_ENVELOPE = {"schema", "version", "seq", "stamp"}
+_ENVELOPE = {"schema", "version", "publisher", "seq", "stamp"}
 _ATTR = {"entities": "items"}  # wire field -> dataclass field where they differ
 SCHEMAS: dict[str, str] = {k: t.SCHEMA for k, t in _TYPES.items()}  # kind -> schema name
 
@@ -517,10 +640,10 @@ SCHEMAS: dict[str, str] = {k: t.SCHEMA for k, t in _TYPES.items()}  # kind -> sc
 def _keys(m: Mapping[Any, Any], where: str, allowed: set[str], required: set[str]) -> None:
     for k in m:
         if k not in allowed:
-            raise MessageError(f"{where}: unknown field {k!r}")
+            raise MessageError(f"{where}: unknown field {brief(k)}", "field")
     missing = sorted(required - set(m))
     if missing:
-        raise MessageError(f"{where}: missing field {missing[0]!r}")
+        raise MessageError(f"{where}: missing field {missing[0]!r}", "field")
 
 
 # --------------------------------------------------------------------------- wire
@@ -528,29 +651,40 @@ def _keys(m: Mapping[Any, Any], where: str, allowed: set[str], required: set[str
 
 def to_wire(msg: Message) -> dict[str, Any]:
     """The message as the map ``schemas/`` describe (plain dicts, lists, str, int, float)."""
-    return {"schema": msg.SCHEMA, "version": VERSION, "seq": msg.seq, "stamp": msg.stamp, **msg.fields()}
+    return {
+        "schema": msg.SCHEMA,
+        "version": VERSION,
+        "publisher": msg.publisher,
+        "seq": msg.seq,
+        "stamp": msg.stamp,
+        **msg.fields(),
+    }
 
 
 def encode(msg: Message) -> bytes:
     """The msgpack payload of a message; :class:`MessageError` if it would exceed :data:`MAX_PAYLOAD`."""
     payload: bytes = msgpack.packb(to_wire(msg), use_bin_type=True)
     if len(payload) > MAX_PAYLOAD:
-        raise MessageError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+        raise MessageError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}", "oversized")
     return payload
 
 
 def from_wire(kind: str, obj: object) -> Message:
-    """Validate a decoded map as a message of ``kind``; :class:`MessageError` if it is not one."""
+    """Validate a decoded map as a message of ``kind``; :class:`MessageError` if it is not one.
+
+    ``obj`` is plain data (dicts, lists, str, int, float, as msgpack or JSON give); its nesting depth is
+    checked first, without recursion."""
     cls = _TYPES.get(kind)
     if cls is None:
-        raise MessageError(f"unknown topic kind {kind!r}")
+        raise MessageError(f"unknown topic kind {brief(kind)}", "schema")
+    _check_depth(obj)
     m = _map(obj, "payload")
     schema = m.get("schema")
     if schema != cls.SCHEMA:
-        raise MessageError(f"schema: expected {cls.SCHEMA!r}, got {schema!r}")
+        raise MessageError(f"schema: expected {cls.SCHEMA!r}, got {brief(schema)}", "schema")
     version = m.get("version")
     if isinstance(version, bool) or version != VERSION:
-        raise MessageError(f"version: expected {VERSION}, got {version!r}")
+        raise MessageError(f"version: expected {VERSION}, got {brief(version)}", "schema")
     allowed, required = _FIELDS[kind]
     _keys(m, cls.SCHEMA, allowed | _ENVELOPE, required | _ENVELOPE)
     body = {_ATTR.get(k, k): v for k, v in m.items() if k not in ("schema", "version")}
@@ -559,24 +693,61 @@ def from_wire(kind: str, obj: object) -> Message:
 
 
 def _no_ext(code: int, data: bytes) -> object:
-    raise MessageError(f"msgpack extension type {code} is not allowed")
+    raise MessageError(f"msgpack extension type {code} is not allowed", "not-msgpack")
+
+
+# msgpack's own bounds, applied while it unpacks: nothing longer is ever allocated
+_UNPACK: dict[str, Any] = {
+    "raw": False,
+    "strict_map_key": True,
+    "ext_hook": _no_ext,
+    "timestamp": 0,
+    "max_str_len": MAX_STRING,
+    "max_bin_len": MAX_STRING,
+    "max_ext_len": MAX_STRING,
+    "max_array_len": MAX_CONTAINER,
+    "max_map_len": MAX_CONTAINER,
+}
+
+
+def _exc_text(exc: BaseException) -> str:
+    """``Type: message`` of an exception, bounded; never raises (a message may fail to render)."""
+    try:
+        text = str(exc)
+    except Exception:  # an exception whose message cannot be rendered: its type says enough
+        text = ""
+    text = text[:200]
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def _unpack(payload: bytes) -> Any:
+    try:
+        return msgpack.unpackb(payload, **_UNPACK)
+    except MessageError:
+        raise
+    except msgpack.StackError:
+        raise MessageError("not msgpack: nested deeper than msgpack's limit of 1024", "limit") from None
+    except Exception as exc:  # hostile bytes may fail inside msgpack in many ways; each is a reject
+        text = _exc_text(exc)
+        if isinstance(exc, ValueError) and " exceeds max_" in text:
+            raise MessageError(f"too large: {text}", "limit") from None
+        raise MessageError(f"not msgpack: {text}", "not-msgpack") from None
 
 
 def decode(kind: str, payload: bytes, topic: str | None = None) -> Message:
     """Decode and validate a payload received for ``kind``; :class:`DecodeError` if it is not valid.
 
-    ``topic`` (the key expression) names the topic in the error; it defaults to ``kind``.
+    Whatever the payload, nothing but :class:`DecodeError` escapes: a failure of any other type while
+    decoding or validating (a bug) is a ``DecodeError`` with code ``internal``.  ``topic`` (the key
+    expression) names the topic in the error; it defaults to ``kind``.
     """
     where = topic or kind
-    if len(payload) > MAX_PAYLOAD:
-        raise DecodeError(where, f"oversized: payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
     try:
-        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, ext_hook=_no_ext, timestamp=0)
+        if len(payload) > MAX_PAYLOAD:
+            size = len(payload)
+            raise MessageError(f"oversized: payload of {size} bytes exceeds {MAX_PAYLOAD}", "oversized")
+        return from_wire(kind, _unpack(payload))
     except MessageError as exc:
-        raise DecodeError(where, exc.reason) from None
-    except Exception as exc:  # hostile bytes may fail inside msgpack in many ways; each is a reject
-        raise DecodeError(where, f"not msgpack: {type(exc).__name__}: {exc}"[:MAX_TEXT]) from None
-    try:
-        return from_wire(kind, obj)
-    except MessageError as exc:
-        raise DecodeError(where, exc.reason[:MAX_TEXT]) from None
+        raise DecodeError(where, exc.reason[:MAX_TEXT], exc.code) from None
+    except Exception as exc:  # every failure is a reject, never a crash of the receiver
+        raise DecodeError(where, f"internal: {_exc_text(exc)}", "internal") from None

@@ -23,7 +23,7 @@ from pug_agent.transport.counters import Counters
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched
 from pug_agent.transport.topics import Topics
 
-from ..transport.test_codec import SAMPLES, table1
+from ..transport.test_codec import PUB, SAMPLES, table1
 
 T = Topics("R1")
 SCHEMAS = Path(__file__).resolve().parents[2] / "schemas"
@@ -34,7 +34,8 @@ def _write(path: Path) -> Counters:
     out = McapLog(path, "R1")
     ns = time.time_ns()
     for i in range(5):
-        out.sample(T.percepts, encode(PerceptsMsg(i, 1.0 + i, table1().items)), ns + i, counters)
+        msg = PerceptsMsg(i, 1.0 + i, table1().items, publisher=PUB)
+        out.sample(T.percepts, encode(msg), ns + i, counters)
     out.sample(T.control, encode(SAMPLES["control"]), ns + 10, counters)
     out.sample(T.control, b"\x93\x01", ns + 11, counters)  # truncated: rejected, still logged
     out.sample(T.events, encode(SAMPLES["events"]), ns + 12, counters)
@@ -134,7 +135,7 @@ def test_sigkilled_logger_keeps_what_it_logged(tmp_path: Path) -> None:
             for i in range(400):  # 2 s at 200 Hz, on deadlines
                 deadline = start + i / 200
                 threading.Event().wait(max(0.0, deadline - time.monotonic()))
-                pub.put(encode(PerceptsMsg(i, time.time(), table1().items)))
+                pub.put(encode(PerceptsMsg(i, time.time(), table1().items, publisher=PUB)))
                 sent.append(time.time())
             proc.send_signal(signal.SIGKILL)
             killed_at = time.time()
@@ -199,12 +200,15 @@ def test_log_node_records_and_answers_status(tmp_path: Path) -> None:
             pub = session.declare_publisher(T.control)
             assert wait_matched(pub)
             for i in range(20):
-                pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01 * i})))
+                pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01 * i}, publisher=PUB)))
             pub.put(b"garbage")
             other = session.declare_publisher("pug/R2/control")  # another robot's: not recorded
-            other.put(encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0})))
+            other.put(encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0}, publisher=PUB)))
             assert node.counters.wait(T.control, accepted=20, rejected=1)
-            replies = list(session.get(T.status("log"), timeout=5.0))
+            deadline = time.monotonic() + 10.0
+            replies: list[zenoh.Reply] = []
+            while not replies and time.monotonic() < deadline:  # the queryable may not be known yet
+                replies = [r for r in session.get(T.status("log"), timeout=2.0) if r.ok is not None]
             status = decode("status", replies[0].ok.payload.to_bytes())
             assert isinstance(status, StatusMsg) and status.process == "log"
             assert status.counters[T.control].accepted == 20 and status.counters[T.control].rejected == 1

@@ -12,6 +12,7 @@ from pug_agent.knowledge import read_percepts
 from pug_agent.runtime.agent_node import AgentNode
 from pug_agent.skills import Intention, parse_intentions
 from pug_agent.transport.codec import PerceptsMsg, encode
+from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.session import wait_matched
 from pug_agent.transport.topics import Topics
 from tests.conftest import TABLE1
@@ -32,6 +33,7 @@ class Feeder:
         self.stop = threading.Event()
         self.sent: dict[int, float] = {}
         self.extra: list[bytes] = []  # payloads to slip in between valid ones
+        self.publisher = new_publisher_id("feeder")
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
 
@@ -44,7 +46,8 @@ class Feeder:
                 self.pub.put(self.extra.pop(0))
             else:
                 self.sent[seq] = time.monotonic()
-                self.pub.put(encode(PerceptsMsg.of(seq, time.time(), self.percepts)))
+                msg = PerceptsMsg.of(seq, time.time(), self.percepts, publisher=self.publisher)
+                self.pub.put(encode(msg))
                 seq += 1
             next_t += period
             self.stop.wait(max(0.0, next_t - time.monotonic()))  # pacing the publisher

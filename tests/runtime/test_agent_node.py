@@ -18,6 +18,7 @@ from pug_agent.motives import Ledger
 from pug_agent.runtime.agent_node import Rates
 from pug_agent.skills import Intention
 from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, decode, encode
+from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.session import wait_matched
 from pug_agent.transport.topics import Topics
 from tests.conftest import TABLE1
@@ -64,11 +65,12 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
     controls = Collector(test_session, T.control)
     node = start_node(agent_session, robot_kb)
     feeder = Feeder(test_session, rate=20.0)
-    good = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1))))
+    pub = new_publisher_id("test")
+    good = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1), publisher=pub)))
     nan = dict(good, entities=[dict(good["entities"][1], attributes={"distance": float("nan")})])
     wrong = dict(good, entities=[dict(good["entities"][1], attributes={"distance": [1, 2]})])
     bad = [
-        encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1)))[:-3],  # truncated
+        encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1), publisher=pub))[:-3],  # truncated
         msgpack.packb(nan),
         msgpack.packb(wrong),
         msgpack.packb(dict(good, schema="pug.nonsense")),
@@ -161,7 +163,7 @@ def test_percepts_of_another_robot_entity_do_not_crash(sessions: Any, robot_kb: 
     assert wait_matched(pub)
     try:
         strange = [Entity("robot", "Z9", {"radius": 0.1}), Entity("thing", "X", {"colour": "red"})]
-        pub.put(encode(PerceptsMsg.of(0, time.time(), strange)))
+        pub.put(encode(PerceptsMsg.of(0, time.time(), strange, publisher=new_publisher_id("test"))))
         assert controls.wait_for(lambda c: any(m.percept_seq == 0 for m in c.messages(ControlMsg)))
         assert node.belief_errors == 0
     finally:

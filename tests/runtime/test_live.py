@@ -24,6 +24,7 @@ import zenoh
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
 from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, WorldMsg, encode
+from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.session import wait_matched
 from pug_agent.transport.topics import Topics
 from tests.conftest import ROOT, TABLE1
@@ -102,6 +103,7 @@ def test_two_agents_for_two_robots_do_not_hear_each_other(mesh: Mesh) -> None:
         + [e for e in read_percepts(TABLE1) if e.type == "object"],
     }
     base = {"R1": 0, "R2": 100_000}  # disjoint sequence numbers tell whose percepts a control used
+    ids = {r: new_publisher_id(f"sensor-{r}") for r in base}
 
     def fresh(r: str) -> list[ControlMsg]:
         return [m for m in controls[r].messages(ControlMsg) if m.percept_seq is not None]
@@ -109,7 +111,7 @@ def test_two_agents_for_two_robots_do_not_hear_each_other(mesh: Mesh) -> None:
     stop = threading.Event()
     for n in range(200):  # 50 Hz for at most 4 s
         for r in ("R1", "R2"):
-            pubs[r].put(encode(PerceptsMsg.of(base[r] + n, time.time(), scenes[r])))
+            pubs[r].put(encode(PerceptsMsg.of(base[r] + n, time.time(), scenes[r], publisher=ids[r])))
         if len(fresh("R1")) >= 10 and len(fresh("R2")) >= 10:
             break
         stop.wait(0.02)  # pacing the publisher
@@ -132,11 +134,14 @@ def test_two_agents_for_two_robots_do_not_hear_each_other(mesh: Mesh) -> None:
 
 
 def _garbage() -> list[tuple[str, bytes]]:
-    good_p = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1))))
-    good_c = msgpack.unpackb(encode(ControlMsg(0, 1.0, "R1", {"move-rate": 0.0, "turn-rate": 0.0})))
+    pub = new_publisher_id("test")
+    good_p = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1), publisher=pub)))
+    good_c = msgpack.unpackb(
+        encode(ControlMsg(0, 1.0, "R1", {"move-rate": 0.0, "turn-rate": 0.0}, publisher=pub))
+    )
     obj = good_p["entities"][1]
     return [
-        (R1.percepts, encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1)))[:-4]),  # truncated
+        (R1.percepts, encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1), publisher=pub))[:-4]),  # truncated
         # wrong types (a name is a valid attribute value, so "far" would be accepted: use a map)
         (R1.percepts, msgpack.packb(dict(good_p, entities=[dict(obj, attributes={"distance": {"m": 1}})]))),
         (R1.percepts, msgpack.packb(dict(good_p, entities=[dict(obj, attributes={"distance": math.nan})]))),

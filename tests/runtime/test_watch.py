@@ -21,12 +21,13 @@ def test_formats() -> None:
             TraceItem("intention", "move-to", ("R1", "O3"), {"applicable": 1.0, "activation": 0.5}),
             TraceItem("control", "robot", ("R1",), {"move-rate": 0.15}),
         ),
+        publisher="test-1",
     )
     assert format_trace(trace) == (
         "[intentions 7] intention: (move-to R1 O3) applicable 1 activation 0.5; "
         "control: (robot R1) move-rate 0.15"
     )
-    event = EventMsg(0, 1.0, "arrival", "sim", "R1 reaches O3", {"object": "O3"})
+    event = EventMsg(0, 1.0, "arrival", "sim", "R1 reaches O3", {"object": "O3"}, publisher="test-1")
     assert format_event(event) == "<sim> arrival: R1 reaches O3"
     status = StatusMsg(
         0,
@@ -35,6 +36,7 @@ def test_formats() -> None:
         2.5,
         {"state": {"rate_hz": 20.0, "overruns": 0}},
         {"pug/R1/percepts": TopicCount(5, 1, "bad")},
+        publisher="test-1",
     )
     assert format_status(status) == [
         "agent: up 2.5 s",

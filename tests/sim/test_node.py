@@ -20,6 +20,7 @@ from ..transport.loopback import Collector
 from .test_world import FIGURE1
 
 T = Topics("R1")
+PUB = "test-0123456789abcdef"  # the test's publisher id
 
 
 @pytest.fixture
@@ -59,10 +60,11 @@ def test_controls_move_the_robot_then_time_out(sim: tuple[zenoh.Session, SimNode
         b"\x93\x01",  # truncated
         msgpack.packb({"schema": "pug.control", "version": 1, "seq": 0, "stamp": 1.0, "robot": "R1",
                        "controls": {"move-rate": float("nan")}}),
-        encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0})),  # another robot's
+        encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0}, publisher=PUB)),  # another robot's
     ]  # fmt: skip
     for i in range(10):
-        pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01, "turn-rate": 0.0})))
+        good = ControlMsg(i, time.time(), "R1", {"move-rate": 0.01, "turn-rate": 0.0}, publisher=PUB)
+        pub.put(encode(good))
         pub.put(bad[i % len(bad)])
     assert events.wait_for(lambda c: "control-resumed" in _kinds(c))
     assert world.wait_for(lambda c: any(w.items[0].attributes["x"] > 0 for w in c.messages(WorldMsg)))

@@ -31,6 +31,8 @@ from pug_agent.transport.codec import (
     to_wire,
 )
 
+PUB = "test-0123456789abcdef"  # the publisher id of the samples' envelopes
+
 
 def table1() -> PerceptsMsg:
     return PerceptsMsg.of(
@@ -41,18 +43,32 @@ def table1() -> PerceptsMsg:
             Entity("object", "O1", {"type": "obstacle", "distance": 2.0, "angle": 0.0, "radius": 0.4}),
             Entity("object", "O3", {"type": "target", "distance": 6.0, "angle": 0.0, "radius": 0.4}),
         ],
+        publisher=PUB,
     )
 
 
 SAMPLES: dict[str, Message] = {
     "percepts": table1(),
-    "control": ControlMsg(3, 12.5, "R1", {"move-rate": 0.3, "turn-rate": -1.5}, percept_seq=7),
-    "world": WorldMsg(
-        1, 2.0, 0.04, (EntityMsg("robot", "R1", {"x": 0.0, "y": 0.0, "heading": 0.0, "radius": 0.15}),)
+    "control": ControlMsg(
+        3, 12.5, "R1", {"move-rate": 0.3, "turn-rate": -1.5}, percept_seq=7, publisher=PUB
     ),
-    "events": EventMsg(0, 3.0, "collision", "sim", "R1 touches O1", {"object": "O1", "time": 1.5}),
+    "world": WorldMsg(
+        1,
+        2.0,
+        0.04,
+        (EntityMsg("robot", "R1", {"x": 0.0, "y": 0.0, "heading": 0.0, "radius": 0.15}),),
+        publisher=PUB,
+    ),
+    "events": EventMsg(
+        0, 3.0, "collision", "sim", "R1 touches O1", {"object": "O1", "time": 1.5}, publisher=PUB
+    ),
     "trace": TraceMsg(
-        4, 5.0, "beliefs", 12, (TraceItem("belief", "robot-at", ("R1", "O3"), {"veracity": 0.45}),)
+        4,
+        5.0,
+        "beliefs",
+        12,
+        (TraceItem("belief", "robot-at", ("R1", "O3"), {"veracity": 0.45}),),
+        publisher=PUB,
     ),
     "status": StatusMsg(
         2,
@@ -62,6 +78,7 @@ SAMPLES: dict[str, Message] = {
         {"main": {"rate_hz": 50.0, "runs": 175, "overruns": 0}},
         {"pug/R1/control": TopicCount(60, 2, "controls.move-rate: expected a finite number")},
         {"world": "figure1"},
+        publisher=PUB,
     ),
 }
 
@@ -100,7 +117,7 @@ def test_messages_are_frozen() -> None:
 
 def test_building_a_bad_message_fails() -> None:
     with pytest.raises(MessageError, match="finite"):
-        ControlMsg(0, 1.0, "R1", {"move-rate": math.nan})
+        ControlMsg(0, 1.0, "R1", {"move-rate": math.nan}, publisher=PUB)
     with pytest.raises(MessageError, match="finite"):
         EntityMsg("object", "O1", {"distance": math.inf})
 
@@ -189,7 +206,7 @@ def test_unknown_kind() -> None:
 
 def test_encode_refuses_oversized() -> None:
     items = tuple(TraceItem("belief", "x" * 60, ("A" * 60,)) for _ in range(1000))
-    big = TraceMsg(0, 1.0, "beliefs", 0, items)
+    big = TraceMsg(0, 1.0, "beliefs", 0, items, publisher=PUB)
     with pytest.raises(MessageError, match="exceeds"):
         encode(big)
 
@@ -210,7 +227,7 @@ _values = st.one_of(st.floats(allow_nan=False, allow_infinity=False), _names)
 def test_percepts_round_trip_property(
     ents: list[tuple[str, str, dict[str, object]]], seq: int, stamp: float
 ) -> None:
-    msg = PerceptsMsg(seq, stamp, tuple(EntityMsg(t, i, a) for t, i, a in ents))  # type: ignore[arg-type]
+    msg = PerceptsMsg(seq, stamp, tuple(EntityMsg(t, i, a) for t, i, a in ents), publisher=PUB)  # type: ignore[arg-type]
     assert decode("percepts", encode(msg)) == msg
 
 

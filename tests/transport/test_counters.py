@@ -19,7 +19,7 @@ class Clock:
 def test_counts_and_last_reason(caplog: pytest.LogCaptureFixture) -> None:
     clock = Clock()
     c = Counters(interval=1.0, clock=clock)
-    good = encode(ControlMsg(0, 1.0, "R1", {"move-rate": 0.1}))
+    good = encode(ControlMsg(0, 1.0, "R1", {"move-rate": 0.1}, publisher="test-1"))
     with caplog.at_level(logging.WARNING, logger="pug.transport"):
         assert c.decode("control", "pug/R1/control", good) is not None
         for _ in range(5):

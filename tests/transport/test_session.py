@@ -63,7 +63,7 @@ def test_loopback_pub_sub() -> None:
         sub = a.declare_subscriber(topics.control, on_sample)
         pub = b.declare_publisher(topics.control)
         assert wait_matched(pub)
-        msg = ControlMsg(0, 1.0, "R1", {"move-rate": 0.2})
+        msg = ControlMsg(0, 1.0, "R1", {"move-rate": 0.2}, publisher="test-1")
         pub.put(encode(msg))
         assert arrived.wait(5.0)
         assert decode("control", got[0]) == msg
