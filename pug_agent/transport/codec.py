@@ -131,6 +131,8 @@ def brief(value: object) -> str:
     if cls is str or cls is bytes:
         n = len(value)  # type: ignore[arg-type]  # a str or bytes
         head = repr(value[:_BRIEF])  # type: ignore[index]
+        if len(head) > 60:  # escapes take up to 4 characters each
+            head = head[:57] + "..."
         return head if n <= _BRIEF else f"{head}... ({n} {'characters' if cls is str else 'bytes'})"
     if isinstance(value, (list, tuple)):
         return f"<an array of {len(value)} items>"

@@ -8,10 +8,12 @@ robot") and ``order`` (:class:`pug_agent.transport.order.Order`: seq and stamp) 
 message too.  Nothing raises out of it, whatever the payload: a failure of any type is a counted reject.
 ``Counters.admit`` is the same but returns the :class:`Reject` instead of None (the logger records why).
 
-Memory is bounded whatever arrives: at most :data:`MAX_TOPICS` topics are counted one by one (a
-subscriber of ``pug/R1/**`` may hear any key), the others together under :data:`OTHER_TOPICS`; a key
-too long for a status message is counted there too.  Thread-safe: Zenoh callbacks run on their own
-threads.
+Memory is bounded whatever arrives, and so is the status message that carries the counts (it must fit
+in one payload): at most :data:`MAX_TOPICS` topics are counted one by one (a subscriber of
+``pug/R1/**`` may hear any key; a robot has about ten), the others together under
+:data:`OTHER_TOPICS`, with a key too long for a status message; ``last_reject`` keeps the first
+:data:`MAX_REASON` characters of the reason (the log line has it whole).  Thread-safe: Zenoh
+callbacks run on their own threads.
 """
 
 from __future__ import annotations
@@ -39,8 +41,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("pug.transport")
 
-MAX_TOPICS = 256
+MAX_TOPICS = 32
 OTHER_TOPICS = "(other)"  # the counts of every topic beyond MAX_TOPICS
+MAX_REASON = 256  # characters of the last reason kept per topic
 _MAX_KEY = 4 * MAX_NAME  # the longest key a status message carries
 
 Check = Callable[[Message], str | None]  # a reason to refuse a valid message, or None
@@ -106,7 +109,7 @@ class Counters:
             key, t = self._tally(topic)
             t.rejected += 1
             t.reasons[code] = t.reasons.get(code, 0) + 1
-            t.last = reason
+            t.last = reason[:MAX_REASON]
             self._lock.notify_all()
             now = self.clock()
             last = self._logged_at.get(key)

@@ -168,3 +168,39 @@ def test_percepts_of_another_robot_entity_do_not_crash(sessions: Any, robot_kb: 
         assert node.belief_errors == 0
     finally:
         node.stop()
+
+
+def test_replayed_old_and_far_stamped_percepts_are_dropped_and_a_restart_is_accepted(
+    sessions: Any, robot_kb: Any
+) -> None:
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    node = start_node(agent_session, robot_kb)
+    pub = test_session.declare_publisher(T.percepts, congestion_control=zenoh.CongestionControl.BLOCK)
+    assert wait_matched(pub)
+    percepts = read_percepts(TABLE1)
+    first, restarted = new_publisher_id("sensor"), new_publisher_id("sensor")
+
+    def send(seq: int, publisher: str, stamp_offset: float = 0.0) -> None:
+        stamp = time.time() + stamp_offset
+        pub.put(encode(PerceptsMsg.of(seq, stamp, percepts, publisher=publisher)))
+
+    def used(seq: int) -> bool:
+        return controls.wait_for(lambda c: any(m.percept_seq == seq for m in c.messages(ControlMsg)))
+
+    try:
+        send(1000, first)
+        assert used(1000)
+        dropped = [(1000, 0.0), (5, 0.0), (1001, -3600.0), (1002, 86400.0)]  # replay, old, far stamps
+        for i, (seq, offset) in enumerate(dropped, 1):
+            send(seq, first, offset)
+            assert node.counters.wait(T.percepts, rejected=i)  # one at a time: the mailbox holds one
+        send(0, restarted)  # the sensor again, restarted: a new id, seq from 0
+        assert used(0)
+        status = query_status(test_session).counters[T.percepts]
+        assert (status.accepted, status.rejected, status.restarts) == (2, 4, 1)
+        assert status.reasons == {"stale": 2, "stamp-old": 1, "stamp-future": 1}
+        assert node.order.current(T.percepts) == (restarted, 0)
+        assert not any(m.percept_seq in (5, 1001, 1002) for m in controls.messages(ControlMsg))
+    finally:
+        node.stop()

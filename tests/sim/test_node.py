@@ -11,6 +11,7 @@ import pytest
 import zenoh
 
 from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, WorldMsg, decode, encode
+from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched
 from pug_agent.transport.topics import Topics
 from pug_sim.node import SimNode, SimOptions
@@ -146,3 +147,46 @@ def test_cli_robot_renames_the_robot_and_its_topics() -> None:
         assert (robot.type, robot.id) == ("robot", "R2")
         thread.join(10.0)
     assert rc == [0] and r1.raw == []
+
+
+def test_replayed_old_and_far_stamped_controls_are_dropped_and_a_restart_is_accepted(
+    sim: tuple[zenoh.Session, SimNode],
+) -> None:
+    session, node = sim
+    percepts = Collector(session, T.percepts)
+    pub = session.declare_publisher(T.control, congestion_control=zenoh.CongestionControl.BLOCK)
+    assert wait_matched(pub)
+    first, restarted = new_publisher_id("agent"), new_publisher_id("agent")
+
+    def control(seq: int, publisher: str, move: float, stamp_offset: float = 0.0) -> bytes:
+        stamp = time.time() + stamp_offset
+        values = {"move-rate": move, "turn-rate": 0.0}
+        return encode(ControlMsg(seq, stamp, "R1", values, publisher=publisher))
+
+    def moving_at(move: float) -> bool:
+        return percepts.wait_for(lambda c: moving_at_any(c, move))
+
+    pub.put(control(10, first, 0.01))
+    for payload in (
+        control(10, first, 0.05),  # a replay
+        control(4, first, 0.05),  # an older one, after a newer
+        control(11, first, 0.05, -3600.0),  # stamped an hour ago
+        control(12, first, 0.05, 86400.0),  # stamped a day ahead
+    ):
+        pub.put(payload)
+    assert node.counters.wait(T.control, accepted=1, rejected=4)
+    assert moving_at(0.01)
+    pub.put(control(0, restarted, 0.02))  # the agent restarted: a new id, seq from 0
+    assert node.counters.wait(T.control, accepted=2)
+    assert moving_at(0.02)
+    assert not moving_at_any(percepts, 0.05)
+    count = node.counters.get(T.control)
+    assert (count.accepted, count.rejected, count.restarts) == (2, 4, 1)
+    assert count.reasons == {"stale": 2, "stamp-old": 1, "stamp-future": 1}
+    replies = list(session.get(T.status("sim"), timeout=5.0))
+    status = decode("status", replies[0].ok.payload.to_bytes())
+    assert isinstance(status, StatusMsg) and status.counters[T.control] == count
+
+
+def moving_at_any(c: Collector, move: float) -> bool:
+    return any(m.entities()[0].attrs["move-rate"] == pytest.approx(move) for m in c.messages(PerceptsMsg))
