@@ -14,6 +14,8 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
+from dataclasses import replace
+from itertools import islice
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +25,17 @@ import zenoh
 
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
-from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, WorldMsg, encode
+from pug_agent.transport import fuzz
+from pug_agent.transport.codec import (
+    REJECTS,
+    ControlMsg,
+    DecodeError,
+    EventMsg,
+    PerceptsMsg,
+    WorldMsg,
+    decode,
+    encode,
+)
 from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.session import wait_matched
 from pug_agent.transport.topics import Topics
@@ -187,6 +199,137 @@ def test_malformed_payloads_are_counted_and_the_robot_still_arrives(mesh: Mesh) 
     assert rejected > 0
     assert rejected + agent["values"]["percepts_replaced"] >= sent[R1.percepts]
     assert agent["counters"][R1.percepts]["accepted"] > 0
+    assert all(c.alive() for c in mesh.children)
+    for p in pubs.values():
+        p.undeclare()
+
+
+# --------------------------------------------------------------------------- fuzzed payloads
+
+
+def _rejected(kind: str, n: int, seed: int) -> list[bytes]:
+    """``n`` fuzzed payloads of ``kind`` that the codec rejects (a daemon decodes them the same way)."""
+    out = []
+    for _, payload in fuzz.payloads(kind, seed):
+        if len(out) >= n:
+            return out
+        try:
+            decode(kind, payload)
+        except DecodeError:
+            out.append(payload)
+    raise AssertionError("unreachable: the fuzzer never ends")
+
+
+def _wait_status(mesh: Mesh, process: str, pred: Any, timeout: float = 30.0) -> dict[str, Any]:
+    """The process's status once ``pred`` holds of it; the last one seen if the deadline passes first."""
+    deadline = time.monotonic() + timeout
+    status: dict[str, Any] = {}
+    pace = threading.Event()
+    while time.monotonic() < deadline:
+        status = mesh.status("R1", process) or {}
+        if status and pred(status):
+            break
+        pace.wait(0.05)  # pacing the polls
+    return status
+
+
+def _count(status: dict[str, Any], topic: str) -> dict[str, Any]:
+    zero = {"accepted": 0, "rejected": 0, "reasons": {}, "restarts": 0}
+    return dict(zero, **status.get("counters", {}).get(topic, {}))
+
+
+def test_thousands_of_fuzzed_payloads_leave_every_daemon_running_and_counted(mesh: Mesh) -> None:
+    events = Collector(mesh.session, R1.events)
+    controls = Collector(mesh.session, R1.control)
+    mesh.spawn("logger", ["log", "--out", str(mesh.out / "fuzz.mcap")], wait_for="pug/R1/alive/log")
+    mesh.spawn("agent", ["agent"], wait_for="pug/R1/alive/agent")
+    # BLOCK, not Zenoh's default DROP: every bad sample sent must reach the receivers to be counted
+    block = zenoh.CongestionControl.BLOCK
+    pubs = {k: mesh.session.declare_publisher(k, congestion_control=block) for k in (R1.percepts, R1.control)}
+    for p in pubs.values():
+        assert wait_matched(p)
+    bad_percepts = _rejected("percepts", 4000, seed=11)
+    bad_controls = _rejected("control", 2000, seed=12)
+
+    # 1. no simulator yet: only our percepts reach the agent, so its counts must add up exactly.
+    # The report's payload first, alone: the belief thread reads it, rejects it, and goes on.
+    pubs[R1.percepts].put(b"\x91" * 1020 + b"\x90")
+    agent = _wait_status(mesh, "agent", lambda s: _count(s, R1.percepts)["reasons"].get("limit") == 1)
+    assert _count(agent, R1.percepts)["reasons"].get("limit") == 1, agent
+    intruder = new_publisher_id("intruder")
+    scene = read_percepts(TABLE1)
+    far = [  # valid but stamped an hour ago or a day ahead: the agent drops them, the logger records them
+        encode(PerceptsMsg.of(i, time.time() + offset, scene, publisher=intruder))
+        for i, offset in enumerate([-3600.0, 86400.0] * 25)
+    ]
+    flood = bad_percepts[:3000] + far
+    for payload in flood:
+        pubs[R1.percepts].put(payload)
+    sent_percepts = 1 + len(flood)
+
+    def settled(s: dict[str, Any]) -> bool:  # each sample decoded and rejected, or replaced unread
+        return _count(s, R1.percepts)["rejected"] + s["values"]["percepts_replaced"] == sent_percepts
+
+    agent = _wait_status(mesh, "agent", settled)
+    assert settled(agent), agent
+    assert _count(agent, R1.percepts)["accepted"] == 0
+    assert set(_count(agent, R1.percepts)["reasons"]) <= set(REJECTS)
+
+    # 2. the simulator starts; the flood goes on, on both topics, while the robot drives to its target
+    mesh.spawn("sim", ["sim", "--world", str(FIGURE1)], wait_for="pug/R1/alive/sim")
+    taking = _wait_status(mesh, "sim", lambda s: _count(s, R1.control)["accepted"] > 0)
+    assert _count(taking, R1.control)["accepted"] > 0  # so a replay below is older than one it took
+    mine = [m for m in controls.messages(ControlMsg) if m.publisher.startswith("agent-")]
+    first = min(mine, key=lambda m: m.seq)  # from before the simulator started
+    pace = threading.Event()
+    deadline = time.monotonic() + 60.0
+    more_percepts, more_controls = iter(bad_percepts[3000:]), iter(bad_controls)
+    sent_controls = replays = 0
+    while (not arrived(events) or sent_controls < len(bad_controls)) and time.monotonic() < deadline:
+        for payload in islice(more_controls, 5):
+            pubs[R1.control].put(payload)
+            sent_controls += 1
+            if sent_controls % 50 == 0:  # one of the agent's own controls again: valid, but old
+                if replays % 2:  # verbatim, as captured seconds ago
+                    old = first
+                else:  # stamped now, with a seq older than one the simulator took
+                    old = replace(first, stamp=time.time())
+                pubs[R1.control].put(encode(old))
+                replays += 1
+        for payload in islice(more_percepts, 1):
+            pubs[R1.percepts].put(payload)
+            sent_percepts += 1
+        pace.wait(0.02)  # pacing the attacker: about 300 bad messages a second
+    assert arrived(events), [m.text for m in events.messages(EventMsg)]
+    assert collisions(events) == []
+    assert sent_controls == len(bad_controls) and replays == 40, (sent_controls, replays)
+
+    # every bad control counted by the simulator, as stale (replays) or by what is wrong with it
+    sim = _wait_status(mesh, "sim", lambda s: _count(s, R1.control)["rejected"] == sent_controls + replays)
+    sim_c = _count(sim, R1.control)
+    assert sim_c["rejected"] == sent_controls + replays, sim_c
+    assert sim_c["reasons"].get("stale", 0) + sim_c["reasons"].get("stamp-old", 0) == replays
+    assert sim_c["reasons"].get("stale", 0) > 0 and sim_c["reasons"].get("stamp-old", 0) > 0
+    assert sim_c["accepted"] > 0
+    # the logger decodes everything: the fuzzed ones rejected, the replays and far stamps recorded
+    fuzzed = sent_percepts - len(far)
+    log = _wait_status(
+        mesh,
+        "log",
+        lambda s: (_count(s, R1.percepts)["rejected"], _count(s, R1.control)["rejected"])
+        == (fuzzed, sent_controls),
+    )
+    assert (_count(log, R1.percepts)["rejected"], _count(log, R1.control)["rejected"]) == (
+        fuzzed,
+        sent_controls,
+    ), log
+    # the belief loop kept reading: the simulator's percepts were used after the flood
+    agent = mesh.status("R1", "agent")
+    assert agent is not None
+    agent_p = _count(agent, R1.percepts)
+    assert agent_p["accepted"] > 0 and agent["loops"]["belief"]["runs"] > 0
+    assert agent_p["rejected"] + agent["values"]["percepts_replaced"] >= fuzzed + len(far)
+    assert any(m.percept_seq is not None for m in controls.messages(ControlMsg))
     assert all(c.alive() for c in mesh.children)
     for p in pubs.values():
         p.undeclare()
