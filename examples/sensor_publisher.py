@@ -72,6 +72,8 @@ class ToyRobot:
                 self.stale += 1
                 return
             self.last_seq[publisher] = seq
+            if len(self.last_seq) > 16:  # remember a few publishers, whatever arrives
+                del self.last_seq[next(iter(self.last_seq))]
             self.move_rate, self.turn_rate = move, turn
             self.controls += 1
             self.last_control_at = time.monotonic()

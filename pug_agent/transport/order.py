@@ -12,9 +12,11 @@ controls) passes each decoded message to :meth:`Order.admit`, which drops
 
 A publisher id not seen before on the topic is accepted whatever its ``seq`` (a publisher that starts
 again picks a new id and counts from 0): when it takes over from another, :meth:`Order.admit` returns a
-:class:`Restart` and calls ``on_restart`` with it, so the receiver can react (the old plan was made from
-another world).  The last ``seq`` of the :data:`MAX_PUBLISHERS` most recent publishers of a topic is
-kept; an older one that speaks again counts as new.  Thread-safe.
+:class:`Restart` and calls ``on_restart`` with it, on the receiving thread and before the message is
+handed on, so the receiver can react to it first (the old plan was made from another world);
+:class:`Counters` counts it in the topic's ``restarts``.  The last ``seq`` of the
+:data:`MAX_PUBLISHERS` most recent publishers of a topic is kept; an older one that speaks again
+counts as new.  Thread-safe.
 
 The defaults (:data:`DEFAULT_PAST`, :data:`DEFAULT_FUTURE`: 1 s each) hold on one machine and between
 machines whose clocks agree to within about half a second (NTP or chrony keep a network's clocks within
