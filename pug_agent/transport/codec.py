@@ -56,8 +56,10 @@ MAX_STAMP = 2.0**32  # stamps are UNIX seconds before 2106 (so nanoseconds fit 6
 
 KINDS = ("percepts", "control", "world", "events", "trace", "status")
 
-# A name must be readable back as a symbol of the knowledge language.
-_NAME = re.compile(r"[^\s()\[\]^\"';\\]+")
+# A name must be readable back as a symbol of the knowledge language (and print as itself).
+_NAME = re.compile(r"[^\s()\[\]^\"';\\\x00-\x1f\x7f-\x9f]+")
+# Text may hold tabs and newlines, but no other control character (they would drive a terminal).
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f-\x9f]")
 
 # Why a received message was dropped: the code of every reject, counted per topic in ``status``.
 REJECTS: dict[str, str] = {
@@ -192,6 +194,12 @@ def _text(value: object, where: str) -> str:
         raise _fail(where, "a string", value)
     if len(value) > MAX_TEXT:
         raise MessageError(f"{where}: text of {len(value)} characters exceeds {MAX_TEXT}", "limit")
+    bad = _CONTROL.search(value)
+    if bad:
+        raise MessageError(
+            f"{where}: expected text without control characters (tabs and newlines are fine), got "
+            f"{ord(bad.group()):#04x} at character {bad.start()}"
+        )
     return value
 
 
@@ -615,7 +623,12 @@ class StatusMsg:
 
 
 def _topic_key(value: object, where: str) -> str:
-    if not isinstance(value, str) or not 0 < len(value) <= 4 * MAX_NAME or any(c.isspace() for c in value):
+    if (
+        not isinstance(value, str)
+        or not 0 < len(value) <= 4 * MAX_NAME
+        or any(c.isspace() for c in value)
+        or _CONTROL.search(value)
+    ):
         raise _fail(where, "a key expression", value)
     return value
 

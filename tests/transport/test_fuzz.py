@@ -251,3 +251,23 @@ def test_counters_stay_bounded_whatever_the_keys() -> None:
     status = StatusMsg(0, 1.0, "log", 1.0, counters=c.snapshot(), publisher=PUB)
     assert decode("status", encode(status)) == status
     assert len(encode(status)) < MAX_PAYLOAD // 2
+
+
+def test_control_characters_never_reach_a_terminal() -> None:
+    wire = to_wire(SAMPLES["events"])
+    for obj in (
+        dict(wire, kind="arrival\x1b[2J"),  # a name: no control character at all
+        dict(wire, source="sim\x00"),
+        dict(wire, data={"obj\x9bect": 1.0}),  # C1 too
+        dict(wire, text="R1 \x1b]0;owned\x07 reaches O3"),  # text: tabs and newlines only
+        dict(wire, text="line\rover"),
+    ):
+        with pytest.raises(DecodeError) as info:
+            decode("events", msgpack.packb(obj))
+        assert info.value.code == "type", info.value.reason
+    ok = decode("events", msgpack.packb(dict(wire, text="two\tcolumns\nand a line")))
+    assert ok.text == "two\tcolumns\nand a line"  # type: ignore[union-attr]
+    status = to_wire(SAMPLES["status"])
+    status["counters"] = {"pug/R1/\x1bcontrol": {"accepted": 1, "rejected": 0}}
+    with pytest.raises(DecodeError, match="key expression"):
+        decode("status", msgpack.packb(status))
