@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
+from itertools import islice
 
 import msgpack
 import pytest
@@ -56,9 +57,9 @@ def test_fuzzed_payloads_never_escape_and_are_all_counted(kind: str) -> None:
 
 
 def test_the_fuzzer_is_seeded() -> None:
-    first = [p for _, p in zip(range(200), fuzz.payloads("control", 3), strict=False)]
-    again = [p for _, p in zip(range(200), fuzz.payloads("control", 3), strict=False)]
-    other = [p for _, p in zip(range(200), fuzz.payloads("control", 4), strict=False)]
+    first = list(islice(fuzz.payloads("control", 3), 200))
+    again = list(islice(fuzz.payloads("control", 3), 200))
+    other = list(islice(fuzz.payloads("control", 4), 200))
     assert first == again and first != other
 
 
