@@ -220,6 +220,16 @@ def _rejected(kind: str, n: int, seed: int) -> list[bytes]:
     raise AssertionError("unreachable: the fuzzer never ends")
 
 
+def _far_stamped(n: int) -> list[bytes]:
+    """``n`` valid percepts of a new publisher, stamped an hour ago or a day ahead, in turn."""
+    intruder = new_publisher_id("intruder")
+    scene = read_percepts(TABLE1)
+    return [
+        encode(PerceptsMsg.of(i, time.time() + (-3600.0 if i % 2 else 86400.0), scene, publisher=intruder))
+        for i in range(n)
+    ]
+
+
 def _wait_status(mesh: Mesh, process: str, pred: Any, timeout: float = 30.0) -> dict[str, Any]:
     """The process's status once ``pred`` holds of it; the last one seen if the deadline passes first."""
     deadline = time.monotonic() + timeout
@@ -256,12 +266,7 @@ def test_thousands_of_fuzzed_payloads_leave_every_daemon_running_and_counted(mes
     pubs[R1.percepts].put(b"\x91" * 1020 + b"\x90")
     agent = _wait_status(mesh, "agent", lambda s: _count(s, R1.percepts)["reasons"].get("limit") == 1)
     assert _count(agent, R1.percepts)["reasons"].get("limit") == 1, agent
-    intruder = new_publisher_id("intruder")
-    scene = read_percepts(TABLE1)
-    far = [  # valid but stamped an hour ago or a day ahead: the agent drops them, the logger records them
-        encode(PerceptsMsg.of(i, time.time() + offset, scene, publisher=intruder))
-        for i, offset in enumerate([-3600.0, 86400.0] * 25)
-    ]
+    far = _far_stamped(50)  # valid, but the agent drops them; the logger records them
     flood = bad_percepts[:3000] + far
     for payload in flood:
         pubs[R1.percepts].put(payload)

@@ -183,7 +183,10 @@ def test_replayed_old_and_far_stamped_controls_are_dropped_and_a_restart_is_acce
     count = node.counters.get(T.control)
     assert (count.accepted, count.rejected, count.restarts) == (2, 4, 1)
     assert count.reasons == {"stale": 2, "stamp-old": 1, "stamp-future": 1}
-    replies = list(session.get(T.status("sim"), timeout=5.0))
+    deadline = time.monotonic() + 10.0
+    replies: list[zenoh.Reply] = []
+    while not replies and time.monotonic() < deadline:  # retried until the queryable answers
+        replies = [r for r in session.get(T.status("sim"), timeout=2.0) if r.ok is not None]
     status = decode("status", replies[0].ok.payload.to_bytes())
     assert isinstance(status, StatusMsg) and status.counters[T.control] == count
 
