@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     from pug_sim.world import load_world, percepts
 
     world = load_world(ROOT / "knowledge" / "robot2d" / "scenes" / "figure1.world.lisp")
-    body = encode(PerceptsMsg.of(0, time.time(), list(percepts(world))))
+    body = encode(PerceptsMsg.of(0, time.time(), list(percepts(world)), publisher="bench-0123456789abcdef"))
     rounds, per_round = (1, 300) if args.quick else (3, 500)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "secure"

@@ -64,7 +64,7 @@ def main() -> None:
     rows: list[tuple[str, float, int]] = []
 
     def worlds(n: int, dt: float) -> list[WorldMsg]:
-        return [WorldMsg(k, 0.0, k * dt, entities) for k in range(n)]
+        return [WorldMsg(k, 0.0, k * dt, entities, publisher="bench-0123456789abcdef") for k in range(n)]
 
     msgs = worlds(500, 0.02)  # 50 Hz, as pug sim publishes
 
@@ -103,7 +103,9 @@ def main() -> None:
         traj_s.append(time.perf_counter() - t1)
         plan_s.append(whole - traj_s[-1])
         level, cycle, items = rec.traces[-1]
-        traj_msg = TraceMsg(0, 0.0, level, cycle, tuple(TraceItem(*i) for i in items))  # type: ignore[misc]
+        traj_msg = TraceMsg(  # type: ignore[misc]
+            0, 0.0, level, cycle, tuple(TraceItem(*i) for i in items), publisher="bench-0123456789abcdef"
+        )
     assert traj_msg is not None
     view = SceneView("R1")
     view.feed("world", worlds(1, 0.0)[0])

@@ -39,7 +39,7 @@ services:
 
   logger:
     <<: *pug
-    command: [log, --robot, R1, --out, /logs/R1.mcap, --config, /secure/log.json5,
+    command: [log, record, --robot, R1, --out, /logs/R1.mcap, --config, /secure/log.json5,
               --mode, peer, --no-multicast-scouting, --listen, "tls/0.0.0.0:7447"]
     volumes: [secure:/secure:ro, logs:/logs]
     depends_on: *after-secure

@@ -55,6 +55,7 @@ class ViewNode:
         self, session: zenoh.Session, robot: str, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT
     ) -> None:
         from pug_agent.transport.counters import Counters
+        from pug_agent.transport.order import new_publisher_id
         from pug_agent.transport.topics import Topics
 
         if not 0 <= port <= 65535:
@@ -84,6 +85,7 @@ class ViewNode:
         self.started = time.monotonic()
         self.errors = 0
         self._status_seq = 0
+        self.publisher = new_publisher_id(PROCESS)  # this run's id in its status replies
 
     @property
     def address(self) -> str:
@@ -164,6 +166,7 @@ class ViewNode:
             },
             counters=self.counters.snapshot(),
             values={"host": self.host, "port": float(self.port)},
+            publisher=self.publisher,
         )
         try:
             query.reply(self.topics.status(PROCESS), codec.encode(status))

@@ -27,7 +27,7 @@ from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
 from pug_agent.transport.topics import Topics
 
 from .. import routes
-from ..transport.test_codec import SAMPLES, table1
+from ..transport.test_codec import PUB, SAMPLES, table1
 
 T = Topics("R1")
 SCHEMAS = Path(__file__).resolve().parents[2] / "schemas"
@@ -43,7 +43,8 @@ def _write(path: Path) -> Counters:
     out = McapLog(path, "R1")
     ns = time.time_ns()
     for i in range(5):
-        out.sample(T.percepts, encode(PerceptsMsg(i, 1.0 + i, table1().items)), ns + i, counters)
+        msg = PerceptsMsg(i, 1.0 + i, table1().items, publisher=PUB)
+        out.sample(T.percepts, encode(msg), ns + i, counters)
     out.sample(T.control, encode(SAMPLES["control"]), ns + 10, counters)
     out.sample(T.control, b"\x93\x01", ns + 11, counters)  # truncated: rejected, still logged
     out.sample(T.events, encode(SAMPLES["events"]), ns + 12, counters)
@@ -146,7 +147,7 @@ def test_sigkilled_logger_keeps_what_it_logged_and_recover_makes_it_complete(tmp
                 start = time.monotonic()
                 for i in range(first, first + count):  # at 200 Hz, on deadlines
                     threading.Event().wait(max(0.0, start + (i - first) / 200 - time.monotonic()))
-                    pub.put(encode(PerceptsMsg(i, time.time(), table1().items)))
+                    pub.put(encode(PerceptsMsg(i, time.time(), table1().items, publisher=PUB)))
 
             publish(0, 200)
             durable = status_of(session, lambda s: s.loops["write"]["durable"] >= 200)
@@ -223,11 +224,11 @@ def test_log_node_records_and_answers_status(tmp_path: Path) -> None:
             pub = session.declare_publisher(T.control)
             assert wait_matched(pub)
             for i in range(20):
-                pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01 * i})))
+                pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01 * i}, publisher=PUB)))
             pub.put(b"garbage")
             other = session.declare_publisher("pug/R2/control")  # another robot's: not recorded
             assert wait_matched(other)
-            other.put(encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0})))
+            other.put(encode(ControlMsg(0, time.time(), "R2", {"move-rate": 1.0}, publisher=PUB)))
             assert other_seen.wait(routes.DEADLINE)
             assert node.counters.wait(T.control, accepted=20, rejected=1)
             status = status_of(session, lambda s: T.control in s.counters)
@@ -394,7 +395,7 @@ def _run_node(tmp_path: Path, publish: Callable[[zenoh.Publisher], None]) -> tup
 
 
 def _control(i: int) -> bytes:
-    return encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01}))
+    return encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01}, publisher=PUB))
 
 
 def test_an_unexpected_writer_error_is_counted_and_the_writer_goes_on(

@@ -25,6 +25,7 @@ import zenoh
 from pug_agent.cli import build_parser
 from pug_agent.runtime.run import Child, Runner, _zenoh_flags
 from pug_agent.transport.codec import ControlMsg, StatusMsg, WorldMsg, decode, encode, to_wire
+from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.security import Profile, init_profile
 from pug_agent.transport.session import endpoint, free_tcp_port, wait_matched
 from pug_agent.transport.topics import Topics
@@ -96,10 +97,11 @@ def sim_status(session: zenoh.Session, timeout: float = 3.0) -> StatusMsg | None
 def send_controls(session: zenoh.Session, n: int = CONTROLS, matched: bool = True) -> None:
     """``n`` full-speed controls for R1, once a subscriber matches (unless ``matched`` is False)."""
     pub = session.declare_publisher(R1.control, congestion_control=zenoh.CongestionControl.BLOCK)
+    pid = new_publisher_id("test")  # each sender its own publisher, its seq from 0
     if matched:
         assert wait_matched(pub, 10.0), "no subscriber of the controls"
     for i in range(n):
-        pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 1.0, "turn-rate": 0.5})))
+        pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 1.0, "turn-rate": 0.5}, publisher=pid)))
 
 
 Stranger = Callable[[Profile, Profile, list[str]], zenoh.Config]

@@ -17,6 +17,7 @@ from pug_agent.transport.codec import EventMsg, TraceItem, TraceMsg, WorldMsg, d
 from pug_sim.node import world_entities
 from pug_sim.world import WorldState, load_world
 from tests.conftest import ROBOT2D, TABLE1
+from tests.transport.test_codec import PUB
 
 from .foxglove_client import protobuf_decoder
 
@@ -44,7 +45,7 @@ def moved(state: WorldState, x: float, y: float, heading: float) -> WorldState:
 
 def world(seq: int, t: float, state: WorldState | None = None) -> WorldMsg:
     state = state or load_world(FIGURE1)
-    return WorldMsg(seq, time.time(), t, world_entities(state))
+    return WorldMsg(seq, time.time(), t, world_entities(state), publisher=PUB)
 
 
 def figure1() -> WorldState:
@@ -70,7 +71,7 @@ class Recorder:
 
 def wire(level: str, cycle: int, items: list[Any], seq: int = 0) -> TraceMsg:
     """A trace as a receiver gets it: encoded and decoded at the boundary."""
-    msg = TraceMsg(seq, time.time(), level, cycle, tuple(TraceItem(*i) for i in items))
+    msg = TraceMsg(seq, time.time(), level, cycle, tuple(TraceItem(*i) for i in items), publisher=PUB)
     out = decode("trace", encode(msg))
     assert isinstance(out, TraceMsg)
     return out
@@ -89,4 +90,4 @@ def planned(robot_kb: Any, percept_seq: int = 0, plan: str = PLAN) -> tuple[Reco
 
 
 def event(kind: str, data: dict[str, Any], text: str = "") -> EventMsg:
-    return EventMsg(0, time.time(), kind, "sim", text, data)
+    return EventMsg(0, time.time(), kind, "sim", text, data, publisher=PUB)

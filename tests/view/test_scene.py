@@ -12,6 +12,7 @@ import pytest
 
 from pug_agent.transport.codec import EntityMsg, WorldMsg
 from pug_agent.view.scene import GREEN, GREY, NAMES, RED, SCENE_PERIOD, SceneView, channels, topic
+from tests.transport.test_codec import PUB
 
 from .scenes import DECODERS, event, figure1, moved, planned, wire, world
 
@@ -208,7 +209,8 @@ def test_what_cannot_be_drawn_is_counted_not_raised(robot_kb: Any) -> None:
     assert view.feed("trace", lonely) == [] and view.unplaced == 2
     # a world without a robot, or whose entities have no place, still draws what it can
     odd = WorldMsg(
-        5, 0.0, 9.0, (EntityMsg("object", "O9", {"x": 1.0, "y": 1.0}), EntityMsg("thing", "T", {}))
+        5, 0.0, 9.0, (EntityMsg("object", "O9", {"x": 1.0, "y": 1.0}), EntityMsg("thing", "T", {})),
+        publisher=PUB,
     )
     (update,) = decoded(view, view.feed("world", odd), "scene")
     assert set(entities(update)) == {"object/O9"}
@@ -221,7 +223,7 @@ def test_the_observed_path_stays_bounded() -> None:
     view = SceneView("R1")
     for n in range(3 * OBSERVED_MAX):  # a long run: 0.1 m a step along +x (drawn every 100 steps)
         robot = EntityMsg("robot", "R1", {"x": 0.1 * n, "y": 0.0, "heading": 0.0, "radius": 0.2})
-        view.feed("world", WorldMsg(n, 0.0, n * 0.001, (robot,)))
+        view.feed("world", WorldMsg(n, 0.0, n * 0.001, (robot,), publisher=PUB))
     assert len(view.observed) <= OBSERVED_MAX
     assert view.observed[0] == (0.0, 0.0) and view.observed[-1][0] == pytest.approx(
         0.1 * (3 * OBSERVED_MAX - 1)

@@ -10,6 +10,7 @@ from pug_agent.runtime.cascade import TRAJECTORY_ITEMS, trajectory_items
 from pug_agent.simulation import Trajectory
 from pug_agent.transport.codec import MAX_PAYLOAD, TraceItem, TraceMsg, encode
 from tests.conftest import TABLE1
+from tests.transport.test_codec import PUB
 
 from .scenes import planned
 
@@ -47,5 +48,5 @@ def test_a_long_trajectory_is_thinned_to_fit_one_message() -> None:
     simulated = [i for i in items if i[0] == "simulated"]
     steps = sorted({i[3]["step"] for i in simulated})
     assert len(simulated) <= TRAJECTORY_ITEMS and steps[0] == 0.0 and steps[-1] == 200.0
-    msg = TraceMsg(0, 0.0, "trajectory", 3, tuple(TraceItem(*i) for i in items))
+    msg = TraceMsg(0, 0.0, "trajectory", 3, tuple(TraceItem(*i) for i in items), publisher=PUB)
     assert len(encode(msg)) < MAX_PAYLOAD
