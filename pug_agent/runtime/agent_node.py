@@ -11,6 +11,9 @@ thread         when                          what
 ``monitor``    10 Hz deadlines               is the plan failing?  wake ``motion``
 ``motion``     1 Hz, or woken by monitor     call the planner; install the new plan
 ``task``       on demand / slow rate         the goal agenda
+``reload``     on request                    load the knowledge again, install it
+``watch``      2 Hz, with ``--watch``        have the knowledge files changed?
+``watchdog``   4 Hz                          has a loop stopped returning?
 =============  ============================  ===============================================
 
 The percept subscriber's callback only stores the newest payload in a
@@ -18,6 +21,14 @@ one-slot mailbox and sets an event (what ``RingChannel(1)`` does, but the
 belief thread can wait on it with a timeout and stop cleanly).  Decoding
 happens on the belief thread through :class:`Counters`, so a malformed
 payload is dropped, counted and logged, and never reaches the cycle.
+
+Every loop and handler runs under a guard of the node's
+:class:`~pug_agent.runtime.supervise.Supervisor`: an exception is counted
+(``status`` -> ``health``) and the loop goes on; when the node cannot go on it
+withdraws its liveliness token, sends a zero control and stops, and ``pug
+agent`` exits with code 3.  The knowledge is reloaded on ``SIGHUP``, on a query
+of ``pug/<robot>/reload/agent`` (``pug reload``) and, with ``--watch``, when its
+files change; see ``docs/runtime.md``.
 """
 
 from __future__ import annotations
@@ -26,7 +37,7 @@ import argparse
 import itertools
 import logging
 import math
-import signal
+import queue
 import sys
 import threading
 import time
@@ -37,6 +48,7 @@ from typing import Any
 import zenoh
 
 from pug_agent.cycle import DEFAULT_THRESHOLD, Interpreter
+from pug_agent.errors import PugError
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.runtime.cascade import (
     BeliefLevel,
@@ -53,12 +65,27 @@ from pug_agent.runtime.cascade import (
 )
 from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop
 from pug_agent.runtime.planners import resolve_planners
+from pug_agent.runtime.reload import (
+    MAX_ERRORS,
+    FileWatch,
+    Knowledge,
+    PathLike,
+    describe_kb,
+    error_lines,
+    load_knowledge,
+)
+from pug_agent.runtime.supervise import EXIT_FAILED, FATAL_AFTER, Signals, Supervisor, describe
 from pug_agent.skills import Controls
 
 log = logging.getLogger("pug.agent")
 
 PROCESS = "agent"
 ON_DEMAND_PERIOD = 3600.0  # an on-demand loop's "period": it runs when woken
+# how long a run of each loop may take before the loop counts as stalled (the process cannot go on):
+# the planners have budgets of a few seconds; the control loops take milliseconds
+STALL_AFTER = {"belief": 5.0, "state": 5.0, "monitor": 5.0, "motion": 60.0, "task": 60.0}
+WATCH_INTERVAL = 0.5  # seconds between looks at the knowledge files with --watch
+RELOAD_REPLY_TIMEOUT = 30.0  # what `pug reload` waits for the agent's answer
 
 
 @dataclass
@@ -156,6 +183,10 @@ class ZenohOutputs:
         self.last_control = values
 
     def event(self, kind: str, text: str, data: dict[str, Value]) -> None:
+        self.event_msg(kind, text, data)
+
+    def event_msg(self, kind: str, text: str, data: dict[str, Value]) -> Any:
+        """Publish an event; the ``EventMsg`` sent (None when it could not be built)."""
         try:
             msg = self.codec.EventMsg(
                 self._next("events"),
@@ -169,8 +200,9 @@ class ZenohOutputs:
         except self.codec.MessageError as exc:
             self.dropped += 1
             log.error("event %s not sent: %s", kind, exc)
-            return
+            return None
         log.info("event %s: %s", kind, text)
+        return msg
 
     def trace(self, level: str, cycle: int, items: list[Item]) -> None:
         pub = self.trace_pubs.get(level)
@@ -201,8 +233,24 @@ class ZenohOutputs:
                 log.debug("undeclare: %s", exc)
 
 
+@dataclass(frozen=True)
+class ReloadResult:
+    """What a reload did: ``outcome`` is ``loaded``, ``unchanged`` or ``failed``; ``knowledge`` is what
+    runs now; ``errors`` every error of a failed load (``FILE:LINE:COL: error: ...``); ``events`` the
+    event messages sent about it (also the replies to a reload query)."""
+
+    outcome: str
+    knowledge: Knowledge
+    errors: tuple[str, ...] = ()
+    events: tuple[Any, ...] = ()
+
+
 class AgentNode:
-    """The cascade wired to a Zenoh session; :meth:`start` the threads, :meth:`stop` them."""
+    """The cascade wired to a Zenoh session; :meth:`start` the threads, :meth:`stop` them.
+
+    ``paths`` are the knowledge files and folders ``kb`` was loaded from: what a reload loads again
+    (without them a reload fails and says why).  ``watch`` polls them for changes.
+    """
 
     def __init__(
         self,
@@ -219,6 +267,10 @@ class AgentNode:
         clock: Clock | None = None,
         state_on_percepts: bool = False,
         planner_kind: str = "auto",
+        paths: Sequence[PathLike] = (),
+        watch: bool = False,
+        fatal_after: float = FATAL_AFTER,
+        stall_after: dict[str, float] | None = None,
     ) -> None:
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.topics import Topics
@@ -227,7 +279,6 @@ class AgentNode:
         self.rates.check()
         if not (math.isfinite(stale_after) and stale_after > 0):
             raise ValueError(f"--stale-after must be a positive number of seconds, got {stale_after}")
-        self.kb = kb
         self.robot = robot
         self.session = session
         self.topics = Topics(robot)
@@ -237,6 +288,16 @@ class AgentNode:
         self.started = time.monotonic()
         self.mailbox = Mailbox()
         self.board = Board()
+        self.supervisor = Supervisor(
+            PROCESS, fatal_after=fatal_after, on_fatal=self._fatal, clock=self.clock.now, logger=log
+        )
+        self.threshold = threshold
+        self.paths = list(paths)
+        self.knowledge = describe_kb(kb, self.paths)
+        self.reloads = 0
+        self.reload_failures = 0
+        self._reload_lock = threading.Lock()
+        self._reload_requests: queue.Queue[tuple[str, Any]] = queue.Queue()
         default_motion, default_name, default_task, task_name = resolve_planners(planner_kind)
         if planner is None:
             planner, planner_name = default_motion, default_name
@@ -245,7 +306,10 @@ class AgentNode:
         self.out = ZenohOutputs(session, self.topics, robot, ("beliefs", "intentions", "plans", "monitor"))
         trace_period = 1.0 / self.rates.trace if self.rates.trace > 0 else math.inf
         control_interp = Interpreter(kb, threshold)
-        self.belief = BeliefLevel(control_interp, self.board, self.out, trace_period)
+        self.belief = BeliefLevel(
+            control_interp, self.board, self.out, trace_period, resume_after=stale_after,
+            on_restart=self._on_restart,
+        )  # fmt: skip
         self.state = StateLevel(control_interp, self.board, self.out, robot, stale_after, trace_period)
         self.motion_wake = threading.Event()
         self.task_wake = threading.Event()
@@ -256,7 +320,10 @@ class AgentNode:
         )
         self.task = TaskLevel(task_planner or default_task, Interpreter(kb, threshold), self.board, self.out)
         self.belief_stats = LoopStats("belief", 0.0)
-        self.belief_errors = 0
+        limits = {**STALL_AFTER, **(stall_after or {})}
+        sup = self.supervisor
+        guards = {name: sup.guard(name, stall_after=limits.get(name)) for name in STALL_AFTER}
+        self.reload_guard = sup.guard("reload", fatal=False)  # bad knowledge is never fatal
         now = self.clock.now
         self.loops = {
             # on percepts: each new belief runs the step at once (but not sooner than 0.8 of a period
@@ -269,7 +336,7 @@ class AgentNode:
                 clock=self.clock,
                 wake=self.state_wake,
                 min_interval=0.8 / self.rates.state,
-                on_error=self._loop_error,
+                guard=guards["state"],
             ),
             "monitor": PeriodicLoop(
                 "monitor",
@@ -277,7 +344,7 @@ class AgentNode:
                 lambda: self.monitor.step(now()),
                 self.stop_event,
                 clock=self.clock,
-                on_error=self._loop_error,
+                guard=guards["monitor"],
             ),
             "motion": PeriodicLoop(
                 "motion",
@@ -287,7 +354,7 @@ class AgentNode:
                 clock=self.clock,
                 wake=self.motion_wake,
                 min_interval=0.2 / self.rates.motion,
-                on_error=self._loop_error,
+                guard=guards["motion"],
             ),
             "task": PeriodicLoop(
                 "task",
@@ -296,14 +363,39 @@ class AgentNode:
                 self.stop_event,
                 clock=self.clock,
                 wake=self.task_wake,
-                on_error=self._loop_error,
+                guard=guards["task"],
             ),
         }
         if self.rates.task == 0:
             self.loops["task"].stats.period = 0.0  # on demand: no period to jitter around
+        self.file_watch: FileWatch | None = None
+        if watch:
+            if not self.paths:
+                raise ValueError("--watch needs knowledge files or folders to watch")
+            self.file_watch = FileWatch(self.paths, lambda why: self.request_reload(why))
+            self.loops["watch"] = PeriodicLoop(
+                "watch",
+                WATCH_INTERVAL,
+                self.file_watch.poll,
+                self.stop_event,
+                clock=self.clock,
+                guard=sup.guard("watch", fatal=False),
+            )
         self.threads: list[threading.Thread] = []
         self._declared: list[Any] = []
+        self._token: Any = None
+        self._token_lock = threading.Lock()
+        self._stopped = False
         self._first_beliefs = True
+
+    @property
+    def belief_errors(self) -> int:
+        return self.supervisor.guards["belief"].errors
+
+    @property
+    def failure(self) -> str | None:
+        """Why the node could not go on, or None."""
+        return self.supervisor.failure
 
     # ------------------------------------------------------------------ wiring
 
@@ -326,22 +418,27 @@ class AgentNode:
         except Exception as exc:  # a failed reply must not take the daemon down
             log.warning("status reply failed: %s", exc)
 
+    def _on_reload(self, query: Any) -> None:
+        self.request_reload("reload query", query)  # answered by the reload thread
+
     def _request_plan(self, reason: str) -> None:
         self.motion.request(reason)
         self.motion_wake.set()
         if reason.startswith("no-plan"):
             self.task_wake.set()
 
-    def _loop_error(self, name: str, exc: BaseException) -> None:
-        log.error("loop %s: %s: %s", name, type(exc).__name__, exc)
+    def _on_restart(self, reason: str) -> None:
+        self._request_plan(f"restart: {reason}")
+        self.task_wake.set()
 
     def _plan_step(self) -> None:
+        discarded = self.motion.discarded
         self.motion.step(self.clock.now(), self.clock.now)
+        if self.motion.discarded != discarded:  # made from what a restart or reload replaced: again
+            self.motion_wake.set()
 
     def _belief_thread(self) -> None:
-        from pug_agent.transport.codec import PerceptsMsg
-
-        topic = self.topics.percepts
+        guard = self.supervisor.guards["belief"]
         mailbox = self.mailbox
         while not self.stop_event.is_set():
             if not mailbox.ready.wait(0.1):
@@ -349,53 +446,203 @@ class AgentNode:
             item = mailbox.take()
             if item is None:
                 continue
-            payload, received = item
-            msg = self.counters.decode("percepts", topic, payload)
-            if msg is None:
-                continue
-            if not isinstance(msg, PerceptsMsg):  # decode("percepts") returns nothing else
-                self.counters.reject(topic, f"not a percepts message: {type(msg).__name__}")
-                continue
-            start = time.monotonic()
+            guard.call(self._belief_sample, *item)
+
+    def _belief_sample(self, payload: bytes, received: float) -> None:
+        from pug_agent.transport.codec import PerceptsMsg
+
+        topic = self.topics.percepts
+        msg = self.counters.decode("percepts", topic, payload)
+        if msg is None:
+            return
+        if not isinstance(msg, PerceptsMsg):  # decode("percepts") returns nothing else
+            self.counters.reject(topic, f"not a percepts message: {type(msg).__name__}")
+            return
+        start = time.monotonic()
+        self.belief.step(PerceptSample(msg.entities(), msg.seq, msg.stamp, received), start)
+        self.belief_stats.record(start, time.monotonic())
+        if self.state_wake is not None:
+            self.state_wake.set()
+        if self._first_beliefs:
+            self._first_beliefs = False
+            self.task_wake.set()
+            self.motion.request("first percepts")
+            self.motion_wake.set()
+
+    # ------------------------------------------------------------------ reloading
+
+    def request_reload(self, reason: str, query: Any = None) -> None:
+        """Ask the reload thread to load the knowledge again (``query``: answer it with the events)."""
+        self._reload_requests.put((reason, query))
+
+    def _reload_thread(self) -> None:
+        requests = self._reload_requests
+        while not self.stop_event.is_set():
             try:
-                self.belief.step(PerceptSample(msg.entities(), msg.seq, msg.stamp, received), start)
-            except Exception as exc:  # counted and logged; the next sample is processed as usual
-                self.belief_errors += 1
-                log.error("belief processing: %s: %s", type(exc).__name__, exc)
+                batch = [requests.get(timeout=0.1)]
+            except queue.Empty:
                 continue
-            self.belief_stats.record(start, time.monotonic())
-            if self.state_wake is not None:
-                self.state_wake.set()
-            if self._first_beliefs:
-                self._first_beliefs = False
-                self.task_wake.set()
-                self.motion.request("first percepts")
-                self.motion_wake.set()
+            while True:  # requests that came meanwhile are served by the same reload
+                try:
+                    batch.append(requests.get_nowait())
+                except queue.Empty:
+                    break
+            self.reload_guard.call(self._reload_batch, batch)
+
+    def _reload_batch(self, batch: list[tuple[str, Any]]) -> None:
+        reasons = "; ".join(dict.fromkeys(reason for reason, _ in batch))
+        events: tuple[Any, ...] = ()
+        try:
+            events = self.reload(reasons).events
+        finally:  # every query is answered, even when the reload itself broke
+            if not events:
+                events = (self.out.event_msg("reload-failed", "the reload did not finish (see the log)", {}),)
+            for _, query in batch:
+                if query is not None:
+                    self._reply(query, events)
+
+    def _reply(self, query: Any, events: Sequence[Any]) -> None:
+        from pug_agent.transport import codec
+
+        try:
+            for msg in events:
+                if msg is not None:
+                    query.reply(self.topics.reload(PROCESS), codec.encode(msg))
+            query.drop()
+        except Exception as exc:  # the asker may be gone; the events went out on the topic anyway
+            log.warning("reload reply failed: %s", exc)
+
+    def reload(self, reason: str = "reload") -> ReloadResult:
+        """Load the knowledge from its paths again and install it between cycles; bad knowledge
+        keeps the running one and is reported with every error.  Never raises for bad knowledge."""
+        with self._reload_lock:
+            old = self.knowledge
+            try:
+                if not self.paths:
+                    raise PugError("no knowledge files to reload (the knowledge was given in-process)")
+                new = load_knowledge(self.paths, old.generation + 1)
+                if new.digest == old.digest:
+                    msg = self.out.event_msg(
+                        "knowledge-unchanged",
+                        f"knowledge unchanged ({reason}): still {old.short}, generation {old.generation}",
+                        {"sha256": old.digest, "generation": float(old.generation)},
+                    )
+                    return ReloadResult("unchanged", old, (), (msg,))
+                interpreters = tuple(Interpreter(new.kb, self.threshold) for _ in range(3))
+            except PugError as exc:
+                return self._reload_failed(old, reason, error_lines(exc))
+            except Exception as exc:  # a bug while loading: logged, reported, the old knowledge runs on
+                log.exception("reloading the knowledge")
+                return self._reload_failed(
+                    old, reason, [f"error: internal error while loading the knowledge: {describe(exc)}"]
+                )
+            return self._install(new, interpreters, reason)
+
+    def _install(self, new: Knowledge, interpreters: tuple[Interpreter, ...], reason: str) -> ReloadResult:
+        control, planning, task = interpreters
+        cycle = self.state.cycles
+        control_seq = self.out.sent.get("control", 0)  # the seq the next control message gets
+
+        def assign() -> None:  # under the board's lock: no level sees half of it
+            self.belief.interpreter = control
+            self.state.interpreter = control
+            self.motion.interpreter = planning
+            self.task.interpreter = task
+            self.knowledge = new
+
+        dropped = self.board.swap(assign, control.execution.check, self.clock.now())
+        self.reloads += 1
+        self.task_wake.set()
+        self._request_plan(f"knowledge reloaded: {reason}")
+        text = (
+            f"knowledge {new.short} loaded ({reason}): generation {new.generation}, {len(new.files)} files"
+            + (f"; {dropped}" if dropped else "; the plan is kept")
+        )
+        data: dict[str, Value] = {
+            "sha256": new.digest,
+            "generation": float(new.generation),
+            "files": float(len(new.files)),
+            "state_cycle": float(cycle),
+            "control_seq": float(control_seq),
+        }
+        msg = self.out.event_msg("knowledge-loaded", text, data)
+        return ReloadResult("loaded", new, (), (msg,))
+
+    def _reload_failed(self, old: Knowledge, reason: str, errors: list[str]) -> ReloadResult:
+        self.reload_failures += 1
+        events = [self.out.event_msg("knowledge-error", line, {}) for line in errors[:MAX_ERRORS]]
+        more = len(errors) - MAX_ERRORS
+        summary = (
+            f"knowledge not reloaded ({reason}): {len(errors)} error(s)"
+            + (f" ({more} not sent as events)" if more > 0 else "")
+            + f"; still running {old.short}, generation {old.generation}"
+        )
+        events.append(
+            self.out.event_msg(
+                "reload-failed",
+                summary,
+                {"errors": float(len(errors)), "sha256": old.digest, "generation": float(old.generation)},
+            )
+        )
+        return ReloadResult("failed", old, tuple(errors), tuple(events))
 
     # ------------------------------------------------------------------ life cycle
 
     def start(self) -> None:
-        s = self.session
-        self._declared.append(s.declare_subscriber(self.topics.percepts, self._on_percepts))
-        self._declared.append(s.declare_queryable(self.topics.status(PROCESS), self._on_status))
-        self._declared.append(s.liveliness().declare_token(self.topics.alive(PROCESS)))
+        s, sup = self.session, self.supervisor
+        self._declared.append(
+            s.declare_subscriber(self.topics.percepts, sup.handler("on-percepts", self._on_percepts))
+        )
+        self._declared.append(
+            s.declare_queryable(self.topics.status(PROCESS), sup.handler("on-status", self._on_status))
+        )
+        self._declared.append(
+            s.declare_queryable(self.topics.reload(PROCESS), sup.handler("on-reload", self._on_reload))
+        )
+        self._token = s.liveliness().declare_token(self.topics.alive(PROCESS))
+        k = self.knowledge
         self.out.event(
             "started",
             f"agent for {self.robot}: state {self.rates.state} Hz, monitor {self.rates.monitor} Hz, "
             f"motion {self.rates.motion} Hz ({self.planner_name}), task "
-            f"{self.rates.task or 'on demand'} ({self.task_name})",
-            {},
+            f"{self.rates.task or 'on demand'} ({self.task_name}); knowledge {k.short}",
+            {"sha256": k.digest, "generation": float(k.generation)},
         )
-        self.threads = [threading.Thread(target=self._belief_thread, name="belief", daemon=True)]
+        stop = self.stop_event
+        self.threads = [
+            sup.thread("belief", self._belief_thread, stop),
+            sup.thread("reload", self._reload_thread, stop),
+        ]
         for name, loop in self.loops.items():
-            self.threads.append(threading.Thread(target=loop.run, name=name, daemon=True))
+            self.threads.append(sup.thread(name, loop.run, stop))
         for t in self.threads:
             t.start()
+        sup.start_watchdog(stop)
+
+    def _withdraw_token(self) -> None:
+        with self._token_lock:
+            token, self._token = self._token, None
+        if token is not None:
+            try:
+                token.undeclare()
+            except Exception as exc:  # the session may be closing already
+                log.debug("undeclare token: %s", exc)
+
+    def _fatal(self, reason: str) -> None:
+        """The node cannot go on: stop the loops, leave (the token first), stop the robot, say why."""
+        self.stop_event.set()
+        self._withdraw_token()
+        try:
+            self.out.control(self.state.zero_controls(), None, "agent-failed")
+            self.out.event("failed", f"agent cannot go on: {reason}", {})
+        except Exception as exc:  # the session may be gone: the token's withdrawal has said it
+            log.warning("messages after the failure not sent: %s", exc)
 
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the loops; a last zero control goes out so the robot does not coast."""
-        if self.stop_event.is_set():
+        if self._stopped:
             return
+        self._stopped = True
         self.stop_event.set()
         deadline = time.monotonic() + timeout
         for t in self.threads:
@@ -410,6 +657,7 @@ class AgentNode:
                 d.undeclare()
             except Exception as exc:
                 log.debug("undeclare: %s", exc)
+        self._withdraw_token()
         self.out.close()
 
     # ------------------------------------------------------------------ status
@@ -428,6 +676,7 @@ class AgentNode:
                 k: v for k, v in s.items() if isinstance(v, (int, float)) and not isinstance(v, bool)
             }
         plan = self.board.plan
+        k = self.knowledge
         values: dict[str, float | str] = {
             "robot": self.robot,
             "planner": self.planner_name,
@@ -436,13 +685,21 @@ class AgentNode:
             "plan_ms_last": self.motion.last_ms,
             "plan_ms_max": self.motion.max_ms,
             "planner_errors": float(self.motion.failures),
+            "plans_discarded": float(self.motion.discarded),
             "monitor_failures": float(self.monitor.failures),
             "stale": 1.0 if self.state.stale else 0.0,
             "stale_cycles": float(self.state.stale_cycles),
+            "awaiting_plan_cycles": float(self.state.waiting_cycles),
             "state_cycles": float(self.state.cycles),
             "percepts_replaced": float(self.mailbox.replaced),
-            "belief_errors": float(self.belief_errors),
+            "percept_restarts": float(self.board.epoch),
             "messages_dropped": float(self.out.dropped),
+            "knowledge_sha256": k.digest,
+            "knowledge_loaded_at": k.loaded_at,
+            "knowledge_generation": float(k.generation),
+            "knowledge_files": float(len(k.files)),
+            "reloads": float(self.reloads),
+            "reload_failures": float(self.reload_failures),
         }
         return codec.StatusMsg(
             self.out._next("status"),
@@ -452,6 +709,7 @@ class AgentNode:
             loops,
             self.counters.snapshot(),
             values,
+            self.supervisor.health(),
         )
 
 
@@ -489,6 +747,11 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         help="motion planner: auto (pug_agent.planning's when present) or goals (the skills that "
         "target each goal, no search)",
     )
+    p.add_argument(
+        "--watch",
+        action="store_true",
+        help="reload the knowledge when its files change (also on SIGHUP and `pug reload`, always)",
+    )
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0: never)")
     p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     add_zenoh_args(p)
@@ -498,15 +761,25 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "agent",
         help="run the agent daemon: percepts in, controls out, over Zenoh",
-        description="Run PUG's cascade on a robot's topics (pug/<robot>/...) until SIGINT or SIGTERM.",
+        description="Run PUG's cascade on a robot's topics (pug/<robot>/...) until a stop signal (SIGINT, "
+        "SIGTERM, ...: a final zero control is sent); SIGHUP reloads the knowledge.  Exit 3 when a loop "
+        "could not go on.",
     )
     add_agent_args(p)
     p.set_defaults(func=cmd_agent)
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
-    from pug_agent.errors import PugError
-    from pug_agent.knowledge import load
+    # first of all, so that no signal ends the process without its final zero control
+    signals = Signals(reload=True)
+    signals.install()
+    try:
+        return _run_agent(args, signals)
+    finally:
+        signals.restore()
+
+
+def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
     from pug_agent.runtime.defaults import knowledge_dir
     from pug_agent.transport.session import config_from_args
 
@@ -515,26 +788,20 @@ def cmd_agent(args: argparse.Namespace) -> int:
         format="%(asctime)s agent %(levelname)s %(message)s",
         stream=sys.stderr,
     )
-    kb = load(args.kb or [knowledge_dir("robot2d")])
+    paths: list[PathLike] = list(args.kb) or [knowledge_dir("robot2d")]
+    knowledge = load_knowledge(paths, 1)
     try:
         conf = config_from_args(args)
         rates = Rates(args.state_rate, args.monitor_rate, args.motion_rate, args.task_rate, args.trace_rate)
         rates.check()
     except ValueError as exc:
         raise PugError(str(exc)) from None
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
     # a CPU-bound planner thread hands the GIL back sooner (default 5 ms): the control loop waits less
     sys.setswitchinterval(0.001)
     with zenoh.open(conf) as session:
         try:
             node = AgentNode(
-                kb,
+                knowledge.kb,
                 args.robot,
                 session,
                 rates=rates,
@@ -542,14 +809,14 @@ def cmd_agent(args: argparse.Namespace) -> int:
                 stale_after=args.stale_after,
                 state_on_percepts=args.state_on_percepts,
                 planner_kind=args.planner,
+                paths=paths,
+                watch=args.watch,
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None
         node.start()
-        log.info("agent %s running (%s)", args.robot, node.planner_name)
-        end = time.monotonic() + args.duration if args.duration > 0 else math.inf
-        while not stop.wait(min(0.5, max(0.0, end - time.monotonic()))) and time.monotonic() < end:
-            pass
+        log.info("agent %s running (%s), knowledge %s", args.robot, node.planner_name, node.knowledge.short)
+        serve(node, signals, args.duration)
         node.stop()
         summary = node.loop_summaries()["state"]
         log.info(
@@ -559,4 +826,21 @@ def cmd_agent(args: argparse.Namespace) -> int:
             summary["overruns"],
             summary["jitter_p99_ms"],
         )
+    if node.failure is not None:
+        log.error("agent %s failed: %s", args.robot, node.failure)
+        return EXIT_FAILED
     return 0
+
+
+def serve(node: AgentNode, signals: Signals, duration: float = 0.0) -> None:
+    """Run until a stop signal, the node's failure or ``duration`` seconds (0: no limit); SIGHUP
+    reloads the knowledge and never stops it."""
+    end = time.monotonic() + duration if duration > 0 else math.inf
+    while True:
+        if signals.take_hup():
+            node.request_reload("SIGHUP")
+        if signals.stop.is_set() or node.failure is not None or time.monotonic() >= end:
+            return
+        # the safety work of a failure is done where it is detected; here only the cleanup waits
+        signals.wake.wait(min(0.2, max(0.0, end - time.monotonic())))
+        signals.wake.clear()

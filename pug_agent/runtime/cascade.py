@@ -16,24 +16,41 @@ an :class:`Outputs` to publish through.  From fast to slow:
 Each level reads a consistent snapshot of the board under its lock and writes
 its result back in one assignment, so a slow planner never holds anything the
 control loop needs.
+
+Two things replace a plan without the planner:
+
+* a *restart* of the percepts (they resume after an outage, their publisher
+  changed, their stamps jumped; :mod:`pug_agent.runtime.restarts`): the board's
+  ``epoch`` goes up and the plan becomes a *hold* plan, so the state level sends
+  zero controls until a plan made from percepts of the new epoch is installed;
+  a plan computed from older percepts is discarded;
+* a reload of the knowledge (:meth:`Board.swap`): the levels' interpreters are
+  replaced under the board's lock, between their steps; the current plan is
+  kept if the new knowledge accepts it, else held, and a plan computed with the
+  old knowledge is discarded.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 from collections import deque
 from collections.abc import Callable, Collection, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from pug_agent import skills
 from pug_agent.cycle import Interpreter
+from pug_agent.errors import PugError
 from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity, EntityId, id_key
 from pug_agent.motives import Ledger, UtilityEntry, goals
+from pug_agent.runtime.restarts import discontinuity
 from pug_agent.skills import Controls, Intention, IntentionResult
+
+log = logging.getLogger("pug.agent")
 
 # --------------------------------------------------------------------------- planners
 
@@ -102,6 +119,7 @@ class PerceptSample:
     seq: int
     stamp: float  # the sender's timestamp, as sent
     received: float
+    source: str = ""  # the publisher's id when the transport tells it ("" otherwise)
 
 
 @dataclass(frozen=True)
@@ -109,6 +127,8 @@ class Beliefs:
     sample: PerceptSample
     state: BeliefState
     inferred: float  # monotonic seconds
+    epoch: int = 0  # the board's epoch when they were inferred
+    interpreter: Interpreter | None = field(default=None, compare=False, repr=False)  # inferred by
 
 
 @dataclass(frozen=True)
@@ -119,6 +139,9 @@ class Plan:
     reason: str
     made: float  # monotonic seconds
     plan_ms: float = 0.0
+    epoch: int = 0  # of the percepts it was made from
+    generation: int = 0  # of the knowledge it was made (or accepted) with
+    hold: bool = False  # a placeholder: zero controls until the planner replaces it
 
 
 @dataclass(frozen=True)
@@ -133,6 +156,7 @@ class StateOutcome:
     controls: Controls
     stale: bool
     at: float
+    waiting: bool = False  # a hold plan, or one made before a restart: zero controls
 
 
 @dataclass
@@ -140,19 +164,68 @@ class Board:
     """What the levels share.  Readers take a snapshot; writers replace whole values."""
 
     beliefs: Beliefs | None = None
-    plan: Plan = field(default_factory=lambda: Plan((), 0, "initial", "no plan yet", 0.0))
+    plan: Plan = field(default_factory=lambda: Plan((), 0, "initial", "no plan yet", 0.0, hold=True))
     ledger: Ledger = field(default_factory=Ledger)
     outcome: StateOutcome | None = None
     task_goals: tuple[InstanceKey, ...] | None = None  # from the task level, when it runs
+    epoch: int = 0  # percept restarts so far
+    generation: int = 0  # knowledge reloads installed so far
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def set_plan(
-        self, intentions: Sequence[Intention], source: str, reason: str, now: float, ms: float
-    ) -> Plan:
+        self,
+        intentions: Sequence[Intention],
+        source: str,
+        reason: str,
+        now: float,
+        ms: float,
+        *,
+        epoch: int | None = None,
+        generation: int | None = None,
+    ) -> Plan | None:
+        """Install a plan; None (nothing installed) when it was made from percepts of another
+        ``epoch`` or with knowledge of another ``generation`` than the board's now."""
         with self.lock:
-            plan = Plan(tuple(intentions), self.plan.version + 1, source, reason, now, ms)
+            if (epoch is not None and epoch != self.epoch) or (
+                generation is not None and generation != self.generation
+            ):
+                return None
+            plan = Plan(
+                tuple(intentions), self.plan.version + 1, source, reason, now, ms, self.epoch, self.generation
+            )
             self.plan = plan
         return plan
+
+    def restart(self, reason: str, now: float) -> Plan:
+        """The percepts restarted: a new epoch, the plan dropped for a hold plan, no task agenda."""
+        with self.lock:
+            self.epoch += 1
+            self.task_goals = None
+            plan = Plan(
+                (), self.plan.version + 1, "restart", reason, now, 0.0, self.epoch, self.generation, hold=True
+            )
+            self.plan = plan
+        return plan
+
+    def swap(
+        self, assign: Callable[[], None], check: Callable[[Sequence[Intention]], None], now: float
+    ) -> str:
+        """Install new knowledge: ``assign()`` the levels' interpreters under the lock, then keep the
+        plan if ``check`` accepts it; else hold.  Returns why the plan was dropped ("" if kept)."""
+        with self.lock:
+            assign()
+            self.generation += 1
+            plan = self.plan
+            try:
+                check(plan.intentions)
+            except PugError as exc:
+                self.plan = Plan(
+                    (), plan.version + 1, "reload", f"the new knowledge refuses plan {plan.version}: {exc}",
+                    now, 0.0, self.epoch, self.generation, hold=True,
+                )  # fmt: skip
+                return self.plan.reason
+            self.plan = replace(plan, generation=self.generation)
+        return ""
 
 
 Value = float | str
@@ -236,20 +309,42 @@ def control_items(controls: Controls) -> list[Item]:
 
 
 class BeliefLevel:
-    """Belief processing: infer from each new percept sample."""
+    """Belief processing: infer from each new percept sample; restart the board when they restart.
+
+    ``resume_after`` is the gap (seconds) that makes a sample a resumption after an outage (the
+    state level's staleness limit); ``on_restart(reason)`` is called after each restart (the daemon
+    wakes the planners).
+    """
 
     name = "belief"
 
-    def __init__(self, interpreter: Interpreter, board: Board, out: Outputs, trace_period: float = 0.2):
+    def __init__(
+        self,
+        interpreter: Interpreter,
+        board: Board,
+        out: Outputs,
+        trace_period: float = 0.2,
+        *,
+        resume_after: float = 0.5,
+        on_restart: Callable[[str], None] | None = None,
+    ) -> None:
         self.interpreter = interpreter
         self.board = board
         self.out = out
         self.gate = RateGate(trace_period)
+        self.resume_after = resume_after
+        self.on_restart = on_restart
         self.count = 0
+        self.restarts = 0
 
     def step(self, sample: PerceptSample, now: float) -> Beliefs:
-        state = self.interpreter.infer(sample.entities)
-        beliefs = Beliefs(sample, state, now)
+        interp = self.interpreter  # one interpreter for the whole step, even if a reload swaps it
+        previous = self.board.beliefs
+        reason = discontinuity(None if previous is None else previous.sample, sample, self.resume_after)
+        if reason is not None:
+            self.restart(reason, now)
+        state = interp.infer(sample.entities)
+        beliefs = Beliefs(sample, state, now, self.board.epoch, interp)
         self.board.beliefs = beliefs  # one assignment: readers see the old or the new, never half
         self.count += 1
         if self.gate(now):
@@ -262,9 +357,28 @@ class BeliefLevel:
             self.out.event("diagnostic", f"{d.where}: {d.message}", {})
         return beliefs
 
+    def restart(self, reason: str, now: float) -> Plan:
+        """Drop the plan for a hold plan of a new epoch, say so, and ask for a plan at once."""
+        plan = self.board.restart(reason, now)
+        self.restarts += 1
+        self.out.event(
+            "percepts-restarted",
+            f"{reason}: plan dropped, zero controls until a plan from the new percepts",
+            {"epoch": float(plan.epoch)},
+        )
+        if self.on_restart is not None:
+            self.on_restart(reason)
+        return plan
+
 
 class StateLevel:
-    """State processing: utilities and controls of the current intentions, published every step."""
+    """State processing: utilities and controls of the current intentions, published every step.
+
+    Zero controls go out instead of the plan's when the percepts are stale (``note``
+    ``stale-percepts``), when the plan is a hold plan or was made before the percepts restarted
+    (``awaiting-plan``), and when the step itself fails (``state-error``, then the error is raised
+    for the loop's guard to count).
+    """
 
     name = "state"
 
@@ -285,48 +399,71 @@ class StateLevel:
         self.gate = RateGate(trace_period)
         self.stale = True
         self.said_stale = False
-        self.checked_version = -1
+        self.said_waiting = -1  # the plan version an awaiting-plan event was sent for
+        self.checked: tuple[int, int] = (-1, -1)  # (plan version, id of the interpreter) checked
         self.cycles = 0
         self.stale_cycles = 0
+        self.waiting_cycles = 0
 
-    def zero_controls(self) -> Controls:
+    def zero_controls(self, interpreter: Interpreter | None = None) -> Controls:
         out: Controls = {}
-        for t, attrs in self.interpreter.kb.control_attrs().items():
+        for t, attrs in (interpreter or self.interpreter).kb.control_attrs().items():
             out[(t, self.robot_id)] = dict.fromkeys(attrs, 0.0)
         return out
 
     def step(self, now: float) -> StateOutcome:
+        try:
+            return self._step(now)
+        except Exception:
+            self._fail_safe()
+            raise
+
+    def _fail_safe(self) -> None:
+        """A failed step stops the robot rather than let it coast on the last control."""
+        try:
+            self.out.control(self.zero_controls(), None, "state-error")
+        except Exception as exc:  # the step's own error is what the guard counts; this one is logged
+            log.warning("zero control after a failed state step not sent: %s", exc)
+
+    def _step(self, now: float) -> StateOutcome:
         board = self.board
-        beliefs = board.beliefs
-        plan = board.plan
+        with board.lock:  # the interpreter and the plan as one reload installed them
+            interp = self.interpreter
+            plan = board.plan
+            beliefs = board.beliefs
         age = math.inf if beliefs is None else now - beliefs.sample.received
         if age > self.stale_after:
-            return self._stale(now, beliefs, plan, age)
+            return self._stale(now, beliefs, plan, age, interp)
         if self.stale:
             self.stale = False
             if self.said_stale:
                 self.out.event("percepts-resumed", "percepts are fresh again", {"age_s": age})
                 self.said_stale = False
         assert beliefs is not None
-        interp = self.interpreter
-        if plan.version != self.checked_version:
-            interp.execution.check(plan.intentions)  # the motion level validated it; a bug otherwise
-            self.checked_version = plan.version
-        entries, ledger = interp.utilities.run(beliefs.state, board.ledger)
+        if beliefs.interpreter is not None and beliefs.interpreter is not interp:
+            # inferred with the knowledge before a reload: this cycle runs wholly on the new one
+            beliefs = replace(beliefs, state=interp.infer(beliefs.sample.entities), interpreter=interp)
+        state = beliefs.state
+        entries, ledger = interp.utilities.run(state, board.ledger)
         board.ledger = ledger
-        results, controls = interp.execution.run(beliefs.state, plan.intentions)
+        gs = goals(state, entries)
+        if plan.hold or plan.epoch != beliefs.epoch:
+            return self._waiting(now, beliefs, plan, entries, gs, interp)
+        if (plan.version, id(interp)) != self.checked:
+            interp.execution.check(plan.intentions)  # the motion level validated it; a bug otherwise
+            self.checked = (plan.version, id(interp))
+        results, controls = interp.execution.run(state, plan.intentions)
         for values in controls.values():
             for k, v in values.items():
                 if not math.isfinite(v):  # never send a non-finite control: zero it and say so
                     values[k] = 0.0
                     self.out.event("bad-control", f"control ^{k} was {v!r}; sent 0", {})
         self.out.control(controls, beliefs.sample, "")
-        gs = goals(beliefs.state, entries)
         outcome = StateOutcome(beliefs, plan.version, entries, gs, results, controls, False, now)
         board.outcome = outcome
         self.cycles += 1
         if self.gate(now):
-            items = intention_items(results) + control_items(controls) + goal_items(beliefs.state, gs)
+            items = intention_items(results) + control_items(controls) + goal_items(state, gs)
             items.append(
                 (
                     "cycle",
@@ -342,8 +479,36 @@ class StateLevel:
             self.out.trace("intentions", self.cycles, items)
         return outcome
 
-    def _stale(self, now: float, beliefs: Beliefs | None, plan: Plan, age: float) -> StateOutcome:
-        controls = self.zero_controls()
+    def _waiting(
+        self,
+        now: float,
+        beliefs: Beliefs,
+        plan: Plan,
+        entries: dict[InstanceKey, UtilityEntry],
+        gs: list[UtilityEntry],
+        interp: Interpreter,
+    ) -> StateOutcome:
+        controls = self.zero_controls(interp)
+        self.out.control(controls, beliefs.sample, "awaiting-plan")
+        self.waiting_cycles += 1
+        if self.said_waiting != plan.version:
+            self.said_waiting = plan.version
+            self.out.event(
+                "awaiting-plan",
+                f"zero control until a plan from the current percepts exists ({plan.source}: {plan.reason})",
+                {"plan_version": float(plan.version), "epoch": float(beliefs.epoch)},
+            )
+            self.out.trace(
+                "intentions", self.cycles, [*control_items(controls), ("waiting", "plan", (), {})]
+            )
+        outcome = StateOutcome(beliefs, plan.version, entries, gs, [], controls, False, now, waiting=True)
+        self.board.outcome = outcome
+        return outcome
+
+    def _stale(
+        self, now: float, beliefs: Beliefs | None, plan: Plan, age: float, interp: Interpreter
+    ) -> StateOutcome:
+        controls = self.zero_controls(interp)
         self.out.control(controls, None if beliefs is None else beliefs.sample, "stale-percepts")
         self.stale = True
         self.stale_cycles += 1
@@ -481,7 +646,7 @@ class MonitorLevel:
 
     def step(self, now: float) -> Failure | None:
         outcome = self.board.outcome
-        if outcome is None or outcome.stale:
+        if outcome is None or outcome.stale or outcome.waiting:
             return None
         plan = self.board.plan
         self.checks += 1
@@ -524,6 +689,7 @@ class MotionLevel:
         self.reason = "periodic"
         self.runs = 0
         self.failures = 0
+        self.discarded = 0  # plans made from percepts or knowledge replaced while planning
         self.last_ms = 0.0
         self.max_ms = 0.0
 
@@ -544,27 +710,29 @@ class MotionLevel:
 
     def step(self, now: float, clock: Callable[[], float]) -> Plan | None:
         board = self.board
-        beliefs = board.beliefs
+        with board.lock:
+            beliefs = board.beliefs
+            ledger = board.ledger.copy()
+            interp = self.interpreter  # the knowledge this plan is made with
+            generation = board.generation
         if beliefs is None:
             return None
-        with board.lock:
-            ledger = board.ledger.copy()
         reason, self.reason = self.reason, "periodic"
         focus = self.focus()
         source = self.planner_name
         t0 = clock()
         try:
             if focus is None:
-                intentions = self.planner(beliefs.sample.entities, self.interpreter, ledger)
+                intentions = self.planner(beliefs.sample.entities, interp, ledger)
             else:
-                intentions = self.planner(beliefs.sample.entities, self.interpreter, ledger, goals=focus)
-            self.interpreter.execution.check(intentions)
+                intentions = self.planner(beliefs.sample.entities, interp, ledger, goals=focus)
+            interp.execution.check(intentions)
         except Exception as exc:  # a planner's failure: say so and fall back
             self.failures += 1
             self.out.event("planner-error", f"{source}: {type(exc).__name__}: {exc}", {})
             if self.fallback is None:
                 return None
-            intentions = self.fallback(beliefs.sample.entities, self.interpreter, ledger, focus)
+            intentions = self.fallback(beliefs.sample.entities, interp, ledger, focus)
             source = "fallback"
         ms = (clock() - t0) * 1000.0
         self.runs += 1
@@ -573,9 +741,20 @@ class MotionLevel:
         old = board.plan
         if focus is not None:
             reason = f"{reason}; for {' '.join(f'({k[0]} {id_key(k[1])})' for k in sorted(focus, key=str))}"
-        if tuple(intentions) == old.intentions and old.version > 0:
+        if (
+            tuple(intentions) == old.intentions
+            and old.version > 0
+            and not old.hold
+            and (old.epoch, old.generation) == (beliefs.epoch, generation)
+        ):
             return old  # the same plan: keep its version, so monitoring keeps judging it
-        plan = board.set_plan(intentions, source, reason, clock(), ms)
+        plan = board.set_plan(
+            intentions, source, reason, clock(), ms, epoch=beliefs.epoch, generation=generation
+        )
+        if plan is None:  # the percepts restarted or the knowledge changed while planning
+            self.discarded += 1
+            self.request("the percepts restarted or the knowledge changed while planning")
+            return None
         items: list[Item] = [
             ("plan-step", i.skill, i.args, {"index": float(n)}) for n, i in enumerate(plan.intentions)
         ]
@@ -617,12 +796,13 @@ class TaskLevel:
         self.runs = 0
 
     def step(self, now: float) -> tuple[InstanceKey, ...] | None:
-        beliefs = self.board.beliefs
+        with self.board.lock:
+            beliefs = self.board.beliefs
+            ledger = self.board.ledger.copy()
+            interp = self.interpreter
         if beliefs is None:
             return None
-        with self.board.lock:
-            ledger = self.board.ledger.copy()
-        agenda = tuple(self.planner(beliefs.sample.entities, self.interpreter, ledger))
+        agenda = tuple(self.planner(beliefs.sample.entities, interp, ledger))
         self.runs += 1
         if agenda != self.board.task_goals:
             self.board.task_goals = agenda

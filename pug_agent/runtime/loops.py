@@ -11,6 +11,8 @@ re-phases the deadlines from its own start.
 Loops take a :class:`Clock`, so tests drive them with :class:`FakeClock` and
 never sleep.  :class:`LoopStats` keeps the last periods and step durations for
 the jitter figures (median and p99) that ``status`` and the benchmark report.
+Each step runs under a :class:`~pug_agent.runtime.supervise.Guard`: an exception is
+counted and logged there (``status`` -> ``health``) and the loop goes on.
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
+
+from pug_agent.runtime.supervise import Guard
 
 STATS_WINDOW = 2000  # periods kept for the jitter figures
 
@@ -86,8 +90,6 @@ class LoopStats:
     overruns: int = 0
     skipped: int = 0
     woken: int = 0
-    errors: int = 0
-    last_error: str = ""
 
     def __post_init__(self) -> None:
         self.periods: deque[float] = deque(maxlen=STATS_WINDOW)
@@ -129,8 +131,6 @@ class LoopStats:
             "overruns": self.overruns,
             "skipped": self.skipped,
             "woken": self.woken,
-            "errors": self.errors,
-            "last_error": self.last_error,
             "period_median_ms": ms(percentile(periods, 50)),
             "period_p99_ms": ms(percentile(periods, 99)),
             "jitter_median_ms": ms(percentile(jitter, 50)),
@@ -141,16 +141,15 @@ class LoopStats:
 
 
 Step = Callable[[], object]
-ErrorHook = Callable[[str, BaseException], None]
 
 
 class PeriodicLoop:
     """Run ``step`` every ``period`` seconds on deadlines, until ``stop`` is set.
 
     ``wake`` (optional) runs the step before its deadline; ``min_interval``
-    bounds how soon after the previous start a wake may run it.  An exception
-    in the step is counted, handed to ``on_error`` and the loop goes on: a bad
-    cycle never ends a running process.
+    bounds how soon after the previous start a wake may run it.  Each step runs
+    under ``guard`` (one of its own when none is given): an exception is counted
+    and logged there and the loop goes on, so a bad cycle never ends it.
     """
 
     def __init__(
@@ -163,7 +162,7 @@ class PeriodicLoop:
         clock: Clock | None = None,
         wake: threading.Event | None = None,
         min_interval: float = 0.0,
-        on_error: ErrorHook | None = None,
+        guard: Guard | None = None,
     ) -> None:
         if not period > 0 or not math.isfinite(period):
             raise ValueError(f"loop {name}: period must be a positive number of seconds, got {period}")
@@ -174,7 +173,7 @@ class PeriodicLoop:
         self.clock: Clock = clock or MonotonicClock()
         self.wake = wake
         self.min_interval = min_interval
-        self.on_error = on_error
+        self.guard = guard or Guard(name, clock=self.clock.now)
         self.stats = LoopStats(name, period)
 
     def _wait_until(self, deadline: float, last_start: float | None) -> bool:
@@ -213,13 +212,7 @@ class PeriodicLoop:
             start = clock.now()
             if start < deadline:  # woken early: re-phase from this run
                 deadline = start
-            try:
-                self.step()
-            except Exception as exc:  # a step's failure is counted, never fatal
-                self.stats.errors += 1
-                self.stats.last_error = f"{type(exc).__name__}: {exc}"
-                if self.on_error is not None:
-                    self.on_error(self.name, exc)
+            self.guard.call(self.step)
             end = clock.now()
             self.stats.record(start, end)
             n += 1

@@ -442,10 +442,43 @@ class TopicCount:
         return {"accepted": self.accepted, "rejected": self.rejected, "last_reject": self.last_reject}
 
 
+HEALTH_STATES = ("ok", "failing", "stalled", "stopped", "failed")
+
+
+@dataclass(frozen=True, slots=True)
+class LoopHealth:
+    """How one supervised loop or handler is doing: ``state`` (one of :data:`HEALTH_STATES`), the
+    unexpected exceptions it has survived, the last one's text and when (UNIX seconds, 0 for none)."""
+
+    state: str = "ok"
+    errors: int = 0
+    last_error: str = ""
+    last_error_stamp: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.state not in HEALTH_STATES:
+            raise _fail("state", f"one of {', '.join(HEALTH_STATES)}", self.state)
+        _set(self, "errors", _count(self.errors, "errors"))
+        _set(self, "last_error", _text(self.last_error, "last_error"))
+        _set(self, "last_error_stamp", _float(self.last_error_stamp, "last_error_stamp"))
+
+    def wire(self) -> dict[str, Any]:
+        return {
+            "state": self.state,
+            "errors": self.errors,
+            "last_error": self.last_error,
+            "last_error_stamp": self.last_error_stamp,
+        }
+
+
+_HEALTH_FIELDS = {"state", "errors", "last_error", "last_error_stamp"}
+
+
 @dataclass(frozen=True, slots=True)
 class StatusMsg:
     """A process's health (reply of ``pug/<robot>/status/<process>``): per loop its named figures
-    (``rate_hz``, ``runs``, ``overruns``, ...), per topic its counts, and other named values."""
+    (``rate_hz``, ``runs``, ``overruns``, ...), per topic its counts, other named values, and per
+    supervised loop or handler its :class:`LoopHealth`."""
 
     seq: int
     stamp: float
@@ -454,6 +487,7 @@ class StatusMsg:
     loops: Mapping[str, Mapping[str, Number]] = field(default_factory=dict)
     counters: Mapping[str, TopicCount] = field(default_factory=dict)
     values: Mapping[str, AttrValue] = field(default_factory=dict)
+    health: Mapping[str, LoopHealth] = field(default_factory=dict)
 
     SCHEMA = "pug.status"
     KIND = "status"
@@ -478,6 +512,17 @@ class StatusMsg:
             out[_topic_key(k, "counters key")] = v
         _set(self, "counters", MappingProxyType(out))
         _set(self, "values", _attrs(self.values, "values"))
+        health = _map(self.health, "health", MAX_ITEMS)
+        loops_health: dict[str, LoopHealth] = {}
+        for k, v in health.items():
+            if not isinstance(v, LoopHealth):
+                m = _map(v, f"health.{k}")
+                _keys(m, f"health.{k}", _HEALTH_FIELDS, {"state", "errors"})
+                v = LoopHealth(
+                    m["state"], m["errors"], m.get("last_error", ""), m.get("last_error_stamp", 0.0)
+                )
+            loops_health[_name(k, "health key")] = v
+        _set(self, "health", MappingProxyType(loops_health))
 
     def fields(self) -> dict[str, Any]:
         return {
@@ -486,6 +531,7 @@ class StatusMsg:
             "loops": {k: dict(v) for k, v in self.loops.items()},
             "counters": {k: v.wire() for k, v in self.counters.items()},
             "values": dict(self.values),
+            "health": {k: v.wire() for k, v in self.health.items()},
         }
 
 
@@ -507,7 +553,7 @@ _FIELDS: dict[str, tuple[set[str], set[str]]] = {
     "world": ({"time", "entities"}, {"time", "entities"}),
     "events": ({"kind", "source", "text", "data"}, {"kind", "source"}),
     "trace": ({"level", "cycle", "items"}, {"level", "cycle"}),
-    "status": ({"process", "uptime", "loops", "counters", "values"}, {"process", "uptime"}),
+    "status": ({"process", "uptime", "loops", "counters", "values", "health"}, {"process", "uptime"}),
 }
 _ENVELOPE = {"schema", "version", "seq", "stamp"}
 _ATTR = {"entities": "items"}  # wire field -> dataclass field where they differ

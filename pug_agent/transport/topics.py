@@ -14,6 +14,7 @@ attribute          key expression                   what
 ``trace_all``      ``pug/R1/trace/*``               ``trace(level)`` is ``pug/R1/trace/<level>``
 ``status_all``     ``pug/R1/status/*``              ``status(process)``: a queryable per process
 ``alive_all``      ``pug/R1/alive/*``               ``alive(process)``: a liveliness token
+(none)             ``pug/R1/reload/<process>``      ``reload(process)``: a queryable (``pug reload``)
 =================  ===============================  ==============================================
 
 ``kind_of(key)`` tells which codec kind (``"percepts"``, ``"trace"``, ...) a concrete key carries, so a
@@ -75,6 +76,10 @@ class Topics:
 
     def alive(self, process: str) -> str:
         return f"{self.prefix}/alive/{check_chunk(process, 'a process name')}"
+
+    def reload(self, process: str) -> str:
+        """The queryable that makes ``process`` reload its knowledge (``pug reload``)."""
+        return f"{self.prefix}/reload/{check_chunk(process, 'a process name')}"
 
     def kind_of(self, key: str) -> str | None:
         """The codec kind of a concrete key of this robot, or None if the key is not one of ours."""

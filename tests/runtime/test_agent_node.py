@@ -63,12 +63,14 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
     agent_session, test_session = sessions
     controls = Collector(test_session, T.control)
     node = start_node(agent_session, robot_kb)
-    feeder = Feeder(test_session, rate=20.0)
-    good = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1))))
+    pub = test_session.declare_publisher(T.percepts)
+    assert wait_matched(pub)
+    percepts = read_percepts(TABLE1)
+    good = msgpack.unpackb(encode(PerceptsMsg.of(0, 1.0, percepts)))
     nan = dict(good, entities=[dict(good["entities"][1], attributes={"distance": float("nan")})])
     wrong = dict(good, entities=[dict(good["entities"][1], attributes={"distance": [1, 2]})])
     bad = [
-        encode(PerceptsMsg.of(0, 1.0, read_percepts(TABLE1)))[:-3],  # truncated
+        encode(PerceptsMsg.of(0, 1.0, percepts))[:-3],  # truncated
         msgpack.packb(nan),
         msgpack.packb(wrong),
         msgpack.packb(dict(good, schema="pug.nonsense")),
@@ -76,19 +78,21 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
         msgpack.packb(good) + b"\x01",  # trailing bytes
     ]
     try:
-        feeder.extra.extend(bad)
-        assert controls.wait_for(lambda c: len(c.messages(ControlMsg)) > 5 and not feeder.extra)
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline:
-            counts = query_status(test_session).counters[T.percepts]
-            if counts.rejected >= len(bad) and counts.accepted > 0:
-                break
-        # the mailbox keeps the newest sample only: a bad payload may (rarely) be replaced unread
-        assert counts.rejected >= len(bad) - 1, counts
-        assert counts.last_reject
+        # in lockstep: each payload is the only one in flight until the agent has counted it
+        for i, payload in enumerate(bad):
+            pub.put(encode(PerceptsMsg.of(i, time.time(), percepts)))
+            assert node.counters.wait(T.percepts, accepted=i + 1, rejected=i, timeout=10.0)
+            pub.put(payload)
+            assert node.counters.wait(T.percepts, accepted=i + 1, rejected=i + 1, timeout=10.0)
+        pub.put(encode(PerceptsMsg.of(len(bad), time.time(), percepts)))
+        assert controls.wait_for(lambda c: any(m.percept_seq == len(bad) for m in c.messages(ControlMsg)))
+        counts = query_status(test_session).counters[T.percepts]
+        assert (counts.accepted, counts.rejected) == (len(bad) + 1, len(bad)), counts
+        assert "trailing" in counts.last_reject or "extra data" in counts.last_reject
         assert all(m.robot == "R1" for m in controls.messages(ControlMsg))
+        assert node.supervisor.guards["belief"].errors == 0  # rejected at the boundary, not raised
     finally:
-        feeder.close()
+        pub.undeclare()
         node.stop()
 
 

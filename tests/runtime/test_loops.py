@@ -7,6 +7,7 @@ import threading
 import pytest
 
 from pug_agent.runtime.loops import FakeClock, LoopStats, PeriodicLoop, percentile
+from pug_agent.runtime.supervise import Guard
 
 
 def make(period: float, durations: list[float], **kw: object) -> tuple[PeriodicLoop, list[float], FakeClock]:
@@ -95,7 +96,6 @@ def test_wake_respects_min_interval() -> None:
 
 def test_a_failing_step_is_counted_and_the_loop_goes_on() -> None:
     clock = FakeClock(0.0)
-    seen: list[str] = []
     n = [0]
 
     def step() -> None:
@@ -103,12 +103,12 @@ def test_a_failing_step_is_counted_and_the_loop_goes_on() -> None:
         if n[0] == 2:
             raise ValueError("bad cycle")
 
-    loop = PeriodicLoop(
-        "e", 0.1, step, threading.Event(), clock=clock, on_error=lambda name, exc: seen.append(str(exc))
-    )
+    guard = Guard("e", clock=clock.now)
+    loop = PeriodicLoop("e", 0.1, step, threading.Event(), clock=clock, guard=guard)
     stats = loop.run(iterations=4)
-    assert stats.runs == 4 and stats.errors == 1 and seen == ["bad cycle"]
-    assert "ValueError" in stats.last_error
+    assert stats.runs == 4 and n[0] == 4
+    assert guard.errors == 1 and guard.last_error == "ValueError: bad cycle"
+    assert guard.snapshot().state == "ok"  # the runs after it succeeded
 
 
 def test_jitter_figures() -> None:
