@@ -4,21 +4,21 @@
             [--noise SD SA] [--seed N] [--max-time S] [zenoh flags]
 
 ``--robot`` renames the world's robot (its entity id and its topics ``pug/<ID>/...``), so one world file
-serves several robots on one network.  SIGINT or SIGTERM stops it cleanly (exit 0).
+serves several robots on one network.  SIGINT, SIGTERM, SIGHUP or any other stop signal stops it
+cleanly (exit 0); a simulator whose step cannot go on withdraws its liveliness token and exits 3.
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
 from pug_agent.runtime.defaults import CANDIDATES
+from pug_agent.runtime.supervise import EXIT_GRACE, Signals
 from pug_agent.transport.session import add_zenoh_args, config_from_args
 from pug_agent.transport.topics import check_chunk
 
@@ -99,23 +99,19 @@ def cmd_sim(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise PugError(str(exc)) from None
     _logging()
-    stop = threading.Event()
-    _on_signals(stop)
-    with zenoh.open(conf) as session:
-        return SimNode(session, state, options).run(stop)
+    signals = Signals(reload=False)  # SIGHUP stops the simulator too
+    signals.install()
+    try:
+        with zenoh.open(conf) as session:
+            return SimNode(session, state, options, exit_after=EXIT_GRACE).run(signals.stop)
+    finally:
+        signals.restore()
 
 
 def _logging() -> None:
     logging.basicConfig(
         level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr
     )
-
-
-def _on_signals(stop: threading.Event) -> None:
-    if threading.current_thread() is not threading.main_thread():
-        return  # in-process tests run the command from another thread; they set `stop` themselves
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
 
 
 def main(argv: Sequence[str] | None = None) -> int:

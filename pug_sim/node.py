@@ -14,6 +14,12 @@ overrun and the missed deadlines are skipped, so the loop never drifts), it
 Control samples are decoded and validated when they arrive (a Zenoh callback); a malformed one, or one
 for another robot, is counted, logged and dropped.  The process holds the liveliness token
 ``pug/<robot>/alive/sim`` and answers ``pug/<robot>/status/sim`` with a ``StatusMsg``.
+
+The handlers and the step run under the guards of a
+:class:`~pug_agent.runtime.supervise.Supervisor` (``status`` -> ``health``): an exception is logged
+and counted and the simulator goes on.  A step that fails on every tick for 10 s, or that does not
+return for 5 s, means it cannot go on: it withdraws its token, says so (a ``failed`` event) and
+``run`` returns :data:`~pug_agent.runtime.supervise.EXIT_FAILED`.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from dataclasses import dataclass
 
 import zenoh
 
+from pug_agent.runtime.supervise import EXIT_FAILED, FATAL_AFTER, Supervisor
 from pug_agent.transport.codec import (
     ControlMsg,
     DecodeError,
@@ -44,6 +51,7 @@ from pug_sim.world import AGENT_RATE, ZERO, Control, SimEvent, WorldState, initi
 
 log = logging.getLogger("pug.sim")
 PROCESS = "sim"
+STALL_AFTER = 5.0  # seconds a step may take before the simulator counts as stalled
 
 
 @dataclass(frozen=True)
@@ -84,7 +92,15 @@ def world_entities(state: WorldState) -> tuple[EntityMsg, ...]:
 
 
 class SimNode:
-    def __init__(self, session: zenoh.Session, state: WorldState, options: SimOptions | None = None) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        state: WorldState,
+        options: SimOptions | None = None,
+        *,
+        fatal_after: float = FATAL_AFTER,
+        exit_after: float | None = None,
+    ) -> None:
         self.session = session
         self.options = options or SimOptions()
         self.topics = Topics(state.robot.id)
@@ -104,6 +120,12 @@ class SimNode:
         self.timed_out = True  # no control yet: the robot stands still
         self.arrivals: list[str] = []
         self.collisions = 0
+        self.supervisor = Supervisor(
+            PROCESS, fatal_after=fatal_after, on_fatal=self._fatal, logger=log, exit_after=exit_after
+        )
+        self.step_guard = self.supervisor.guard("step", stall_after=STALL_AFTER)
+        self._token: zenoh.LivelinessToken | None = None
+        self._token_lock = threading.Lock()
 
     # ------------------------------------------------------------------ inputs (Zenoh threads)
 
@@ -156,6 +178,7 @@ class SimNode:
                 "arrived": self.arrivals[0] if self.arrivals else "none",
                 "controls": "timed-out" if self.timed_out else "active",
             },
+            health=self.supervisor.health(),
         )
 
     # ------------------------------------------------------------------ the loop
@@ -214,14 +237,38 @@ class SimNode:
             self._sim_event(e)
         self.ticks += 1
 
+    def _withdraw_token(self) -> None:
+        with self._token_lock:
+            token, self._token = self._token, None
+        if token is not None:
+            try:
+                token.undeclare()
+            except Exception as exc:  # the session may be closing already
+                log.debug("undeclare token: %s", exc)
+
+    def _fatal(self, reason: str) -> None:
+        """The simulator cannot go on: leave first (the token), then say why."""
+        self._withdraw_token()
+        try:
+            self._event("failed", f"simulator cannot go on: {reason}"[:1024], {})
+        except Exception as exc:  # the session may be gone: the token's withdrawal has said it
+            log.warning("failure event not sent: %s", exc)
+
+    @property
+    def failure(self) -> str | None:
+        return self.supervisor.failure
+
     def run(self, stop: threading.Event) -> int:
-        s, t = self.session, self.topics
+        """Run until ``stop`` (or ``max_time``); 0, or EXIT_FAILED when the simulator could not go on."""
+        s, t, sup = self.session, self.topics, self.supervisor
         self._percepts_pub = s.declare_publisher(t.percepts)
         self._world_pub = s.declare_publisher(t.world)
         self._events_pub = s.declare_publisher(t.events, congestion_control=zenoh.CongestionControl.BLOCK)
-        sub = s.declare_subscriber(t.control, self._on_control)
-        queryable = s.declare_queryable(t.status(PROCESS), self._on_query)
-        token = s.liveliness().declare_token(t.alive(PROCESS))
+        sub = s.declare_subscriber(t.control, sup.handler("on-control", self._on_control))
+        queryable = s.declare_queryable(t.status(PROCESS), sup.handler("on-status", self._on_query))
+        self._token = s.liveliness().declare_token(t.alive(PROCESS))
+        halt = threading.Event()  # ends the watchdog with the loop
+        sup.start_watchdog(halt)
         log.info("sim %s: %d objects, %.0f Hz, agent rate %.0f Hz", t.robot, len(self.env.state.objects),
                  self.options.rate, self.options.agent_rate)  # fmt: skip
         try:
@@ -232,7 +279,7 @@ class SimNode:
             period = 1.0 / self.options.rate
             start = self._loop_start = time.monotonic()
             k = 0
-            while not stop.is_set():
+            while not stop.is_set() and not sup.failed.is_set():
                 max_time = self.options.max_time
                 if max_time is not None and self.env.state.time >= max_time - 1e-9:
                     break
@@ -247,9 +294,11 @@ class SimNode:
                     deadline = start + k * period
                 if deadline > now and stop.wait(deadline - now):
                     break
-                self.tick()
+                self.step_guard.call(self.tick)
         finally:
-            token.undeclare()
+            halt.set()
+            self.step_guard.end("failed" if sup.failed.is_set() else "stopped")
+            self._withdraw_token()
             queryable.undeclare()
             sub.undeclare()
-        return 0
+        return EXIT_FAILED if sup.failed.is_set() else 0

@@ -74,7 +74,14 @@ from pug_agent.runtime.reload import (
     error_lines,
     load_knowledge,
 )
-from pug_agent.runtime.supervise import EXIT_FAILED, FATAL_AFTER, Signals, Supervisor, describe
+from pug_agent.runtime.supervise import (
+    EXIT_FAILED,
+    EXIT_GRACE,
+    FATAL_AFTER,
+    Signals,
+    Supervisor,
+    describe,
+)
 from pug_agent.skills import Controls
 
 log = logging.getLogger("pug.agent")
@@ -271,6 +278,7 @@ class AgentNode:
         watch: bool = False,
         fatal_after: float = FATAL_AFTER,
         stall_after: dict[str, float] | None = None,
+        exit_after: float | None = None,
     ) -> None:
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.topics import Topics
@@ -279,6 +287,10 @@ class AgentNode:
         self.rates.check()
         if not (math.isfinite(stale_after) and stale_after > 0):
             raise ValueError(f"--stale-after must be a positive number of seconds, got {stale_after}")
+        if not fatal_after > 0:
+            raise ValueError(f"--fatal-after must be a positive number of seconds, got {fatal_after}")
+        if watch and not paths:
+            raise ValueError("--watch needs knowledge files or folders to watch")
         self.robot = robot
         self.session = session
         self.topics = Topics(robot)
@@ -289,7 +301,12 @@ class AgentNode:
         self.mailbox = Mailbox()
         self.board = Board()
         self.supervisor = Supervisor(
-            PROCESS, fatal_after=fatal_after, on_fatal=self._fatal, clock=self.clock.now, logger=log
+            PROCESS,
+            fatal_after=fatal_after,
+            on_fatal=self._fatal,
+            clock=self.clock.now,
+            logger=log,
+            exit_after=exit_after,
         )
         self.threshold = threshold
         self.paths = list(paths)
@@ -370,8 +387,6 @@ class AgentNode:
             self.loops["task"].stats.period = 0.0  # on demand: no period to jitter around
         self.file_watch: FileWatch | None = None
         if watch:
-            if not self.paths:
-                raise ValueError("--watch needs knowledge files or folders to watch")
             self.file_watch = FileWatch(self.paths, lambda why: self.request_reload(why))
             self.loops["watch"] = PeriodicLoop(
                 "watch",
@@ -748,6 +763,14 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         "target each goal, no search)",
     )
     p.add_argument(
+        "--fatal-after",
+        type=float,
+        default=FATAL_AFTER,
+        metavar="S",
+        help=f"exit (code {EXIT_FAILED}, token withdrawn, zero control sent) when a loop has failed on "
+        f"every run for S seconds ({FATAL_AFTER:g})",
+    )
+    p.add_argument(
         "--watch",
         action="store_true",
         help="reload the knowledge when its files change (also on SIGHUP and `pug reload`, always)",
@@ -811,6 +834,8 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 planner_kind=args.planner,
                 paths=paths,
                 watch=args.watch,
+                fatal_after=args.fatal_after,
+                exit_after=EXIT_GRACE,
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import signal
 import threading
 import time
@@ -44,6 +45,7 @@ log = logging.getLogger("pug.supervise")
 EXIT_FAILED = 3  # the exit code of a daemon that could not go on
 FATAL_AFTER = 10.0  # seconds of failing on every run after which a loop cannot go on
 MIN_FAILURES = 3  # ... and at least this many failed runs in a row
+EXIT_GRACE = 30.0  # seconds a failed command line daemon has to exit before it is ended
 LOG_INTERVAL = 1.0  # at most one error line per guard per interval (the count of the others follows)
 
 T = TypeVar("T")
@@ -201,12 +203,16 @@ class Supervisor:
         on_fatal: FatalHook | None = None,
         clock: Clock = time.monotonic,
         logger: logging.Logger | None = None,
+        exit_after: float | None = None,
     ) -> None:
         if not (fatal_after > 0):
             raise ValueError(f"fatal_after must be a positive number of seconds, got {fatal_after}")
         self.process = process
         self.fatal_after = fatal_after
         self.on_fatal = on_fatal
+        # a command line daemon: if it has not exited this long after failing (its main thread is the
+        # stalled one), end it with EXIT_FAILED; None in-process, where the caller decides
+        self.exit_after = exit_after
         self.clock = clock
         self.log = logger or log
         self.guards: dict[str, Guard] = {}
@@ -234,11 +240,20 @@ class Supervisor:
             self.failure = reason
         self.log.critical("%s cannot go on: %s", self.process, reason)
         self.failed.set()
+        if self.exit_after is not None:
+            timer = threading.Timer(self.exit_after, self._hard_exit)
+            timer.daemon = True
+            timer.start()
         if self.on_fatal is not None:
             try:
                 self.on_fatal(reason)
             except Exception:  # the process is going down anyway; say how far it got
                 self.log.exception("while making %s safe", self.process)
+
+    def _hard_exit(self) -> None:
+        self.log.critical("%s did not exit %s s after failing: exiting now", self.process, self.exit_after)
+        logging.shutdown()
+        os._exit(EXIT_FAILED)
 
     # ------------------------------------------------------------------ threads
 

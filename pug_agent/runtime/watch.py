@@ -1,12 +1,17 @@
-"""``pug watch`` and ``pug status``: what a running agent thinks, and how every process is doing.
+"""``pug watch``, ``pug status`` and ``pug reload``: what a running agent thinks, how every process is
+doing, and making the agent reload its knowledge.
 
     pug watch  [--robot R1] [--level beliefs ...] [--no-events] [--count N] [--duration S] [zenoh flags]
     pug status [--robot R1] [--json] [zenoh flags]
+    pug reload [--robot R1] [--timeout S] [zenoh flags]
 
 ``watch`` prints one line per trace message (``pug/<robot>/trace/<level>``) and per event, as they
 arrive; ``status`` asks every process's ``pug/<robot>/status/<process>`` queryable once and prints the
-replies (loop rates, overruns, jitter; messages accepted and rejected per topic).  Both only listen:
-they never publish on the robot's topics.
+replies (loop rates, overruns, jitter; messages accepted and rejected per topic; the health of each
+supervised loop).  Both only listen: they never publish on the robot's topics.  ``reload`` queries
+``pug/<robot>/reload/agent`` and prints the agent's answer, the events of the reload: exit 0 when the
+knowledge was loaded (or was unchanged), 2 when it was refused (every error printed as
+``FILE:LINE:COL: error: ...``; the old knowledge runs on), 1 when no agent answered.
 """
 
 from __future__ import annotations
@@ -60,6 +65,15 @@ def format_status(msg: StatusMsg) -> list[str]:
     for topic, c in sorted(msg.counters.items()):
         why = f" (last: {c.last_reject})" if c.rejected else ""
         lines.append(f"  {topic}: {c.accepted} accepted, {c.rejected} rejected{why}")
+    if msg.health:
+        healthy = sorted(n for n, h in msg.health.items() if h.state == "ok" and not h.errors)
+        if healthy:
+            lines.append(f"  healthy: {' '.join(healthy)}")
+        for name, h in sorted(msg.health.items()):
+            if name in healthy:
+                continue
+            last = f" (last: {h.last_error})" if h.last_error else ""
+            lines.append(f"  {name}: {h.state}, {h.errors} errors{last}")
     if msg.values:
         lines.append("  " + ", ".join(f"{k} {_num(v)}" for k, v in sorted(msg.values.items())))
     return lines
@@ -158,6 +172,19 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     add_zenoh_args(p)
     p.set_defaults(func=cmd_watch)
 
+    p = sub.add_parser(
+        "reload",
+        help="make a running agent reload its knowledge (as SIGHUP does) and print the outcome",
+        description="Query pug/<robot>/reload/agent.  Exit 0: loaded or unchanged; 2: the knowledge was "
+        "refused (its errors are printed, the old knowledge runs on); 1: no agent answered.",
+    )
+    p.add_argument("--robot", default="R1", metavar="ID", help="the robot (R1)")
+    p.add_argument(
+        "--timeout", type=float, default=10.0, metavar="S", help="wait for the agent to appear (10)"
+    )
+    add_zenoh_args(p)
+    p.set_defaults(func=cmd_reload)
+
     p = sub.add_parser("status", help="ask every process of a robot how it is doing")
     p.add_argument("--robot", default="R1", metavar="ID", help="the robot (R1)")
     p.add_argument("--timeout", type=float, default=3.0, metavar="S", help="wait for replies (3)")
@@ -209,3 +236,53 @@ def cmd_status(args: argparse.Namespace) -> int:
             for line in format_status(m):
                 print(line)
     return 0 if replies else 1
+
+
+RELOADED = ("knowledge-loaded", "knowledge-unchanged")
+
+
+def reload_agent(session: Any, robot: str, timeout: float = 10.0) -> list[EventMsg]:
+    """Ask ``robot``'s agent to reload its knowledge; the events it answers with ([] if none answered).
+
+    The agent is first found by its status queryable (a get retried until ``timeout``), so that the
+    reload query itself is sent once: a reload is not repeated because routes were still forming.
+    """
+    import zenoh
+
+    from pug_agent.runtime.agent_node import PROCESS, RELOAD_REPLY_TIMEOUT
+    from pug_agent.transport.codec import decode
+    from pug_agent.transport.topics import Topics
+
+    topics = Topics(robot)
+    deadline = time.monotonic() + timeout
+    pause = threading.Event()
+    while not any(r.ok is not None for r in session.get(topics.status(PROCESS), timeout=1.0)):
+        if time.monotonic() >= deadline:
+            return []
+        pause.wait(0.05)  # no route yet: the get returned at once; look again shortly
+    out = []
+    replies = session.get(
+        topics.reload(PROCESS), timeout=RELOAD_REPLY_TIMEOUT, consolidation=zenoh.ConsolidationMode.NONE
+    )
+    for reply in replies:
+        if reply.ok is None:
+            continue
+        try:
+            msg = decode("events", reply.ok.payload.to_bytes(), str(reply.ok.key_expr))
+        except Exception as exc:  # a bad reply is shown, not fatal
+            print(f"bad reload reply: {exc}", file=sys.stderr)
+            continue
+        if isinstance(msg, EventMsg):
+            out.append(msg)
+    return out
+
+
+def cmd_reload(args: argparse.Namespace) -> int:
+    with _open(args) as session:
+        events = reload_agent(session, args.robot, args.timeout)
+    if not events:
+        print(f"no agent of {args.robot} answered", file=sys.stderr)
+        return 1
+    for m in events:
+        print(m.text, file=sys.stdout if m.kind in RELOADED else sys.stderr)
+    return 0 if events[-1].kind in RELOADED else 2

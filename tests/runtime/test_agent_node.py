@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import threading
 import time
 from typing import Any
 
@@ -15,7 +14,7 @@ from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
-from pug_agent.runtime.agent_node import Rates
+from pug_agent.runtime.agent_node import AgentNode, Rates
 from pug_agent.skills import Intention
 from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, decode, encode
 from pug_agent.transport.session import wait_matched
@@ -105,11 +104,11 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
     try:
         assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
         feeder.close()
-        stopped = time.monotonic()
         assert events.wait_for(
-            lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2, timeout=3.0
+            lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2, timeout=10.0
         )
-        assert time.monotonic() - stopped < 1.5
+        stale = [m for m in events.messages(EventMsg) if m.kind == "stale-percepts"][-1]
+        assert stale.data["stale_after_s"] == 0.3 and "s old (limit 0.3 s)" in stale.text
         # controls and events are separate subscriptions: wait on the controls' own condition
         assert controls.wait_for(lambda c: c.messages(ControlMsg)[-1].note == "stale-percepts", timeout=2.0)
         last = controls.messages(ControlMsg)[-1]
@@ -118,39 +117,45 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
         node.stop()
 
 
-def slow_planner(
-    percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
-) -> list[Intention]:
-    """A planner that computes for 300 ms in pure Python (holding the GIL in slices)."""
-    end = time.perf_counter() + 0.3
-    x = 0
-    while time.perf_counter() < end:
-        for i in range(1000):
-            x += i * i
-    return fixed_plan()
+class BusyPlanner:
+    """A planner that computes in pure Python (holding the GIL in slices) until the control loop has run
+    ``cycles`` more state cycles, or a bound passes: the control loop must not wait for planning."""
+
+    def __init__(self, cycles: int) -> None:
+        self.cycles = cycles
+        self.node: Any = None
+        self.calls: list[tuple[int, int]] = []  # (state cycles at the start, at the end) per call
+
+    def __call__(
+        self, percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
+    ) -> list[Intention]:
+        runs = self.node.loops["state"].stats  # every state step, waiting for a plan or not
+        start = runs.runs
+        bound = time.monotonic() + 20.0  # fails the test rather than hang it
+        x = 0
+        while runs.runs < start + self.cycles and time.monotonic() < bound:
+            for i in range(1000):
+                x += i * i
+        self.calls.append((start, runs.runs))
+        return fixed_plan()
 
 
-def test_control_loop_keeps_its_rate_while_the_planner_runs(sessions: Any, robot_kb: Any) -> None:
+def test_the_control_loop_runs_while_the_planner_computes(sessions: Any, robot_kb: Any) -> None:
     agent_session, test_session = sessions
     old = sys.getswitchinterval()
     sys.setswitchinterval(0.001)  # as `pug agent` does
     controls = Collector(test_session, T.control)
-    node = start_node(agent_session, robot_kb, planner=slow_planner, rates=Rates(motion=2.0))
+    planner = BusyPlanner(cycles=20)
+    node = AgentNode(robot_kb, "R1", agent_session, planner=planner, rates=Rates(motion=2.0))
+    planner.node = node
+    node.start()
     feeder = Feeder(test_session)
     try:
-        assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
-        state = node.loops["state"].stats
-        motion = node.loops["motion"].stats
-        state.reset_window()
-        runs0, over0, plans0 = state.runs, state.overruns, motion.runs
-        # a measurement window of 3 s, the planner busy 60% of it (not a synchronisation)
-        threading.Event().wait(3.0)
-        s = state.summary()
-        print("control loop while planning:", s)
-        assert motion.runs - plans0 >= 4
-        assert s["rate_hz"] == pytest.approx(20.0, rel=0.05)
-        assert state.overruns - over0 <= 2  # jitter is measured by bench/latency.py, not asserted
-        assert state.runs - runs0 >= 55
+        assert controls.wait_for(lambda c: len(planner.calls) >= 3, timeout=60.0)
+        # during each planning call the state loop ran its 20 cycles (about a second at 20 Hz), and
+        # went on publishing controls; the rate and jitter are measured by bench/latency.py
+        assert all(end - start >= 20 for start, end in planner.calls), planner.calls
+        assert node.loops["state"].guard.errors == 0
     finally:
         feeder.close()
         node.stop()

@@ -201,3 +201,171 @@ def test_the_planning_package_adapters(interp: Interpreter) -> None:
     plan = motion(percepts, interp, Ledger(), goals={("robot-at", ("R1", "O3"))})
     assert Intention("move-to", ("R1", "O3")) in plan
     assert resolve_planners("goals")[1] == "goal-fallback"
+
+
+# --------------------------------------------------------------------------- restarts and reloads
+
+
+def test_discontinuity_rules() -> None:
+    from pug_agent.runtime.restarts import discontinuity
+
+    def s(seq: int, stamp: float, received: float, source: str = "") -> PerceptSample:
+        return PerceptSample([], seq, stamp, received, source)
+
+    prev = s(10, 100.0, 50.0)
+    assert discontinuity(None, prev, 0.5) is None  # the first sample: the agent plans from it anyway
+    assert discontinuity(prev, s(11, 100.02, 50.02), 0.5) is None
+    assert discontinuity(prev, s(40, 100.4, 50.4), 0.5) is None  # samples skipped, no outage
+    assert "resumed after 2.00 s" in (discontinuity(prev, s(11, 102.0, 52.0), 0.5) or "")
+    assert "new publisher (B)" in (discontinuity(prev, s(11, 100.02, 50.02, "B"), 0.5) or "")
+    assert "seq 0 after 10" in (discontinuity(prev, s(0, 100.02, 50.02), 0.5) or "")
+    assert "seq 10 after 10" in (discontinuity(prev, s(10, 100.02, 50.02), 0.5) or "")
+    assert "jumped by +60.00 s" in (discontinuity(prev, s(11, 160.0, 50.02), 0.5) or "")
+    assert "jumped by -3.00 s" in (discontinuity(prev, s(11, 97.0, 50.02), 0.5) or "")
+
+
+def _moved(percepts: list[Entity], target_angle: float) -> list[Entity]:
+    out = [Entity(e.type, e.id, dict(e.attrs)) for e in percepts]
+    for e in out:
+        if e.id == "O3":
+            e.attrs["angle"] = target_angle
+    return out
+
+
+def test_a_restart_drops_the_plan_sends_zero_until_a_fresh_plan_and_asks_for_one(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    restarts: list[str] = []
+    belief = BeliefLevel(interp, board, out, resume_after=0.5, on_restart=restarts.append)
+    state = StateLevel(interp, board, out, "R1", stale_after=0.5)
+    motion = MotionLevel(goal_planner, interp, board, out)
+    percepts = read_percepts(TABLE1)
+    belief.step(sample(percepts, seq=1, at=0.0), 0.0)
+    assert restarts == [] and board.epoch == 0
+    state.step(0.0)
+    assert out.controls[-1][2] == "awaiting-plan"  # no plan yet: zero, said as such
+    assert set(out.controls[-1][0][("robot", "R1")].values()) == {0.0}
+    before = motion.step(0.0, lambda: 0.0)
+    assert before is not None and before.epoch == 0
+    state.step(0.05)
+    assert out.controls[-1][2] == "" and out.controls[-1][0][("robot", "R1")]["move-rate"] > 0
+
+    # a simulator restarted: its seq starts again, 3 s later
+    belief.step(sample(percepts, seq=0, at=3.0), 3.0)
+    assert board.epoch == 1 and len(restarts) == 1 and "resumed after 3.00 s" in restarts[0]
+    assert board.plan.hold and board.plan.intentions == () and board.plan.version == before.version + 1
+    assert board.task_goals is None
+    assert "percepts-restarted" in out.kinds()
+    state.step(3.01)
+    controls, smp, note = out.controls[-1]
+    assert note == "awaiting-plan" and smp is not None and smp.seq == 0
+    assert set(controls[("robot", "R1")].values()) == {0.0}
+    assert board.outcome is not None and board.outcome.waiting
+    assert MonitorLevel(board, out, lambda _: None).step(3.01) is None  # nothing to judge while waiting
+
+    plan = motion.step(3.02, lambda: 3.02)
+    assert plan is not None and plan.epoch == 1 and not plan.hold
+    state.step(3.05)
+    assert out.controls[-1][2] == "" and out.controls[-1][0][("robot", "R1")]["move-rate"] > 0
+
+
+def test_a_plan_made_from_percepts_before_a_restart_is_discarded(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    belief = BeliefLevel(interp, board, out, resume_after=0.5)
+    percepts = read_percepts(TABLE1)
+    belief.step(sample(percepts, seq=1, at=0.0), 0.0)
+
+    def planner_during_which_the_percepts_restart(
+        percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
+    ) -> list[Intention]:
+        belief.step(sample(_moved(percepts, 10.0), seq=0, at=5.0), 5.0)  # meanwhile, on the belief thread
+        return goal_planner(percepts, interpreter, ledger, goals)
+
+    motion = MotionLevel(planner_during_which_the_percepts_restart, interp, board, out)
+    assert motion.step(0.0, lambda: 0.0) is None
+    assert motion.discarded == 1 and board.plan.hold and board.plan.epoch == 1
+    assert "restarted" in motion.reason  # it asks again at once
+
+
+def test_a_failed_state_step_sends_a_zero_control_and_raises(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1), at=0.0), 0.0)
+    board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
+    state = StateLevel(interp, board, out, "R1")
+
+    def broken(*_: Any) -> Any:
+        raise RuntimeError("execution bug")
+
+    state.interpreter = Interpreter(interp.kb)
+    state.interpreter.execution.run = broken  # type: ignore[method-assign]  # a failing cycle
+    with pytest.raises(RuntimeError, match="execution bug"):
+        state.step(0.01)
+    controls, _, note = out.controls[-1]
+    assert note == "state-error" and set(controls[("robot", "R1")].values()) == {0.0}
+
+
+SLOWER = "(* 0.3 $mismatch)", "(* 0.15 $mismatch)"
+
+
+def _skills_text(replace_from: str, replace_to: str) -> str:
+    from tests.conftest import ROBOT2D
+
+    return (ROBOT2D / "skills.lisp").read_text().replace(replace_from, replace_to)
+
+
+def test_swapping_the_knowledge_keeps_a_plan_it_accepts_and_takes_effect_on_the_next_cycle(
+    interp: Interpreter, tmp_path: Any
+) -> None:
+    import shutil
+
+    from pug_agent.knowledge import load
+    from tests.conftest import ROBOT2D
+
+    kb_dir = tmp_path / "kb"
+    shutil.copytree(ROBOT2D, kb_dir)
+    (kb_dir / "skills.lisp").write_text(_skills_text(*SLOWER))
+    slower = Interpreter(load(kb_dir))
+    board, out = Board(), Recorder()
+    belief = BeliefLevel(interp, board, out)
+    state = StateLevel(interp, board, out, "R1")
+    belief.step(sample(read_percepts(TABLE1), seq=1, at=0.0), 0.0)
+    board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
+    state.step(0.01)
+    old_rate = out.controls[-1][0][("robot", "R1")]["move-rate"]
+    version = board.plan.version
+
+    def assign() -> None:
+        belief.interpreter = slower
+        state.interpreter = slower
+
+    assert board.swap(assign, slower.execution.check, 0.02) == ""
+    assert board.plan.version == version and board.generation == 1 and board.plan.generation == 1
+    state.step(0.03)  # the beliefs were inferred with the old knowledge: this cycle infers again
+    assert out.controls[-1][0][("robot", "R1")]["move-rate"] == pytest.approx(old_rate / 2)
+
+
+def test_swapping_in_knowledge_that_refuses_the_plan_holds_it(interp: Interpreter, tmp_path: Any) -> None:
+    import shutil
+
+    from pug_agent.knowledge import load
+    from tests.conftest import ROBOT2D
+
+    kb_dir = tmp_path / "kb"
+    shutil.copytree(ROBOT2D, kb_dir)
+    (kb_dir / "skills.lisp").write_text(_skills_text("(move-to ?r ?o)", "(go-to ?r ?o)"))
+    renamed = Interpreter(load(kb_dir))
+    board, out = Board(), Recorder()
+    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1), seq=1, at=0.0), 0.0)
+    board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
+    state = StateLevel(interp, board, out, "R1")
+
+    def assign() -> None:
+        state.interpreter = renamed
+
+    dropped = board.swap(assign, renamed.execution.check, 0.02)
+    assert "refuses plan 1" in dropped and "move-to" in dropped
+    assert board.plan.hold
+    state.step(0.03)
+    assert out.controls[-1][2] == "awaiting-plan"
+    # a plan the motion level made with the knowledge before the swap is not installed
+    assert board.set_plan(parse_intentions("(move-to R1 O3)"), "x", "", 0.04, 0.0, generation=0) is None
+    assert board.set_plan(parse_intentions("(go-to R1 O3)"), "x", "", 0.04, 0.0, generation=1) is not None

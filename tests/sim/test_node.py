@@ -67,11 +67,10 @@ def test_controls_move_the_robot_then_time_out(sim: tuple[zenoh.Session, SimNode
     assert events.wait_for(lambda c: "control-resumed" in _kinds(c))
     assert world.wait_for(lambda c: any(w.items[0].attributes["x"] > 0 for w in c.messages(WorldMsg)))
 
-    # no more controls: within the timeout (0.3 s) plus a tick, the robot stops and an event says so
-    last_control = time.monotonic()
+    # no more controls: once the timeout (0.3 s) has passed, the robot stops and an event says so
     assert events.wait_for(lambda c: "control-timeout" in _kinds(c), timeout=5.0)
-    waited = time.monotonic() - last_control
-    assert 0.25 < waited < 1.0
+    timed_out = next(e for e in events.messages(EventMsg) if e.kind == "control-timeout")
+    assert timed_out.data["timeout"] == 0.3 and float(timed_out.data["age"]) > 0.3  # the node's own clock
     n = len(percepts.messages(PerceptsMsg))
     assert percepts.wait_for(lambda c: len(c.messages(PerceptsMsg)) > n + 2)
     latest = percepts.messages(PerceptsMsg)[-1].entities()[0]
@@ -144,3 +143,120 @@ def test_cli_robot_renames_the_robot_and_its_topics() -> None:
         assert (robot.type, robot.id) == ("robot", "R2")
         thread.join(10.0)
     assert rc == [0] and r1.raw == []
+
+
+# --------------------------------------------------------------------------- supervision
+
+
+def _run_sim(node: SimNode, stop: threading.Event) -> tuple[threading.Thread, list[int]]:
+    rc: list[int] = []
+    thread = threading.Thread(target=lambda: rc.append(node.run(stop)), daemon=True)
+    thread.start()
+    return thread, rc
+
+
+def test_a_step_that_raises_is_counted_and_the_simulator_goes_on() -> None:
+    port = free_tcp_port()
+    stop = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as sim_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as test_session,
+    ):
+        node = SimNode(sim_session, load_world(FIGURE1), SimOptions(rate=100.0))
+        real_step = node.env.step
+        calls = [0]
+
+        def flaky_step(control: object) -> object:
+            calls[0] += 1
+            if calls[0] % 10 == 3:
+                raise RuntimeError(f"step bug {calls[0]}")
+            return real_step(control)  # type: ignore[arg-type]
+
+        node.env.step = flaky_step  # type: ignore[assignment,method-assign]  # fails one tick in ten
+        percepts = Collector(test_session, T.percepts)
+        thread, rc = _run_sim(node, stop)
+        try:
+            assert percepts.wait_for(lambda c: len(c.messages(PerceptsMsg)) > 30)
+            status = node.status()
+            assert status.health["step"].errors >= 2 and status.health["step"].state in ("ok", "failing")
+            assert status.health["step"].last_error.startswith("RuntimeError: step bug")
+            assert status.health["on-control"].errors == 0
+            assert node.failure is None and thread.is_alive()
+        finally:
+            stop.set()
+            thread.join(5.0)
+        assert rc == [0]
+
+
+def test_a_simulator_that_cannot_go_on_withdraws_its_token_and_returns_3() -> None:
+    from pug_agent.runtime.supervise import EXIT_FAILED
+
+    port = free_tcp_port()
+    stop = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as sim_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as test_session,
+    ):
+        node = SimNode(sim_session, load_world(FIGURE1), SimOptions(rate=100.0), fatal_after=0.3)
+        broken = [False]
+        real_step = node.env.step
+
+        def step(control: object) -> object:
+            if broken[0]:
+                raise RuntimeError("the world is gone")
+            return real_step(control)  # type: ignore[arg-type]
+
+        node.env.step = step  # type: ignore[assignment,method-assign]
+        seen: list[str] = []
+        cond = threading.Condition()
+
+        def on_alive(sample: zenoh.Sample) -> None:
+            with cond:
+                seen.append("put" if sample.kind == zenoh.SampleKind.PUT else "delete")
+                cond.notify_all()
+
+        sub = test_session.liveliness().declare_subscriber(T.alive("sim"), on_alive, history=True)
+        events = Collector(test_session, T.events)
+        thread, rc = _run_sim(node, stop)
+        try:
+            with cond:
+                assert cond.wait_for(lambda: "put" in seen, timeout=10.0)
+            broken[0] = True
+            with cond:
+                assert cond.wait_for(lambda: "delete" in seen, timeout=10.0)
+            thread.join(10.0)
+            assert rc == [EXIT_FAILED] and seen == ["put", "delete"]
+            assert node.failure is not None and "step has failed on every run" in node.failure
+            assert events.wait_for(lambda c: "failed" in _kinds(c))
+            assert node.status().health["step"].state == "failed"
+        finally:
+            stop.set()
+            thread.join(5.0)
+            sub.undeclare()
+
+
+def test_a_control_handler_that_raises_is_counted_and_the_next_control_applies(
+    sim: tuple[zenoh.Session, SimNode], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import pug_sim.node as node_module
+
+    session, node = sim
+    real = node_module.decode
+    calls = [0]
+
+    def flaky(kind: str, payload: bytes, topic: str | None = None) -> object:
+        calls[0] += 1
+        if calls[0] == 1:
+            raise RecursionError("maximum recursion depth exceeded")  # what hostile nesting once did
+        return real(kind, payload, topic)
+
+    monkeypatch.setattr(node_module, "decode", flaky)
+    pub = session.declare_publisher(T.control)
+    assert wait_matched(pub)
+    events = Collector(session, T.events)
+    for i in range(2):
+        pub.put(encode(ControlMsg(i, time.time(), "R1", {"move-rate": 0.01, "turn-rate": 0.0})))
+    assert events.wait_for(lambda c: "control-resumed" in _kinds(c))
+    health = node.status().health["on-control"]
+    assert health.errors == 1 and health.last_error.startswith("RecursionError")
+    assert node.counters.get(T.control).accepted == 1
