@@ -103,7 +103,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
     signals.install()
     try:
         with zenoh.open(conf) as session:
-            return SimNode(session, state, options, exit_after=EXIT_GRACE).run(signals.stop)
+            node = SimNode(session, state, options, exit_after=EXIT_GRACE)
+            code = node.run(signals.stop)
+        node.supervisor.exited()  # out of its loop and its session by itself: no hard exit needed
+        return code
     finally:
         signals.restore()
 

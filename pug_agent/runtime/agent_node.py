@@ -667,12 +667,12 @@ class AgentNode:
             self.out.event("stopping", "agent stopping: zero control sent", {})
         except Exception as exc:  # the session may be closing already
             log.debug("final messages: %s", exc)
+        self._withdraw_token()
         for d in reversed(self._declared):
             try:
                 d.undeclare()
             except Exception as exc:
                 log.debug("undeclare: %s", exc)
-        self._withdraw_token()
         self.out.close()
 
     # ------------------------------------------------------------------ status
@@ -839,10 +839,13 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None
-        node.start()
-        log.info("agent %s running (%s), knowledge %s", args.robot, node.planner_name, node.knowledge.short)
-        serve(node, signals, args.duration)
-        node.stop()
+        try:
+            node.start()
+            k = node.knowledge.short
+            log.info("agent %s running (%s), knowledge %s", args.robot, node.planner_name, k)
+            serve(node, signals, args.duration)
+        finally:
+            node.stop()
         summary = node.loop_summaries()["state"]
         log.info(
             "agent %s stopped: state %s Hz, %d overruns, jitter p99 %s ms",
@@ -851,6 +854,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
             summary["overruns"],
             summary["jitter_p99_ms"],
         )
+    node.supervisor.exited()  # out of its loops and its session by itself: no hard exit needed
     if node.failure is not None:
         log.error("agent %s failed: %s", args.robot, node.failure)
         return EXIT_FAILED

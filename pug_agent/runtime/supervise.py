@@ -220,6 +220,7 @@ class Supervisor:
         self.failed = threading.Event()
         self._lock = threading.Lock()
         self._watchdog: threading.Thread | None = None
+        self._exit_timer: threading.Timer | None = None
 
     def guard(self, name: str, *, fatal: bool = True, stall_after: float | None = None) -> Guard:
         g = Guard(
@@ -241,14 +242,27 @@ class Supervisor:
         self.log.critical("%s cannot go on: %s", self.process, reason)
         self.failed.set()
         if self.exit_after is not None:
-            timer = threading.Timer(self.exit_after, self._hard_exit)
-            timer.daemon = True
-            timer.start()
+            self._exit_timer = threading.Timer(self.exit_after, self._hard_exit)
+            self._exit_timer.daemon = True
+            self._exit_timer.start()
         if self.on_fatal is not None:
             try:
                 self.on_fatal(reason)
             except Exception:  # the process is going down anyway; say how far it got
                 self.log.exception("while making %s safe", self.process)
+
+    def exited(self) -> None:
+        """The daemon got out of its loops by itself: no need to end it the hard way."""
+        timer = self._exit_timer
+        if timer is not None:
+            timer.cancel()
+            timer.join()
+
+    @property
+    def hard_exit_armed(self) -> bool:
+        """True while a hard exit is counting down (after a failure, before :meth:`exited`)."""
+        timer = self._exit_timer
+        return timer is not None and timer.is_alive()
 
     def _hard_exit(self) -> None:
         self.log.critical("%s did not exit %s s after failing: exiting now", self.process, self.exit_after)

@@ -230,3 +230,12 @@ def test_a_guard_alone_needs_no_supervisor() -> None:
     for _ in range(10):
         g.call(boom)
     assert g.snapshot().errors == 10 and g.snapshot().state == "failing"
+
+
+def test_a_failed_daemon_that_exits_by_itself_disarms_its_hard_exit() -> None:
+    sup = Supervisor("test", exit_after=60.0)
+    assert not sup.hard_exit_armed
+    sup.fail("broken")
+    assert sup.hard_exit_armed  # would end the process 60 s from now
+    sup.exited()
+    assert not sup.hard_exit_armed
