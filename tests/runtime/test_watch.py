@@ -43,6 +43,29 @@ def test_formats() -> None:
     ]
 
 
+def test_status_shows_the_loops_that_are_not_healthy() -> None:
+    from pug_agent.transport.codec import LoopHealth
+
+    status = StatusMsg(
+        0,
+        1.0,
+        "agent",
+        2.5,
+        health={
+            "state": LoopHealth(),
+            "belief": LoopHealth(),
+            "monitor": LoopHealth("failing", 7, "RuntimeError: bug", 5.0),
+            "on-percepts": LoopHealth("ok", 1, "RecursionError: deep", 4.0),
+        },
+    )
+    assert format_status(status) == [
+        "agent: up 2.5 s",
+        "  healthy: belief state",
+        "  monitor: failing, 7 errors (last: RuntimeError: bug)",
+        "  on-percepts: ok, 1 errors (last: RecursionError: deep)",
+    ]
+
+
 def test_watch_and_status_of_a_running_agent(sessions: Any, robot_kb: Any) -> None:
     agent_session, test_session = sessions
     out = io.StringIO()
