@@ -62,9 +62,10 @@ def test_a_simulator_killed_and_restarted_mid_run_the_robot_still_arrives_withou
     sim = mesh.spawn("sim", ["sim", "--world", str(FIGURE1)], wait_for=SIM)
     assert world.wait_for(past_the_first_obstacle, timeout=40.0), "the robot did not get going"
     assert not arrived(events) and sim.proc is not None
+    stale = kinds(events, "agent").count("stale-percepts")  # one at the start: no percepts yet
     sim.proc.kill()  # SIGKILL to the simulator's PID only, mid-run
     assert mesh.wait(lambda alive: SIM not in alive, timeout=10.0)
-    assert events.wait_for(lambda c: "stale-percepts" in kinds(c, "agent"), timeout=10.0)
+    assert events.wait_for(lambda c: kinds(c, "agent").count("stale-percepts") > stale, timeout=10.0)
     restarted_at = len(events.messages(EventMsg))
     mesh.spawn("sim-again", ["sim", "--world", str(FIGURE1)], wait_for=SIM)  # from the start again
     assert events.wait_for(arrived, timeout=60.0), [m.text for m in events.messages(EventMsg)]
