@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import zenoh
 
-from pug_agent.runtime.supervise import EXIT_FAILED, FATAL_AFTER, Supervisor
+from pug_agent.runtime.supervise import EXIT_FAILED, FATAL_AFTER, Presence, Supervisor
 from pug_agent.transport.codec import (
     ControlMsg,
     DecodeError,
@@ -124,8 +124,7 @@ class SimNode:
             PROCESS, fatal_after=fatal_after, on_fatal=self._fatal, logger=log, exit_after=exit_after
         )
         self.step_guard = self.supervisor.guard("step", stall_after=STALL_AFTER)
-        self._token: zenoh.LivelinessToken | None = None
-        self._token_lock = threading.Lock()
+        self.presence = Presence(None)  # the liveliness token, once running
 
     # ------------------------------------------------------------------ inputs (Zenoh threads)
 
@@ -237,18 +236,9 @@ class SimNode:
             self._sim_event(e)
         self.ticks += 1
 
-    def _withdraw_token(self) -> None:
-        with self._token_lock:
-            token, self._token = self._token, None
-        if token is not None:
-            try:
-                token.undeclare()
-            except Exception as exc:  # the session may be closing already
-                log.debug("undeclare token: %s", exc)
-
     def _fatal(self, reason: str) -> None:
         """The simulator cannot go on: leave first (the token), then say why."""
-        self._withdraw_token()
+        self.presence.withdraw()
         try:
             self._event("failed", f"simulator cannot go on: {reason}"[:1024], {})
         except Exception as exc:  # the session may be gone: the token's withdrawal has said it
@@ -266,7 +256,7 @@ class SimNode:
         self._events_pub = s.declare_publisher(t.events, congestion_control=zenoh.CongestionControl.BLOCK)
         sub = s.declare_subscriber(t.control, sup.handler("on-control", self._on_control))
         queryable = s.declare_queryable(t.status(PROCESS), sup.handler("on-status", self._on_query))
-        self._token = s.liveliness().declare_token(t.alive(PROCESS))
+        self.presence = Presence(s.liveliness().declare_token(t.alive(PROCESS)))
         halt = threading.Event()  # ends the watchdog with the loop
         sup.start_watchdog(halt)
         log.info("sim %s: %d objects, %.0f Hz, agent rate %.0f Hz", t.robot, len(self.env.state.objects),
@@ -298,7 +288,7 @@ class SimNode:
         finally:
             halt.set()
             self.step_guard.end("failed" if sup.failed.is_set() else "stopped")
-            self._withdraw_token()
+            self.presence.withdraw()
             queryable.undeclare()
             sub.undeclare()
         return EXIT_FAILED if sup.failed.is_set() else 0

@@ -78,6 +78,7 @@ from pug_agent.runtime.supervise import (
     EXIT_FAILED,
     EXIT_GRACE,
     FATAL_AFTER,
+    Presence,
     Signals,
     Supervisor,
     describe,
@@ -398,8 +399,7 @@ class AgentNode:
             )
         self.threads: list[threading.Thread] = []
         self._declared: list[Any] = []
-        self._token: Any = None
-        self._token_lock = threading.Lock()
+        self.presence = Presence(None)  # the liveliness token, once started
         self._stopped = False
         self._first_beliefs = True
 
@@ -614,7 +614,7 @@ class AgentNode:
         self._declared.append(
             s.declare_queryable(self.topics.reload(PROCESS), sup.handler("on-reload", self._on_reload))
         )
-        self._token = s.liveliness().declare_token(self.topics.alive(PROCESS))
+        self.presence = Presence(s.liveliness().declare_token(self.topics.alive(PROCESS)))
         k = self.knowledge
         self.out.event(
             "started",
@@ -634,19 +634,10 @@ class AgentNode:
             t.start()
         sup.start_watchdog(stop)
 
-    def _withdraw_token(self) -> None:
-        with self._token_lock:
-            token, self._token = self._token, None
-        if token is not None:
-            try:
-                token.undeclare()
-            except Exception as exc:  # the session may be closing already
-                log.debug("undeclare token: %s", exc)
-
     def _fatal(self, reason: str) -> None:
         """The node cannot go on: stop the loops, leave (the token first), stop the robot, say why."""
         self.stop_event.set()
-        self._withdraw_token()
+        self.presence.withdraw()
         try:
             self.out.control(self.state.zero_controls(), None, "agent-failed")
             self.out.event("failed", f"agent cannot go on: {reason}", {})
@@ -667,7 +658,7 @@ class AgentNode:
             self.out.event("stopping", "agent stopping: zero control sent", {})
         except Exception as exc:  # the session may be closing already
             log.debug("final messages: %s", exc)
-        self._withdraw_token()
+        self.presence.withdraw()
         for d in reversed(self._declared):
             try:
                 d.undeclare()

@@ -317,6 +317,28 @@ class Supervisor:
         return {name: g.snapshot() for name, g in list(self.guards.items())}
 
 
+class Presence:
+    """A process's liveliness token, withdrawn once, from whichever thread first says so (the failure
+    path and the normal stop may race)."""
+
+    def __init__(self, token: Any) -> None:
+        self._token = token
+        self._lock = threading.Lock()
+
+    def withdraw(self) -> None:
+        with self._lock:
+            token, self._token = self._token, None
+        if token is not None:
+            try:
+                token.undeclare()
+            except Exception as exc:  # the session may be closing already
+                log.debug("undeclare token: %s", exc)
+
+    @property
+    def declared(self) -> bool:
+        return self._token is not None
+
+
 # --------------------------------------------------------------------------- signals
 
 # Catchable signals whose default action ends the process; synchronous faults (SIGSEGV, SIGBUS,

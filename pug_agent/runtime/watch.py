@@ -132,23 +132,27 @@ class Watcher:
             s.undeclare()
 
 
-def query_status(session: Any, robot: str, timeout: float = 3.0) -> list[StatusMsg]:
-    """Every process's status reply for ``robot``, by process name."""
+def replies(session: Any, key: str, kind: str, timeout: float, **get: Any) -> list[Any]:
+    """The replies to a get on ``key``, decoded as ``kind``; a bad one is shown on stderr and skipped."""
     from pug_agent.transport.codec import decode
-    from pug_agent.transport.topics import Topics
 
     out = []
-    for reply in session.get(Topics(robot).status_all, timeout=timeout):
+    for reply in session.get(key, timeout=timeout, **get):
         if reply.ok is None:
             continue
         try:
-            msg = decode("status", reply.ok.payload.to_bytes(), str(reply.ok.key_expr))
+            out.append(decode(kind, reply.ok.payload.to_bytes(), str(reply.ok.key_expr)))
         except Exception as exc:  # a bad reply is shown, not fatal
-            print(f"bad status reply: {exc}", file=sys.stderr)
-            continue
-        if isinstance(msg, StatusMsg):
-            out.append(msg)
-    return sorted(out, key=lambda m: m.process)
+            print(f"bad {kind} reply on {key}: {exc}", file=sys.stderr)
+    return out
+
+
+def query_status(session: Any, robot: str, timeout: float = 3.0) -> list[StatusMsg]:
+    """Every process's status reply for ``robot``, by process name."""
+    from pug_agent.transport.topics import Topics
+
+    out = replies(session, Topics(robot).status_all, "status", timeout)
+    return sorted((m for m in out if isinstance(m, StatusMsg)), key=lambda m: m.process)
 
 
 # --------------------------------------------------------------------------- command line
@@ -250,7 +254,6 @@ def reload_agent(session: Any, robot: str, timeout: float = 10.0) -> list[EventM
     import zenoh
 
     from pug_agent.runtime.agent_node import PROCESS, RELOAD_REPLY_TIMEOUT
-    from pug_agent.transport.codec import decode
     from pug_agent.transport.topics import Topics
 
     topics = Topics(robot)
@@ -260,21 +263,14 @@ def reload_agent(session: Any, robot: str, timeout: float = 10.0) -> list[EventM
         if time.monotonic() >= deadline:
             return []
         pause.wait(0.05)  # no route yet: the get returned at once; look again shortly
-    out = []
-    replies = session.get(
-        topics.reload(PROCESS), timeout=RELOAD_REPLY_TIMEOUT, consolidation=zenoh.ConsolidationMode.NONE
+    answers = replies(
+        session,
+        topics.reload(PROCESS),
+        "events",
+        RELOAD_REPLY_TIMEOUT,
+        consolidation=zenoh.ConsolidationMode.NONE,  # every event the agent answers with, in order
     )
-    for reply in replies:
-        if reply.ok is None:
-            continue
-        try:
-            msg = decode("events", reply.ok.payload.to_bytes(), str(reply.ok.key_expr))
-        except Exception as exc:  # a bad reply is shown, not fatal
-            print(f"bad reload reply: {exc}", file=sys.stderr)
-            continue
-        if isinstance(msg, EventMsg):
-            out.append(msg)
-    return out
+    return [m for m in answers if isinstance(m, EventMsg)]
 
 
 def cmd_reload(args: argparse.Namespace) -> int:

@@ -13,7 +13,6 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -36,15 +35,6 @@ pytestmark = pytest.mark.live
 
 R1 = Topics("R1")
 FIGURE1 = ROOT / "knowledge" / "robot2d" / "scenes" / "figure1.world.lisp"
-
-
-@pytest.fixture
-def mesh(tmp_path: Path) -> Iterator[Mesh]:
-    m = Mesh(tmp_path)
-    try:
-        yield m
-    finally:
-        m.close()
 
 
 def arrived(c: Collector, target: str = "O3") -> bool:

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import shutil
 import signal
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -27,15 +26,6 @@ pytestmark = pytest.mark.live
 R1 = Topics("R1")
 AGENT, SIM = R1.alive("agent"), R1.alive("sim")
 FULL_RATE = 0.3 * 0.545  # move-to's control on Table 1 with the packaged knowledge
-
-
-@pytest.fixture
-def mesh(tmp_path: Path) -> Iterator[Mesh]:
-    m = Mesh(tmp_path)
-    try:
-        yield m
-    finally:
-        m.close()
 
 
 def robot_x(m: WorldMsg) -> float:
