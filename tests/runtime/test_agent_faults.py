@@ -19,10 +19,11 @@ from pug_agent.runtime.agent_node import AgentNode
 from pug_agent.runtime.cascade import StateLevel
 from pug_agent.runtime.supervise import EXIT_FAILED
 from pug_agent.runtime.watch import reload_agent
-from pug_agent.transport.codec import ControlMsg, EventMsg
+from pug_agent.transport.codec import ControlMsg, EventMsg, to_wire
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
 from pug_agent.transport.topics import Topics
 from tests.conftest import ROBOT2D
+from tests.schema_util import validate
 from tests.transport.loopback import Collector
 
 from .feeding import Feeder, start_node
@@ -201,6 +202,7 @@ def test_a_loop_that_raises_is_reported_in_status_and_goes_on(mesh: Any, robot_k
         assert health.state == "failing" and health.errors >= 3
         assert health.last_error.startswith("RuntimeError: monitor bug") and health.last_error_stamp > 0
         assert status.health["state"].state == "ok" and status.health["state"].errors == 0
+        validate(to_wire(status), "status.json")  # health as schemas/status.json describes it
         # it goes on, and so does the rest of the agent
         n = calls[0]
         sent = len(fresh(controls))
