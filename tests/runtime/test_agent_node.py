@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-import threading
 import time
 from typing import Any
 
@@ -15,7 +14,7 @@ from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
-from pug_agent.runtime.agent_node import Rates
+from pug_agent.runtime.agent_node import AgentNode, Rates
 from pug_agent.skills import Intention
 from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, encode
 from pug_agent.transport.order import new_publisher_id
@@ -88,6 +87,7 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
         finally:
             feeder.close()
         assert all(m.robot == "R1" for m in controls.messages(ControlMsg))
+        assert node.supervisor.guards["belief"].errors == 0  # rejected at the boundary, not raised
     finally:
         pub.undeclare()
         node.stop()
@@ -104,10 +104,11 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
     try:
         assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
         feeder.close()
-        # how soon staleness is noticed is a matter of clocks, tested with a fake one in test_cascade
         assert events.wait_for(
-            lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2
+            lambda c: sum(1 for m in c.messages(EventMsg) if m.kind == "stale-percepts") >= 2, timeout=10.0
         )
+        stale = [m for m in events.messages(EventMsg) if m.kind == "stale-percepts"][-1]
+        assert stale.data["stale_after_s"] == 0.3 and "s old (limit 0.3 s)" in stale.text
         # controls and events are separate subscriptions: wait on the controls' own condition
         assert controls.wait_for(lambda c: c.messages(ControlMsg)[-1].note == "stale-percepts")
         last = controls.messages(ControlMsg)[-1]
@@ -116,42 +117,46 @@ def test_stale_percepts_give_zero_control_and_an_event(sessions: Any, robot_kb: 
         node.stop()
 
 
-def test_control_loop_runs_while_the_planner_computes(sessions: Any, robot_kb: Any) -> None:
-    """The state loop is not held up by planning: it keeps stepping while one plan call computes."""
+class BusyPlanner:
+    """A planner that computes in pure Python (holding the GIL in slices) until the control loop has run
+    ``cycles`` more state cycles, or a bound passes: the control loop must not wait for planning."""
+
+    def __init__(self, cycles: int) -> None:
+        self.cycles = cycles
+        self.node: Any = None
+        self.calls: list[tuple[int, int]] = []  # (state cycles at the start, at the end) per call
+
+    def __call__(
+        self, percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
+    ) -> list[Intention]:
+        runs = self.node.loops["state"].stats  # every state step, waiting for a plan or not
+        start = runs.runs
+        bound = time.monotonic() + 20.0  # fails the test rather than hang it
+        x = 0
+        while runs.runs < start + self.cycles and time.monotonic() < bound:
+            for i in range(1000):
+                x += i * i
+        self.calls.append((start, runs.runs))
+        return fixed_plan()
+
+
+def test_the_control_loop_runs_while_the_planner_computes(sessions: Any, robot_kb: Any) -> None:
     agent_session, test_session = sessions
     old = sys.getswitchinterval()
     sys.setswitchinterval(0.001)  # as `pug agent` does
-    nodes: list[Any] = []
-    seen: list[int] = []  # state-loop runs observed during each plan call
-    give_up = threading.Event()
-
-    def busy_planner(
-        percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
-    ) -> list[Intention]:
-        """Computes in pure Python (holding the GIL in slices) until the state loop has stepped 5 times."""
-        if nodes:
-            state = nodes[0].loops["state"].stats
-            start, x = state.runs, 0
-            while state.runs - start < 5 and not give_up.is_set():
-                for i in range(1000):
-                    x += i * i
-            seen.append(state.runs - start)
-        return fixed_plan()
-
-    watchdog = threading.Timer(20.0, give_up.set)  # bounds the test if the state loop were starved
-    watchdog.start()
     controls = Collector(test_session, T.control)
-    node = start_node(agent_session, robot_kb, planner=busy_planner, rates=Rates(motion=2.0))
-    nodes.append(node)
+    planner = BusyPlanner(cycles=20)
+    node = AgentNode(robot_kb, "R1", agent_session, planner=planner, rates=Rates(motion=2.0))
+    planner.node = node
+    node.start()
     feeder = Feeder(test_session)
     try:
-        assert controls.wait_for(lambda c: any(m.percept_seq is not None for m in c.messages(ControlMsg)))
-        plans = node.loops["motion"].stats.runs
-        assert controls.wait_for(lambda c: node.loops["motion"].stats.runs >= plans + 2, timeout=20.0)
-        assert seen and max(seen) >= 5, seen
-        assert not give_up.is_set()
+        assert controls.wait_for(lambda c: len(planner.calls) >= 3, timeout=60.0)
+        # during each planning call the state loop ran its 20 cycles (about a second at 20 Hz), and
+        # went on publishing controls; the rate and jitter are measured by bench/latency.py
+        assert all(end - start >= 20 for start, end in planner.calls), planner.calls
+        assert node.loops["state"].guard.errors == 0
     finally:
-        watchdog.cancel()
         feeder.close()
         node.stop()
         sys.setswitchinterval(old)

@@ -8,6 +8,7 @@ from typing import Any
 from pug_agent.runtime.watch import Watcher, format_event, format_status, format_trace, query_status
 from pug_agent.transport.codec import EventMsg, StatusMsg, TopicCount, TraceItem, TraceMsg
 from tests import routes
+from tests.transport.test_codec import PUB
 
 from .feeding import Feeder, start_node
 
@@ -43,6 +44,30 @@ def test_formats() -> None:
         "agent: up 2.5 s",
         "  loop state: rate_hz 20, overruns 0",
         "  pug/R1/percepts: 5 accepted, 1 rejected (last: bad)",
+    ]
+
+
+def test_status_shows_the_loops_that_are_not_healthy() -> None:
+    from pug_agent.transport.codec import LoopHealth
+
+    status = StatusMsg(
+        0,
+        1.0,
+        "agent",
+        2.5,
+        health={
+            "state": LoopHealth(),
+            "belief": LoopHealth(),
+            "monitor": LoopHealth("failing", 7, "RuntimeError: bug", 5.0),
+            "on-percepts": LoopHealth("ok", 1, "RecursionError: deep", 4.0),
+        },
+        publisher=PUB,
+    )
+    assert format_status(status) == [
+        "agent: up 2.5 s",
+        "  healthy: belief state",
+        "  monitor: failing, 7 errors (last: RuntimeError: bug)",
+        "  on-percepts: ok, 1 errors (last: RecursionError: deep)",
     ]
 
 

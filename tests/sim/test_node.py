@@ -5,12 +5,13 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import msgpack
 import pytest
 import zenoh
 
-from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, WorldMsg, decode, encode
+from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, WorldMsg, encode
 from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched
 from pug_agent.transport.topics import Topics
@@ -181,13 +182,125 @@ def test_replayed_old_and_far_stamped_controls_are_dropped_and_a_restart_is_acce
     count = node.counters.get(T.control)
     assert (count.accepted, count.rejected, count.restarts) == (2, 4, 1)
     assert count.reasons == {"stale": 2, "stamp-old": 1, "stamp-future": 1}
-    deadline = time.monotonic() + 10.0
-    replies: list[zenoh.Reply] = []
-    while not replies and time.monotonic() < deadline:  # retried until the queryable answers
-        replies = [r for r in session.get(T.status("sim"), timeout=2.0) if r.ok is not None]
-    status = decode("status", replies[0].ok.payload.to_bytes())
-    assert isinstance(status, StatusMsg) and status.counters[T.control] == count
+    status = routes.status(session, "R1", "sim")
+    assert status.counters[T.control] == count
 
 
 def moving_at_any(c: Collector, move: float) -> bool:
     return any(m.entities()[0].attrs["move-rate"] == pytest.approx(move) for m in c.messages(PerceptsMsg))
+
+
+# --------------------------------------------------------------------------- supervision
+
+
+def _run_sim(node: SimNode, stop: threading.Event) -> tuple[threading.Thread, list[int]]:
+    rc: list[int] = []
+    thread = threading.Thread(target=lambda: rc.append(node.run(stop)), daemon=True)
+    thread.start()
+    return thread, rc
+
+
+def test_a_step_that_raises_is_counted_and_the_simulator_goes_on() -> None:
+    port = free_tcp_port()
+    stop = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as sim_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as test_session,
+    ):
+        node = SimNode(sim_session, load_world(FIGURE1), SimOptions(rate=100.0))
+        real_step = node.env.step
+        calls = [0]
+
+        def flaky_step(control: object) -> object:
+            calls[0] += 1
+            if calls[0] % 10 == 3:
+                raise RuntimeError(f"step bug {calls[0]}")
+            return real_step(control)  # type: ignore[arg-type]
+
+        node.env.step = flaky_step  # type: ignore[assignment,method-assign]  # fails one tick in ten
+        percepts = Collector(test_session, T.percepts)
+        thread, rc = _run_sim(node, stop)
+        try:
+            assert percepts.wait_for(lambda c: len(c.messages(PerceptsMsg)) > 30)
+            status = node.status()
+            assert status.health["step"].errors >= 2 and status.health["step"].state in ("ok", "failing")
+            assert status.health["step"].last_error.startswith("RuntimeError: step bug")
+            assert status.health["on-control"].errors == 0
+            assert node.failure is None and thread.is_alive()
+        finally:
+            stop.set()
+            thread.join(5.0)
+        assert rc == [0]
+
+
+def test_a_simulator_that_cannot_go_on_withdraws_its_token_and_returns_3() -> None:
+    from pug_agent.runtime.supervise import EXIT_FAILED
+
+    port = free_tcp_port()
+    stop = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as sim_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as test_session,
+    ):
+        node = SimNode(sim_session, load_world(FIGURE1), SimOptions(rate=100.0), fatal_after=0.3)
+        broken = [False]
+        real_step = node.env.step
+
+        def step(control: object) -> object:
+            if broken[0]:
+                raise RuntimeError("the world is gone")
+            return real_step(control)  # type: ignore[arg-type]
+
+        node.env.step = step  # type: ignore[assignment,method-assign]
+        seen: list[str] = []
+        cond = threading.Condition()
+
+        def on_alive(sample: zenoh.Sample) -> None:
+            with cond:
+                seen.append("put" if sample.kind == zenoh.SampleKind.PUT else "delete")
+                cond.notify_all()
+
+        sub = test_session.liveliness().declare_subscriber(T.alive("sim"), on_alive, history=True)
+        events = Collector(test_session, T.events)
+        thread, rc = _run_sim(node, stop)
+        try:
+            with cond:
+                assert cond.wait_for(lambda: "put" in seen, timeout=10.0)
+            broken[0] = True
+            with cond:
+                assert cond.wait_for(lambda: "delete" in seen, timeout=10.0)
+            thread.join(10.0)
+            assert rc == [EXIT_FAILED] and seen == ["put", "delete"]
+            assert node.failure is not None and "step has failed on every run" in node.failure
+            assert events.wait_for(lambda c: "failed" in _kinds(c))
+            assert node.status().health["step"].state == "failed"
+        finally:
+            stop.set()
+            thread.join(5.0)
+            sub.undeclare()
+
+
+def test_a_control_handler_that_raises_is_counted_and_the_next_control_applies(
+    sim: tuple[zenoh.Session, SimNode], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    session, node = sim
+    real = node.counters.decode
+    calls = [0]
+
+    def flaky(*args: Any, **kwargs: Any) -> object:
+        calls[0] += 1
+        if calls[0] == 1:
+            raise RecursionError("maximum recursion depth exceeded")  # what hostile nesting once did
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(node.counters, "decode", flaky)  # a bug inside the handler, on the first sample
+    pub = session.declare_publisher(T.control)
+    assert wait_matched(pub)
+    events = Collector(session, T.events)
+    for i in range(2):
+        values = {"move-rate": 0.01, "turn-rate": 0.0}
+        pub.put(encode(ControlMsg(i, time.time(), "R1", values, publisher=PUB)))
+    assert events.wait_for(lambda c: "control-resumed" in _kinds(c))
+    health = node.status().health["on-control"]
+    assert health.errors == 1 and health.last_error.startswith("RecursionError")
+    assert node.counters.get(T.control).accepted == 1
