@@ -1,12 +1,12 @@
 """``pug watch`` and ``pug status``: what a running agent thinks, and how every process is doing.
 
     pug watch  [--robot R1] [--level beliefs ...] [--no-events] [--count N] [--duration S] [zenoh flags]
-    pug status [--robot R1] [--json] [zenoh flags]
+    pug status [--robot R1] [--json] [--check PROCESS] [zenoh flags]
 
 ``watch`` prints one line per trace message (``pug/<robot>/trace/<level>``) and per event, as they
 arrive; ``status`` asks every process's ``pug/<robot>/status/<process>`` queryable once and prints the
 replies (loop rates, overruns, jitter; messages accepted and rejected per topic).  Both only listen:
-they never publish on the robot's topics.
+they never publish on the robot's topics.  ``status --check PROCESS`` is a health check (see ``health``).
 """
 
 from __future__ import annotations
@@ -162,6 +162,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--robot", default="R1", metavar="ID", help="the robot (R1)")
     p.add_argument("--timeout", type=float, default=3.0, metavar="S", help="wait for replies (3)")
     p.add_argument("--json", action="store_true", help="print a JSON array of the replies")
+    p.add_argument(
+        "--check",
+        metavar="PROCESS",
+        help="health check: exit 0 only if PROCESS (agent, sim, logger) answers and its loops are healthy",
+    )
     add_zenoh_args(p)
     p.set_defaults(func=cmd_status)
 
@@ -177,6 +182,8 @@ def _open(args: argparse.Namespace) -> Any:
         check_chunk(args.robot, "--robot")
         for level in getattr(args, "level", []):
             check_chunk(level, "--level")
+        if getattr(args, "check", None) is not None:
+            check_chunk(args.check, "--check")
         conf = config_from_args(args)
     except ValueError as exc:
         raise PugError(str(exc)) from None
@@ -198,6 +205,11 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 
 def cmd_status(args: argparse.Namespace) -> int:
+    if args.check is not None:
+        from pug_agent.runtime.health import check
+
+        with _open(args) as session:
+            return check(session, args)
     with _open(args) as session:
         replies = query_status(session, args.robot, args.timeout)
     if args.json:
