@@ -1,14 +1,18 @@
 # Simulator, agent and logger as three containers talking over Zenoh.
 #
-#   docker compose -f docker/compose.yaml up --build      (Ctrl-C stops all three)
-#   docker compose -f docker/compose.yaml run --rm tools log stats /logs/R1.mcap
+#   docker-compose -f docker/compose.yaml up --build       (Compose v1; `docker compose` with the v2 plugin)
+#   docker-compose -f docker/compose.yaml ps               (each daemon's health: `pug status --check`)
+#   docker-compose -f docker/compose.yaml run --rm tools log stats /logs/R1.mcap
+#   docker-compose -f docker/compose.yaml down             (stops and removes them; the log volume stays)
 #
 # Zenoh peers, multicast scouting off, explicit endpoints by service name: every service listens on
 # 7447 in its own container and connects to the ones listed before it, so the three form a full mesh
 # (Zenoh peers do not relay for each other).  Peers retry a connect that fails, so start order does not
-# matter.  The log is written to the `logs` volume.
+# matter.  The daemons keep running after the robot arrives, until stopped.  The log is written to the
+# `logs` volume.  Each daemon's health check asks it, as a Zenoh client on its own listening endpoint,
+# whether it answers with healthy loops; a daemon that exits with an error is restarted.
 x-pug: &pug
-  image: pug:local
+  image: ${PUG_IMAGE:-pug:local}      # the script of the tests builds its own tag
   build:
     context: ..
     dockerfile: docker/Dockerfile
@@ -20,12 +24,23 @@ x-pug: &pug
   stop_grace_period: 10s
   networks: [pug]
 
+x-health: &health             # the timing of every daemon's health check (its `test` is per daemon)
+  interval: 10s
+  timeout: 10s
+  retries: 3
+  start_period: 30s
+
 services:
   logger:
     <<: *pug
     command: [log, --robot, R1, --out, /logs/R1.mcap,
               --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447"]
     volumes: [logs:/logs]
+    restart: on-failure
+    healthcheck:
+      <<: *health
+      test: [CMD, pug, status, --check, log, --robot, R1, --timeout, "5",
+             --mode, client, --no-multicast-scouting, --connect, "tcp/127.0.0.1:7447"]
 
   agent:
     <<: *pug
@@ -33,6 +48,11 @@ services:
               --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447",
               --connect, "tcp/logger:7447"]
     depends_on: [logger]
+    restart: on-failure
+    healthcheck:
+      <<: *health
+      test: [CMD, pug, status, --check, agent, --robot, R1, --timeout, "5",
+             --mode, client, --no-multicast-scouting, --connect, "tcp/127.0.0.1:7447"]
 
   sim:
     <<: *pug
@@ -40,6 +60,11 @@ services:
               --mode, peer, --no-multicast-scouting, --listen, "tcp/0.0.0.0:7447",
               --connect, "tcp/logger:7447", --connect, "tcp/agent:7447"]
     depends_on: [logger, agent]
+    restart: on-failure
+    healthcheck:
+      <<: *health
+      test: [CMD, pug, status, --check, sim, --robot, R1, --timeout, "5",
+             --mode, client, --no-multicast-scouting, --connect, "tcp/127.0.0.1:7447"]
 
   tools:                      # one-off commands on the logs: `run --rm tools log show /logs/R1.mcap`
     <<: *pug

@@ -165,7 +165,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--check",
         metavar="PROCESS",
-        help="health check: exit 0 only if PROCESS (agent, sim, logger) answers and its loops are healthy",
+        help="health check: exit 0 only if PROCESS (agent, sim, log) answers and its loops are healthy",
     )
     add_zenoh_args(p)
     p.set_defaults(func=cmd_status)

@@ -1,8 +1,10 @@
-"""The container files, checked without a Docker engine (none runs on these machines).
+"""The container files, checked without a Docker engine (``scripts/test-containers.sh`` runs them).
 
 Every service's command must be one the `pug` command line accepts, with the Zenoh flags the
 project's tests use (peer mode, multicast scouting off, explicit endpoints), and the services must
-form a full mesh, since Zenoh peers do not relay for each other.
+form a full mesh, since Zenoh peers do not relay for each other.  Each daemon's health check is a
+`pug status --check` of that daemon's process name; the daemons restart on failure; the image copies
+only the built environment from its build stage.
 """
 
 from __future__ import annotations
@@ -15,6 +17,9 @@ import pytest
 import yaml
 
 from pug_agent.cli import build_parser
+from pug_agent.logger import PROCESS as LOG_PROCESS
+from pug_agent.runtime.agent_node import PROCESS as AGENT_PROCESS
+from pug_sim.node import PROCESS as SIM_PROCESS
 
 from ..conftest import ROOT
 
@@ -59,3 +64,89 @@ def test_the_image_takes_its_base_as_a_build_argument(compose: dict[str, Any]) -
         service = compose["services"][name]
         assert service["build"]["args"]["BASE"].startswith("${PUG_BASE")
         assert service["pull_policy"] in ("build", "never")  # no registry to pull from
+
+
+# --------------------------------------------------------------------------- health and restarts
+
+PROCESS = {"logger": LOG_PROCESS, "agent": AGENT_PROCESS, "sim": SIM_PROCESS}
+
+
+def seconds(duration: str) -> float:
+    """A compose duration such as ``10s`` or ``1m30s``, in seconds."""
+    parts = re.fullmatch(r"(?:(\d+)m)?(?:(\d+)s)?", duration)
+    assert parts and duration, f"not a duration: {duration!r}"
+    return 60.0 * int(parts[1] or 0) + int(parts[2] or 0)
+
+
+def test_each_daemon_checks_its_own_health(compose: dict[str, Any]) -> None:
+    for name in DAEMONS:
+        service = compose["services"][name]
+        health = service["healthcheck"]
+        assert health["test"][:2] == ["CMD", "pug"], name  # exec form: no shell in between
+        check = parse(health["test"][2:])
+        assert check.func.__name__ == "cmd_status"
+        assert check.check == PROCESS[name], name  # the name the daemon answers its status query with
+        assert check.robot == parse(service["command"]).robot
+        # a Zenoh client on the daemon's own endpoint, in its container: it answers from there
+        (listen,) = parse(service["command"]).listen
+        assert check.mode == "client" and check.no_multicast_scouting
+        assert check.connect == [listen.replace("0.0.0.0", "127.0.0.1")]
+        # the check gives up before the engine kills it, and tries only once the daemon had time to start
+        assert check.timeout < seconds(health["timeout"])
+        assert seconds(health["start_period"]) >= 10 and health["retries"] >= 1
+
+
+def test_the_daemons_restart_on_failure_and_one_off_tools_do_not(compose: dict[str, Any]) -> None:
+    for name in DAEMONS:
+        assert compose["services"][name]["restart"] == "on-failure", name
+    tools = compose["services"]["tools"]
+    assert "restart" not in tools and "healthcheck" not in tools  # `run --rm` refuses a restart policy
+
+
+def test_the_test_script_can_build_its_own_image_tag(compose: dict[str, Any]) -> None:
+    for name in (*DAEMONS, "tools"):
+        assert compose["services"][name]["image"] == "${PUG_IMAGE:-pug:local}"
+
+
+# --------------------------------------------------------------------------- the image
+
+
+def stages(text: str) -> list[list[str]]:
+    """The Dockerfile's instructions (continuation lines joined, comments dropped), stage by stage."""
+    kept = "\n".join(ln for ln in text.splitlines() if not ln.lstrip().startswith("#"))
+    joined = re.sub(r"\\\n", " ", kept)
+    out: list[list[str]] = []
+    for line in (ln.strip() for ln in joined.splitlines()):
+        if line.startswith("FROM "):
+            out.append([])
+        if line and out:
+            out[-1].append(line)
+    return out
+
+
+def test_the_image_holds_the_environment_only() -> None:
+    """Wheels and sources are copied into the build stage only; the image copies the built venv."""
+    build, final = stages((DOCKER / "Dockerfile").read_text())
+    assert build[0] == "FROM ${BASE} AS build"
+    assert any(i.startswith("COPY docker/wheels/") for i in build)
+    copies = [i for i in final if i.startswith(("COPY", "ADD"))]
+    assert copies == ["COPY --from=build /opt/pug /opt/pug"]
+    assert any("pip uninstall" in i for i in build)  # nothing installs at run time
+
+
+def test_the_build_context_holds_every_copied_path() -> None:
+    """``.dockerignore`` is an allowlist: each path the Dockerfile copies from the context is in it."""
+    allowed = {
+        ln[1:].rstrip("/")
+        for ln in (ROOT / ".dockerignore").read_text().splitlines()
+        if ln.startswith("!")
+    }
+    assert "*" in (ROOT / ".dockerignore").read_text().splitlines()
+    build, _ = stages((DOCKER / "Dockerfile").read_text())
+    sources = [
+        src.rstrip("/")
+        for i in build
+        if i.startswith("COPY ") and "--from" not in i
+        for src in i.split()[1:-1]
+    ]
+    assert sources and set(sources) <= allowed, set(sources) - allowed

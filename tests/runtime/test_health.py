@@ -62,15 +62,15 @@ def test_a_loop_marked_unhealthy_fails_the_check(
     listening: tuple[zenoh.Session, str], capsys: pytest.CaptureFixture[str]
 ) -> None:
     session, where = listening
-    sick = StatusMsg(0, 1.0, "logger", 2.0, {"write": {"runs": 5, "healthy": 0}, "read": {"healthy": 1}})
+    sick = StatusMsg(0, 1.0, "log", 2.0, {"write": {"runs": 5, "healthy": 0}, "read": {"healthy": 1}})
     q = serve(session, sick)
     try:
-        assert check(where, "logger") == 1
-        assert capsys.readouterr().err == "logger: loop write unhealthy\n"
-        assert check(where, "logger", "--json") == 1  # --json prints the reply, the verdict stays
+        assert check(where, "log") == 1
+        assert capsys.readouterr().err == "log: loop write unhealthy\n"
+        assert check(where, "log", "--json") == 1  # --json prints the reply, the verdict stays
         captured = capsys.readouterr()
         assert json.loads(captured.out)[0]["loops"]["write"]["healthy"] == 0
-        assert captured.err == "logger: loop write unhealthy\n"
+        assert captured.err == "log: loop write unhealthy\n"
     finally:
         q.undeclare()
 
