@@ -59,11 +59,18 @@ until_ok() {
 }
 
 compose() { docker-compose --project-name "$PROJECT" --file docker/compose.yaml "$@"; }
+# `tools ARGS...`: a `pug` command in a one-off container on the log volume; compose's progress lines go
+# to a file, shown if the command fails
+tools() {
+  compose run --rm -T --no-deps tools "$@" 2>"$CACHE/tools.err" || { cat "$CACHE/tools.err" >&2; return 1; }
+}
 
+exec 3>&1 4>&2  # the script's own output: a trap may run while a command's output goes elsewhere
 cleanup() {
   local rc=$?
   set +e
   trap - EXIT INT TERM
+  exec 1>&3 2>&4
   if [ -n "${have_engine:-}" ]; then
     if [ "$rc" -ne 0 ] && [ "$rc" -ne "$SKIP" ]; then
       say "container logs, for the failure:"
@@ -80,6 +87,7 @@ cleanup() {
     kill -0 "$started_dockerd" 2>/dev/null && kill -KILL "$started_dockerd"
     wait "$started_dockerd" 2>/dev/null
   fi
+  [ ${#phases[@]} -eq 0 ] && exit "$rc"  # skipped before anything ran
   phase "cleanup"
   say "phases:"
   printf '    %s\n' "${phases[@]}"
@@ -227,7 +235,7 @@ volume="${PROJECT}_logs"
 where=$($DOCKER volume inspect --format '{{.Mountpoint}}' "$volume")
 owner=$(stat -c %u "$where/R1.mcap")
 [ "$owner" = 1000 ] || fail "$where/R1.mcap is owned by uid $owner, not the image's user (1000)"
-stats=$(compose run --rm -T --no-deps tools log stats --json /logs/R1.mcap)
+stats=$(tools log stats --json /logs/R1.mcap) || fail "pug log stats on the volume"
 STATS="$stats" python3 - <<'EOF' || fail "the log in the volume"
 import json, os
 s = json.loads(os.environ["STATS"])
@@ -237,7 +245,7 @@ missing = need - set(s["topics"])
 assert not missing, f"topics missing from the log: {sorted(missing)}"
 print(f"[test-containers] the log: {s['messages']} messages on {len(s['topics'])} topics, complete")
 EOF
-events=$(compose run --rm -T --no-deps tools log show /logs/R1.mcap --topic pug/R1/events)
+events=$(tools log show /logs/R1.mcap --topic pug/R1/events) || fail "pug log show on the volume"
 [[ "$events" == *"arrival"* ]] || fail "no arrival event in the log"
 say "the log $where/R1.mcap (uid $owner) holds the arrival"
 phase "log in the volume"
