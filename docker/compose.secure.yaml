@@ -12,7 +12,9 @@
 # certificate of that authority, and takes from each only what its role may send (docs/security.md).
 # No --insecure: protected mode accepts the listen on tls/0.0.0.0 because the configuration is secured.
 # Every container here sees every role's key in the one `secure` volume: on separate machines, give
-# each only its own files (ca.pem, ROLE.pem, ROLE.key, ROLE.json5).
+# each only its own files (ca.pem, ROLE.pem, ROLE.key, ROLE.json5).  Each daemon's health check is a
+# `pug status --check` with the tools role, over TLS to its own service name (which its certificate
+# names); a daemon that exits with an error is restarted.
 x-pug: &pug
   image: pug:local
   build:
@@ -25,6 +27,12 @@ x-pug: &pug
   init: true                  # forwards SIGTERM and SIGINT, so every daemon stops cleanly
   stop_grace_period: 10s
   networks: [pug]
+
+x-health: &health             # as in compose.yaml; each check runs with the tools role over TLS
+  interval: 10s
+  timeout: 10s
+  retries: 3
+  start_period: 30s
 
 x-after-secure: &after-secure
   secure:
@@ -43,6 +51,11 @@ services:
               --mode, peer, --no-multicast-scouting, --listen, "tls/0.0.0.0:7447"]
     volumes: [secure:/secure:ro, logs:/logs]
     depends_on: *after-secure
+    restart: on-failure
+    healthcheck:
+      <<: *health
+      test: [CMD, pug, status, --check, log, --robot, R1, --timeout, "5", --config, /secure/tools.json5,
+             --mode, client, --no-multicast-scouting, --connect, "tls/logger:7447"]
 
   agent:
     <<: *pug
@@ -53,6 +66,11 @@ services:
     depends_on:
       <<: *after-secure
       logger: {condition: service_started}
+    restart: on-failure
+    healthcheck:
+      <<: *health
+      test: [CMD, pug, status, --check, agent, --robot, R1, --timeout, "5", --config, /secure/tools.json5,
+             --mode, client, --no-multicast-scouting, --connect, "tls/agent:7447"]
 
   sim:
     <<: *pug
@@ -64,6 +82,11 @@ services:
       <<: *after-secure
       logger: {condition: service_started}
       agent: {condition: service_started}
+    restart: on-failure
+    healthcheck:
+      <<: *health
+      test: [CMD, pug, status, --check, sim, --robot, R1, --timeout, "5", --config, /secure/tools.json5,
+             --mode, client, --no-multicast-scouting, --connect, "tls/sim:7447"]
 
   tools:                      # one-off commands: `run --rm tools log show /logs/R1.mcap`
     <<: *pug
