@@ -54,7 +54,9 @@ from pug_agent.logs import paths
 from pug_agent.logs.read import LogFile, LogRecord, iter_log, read_log, show, stats, summary
 from pug_agent.logs.recover import recover
 from pug_agent.transport.codec import (
+    MAX_TEXT,
     SCHEMAS,
+    LoopHealth,
     Reject,
     StatusMsg,
     encode,
@@ -254,6 +256,7 @@ class LogNode:
         self.durable = 0  # messages handed to the operating system: a SIGKILL no longer loses them
         self.errors = 0  # unexpected exceptions in the writer, each logged; the writer went on
         self.last_error = ""  # the type of the last of them
+        self.last_error_stamp = 0.0  # when it happened (UNIX seconds)
         self._failing = 0  # of them, in a row
         self._status_seq = 0
         self.publisher = new_publisher_id(PROCESS)  # this run's id in its status replies
@@ -299,9 +302,20 @@ class LogNode:
             },
             counters=self.counters.snapshot(),
             values=values,
+            health={"write": self._health()},
             publisher=self.publisher,
         )
         query.reply(self.topics.status(PROCESS), encode(status))
+
+    def _health(self) -> LoopHealth:
+        """The writer's health in the shape every daemon reports (``pug status --check log`` reads it)."""
+        if self.failure:
+            state = "failed"
+        elif self._failing:
+            state = "failing"
+        else:
+            state = "ok"
+        return LoopHealth(state, self.errors, self.last_error[:MAX_TEXT], self.last_error_stamp)
 
     def _write(self, out: McapLog, stop: threading.Event) -> None:
         """The writer thread: only a failure it cannot go on from ends it, and that stops the process."""
@@ -329,6 +343,7 @@ class LogNode:
             self.errors += 1
             self._failing += 1
             self.last_error = type(exc).__name__ if _is_name(type(exc).__name__) else "Exception"
+            self.last_error_stamp = time.time()
             if self.errors <= 10 or self.errors % 1000 == 0:  # every one is counted; the first ones logged
                 log.exception("the writer failed on one item (%d so far); it goes on", self.errors)
             if self._failing >= MAX_CONSECUTIVE_ERRORS:

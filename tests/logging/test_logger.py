@@ -430,6 +430,9 @@ def test_an_unexpected_writer_error_is_counted_and_the_writer_goes_on(
             status = status_of(session, lambda s: s.loops["write"]["errors"] >= 1)
             assert status.loops["write"]["errors"] == 1
             assert status.values["write_last_error"] == "RuntimeError"
+            health = status.health["write"]  # the same shape as every daemon's supervised loops
+            assert (health.state, health.errors, health.last_error) == ("ok", 1, "RuntimeError")
+            assert health.last_error_stamp > 0
         finally:
             stop.set()
             thread.join(10.0)
