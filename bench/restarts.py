@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from pug_agent.knowledge import read_percepts  # noqa: E402
-from pug_agent.runtime.run import Child, _zenoh_flags  # noqa: E402
+from pug_agent.runtime.children import Child, Children  # noqa: E402
 from pug_agent.transport.codec import (  # noqa: E402
     ControlMsg,
     EventMsg,
@@ -62,28 +62,19 @@ class Net:
         self.out = out
         out.mkdir(parents=True, exist_ok=True)
         own = endpoint(free_tcp_port())
-        self.endpoints = [own]
         self.session = zenoh.open(loopback_config([own], []))
-        self.children: list[Child] = []
+        self.children = Children(self.session, own, out)
         self.cond = threading.Condition()
-        self.alive: set[str] = set()
         self.events: list[tuple[float, EventMsg]] = []
         self.controls: list[tuple[float, ControlMsg]] = []
         self.world: list[WorldMsg] = []
         self.world_at: list[float] = []  # arrival times of the world messages
         s = self.session
         self.subs = [
-            s.liveliness().declare_subscriber(T.alive_all, self._on_alive, history=True),
             s.declare_subscriber(T.events, self._on(self.events, "events")),
             s.declare_subscriber(T.control, self._on(self.controls, "control")),
             s.declare_subscriber(T.world, self._on_world),
         ]
-
-    def _on_alive(self, sample: zenoh.Sample) -> None:
-        with self.cond:
-            key = str(sample.key_expr)
-            (self.alive.add if sample.kind == zenoh.SampleKind.PUT else self.alive.discard)(key)
-            self.cond.notify_all()
 
     def _on(self, into: list[Any], kind: str) -> Callable[[zenoh.Sample], None]:
         def on(sample: zenoh.Sample) -> None:
@@ -107,14 +98,14 @@ class Net:
             return self.cond.wait_for(pred, timeout)
 
     def spawn(self, name: str, args: list[str], token: str) -> Child:
-        listen = endpoint(free_tcp_port())
-        child = Child(name, [*PUG, *args, *_zenoh_flags(listen, self.endpoints)], self.out / f"{name}.txt")
-        child.start()
-        self.endpoints.append(listen)
-        self.children.append(child)
-        if not self.wait(lambda: token in self.alive, 30.0):
+        child = self.children.spawn(name, [*PUG, *args])
+        if not self.children.started(child, token, 30.0):
             raise RuntimeError(f"{name} did not start:\n{child.tail()}")
         return child
+
+    @property
+    def alive(self) -> set[str]:
+        return self.children.alive()
 
     def kinds(self, since: int = 0) -> list[str]:
         return [m.kind for _, m in self.events[since:]]
@@ -128,8 +119,7 @@ class Net:
         return {}
 
     def close(self) -> None:
-        for c in reversed(self.children):
-            c.stop()
+        self.children.close()
         for s in self.subs:
             s.undeclare()
         self.session.close()
@@ -156,7 +146,7 @@ def sim_restart(out: Path) -> dict[str, Any]:
         assert sim.proc is not None
         stale = net.kinds().count("stale-percepts")  # one at the start: no percepts yet
         sim.proc.kill()
-        assert net.wait(lambda: T.alive("sim") not in net.alive, 10.0)
+        assert net.children.wait(lambda alive: T.alive("sim") not in alive, 10.0)
         assert net.wait(lambda: net.kinds().count("stale-percepts") > stale, 10.0)
         waiting_before = net.status()["values"].get("awaiting_plan_cycles", 0.0)
         n_world, n_controls = len(net.world), len(net.controls)

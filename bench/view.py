@@ -22,8 +22,12 @@ sys.path.insert(0, str(ROOT))
 
 from pug_agent.cycle import Interpreter  # noqa: E402
 from pug_agent.knowledge import load, read_percepts  # noqa: E402
-from pug_agent.runtime.cascade import BeliefLevel, Board, MotionLevel, PerceptSample  # noqa: E402
+from pug_agent.motives import Ledger  # noqa: E402
+from pug_agent.runtime.board import Board, PerceptSample  # noqa: E402
+from pug_agent.runtime.levels.belief import BeliefLevel  # noqa: E402
+from pug_agent.runtime.levels.motion import MotionLevel  # noqa: E402
 from pug_agent.runtime.planners import resolve_planners  # noqa: E402
+from pug_agent.runtime.trace import Tracer, tick  # noqa: E402
 from pug_agent.transport.codec import TraceItem, TraceMsg, WorldMsg, encode  # noqa: E402
 from pug_agent.view.scene import SceneView  # noqa: E402
 from pug_sim.node import world_entities  # noqa: E402
@@ -93,13 +97,16 @@ def main() -> None:
     traj_msg = None
     for _ in range(repeat):
         board, rec = Board(), Recorder()
-        BeliefLevel(Interpreter(kb), board, rec).step(PerceptSample(read_percepts(TABLE1), 0, 0.0, 0.0), 0.0)
-        motion = MotionLevel(planner, Interpreter(kb), board, rec)
+        seen = [Tracer(rec)]
+        first = PerceptSample(read_percepts(TABLE1), 0, 0.0, 0.0)
+        tick(seen, BeliefLevel(Interpreter(kb), board).step, first, 0.0)
+        motion = MotionLevel(planner, Interpreter(kb), board)
         t0 = time.perf_counter()
-        motion.step(0.0, time.perf_counter)
+        tick(seen, motion.step, 0.0, time.perf_counter)
         whole = time.perf_counter() - t0
         t1 = time.perf_counter()
-        motion._trajectory(board.plan, board.beliefs, None)  # type: ignore[arg-type]
+        assert board.beliefs is not None
+        motion._trajectory(motion.interpreter, board.plan, board.beliefs, Ledger(), None)
         traj_s.append(time.perf_counter() - t1)
         plan_s.append(whole - traj_s[-1])
         level, cycle, items = rec.traces[-1]

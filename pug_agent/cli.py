@@ -56,30 +56,55 @@ def register_knowledge(sub: argparse._SubParsersAction) -> None:  # type: ignore
     p.set_defaults(func=cmd_simulate)
 
 
-# Subcommand groups; other parts of the package add theirs here.
-REGISTER: list[str] = [
-    "pug_agent.cli:register_knowledge",
-    "pug_agent.runtime.agent_node:register",
-    "pug_agent.runtime.run:register",
-    "pug_agent.runtime.watch:register",
-    "pug_sim.cli:register",
-    "pug_agent.logger:register",
-    "pug_agent.planning.cli:register",
-    "pug_agent.transport.security:register",
-    "pug_agent.view.cli:register",
-]
+ENTRY_POINTS = "pug.commands"
+"""The entry-point group through which other packages add subcommands (``pug_sim``: ``sim``, ``run``)."""
+
+
+def commands() -> list[Register]:
+    """The subcommand groups: pug_agent's own, then those of the ``pug.commands`` entry points."""
+    # imported here rather than at the top: these modules import this one (dump_json, the printers)
+    from pug_agent import logger
+    from pug_agent.planning import cli as planning
+    from pug_agent.runtime import agent_node, watch
+    from pug_agent.transport import security
+    from pug_agent.view import cli as view
+
+    own: list[Register] = [
+        register_knowledge,
+        agent_node.register,
+        watch.register,
+        logger.register,
+        planning.register,
+        security.register,
+        view.register,
+    ]
+    return own + plugins()
+
+
+def plugins() -> list[Register]:
+    """The ``register`` functions of the ``pug.commands`` entry points, by name.  One that cannot be
+    loaded is left out with a warning on stderr, so a broken add-on never takes ``pug`` down with it."""
+    from importlib.metadata import entry_points
+
+    out: list[Register] = []
+    for ep in sorted(entry_points(group=ENTRY_POINTS), key=lambda e: e.name):
+        try:
+            out.append(ep.load())
+        except Exception as exc:  # said, and the other commands still work
+            print(
+                f"pug: commands {ep.name!r} ({ep.value}) not loaded: {type(exc).__name__}: {exc}",
+                file=sys.stderr,
+            )
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
-    import importlib
-
     parser = argparse.ArgumentParser(
         prog="pug", description="PUG: a cognitive architecture for embodied agents."
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for spec in REGISTER:
-        module, _, name = spec.partition(":")
-        getattr(importlib.import_module(module), name)(sub)
+    for register in commands():
+        register(sub)
     return parser
 
 

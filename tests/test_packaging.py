@@ -40,7 +40,7 @@ def test_the_licence_is_an_spdx_expression_with_its_file() -> None:
 
 
 def test_run_outputs_are_ignored_by_git() -> None:
-    from pug_agent.runtime.run import default_out_dir
+    from pug_sim.run import default_out_dir
 
     top = default_out_dir().parts[0]
     assert f"/{top}/" in (ROOT / ".gitignore").read_text().split()

@@ -34,7 +34,6 @@ files change; see ``docs/runtime.md``.
 from __future__ import annotations
 
 import argparse
-import itertools
 import logging
 import math
 import queue
@@ -47,23 +46,15 @@ from typing import TYPE_CHECKING, Any
 
 import zenoh
 
-from pug_agent.cycle import DEFAULT_THRESHOLD, Interpreter
+from pug_agent.cycle import DEFAULT_THRESHOLD
 from pug_agent.errors import PugError
 from pug_agent.knowledge import KnowledgeBase
-from pug_agent.runtime.cascade import (
-    BeliefLevel,
-    Board,
-    Item,
-    MonitorLevel,
-    MotionLevel,
-    PerceptSample,
-    Planner,
-    StateLevel,
-    TaskLevel,
-    TaskPlanner,
-    Value,
-)
+from pug_agent.runtime.board import PerceptSample
+from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
+from pug_agent.runtime.levels.motion import Planner
+from pug_agent.runtime.levels.task import TaskPlanner
 from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop
+from pug_agent.runtime.outputs import ZenohOutputs
 from pug_agent.runtime.planners import resolve_planners
 from pug_agent.runtime.reload import (
     MAX_ERRORS,
@@ -83,7 +74,7 @@ from pug_agent.runtime.supervise import (
     Supervisor,
     describe,
 )
-from pug_agent.skills import Controls
+from pug_agent.runtime.trace import Tracer, Value
 
 if TYPE_CHECKING:
     from pug_agent.transport.order import Window
@@ -141,112 +132,6 @@ class Mailbox:
             item, self._item = self._item, None
             self.ready.clear()
             return item
-
-
-class ZenohOutputs:
-    """The cascade's outputs as messages on the robot's topics."""
-
-    def __init__(self, session: Any, topics: Any, robot: str, trace_levels: Sequence[str]) -> None:
-        from pug_agent.transport import codec
-        from pug_agent.transport.order import new_publisher_id
-
-        self.codec = codec
-        self.publisher = new_publisher_id(PROCESS)  # this run's id in every message's envelope
-        self.session = session
-        self.topics = topics
-        self.robot = robot
-        self._seq: dict[str, itertools.count[int]] = {}
-        self._lock = threading.Lock()
-        self.control_pub = session.declare_publisher(topics.control)
-        self.event_pub = session.declare_publisher(topics.events)
-        self.trace_pubs = {lvl: session.declare_publisher(topics.trace(lvl)) for lvl in trace_levels}
-        self.sent: dict[str, int] = {}
-        self.dropped = 0
-        self.last_control: dict[str, float] = {}
-
-    def _next(self, key: str) -> int:
-        with self._lock:
-            counter = self._seq.setdefault(key, itertools.count())
-            self.sent[key] = self.sent.get(key, 0) + 1
-            return next(counter)
-
-    def _put(self, pub: Any, msg: Any) -> None:
-        pub.put(self.codec.encode(msg))
-
-    def control(self, controls: Controls, sample: PerceptSample | None, note: str) -> None:
-        values: dict[str, float] = {}
-        for (_, ident), attrs in controls.items():
-            if ident == self.robot:
-                for k, v in attrs.items():
-                    values[k] = values.get(k, 0.0) + v
-        try:
-            msg = self.codec.ControlMsg(
-                self._next("control"),
-                time.time(),
-                self.robot,
-                values,
-                None if sample is None else sample.seq,
-                note,
-                publisher=self.publisher,
-            )
-            self._put(self.control_pub, msg)
-        except self.codec.MessageError as exc:  # a bug upstream; never a crash
-            self.dropped += 1
-            log.error("control not sent: %s", exc)
-            return
-        self.last_control = values
-
-    def event(self, kind: str, text: str, data: dict[str, Value]) -> None:
-        self.event_msg(kind, text, data)
-
-    def event_msg(self, kind: str, text: str, data: dict[str, Value]) -> Any:
-        """Publish an event; the ``EventMsg`` sent (None when it could not be built)."""
-        try:
-            msg = self.codec.EventMsg(
-                self._next("events"),
-                time.time(),
-                kind,
-                PROCESS,
-                text[: self.codec.MAX_TEXT],
-                {k: v for k, v in data.items() if not isinstance(v, float) or math.isfinite(v)},
-                publisher=self.publisher,
-            )
-            self._put(self.event_pub, msg)
-        except self.codec.MessageError as exc:
-            self.dropped += 1
-            log.error("event %s not sent: %s", kind, exc)
-            return None
-        log.info("event %s: %s", kind, text)
-        return msg
-
-    def trace(self, level: str, cycle: int, items: list[Item]) -> None:
-        pub = self.trace_pubs.get(level)
-        if pub is None:
-            with self._lock:
-                pub = self.trace_pubs.get(level)
-                if pub is None:
-                    pub = self.trace_pubs[level] = self.session.declare_publisher(self.topics.trace(level))
-        c = self.codec
-        try:
-            msg = c.TraceMsg(
-                self._next(f"trace/{level}"),
-                time.time(),
-                level,
-                cycle,
-                tuple(c.TraceItem(k, n, a, v) for k, n, a, v in items[: c.MAX_ITEMS]),
-                publisher=self.publisher,
-            )
-            self._put(pub, msg)
-        except c.MessageError as exc:
-            self.dropped += 1
-            log.warning("trace/%s not sent: %s", level, exc)
-
-    def close(self) -> None:
-        for pub in [self.control_pub, self.event_pub, *self.trace_pubs.values()]:
-            try:
-                pub.undeclare()
-            except Exception as exc:  # already closed with the session
-                log.debug("undeclare: %s", exc)
 
 
 @dataclass(frozen=True)
@@ -312,7 +197,6 @@ class AgentNode:
         self.stop_event = threading.Event()
         self.started = time.monotonic()
         self.mailbox = Mailbox()
-        self.board = Board()
         self.supervisor = Supervisor(
             PROCESS,
             fatal_after=fatal_after,
@@ -334,23 +218,29 @@ class AgentNode:
         self.planner_name = planner_name or "planner"
         self.task_name = task_name if task_planner is None else "task-planner"
         self.out = ZenohOutputs(
-            session, self.topics, robot, ("beliefs", "intentions", "plans", "trajectory", "monitor")
+            session, self.topics, robot, ("beliefs", "intentions", "plans", "trajectory", "monitor"), PROCESS
         )
         trace_period = 1.0 / self.rates.trace if self.rates.trace > 0 else math.inf
-        control_interp = Interpreter(kb, threshold)
-        self.belief = BeliefLevel(
-            control_interp, self.board, self.out, trace_period, resume_after=stale_after,
+        self.tracer = Tracer(self.out, trace_period)
+        self.cascade = Cascade(
+            compile_levels(kb, threshold),
+            robot,
+            self.out.control,
+            planner=planner,
+            planner_name=self.planner_name,
+            task_planner=task_planner or default_task,
+            stale_after=stale_after,
             on_restart=self._on_restart,
+            request_plan=self._request_plan,
+            visitors=[self.tracer],
+        )
+        c = self.cascade
+        self.board, self.belief, self.state, self.monitor, self.motion, self.task = (
+            c.board, c.belief, c.state, c.monitor, c.motion, c.task
         )  # fmt: skip
-        self.state = StateLevel(control_interp, self.board, self.out, robot, stale_after, trace_period)
         self.motion_wake = threading.Event()
         self.task_wake = threading.Event()
         self.state_wake = threading.Event() if state_on_percepts else None
-        self.monitor = MonitorLevel(self.board, self.out, self._request_plan)
-        self.motion = MotionLevel(
-            planner, Interpreter(kb, threshold), self.board, self.out, self.planner_name
-        )
-        self.task = TaskLevel(task_planner or default_task, Interpreter(kb, threshold), self.board, self.out)
         self.belief_stats = LoopStats("belief", 0.0)
         limits = {**STALL_AFTER, **(stall_after or {})}
         sup = self.supervisor
@@ -363,7 +253,7 @@ class AgentNode:
             "state": PeriodicLoop(
                 "state",
                 (2.0 if state_on_percepts else 1.0) / self.rates.state,
-                lambda: self.state.step(now()),
+                lambda: self.cascade.control(now()),
                 self.stop_event,
                 clock=self.clock,
                 wake=self.state_wake,
@@ -373,7 +263,7 @@ class AgentNode:
             "monitor": PeriodicLoop(
                 "monitor",
                 1.0 / self.rates.monitor,
-                lambda: self.monitor.step(now()),
+                lambda: self.cascade.check(now()),
                 self.stop_event,
                 clock=self.clock,
                 guard=guards["monitor"],
@@ -391,7 +281,7 @@ class AgentNode:
             "task": PeriodicLoop(
                 "task",
                 1.0 / self.rates.task if self.rates.task > 0 else ON_DEMAND_PERIOD,
-                lambda: self.task.step(now()),
+                lambda: self.cascade.agenda(now()),
                 self.stop_event,
                 clock=self.clock,
                 wake=self.task_wake,
@@ -462,7 +352,7 @@ class AgentNode:
 
     def _plan_step(self) -> None:
         discarded = self.motion.discarded
-        self.motion.step(self.clock.now(), self.clock.now)
+        self.cascade.plan(self.clock.now(), self.clock.now)
         if self.motion.discarded != discarded:  # made from what a restart or reload replaced: again
             self.motion_wake.set()
 
@@ -488,7 +378,8 @@ class AgentNode:
             self.counters.reject(topic, f"not a percepts message: {type(msg).__name__}")
             return
         start = time.monotonic()
-        self.belief.step(PerceptSample(msg.entities(), msg.seq, msg.stamp, received, msg.publisher), start)
+        sample = PerceptSample(msg.entities(), msg.seq, msg.stamp, received, msg.publisher)
+        self.cascade.perceive(sample, start)
         self.belief_stats.record(start, time.monotonic())
         if self.state_wake is not None:
             self.state_wake.set()
@@ -557,7 +448,7 @@ class AgentNode:
                         {"sha256": old.digest, "generation": float(old.generation)},
                     )
                     return ReloadResult("unchanged", old, (), (msg,))
-                interpreters = tuple(Interpreter(new.kb, self.threshold) for _ in range(3))
+                interpreters = compile_levels(new.kb, self.threshold)
             except PugError as exc:
                 return self._reload_failed(old, reason, error_lines(exc))
             except Exception as exc:  # a bug while loading: logged, reported, the old knowledge runs on
@@ -567,19 +458,14 @@ class AgentNode:
                 )
             return self._install(new, interpreters, reason)
 
-    def _install(self, new: Knowledge, interpreters: tuple[Interpreter, ...], reason: str) -> ReloadResult:
-        control, planning, task = interpreters
+    def _install(self, new: Knowledge, interpreters: Interpreters, reason: str) -> ReloadResult:
         cycle = self.state.cycles
         control_seq = self.out.sent.get("control", 0)  # the seq the next control message gets
 
-        def assign() -> None:  # under the board's lock: no level sees half of it
-            self.belief.interpreter = control
-            self.state.interpreter = control
-            self.motion.interpreter = planning
-            self.task.interpreter = task
+        def also() -> None:  # with the interpreters, under the board's lock
             self.knowledge = new
 
-        dropped = self.board.swap(assign, control.execution.check, self.clock.now())
+        dropped = self.cascade.install(interpreters, self.clock.now(), also)
         self.reloads += 1
         self.task_wake.set()
         self._request_plan(f"knowledge reloaded: {reason}")

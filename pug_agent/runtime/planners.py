@@ -1,11 +1,11 @@
 """The planners the agent's planning levels call: ``pug_agent.planning``'s, or the fallbacks.
 
 The motion level calls ``plan(percepts, interpreter, ledger, goals=None) -> intentions``
-(:class:`pug_agent.runtime.cascade.Planner`); the task level calls
+(:class:`pug_agent.runtime.levels.motion.Planner`); the task level calls
 ``agenda(percepts, interpreter, ledger) -> goal instances`` in the order to pursue them.  Here they
 are adapters over :func:`pug_agent.planning.motion.plan_motion` and
 :func:`pug_agent.planning.task.plan_task` (the task plan's budget cut to a few seconds); when the
-planning package is missing, the goal planner and the goal agenda of :mod:`pug_agent.runtime.cascade`
+planning package is missing, the goal planner and the goal agenda of the levels
 stand in.
 """
 
@@ -20,7 +20,8 @@ from pug_agent.cycle import Interpreter
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
-from pug_agent.runtime.cascade import Planner, TaskPlanner, goal_agenda, goal_planner
+from pug_agent.runtime.levels.motion import Planner, goal_planner
+from pug_agent.runtime.levels.task import TaskPlanner, goal_agenda
 from pug_agent.skills import Intention
 
 log = logging.getLogger("pug.agent")

@@ -16,7 +16,7 @@ import zenoh
 from pug_agent.cli import main
 from pug_agent.knowledge import load
 from pug_agent.runtime.agent_node import AgentNode
-from pug_agent.runtime.cascade import StateLevel
+from pug_agent.runtime.levels.state import StateLevel
 from pug_agent.runtime.supervise import EXIT_FAILED
 from pug_agent.runtime.watch import reload_agent
 from pug_agent.transport.codec import ControlMsg, EventMsg, to_wire

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import pytest
 
@@ -10,27 +11,30 @@ from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
-from pug_agent.runtime.cascade import (
-    BeliefLevel,
-    Board,
-    MonitorLevel,
-    MotionLevel,
-    PerceptSample,
-    StateLevel,
-    TaskLevel,
-    goal_agenda,
-    goal_planner,
-    intentions_for,
-)
+from pug_agent.runtime.board import Board, PerceptSample
+from pug_agent.runtime.levels.belief import BeliefLevel
+from pug_agent.runtime.levels.monitor import MonitorLevel
+from pug_agent.runtime.levels.motion import MotionLevel, goal_planner, intentions_for
+from pug_agent.runtime.levels.state import StateLevel
+from pug_agent.runtime.levels.task import TaskLevel, goal_agenda
+from pug_agent.runtime.trace import Tracer, tick
 from pug_agent.skills import Controls, Intention, parse_intentions
 from tests.conftest import TABLE1
 
+R = TypeVar("R")
+
 
 class Recorder:
+    """The cascade's outputs, collected; ``run`` steps a level and shows its report to a tracer."""
+
     def __init__(self) -> None:
         self.controls: list[tuple[Controls, PerceptSample | None, str]] = []
         self.events: list[tuple[str, str, dict[str, Any]]] = []
         self.traces: list[tuple[str, int, list[Any]]] = []
+        self.tracer = Tracer(self)
+
+    def run(self, step: Callable[..., R], *args: Any) -> R:
+        return tick([self.tracer], step, *args)
 
     def control(self, controls: Controls, sample: PerceptSample | None, note: str) -> None:
         self.controls.append((controls, sample, note))
@@ -69,9 +73,9 @@ def test_goal_planner_on_table1(interp: Interpreter) -> None:
 
 def test_state_level_publishes_the_cycle_controls(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
-    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1), seq=7, at=10.0), 10.0)
+    out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1), seq=7, at=10.0), 10.0)
     board.set_plan(parse_intentions("(move-to R1 O3) (turn-to R1 O3)"), "test", "", 10.0, 0.0)
-    outcome = StateLevel(interp, board, out, "R1").step(10.01)
+    outcome = out.run(StateLevel(interp, board, out.control, "R1").step, 10.01)
     controls, smp, note = out.controls[-1]
     assert note == "" and smp is not None and smp.seq == 7
     assert controls[("robot", "R1")]["move-rate"] == pytest.approx(0.3 * (1 - (1 - 5.45 / 10)))
@@ -80,18 +84,33 @@ def test_state_level_publishes_the_cycle_controls(interp: Interpreter) -> None:
     assert {t[0] for t in out.traces} == {"beliefs", "intentions"}
 
 
+def test_tracing_is_attached_from_outside_the_levels(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    state = StateLevel(interp, board, out.control, "R1", stale_after=0.5)
+    reports: list[object] = [state.step(0.0)]  # no visitor: the control goes out, nothing is said
+    reports.append(BeliefLevel(interp, board).step(sample(read_percepts(TABLE1), at=0.0), 0.0))
+    board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
+    reports.append(state.step(0.01))
+    assert [c[2] for c in out.controls] == ["stale-percepts", ""]
+    assert out.events == [] and out.traces == []
+    for r in reports:  # the same reports, shown to a tracer, become the events and the traces
+        out.tracer.visit(r)
+    assert out.kinds() == ["stale-percepts", "percepts-resumed"]
+    assert [t[0] for t in out.traces] == ["intentions", "beliefs", "intentions"]
+
+
 def test_stale_percepts_give_zero_control_said_once(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
-    state = StateLevel(interp, board, out, "R1", stale_after=0.5)
-    state.step(0.0)  # nothing received yet
+    state = StateLevel(interp, board, out.control, "R1", stale_after=0.5)
+    out.run(state.step, 0.0)  # nothing received yet
     assert out.controls[-1][2] == "stale-percepts"
     assert out.controls[-1][0] == {("robot", "R1"): {"move-rate": 0.0, "turn-rate": 0.0}}
-    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1), at=1.0), 1.0)
+    out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1), at=1.0), 1.0)
     board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 1.0, 0.0)
-    state.step(1.2)
+    out.run(state.step, 1.2)
     assert out.controls[-1][2] == "" and out.controls[-1][0][("robot", "R1")]["move-rate"] > 0
-    state.step(1.6)
-    state.step(1.65)
+    out.run(state.step, 1.6)
+    out.run(state.step, 1.65)
     assert [c[2] for c in out.controls] == ["stale-percepts", "", "stale-percepts", "stale-percepts"]
     assert out.kinds() == ["stale-percepts", "percepts-resumed", "stale-percepts"]
 
@@ -99,21 +118,21 @@ def test_stale_percepts_give_zero_control_said_once(interp: Interpreter) -> None
 def test_monitor_sees_negative_utility_appear(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
     asked: list[str] = []
-    monitor = MonitorLevel(board, out, asked.append)
-    state = StateLevel(interp, board, out, "R1")
-    belief = BeliefLevel(interp, board, out)
+    monitor = MonitorLevel(board, asked.append)
+    state = StateLevel(interp, board, out.control, "R1")
+    belief = BeliefLevel(interp, board)
     board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
     percepts = read_percepts(TABLE1)
-    belief.step(sample(percepts, at=0.0), 0.0)
-    state.step(0.0)
-    assert monitor.step(0.0) is None
+    out.run(belief.step, sample(percepts, at=0.0), 0.0)
+    out.run(state.step, 0.0)
+    assert out.run(monitor.step, 0.0) is None
     # the robot now overlaps O1: the maintenance motive gives -20
     for e in percepts:
         if e.id == "O1":
             e.attrs["distance"] = 0.5
-    belief.step(sample(percepts, seq=1, at=0.1), 0.1)
-    state.step(0.1)
-    failure = monitor.step(0.1)
+    out.run(belief.step, sample(percepts, seq=1, at=0.1), 0.1)
+    out.run(state.step, 0.1)
+    failure = out.run(monitor.step, 0.1)
     assert failure is not None and failure.kind == "negative-utility"
     assert asked and "approaching" in asked[0]
     assert "plan-failing" in out.kinds()
@@ -122,14 +141,14 @@ def test_monitor_sees_negative_utility_appear(interp: Interpreter) -> None:
 def test_monitor_sees_no_progress_and_inapplicable(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
     asked: list[str] = []
-    monitor = MonitorLevel(board, out, asked.append, progress_window=1.0, cooldown=10.0)
-    state = StateLevel(interp, board, out, "R1", stale_after=100.0)
-    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1)), 0.0)
+    monitor = MonitorLevel(board, asked.append, progress_window=1.0, cooldown=10.0)
+    state = StateLevel(interp, board, out.control, "R1", stale_after=100.0)
+    out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
     board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
     t = 0.0
     for _ in range(12):  # the percepts never change: no progress
-        state.step(t)
-        monitor.step(t)
+        out.run(state.step, t)
+        out.run(monitor.step, t)
         t += 0.1
     assert [a.split(":")[0] for a in asked] == ["no-progress"]
     # O3 behind the robot: move-to is not applicable
@@ -137,44 +156,44 @@ def test_monitor_sees_no_progress_and_inapplicable(interp: Interpreter) -> None:
     for e in behind:
         if e.id == "O3":
             e.attrs["angle"] = 170.0
-    BeliefLevel(interp, board, out).step(sample(behind, seq=2, at=t), t)
+    out.run(BeliefLevel(interp, board).step, sample(behind, seq=2, at=t), t)
     board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "again", t, 0.0)
     for _ in range(8):
-        state.step(t)
-        monitor.step(t)
+        out.run(state.step, t)
+        out.run(monitor.step, t)
         t += 0.1
     assert asked[-1].startswith("inapplicable")
 
 
 def test_motion_level_makes_plans_and_falls_back(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
-    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1)), 0.0)
+    out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
 
     def broken(*_: object) -> list[Intention]:
         raise RuntimeError("planner bug")
 
-    motion = MotionLevel(broken, Interpreter(interp.kb), board, out)
-    plan = motion.step(0.0, lambda: 0.0)
+    motion = MotionLevel(broken, Interpreter(interp.kb), board)
+    plan = out.run(motion.step, 0.0, lambda: 0.0).plan
     assert plan is not None and plan.source == "fallback" and plan.version == 1
     assert plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
     assert "planner-error" in out.kinds() and "new-plan" in out.kinds()
     motion.planner = goal_planner
-    again = motion.step(1.0, lambda: 1.0)
+    again = out.run(motion.step, 1.0, lambda: 1.0).plan
     assert again is not None and again.version == 1  # same intentions, same plan
 
 
 def test_task_level_sets_the_agenda(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
-    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1)), 0.0)
-    agenda = TaskLevel(goal_agenda, interp, board, out).step(0.0)
+    out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
+    agenda = out.run(TaskLevel(goal_agenda, interp, board).step, 0.0).agenda
     assert agenda == (("robot-at", ("R1", "O3")),)
     assert board.task_goals == agenda
 
 
 def test_motion_level_plans_for_the_first_pending_goal_of_the_agenda(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
-    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1)), 0.0)
-    StateLevel(interp, board, out, "R1").step(0.0)
+    out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
+    out.run(StateLevel(interp, board, out.control, "R1").step, 0.0)
     seen: list[object] = []
 
     def planner(
@@ -183,10 +202,10 @@ def test_motion_level_plans_for_the_first_pending_goal_of_the_agenda(interp: Int
         seen.append(goals)
         return goal_planner(read_percepts(TABLE1), interpreter, ledger, goals)  # type: ignore[arg-type]
 
-    motion = MotionLevel(planner, interp, board, out)
-    motion.step(0.0, lambda: 0.0)  # no agenda yet: every pending goal
+    motion = MotionLevel(planner, interp, board)
+    out.run(motion.step, 0.0, lambda: 0.0)  # no agenda yet: every pending goal
     board.task_goals = (("robot-at", ("R1", "O2")), ("robot-at", ("R1", "O3")))  # O2 is no goal: skipped
-    plan = motion.step(1.0, lambda: 1.0)
+    plan = out.run(motion.step, 1.0, lambda: 1.0).plan
     assert seen == [None, frozenset({("robot-at", ("R1", "O3"))})]
     assert plan is not None and plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
 
@@ -235,62 +254,63 @@ def _moved(percepts: list[Entity], target_angle: float) -> list[Entity]:
 def test_a_restart_drops_the_plan_sends_zero_until_a_fresh_plan_and_asks_for_one(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
     restarts: list[str] = []
-    belief = BeliefLevel(interp, board, out, resume_after=0.5, on_restart=restarts.append)
-    state = StateLevel(interp, board, out, "R1", stale_after=0.5)
-    motion = MotionLevel(goal_planner, interp, board, out)
+    belief = BeliefLevel(interp, board, resume_after=0.5, on_restart=restarts.append)
+    state = StateLevel(interp, board, out.control, "R1", stale_after=0.5)
+    motion = MotionLevel(goal_planner, interp, board)
     percepts = read_percepts(TABLE1)
-    belief.step(sample(percepts, seq=1, at=0.0), 0.0)
+    out.run(belief.step, sample(percepts, seq=1, at=0.0), 0.0)
     assert restarts == [] and board.epoch == 0
-    state.step(0.0)
+    out.run(state.step, 0.0)
     assert out.controls[-1][2] == "awaiting-plan"  # no plan yet: zero, said as such
     assert set(out.controls[-1][0][("robot", "R1")].values()) == {0.0}
-    before = motion.step(0.0, lambda: 0.0)
+    before = out.run(motion.step, 0.0, lambda: 0.0).plan
     assert before is not None and before.epoch == 0
-    state.step(0.05)
+    out.run(state.step, 0.05)
     assert out.controls[-1][2] == "" and out.controls[-1][0][("robot", "R1")]["move-rate"] > 0
 
     # a simulator restarted: its seq starts again, 3 s later
-    belief.step(sample(percepts, seq=0, at=3.0), 3.0)
+    out.run(belief.step, sample(percepts, seq=0, at=3.0), 3.0)
     assert board.epoch == 1 and len(restarts) == 1 and "resumed after 3.00 s" in restarts[0]
     assert board.plan.hold and board.plan.intentions == () and board.plan.version == before.version + 1
     assert board.task_goals is None
     assert "percepts-restarted" in out.kinds()
-    state.step(3.01)
+    out.run(state.step, 3.01)
     controls, smp, note = out.controls[-1]
     assert note == "awaiting-plan" and smp is not None and smp.seq == 0
     assert set(controls[("robot", "R1")].values()) == {0.0}
     assert board.outcome is not None and board.outcome.waiting
-    assert MonitorLevel(board, out, lambda _: None).step(3.01) is None  # nothing to judge while waiting
+    assert out.run(MonitorLevel(board, lambda _: None).step, 3.01) is None  # nothing to judge while waiting
 
-    plan = motion.step(3.02, lambda: 3.02)
+    plan = out.run(motion.step, 3.02, lambda: 3.02).plan
     assert plan is not None and plan.epoch == 1 and not plan.hold
-    state.step(3.05)
+    out.run(state.step, 3.05)
     assert out.controls[-1][2] == "" and out.controls[-1][0][("robot", "R1")]["move-rate"] > 0
 
 
 def test_a_plan_made_from_percepts_before_a_restart_is_discarded(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
-    belief = BeliefLevel(interp, board, out, resume_after=0.5)
+    belief = BeliefLevel(interp, board, resume_after=0.5)
     percepts = read_percepts(TABLE1)
-    belief.step(sample(percepts, seq=1, at=0.0), 0.0)
+    out.run(belief.step, sample(percepts, seq=1, at=0.0), 0.0)
 
     def planner_during_which_the_percepts_restart(
         percepts: Any, interpreter: Interpreter, ledger: Ledger, goals: Any = None
     ) -> list[Intention]:
-        belief.step(sample(_moved(percepts, 10.0), seq=0, at=5.0), 5.0)  # meanwhile, on the belief thread
+        # meanwhile, on the belief thread
+        out.run(belief.step, sample(_moved(percepts, 10.0), seq=0, at=5.0), 5.0)
         return goal_planner(percepts, interpreter, ledger, goals)
 
-    motion = MotionLevel(planner_during_which_the_percepts_restart, interp, board, out)
-    assert motion.step(0.0, lambda: 0.0) is None
+    motion = MotionLevel(planner_during_which_the_percepts_restart, interp, board)
+    assert out.run(motion.step, 0.0, lambda: 0.0).plan is None
     assert motion.discarded == 1 and board.plan.hold and board.plan.epoch == 1
     assert "restarted" in motion.reason  # it asks again at once
 
 
 def test_a_failed_state_step_sends_a_zero_control_and_raises(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
-    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1), at=0.0), 0.0)
+    out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1), at=0.0), 0.0)
     board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
-    state = StateLevel(interp, board, out, "R1")
+    state = StateLevel(interp, board, out.control, "R1")
 
     def broken(*_: Any) -> Any:
         raise RuntimeError("execution bug")
@@ -298,7 +318,7 @@ def test_a_failed_state_step_sends_a_zero_control_and_raises(interp: Interpreter
     state.interpreter = Interpreter(interp.kb)
     state.interpreter.execution.run = broken  # type: ignore[method-assign]  # a failing cycle
     with pytest.raises(RuntimeError, match="execution bug"):
-        state.step(0.01)
+        out.run(state.step, 0.01)
     controls, _, note = out.controls[-1]
     assert note == "state-error" and set(controls[("robot", "R1")].values()) == {0.0}
 
@@ -325,11 +345,11 @@ def test_swapping_the_knowledge_keeps_a_plan_it_accepts_and_takes_effect_on_the_
     (kb_dir / "skills.lisp").write_text(_skills_text(*SLOWER))
     slower = Interpreter(load(kb_dir))
     board, out = Board(), Recorder()
-    belief = BeliefLevel(interp, board, out)
-    state = StateLevel(interp, board, out, "R1")
-    belief.step(sample(read_percepts(TABLE1), seq=1, at=0.0), 0.0)
+    belief = BeliefLevel(interp, board)
+    state = StateLevel(interp, board, out.control, "R1")
+    out.run(belief.step, sample(read_percepts(TABLE1), seq=1, at=0.0), 0.0)
     board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
-    state.step(0.01)
+    out.run(state.step, 0.01)
     old_rate = out.controls[-1][0][("robot", "R1")]["move-rate"]
     version = board.plan.version
 
@@ -339,7 +359,7 @@ def test_swapping_the_knowledge_keeps_a_plan_it_accepts_and_takes_effect_on_the_
 
     assert board.swap(assign, slower.execution.check, 0.02) == ""
     assert board.plan.version == version and board.generation == 1 and board.plan.generation == 1
-    state.step(0.03)  # the beliefs were inferred with the old knowledge: this cycle infers again
+    out.run(state.step, 0.03)  # the beliefs were inferred with the old knowledge: this cycle infers again
     assert out.controls[-1][0][("robot", "R1")]["move-rate"] == pytest.approx(old_rate / 2)
 
 
@@ -354,9 +374,9 @@ def test_swapping_in_knowledge_that_refuses_the_plan_holds_it(interp: Interprete
     (kb_dir / "skills.lisp").write_text(_skills_text("(move-to ?r ?o)", "(go-to ?r ?o)"))
     renamed = Interpreter(load(kb_dir))
     board, out = Board(), Recorder()
-    BeliefLevel(interp, board, out).step(sample(read_percepts(TABLE1), seq=1, at=0.0), 0.0)
+    out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1), seq=1, at=0.0), 0.0)
     board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
-    state = StateLevel(interp, board, out, "R1")
+    state = StateLevel(interp, board, out.control, "R1")
 
     def assign() -> None:
         state.interpreter = renamed
@@ -364,7 +384,7 @@ def test_swapping_in_knowledge_that_refuses_the_plan_holds_it(interp: Interprete
     dropped = board.swap(assign, renamed.execution.check, 0.02)
     assert "refuses plan 1" in dropped and "move-to" in dropped
     assert board.plan.hold
-    state.step(0.03)
+    out.run(state.step, 0.03)
     assert out.controls[-1][2] == "awaiting-plan"
     # a plan the motion level made with the knowledge before the swap is not installed
     assert board.set_plan(parse_intentions("(move-to R1 O3)"), "x", "", 0.04, 0.0, generation=0) is None

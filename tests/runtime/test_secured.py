@@ -23,12 +23,13 @@ import pytest
 import zenoh
 
 from pug_agent.cli import build_parser
-from pug_agent.runtime.run import Child, Runner, _zenoh_flags
+from pug_agent.runtime.children import Child, mesh_flags
 from pug_agent.transport.codec import ControlMsg, StatusMsg, WorldMsg, decode, encode, to_wire
 from pug_agent.transport.order import new_publisher_id
 from pug_agent.transport.security import Profile, init_profile
 from pug_agent.transport.session import endpoint, free_tcp_port, wait_matched
 from pug_agent.transport.topics import Topics
+from pug_sim.run import Runner
 from tests.schema_util import validate
 from tests.transport.loopback import Collector
 from tests.transport.secured import (
@@ -69,7 +70,7 @@ def secured_sim(tmp_path: Path) -> Iterator[SecuredSim]:
     with zenoh.open(role_config(profile, "tools", [own], [])) as session:
         tokens = Tokens(session)
         world = Collector(session, R1.world)
-        flags = _zenoh_flags(sim_ep, [own], profile.config("sim"))
+        flags = mesh_flags(sim_ep, [own], profile.config("sim"))
         child = Child("sim", [*PUG, "sim", "--rate", "50", *flags], tmp_path / "sim.txt")
         child.start()
         try:

@@ -11,7 +11,10 @@ from foxglove.messages import FrameTransforms, Log, SceneUpdate
 
 from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
-from pug_agent.runtime.cascade import BeliefLevel, Board, MotionLevel, PerceptSample
+from pug_agent.runtime.board import Board, PerceptSample
+from pug_agent.runtime.levels.belief import BeliefLevel
+from pug_agent.runtime.levels.motion import MotionLevel
+from pug_agent.runtime.trace import Tracer, tick
 from pug_agent.skills import parse_intentions
 from pug_agent.transport.codec import EventMsg, TraceItem, TraceMsg, WorldMsg, decode, encode
 from pug_sim.node import world_entities
@@ -81,10 +84,12 @@ def planned(robot_kb: Any, percept_seq: int = 0, plan: str = PLAN) -> tuple[Reco
     """What the motion level publishes for ``plan`` made from Table 1's percepts numbered ``percept_seq``:
     the recorder, and the ``trajectory`` trace as received."""
     board, out = Board(), Recorder()
+    seen = [Tracer(out)]
     interp = Interpreter(robot_kb)
-    BeliefLevel(interp, board, out).step(PerceptSample(read_percepts(TABLE1), percept_seq, 0.0, 0.0), 0.0)
-    motion = MotionLevel(lambda *_a, **_k: parse_intentions(plan), Interpreter(robot_kb), board, out)
-    motion.step(0.0, lambda: 0.0)
+    first = PerceptSample(read_percepts(TABLE1), percept_seq, 0.0, 0.0)
+    tick(seen, BeliefLevel(interp, board).step, first, 0.0)
+    motion = MotionLevel(lambda *_a, **_k: parse_intentions(plan), Interpreter(robot_kb), board)
+    tick(seen, motion.step, 0.0, lambda: 0.0)
     level, cycle, items = next(t for t in out.traces if t[0] == "trajectory")
     return out, wire(level, cycle, items)
 

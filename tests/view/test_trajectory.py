@@ -6,7 +6,7 @@ from typing import Any
 
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
-from pug_agent.runtime.cascade import TRAJECTORY_ITEMS, trajectory_items
+from pug_agent.runtime.trace import TRAJECTORY_ITEMS, trajectory_items
 from pug_agent.simulation import Trajectory
 from pug_agent.transport.codec import MAX_PAYLOAD, TraceItem, TraceMsg, encode
 from tests.conftest import TABLE1

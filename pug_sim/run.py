@@ -1,102 +1,44 @@
 """``pug run``: the simulator, the agent and the logger as three child processes on loopback.
 
 The processes form a full mesh of Zenoh peers on ``tcp/127.0.0.1``, multicast
-scouting off: each listens on its own free port and connects to those started
-before it (``pug run`` itself first, then the logger, the agent, the
-simulator), waiting for each one's liveliness token before starting the next,
-so the logger hears everything and the agent is ready when the world starts
-moving.  ``pug run`` watches the events and the ground truth, prints progress
-once a second, and ends with a summary: reached or not, collisions, simulated
-time, and where the log is.
+scouting off (:class:`pug_agent.runtime.children.Children`): each listens on its
+own free port and connects to those started before it (``pug run`` itself
+first, then the logger, the agent, the simulator), waiting for each one's
+liveliness token before starting the next, so the logger hears everything and
+the agent is ready when the world starts moving.  ``pug run`` watches the events
+and the ground truth, prints progress once a second, and ends with a summary:
+reached or not, collisions, simulated time, and where the log is.
 
 Children run in their own sessions (a Ctrl-C reaches ``pug run`` only, which
 stops them in order: simulator, agent, then logger), and get SIGTERM if
 ``pug run`` dies.  Only the PIDs started here are ever signalled.
+
+It lives with the simulator because it reads the world file (the targets, the
+robot's id): ``pug_agent`` never imports ``pug_sim``; this command joins
+``pug`` through the ``pug.commands`` entry points, as ``pug sim`` does.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import json
 import logging
 import math
 import signal
-import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from pug_agent.runtime.children import ChildError, Children
+
 log = logging.getLogger("pug.run")
 
-START_TIMEOUT = 20.0  # seconds for a child to declare its liveliness token
-STOP_TIMEOUT = 5.0  # seconds for a child to exit after SIGINT, before SIGTERM and SIGKILL
 SETTLE = 0.5  # seconds to keep running after arrival, so the log holds the robot at rest
-
-
-def _pdeathsig() -> None:  # runs in the child between fork and exec
-    try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
-@dataclass
-class Child:
-    name: str
-    argv: list[str]
-    output: Path
-    proc: subprocess.Popen[bytes] | None = None
-    _file: Any = None
-
-    def start(self) -> None:
-        self._file = self.output.open("wb")
-        self.proc = subprocess.Popen(
-            self.argv,
-            stdin=subprocess.DEVNULL,
-            stdout=self._file,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-            preexec_fn=_pdeathsig if sys.platform.startswith("linux") else None,
-        )
-
-    @property
-    def pid(self) -> int | None:
-        return None if self.proc is None else self.proc.pid
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def stop(self, timeout: float = STOP_TIMEOUT) -> int | None:
-        """SIGINT, then SIGTERM, then SIGKILL, to this child's PID only; its exit code."""
-        p = self.proc
-        if p is None:
-            return None
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if p.poll() is not None:
-                break
-            with contextlib.suppress(ProcessLookupError):
-                p.send_signal(sig)
-            try:
-                p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                log.warning("%s (pid %d) ignored %s", self.name, p.pid, sig.name)
-        if self._file is not None:
-            self._file.close()
-        return p.returncode
-
-    def tail(self, lines: int = 15) -> str:
-        try:
-            text = self.output.read_text(errors="replace").splitlines()
-        except OSError:
-            return ""
-        return "\n".join(text[-lines:])
+STOP_ORDER = ("sim", "agent", "logger")  # the world first, then the controller, the recorder last
 
 
 @dataclass
@@ -105,7 +47,6 @@ class Watch:
 
     targets: set[str]
     robot: str
-    alive: set[str] = field(default_factory=set)
     arrived: set[str] = field(default_factory=set)
     collisions: list[str] = field(default_factory=list)
     sim_time: float = 0.0
@@ -125,21 +66,12 @@ def default_out_dir() -> Path:
     return Path("pug-runs") / time.strftime("run-%Y%m%d-%H%M%S")
 
 
-def _zenoh_flags(listen: str, connect: Sequence[str], config: Path | None = None) -> list[str]:
-    flags = ["--mode", "peer", "--no-multicast-scouting", "--listen", listen]
-    for c in connect:
-        flags += ["--connect", c]
-    if config is not None:
-        flags += ["--config", str(config)]
-    return flags
-
-
 class Runner:
     def __init__(self, args: argparse.Namespace, out: TextIO) -> None:
         self.args = args
         self.out = out
         self.stop = threading.Event()
-        self.children: list[Child] = []
+        self.children: Children | None = None
         self.failed: ChildError | None = None
 
     def say(self, text: str) -> None:
@@ -223,30 +155,10 @@ class Runner:
                         if o is not None:
                             watch.gaps[oid] = math.hypot(o[0] - rx, o[1] - ry) - o[2] - rr
 
-        def on_alive(sample: zenoh.Sample) -> None:
-            name = str(sample.key_expr).rsplit("/", 1)[-1]
-            with watch.changed:
-                if sample.kind == zenoh.SampleKind.PUT:
-                    watch.alive.add(name)
-                else:
-                    watch.alive.discard(name)
-                watch.changed.notify_all()
-
         return [
             session.declare_subscriber(topics.events, on_event),
             session.declare_subscriber(topics.world, on_world),
-            session.liveliness().declare_subscriber(topics.alive_all, on_alive, history=True),
         ]
-
-    def _wait_alive(self, watch: Watch, child: Child, token: str) -> bool:
-        deadline = time.monotonic() + START_TIMEOUT
-        with watch.changed:
-            while token not in watch.alive:
-                left = deadline - time.monotonic()
-                if left <= 0 or self.stop.is_set() or not child.alive():
-                    return False
-                watch.changed.wait(min(left, 0.2))
-        return True
 
     def _query_status(self, session: Any, robot: str, process: str) -> dict[str, Any] | None:
         from pug_agent.transport.codec import StatusMsg, decode, to_wire
@@ -270,6 +182,7 @@ class Runner:
         from pug_agent.logs.paths import next_free
         from pug_agent.transport.security import init_profile
         from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
+        from pug_agent.transport.topics import Topics
 
         world_path, kb_paths, world = self.prepare()
         robot = self.args.robot or world.robot.id
@@ -281,23 +194,24 @@ class Runner:
         profile = init_profile(out_dir / "secure", force=True) if self.args.secure else None
         roles = {"run": "tools", "logger": "log", "agent": "agent", "sim": "sim"}
         configs = {k: profile.config(r) if profile else None for k, r in roles.items()}
-        ports = [free_tcp_port() for _ in range(4)]
-        eps = [endpoint(p, "tls" if profile else "tcp") for p in ports]  # run, logger, agent, sim
+        scheme = "tls" if profile else "tcp"
+        own_ep = endpoint(free_tcp_port(), scheme)
         py = [sys.executable, "-m", "pug_agent.cli"]
         logger_argv = [*py, "log", "record", "--robot", robot, "--out", str(log_path)]
         agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *self.args.agent_arg]
         sim_argv = [*py, "sim", "--world", str(world_path), "--robot", robot, *self.args.sim_arg]
-        plan = [  # (child, its liveliness token's process name, argv, listen, connect)
-            ("logger", "log", logger_argv, eps[1], eps[:1]),
-            ("agent", "agent", agent_argv, eps[2], eps[:2]),
-            ("sim", "sim", sim_argv, eps[3], eps[:3]),
+        plan = [  # (child, its liveliness token's process name, argv), each meshed with those before
+            ("logger", "log", logger_argv),
+            ("agent", "agent", agent_argv),
+            ("sim", "sim", sim_argv),
         ]
         if self.args.no_log:
             plan = plan[1:]
         watch = Watch(targets, robot)
         started = time.monotonic()
         own = configs["run"]
-        with zenoh.open(loopback_config([eps[0]], [], str(own) if own else None)) as session:
+        with zenoh.open(loopback_config([own_ep], [], str(own) if own else None)) as session:
+            children = self.children = Children(session, own_ep, out_dir, scheme=scheme)
             subs = self._subscribe(session, watch)
             statuses: dict[str, dict[str, Any] | None] = {}
             ok = False
@@ -308,15 +222,12 @@ class Runner:
                     self.say(f"pug run: world {world_path}, robot {robot}, targets {names}")
                     if profile is not None:
                         self.say(f"  secured: mutual TLS, access control per role ({profile.folder})")
-                    for name, token, argv, listen, connect in plan:
+                    for name, token, argv in plan:
                         if self.stop.is_set():  # interrupted while the view waited for Foxglove
                             break
-                        argv = [*argv, *_zenoh_flags(listen, connect, configs[name])]
-                        child = Child(name, argv, out_dir / f"{name}.txt")
-                        child.start()
-                        self.children.append(child)
+                        child = children.spawn(name, argv, config=configs[name])
                         self.say(f"  started {name} (pid {child.pid})")
-                        if not self._wait_alive(watch, child, token):
+                        if not children.started(child, Topics(robot).alive(token), cancel=self.stop):
                             if self.stop.is_set():
                                 break
                             raise ChildError(child, "did not start (no liveliness token)")
@@ -325,7 +236,7 @@ class Runner:
                     self.failed = exc
                 statuses = {n: self._query_status(session, robot, n) for n in ("agent", "sim", "log")}
             finally:
-                codes = self._stop_children()
+                codes = children.close(STOP_ORDER)
                 if view is not None:
                     view.stop()
                 for s in subs:
@@ -358,9 +269,9 @@ class Runner:
         arrived_at: float | None = None
         while not self.stop.is_set():
             now = time.monotonic()
-            for c in self.children:
-                if not c.alive():
-                    raise ChildError(c, f"exited with code {c.proc.returncode if c.proc else '?'}")
+            gone = self.children.exited() if self.children is not None else None
+            if gone is not None:
+                raise ChildError(gone, f"exited with code {gone.returncode}")
             with watch.changed:
                 lines, watch.pending_lines = watch.pending_lines, []
                 done = watch.done()
@@ -390,13 +301,6 @@ class Runner:
         )
         gap = "  ".join(f"gap to {k} {v:5.2f}" for k, v in sorted(gaps.items()))
         return f"  t {t:6.2f} s  {where}  {gap}"
-
-    def _stop_children(self) -> dict[str, int | None]:
-        codes: dict[str, int | None] = {}
-        order = {"sim": 0, "agent": 1, "logger": 2}
-        for c in sorted(self.children, key=lambda c: order.get(c.name, 9)):
-            codes[c.name] = c.stop()
-        return codes
 
     def _summary(
         self,
@@ -459,12 +363,6 @@ class Runner:
         if r["rejected"]:
             self._line("rejected messages: " + ", ".join(f"{k} {v}" for k, v in r["rejected"].items()))
         self._line(f"log: {r['log'] or '(none)'}")
-
-
-class ChildError(Exception):
-    def __init__(self, child: Child, what: str) -> None:
-        super().__init__(f"{child.name} (pid {child.pid}) {what}")
-        self.child = child
 
 
 # --------------------------------------------------------------------------- command line
@@ -530,6 +428,5 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        for c in runner.children:
-            if c.alive():
-                c.stop()
+        if runner.children is not None:
+            runner.children.stop(STOP_ORDER)
