@@ -48,7 +48,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from pug_agent.logs.read import read_log  # noqa: E402
-from pug_agent.runtime.run import Child, _zenoh_flags  # noqa: E402
+from pug_agent.runtime.children import Child, mesh_flags  # noqa: E402
 from pug_agent.transport import fuzz  # noqa: E402
 from pug_agent.transport.codec import (  # noqa: E402
     ControlMsg,
@@ -157,7 +157,7 @@ class Soak:
     def spawn(self, name: str, args: list[str]) -> Child:
         listen = endpoint(free_tcp_port(), "tls")
         role = PROCESS[name]
-        flags = _zenoh_flags(listen, list(self.endpoints), self.profile.config(role))
+        flags = mesh_flags(listen, list(self.endpoints), self.profile.config(role))
         self.incarnations[name] += 1
         child = Child(name, [*PUG, *args, *flags], self.out / f"{name}-{self.incarnations[name]}.txt")
         child.start()
