@@ -7,18 +7,32 @@ Stable interface:
   ``--listen ENDPOINT`` (repeatable), ``--config FILE`` (a Zenoh JSON5 configuration),
   ``--no-multicast-scouting``, ``--cfg KEY:VALUE`` (any configuration path, VALUE in JSON5), and
   ``--insecure`` (leave protected mode).
-* ``config_from_args(args) -> zenoh.Config``: the file first, then each flag on top of it, then protected
-  mode (:mod:`.protected`): without a security configuration or ``--insecure``, loopback only.
+* ``config_from_args(args) -> zenoh.Config``: the file first, then :func:`pug_defaults`, then each flag
+  on top of them, then protected mode (:mod:`.protected`): without a security configuration or
+  ``--insecure``, loopback only.
 * ``loopback_config(listen, connect, config=None) -> zenoh.Config``: peer mode, multicast scouting off,
   the given ``tcp/127.0.0.1:PORT`` (or ``tls/...``) endpoints, on top of a configuration file if given
-  (a role's file of the secured profile); what tests and ``pug run`` use.
+  (a role's file of the secured profile) and of :func:`pug_defaults`; what tests and ``pug run`` use.
+* ``pug_defaults(conf)``: what every pug session sets over Zenoh's defaults: shared memory off.
 * ``free_tcp_port()``: a TCP port on 127.0.0.1 that was free a moment ago; ``endpoint(port, protocol)``.
 * ``wait_matched(publisher, timeout) -> bool``: wait until a subscriber matches the publisher, since
   samples put before that are lost.
 
 Zenoh peers do not relay for one another: with several processes, either every process listens on its
 own endpoint and connects to the others, or they all connect to one that listens and also listen
-themselves so that gossip can link them (see FIELD-NOTES).
+themselves so that gossip can link them.
+
+**Shared memory is off** (``transport/shared_memory/enabled: false``) in every pug session. eclipse-zenoh
+1.6 and later turn it on by default and copy every payload of 3072 bytes or more (a trajectory trace, the
+percepts of a scene of some 30 objects) into a 16 MiB pool of its own per sending session, which the
+receiving process maps and locks in memory (``mlock``) on the first such sample. The receiver never
+unmaps a pool, not even after the sending process has exited, so a long-lived logger or agent grew by
+16 MiB (plus 1.25 MiB of the sender's metadata) for every restart of a peer that sent it one large
+message. Off on the receiver is enough: a peer announces at link time whether it reads shared memory,
+and a sender only uses it towards peers that do. The cost is one copy through the loopback socket for
+large payloads (``bench/zenoh_memory.py`` measures both). The order is the configuration file, then
+:func:`pug_defaults`, then the flags: a file's ``shared_memory`` setting is overridden, and
+``--cfg transport/shared_memory/enabled:true`` turns it back on for one process.
 """
 
 from __future__ import annotations
@@ -62,6 +76,18 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
     )
 
 
+SHARED_MEMORY = "transport/shared_memory/enabled"
+
+
+def pug_defaults(conf: zenoh.Config) -> None:
+    """Set, in place, what every pug session changes from Zenoh's defaults: shared memory off.
+
+    Zenoh's receiver keeps each sending session's 16 MiB shared-memory pool mapped and locked for its own
+    lifetime (see the module's docstring), so a long-lived process would grow with every peer restart.
+    """
+    conf.insert_json5(SHARED_MEMORY, "false")
+
+
 def config_from_args(args: argparse.Namespace) -> zenoh.Config:
     """A Zenoh configuration from the flags of :func:`add_zenoh_args`; ``ValueError`` if one is bad."""
     path = getattr(args, "config", None)
@@ -69,6 +95,7 @@ def config_from_args(args: argparse.Namespace) -> zenoh.Config:
         conf = zenoh.Config.from_file(path) if path else zenoh.Config()
     except zenoh.ZError as exc:
         raise ValueError(f"--config {path}: {exc}") from None
+    pug_defaults(conf)
     settings: list[tuple[str, str]] = []
     if getattr(args, "mode", None):
         settings.append(("mode", json.dumps(args.mode)))
@@ -98,6 +125,7 @@ def loopback_config(listen: list[str], connect: list[str], config: str | None = 
     ``config`` is a Zenoh configuration file to start from (e.g. a role's file of the secured profile).
     """
     conf = zenoh.Config.from_file(config) if config else zenoh.Config()
+    pug_defaults(conf)
     conf.insert_json5("mode", '"peer"')
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
