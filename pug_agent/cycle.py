@@ -9,42 +9,16 @@ cycles (which achievements have paid) for programs that run cycle after cycle.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
-from pug_agent.inference import BeliefState, Diagnostic, Inference, InstanceKey
+from pug_agent.inference import BeliefState, Inference
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
-from pug_agent.motives import Ledger, Utilities, UtilityEntry, goals
-from pug_agent.processes import Changes, Prediction, Projection
-from pug_agent.skills import Controls, Execution, Intention, IntentionResult
+from pug_agent.motives import Ledger, Utilities, goals
+from pug_agent.processes import Projection
+from pug_agent.results import CycleResult
+from pug_agent.skills import Execution, Intention
 
 DEFAULT_THRESHOLD = 0.5
-
-
-@dataclass
-class CycleResult:
-    state: BeliefState
-    utilities: dict[InstanceKey, UtilityEntry]
-    goals: list[UtilityEntry]
-    intentions: list[IntentionResult]
-    controls: Controls
-    predictions: list[Prediction]
-    changes: Changes
-    next_percepts: list[Entity]
-    ledger: Ledger
-    diagnostics: list[Diagnostic] = field(default_factory=list)
-
-    @property
-    def beliefs(self) -> list[Entity]:
-        return self.state.beliefs()
-
-    def utility(self, key: InstanceKey) -> float:
-        e = self.utilities.get(key)
-        return 0.0 if e is None else e.utility
-
-    @property
-    def total_utility(self) -> float:
-        return sum(e.utility for e in self.utilities.values())
 
 
 class Interpreter:

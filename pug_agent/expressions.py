@@ -12,98 +12,28 @@ from __future__ import annotations
 
 import math
 import operator
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
-
-from pug_agent.errors import LanguageError, Span
-from pug_agent.language.reader import Node, Number, SList, String, Symbol
 
 Value = float | str | bool
 Env = list[Any]  # slot values: float | str | bool
 Compiled = Callable[[Env], Any]
 
 
-# --------------------------------------------------------------------------- syntax
-
-
-@dataclass(frozen=True, slots=True)
-class Const:
-    value: float | str
-    span: Span | None = field(default=None, compare=False, repr=False)
-
-
-@dataclass(frozen=True, slots=True)
-class Var:
-    name: str  # with its leading '?'
-    span: Span | None = field(default=None, compare=False, repr=False)
-
-
-@dataclass(frozen=True, slots=True)
-class Mismatch:
-    """``$mismatch``: one minus the veracity of a skill's target instance."""
-
-    span: Span | None = field(default=None, compare=False, repr=False)
-
-
-@dataclass(frozen=True, slots=True)
-class TrueLit:
-    """``t`` as the last test of a ``cond``."""
-
-    span: Span | None = field(default=None, compare=False, repr=False)
-
-
-@dataclass(frozen=True, slots=True)
-class Call:
-    op: str
-    args: tuple[Expr, ...]
-    span: Span | None = field(default=None, compare=False, repr=False)
-
-
-@dataclass(frozen=True, slots=True)
-class Cond:
-    clauses: tuple[tuple[Expr, Expr], ...]
-    span: Span | None = field(default=None, compare=False, repr=False)
-
-
-Expr = Const | Var | Mismatch | TrueLit | Call | Cond
-
-MISMATCH = "$mismatch"
-
-
-def variables(expr: Expr) -> list[Var]:
-    """Every variable occurrence in an expression, in reading order."""
-    out: list[Var] = []
-
-    def walk(e: Expr) -> None:
-        if isinstance(e, Var):
-            out.append(e)
-        elif isinstance(e, Call):
-            for a in e.args:
-                walk(a)
-        elif isinstance(e, Cond):
-            for test, value in e.clauses:
-                walk(test)
-                walk(value)
-
-    walk(expr)
-    return out
-
-
-def uses_mismatch(expr: Expr) -> Mismatch | None:
-    if isinstance(expr, Mismatch):
-        return expr
-    children: Sequence[Expr] = ()
-    if isinstance(expr, Call):
-        children = expr.args
-    elif isinstance(expr, Cond):
-        children = [x for clause in expr.clauses for x in clause]
-    for c in children:
-        found = uses_mismatch(c)
-        if found is not None:
-            return found
-    return None
-
+from pug_agent.language.expressions import (  # noqa: E402, F401  # the syntax, shared while this module lives
+    MISMATCH,
+    Call,
+    Cond,
+    Const,
+    Expr,
+    Mismatch,
+    TrueLit,
+    Var,
+    build,
+    uses_mismatch,
+    variables,
+)
 
 # --------------------------------------------------------------------------- builtins
 
@@ -217,73 +147,6 @@ BUILTINS: Mapping[str, Builtin] = {
 SPECIAL_FORMS = ("and", "or", "cond")
 COMPARISONS = frozenset({"<", ">", "<=", ">=", "=", "/="})
 SYMBOL_ARGS = frozenset({"=", "/="})  # bare symbols are constants only where equality is asked
-
-
-# --------------------------------------------------------------------------- building
-
-
-def build(node: Node, errors: list[LanguageError], *, allow_mismatch: bool, symbols_ok: bool = False) -> Expr:
-    """Build an expression from a reader node, appending every problem found to ``errors``."""
-    if isinstance(node, Number):
-        return Const(node.value, node.span)
-    if isinstance(node, String):
-        errors.append(LanguageError("strings are not values in expressions", node.span))
-        return Const(0.0, node.span)
-    if isinstance(node, Symbol):
-        name = node.name
-        if name.startswith("?") and len(name) > 1:
-            return Var(name, node.span)
-        if name == MISMATCH:
-            if not allow_mismatch:
-                errors.append(LanguageError("$mismatch may only appear in a skill's :control", node.span))
-            return Mismatch(node.span)
-        if name == "t":
-            return TrueLit(node.span)
-        if symbols_ok and not name.startswith(("$", "^", ":")):
-            return Const(name, node.span)
-        errors.append(
-            LanguageError(
-                f"unknown name '{name}' in an expression (variables start with '?')", node.span
-            )
-        )
-        return Const(0.0, node.span)
-    # a list: an operator application
-    if len(node.items) == 0 or node.bracket != "(":
-        errors.append(LanguageError("expected an expression, found an empty list", node.span))
-        return Const(0.0, node.span)
-    head = node.items[0]
-    if not isinstance(head, Symbol):
-        errors.append(LanguageError(f"expected an operator name, found {head}", head.span))
-        return Const(0.0, node.span)
-    op = head.name
-    rest = node.items[1:]
-    if op == "cond":
-        clauses = []
-        for clause in rest:
-            if not isinstance(clause, SList) or len(clause.items) != 2:
-                errors.append(LanguageError("a cond clause is (TEST VALUE)", clause.span))
-                continue
-            test = build(clause.items[0], errors, allow_mismatch=allow_mismatch)
-            value = build(clause.items[1], errors, allow_mismatch=allow_mismatch)
-            clauses.append((test, value))
-        if not rest:
-            errors.append(LanguageError("cond needs at least one clause", node.span))
-        return Cond(tuple(clauses), node.span)
-    if op in ("and", "or"):
-        args = tuple(build(a, errors, allow_mismatch=allow_mismatch) for a in rest)
-        return Call(op, args, node.span)
-    builtin = BUILTINS.get(op)
-    if builtin is None:
-        errors.append(LanguageError(f"unknown function '{op}'", head.span))
-        return Const(0.0, node.span)
-    n = len(rest)
-    if n < builtin.min_args or (builtin.max_args is not None and n > builtin.max_args):
-        errors.append(
-            LanguageError(f"'{op}' takes {builtin.arity_text()}, got {n}", node.span)
-        )
-    sym_ok = op in SYMBOL_ARGS
-    args = tuple(build(a, errors, allow_mismatch=allow_mismatch, symbols_ok=sym_ok) for a in rest)
-    return Call(op, args, node.span)
 
 
 # --------------------------------------------------------------------------- compiling

@@ -3,7 +3,8 @@
 :func:`load` reads every file, builds its elements, checks what spans files
 (control attributes declared, unique skill and process names) and raises one
 :class:`ErrorList` naming every problem.  The resulting :class:`KnowledgeBase`
-holds the elements; :mod:`pug_agent.cycle` compiles them for running.
+holds the elements and their lowering to the IR (:mod:`pug_agent.compiler`), which makes every
+check of meaning (functions, arity, types).
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from pug_agent.compiler import ir
+from pug_agent.compiler.lower import lower_elements
 from pug_agent.errors import ErrorList, LanguageError, PugError
 from pug_agent.language.elements import (
     Concept,
@@ -46,6 +49,18 @@ class KnowledgeBase:
             if s.name == name:
                 return s
         return None
+
+    def program(self) -> ir.Program:
+        """The knowledge lowered to the IR (once; kept with the knowledge base), or :class:`ErrorList`."""
+        got = self._compiled.get("program")
+        if got is None:
+            got, errors = lower_elements(
+                self.concepts, self.motives, self.skills, self.processes, self.control_attrs()
+            )
+            if errors:
+                raise ErrorList(errors)
+            self._compiled["program"] = got
+        return got  # type: ignore[return-value]
 
     def control_attrs(self) -> dict[str, tuple[str, ...]]:
         """Declared control attributes by entity type, in declaration order."""
@@ -127,8 +142,13 @@ def _assemble(files: Sequence[KnowledgeFile], errors: list[PugError]) -> Knowled
         tuple(files), tuple(concepts), tuple(motives), tuple(skills), tuple(processes), tuple(controls)
     )
     errors.extend(_cross_checks(kb))
+    program, problems = lower_elements(
+        kb.concepts, kb.motives, kb.skills, kb.processes, kb.control_attrs()
+    )  # every check of meaning, even when the forms had errors: all of them are reported at once
+    errors.extend(problems)
     if errors:
         raise ErrorList(errors)
+    kb._compiled["program"] = program
     return kb
 
 

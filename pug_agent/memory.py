@@ -7,6 +7,7 @@ matched (percepts and *held* beliefs) by type and by ``(type, id)``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Iterator
 
 EntityId = str | tuple[str, ...]
@@ -46,6 +47,29 @@ class Entity:
     def __repr__(self) -> str:
         parts = [self.type, "^id", format_id(self.id), *(f"^{k} {v}" for k, v in self.attrs.items())]
         return f"({' '.join(parts)}) [{self.veracity:.3f}]"
+
+
+def check_percepts(percepts: Iterable[Entity]) -> None:
+    """Raise :class:`PugError` unless every attribute of every percept is a finite number or a name.
+
+    Knowledge only ever sees such values: the reader and the message codec refuse the rest, and
+    this catches an embedding program's own :class:`Entity` values.
+    """
+    for e in percepts:
+        for k, v in e.attrs.items():
+            c = v.__class__
+            if c is float:
+                if v - v == 0.0:  # type: ignore[operator]  # v is a float here
+                    continue
+            elif c is str or c is int:
+                continue
+            elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+                continue  # a subclass of float or int, such as numpy's
+            from pug_agent.errors import PugError
+
+            raise PugError(
+                f"percept ({e.type} ^id {format_id(e.id)}): ^{k} is {v!r}, not a finite number or a name"
+            )
 
 
 def format_id(ident: EntityId) -> str:

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from pug_agent.errors import Span
-from pug_agent.expressions import Const, Expr, Var
+from pug_agent.language.expressions import Const, Expr, Var
 
 Term = Var | Const
 

@@ -13,8 +13,8 @@ from __future__ import annotations
 import difflib
 from collections.abc import Iterable, Sequence
 
-from pug_agent import expressions as ex
 from pug_agent.errors import LanguageError, Span
+from pug_agent.language import expressions as ex
 from pug_agent.language.elements import (
     Bind,
     Concept,
@@ -332,7 +332,7 @@ class Builder:
         return None
 
     def expr(self, node: Node, bound: set[str], *, allow_mismatch: bool = False) -> ex.Expr:
-        expr = ex.build(node, self.errors, allow_mismatch=allow_mismatch)  # type: ignore[arg-type]
+        expr = ex.build(node, self.errors, allow_mismatch=allow_mismatch)
         for v in ex.variables(expr):
             if v.name not in bound:
                 self.error(f"unbound variable {v.name}", v.span)

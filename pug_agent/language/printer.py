@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from pug_agent import expressions as ex
+from pug_agent.language import expressions as ex
 from pug_agent.language.elements import (
     Concept,
     ControlDecl,

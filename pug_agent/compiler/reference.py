@@ -1,0 +1,491 @@
+"""The reference semantics: what a program means, written as plainly as possible.
+
+This is the definition the backends are tested against (tests/compiler/test_differential.py),
+and the slow path they fall back on for a match whose fast evaluation failed, so that every
+diagnostic comes from here.  It walks the IR directly: nested-loop joins over a
+:class:`~pug_agent.memory.Memory`, expressions evaluated node by node with every check.
+
+Rules of evaluation (docs/semantics.md):
+
+- every argument of a function is evaluated, left to right, before the function applies; only
+  ``and``, ``or`` and ``cond`` leave some unevaluated;
+- a function fails on an argument of the wrong type (a name where a number is needed), where it
+  is not defined (division by zero, log of a non-positive number, square root of a negative),
+  and when its result is not a finite number (overflow): a number that is not finite is never a
+  value.  A failure rejects that one match and is reported as a :class:`Diagnostic` at the
+  location of the failing expression;
+- a veracity is clamped to [0, 1]; of several matches giving one instance the highest veracity
+  wins, ties going to the smaller head attributes (:func:`attrs_rank`), so that nothing depends
+  on the order of the percepts.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Iterator, Mapping, Sequence
+from typing import Any
+
+from pug_agent.compiler import ir
+from pug_agent.compiler.builtins import EvaluationError, Type, is_number
+from pug_agent.errors import PugError, Span
+from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
+from pug_agent.memory import AttrValue, Entity, EntityId, Memory, check_percepts, format_id
+from pug_agent.motives import Contribution, Ledger, UtilityEntry, goals
+from pug_agent.processes import Changes, Prediction
+from pug_agent.results import CycleResult
+from pug_agent.skills import Controls, Intention, IntentionResult
+
+MAX_RECURSIVE_PASSES = 64
+_MISSING = object()
+Env = list[Any]
+
+
+class MatchError(Exception):
+    """One expression failed on one match: where, and why."""
+
+    def __init__(self, span: Span | None, message: str) -> None:
+        super().__init__(message)
+        self.span = span
+        self.message = message
+
+    def diagnostic(self, rule: ir.Rule) -> Diagnostic:
+        where = self.span.where() if self.span is not None else rule.where()
+        return Diagnostic(where, f"{rule.title()}: {self.message}")
+
+
+def _show(v: object) -> str:
+    if isinstance(v, str):
+        return f"the name {v}"
+    return repr(v)
+
+
+# --------------------------------------------------------------------------- expressions
+
+
+def evaluate(e: ir.Expr, env: Env) -> Any:
+    """The value of ``e`` on one match, or :class:`MatchError`."""
+    if isinstance(e, ir.Const):
+        return e.value
+    if isinstance(e, ir.Var):
+        return env[e.slot]
+    if isinstance(e, ir.Cond):
+        for test, value in e.clauses:
+            if evaluate(test, env):
+                return evaluate(value, env)
+        return evaluate(e.default, env)
+    fn = e.fn
+    if fn.lazy:  # and, or
+        stop = fn.name == "or"  # the value that decides
+        for a in e.args:
+            if evaluate(a, env) is stop:
+                return stop
+        return not stop
+    values = [evaluate(a, env) for a in e.args]
+    if fn.arg is Type.NUM:
+        for v in values:
+            if not is_number(v):
+                raise MatchError(e.span, f"'{fn.name}' expects a number, found {_show(v)}")
+    try:
+        out = fn.scalar(*values)
+    except EvaluationError as f:
+        raise MatchError(e.span, f.message) from None
+    if out.__class__ is float and not math.isfinite(out):
+        raise MatchError(e.span, f"the result of '{fn.name}' is not a finite number (overflow)")
+    return out
+
+
+def number(e: ir.Expr, env: Env, what: str) -> float:
+    """A value that must be a number (a veracity, utility, control or change)."""
+    v = evaluate(e, env)
+    if not is_number(v):
+        raise MatchError(e.span, f"{what} is not a number: {v!r}")
+    return float(v)
+
+
+def make_id(spec: ir.IdSpec, env: Env, span: Span | None) -> EntityId:
+    parts = []
+    for t in spec.terms:
+        v = t.value if isinstance(t, ir.Const) else env[t.slot]
+        if not isinstance(v, str):
+            raise MatchError(span, f"an id is made of names, found {_show(v)}")
+        parts.append(v)
+    return tuple(parts) if spec.compound else parts[0]
+
+
+def attrs_rank(attrs: Mapping[str, AttrValue]) -> tuple[tuple[str, tuple[int, Any]], ...]:
+    """The order that breaks ties between equally good matches: attribute by attribute (by name),
+    numbers before names, smaller first."""
+    return tuple(sorted((k, (0, v) if is_number(v) else (1, v)) for k, v in attrs.items()))
+
+
+# --------------------------------------------------------------------------- joins
+
+
+def run_steps(steps: Sequence[ir.Step], env: Env) -> bool:
+    """Run binds and tests in order; False when a test does not hold.  Failures raise :class:`MatchError`."""
+    for s in steps:
+        if isinstance(s, ir.Bind):
+            env[s.slot] = evaluate(s.expr, env)
+        elif not evaluate(s.expr, env):
+            return False
+    return True
+
+
+def lookup_id(m: ir.Match, env: Env) -> EntityId:
+    assert m.ids is not None
+    parts = [t.value if t.op is ir.Op.CONST else env[t.slot] for t in m.ids]
+    return tuple(parts) if m.compound else parts[0]  # type: ignore[arg-type,return-value]  # names, or never found
+
+
+def match_entity(m: ir.Match, ent: Entity, env: Env) -> bool:
+    """Whether ``ent`` matches element ``m`` given ``env``, binding its new variables into ``env``."""
+    if m.ids is not None and not m.lookup:
+        ident = ent.id
+        if m.compound:
+            if not isinstance(ident, tuple) or len(ident) != len(m.ids):
+                return False
+            parts: Sequence[object] = ident
+        else:
+            if isinstance(ident, tuple):
+                return False
+            parts = (ident,)
+        for t, part in zip(m.ids, parts, strict=True):
+            if not _term(t, part, env):
+                return False
+    for name, t in m.attrs:
+        v = ent.veracity if name == "veracity" else ent.attrs.get(name, _MISSING)
+        if v is _MISSING or not _term(t, v, env):
+            return False
+    return True
+
+
+def _term(t: ir.Term, v: object, env: Env) -> bool:
+    if t.op is ir.Op.BIND:
+        env[t.slot] = v
+        return True
+    want = t.value if t.op is ir.Op.CONST else env[t.slot]
+    return bool(v == want)
+
+
+def resume(rule: ir.Rule, k: int, env: Env, memory: Memory, diagnostics: list[Diagnostic]) -> Iterator[Env]:
+    """Every match of ``rule`` extending ``env``, in which element ``k`` has just matched (-1:
+    none yet): the steps after element ``k``, then the elements after it.  A step that fails
+    rejects that partial match with a diagnostic.  Each match is yielded as a fresh list."""
+    join = rule.join
+    steps = join.before if k < 0 else join.after[k]
+    try:
+        if not run_steps(steps, env):
+            return
+    except MatchError as f:
+        diagnostics.append(f.diagnostic(rule))
+        return
+    if k + 1 == len(join.matches):
+        yield env
+        return
+    m = join.matches[k + 1]
+    if m.lookup:
+        ent = memory.get(m.type, lookup_id(m, env))
+        candidates: Sequence[Entity] = () if ent is None else (ent,)
+    else:
+        candidates = memory.of_type(m.type)
+    for ent in candidates:
+        nxt = list(env)
+        if match_entity(m, ent, nxt):
+            yield from resume(rule, k + 1, nxt, memory, diagnostics)
+
+
+def matches(
+    rule: ir.Rule, memory: Memory, diagnostics: list[Diagnostic], env: Env | None = None
+) -> Iterator[Env]:
+    return resume(rule, -1, env if env is not None else [None] * len(rule.slots), memory, diagnostics)
+
+
+# --------------------------------------------------------------------------- the emitters, one per kind
+
+
+def concept_emit(rule: ir.Rule, env: Env, out: dict[InstanceKey, Entity]) -> None:
+    """Record one match's instance in ``out`` (the best match wins), or raise :class:`MatchError`."""
+    assert rule.head is not None and rule.value is not None
+    v = number(rule.value, env, "veracity")
+    v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+    attrs = {name: evaluate(e, env) for name, e in rule.head.attrs}
+    key = (rule.name, make_id(rule.head.id, env, rule.head.span))
+    old = out.get(key)
+    if old is None or v > old.veracity or (v == old.veracity and attrs_rank(attrs) < attrs_rank(old.attrs)):
+        out[key] = Entity(rule.name, key[1], attrs, v)
+
+
+def motive_emit(rule: ir.Rule, env: Env, best: dict[InstanceKey, tuple[float, dict[str, AttrValue]]]) -> None:
+    """Keep each instance's best utility from one motive (ties: the smaller head attributes)."""
+    assert rule.head is not None and rule.value is not None
+    u = number(rule.value, env, "utility")
+    attrs = {name: evaluate(e, env) for name, e in rule.head.attrs}
+    key = (rule.name, make_id(rule.head.id, env, rule.head.span))
+    old = best.get(key)
+    if old is None or u > old[0] or (u == old[0] and attrs_rank(attrs) < attrs_rank(old[1])):
+        best[key] = (u, attrs)
+
+
+def outputs_of(rule: ir.Rule, env: Env, what: str) -> list[tuple[tuple[str, EntityId], str, float]]:
+    """Every (entity, attribute, value) of a skill's controls or a process's changes on one match."""
+    out = []
+    for o in rule.outputs:
+        key = (o.type, make_id(o.id, env, o.span))
+        for name, e in o.attrs:
+            out.append((key, name, number(e, env, f"{what} ^{name}")))
+    return out
+
+
+# --------------------------------------------------------------------------- the cycle
+
+
+class Reference:
+    """A program run by the reference semantics."""
+
+    def __init__(self, program: ir.Program, threshold: float = 0.5) -> None:
+        self.program = program
+        self.threshold = threshold
+
+    # ------------------------------------------------------------------ beliefs
+
+    def infer(self, percepts: Sequence[Entity]) -> BeliefState:
+        check_percepts(percepts)
+        memory = Memory(percepts)
+        instances: dict[InstanceKey, Entity] = {}
+        diagnostics: list[Diagnostic] = []
+        threshold = self.threshold
+        for stratum in self.program.strata:
+            if stratum.recursive:
+                found = self._fixpoint(stratum, memory, diagnostics)
+            else:
+                found = {}
+                for rule in stratum.rules:
+                    self._instances(rule, memory, found, diagnostics)
+            instances.update(found)
+            for inst in found.values():
+                if inst.veracity >= threshold:
+                    memory.add(inst)
+        return BeliefState(list(percepts), memory, instances, threshold, diagnostics)
+
+    def _instances(
+        self, rule: ir.Rule, memory: Memory, out: dict[InstanceKey, Entity], diagnostics: list[Diagnostic]
+    ) -> None:
+        for env in matches(rule, memory, diagnostics):
+            try:
+                concept_emit(rule, env, out)
+            except MatchError as f:
+                diagnostics.append(f.diagnostic(rule))
+
+    def _fixpoint(
+        self, stratum: ir.Stratum, memory: Memory, diagnostics: list[Diagnostic]
+    ) -> dict[InstanceKey, Entity]:
+        found: dict[InstanceKey, Entity] = {}
+        for _ in range(MAX_RECURSIVE_PASSES):
+            new = dict(found)
+            for rule in stratum.rules:
+                self._instances(rule, memory, new, diagnostics)
+            if new == found:
+                return found
+            found = new
+            for t in stratum.predicates:
+                memory.remove_type(t)
+            for inst in found.values():
+                if inst.veracity >= self.threshold:
+                    memory.add(inst)
+        message = f"recursive concepts did not settle in {MAX_RECURSIVE_PASSES} passes"
+        diagnostics.append(Diagnostic(stratum.rules[0].where(), message))
+        return found
+
+    # ------------------------------------------------------------------ utilities
+
+    def utilities(self, state: BeliefState, ledger: Ledger) -> tuple[dict[InstanceKey, UtilityEntry], Ledger]:
+        entries: dict[InstanceKey, UtilityEntry] = {}
+        new_ledger = ledger.copy()
+        for rule in self.program.motives:
+            best: dict[InstanceKey, tuple[float, dict[str, AttrValue]]] = {}
+            for env in matches(rule, state.memory, state.diagnostics):
+                try:
+                    motive_emit(rule, env, best)
+                except MatchError as f:
+                    state.diagnostics.append(f.diagnostic(rule))
+            motive = rule.source
+            for key, (u, attrs) in best.items():
+                entry = entries.get(key)
+                if entry is None:
+                    inst = state.instances.get(key)
+                    entry = entries[key] = UtilityEntry(key, dict(inst.attrs) if inst is not None else attrs)
+                if rule.achievement:
+                    paid_key = (rule.index, key)
+                    if paid_key in ledger.paid:
+                        entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]
+                    elif u != 0.0:
+                        new_ledger.paid.add(paid_key)
+                        entry.contributions.append(Contribution(motive, u, paid_now=True))  # type: ignore[arg-type]
+                        entry.utility += u
+                    else:
+                        entry.pending_achievement = True
+                        entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]
+                else:
+                    entry.contributions.append(Contribution(motive, u))  # type: ignore[arg-type]
+                    entry.utility += u
+        return entries, new_ledger
+
+    # ------------------------------------------------------------------ controls
+
+    def check(self, intentions: Sequence[Intention]) -> None:
+        check_intentions(self.program, intentions)
+
+    def execute(
+        self, state: BeliefState, intentions: Sequence[Intention]
+    ) -> tuple[list[IntentionResult], Controls]:
+        self.check(intentions)
+        totals: Controls = {}
+        for decl_type, attrs in self.program.controls.items():
+            for p in state.percepts:
+                if p.type == decl_type:
+                    totals[(p.type, p.id)] = dict.fromkeys(attrs, 0.0)
+        results = []
+        for intention in intentions:
+            rule = self.program.skills[intention.skill]
+            results.append(self._intention(rule, intention, state, totals))
+        return results, totals
+
+    def _intention(
+        self, rule: ir.Rule, intention: Intention, state: BeliefState, totals: Controls
+    ) -> IntentionResult:
+        assert rule.target is not None and rule.mismatch is not None
+        env: Env = [None] * len(rule.slots)
+        for slot, value in zip(rule.args, intention.args, strict=True):
+            env[slot] = value
+        result = IntentionResult(intention, False, 0.0)
+        target = rule.target
+        known = set(rule.args)
+        if all(isinstance(t, ir.Const) or t.slot in known for t in target.id.terms):
+            with contextlib.suppress(MatchError):  # an argument that is not a name: no instance
+                result.activation = 1.0 - state.veracity((target.type, make_id(target.id, env, target.span)))
+        for e in matches(rule, state.memory, state.diagnostics, env):
+            try:
+                key = (target.type, make_id(target.id, e, target.span))
+                mismatch = 1.0 - state.veracity(key)
+                e[rule.mismatch] = mismatch
+                produced = outputs_of(rule, e, "control")
+            except MatchError as f:
+                state.diagnostics.append(f.diagnostic(rule))
+                continue
+            if not result.applicable or mismatch > result.activation:
+                result.activation = mismatch
+            result.applicable = True
+            for ent, name, v in produced:
+                mine = result.controls.setdefault(ent, {})
+                mine[name] = mine.get(name, 0.0) + v
+                total = totals.setdefault(ent, {})
+                total[name] = total.get(name, 0.0) + v
+        return result
+
+    # ------------------------------------------------------------------ predictions
+
+    def project(
+        self, state: BeliefState, controls: Controls, *, record: bool = True
+    ) -> tuple[list[Prediction], Changes, list[Entity]]:
+        percepts = with_controls(state.percepts, controls)
+        memory = Memory(percepts)
+        for b in state.beliefs():
+            memory.add(b)
+        totals: Changes = {}
+        predictions: list[Prediction] = []
+        for rule in self.program.processes:
+            for env in matches(rule, memory, state.diagnostics):
+                try:
+                    produced = outputs_of(rule, env, "change")
+                except MatchError as f:
+                    state.diagnostics.append(f.diagnostic(rule))
+                    continue
+                for ent, name, v in produced:
+                    total = totals.setdefault(ent, {})
+                    total[name] = total.get(name, 0.0) + v
+                if record:
+                    mine: Changes = {}
+                    for ent, name, v in produced:
+                        d = mine.setdefault(ent, {})
+                        d[name] = d.get(name, 0.0) + v
+                    predictions.append(Prediction(rule.name, tuple(env[i] for i in rule.args), mine))
+        return predictions, totals, apply_changes(percepts, totals, state.diagnostics)
+
+    # ------------------------------------------------------------------ one cycle
+
+    def cycle(
+        self,
+        percepts: Sequence[Entity],
+        intentions: Sequence[Intention] = (),
+        ledger: Ledger | None = None,
+        *,
+        record: bool = True,
+    ) -> CycleResult:
+        self.check(intentions)
+        state = self.infer(percepts)
+        entries, new_ledger = self.utilities(state, ledger or Ledger())
+        results, controls = self.execute(state, intentions)
+        predictions, changes, next_percepts = self.project(state, controls, record=record)
+        return CycleResult(
+            state,
+            entries,
+            goals(state, entries),
+            results,
+            controls,
+            predictions,
+            changes,
+            next_percepts,
+            new_ledger,
+            state.diagnostics,
+        )
+
+
+def check_intentions(program: ir.Program, intentions: Sequence[Intention]) -> None:
+    """Raise :class:`PugError` for an intention naming no skill or with the wrong number of arguments."""
+    for i in intentions:
+        rule = program.skills.get(i.skill)
+        if rule is None:
+            known = ", ".join(sorted(program.skills)) or "none"
+            raise PugError(f"intention {i}: no skill named '{i.skill}' (skills: {known})")
+        if len(i.args) != len(rule.args):
+            names = " ".join(rule.slots[s] for s in rule.args)
+            raise PugError(
+                f"intention {i}: skill {rule.name} takes {len(rule.args)} argument(s) ({names}), "
+                f"got {len(i.args)}",
+                rule.span,
+            )
+
+
+def with_controls(percepts: Sequence[Entity], controls: Controls) -> list[Entity]:
+    """The percepts with this cycle's control values written onto their entities."""
+    out = []
+    for p in percepts:
+        values = controls.get((p.type, p.id))
+        out.append(Entity(p.type, p.id, {**p.attrs, **values}, p.veracity) if values else p)
+    return out
+
+
+def apply_changes(
+    percepts: Sequence[Entity], changes: Changes, diagnostics: list[Diagnostic] | None = None
+) -> list[Entity]:
+    """New percepts with each summed change added (an attribute not yet a number starts at 0).
+
+    A sum that is not a finite number leaves the attribute as it was, with a diagnostic.
+    """
+    out = []
+    for p in percepts:
+        delta = changes.get((p.type, p.id))
+        if delta:
+            attrs = dict(p.attrs)
+            for attr, d in delta.items():
+                old = attrs.get(attr, 0.0)
+                new = (old if is_number(old) else 0.0) + d  # type: ignore[operator]
+                if math.isfinite(new):
+                    attrs[attr] = new
+                elif diagnostics is not None:
+                    message = f"the change of ^{attr} of ({p.type} ^id {format_id(p.id)}) overflows"
+                    diagnostics.append(Diagnostic("<changes>", message))
+            p = Entity(p.type, p.id, attrs, p.veracity)
+        out.append(p)
+    return out
