@@ -40,6 +40,15 @@ def _cycle_args(p: argparse.ArgumentParser, intentions: bool) -> None:
 def register_knowledge(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("check", help="check knowledge files and report every error")
     _kb_args(p)
+    p.add_argument(
+        "--show-code",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="RULE",
+        help="print the Python generated for a rule (a concept's, motive's, skill's or process's name), "
+        "or for every rule",
+    )
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("infer", help="infer beliefs, utilities and goals from percepts")
@@ -109,6 +118,27 @@ def cmd_check(args: argparse.Namespace) -> int:
         f"ok: {len(kb.files)} file(s), {len(kb.concepts)} concepts, {len(kb.motives)} motives, "
         f"{len(kb.skills)} skills, {len(kb.processes)} processes"
     )
+    if args.show_code is not None:
+        return show_code(kb, args.show_code or None, sys.stdout)
+    return 0
+
+
+def show_code(kb: Any, name: str | None, out: TextIO) -> int:
+    """The generated code of the rules named ``name`` (all when None), each after its text."""
+    from pug_agent.cycle import scalar_backend
+    from pug_agent.language.printer import element
+
+    found = scalar_backend(kb).rule_code(name)
+    if not found:
+        raise PugError(f"no concept, motive, skill or process named '{name}'")
+    backend = scalar_backend(kb)
+    for rule, code in found:
+        print(f"\n;; {rule.kind.value} {rule.name}, {rule.where()}", file=out)
+        for line in element(rule.source).splitlines():  # type: ignore[arg-type]
+            print(f";;   {line}", file=out)
+        print(code, file=out)
+        for const, value in backend.constants_in(code):
+            print(f";;   {const} = {value!r}", file=out)
     return 0
 
 

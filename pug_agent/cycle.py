@@ -1,24 +1,67 @@
-"""One state-processing cycle, built from inference, utilities, skills and processes.
+"""One state-processing cycle: inference, utilities, controls and predictions, on a backend.
 
-:class:`Interpreter` compiles a knowledge base once; :meth:`Interpreter.cycle`
-runs one cycle on percepts and intentions and returns everything it computed
-as a :class:`CycleResult`.  :class:`Agent` keeps what carries over between
-cycles (which achievements have paid) for programs that run cycle after cycle.
+:class:`Interpreter` takes a knowledge base lowered to the IR (:mod:`pug_agent.compiler`) and
+its compiled backend; :meth:`Interpreter.cycle` runs one cycle on percepts and intentions and
+returns everything it computed as a :class:`CycleResult`.  :class:`Agent` keeps what carries
+over between cycles (which achievements have paid) for programs that run cycle after cycle.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from pug_agent.inference import BeliefState, Inference
+from pug_agent.compiler import reference as ref
+from pug_agent.compiler.scalar import ScalarBackend
+from pug_agent.inference import BeliefState, Inference, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
-from pug_agent.motives import Ledger, Utilities, goals
-from pug_agent.processes import Projection
+from pug_agent.motives import Ledger, Utilities, UtilityEntry
+from pug_agent.processes import Changes, Prediction, Projection
 from pug_agent.results import CycleResult
-from pug_agent.skills import Execution, Intention
+from pug_agent.skills import Controls, Execution, Intention, IntentionResult
 
 DEFAULT_THRESHOLD = 0.5
+
+__all__ = ["DEFAULT_THRESHOLD", "Agent", "CycleResult", "Interpreter"]
+
+
+def scalar_backend(kb: KnowledgeBase) -> ScalarBackend:
+    """The knowledge base's generated code, compiled once and shared by its interpreters."""
+    got = kb._compiled.get("scalar")
+    if got is None:
+        got = kb._compiled["scalar"] = ScalarBackend(kb.program())
+    return got  # type: ignore[return-value]
+
+
+class UtilitiesPhase:
+    """``interpreter.utilities``: the utilities of a belief state."""
+
+    def __init__(self, interpreter: Interpreter) -> None:
+        self._interpreter = interpreter
+        self.motives = Utilities(interpreter.kb.motives).motives  # for the old batch simulator
+
+    def run(self, state: BeliefState, ledger: Ledger) -> tuple[dict[InstanceKey, UtilityEntry], Ledger]:
+        """Utilities per instance this cycle, and the ledger after this cycle's payments."""
+        return self._interpreter.backend.utilities(state, ledger)
+
+
+class ExecutionPhase:
+    """``interpreter.execution``: the controls of intentions on a belief state."""
+
+    def __init__(self, interpreter: Interpreter) -> None:
+        self._interpreter = interpreter
+        old = Execution(interpreter.kb.skills, interpreter.kb.control_attrs())
+        self.skills = old.skills  # for the old batch simulator
+        self.control_attrs = old.control_attrs
+
+    def check(self, intentions: Sequence[Intention]) -> None:
+        """Raise :class:`PugError` for an intention naming no skill or with the wrong arity."""
+        ref.check_intentions(self._interpreter.program, intentions)
+
+    def run(
+        self, state: BeliefState, intentions: Sequence[Intention]
+    ) -> tuple[list[IntentionResult], Controls]:
+        return self._interpreter.backend.execute(state, intentions)
 
 
 class Interpreter:
@@ -29,13 +72,21 @@ class Interpreter:
             raise ValueError(f"threshold must be within [0, 1], got {threshold}")
         self.kb = kb
         self.threshold = threshold
+        self.program = kb.program()
+        self.backend = scalar_backend(kb)
+        self.utilities = UtilitiesPhase(self)
+        self.execution = ExecutionPhase(self)
+        # the old batch simulator grounds the knowledge through these
         self.inference = Inference(kb.concepts)
-        self.utilities = Utilities(kb.motives)
-        self.execution = Execution(kb.skills, kb.control_attrs())
         self.projection = Projection(kb.processes)
 
     def infer(self, percepts: Sequence[Entity]) -> BeliefState:
-        return self.inference.run(percepts, self.threshold)
+        return self.backend.infer(percepts, self.threshold)
+
+    def project(
+        self, state: BeliefState, controls: Controls, *, record: bool = True
+    ) -> tuple[list[Prediction], Changes, list[Entity]]:
+        return self.backend.project(state, controls, record=record)
 
     def cycle(
         self,
@@ -46,23 +97,7 @@ class Interpreter:
         record: bool = True,
     ) -> CycleResult:
         """Infer, compute utilities, controls and predictions for one cycle."""
-        self.execution.check(intentions)
-        state = self.infer(percepts)
-        entries, new_ledger = self.utilities.run(state, ledger or Ledger())
-        results, controls = self.execution.run(state, intentions)
-        predictions, changes, next_percepts = self.projection.run(state, controls, record=record)
-        return CycleResult(
-            state,
-            entries,
-            goals(state, entries),
-            results,
-            controls,
-            predictions,
-            changes,
-            next_percepts,
-            new_ledger,
-            state.diagnostics,
-        )
+        return self.backend.cycle(percepts, intentions, ledger, self.threshold, record=record)
 
     def simulate(
         self,

@@ -12,7 +12,7 @@ highest veracity wins (see docs/semantics.md).
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from pug_agent import expressions as ex
 from pug_agent.language.elements import Concept, IdPattern, Pattern
@@ -133,17 +133,77 @@ def _later(a: dict[str, AttrValue], b: dict[str, AttrValue]) -> bool:
     return sorted((k, repr(v)) for k, v in a.items()) < sorted((k, repr(v)) for k, v in b.items())
 
 
-@dataclass
-class BeliefState:
-    """Percepts and inferred instances; ``memory`` holds percepts and held beliefs."""
+# one predicate's instances: id -> (veracity, attributes)
+Store = dict[EntityId, tuple[float, dict[str, AttrValue]]]
 
-    percepts: list[Entity]
-    memory: Memory
-    instances: dict[InstanceKey, Entity]
-    threshold: float
-    diagnostics: list[Diagnostic] = field(default_factory=list)
+
+class BeliefState:
+    """Percepts and inferred instances; ``memory`` holds percepts and held beliefs.
+
+    A backend may keep the instances in its own layout, ``stores`` (per predicate, each id's
+    veracity and attributes), with its working memory ``wm`` and the ``origin`` that made them:
+    ``instances`` (as :class:`Entity` values) and ``memory`` are then made when first read.
+    """
+
+    __slots__ = (
+        "_instances",
+        "_memory",
+        "diagnostics",
+        "origin",
+        "percepts",
+        "stores",
+        "threshold",
+        "wm",
+    )
+
+    def __init__(
+        self,
+        percepts: list[Entity],
+        memory: Memory | None = None,
+        instances: dict[InstanceKey, Entity] | None = None,
+        threshold: float = 0.5,
+        diagnostics: list[Diagnostic] | None = None,
+        *,
+        stores: dict[str, Store] | None = None,
+        wm: object = None,
+        origin: object = None,
+    ) -> None:
+        self.percepts = percepts
+        self._memory = memory
+        self._instances = instances
+        self.threshold = threshold
+        self.diagnostics = diagnostics if diagnostics is not None else []
+        self.stores = stores
+        self.wm = wm
+        self.origin = origin
+
+    @property
+    def instances(self) -> dict[InstanceKey, Entity]:
+        got = self._instances
+        if got is None:
+            got = {}
+            for pred, store in (self.stores or {}).items():
+                for ident, (v, attrs) in store.items():
+                    got[(pred, ident)] = Entity(pred, ident, attrs, v)
+            self._instances = got
+        return got
+
+    @property
+    def memory(self) -> Memory:
+        got = self._memory
+        if got is None:
+            got = Memory(self.percepts)
+            for b in self.beliefs():
+                got.add(b)
+            self._memory = got
+        return got
 
     def veracity(self, key: InstanceKey) -> float:
+        stores = self.stores
+        if stores is not None:
+            store = stores.get(key[0])
+            rec = store.get(key[1]) if store is not None else None
+            return 0.0 if rec is None else rec[0]
         inst = self.instances.get(key)
         return 0.0 if inst is None else inst.veracity
 

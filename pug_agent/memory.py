@@ -49,27 +49,58 @@ class Entity:
         return f"({' '.join(parts)}) [{self.veracity:.3f}]"
 
 
-def check_percepts(percepts: Iterable[Entity]) -> None:
-    """Raise :class:`PugError` unless every attribute of every percept is a finite number or a name.
+class PerceptList(list[Entity]):
+    """Percepts pug made itself (a cycle's next percepts): already checked, so not checked again."""
 
-    Knowledge only ever sees such values: the reader and the message codec refuse the rest, and
-    this catches an embedding program's own :class:`Entity` values.
+    __slots__ = ()
+
+
+def check_percepts(percepts: Iterable[Entity]) -> list[Entity]:
+    """The percepts a cycle works on, or :class:`PugError`.
+
+    Every attribute must be a finite number or a name; whole numbers become floats (in a copy of
+    their entity), and of two percepts with one type and id the later one counts, in the place of
+    the earlier (as when it replaces it).  Knowledge only ever sees such values: the reader and
+    the message codec refuse the rest, and this catches an embedding program's own values.  A
+    :class:`PerceptList` is returned as it is.
     """
-    for e in percepts:
+    if percepts.__class__ is PerceptList:
+        return percepts  # type: ignore[return-value]
+    out = percepts if isinstance(percepts, list) else list(percepts)
+    fixed: dict[int, Entity] = {}
+    for n, e in enumerate(out):
         for k, v in e.attrs.items():
             c = v.__class__
             if c is float:
                 if v - v == 0.0:  # type: ignore[operator]  # v is a float here
                     continue
-            elif c is str or c is int:
+            elif c is str:
                 continue
             elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
-                continue  # a subclass of float or int, such as numpy's
+                mine = fixed.get(n) or Entity(e.type, e.id, dict(e.attrs), e.veracity)
+                mine.attrs[k] = float(v)  # an int, or a subclass of float such as numpy's
+                fixed[n] = mine
+                continue
             from pug_agent.errors import PugError
 
             raise PugError(
                 f"percept ({e.type} ^id {format_id(e.id)}): ^{k} is {v!r}, not a finite number or a name"
             )
+    if fixed:
+        out = [fixed.get(n, e) for n, e in enumerate(out)]
+    keys = {(e.type, e.id) for e in out}
+    if len(keys) < len(out):
+        place: dict[tuple[str, EntityId], int] = {}
+        deduped: list[Entity] = []
+        for e in out:
+            at = place.get((e.type, e.id))
+            if at is None:
+                place[(e.type, e.id)] = len(deduped)
+                deduped.append(e)
+            else:
+                deduped[at] = e
+        return deduped
+    return out
 
 
 def format_id(ident: EntityId) -> str:
@@ -132,3 +163,72 @@ class Memory:
 
     def __len__(self) -> int:
         return len(self.by_key)
+
+
+class WorkingMemory:
+    """What elements match, in the layout generated code reads: entities grouped by type, in the
+    order they came (percepts, then held beliefs); a type's id index is made the first time a
+    lookup needs it.  It answers ``of_type`` and ``get`` as :class:`Memory` does."""
+
+    __slots__ = ("_index", "by_type")
+
+    def __init__(self, entities: Iterable[Entity] = ()) -> None:
+        by_type: dict[str, list[Entity]] = {}
+        for e in entities:  # one entity per (type, id): see check_percepts
+            group = by_type.get(e.type)
+            if group is None:
+                by_type[e.type] = [e]
+            else:
+                group.append(e)
+        self.by_type = by_type
+        self._index: dict[str, dict[EntityId, Entity]] = {}
+
+    def of_type(self, type: str) -> list[Entity]:
+        return self.by_type.get(type, _EMPTY)
+
+    def index(self, type: str) -> dict[EntityId, Entity]:
+        ix = self._index.get(type)
+        if ix is None:
+            ix = self._index[type] = {e.id: e for e in self.by_type.get(type, _EMPTY)}
+        return ix
+
+    def get(self, type: str, ident: EntityId) -> Entity | None:
+        return self.index(type).get(ident)
+
+    def add_all(self, type: str, entities: list[Entity]) -> None:
+        """Add entities of one type, each replacing one with its id (which moves to the end)."""
+        group = self.by_type.get(type)
+        if not group:
+            self.by_type[type] = entities
+            self._index.pop(type, None)
+            return
+        ix = self.index(type)
+        for e in entities:
+            old = ix.get(e.id)
+            if old is not None:
+                group.remove(old)
+            group.append(e)
+            ix[e.id] = e
+
+    def remove_type(self, type: str) -> None:
+        self.by_type.pop(type, None)
+        self._index.pop(type, None)
+
+    def replaced(self, entities: Iterable[Entity]) -> WorkingMemory:
+        """A copy in which each of ``entities`` takes the place of the entity with its type and id."""
+        new = WorkingMemory()
+        new.by_type = dict(self.by_type)
+        for e in entities:
+            group = new.by_type.get(e.type)
+            if group is None:
+                continue
+            if group is self.by_type.get(e.type):
+                group = new.by_type[e.type] = list(group)
+            for n, old in enumerate(group):
+                if old.id == e.id:
+                    group[n] = e
+                    break
+        return new
+
+
+_EMPTY: list[Entity] = []

@@ -2,27 +2,72 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
 
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
 from pug_agent.memory import Entity
-from pug_agent.motives import Ledger, UtilityEntry
+from pug_agent.motives import Ledger, UtilityEntry, goals
 from pug_agent.processes import Changes, Prediction
 from pug_agent.skills import Controls, IntentionResult
 
 
-@dataclass
 class CycleResult:
-    state: BeliefState
-    utilities: dict[InstanceKey, UtilityEntry]
-    goals: list[UtilityEntry]
-    intentions: list[IntentionResult]
-    controls: Controls
-    predictions: list[Prediction]
-    changes: Changes
-    next_percepts: list[Entity]
-    ledger: Ledger
-    diagnostics: list[Diagnostic] = field(default_factory=list)
+    """Beliefs, utilities, goals, intentions, controls, predictions and next percepts of one cycle.
+
+    ``utilities`` may be given as a function, called the first time they are read (a backend
+    that keeps them in its own layout); ``goals`` are then made from them when first read.
+    """
+
+    __slots__ = (
+        "_goals",
+        "_utilities",
+        "changes",
+        "controls",
+        "diagnostics",
+        "intentions",
+        "ledger",
+        "next_percepts",
+        "predictions",
+        "state",
+    )
+
+    def __init__(
+        self,
+        state: BeliefState,
+        utilities: dict[InstanceKey, UtilityEntry] | Callable[[], dict[InstanceKey, UtilityEntry]],
+        goals: list[UtilityEntry] | None,
+        intentions: list[IntentionResult],
+        controls: Controls,
+        predictions: list[Prediction],
+        changes: Changes,
+        next_percepts: list[Entity],
+        ledger: Ledger,
+        diagnostics: list[Diagnostic] | None = None,
+    ) -> None:
+        self.state = state
+        self._utilities = utilities
+        self._goals = goals
+        self.intentions = intentions
+        self.controls = controls
+        self.predictions = predictions
+        self.changes = changes
+        self.next_percepts = next_percepts
+        self.ledger = ledger
+        self.diagnostics = diagnostics if diagnostics is not None else state.diagnostics
+
+    @property
+    def utilities(self) -> dict[InstanceKey, UtilityEntry]:
+        got = self._utilities
+        if callable(got):
+            got = self._utilities = got()
+        return got
+
+    @property
+    def goals(self) -> list[UtilityEntry]:
+        got = self._goals
+        if got is None:
+            got = self._goals = goals(self.state, self.utilities)
+        return got
 
     @property
     def beliefs(self) -> list[Entity]:
@@ -35,3 +80,9 @@ class CycleResult:
     @property
     def total_utility(self) -> float:
         return sum(e.utility for e in self.utilities.values())
+
+    def __repr__(self) -> str:
+        return (
+            f"CycleResult({len(self.state.percepts)} percepts, {len(self.intentions)} intentions, "
+            f"{len(self.diagnostics)} diagnostics)"
+        )

@@ -22,11 +22,11 @@ from __future__ import annotations
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 
+from pug_agent.compiler.reference import apply_changes, with_controls
 from pug_agent.cycle import CycleResult, Interpreter
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger, UtilityEntry, goals
-from pug_agent.processes import apply_changes, with_controls
 from pug_agent.skills import Intention
 
 DEFAULT_HORIZON = 200
@@ -136,7 +136,7 @@ def simulate(
         else:
             per = {k: _scaled(e, dt) for k, e in r.utilities.items() if e.utility != 0.0}
             scaled = {key: {a: v * dt for a, v in d.items()} for key, d in r.changes.items()}
-            nxt = apply_changes(with_controls(r.state, r.controls)[0], scaled)
+            nxt = apply_changes(with_controls(r.state.percepts, r.controls), scaled, r.diagnostics)
         step_u = sum(per.values())
         total += step_u
         for k, u in per.items():

@@ -222,7 +222,9 @@ def _infix(op: str, unit: str | None = None, unary: str | None = None) -> Callab
 
 def _compare(op: str) -> Callable[[Sequence[str]], str]:
     def code(args: Sequence[str]) -> str:
-        return " and ".join(f"({args[i]} {op} {args[i + 1]})" for i in range(len(args) - 1))
+        if len(args) == 2:
+            return f"({args[0]} {op} {args[1]})"
+        return "(" + " and ".join(f"({args[i]} {op} {args[i + 1]})" for i in range(len(args) - 1)) + ")"
 
     return code
 

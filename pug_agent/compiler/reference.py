@@ -21,16 +21,15 @@ Rules of evaluation (docs/semantics.md):
 
 from __future__ import annotations
 
-import contextlib
 import math
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 from pug_agent.compiler import ir
 from pug_agent.compiler.builtins import EvaluationError, Type, is_number
 from pug_agent.errors import PugError, Span
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
-from pug_agent.memory import AttrValue, Entity, EntityId, Memory, check_percepts, format_id
+from pug_agent.memory import AttrValue, Entity, EntityId, Memory, PerceptList, check_percepts, format_id
 from pug_agent.motives import Contribution, Ledger, UtilityEntry, goals
 from pug_agent.processes import Changes, Prediction
 from pug_agent.results import CycleResult
@@ -116,7 +115,13 @@ def make_id(spec: ir.IdSpec, env: Env, span: Span | None) -> EntityId:
 def attrs_rank(attrs: Mapping[str, AttrValue]) -> tuple[tuple[str, tuple[int, Any]], ...]:
     """The order that breaks ties between equally good matches: attribute by attribute (by name),
     numbers before names, smaller first."""
-    return tuple(sorted((k, (0, v) if is_number(v) else (1, v)) for k, v in attrs.items()))
+    return tuple(sorted((k, _rank(v)) for k, v in attrs.items()))
+
+
+def _rank(v: object) -> tuple[int, Any]:
+    if is_number(v):
+        return (0, v)
+    return (1, v) if isinstance(v, str) else (2, repr(v))
 
 
 # --------------------------------------------------------------------------- joins
@@ -204,27 +209,36 @@ def matches(
 # --------------------------------------------------------------------------- the emitters, one per kind
 
 
-def concept_emit(rule: ir.Rule, env: Env, out: dict[InstanceKey, Entity]) -> None:
-    """Record one match's instance in ``out`` (the best match wins), or raise :class:`MatchError`."""
+def better(
+    v: float, attrs: Mapping[str, AttrValue], old: tuple[float, Mapping[str, AttrValue]] | None
+) -> bool:
+    """Does a match with value ``v`` and head ``attrs`` beat the best so far (``old``: value, attrs)?"""
+    return old is None or v > old[0] or (v == old[0] and attrs_rank(attrs) < attrs_rank(old[1]))
+
+
+def concept_instance(rule: ir.Rule, env: Env) -> tuple[EntityId, float, dict[str, AttrValue]]:
+    """One match's instance: its id, clamped veracity and head attributes, or :class:`MatchError`."""
     assert rule.head is not None and rule.value is not None
     v = number(rule.value, env, "veracity")
     v = 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
     attrs = {name: evaluate(e, env) for name, e in rule.head.attrs}
-    key = (rule.name, make_id(rule.head.id, env, rule.head.span))
-    old = out.get(key)
-    if old is None or v > old.veracity or (v == old.veracity and attrs_rank(attrs) < attrs_rank(old.attrs)):
-        out[key] = Entity(rule.name, key[1], attrs, v)
+    return make_id(rule.head.id, env, rule.head.span), v, attrs
 
 
-def motive_emit(rule: ir.Rule, env: Env, best: dict[InstanceKey, tuple[float, dict[str, AttrValue]]]) -> None:
-    """Keep each instance's best utility from one motive (ties: the smaller head attributes)."""
+def motive_instance(rule: ir.Rule, env: Env) -> tuple[EntityId, float, dict[str, AttrValue]]:
+    """One match of a motive: the instance's id, the utility and the head attributes."""
     assert rule.head is not None and rule.value is not None
     u = number(rule.value, env, "utility")
     attrs = {name: evaluate(e, env) for name, e in rule.head.attrs}
-    key = (rule.name, make_id(rule.head.id, env, rule.head.span))
-    old = best.get(key)
-    if old is None or u > old[0] or (u == old[0] and attrs_rank(attrs) < attrs_rank(old[1])):
-        best[key] = (u, attrs)
+    return make_id(rule.head.id, env, rule.head.span), u, attrs
+
+
+Store = dict[EntityId, tuple[float, dict[str, AttrValue]]]  # one predicate's (or motive's) best per id
+
+
+def keep_best(store: Store, ident: EntityId, v: float, attrs: dict[str, AttrValue]) -> None:
+    if better(v, attrs, store.get(ident)):
+        store[ident] = (v, attrs)
 
 
 def outputs_of(rule: ir.Rule, env: Env, what: str) -> list[tuple[tuple[str, EntityId], str, float]]:
@@ -235,6 +249,128 @@ def outputs_of(rule: ir.Rule, env: Env, what: str) -> list[tuple[tuple[str, Enti
         for name, e in o.attrs:
             out.append((key, name, number(e, env, f"{what} ^{name}")))
     return out
+
+
+# --------------------------------------------------------------------------- what matches add up to
+
+
+def utility_entries(
+    motives: Sequence[ir.Rule],
+    bests: Sequence[Store],
+    ledger: Ledger,
+    attrs_of: Callable[[InstanceKey], dict[str, AttrValue] | None],
+) -> dict[InstanceKey, UtilityEntry]:
+    """Each rated instance's utility this cycle, from each motive's best match per instance.
+
+    Motives with one head add up; an achievement pays an instance once (not when the ledger says
+    it has paid, nor while its utility is 0: then it is still pending).  An entry's attributes are
+    the inferred instance's (``attrs_of``), else those of the first motive's best match.
+    """
+    entries: dict[InstanceKey, UtilityEntry] = {}
+    paid = ledger.paid
+    for rule, best in zip(motives, bests, strict=True):
+        motive = rule.source
+        for ident, (u, attrs) in best.items():
+            key = (rule.name, ident)
+            entry = entries.get(key)
+            if entry is None:
+                have = attrs_of(key)
+                entry = entries[key] = UtilityEntry(key, dict(have) if have is not None else attrs)
+            if not rule.achievement:
+                entry.contributions.append(Contribution(motive, u))  # type: ignore[arg-type]
+                entry.utility += u
+            elif (rule.index, key) in paid:
+                entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]
+            elif u != 0.0:
+                entry.contributions.append(Contribution(motive, u, paid_now=True))  # type: ignore[arg-type]
+                entry.utility += u
+            else:
+                entry.pending_achievement = True
+                entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]
+    return entries
+
+
+def payments(motives: Sequence[ir.Rule], bests: Sequence[Store], ledger: Ledger) -> Ledger:
+    """The ledger after this cycle: every achievement whose utility is not 0 and had not paid."""
+    new = ledger.copy()
+    paid = ledger.paid
+    for rule, best in zip(motives, bests, strict=True):
+        if rule.achievement:
+            for ident, (u, _) in best.items():
+                key = (rule.index, (rule.name, ident))
+                if u != 0.0 and key not in paid:
+                    new.paid.add(key)
+    return new
+
+
+def target_activation(rule: ir.Rule, env: Env, veracity: Callable[[InstanceKey], float]) -> float | None:
+    """A skill's activation from its arguments alone, when they name its target (else None)."""
+    target = rule.target
+    assert target is not None
+    known = set(rule.args)
+    if not all(isinstance(t, ir.Const) or t.slot in known for t in target.id.terms):
+        return None
+    try:
+        return 1.0 - veracity((target.type, make_id(target.id, env, target.span)))
+    except MatchError:  # an argument that is not a name: no instance has that id
+        return 1.0
+
+
+def skill_match(
+    rule: ir.Rule, env: Env, veracity: Callable[[InstanceKey], float]
+) -> tuple[float, list[tuple[tuple[str, EntityId], str, float]]]:
+    """One match of a skill: its mismatch (one minus its target's veracity) and its controls."""
+    target = rule.target
+    assert target is not None and rule.mismatch is not None
+    mismatch = 1.0 - veracity((target.type, make_id(target.id, env, target.span)))
+    env[rule.mismatch] = mismatch
+    return mismatch, outputs_of(rule, env, "control")
+
+
+def add_controls(
+    result: IntentionResult,
+    totals: Controls,
+    mismatch: float,
+    produced: Sequence[tuple[tuple[str, EntityId], str, float]],
+) -> None:
+    """An applicable match: the activation is the largest mismatch; controls add up."""
+    if not result.applicable or mismatch > result.activation:
+        result.activation = mismatch
+    result.applicable = True
+    for ent, name, v in produced:
+        mine = result.controls.setdefault(ent, {})
+        mine[name] = mine.get(name, 0.0) + v
+        total = totals.setdefault(ent, {})
+        total[name] = total.get(name, 0.0) + v
+
+
+def add_changes(
+    totals: Changes,
+    predictions: list[Prediction] | None,
+    rule: ir.Rule,
+    env: Env,
+    produced: Sequence[tuple[tuple[str, EntityId], str, float]],
+) -> None:
+    """A process's match: its changes add up per entity and attribute, and may be recorded."""
+    for ent, name, v in produced:
+        total = totals.setdefault(ent, {})
+        total[name] = total.get(name, 0.0) + v
+    if predictions is not None:
+        mine: Changes = {}
+        for ent, name, v in produced:
+            d = mine.setdefault(ent, {})
+            d[name] = d.get(name, 0.0) + v
+        predictions.append(Prediction(rule.name, tuple(env[i] for i in rule.args), mine))
+
+
+def control_totals(program: ir.Program, percepts: Sequence[Entity]) -> Controls:
+    """Every declared control attribute of every perceived entity of its type, at 0."""
+    totals: Controls = {}
+    for decl_type, attrs in program.controls.items():
+        for p in percepts:
+            if p.type == decl_type:
+                totals[(p.type, p.id)] = dict.fromkeys(attrs, 0.0)
+    return totals
 
 
 # --------------------------------------------------------------------------- the cycle
@@ -250,7 +386,7 @@ class Reference:
     # ------------------------------------------------------------------ beliefs
 
     def infer(self, percepts: Sequence[Entity]) -> BeliefState:
-        check_percepts(percepts)
+        percepts = check_percepts(percepts)
         memory = Memory(percepts)
         instances: dict[InstanceKey, Entity] = {}
         diagnostics: list[Diagnostic] = []
@@ -273,9 +409,14 @@ class Reference:
     ) -> None:
         for env in matches(rule, memory, diagnostics):
             try:
-                concept_emit(rule, env, out)
+                ident, v, attrs = concept_instance(rule, env)
             except MatchError as f:
                 diagnostics.append(f.diagnostic(rule))
+                continue
+            key = (rule.name, ident)
+            old = out.get(key)
+            if better(v, attrs, (old.veracity, old.attrs) if old is not None else None):
+                out[key] = Entity(rule.name, ident, attrs, v)
 
     def _fixpoint(
         self, stratum: ir.Stratum, memory: Memory, diagnostics: list[Diagnostic]
@@ -299,37 +440,29 @@ class Reference:
 
     # ------------------------------------------------------------------ utilities
 
-    def utilities(self, state: BeliefState, ledger: Ledger) -> tuple[dict[InstanceKey, UtilityEntry], Ledger]:
-        entries: dict[InstanceKey, UtilityEntry] = {}
-        new_ledger = ledger.copy()
+    def bests(self, state: BeliefState) -> list[Store]:
+        out = []
         for rule in self.program.motives:
-            best: dict[InstanceKey, tuple[float, dict[str, AttrValue]]] = {}
+            best: Store = {}
             for env in matches(rule, state.memory, state.diagnostics):
                 try:
-                    motive_emit(rule, env, best)
+                    ident, u, attrs = motive_instance(rule, env)
                 except MatchError as f:
                     state.diagnostics.append(f.diagnostic(rule))
-            motive = rule.source
-            for key, (u, attrs) in best.items():
-                entry = entries.get(key)
-                if entry is None:
-                    inst = state.instances.get(key)
-                    entry = entries[key] = UtilityEntry(key, dict(inst.attrs) if inst is not None else attrs)
-                if rule.achievement:
-                    paid_key = (rule.index, key)
-                    if paid_key in ledger.paid:
-                        entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]
-                    elif u != 0.0:
-                        new_ledger.paid.add(paid_key)
-                        entry.contributions.append(Contribution(motive, u, paid_now=True))  # type: ignore[arg-type]
-                        entry.utility += u
-                    else:
-                        entry.pending_achievement = True
-                        entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]
-                else:
-                    entry.contributions.append(Contribution(motive, u))  # type: ignore[arg-type]
-                    entry.utility += u
-        return entries, new_ledger
+                    continue
+                keep_best(best, ident, u, attrs)
+            out.append(best)
+        return out
+
+    def utilities(self, state: BeliefState, ledger: Ledger) -> tuple[dict[InstanceKey, UtilityEntry], Ledger]:
+        bests = self.bests(state)
+        motives = self.program.motives
+
+        def attrs_of(key: InstanceKey) -> dict[str, AttrValue] | None:
+            inst = state.instances.get(key)
+            return None if inst is None else inst.attrs
+
+        return utility_entries(motives, bests, ledger, attrs_of), payments(motives, bests, ledger)
 
     # ------------------------------------------------------------------ controls
 
@@ -340,48 +473,26 @@ class Reference:
         self, state: BeliefState, intentions: Sequence[Intention]
     ) -> tuple[list[IntentionResult], Controls]:
         self.check(intentions)
-        totals: Controls = {}
-        for decl_type, attrs in self.program.controls.items():
-            for p in state.percepts:
-                if p.type == decl_type:
-                    totals[(p.type, p.id)] = dict.fromkeys(attrs, 0.0)
+        totals = control_totals(self.program, state.percepts)
         results = []
         for intention in intentions:
             rule = self.program.skills[intention.skill]
-            results.append(self._intention(rule, intention, state, totals))
+            env: Env = [None] * len(rule.slots)
+            for slot, value in zip(rule.args, intention.args, strict=True):
+                env[slot] = value
+            result = IntentionResult(intention, False, 0.0)
+            first = target_activation(rule, env, state.veracity)
+            if first is not None:
+                result.activation = first
+            for e in matches(rule, state.memory, state.diagnostics, env):
+                try:
+                    mismatch, produced = skill_match(rule, e, state.veracity)
+                except MatchError as f:
+                    state.diagnostics.append(f.diagnostic(rule))
+                    continue
+                add_controls(result, totals, mismatch, produced)
+            results.append(result)
         return results, totals
-
-    def _intention(
-        self, rule: ir.Rule, intention: Intention, state: BeliefState, totals: Controls
-    ) -> IntentionResult:
-        assert rule.target is not None and rule.mismatch is not None
-        env: Env = [None] * len(rule.slots)
-        for slot, value in zip(rule.args, intention.args, strict=True):
-            env[slot] = value
-        result = IntentionResult(intention, False, 0.0)
-        target = rule.target
-        known = set(rule.args)
-        if all(isinstance(t, ir.Const) or t.slot in known for t in target.id.terms):
-            with contextlib.suppress(MatchError):  # an argument that is not a name: no instance
-                result.activation = 1.0 - state.veracity((target.type, make_id(target.id, env, target.span)))
-        for e in matches(rule, state.memory, state.diagnostics, env):
-            try:
-                key = (target.type, make_id(target.id, e, target.span))
-                mismatch = 1.0 - state.veracity(key)
-                e[rule.mismatch] = mismatch
-                produced = outputs_of(rule, e, "control")
-            except MatchError as f:
-                state.diagnostics.append(f.diagnostic(rule))
-                continue
-            if not result.applicable or mismatch > result.activation:
-                result.activation = mismatch
-            result.applicable = True
-            for ent, name, v in produced:
-                mine = result.controls.setdefault(ent, {})
-                mine[name] = mine.get(name, 0.0) + v
-                total = totals.setdefault(ent, {})
-                total[name] = total.get(name, 0.0) + v
-        return result
 
     # ------------------------------------------------------------------ predictions
 
@@ -393,7 +504,7 @@ class Reference:
         for b in state.beliefs():
             memory.add(b)
         totals: Changes = {}
-        predictions: list[Prediction] = []
+        predictions: list[Prediction] | None = [] if record else None
         for rule in self.program.processes:
             for env in matches(rule, memory, state.diagnostics):
                 try:
@@ -401,16 +512,8 @@ class Reference:
                 except MatchError as f:
                     state.diagnostics.append(f.diagnostic(rule))
                     continue
-                for ent, name, v in produced:
-                    total = totals.setdefault(ent, {})
-                    total[name] = total.get(name, 0.0) + v
-                if record:
-                    mine: Changes = {}
-                    for ent, name, v in produced:
-                        d = mine.setdefault(ent, {})
-                        d[name] = d.get(name, 0.0) + v
-                    predictions.append(Prediction(rule.name, tuple(env[i] for i in rule.args), mine))
-        return predictions, totals, apply_changes(percepts, totals, state.diagnostics)
+                add_changes(totals, predictions, rule, env, produced)
+        return predictions or [], totals, apply_changes(percepts, totals, state.diagnostics)
 
     # ------------------------------------------------------------------ one cycle
 
@@ -468,7 +571,7 @@ def with_controls(percepts: Sequence[Entity], controls: Controls) -> list[Entity
 
 def apply_changes(
     percepts: Sequence[Entity], changes: Changes, diagnostics: list[Diagnostic] | None = None
-) -> list[Entity]:
+) -> PerceptList:
     """New percepts with each summed change added (an attribute not yet a number starts at 0).
 
     A sum that is not a finite number leaves the attribute as it was, with a diagnostic.
@@ -488,4 +591,4 @@ def apply_changes(
                     diagnostics.append(Diagnostic("<changes>", message))
             p = Entity(p.type, p.id, attrs, p.veracity)
         out.append(p)
-    return out
+    return PerceptList(out)

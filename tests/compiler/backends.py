@@ -6,6 +6,7 @@ from collections.abc import Callable, Sequence
 from typing import Protocol
 
 from pug_agent.compiler.reference import Reference
+from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
@@ -31,4 +32,8 @@ def reference(kb: KnowledgeBase, threshold: float = 0.5) -> Cycler:
     return Reference(kb.program(), threshold)
 
 
-BACKENDS: list[Runner] = [reference]
+def scalar(kb: KnowledgeBase, threshold: float = 0.5) -> Cycler:
+    return Interpreter(kb, threshold)  # generated Python
+
+
+BACKENDS: list[Runner] = [reference, scalar]

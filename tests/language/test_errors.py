@@ -69,10 +69,28 @@ def test_python_names_are_rejected_and_never_run(monkeypatch: pytest.MonkeyPatch
     assert "os" not in calls
 
 
-def test_the_interpreter_never_calls_eval_or_exec() -> None:
+def test_only_the_code_generator_compiles_and_runs_source() -> None:
+    # Knowledge text never reaches eval or exec.  Python source generated from the checked IR
+    # (no text of any file in it: tests/compiler/test_codegen.py checks every token) is compiled
+    # and run in one function, compile_source, and nowhere else; eval and __import__ nowhere.
     package = Path(__file__).resolve().parents[2] / "pug_agent"
-    for path in package.rglob("*.py"):
+    found = []
+    for path in sorted(package.rglob("*.py")):
         tree = ast.parse(path.read_text(), str(path))
+        owner = {}
+        for fn in ast.walk(tree):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for node in ast.walk(fn):
+                    owner.setdefault(node, fn.name)
         for node in ast.walk(tree):
-            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
-                assert node.func.id not in {"eval", "exec", "compile", "__import__"}, (path, node.lineno)
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Name)
+                and node.func.id in {"eval", "exec", "compile", "__import__"}
+            ):
+                rel = path.relative_to(package).as_posix()
+                found.append((rel, owner.get(node, "<module>"), node.func.id))
+    assert found == [
+        ("compiler/codegen.py", "compile_source", "compile"),
+        ("compiler/codegen.py", "compile_source", "exec"),
+    ]
