@@ -5,7 +5,7 @@ Prints, in one run:
 1. the time to plan the paper's Figure 1 (batch evaluator, and the generic
    interpreter for comparison);
 2. simulated steps per second of mental simulation of the Figure 1 plan: the
-   generic interpreter, the numpy batch simulator at several batch sizes, and
+   scalar backend, the columnar backend batched at several sizes, and
    side by side hand-written loops that integrate the same dynamics (a plain
    Python loop, and a numpy loop batched over the same number of candidates),
    all checked to give the same total utility before timing;
@@ -28,13 +28,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pug_agent.cycle import Interpreter  # noqa: E402
+from pug_agent.cycle import Interpreter, columnar_backend  # noqa: E402
 from pug_agent.knowledge import load, parse_percepts, read_percepts  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
 from pug_agent.motives import Ledger  # noqa: E402
-from pug_agent.planning.batch import MIN_BATCH, BatchEvaluator, BatchSimulator  # noqa: E402
 from pug_agent.planning.motion import plan_motion  # noqa: E402
-from pug_agent.planning.rollout import InterpreterEvaluator  # noqa: E402
+from pug_agent.planning.rollout import (  # noqa: E402
+    MIN_BATCH,
+    BatchEvaluator,
+    InterpreterEvaluator,
+)
 from pug_agent.simulation import simulate  # noqa: E402
 from pug_agent.skills import parse_intentions  # noqa: E402
 
@@ -165,8 +168,8 @@ def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     print(f"  {'evaluator':<46} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
     rows = (
         (f"default (batch from {MIN_BATCH} candidates x percepts)", t_default),
-        ("numpy batch always", t_batch),
-        ("generic interpreter always", t_interp),
+        ("columnar batch always", t_batch),
+        ("scalar backend always", t_interp),
     )
     for name, t in rows:
         print(f"  {name:<46} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
@@ -181,29 +184,31 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     assert python_loop(steps) == want, (python_loop(steps), want)
     rows = []
     t = best_of(lambda: simulate(interp, percepts, intentions, steps, stop_on_goals=False), runs)
-    rows.append(("generic interpreter", 1, steps / t))
+    rows.append(("scalar backend", 1, steps / t))
     t = best_of(lambda: python_loop(steps), runs)
     py_rate = steps / t
     rows.append(("hand-written Python loop", 1, py_rate))
+    backend = columnar_backend(interp.kb)
     for b in (1, 16, 64, 256):
-        sim = BatchSimulator(interp, percepts, intentions)
-        include = np.ones((b, len(sim.intentions)), dtype=bool)
-        out = sim.run(include, steps, Ledger(), None, stop_on_goals=False)
+        g = backend.ground(percepts, intentions, steps=True)
+        include = np.ones((b, len(intentions)))
+
+        def run(g=g, include=include):  # type: ignore[no-untyped-def]
+            return backend.rollouts(g, include, steps, Ledger(), None, interp.threshold, stop_on_goals=False)
+
+        out = run()
         assert np.all(out["total"] == want), (out["total"][:3], want)
         assert np.all(numpy_loop(steps, b) == want)
-        t = best_of(
-            lambda sim=sim, include=include: sim.run(include, steps, Ledger(), None, stop_on_goals=False),
-            runs,
-        )
-        rows.append(("pug numpy batch", b, b * steps / t))
+        t = best_of(run, runs)
+        rows.append(("columnar batch", b, b * steps / t))
         t = best_of(lambda b=b: numpy_loop(steps, b), runs)
         rows.append(("hand-written numpy loop", b, b * steps / t))
     print(f"  {'simulator':<28} {'batch':>6} {'steps/s':>12} {'vs hand loop':>13}")
     hand = {b: r for name, b, r in rows if name == "hand-written numpy loop"}
     for name, b, rate in rows:
-        if name == "pug numpy batch":
+        if name == "columnar batch":
             ratio = f"{hand[b] / rate:>12.1f}x"
-        elif name == "generic interpreter":
+        elif name == "scalar backend":
             ratio = f"{py_rate / rate:>12.1f}x"
         else:
             ratio = ""

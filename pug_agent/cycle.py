@@ -11,18 +11,24 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from pug_agent.compiler import reference as ref
+from pug_agent.compiler.columnar import ColumnarBackend
+from pug_agent.compiler.ground import Unsupported
 from pug_agent.compiler.scalar import ScalarBackend
-from pug_agent.inference import BeliefState, Inference, InstanceKey
+from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
-from pug_agent.motives import Ledger, Utilities, UtilityEntry
-from pug_agent.processes import Changes, Prediction, Projection
+from pug_agent.motives import Ledger, UtilityEntry
+from pug_agent.processes import Changes, Prediction
 from pug_agent.results import CycleResult
-from pug_agent.skills import Controls, Execution, Intention, IntentionResult
+from pug_agent.skills import Controls, Intention, IntentionResult
 
 DEFAULT_THRESHOLD = 0.5
+# From this many percepts a cycle runs on the columnar backend (bench/cycle.py measures where
+# it overtakes the scalar one); smaller scenes, and knowledge it does not run, on the scalar one.
+COLUMNAR_FROM = 1_000_000  # for now: measured again once the columnar cycle is tuned
+BACKENDS = ("auto", "scalar", "columnar")
 
-__all__ = ["DEFAULT_THRESHOLD", "Agent", "CycleResult", "Interpreter"]
+__all__ = ["COLUMNAR_FROM", "DEFAULT_THRESHOLD", "Agent", "CycleResult", "Interpreter"]
 
 
 def scalar_backend(kb: KnowledgeBase) -> ScalarBackend:
@@ -33,12 +39,20 @@ def scalar_backend(kb: KnowledgeBase) -> ScalarBackend:
     return got  # type: ignore[return-value]
 
 
+def columnar_backend(kb: KnowledgeBase) -> ColumnarBackend:
+    """The knowledge base's columnar backend (its kernels are made as scenes need them), shared."""
+    got = kb._compiled.get("columnar")
+    if got is None:
+        got = kb._compiled["columnar"] = ColumnarBackend(kb.program())
+    return got  # type: ignore[return-value]
+
+
 class UtilitiesPhase:
     """``interpreter.utilities``: the utilities of a belief state."""
 
     def __init__(self, interpreter: Interpreter) -> None:
         self._interpreter = interpreter
-        self.motives = Utilities(interpreter.kb.motives).motives  # for the old batch simulator
+        self.motives = interpreter.program.motives  # each with its index and type
 
     def run(self, state: BeliefState, ledger: Ledger) -> tuple[dict[InstanceKey, UtilityEntry], Ledger]:
         """Utilities per instance this cycle, and the ledger after this cycle's payments."""
@@ -50,9 +64,6 @@ class ExecutionPhase:
 
     def __init__(self, interpreter: Interpreter) -> None:
         self._interpreter = interpreter
-        old = Execution(interpreter.kb.skills, interpreter.kb.control_attrs())
-        self.skills = old.skills  # for the old batch simulator
-        self.control_attrs = old.control_attrs
 
     def check(self, intentions: Sequence[Intention]) -> None:
         """Raise :class:`PugError` for an intention naming no skill or with the wrong arity."""
@@ -65,20 +76,30 @@ class ExecutionPhase:
 
 
 class Interpreter:
-    """A compiled knowledge base, ready to run cycles."""
+    """A compiled knowledge base, ready to run cycles.
 
-    def __init__(self, kb: KnowledgeBase, threshold: float = DEFAULT_THRESHOLD) -> None:
+    ``backend``: ``"auto"`` runs a cycle of :data:`COLUMNAR_FROM` percepts or more on the columnar
+    backend (when it runs the knowledge and the scene) and smaller ones on the scalar backend;
+    ``"scalar"`` and ``"columnar"`` choose one (the columnar one still leaves to the scalar one
+    what it does not run).  Both give the same results (tests/compiler/test_differential.py).
+    """
+
+    def __init__(
+        self, kb: KnowledgeBase, threshold: float = DEFAULT_THRESHOLD, *, backend: str = "auto"
+    ) -> None:
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"threshold must be within [0, 1], got {threshold}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend is one of {', '.join(BACKENDS)}, got {backend!r}")
         self.kb = kb
         self.threshold = threshold
         self.program = kb.program()
         self.backend = scalar_backend(kb)
+        self.columnar = columnar_backend(kb)
+        self.choice = backend
+        self.unsupported = ""  # why the last cycle asked of the columnar backend ran on the scalar one
         self.utilities = UtilitiesPhase(self)
         self.execution = ExecutionPhase(self)
-        # the old batch simulator grounds the knowledge through these
-        self.inference = Inference(kb.concepts)
-        self.projection = Projection(kb.processes)
 
     def infer(self, percepts: Sequence[Entity]) -> BeliefState:
         return self.backend.infer(percepts, self.threshold)
@@ -97,6 +118,12 @@ class Interpreter:
         record: bool = True,
     ) -> CycleResult:
         """Infer, compute utilities, controls and predictions for one cycle."""
+        large = self.choice == "columnar" or (self.choice == "auto" and len(percepts) >= COLUMNAR_FROM)
+        if large and not self.columnar.unsupported:
+            try:
+                return self.columnar.cycle(percepts, intentions, ledger, self.threshold, record=record)
+            except Unsupported as exc:
+                self.unsupported = str(exc)
         return self.backend.cycle(percepts, intentions, ledger, self.threshold, record=record)
 
     def simulate(

@@ -11,7 +11,7 @@ highest veracity wins (see docs/semantics.md).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 from pug_agent import expressions as ex
@@ -158,13 +158,13 @@ class BeliefState:
 
     def __init__(
         self,
-        percepts: list[Entity],
+        percepts: Sequence[Entity],
         memory: Memory | None = None,
         instances: dict[InstanceKey, Entity] | None = None,
         threshold: float = 0.5,
         diagnostics: list[Diagnostic] | None = None,
         *,
-        stores: dict[str, Store] | None = None,
+        stores: Mapping[str, Mapping[EntityId, tuple[float, dict[str, AttrValue]]]] | None = None,
         wm: object = None,
         origin: object = None,
     ) -> None:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
 from pug_agent.memory import Entity
@@ -40,7 +40,7 @@ class CycleResult:
         controls: Controls,
         predictions: list[Prediction],
         changes: Changes,
-        next_percepts: list[Entity],
+        next_percepts: Sequence[Entity],
         ledger: Ledger,
         diagnostics: list[Diagnostic] | None = None,
     ) -> None:

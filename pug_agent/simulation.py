@@ -57,7 +57,7 @@ class SimStep:
     total: float  # running total up to and including this step
 
     @property
-    def percepts(self) -> list[Entity]:
+    def percepts(self) -> Sequence[Entity]:
         return self.result.state.percepts
 
 
@@ -65,7 +65,7 @@ class SimStep:
 class Trajectory:
     intentions: tuple[Intention, ...]
     steps: list[SimStep]
-    final_percepts: list[Entity]
+    final_percepts: Sequence[Entity]
     final_ledger: Ledger
     stopped: str  # "goals" (none outstanding), "horizon", "gave up"
     running: dict[InstanceKey, float] = field(default_factory=dict)  # total per instance
@@ -127,7 +127,7 @@ def simulate(
     negative: dict[InstanceKey, float] = {}  # negative utilities only, per instance
     total = 0.0
     stopped = "horizon"
-    current = list(percepts)
+    current: Sequence[Entity] = list(percepts)
     for n in range(horizon):
         r = interpreter.cycle(current, intentions, ledger, record=False)
         if dt == 1.0:

@@ -8,8 +8,9 @@ Each :class:`Builtin` says, for one function name:
   semantics and to fold constants.  It raises :class:`EvaluationError` where the function is not
   defined (division by zero, log of a negative number);
 - its **vector** meaning: the same function elementwise on numpy arrays;
-- its **code**: the Python source of one application, from the source of its arguments, for
-  the scalar backend's generated code (operators and the names in ``helpers`` only);
+- its **code** and **vcode**: the Python source of one application, from the source of its
+  arguments, in the scalar backend's generated code and over numpy arrays in the columnar
+  backend's (operators, ``_np`` and the names in ``helpers`` only);
 - **may_fail**: whether it can fail on finite arguments of the right type other than by
   overflowing (division, ``sqrt``, ``log``);
 - its **NaN rule**, ``absorbs``: which arguments can hide a non-finite value, so that the result
@@ -250,6 +251,39 @@ def _minmax(op: str, helper: str) -> Callable[[Sequence[str]], str]:
     return code
 
 
+def _divide_code(args: Sequence[str]) -> str:
+    return f"(1.0 / {args[0]})" if len(args) == 1 else _infix("/")(args)
+
+
+def _vcall(name: str) -> Callable[[Sequence[str]], str]:
+    return lambda args: f"{name}({', '.join(args)})"
+
+
+def _vfoldcall(name: str, unit: str) -> Callable[[Sequence[str]], str]:
+    """``name(a, b)`` folded left over the arguments: ``_np.minimum(_np.minimum(a, b), c)``."""
+
+    def code(args: Sequence[str]) -> str:
+        if not args:
+            return unit
+        out = args[0]
+        for a in args[1:]:
+            out = f"{name}({out}, {a})"
+        return out
+
+    return code
+
+
+def _vcompare(op: str) -> Callable[[Sequence[str]], str]:
+    def code(args: Sequence[str]) -> str:
+        pairs = [f"({args[i]} {op} {args[i + 1]})" for i in range(len(args) - 1)]
+        out = pairs[0]
+        for p in pairs[1:]:
+            out = f"_np.logical_and({out}, {p})"
+        return out
+
+    return code
+
+
 def _sign_code(args: Sequence[str]) -> str:
     (a,) = args
     return f"(1.0 if {a} > 0.0 else (-1.0 if {a} < 0.0 else 0.0))"
@@ -268,6 +302,7 @@ class Builtin:
     scalar: Callable[..., Value]
     vector: Callable[..., Any]
     code: Callable[[Sequence[str]], str]
+    vcode: Callable[[Sequence[str]], str]  # numpy source of one application over arrays
     may_fail: bool = False  # can fail on finite arguments of the right type, overflow aside
     absorbs: str = "none"  # "none", "all", or "divisor" (every argument but the first, or the only one)
     lazy: bool = False  # and, or: arguments after the deciding one are not evaluated
@@ -302,239 +337,66 @@ def _fmax(a: float, b: float) -> float:
 
 _NUM, _BOOL, _ANY = Type.NUM, Type.BOOL, Type.ANY
 
+
+def _b(name: str, lo: int, hi: int | None, arg: Type, result: Type, scalar: Callable[..., Value],
+       vector: Callable[..., Any], code: Callable[[Sequence[str]], str],
+       vcode: Callable[[Sequence[str]], str], **more: Any) -> Builtin:  # fmt: skip
+    return Builtin(name, lo, hi, arg, result, scalar, vector, code, vcode, **more)
+
+
+# fmt: off
 BUILTINS: Mapping[str, Builtin] = {
     b.name: b
     for b in [
-        Builtin(
-            "+",
-            0,
-            None,
-            _NUM,
-            _NUM,
-            _fold(operator.add, 0.0),
-            _vfold(np.add, 0.0),
-            _infix("+", "0.0"),
-            doc="sum; (+) is 0",
-        ),
-        Builtin("-", 1, None, _NUM, _NUM, _sub, _vsub, _infix("-", None, "-"), doc="difference; (- x) is -x"),
-        Builtin(
-            "*",
-            0,
-            None,
-            _NUM,
-            _NUM,
-            _fold(operator.mul, 1.0),
-            _vfold(np.multiply, 1.0),
-            _infix("*", "1.0"),
-            doc="product; (*) is 1",
-        ),
-        Builtin(
-            "/",
-            1,
-            None,
-            _NUM,
-            _NUM,
-            _div,
-            _vdiv,
-            lambda args: f"(1.0 / {args[0]})" if len(args) == 1 else _infix("/")(args),
-            may_fail=True,
-            absorbs="divisor",
-            doc="quotient; (/ x) is 1/x; fails on division by zero",
-        ),
-        Builtin(
-            "<",
-            2,
-            None,
-            _NUM,
-            _BOOL,
-            _chain(operator.lt),
-            _vchain(np.less),
-            _compare("<"),
-            absorbs="all",
-            atoms=True,
-            doc="chained: (< a b c) is a < b and b < c",
-        ),
-        Builtin(
-            ">",
-            2,
-            None,
-            _NUM,
-            _BOOL,
-            _chain(operator.gt),
-            _vchain(np.greater),
-            _compare(">"),
-            absorbs="all",
-            atoms=True,
-        ),
-        Builtin(
-            "<=",
-            2,
-            None,
-            _NUM,
-            _BOOL,
-            _chain(operator.le),
-            _vchain(np.less_equal),
-            _compare("<="),
-            absorbs="all",
-            atoms=True,
-        ),
-        Builtin(
-            ">=",
-            2,
-            None,
-            _NUM,
-            _BOOL,
-            _chain(operator.ge),
-            _vchain(np.greater_equal),
-            _compare(">="),
-            absorbs="all",
-            atoms=True,
-        ),
-        Builtin(
-            "=",
-            2,
-            None,
-            _ANY,
-            _BOOL,
-            _chain(operator.eq),
-            _vchain(np.equal),
-            _compare("=="),
-            absorbs="all",
-            atoms=True,
-            doc="numbers or names",
-        ),
-        Builtin(
-            "/=",
-            2,
-            None,
-            _ANY,
-            _BOOL,
-            _chain(operator.ne),
-            _vchain(np.not_equal),
-            _compare("!="),
-            absorbs="all",
-            atoms=True,
-            doc="numbers or names; neighbours differ",
-        ),
-        Builtin("not", 1, 1, _BOOL, _BOOL, operator.not_, np.logical_not, lambda a: f"(not {a[0]})"),
-        Builtin(
-            "and",
-            0,
-            None,
-            _BOOL,
-            _BOOL,
-            lambda *xs: all(xs),
-            _vfold(np.logical_and, True),
-            lambda a: "(" + " and ".join(a) + ")" if a else "True",
-            lazy=True,
-            doc="(and) is true; stops at the first false argument",
-        ),
-        Builtin(
-            "or",
-            0,
-            None,
-            _BOOL,
-            _BOOL,
-            lambda *xs: any(xs),
-            _vfold(np.logical_or, False),
-            lambda a: "(" + " or ".join(a) + ")" if a else "False",
-            lazy=True,
-            doc="(or) is false; stops at the first true argument",
-        ),
-        Builtin("abs", 1, 1, _NUM, _NUM, abs, np.abs, _call("abs")),
-        Builtin(
-            "min",
-            1,
-            None,
-            _NUM,
-            _NUM,
-            _fold(_fmin),
-            _vfold(np.minimum),
-            _minmax("<", "_min"),
-            absorbs="all",
-            atoms=True,
-            helpers={"_min": _fmin},
-            doc="(min x) is x",
-        ),
-        Builtin(
-            "max",
-            1,
-            None,
-            _NUM,
-            _NUM,
-            _fold(_fmax),
-            _vfold(np.maximum),
-            _minmax(">", "_max"),
-            absorbs="all",
-            atoms=True,
-            helpers={"_max": _fmax},
-            doc="(max x) is x",
-        ),
-        Builtin(
-            "sqrt",
-            1,
-            1,
-            _NUM,
-            _NUM,
-            _sqrt,
-            np.sqrt,
-            _call("_sqrt"),
-            may_fail=True,
-            helpers={"_sqrt": math.sqrt},
-            doc="fails on a negative number",
-        ),
-        Builtin(
-            "exp",
-            1,
-            1,
-            _NUM,
-            _NUM,
-            _exp,
-            np.exp,
-            _call("_exp"),
-            absorbs="all",
-            helpers={"_exp": math.exp},
-            doc="fails when it overflows",
-        ),
-        Builtin(
-            "log",
-            1,
-            1,
-            _NUM,
-            _NUM,
-            _log,
-            np.log,
-            _call("_log"),
-            may_fail=True,
-            helpers={"_log": math.log},
-            doc="natural log; fails unless positive",
-        ),
-        Builtin("sign", 1, 1, _NUM, _NUM, sign, np.sign, _sign_code, absorbs="all", atoms=True),
-        Builtin(
-            "*dd",
-            3,
-            3,
-            _NUM,
-            _NUM,
-            delta_distance,
-            _vdd,
-            _call("_dd"),
-            absorbs="all",
-            helpers={"_dd": delta_distance},
-            doc="change of distance of a point at (distance, angle) when the agent moves forward",
-        ),
-        Builtin(
-            "*da",
-            3,
-            3,
-            _NUM,
-            _NUM,
-            delta_angle,
-            _vda,
-            _call("_da"),
-            absorbs="all",
-            helpers={"_da": delta_angle},
-            doc="change of angle (degrees, positive left) of that point, within [-180, 180)",
-        ),
+        _b("+", 0, None, _NUM, _NUM, _fold(operator.add, 0.0), _vfold(np.add, 0.0),
+           _infix("+", "0.0"), _infix("+", "0.0"), doc="sum; (+) is 0"),
+        _b("-", 1, None, _NUM, _NUM, _sub, _vsub, _infix("-", None, "-"), _infix("-", None, "-"),
+           doc="difference; (- x) is -x"),
+        _b("*", 0, None, _NUM, _NUM, _fold(operator.mul, 1.0), _vfold(np.multiply, 1.0),
+           _infix("*", "1.0"), _infix("*", "1.0"), doc="product; (*) is 1"),
+        _b("/", 1, None, _NUM, _NUM, _div, _vdiv, _divide_code, _divide_code, may_fail=True,
+           absorbs="divisor", doc="quotient; (/ x) is 1/x; fails on division by zero"),
+        _b("<", 2, None, _NUM, _BOOL, _chain(operator.lt), _vchain(np.less), _compare("<"),
+           _vcompare("<"), absorbs="all", atoms=True, doc="chained: (< a b c) is a < b and b < c"),
+        _b(">", 2, None, _NUM, _BOOL, _chain(operator.gt), _vchain(np.greater), _compare(">"),
+           _vcompare(">"), absorbs="all", atoms=True),
+        _b("<=", 2, None, _NUM, _BOOL, _chain(operator.le), _vchain(np.less_equal), _compare("<="),
+           _vcompare("<="), absorbs="all", atoms=True),
+        _b(">=", 2, None, _NUM, _BOOL, _chain(operator.ge), _vchain(np.greater_equal), _compare(">="),
+           _vcompare(">="), absorbs="all", atoms=True),
+        _b("=", 2, None, _ANY, _BOOL, _chain(operator.eq), _vchain(np.equal), _compare("=="),
+           _vcompare("=="), absorbs="all", atoms=True, doc="numbers or names"),
+        _b("/=", 2, None, _ANY, _BOOL, _chain(operator.ne), _vchain(np.not_equal), _compare("!="),
+           _vcompare("!="), absorbs="all", atoms=True, doc="numbers or names; neighbours differ"),
+        _b("not", 1, 1, _BOOL, _BOOL, operator.not_, np.logical_not, lambda a: f"(not {a[0]})",
+           _vcall("_np.logical_not")),
+        _b("and", 0, None, _BOOL, _BOOL, lambda *xs: all(xs), _vfold(np.logical_and, True),
+           lambda a: "(" + " and ".join(a) + ")" if a else "True", _vfoldcall("_np.logical_and", "True"),
+           lazy=True, doc="(and) is true; stops at the first false argument"),
+        _b("or", 0, None, _BOOL, _BOOL, lambda *xs: any(xs), _vfold(np.logical_or, False),
+           lambda a: "(" + " or ".join(a) + ")" if a else "False", _vfoldcall("_np.logical_or", "False"),
+           lazy=True, doc="(or) is false; stops at the first true argument"),
+        _b("abs", 1, 1, _NUM, _NUM, abs, np.abs, _call("abs"), _vcall("_np.abs")),
+        _b("min", 1, None, _NUM, _NUM, _fold(_fmin), _vfold(np.minimum), _minmax("<", "_min"),
+           _vfoldcall("_np.minimum", ""), absorbs="all", atoms=True, helpers={"_min": _fmin},
+           doc="(min x) is x"),
+        _b("max", 1, None, _NUM, _NUM, _fold(_fmax), _vfold(np.maximum), _minmax(">", "_max"),
+           _vfoldcall("_np.maximum", ""), absorbs="all", atoms=True, helpers={"_max": _fmax},
+           doc="(max x) is x"),
+        _b("sqrt", 1, 1, _NUM, _NUM, _sqrt, np.sqrt, _call("_sqrt"), _vcall("_np.sqrt"), may_fail=True,
+           helpers={"_sqrt": math.sqrt}, doc="fails on a negative number"),
+        _b("exp", 1, 1, _NUM, _NUM, _exp, np.exp, _call("_exp"), _vcall("_np.exp"), absorbs="all",
+           helpers={"_exp": math.exp}, doc="fails when it overflows"),
+        _b("log", 1, 1, _NUM, _NUM, _log, np.log, _call("_log"), _vcall("_np.log"), may_fail=True,
+           helpers={"_log": math.log}, doc="natural log; fails unless positive"),
+        _b("sign", 1, 1, _NUM, _NUM, sign, np.sign, _sign_code, _vcall("_np.sign"), absorbs="all",
+           atoms=True),
+        _b("*dd", 3, 3, _NUM, _NUM, delta_distance, _vdd, _call("_dd"), _call("_vdd"), absorbs="all",
+           helpers={"_dd": delta_distance, "_vdd": _vdd},
+           doc="change of distance of a point at (distance, angle) when the agent moves forward"),
+        _b("*da", 3, 3, _NUM, _NUM, delta_angle, _vda, _call("_da"), _call("_vda"), absorbs="all",
+           helpers={"_da": delta_angle, "_vda": _vda},
+           doc="change of angle (degrees, positive left) of that point, within [-180, 180)"),
     ]
 }
+# fmt: on

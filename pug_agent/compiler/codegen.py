@@ -34,7 +34,10 @@ PYTHON_NAMES = frozenset({"abs", "len", "float", "str", "tuple", "Exception", "K
 # the attributes and methods generated code reads (entities, working memory, dicts, results)
 ATTRIBUTES = frozenset(
     {"id", "attrs", "veracity", "of_type", "index", "get", "append", "applicable", "activation",
-     "controls", "__class__"}
+     "controls", "__class__",
+     # numpy, in the columnar backend's code
+     "where", "minimum", "maximum", "logical_and", "logical_or", "logical_not", "abs", "sqrt", "exp",
+     "log", "sign"}
 )  # fmt: skip
 GENERATED = re.compile(r"[a-zA-Z]{1,3}[0-9]*|_[a-zA-Z]+[0-9]*")  # s3, t12, K4, W, nst2, inf; _sqrt, _dd ...
 _SMALL_INT = re.compile(r"0|[1-9][0-9]{0,5}")

@@ -200,6 +200,27 @@ def resume(rule: ir.Rule, k: int, env: Env, memory: Memory, diagnostics: list[Di
             yield from resume(rule, k + 1, nxt, memory, diagnostics)
 
 
+def pinned(rule: ir.Rule, entities: Sequence[Entity], env: Env) -> tuple[Env | None, int, MatchError | None]:
+    """The reference on one tuple of entities, one per element, as :func:`matches` would meet
+    it: the completed environment (None if a test does not hold or a step fails), the element
+    after which it stopped (-1: before the first) and the failure, if one."""
+    join = rule.join
+    try:
+        if not run_steps(join.before, env):
+            return None, -1, None
+    except MatchError as f:
+        return None, -1, f
+    for k, (m, ent) in enumerate(zip(join.matches, entities, strict=True)):
+        if not match_entity(m, ent, env):
+            return None, k, None
+        try:
+            if not run_steps(join.after[k], env):
+                return None, k, None
+        except MatchError as f:
+            return None, k, f
+    return env, len(join.matches) - 1, None
+
+
 def matches(
     rule: ir.Rule, memory: Memory, diagnostics: list[Diagnostic], env: Env | None = None
 ) -> Iterator[Env]:

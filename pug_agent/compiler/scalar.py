@@ -146,7 +146,7 @@ def fixpoint(
 
 
 def with_controls(
-    percepts: list[Entity], w: WorkingMemory, controls: Controls
+    percepts: Sequence[Entity], w: WorkingMemory, controls: Controls
 ) -> tuple[list[Entity], WorkingMemory]:
     """The percepts with this cycle's controls written on, and the working memory with them."""
     out = ref.with_controls(percepts, controls)

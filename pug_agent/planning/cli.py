@@ -374,7 +374,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
         mp = plan_motion(interp, percepts, params=motion, evaluator=evaluator)
         segments.append((list(mp.intentions), set(mp.goals)))
     trajs = []
-    here, ledger = list(percepts), None
+    here: Sequence[Any] = list(percepts)
+    ledger = None
     for intentions, until in segments:
         traj = simulate(interp, here, intentions, motion.horizon, ledger, until=until, dt=motion.dt)
         trajs.append(traj)

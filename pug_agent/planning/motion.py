@@ -41,7 +41,7 @@ from pug_agent.inference import InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
-from pug_agent.planning.rollout import Budget, Evaluator, InterpreterEvaluator, Plan, Rollout
+from pug_agent.planning.rollout import BatchEvaluator, Budget, Evaluator, InterpreterEvaluator, Plan, Rollout
 from pug_agent.planning.trace import Candidate, Trace, show_key, show_plan
 from pug_agent.simulation import outstanding
 from pug_agent.skills import Intention, intentions_for
@@ -112,9 +112,7 @@ def goal_keys(interpreter: Interpreter, percepts: Sequence[Entity], ledger: Ledg
 
 
 def default_evaluator(interpreter: Interpreter) -> Evaluator:
-    """The batch evaluator (it falls back to the interpreter for knowledge it cannot ground)."""
-    from pug_agent.planning.batch import BatchEvaluator
-
+    """The batch evaluator (it uses the scalar backend for small calls and what it cannot run)."""
     return BatchEvaluator(interpreter)
 
 

@@ -2,10 +2,11 @@
 
 An :class:`Evaluator` simulates many candidate plans from one starting point
 and summarises each as a :class:`Rollout`.  :class:`InterpreterEvaluator` runs
-the generic interpreter through :func:`pug_agent.simulation.simulate`, one plan
-after another; :class:`pug_agent.planning.batch.BatchEvaluator` simulates all
-candidates of a call together in numpy and falls back to this one for knowledge
-it cannot compile.
+the scalar backend through :func:`pug_agent.simulation.simulate`, one plan
+after another; :class:`BatchEvaluator` simulates all candidates of a call
+together on the columnar backend (:mod:`pug_agent.compiler.columnar`), and
+uses the first for calls too small to gain from it and for knowledge the
+columnar backend does not run.
 """
 
 from __future__ import annotations
@@ -15,7 +16,10 @@ from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
-from pug_agent.cycle import Interpreter
+import numpy as np
+
+from pug_agent.compiler.ground import Unsupported
+from pug_agent.cycle import Interpreter, columnar_backend
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
@@ -33,7 +37,7 @@ class Rollout:
     negative: dict[InstanceKey, tuple[int, float]]  # instance -> (first negative step, its total)
     pending: set[InstanceKey]  # achievement instances still unpaid at the end
     applicable: set[Intention]  # intentions that applied on some step
-    final_percepts: list[Entity]
+    final_percepts: Sequence[Entity]
     final_ledger: Ledger
     stopped: str
 
@@ -133,3 +137,86 @@ class InterpreterEvaluator:
             budget.steps += len(t.steps)
             budget.sims += 1
         return out
+
+
+# A batch step costs about as much as one scalar cycle of a small scene whatever the batch size,
+# and a batch runs until its longest candidate stops (bench/planning.py): with fewer than this
+# many candidates x percepts, the scalar backend, one plan after another, is as fast or faster.
+MIN_BATCH = 64
+
+
+class BatchEvaluator:
+    """Evaluate candidate plans together on the columnar backend; the scalar one when that does
+    not run the knowledge, or for calls of fewer than ``min_batch`` candidates x percepts."""
+
+    def __init__(self, interpreter: Interpreter, min_batch: int = MIN_BATCH) -> None:
+        self.interpreter = interpreter
+        self.backend = columnar_backend(interpreter.kb)
+        self.fallback = InterpreterEvaluator(interpreter)
+        self.min_batch = min_batch
+        self.fallbacks = 0  # calls the columnar backend could not run
+        self.small = 0  # calls too small to batch
+        self.last_unsupported = ""
+
+    def rollouts(
+        self,
+        percepts: Sequence[Entity],
+        ledger: Ledger,
+        plans: Sequence[Plan],
+        horizon: int,
+        until: Collection[InstanceKey] | None,
+        budget: Budget,
+        dt: float = 1.0,
+        give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
+    ) -> list[Rollout]:
+        if not plans:
+            return []
+        if len(plans) * len(percepts) < self.min_batch:
+            self.small += 1
+            return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
+        self.interpreter.execution.check([i for p in plans for i in p])
+        union = list(dict.fromkeys(i for p in plans for i in p))
+        try:
+            g = self.backend.ground(percepts, union, steps=True)
+        except Unsupported as exc:
+            self.fallbacks += 1
+            self.last_unsupported = str(exc)
+            return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
+        index = {i: n for n, i in enumerate(union)}
+        include = np.zeros((len(plans), len(union)))
+        for b, p in enumerate(plans):
+            for i in p:
+                include[b, index[i]] += 1.0
+        out = self.backend.rollouts(
+            g, include, horizon, ledger, until, self.interpreter.threshold, dt, give_up
+        )
+        rollouts = []
+        keys = g.ukeys
+        for b, plan in enumerate(plans):
+            firsts = out["neg_first"][b]
+            negative = {
+                keys[k]: (int(firsts[k]), float(out["neg_total"][b, k])) for k in np.flatnonzero(firsts >= 0)
+            }
+            pending = {keys[k] for k in np.flatnonzero(out["pending"][b])}
+            applicable = {i for i in plan if out["applicable"][b, index[i]]}
+            paid = set(ledger.paid)
+            for mi, got in out["paid"].items():
+                inst = g.motive_inst[mi]
+                for k in np.flatnonzero(got[b]):
+                    paid.add((mi, (inst.pred, inst.ids[int(k)])))
+            rollouts.append(
+                Rollout(
+                    tuple(plan),
+                    float(out["total"][b]),
+                    int(out["steps"][b]),
+                    negative,
+                    pending,
+                    applicable,
+                    self.backend.percepts_at(g, out["final_w"][b]),  # type: ignore[arg-type]
+                    Ledger(paid),
+                    "gave up" if out["gave_up"][b] else ("horizon" if out["alive"][b] else "goals"),
+                )
+            )
+            budget.steps += int(out["steps"][b])
+            budget.sims += 1
+        return rollouts

@@ -62,7 +62,7 @@ class Segment:
     utility: float
     steps: int
     achieved: bool  # the goal was paid by the end of the segment
-    final_percepts: list[Entity]
+    final_percepts: Sequence[Entity]
     final_ledger: Ledger
 
 

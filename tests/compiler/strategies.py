@@ -35,9 +35,11 @@ class Var:
 
 
 @dataclass
-class Scope:
+class _Scope:
     vars: list[Var] = field(default_factory=list)
     fresh: int = 0
+    exact: bool = False  # only functions every backend computes to the last bit (no exp, log, *dd, *da)
+    names: bool = True  # now and then a name where a number is needed
 
     def new(self, kind: str) -> Var:
         self.fresh += 1
@@ -65,18 +67,22 @@ class World:
 # --------------------------------------------------------------------------- expressions
 
 
-def _num(draw: st.DrawFn, scope: Scope, depth: int, mismatch: bool = False) -> str:
+def _num(draw: st.DrawFn, scope: _Scope, depth: int, mismatch: bool = False) -> str:
     leaves = [v.name for v in scope.of("num")] + ["$mismatch"] * mismatch
     if depth <= 0 or draw(st.integers(0, 3)) == 0:
         choices = [v for v in leaves] + ["const"]
         pick = draw(st.sampled_from(choices))
         if pick == "const":
             return _number(draw(st.sampled_from(NUMBERS)))
-        if draw(st.integers(0, 15)) == 0 and scope.of("name"):  # a name where a number is needed
+        if (
+            scope.names and draw(st.integers(0, 15)) == 0 and scope.of("name")
+        ):  # a name where a number is needed
             return draw(st.sampled_from(scope.of("name"))).name
         return pick
-    op = draw(st.sampled_from(["+", "-", "*", "/", "abs", "min", "max", "sqrt", "exp", "log", "sign",
-                               "*dd", "*da", "cond"]))  # fmt: skip
+    ops = ["+", "-", "*", "/", "abs", "min", "max", "sqrt", "sign", "cond"]
+    if not scope.exact:
+        ops += ["exp", "log", "*dd", "*da"]
+    op = draw(st.sampled_from(ops))
     sub = lambda: _num(draw, scope, depth - 1, mismatch)
     if op in ("+", "*"):
         n = draw(st.integers(0, 3))
@@ -96,7 +102,7 @@ def _num(draw: st.DrawFn, scope: Scope, depth: int, mismatch: bool = False) -> s
     return "(" + " ".join([op, *(sub() for _ in range(n))]) + ")"
 
 
-def _bool(draw: st.DrawFn, scope: Scope, depth: int, mismatch: bool = False) -> str:
+def _bool(draw: st.DrawFn, scope: _Scope, depth: int, mismatch: bool = False) -> str:
     kind = draw(st.integers(0, 9))
     if kind == 0 or depth <= 0:
         bools = scope.of("bool")
@@ -129,7 +135,7 @@ def _number(x: float) -> str:
 # --------------------------------------------------------------------------- elements
 
 
-def _element(draw: st.DrawFn, scope: Scope, sources: list[tuple[str, object]]) -> str:
+def _element(draw: st.DrawFn, scope: _Scope, sources: list[tuple[str, object]]) -> str:
     """``(TYPE ^id ... ^ATTR ...)`` matching a percept type or a concept (``sources``)."""
     type_, what = draw(st.sampled_from(sources))
     parts = [type_]
@@ -180,7 +186,7 @@ def _element(draw: st.DrawFn, scope: Scope, sources: list[tuple[str, object]]) -
 
 
 def _conditions(
-    draw: st.DrawFn, scope: Scope, sources: list[tuple[str, object]], *, binds: bool, name: str = ":elements"
+    draw: st.DrawFn, scope: _Scope, sources: list[tuple[str, object]], *, binds: bool, name: str = ":elements"
 ) -> list[str]:
     fields = []
     elements = [_element(draw, scope, sources) for _ in range(draw(st.sampled_from([1, 1, 1, 2, 2, 3])))]
@@ -201,7 +207,7 @@ def _conditions(
     return fields
 
 
-def _id_of(draw: st.DrawFn, scope: Scope, parts: int) -> str | None:
+def _id_of(draw: st.DrawFn, scope: _Scope, parts: int) -> str | None:
     ids = scope.of("id")
     if not ids:
         return None
@@ -212,7 +218,14 @@ def _id_of(draw: st.DrawFn, scope: Scope, parts: int) -> str | None:
 
 
 @st.composite
-def worlds(draw: st.DrawFn) -> World:
+def worlds(draw: st.DrawFn, *, exact: bool = False, names: bool = True) -> World:
+    """A random knowledge base; ``exact``: without the functions numpy computes differently in
+    the last bit (exp, log, hypot and atan2 in *dd and *da); ``names``: with names where numbers
+    are needed now and then."""
+
+    def Scope() -> _Scope:  # noqa: N802  # every scope of this world with its style
+        return _Scope(exact=exact, names=names)
+
     sources: list[tuple[str, object]] = list(PERCEPT_TYPES.items())
     concepts: list[Concept] = []
     sections: list[str] = [f"(controls ({CONTROL[0]} ^{CONTROL[1]}))"]
@@ -293,7 +306,7 @@ def worlds(draw: st.DrawFn) -> World:
     return World("\n".join(sections), skills)
 
 
-def scene(rnd: random.Random) -> list[Entity]:
+def scene(rnd: random.Random, *, names: bool = True) -> list[Entity]:
     """A random scene (from a seeded generator: cheaper to draw than by Hypothesis, attribute by
     attribute, and as reproducible)."""
     out = []
@@ -307,7 +320,7 @@ def scene(rnd: random.Random) -> list[Entity]:
                     values[a] = rnd.choice(NAMES)
                 elif rnd.randrange(25) == 0:
                     values[a] = rnd.choice(RARE_NUMBERS)
-                elif rnd.randrange(20) == 0:
+                elif names and rnd.randrange(20) == 0:
                     values[a] = rnd.choice(NAMES)  # a name where knowledge expects a number
                 else:
                     values[a] = rnd.choice(SCENE_NUMBERS)

@@ -1,14 +1,25 @@
 """Every backend agrees with the reference on random knowledge and random scenes.
 
-400 random knowledge bases x 5 random scenes (two chained cycles each, with intentions): 2,000
-generated cases per backend.  bench/differential.py runs many more.
+Random knowledge bases x 5 random scenes (two chained cycles each, with intentions): at least
+2,000 generated cases per backend, and batched rollouts against one plan after another.
+bench/differential.py runs many more.
+
+The columnar backend is compared on knowledge it runs (no recursion, no name where a number is
+needed, no test before the last element, attributes holding numbers or names, not both) and
+without exp, log, *dd and *da, which numpy computes differently from Python in the last bit:
+there a comparison landing exactly on such a value could go either way.  The robot's knowledge,
+which uses *dd and *da, is compared on random scenes in tests/planning/test_batch.py.
 """
 
 from __future__ import annotations
 
+import math
+
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from pug_agent.compiler.columnar import ColumnarBackend
+from pug_agent.compiler.ground import Unsupported
 from pug_agent.compiler.reference import Reference
 from pug_agent.compiler.scalar import ScalarBackend
 from pug_agent.knowledge import loads
@@ -52,6 +63,46 @@ def test_the_scalar_backend_agrees_with_the_reference(
     CHECKED["cases"] += run_world(world, data, threshold)
 
 
+COLUMNAR = {"cases": 0, "worlds": 0}
+
+
+@settings(
+    max_examples=600,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(world=worlds(exact=True, names=False), data=st.data(), threshold=st.sampled_from([0.5, 0.3, 0.8]))
+def test_the_columnar_backend_agrees_with_the_reference(
+    world: World, data: st.DataObject, threshold: float
+) -> None:
+    kb = loads(world.text)
+    ref = Reference(kb.program(), threshold)
+    col = ColumnarBackend(kb.program())
+    rnd = data.draw(st.randoms(use_true_random=False))
+    COLUMNAR["worlds"] += 1
+    for _ in range(SCENES_PER_WORLD):
+        percepts = scene(rnd, names=False)
+        plan = intentions(rnd, world)
+        la = lb = Ledger()
+        pa = pb = percepts
+        for _ in range(2):
+            a = ref.cycle(pa, plan, la)
+            try:
+                b = col.cycle(pb, plan, lb, threshold)
+            except Unsupported:
+                return
+            assert_same(a, b)
+            COLUMNAR["cases"] += 1
+            pa, pb, la, lb = a.next_percepts, b.next_percepts, a.ledger, b.ledger
+
+
+def test_the_columnar_comparison_covered_enough_cases() -> None:
+    # (runs after the test above, in file order)
+    if COLUMNAR["worlds"]:
+        assert COLUMNAR["cases"] >= 2000, COLUMNAR
+
+
 def test_a_backend_that_computes_one_operation_differently_is_caught() -> None:
     # the guard can fail: generated code with (<= a b) written for (< a b) disagrees somewhere
     import random
@@ -78,3 +129,50 @@ def test_a_backend_that_computes_one_operation_differently_is_caught() -> None:
         except AssertionError:
             caught += 1
     assert caught > 0
+
+
+ROLLOUTS = {"batched": 0, "worlds": 0}
+
+
+@settings(
+    max_examples=250,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(world=worlds(exact=True, names=False), data=st.data(), threshold=st.sampled_from([0.5, 0.3]))
+def test_batched_rollouts_agree_with_one_plan_after_another(
+    world: World, data: st.DataObject, threshold: float
+) -> None:
+    from pug_agent.cycle import Interpreter
+    from pug_agent.planning.rollout import BatchEvaluator, Budget, InterpreterEvaluator
+
+    interp = Interpreter(loads(world.text), threshold)
+    rnd = data.draw(st.randoms(use_true_random=False))
+    ROLLOUTS["worlds"] += 1
+    for _ in range(2):
+        percepts = scene(rnd, names=False)
+        pool = intentions(rnd, world) or intentions(rnd, world)
+        plans = [tuple(i for i in pool if rnd.random() < 0.6) for _ in range(rnd.randint(1, 4))]
+        batch = BatchEvaluator(interp, min_batch=1)
+        got = batch.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6))
+        want = InterpreterEvaluator(interp).rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6))
+        ROLLOUTS["batched"] += len(plans) if not batch.fallbacks else 0
+        for x, y in zip(want, got, strict=True):
+            assert x.plan == y.plan and x.steps == y.steps and x.stopped == y.stopped, (x, y)
+            assert math.isclose(x.utility, y.utility, rel_tol=1e-9, abs_tol=1e-9), (x.utility, y.utility)
+            assert x.negative.keys() == y.negative.keys()
+            for k in x.negative:
+                assert x.negative[k][0] == y.negative[k][0]
+                assert math.isclose(x.negative[k][1], y.negative[k][1], rel_tol=1e-9, abs_tol=1e-9)
+            assert x.pending == y.pending and x.applicable == y.applicable
+            assert x.final_ledger.paid == y.final_ledger.paid
+            for e, f in zip(x.final_percepts, y.final_percepts, strict=True):
+                assert e.key == f.key and e.attrs.keys() == f.attrs.keys(), (e, f)
+                for k, v in e.attrs.items():
+                    assert v == f.attrs[k] or math.isclose(v, f.attrs[k], rel_tol=1e-9, abs_tol=1e-9), (e, f)
+
+
+def test_the_rollout_comparison_covered_enough_plans() -> None:
+    if ROLLOUTS["worlds"]:
+        assert ROLLOUTS["batched"] >= 300, ROLLOUTS

@@ -1,4 +1,4 @@
-"""The numpy batch simulator agrees with the generic interpreter."""
+"""Batched rollouts on the columnar backend agree with the scalar backend's, plan after plan."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pug_agent.cycle import Interpreter
+from pug_agent.compiler.ground import Unsupported
+from pug_agent.cycle import Interpreter, columnar_backend
 from pug_agent.knowledge import load, loads, parse_percepts, read_percepts
 from pug_agent.motives import Ledger
-from pug_agent.planning.batch import BatchEvaluator, BatchSimulator, GroundingError
-from pug_agent.planning.rollout import Budget, InterpreterEvaluator
+from pug_agent.planning.rollout import BatchEvaluator, Budget, InterpreterEvaluator
 from pug_agent.skills import parse_intentions
 
 from ..conftest import KNOWLEDGE, TABLE1
@@ -98,10 +98,11 @@ def test_threshold_matters_to_both(robot_kb) -> None:  # type: ignore[no-untyped
 def test_batch_is_vectorised_over_candidates(robot_kb) -> None:  # type: ignore[no-untyped-def]
     interp = Interpreter(robot_kb)
     full = parse_intentions(PLANS[3])
-    sim = BatchSimulator(interp, read_percepts(TABLE1), full)
-    include = np.ones((5, len(sim.intentions)), dtype=bool)
-    include[1:, 2:] = False  # four copies of the straight plan
-    out = sim.run(include, 250, Ledger(), None)
+    backend = columnar_backend(robot_kb)
+    g = backend.ground(read_percepts(TABLE1), full, steps=True)
+    include = np.ones((5, len(full)))
+    include[1:, 2:] = 0.0  # four copies of the straight plan
+    out = backend.rollouts(g, include, 250, Ledger(), None, interp.threshold)
     assert out["total"][0] == 10.0
     assert np.all(out["total"][1:] == out["total"][1])
     assert out["total"][1] < 0.0
@@ -123,8 +124,8 @@ def test_what_cannot_be_grounded_falls_back_to_the_interpreter() -> None:
     )
     interp = Interpreter(kb)
     percepts = parse_percepts("(agent ^id A) (thing ^id B ^d 0.9)")  # no ^speed yet
-    with pytest.raises(GroundingError, match="speed"):
-        BatchSimulator(interp, percepts, parse_intentions("(go A B)"))
+    with pytest.raises(Unsupported, match="speed"):
+        columnar_backend(interp.kb).ground(percepts, parse_intentions("(go A B)"), steps=True)
     ev = BatchEvaluator(interp, min_batch=1)
     plans = [tuple(parse_intentions("(go A B)"))]
     got = ev.rollouts(percepts, Ledger(), plans, 100, None, Budget(10, 10**6).start())
@@ -169,10 +170,12 @@ def test_agree_on_beliefs_built_on_beliefs(threshold: float) -> None:
         "(agent ^id A ^speed 0.0) (thing ^id B ^d 3.0 ^bonus 1.0) (thing ^id C ^d 4.0)"
         " (thing ^id D ^d 5 ^bonus 1.0)"
     )
-    sim = BatchSimulator(interp, percepts, parse_intentions("(go A B) (go A C)"))
-    assert any(not g.single for g in sim.groups)  # several matches give one instance
-    assert any(len(g.held) for g in sim._all_grounded())  # a rule reads held beliefs
-    assert any(len(g.checks_a) for g in sim._all_grounded())  # a numeric join
+    g = columnar_backend(interp.kb).ground(percepts, parse_intentions("(go A B) (go A C)"), steps=True)
+    members = [m for level in g.concepts for run in level for m in run.members]
+    members += [m for run in g.motives for m in run.members]
+    assert any(not inst.unique for inst in g.instances.values())  # several matches give one instance
+    assert any(m.held for m in members)  # a rule reads held beliefs
+    assert any(m.equal for m in members)  # a numeric join
     _compare(interp, percepts, ["", "(go A B)", "(go A C)", "(go A B) (go A C)"], horizon=80)
 
 
@@ -260,14 +263,16 @@ def test_agree_when_several_matches_change_one_attribute() -> None:
     percepts = parse_percepts(
         "(agent ^id A ^speed 0.0 ^odo 0.0) (thing ^id B ^d 3.0) (thing ^id C ^d 4.0) (thing ^id D ^d 2.5)"
     )
-    sim = BatchSimulator(interp, percepts, parse_intentions("(go A B) (go A C)"))
-    assert not sim.fused_processes
+    g = columnar_backend(interp.kb).ground(percepts, parse_intentions("(go A B) (go A C)"), steps=True)
+    targets = np.concatenate([c for per_member in g.change_cols for outs in per_member for c in outs])
+    assert np.bincount(targets[targets >= 0]).max() == 3  # the agent's ^odo, from three matches
     _compare(interp, percepts, ["", "(go A B)", "(go A C)", "(go A B) (go A C)"], horizon=80)
 
 
-def test_robot_knowledge_takes_the_fused_paths(robot_kb) -> None:  # type: ignore[no-untyped-def]
-    # what the agreement tests above cover on this knowledge: one product for every process's
-    # changes, and every concept needed evaluated in one level from one gather
-    sim = BatchSimulator(Interpreter(robot_kb), read_percepts(TABLE1), parse_intentions(PLANS[3]))
-    assert sim.fused_processes
-    assert len(sim.levels) == 1 and sim.levels[0].fused and not sim.levels[0].others
+def test_robot_knowledge_takes_the_shared_paths(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    # what the agreement tests above cover on this knowledge: every concept in one level, on one
+    # join with one kernel; both processes on one join
+    g = columnar_backend(robot_kb).ground(read_percepts(TABLE1), parse_intentions(PLANS[3]), steps=True)
+    assert len(g.concepts) == 1 and len(g.concepts[0]) == 1
+    assert len(g.concepts[0][0].members) == len(robot_kb.concepts)
+    assert len(g.processes) == 1 and len(g.processes[0].members) == 2

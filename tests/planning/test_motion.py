@@ -8,9 +8,8 @@ import pytest
 
 from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
-from pug_agent.planning.batch import BatchEvaluator
 from pug_agent.planning.motion import MotionParams, intentions_about, plan_motion
-from pug_agent.planning.rollout import InterpreterEvaluator
+from pug_agent.planning.rollout import BatchEvaluator, InterpreterEvaluator
 from pug_agent.simulation import simulate
 from pug_agent.skills import Intention
 

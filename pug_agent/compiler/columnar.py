@@ -1,0 +1,1290 @@
+"""The columnar backend: the IR over arrays, for large scenes and batches of rollouts.
+
+One *grounding* (:mod:`~pug_agent.compiler.ground`) joins every rule once against a frame of
+percepts; then each step evaluates every rule over arrays of shape (batch, matches) with one
+generated kernel per group of rules sharing a join (:mod:`~pug_agent.compiler.npcode`), over a
+working array ``W`` (batch, width) holding every number.  A row of the batch is one candidate
+plan: plans differ only in which intentions they include (a (batch, intentions) count).
+
+:meth:`ColumnarBackend.cycle` is one cycle on one frame (a batch of one) and gives what the
+scalar backend gives; :meth:`ColumnarBackend.rollouts` simulates several plans for several
+steps and keeps what the planners need.  A kernel runs with numpy's floating-point errors
+raising; when one does (a failure somewhere, even where the reference would not evaluate),
+that group is evaluated again carefully, match by match where it matters, and a single cycle
+gets its diagnostics from the reference for exactly the matches that failed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Collection, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pug_agent.compiler import ir
+from pug_agent.compiler import reference as ref
+from pug_agent.compiler.codegen import Namespace
+from pug_agent.compiler.ground import (
+    NUM,
+    STATIC,
+    Join,
+    Layout,
+    Member,
+    Source,
+    Unsupported,
+    decode,
+    join,
+    member,
+    needs_numbers,
+    output_keys,
+    percept_source,
+)
+from pug_agent.compiler.npcode import Careful, Kernel, KernelMember, kernel, member_outputs
+from pug_agent.compiler.scalar import _groups, _levels
+from pug_agent.frame import Arr, Frame
+from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
+from pug_agent.memory import AttrValue, Entity, EntityId
+from pug_agent.motives import Ledger
+from pug_agent.processes import Changes, Prediction
+from pug_agent.results import CycleResult
+from pug_agent.skills import Controls, Intention, IntentionResult
+
+Gather = tuple[str, Any]
+
+
+def gather_spec(cols: Arr) -> Gather:
+    """How to read columns ``cols`` of W for every match: one column, a slice, or a take."""
+    if len(cols) == 0:
+        return ("empty", None)
+    first = int(cols[0])
+    if (cols == first).all():
+        return ("col", first)
+    if (np.diff(cols) == 1).all():
+        return ("slice", (first, first + len(cols)))
+    return ("take", cols)
+
+
+def read(w: Arr, g: Gather) -> Arr:
+    kind, x = g
+    if kind == "col":
+        return w[:, x : x + 1]
+    if kind == "slice":
+        return w[:, x[0] : x[1]]
+    if kind == "take":
+        return w[:, x]
+    return w[:, :0]
+
+
+def full(x: Any, b: int, n: int) -> Arr:
+    """``x`` (an array or a number or truth value) as a (b, n) array (a read-only view when broadcast)."""
+    if isinstance(x, np.ndarray):
+        return x if x.shape == (b, n) else np.broadcast_to(x, (b, n))
+    return np.broadcast_to(np.asarray(x, dtype=bool if isinstance(x, (bool, np.bool_)) else float), (b, n))
+
+
+def scatter(b: int, width: int, cols: Arr, values: Arr) -> Arr:
+    """(b, width) sums of ``values`` (b, n) into columns ``cols`` (n,), in match order."""
+    if b == 1:
+        return np.bincount(cols, weights=values[0], minlength=width)[None, :]
+    flat = (np.arange(b, dtype=np.int64)[:, None] * width + cols[None, :]).ravel()
+    return np.bincount(flat, weights=values.ravel(), minlength=b * width).reshape(b, width)
+
+
+# --------------------------------------------------------------------------- one group on a grounding
+
+
+@dataclass
+class GroupRun:
+    """Rules of one shape on a grounding: their join, conditions, kernel and its inputs."""
+
+    rules: list[ir.Rule]
+    join: Join
+    members: list[Member]
+    kernel: Kernel
+    kmembers: list[KernelMember]
+    gathers: dict[tuple[object, ...], Gather] = field(default_factory=dict)  # numeric places
+    statics: dict[tuple[object, ...], Arr] = field(default_factory=dict)  # places of names and ids
+    mismatch: Gather | None = None  # skills: their target's veracity per match
+
+    @property
+    def n(self) -> int:
+        return self.join.n
+
+    def masks(self, w: Arr, threshold: float) -> list[Any]:
+        out: list[Any] = []
+        for m in self.members:
+            mask: Any = m.static if not m.static.all() else True
+            for a, b in m.equal:
+                mask = np.logical_and(mask, w[:, a] == w[:, b])
+            for e, v in m.held:
+                mask = np.logical_and(mask, np.logical_and(w[:, e] > 0.5, w[:, v] >= threshold))
+            out.append(mask)
+        return out
+
+    def inputs(self, w: Arr, masks: list[Any], codes: Mapping[str, int]) -> list[Any]:
+        out: list[Any] = []
+        for key in self.kernel.inputs:
+            kind = key[0]
+            if kind == "in":
+                place: Any = key[1]
+                if place == ("mismatch",):
+                    assert self.mismatch is not None
+                    out.append(1.0 - read(w, self.mismatch))
+                elif place in self.gathers:
+                    out.append(read(w, self.gathers[place]))
+                else:
+                    out.append(self.statics[place])
+            elif kind == "mask":
+                out.append(masks[key[1]])  # type: ignore[call-overload]  # an int: the member's place
+            else:
+                out.append(codes[key[1]])  # type: ignore[index]  # a name
+        return out
+
+    def run(self, w: Arr, threshold: float, codes: dict[str, int]) -> list[tuple[list[Arr], Arr, Arr | None]]:
+        """Per member: its values (b, n) each, the matches that hold (b, n), and where a match
+        failed (b, n) (None: none did)."""
+        b, n = w.shape[0], self.n
+        masks = self.masks(w, threshold)
+        try:
+            with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+                outs = self.kernel.fn(*self.inputs(w, masks, codes))
+        except (FloatingPointError, ArithmeticError, ValueError):  # numbers of Python's own raise too
+            return self.careful(w, masks, codes)
+        result: list[tuple[list[Arr], Arr, Arr | None]] = []
+        for values, mask in outs:
+            result.append(([full(v, b, n) for v in values], full(mask, b, n), None))
+        return result
+
+    def careful(
+        self, w: Arr, masks: list[Any], codes: dict[str, int]
+    ) -> list[tuple[list[Arr], Arr, Arr | None]]:
+        """The members evaluated step by step, each failure where the reference would fail."""
+        b, n = w.shape[0], self.n
+        out = []
+        for mem, km, mask in zip(self.members, self.kmembers, masks, strict=True):
+            env: dict[int, Any] = {}
+            for slot, place in km.places.items():
+                if place == ("mismatch",):
+                    assert self.mismatch is not None
+                    env[slot] = 1.0 - read(w, self.mismatch)
+                elif place in self.gathers:
+                    env[slot] = read(w, self.gathers[place])
+                else:
+                    env[slot] = self.statics[place]
+            ev = Careful(env, km.kinds, lambda name: codes[name])
+            reach = full(mask, b, n).copy()
+            bad = np.zeros((b, n), dtype=bool)
+            for s in (st for part in (mem.rule.join.before, *mem.rule.join.after) for st in part):
+                value, failed = ev(s.expr, reach)
+                bad |= full(failed, b, n)
+                reach &= ~full(failed, b, n)
+                if isinstance(s, ir.Bind):
+                    env[s.slot] = value
+                else:
+                    reach &= full(value, b, n).astype(bool)
+            values = []
+            for what, e in km.outputs:
+                value, failed = ev(e, reach)
+                bad |= full(failed, b, n)
+                reach &= ~full(failed, b, n)
+                v = full(value, b, n)
+                if what == "value" and mem.rule.kind is ir.Kind.CONCEPT:
+                    with np.errstate(all="ignore"):
+                        v = np.minimum(np.maximum(v, 0.0), 1.0)
+                values.append(v)
+            values = [np.where(reach, v, 0.0) for v in values]
+            out.append((values, reach, bad if bad.any() else None))
+        return out
+
+
+# --------------------------------------------------------------------------- instances
+
+
+@dataclass
+class Instances:
+    """The possible instances of one predicate (or one motive's head), and the matches giving them."""
+
+    pred: str
+    ids: list[EntityId]
+    of_match: list[Arr]  # per contributing member: instance of each match
+    unique: bool  # at most one match per instance
+    numeric: list[str]  # numeric attributes, in head order
+    static: dict[str, Arr]  # name attributes: code per instance
+    pad: Arr | None = None  # (n_inst, k) positions into the concatenated matches; -1 padded
+    source: Source | None = None  # for elements that match these (concepts only)
+
+
+def instances(
+    pred: str, members: list[tuple[Member, ir.Output]], vocab: Any, compound: bool | None
+) -> Instances:
+    keys_all, widths = [], set()
+    for mem, out in members:
+        got = output_keys(out.id, mem, vocab)
+        if got is None:
+            raise Unsupported(f"{pred}: an id made of numbers")
+        keys_all.append(got[0])
+        widths.add(got[1])
+    if len(widths) > 1:
+        raise Unsupported(f"{pred}: ids of different shapes")
+    names = {tuple(a for a, _ in out.attrs) for _, out in members}
+    if len(names) > 1:
+        raise Unsupported(f"{pred}: rules with different head attributes")
+    keys = np.concatenate(keys_all) if keys_all else np.zeros(0, dtype=np.int64)
+    valid = np.concatenate([mem.static for mem, _ in members]) if members else np.zeros(0, dtype=bool)
+    at = np.flatnonzero(valid)  # only matches whose ids and names fit give instances
+    uniq, first, inverse = np.unique(keys[at], return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # instances in order of their first match
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    inst = np.full(len(keys), -1, dtype=np.int64)
+    inst[at] = rank[inverse.ravel()] if len(at) else inst[at]
+    n_inst = len(uniq)
+    # ids: decoded from the first match of each instance
+    ids: list[EntityId] = [""] * n_inst
+    firsts = at[first[order]] if len(at) else np.zeros(0, dtype=np.int64)  # each instance's first match
+    offset = 0
+    of_match = []
+    for (mem, out), k in zip(members, keys_all, strict=True):
+        of_match.append(inst[offset : offset + len(k)])
+        sel = (firsts >= offset) & (firsts < offset + len(k))
+        mine = np.flatnonzero(sel)
+        for i, ident in zip(mine.tolist(), decode(out.id, mem, vocab, firsts[sel] - offset), strict=True):
+            ids[i] = ident
+        offset += len(k)
+    inst_valid = inst[inst >= 0]
+    counts = (
+        np.bincount(inst_valid, minlength=n_inst) if len(inst_valid) else np.zeros(n_inst, dtype=np.int64)
+    )
+    unique = bool((counts <= 1).all())
+    head: ir.Output | None = members[0][1] if members else None
+    numeric: list[str] = []
+    static: dict[str, Arr] = {}
+    if head is not None:
+        for name, e in head.attrs:
+            mem0 = members[0][0]
+            if (isinstance(e, ir.Var) and mem0.kinds.get(e.slot) == STATIC) or e.type is ir.Type.NAME:
+                if not unique:
+                    raise Unsupported(f"{pred}: a name attribute of an instance several matches give")
+                codes = np.full(n_inst, -1, dtype=np.int64)
+                for (mem, h), mine in zip(members, of_match, strict=True):
+                    ee = dict(h.attrs)[name]
+                    fits = mine >= 0
+                    if isinstance(ee, ir.Var) and mem.kinds.get(ee.slot) == STATIC:
+                        codes[mine[fits]] = mem.codes[ee.slot][fits]
+                    elif isinstance(ee, ir.Const) and isinstance(ee.value, str):
+                        codes[mine[fits]] = vocab.code(ee.value)
+                    else:
+                        raise Unsupported(f"{pred}: ^{name} a name in one rule, a number in another")
+                static[name] = codes
+            else:
+                numeric.append(name)
+    made = Instances(pred, ids, of_match, unique, numeric, static)
+    if not unique and len(inst_valid):
+        kmax = int(counts.max())
+        pad = np.full((n_inst, kmax), -1, dtype=np.int64)
+        fill = np.zeros(n_inst, dtype=np.int64)
+        for pos, i in enumerate(inst.tolist()):
+            if i >= 0:
+                pad[i, fill[i]] = pos
+                fill[i] += 1
+        made.pad = pad
+    return made
+
+
+def best(
+    inst: Instances,
+    values: list[Arr],
+    valid: list[Arr],
+    attrs: list[list[Arr]],
+    ranks: dict[str, Arr],
+    b: int,
+) -> tuple[Arr, Arr, list[Arr], Arr | None]:
+    """Each instance's best match: (best value, exists, numeric attributes, winning position or
+    None when every instance has at most one match).  Ties go to the smaller attributes."""
+    n_inst = len(inst.ids)
+    v = np.concatenate(values, axis=1) if len(values) > 1 else values[0]
+    ok = np.concatenate(valid, axis=1) if len(valid) > 1 else valid[0]
+    cols = [
+        np.concatenate([a[j] for a in attrs], axis=1) if len(attrs) > 1 else attrs[0][j]
+        for j in range(len(inst.numeric))
+    ]
+    where = np.concatenate(inst.of_match) if len(inst.of_match) > 1 else inst.of_match[0]
+    if inst.unique:
+        top = np.zeros((b, n_inst))
+        exists = np.zeros((b, n_inst), dtype=bool)
+        if not (where >= 0).all():
+            sel = np.flatnonzero(where >= 0)
+            where, v, ok, cols = where[sel], v[:, sel], ok[:, sel], [c[:, sel] for c in cols]
+        top[:, where] = np.where(ok, v, 0.0)
+        exists[:, where] = ok
+        out_attrs = []
+        for c in cols:
+            a = np.zeros((b, n_inst))
+            a[:, where] = np.where(ok, c, 0.0)
+            out_attrs.append(a)
+        return top, exists, out_attrs, None
+    assert inst.pad is not None
+    pad = inst.pad
+    score = np.concatenate([np.where(ok, v, -np.inf), np.full((b, 1), -np.inf)], axis=1)
+    cand = score[:, pad]  # (b, n_inst, k); the pad picks the sentinel
+    top = cand.max(axis=2)
+    win = cand == top[:, :, None]
+    names = sorted(inst.numeric)
+    for name in names:  # ties: the smaller attributes, attribute by attribute
+        c = cols[inst.numeric.index(name)]
+        cc = np.concatenate([c, np.zeros((b, 1))], axis=1)[:, pad]
+        lowest = np.where(win, cc, np.inf).min(axis=2)
+        win &= cc == lowest[:, :, None]
+    choice = np.take_along_axis(np.broadcast_to(pad, cand.shape), win.argmax(axis=2)[:, :, None], axis=2)[
+        :, :, 0
+    ]
+    exists = np.isfinite(top)
+    out_attrs = []
+    for c in cols:
+        cc = np.concatenate([c, np.zeros((b, 1))], axis=1)
+        out_attrs.append(np.where(exists, np.take_along_axis(cc, np.maximum(choice, 0), axis=1), 0.0))
+    return np.where(exists, top, 0.0), exists, out_attrs, np.where(exists, choice, -1)
+
+
+# --------------------------------------------------------------------------- the grounding
+
+
+class Grounding:
+    """A program's rules joined against one frame, with the intentions its skills run."""
+
+    def __init__(
+        self, backend: ColumnarBackend, frame: Frame, intentions: Sequence[Intention], *, steps: bool
+    ) -> None:
+        program = backend.program
+        self.backend = backend
+        self.steps = steps
+        self.frame = frame
+        self.vocab = vocab = frame.vocab
+        self.layout = layout = Layout()
+        self.intentions = list(intentions)
+        self.sources: dict[str, Source] = {
+            t: percept_source(tb, layout, vocab) for t, tb in frame.tables.items()
+        }
+        self.codes: dict[str, int] = {}
+        self.diagnostics: list[Diagnostic] = []  # of steps run once, before any element
+        self.checks: dict[int, list[GroupRun]] = {}  # a rule's steps before its last element, on their own
+        self.kept: dict[int, list[int]] = {}  # a skill's intentions its first steps let through
+        self.concepts: list[list[GroupRun]] = []
+        self.instances: dict[str, Instances] = {}
+        self.inst_blocks: dict[str, tuple[int, int, dict[str, int]]] = {}  # pred -> (veracity, exists, attrs)
+        self.heads: dict[str, list[str]] = {}  # pred -> its head attributes, in order
+        for level in backend.levels:
+            runs = [self._group(g) for g in level]
+            self.concepts.append(runs)
+            by_pred: dict[str, list[tuple[Member, ir.Output]]] = {}
+            for run in runs:
+                for mem in run.members:
+                    assert mem.rule.head is not None
+                    by_pred.setdefault(mem.rule.name, []).append((mem, mem.rule.head))
+            for pred, mems in by_pred.items():
+                if pred in self.sources:
+                    raise Unsupported(f"{pred} is both perceived and inferred")
+                inst = instances(pred, mems, vocab, None)
+                self.instances[pred] = inst
+                self.heads[pred] = [a for a, _ in mems[0][1].attrs]
+                self._instance_source(inst)
+        # motives: each with its instances; utility instances shared by motives of one head
+        self.motives = [self._group(g) for g in backend.motive_groups]
+        self.motive_inst: dict[int, Instances] = {}
+        self.ukeys: list[InstanceKey] = []
+        self.ukey_of: dict[int, Arr] = {}
+        uindex: dict[InstanceKey, int] = {}
+        for run in self.motives:
+            for mem in run.members:
+                assert mem.rule.head is not None
+                inst = instances(mem.rule.name, [(mem, mem.rule.head)], vocab, None)
+                self.motive_inst[mem.rule.index] = inst
+                ks = []
+                for ident in inst.ids:
+                    key = (mem.rule.name, ident)
+                    if key not in uindex:
+                        uindex[key] = len(self.ukeys)
+                        self.ukeys.append(key)
+                    ks.append(uindex[key])
+                self.ukey_of[mem.rule.index] = np.array(ks, dtype=np.int64)
+        self.motive_order = sorted(self.motive_inst)
+        # skills, one grounding each over its intentions
+        self.skills: list[tuple[GroupRun, Arr]] = []  # (group, intention index per match)
+        for rule in program.skills.values():
+            mine = [(n, it) for n, it in enumerate(self.intentions) if it.skill == rule.name]
+            if not mine:
+                continue
+            pre = [tuple(vocab.code(a) for a in it.args) for _, it in mine]
+            run = self._group([rule], prebound=pre, positions=[n for n, _ in mine])
+            assert run.join.prebound is not None
+            which = np.array(self.kept[id(rule)], dtype=np.int64)[run.join.prebound]
+            self._mismatch(run)
+            self.skills.append((run, which))
+        # control columns: every declared attribute of every perceived entity of its type
+        self.control_cols: list[tuple[str, str, Arr]] = []
+        for t, attrs in program.controls.items():
+            src = self.sources.get(t)
+            if src is None:
+                continue
+            for a in attrs:
+                if a not in src.numbers:
+                    if steps or a in src.names or a in src.mixed:
+                        raise Unsupported(f"control ^{a} missing from entities of {t}")
+                    src.numbers[a] = (layout.block(np.zeros(src.n)), np.zeros(src.n, dtype=bool))
+                start, present = src.numbers[a]
+                if steps and not present.all():
+                    raise Unsupported(f"control ^{a} missing from some entities of {t}")
+                self.control_cols.append((t, a, start + np.arange(src.n, dtype=np.int64)))
+        saved = {}
+        for t, a, _ in self.control_cols:  # once written, every controlled entity has them
+            src = self.sources[t]
+            saved[(t, a)] = src.numbers[a]
+            src.numbers[a] = (src.numbers[a][0], np.ones(src.n, dtype=bool))
+        self.processes = [self._group(g) for g in backend.process_groups]
+        self.change_cols: list[list[list[Arr]]] = []  # per group, member, output attr: W column or -1
+        for run in self.processes:
+            per_member = []
+            for mem in run.members:
+                per_output = []
+                for o in mem.rule.outputs:
+                    src = self.sources.get(o.type)
+                    got = output_keys(o.id, mem, vocab)
+                    rows = (
+                        src.row_of(got[0], got[1])
+                        if (src is not None and got is not None)
+                        else np.full(mem.n, -1, dtype=np.int64)
+                    )
+                    for name, _ in o.attrs:
+                        if src is not None and name in src.numbers:
+                            start, present = src.numbers[name]
+                            cols = np.where(rows >= 0, start + rows, -1)
+                            if steps and not present[rows[rows >= 0]].all():
+                                raise Unsupported(f"a change to ^{name} some entities of {o.type} lack")
+                        else:
+                            if steps and src is not None and (rows >= 0).any():
+                                raise Unsupported(f"a change to ^{name}, which {o.type} lacks or names")
+                            cols = np.full(mem.n, -1, dtype=np.int64)
+                        per_output.append(cols)
+                per_member.append(per_output)
+            self.change_cols.append(per_member)
+        for (t, a), kept in saved.items():
+            self.sources[t].numbers[a] = kept
+        self.width = layout.width
+        self.initial = layout.initial()
+
+    # ------------------------------------------------------------------ pieces
+
+    def code(self, name: str) -> int:
+        c = self.codes.get(name)
+        if c is None:
+            c = self.codes[name] = self.vocab.find(name)
+        return c
+
+    def _instance_source(self, inst: Instances) -> None:
+        layout, vocab = self.layout, self.vocab
+        n = len(inst.ids)
+        parts = None
+        if n and isinstance(inst.ids[0], tuple):
+            parts = np.array([[vocab.code(p) for p in ident] for ident in inst.ids], dtype=np.int64)  # type: ignore[union-attr]
+        codes = vocab.encode(inst.ids)
+        src = Source(inst.pred, inst.ids, codes, parts)
+        src.veracity = layout.block(np.zeros(n))
+        src.exists = layout.block(np.zeros(n))
+        attrs = {}
+        for a in inst.numeric:
+            attrs[a] = layout.block(np.zeros(n))
+            src.numbers[a] = (attrs[a], np.ones(n, dtype=bool))
+        src.names = dict(inst.static)
+        inst.source = src
+        self.sources[inst.pred] = src
+        self.inst_blocks[inst.pred] = (src.veracity, src.exists, attrs)
+
+    def _before(
+        self, rule: ir.Rule, pre: list[tuple[int, ...]] | None, positions: list[int]
+    ) -> list[tuple[int, ...]] | None:
+        """A rule's steps before its first element, on constants and arguments only: run once here
+        (per intention for a skill), by the reference; a failure is a diagnostic."""
+        values = self.vocab.values
+        keep: list[tuple[int, ...]] = []
+        kept: list[int] = []
+        for n, args in enumerate(pre if pre is not None else [()]):
+            env: list[Any] = [None] * len(rule.slots)
+            for slot, c in zip(rule.args, args, strict=False):
+                env[slot] = values[c]
+            try:
+                if ref.run_steps(rule.join.before, env):
+                    keep.append(args)
+                    kept.append(positions[n] if positions else n)
+            except ref.MatchError as f:
+                self.diagnostics.append(f.diagnostic(rule))
+        self.kept[id(rule)] = kept
+        if pre is None:
+            return None if keep else []
+        return keep
+
+    def _group(
+        self,
+        rules: list[ir.Rule],
+        prebound: list[tuple[int, ...]] | None = None,
+        positions: list[int] | None = None,
+    ) -> GroupRun:
+        if prebound is not None:
+            self.kept[id(rules[0])] = list(positions or range(len(prebound)))
+        if rules[0].join.before:
+            (rule,) = rules  # such a rule is alone in its group
+            prebound = self._before(rule, prebound, positions or [])
+        if not self.steps:
+            for r in rules:
+                self._checks(r, prebound)
+        return self._run(rules, prebound)
+
+    def _checks(self, rule: ir.Rule, prebound: list[tuple[int, ...]] | None) -> None:
+        """A single cycle reports a failing step once per partial match, even one no later element
+        extends: the steps after element ``k`` are checked on the matches of the elements up to
+        ``k`` (the rule cut there, without its values)."""
+        matches = rule.join.matches
+        for k in range(len(matches) - 1):
+            if not rule.join.after[k]:
+                continue
+            cut = dataclasses.replace(
+                rule,
+                join=ir.Join(rule.join.before, matches[: k + 1], rule.join.after[: k + 1]),
+                head=None,
+                value=None,
+                outputs=(),
+                target=None,
+                mismatch=None,
+            )
+            run = self._run([cut], prebound)
+            self.checks.setdefault(id(rule), []).append(run)
+
+    def _run(self, rules: list[ir.Rule], prebound: list[tuple[int, ...]] | None) -> GroupRun:
+        j = join(rules[0], self.sources, self.vocab, prebound)
+        members = [member(r, j, self.layout, self.vocab) for r in rules]
+        kms = []
+        for mem in members:
+            needs_numbers(mem.rule, mem.kinds)
+            places = dict(mem.places)
+            kinds = dict(mem.kinds)
+            if mem.rule.mismatch is not None:
+                places[mem.rule.mismatch] = ("mismatch",)
+                kinds[mem.rule.mismatch] = NUM
+            masked = not mem.static.all() or bool(mem.equal) or bool(mem.held)
+            kms.append(KernelMember(mem.rule, places, kinds, masked, member_outputs(mem.rule, kinds)))
+        kern = self.backend.kernel_for(rules, kms)
+        run = GroupRun(rules, j, members, kern, kms)
+        for mem in members:
+            for slot, place in mem.places.items():
+                if mem.kinds[slot] == NUM:
+                    run.gathers.setdefault(place, gather_spec(mem.cols[slot]))
+                else:
+                    run.statics.setdefault(place, mem.codes[slot])
+        return run
+
+    def _mismatch(self, run: GroupRun) -> None:
+        (mem,) = run.members
+        target = mem.rule.target
+        assert target is not None
+        inst = self.instances.get(target.type)
+        got = output_keys(target.id, mem, self.vocab)
+        if inst is None or inst.source is None or got is None:
+            run.mismatch = ("col", Layout.ZERO)
+            return
+        rows = inst.source.row_of(got[0], got[1])
+        cols = np.where(rows >= 0, inst.source.veracity + rows, Layout.ZERO)
+        run.mismatch = gather_spec(cols)
+
+    # ------------------------------------------------------------------ one step
+
+    def step(self, w: Arr, include: Arr, threshold: float, detail: Detail | None = None) -> Step:
+        """One cycle for every row of ``w``: inference, utilities, controls, predictions."""
+        b = w.shape[0]
+        w = w.copy()
+        codes = _CodeView(self)
+        for level, runs in zip(self.backend.levels, self.concepts, strict=True):
+            del level
+            per_pred: dict[str, tuple[list[Arr], list[Arr], list[list[Arr]]]] = {}
+            for run in runs:
+                outs = run.run(w, threshold, codes)  # type: ignore[arg-type]
+                for mem, (values, ok, bad) in zip(run.members, outs, strict=True):
+                    vs, oks, attrs = per_pred.setdefault(mem.rule.name, ([], [], []))
+                    vs.append(values[0])
+                    oks.append(ok)
+                    attrs.append(values[1:])
+                    if detail is not None:
+                        detail.failure(self, run, mem, bad, w, threshold, codes)
+            for pred, (vs, oks, attrs) in per_pred.items():
+                inst = self.instances[pred]
+                top, exists, out_attrs, choice = best(inst, vs, oks, attrs, {}, b)
+                vcol, ecol, acols = self.inst_blocks[pred]
+                n = len(inst.ids)
+                w[:, vcol : vcol + n] = top
+                w[:, ecol : ecol + n] = exists
+                for name, a in zip(inst.numeric, out_attrs, strict=True):
+                    w[:, acols[name] : acols[name] + n] = a
+                if detail is not None:
+                    detail.instances[pred] = (top, exists, out_attrs, choice)
+        motives: dict[int, tuple[Arr, Arr, list[Arr], Arr | None]] = {}
+        for run in self.motives:
+            outs = run.run(w, threshold, codes)  # type: ignore[arg-type]
+            for mem, (values, ok, bad) in zip(run.members, outs, strict=True):
+                inst = self.motive_inst[mem.rule.index]
+                motives[mem.rule.index] = best(inst, [values[0]], [ok], [values[1:]], {}, b)
+                if detail is not None:
+                    detail.failure(self, run, mem, bad, w, threshold, codes)
+        # controls of the included intentions, written onto their entities
+        n_int = include.shape[1]
+        applicable = np.zeros((b, n_int), dtype=bool)
+        totals = np.zeros((b, self.width))
+        for run, which in self.skills:
+            ((values, ok, bad),) = run.run(w, threshold, codes)  # type: ignore[arg-type]
+            (mem,) = run.members
+            weight = include[:, which]
+            ok = np.logical_and(ok, weight > 0)
+            if detail is not None:
+                detail.failure(self, run, mem, bad, w, threshold, codes)
+                detail.skills.append((run, which, values, ok, full(1.0 - read(w, run.mismatch), b, run.n)))  # type: ignore[arg-type]
+            if which.size:
+                got = scatter(b, n_int, which, ok.astype(float))
+                applicable |= got > 0
+            k = 0
+            for o in mem.rule.outputs:
+                src = self.sources.get(o.type)
+                keys = output_keys(o.id, mem, self.vocab)
+                rows = src.row_of(keys[0], keys[1]) if (src is not None and keys is not None) else None
+                for name, _ in o.attrs:
+                    v = np.where(ok, values[k] * weight, 0.0)
+                    k += 1
+                    if rows is None or src is None or name not in src.numbers:
+                        continue
+                    start, _ = src.numbers[name]
+                    cols = np.where(rows >= 0, start + rows, -1)
+                    keep = cols >= 0
+                    if keep.any():
+                        totals += scatter(b, self.width, cols[keep], v[:, keep])
+        wc = w
+        if self.control_cols:
+            wc = w.copy()
+            for _, _, cols in self.control_cols:
+                wc[:, cols] = totals[:, cols]
+        # predictions
+        delta = np.zeros((b, self.width))
+        for run, per_member in zip(self.processes, self.change_cols, strict=True):
+            outs = run.run(wc, threshold, codes)  # type: ignore[arg-type]
+            for mem, (values, ok, bad), per_output in zip(run.members, outs, per_member, strict=True):
+                if detail is not None:
+                    detail.failure(self, run, mem, bad, wc, threshold, codes)
+                    detail.processes.append((run, mem, values, ok))
+                for v, cols in zip(values, per_output, strict=True):
+                    keep = cols >= 0
+                    if keep.any():
+                        delta += scatter(b, self.width, cols[keep], np.where(ok[:, keep], v[:, keep], 0.0))
+        try:
+            with np.errstate(over="raise", invalid="raise"):
+                nxt = wc + delta
+        except FloatingPointError:
+            with np.errstate(all="ignore"):
+                nxt = wc + delta
+            nxt = np.where(np.isfinite(nxt), nxt, wc)  # a sum that overflows leaves the value as it was
+            if detail is not None:
+                detail.overflow = True
+        return Step(w, wc, nxt, motives, applicable, totals)
+
+
+@dataclass
+class Step:
+    w: Arr  # after inference
+    wc: Arr  # with the controls written on
+    next: Arr  # with the changes added
+    motives: dict[
+        int, tuple[Arr, Arr, list[Arr], Arr | None]
+    ]  # motive index -> (best u, exists, attrs, choice)
+    applicable: Arr  # (b, intentions)
+    controls: Arr  # (b, width) control totals
+
+
+@dataclass
+class Detail:
+    """What a single cycle reports beyond what a rollout needs."""
+
+    instances: dict[str, tuple[Arr, Arr, list[Arr], Arr | None]] = field(default_factory=dict)
+    skills: list[tuple[GroupRun, Arr, list[Arr], Arr, Arr]] = field(default_factory=list)
+    processes: list[tuple[GroupRun, Member, list[Arr], Arr]] = field(default_factory=list)
+    failed: list[tuple[GroupRun, Member, Arr, ir.Rule, GroupRun]] = field(default_factory=list)
+    overflow: bool = False
+
+    def failure(
+        self, g: Grounding, run: GroupRun, mem: Member, bad: Arr | None, w: Arr, threshold: float, codes: Any
+    ) -> None:
+        """Note the matches of ``mem`` that failed, and those of its checks (see ``_checks``)."""
+        if bad is not None:
+            self.failed.append((run, mem, bad, mem.rule, run))
+        for check in g.checks.get(id(mem.rule), ()):
+            ((_, _, cbad),) = check.run(w, threshold, codes)
+            if cbad is not None:
+                self.failed.append((check, check.members[0], cbad, mem.rule, run))
+
+
+class _CodeView(Mapping[str, int]):
+    """Name constants' codes in a grounding's vocabulary, looked up as kernels ask."""
+
+    def __init__(self, g: Grounding) -> None:
+        self.g = g
+
+    def __getitem__(self, name: str) -> int:
+        return self.g.code(name)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.g.codes)
+
+    def __len__(self) -> int:
+        return len(self.g.codes)
+
+
+# --------------------------------------------------------------------------- the backend
+
+
+class ColumnarBackend:
+    """A program run over arrays."""
+
+    def __init__(self, program: ir.Program) -> None:
+        self.program = program
+        self.unsupported = ""
+        if any(s.recursive for s in program.strata):
+            self.unsupported = "recursive concepts"
+        self.levels = [_groups([r for s in level for r in s.rules]) for level in _levels(program)]
+        self.motive_groups = _groups(list(program.motives))
+        self.process_groups = _groups(list(program.processes))
+        self.ns = Namespace()
+        self._kernels: dict[object, Kernel] = {}
+
+    def kernel_for(self, rules: list[ir.Rule], members: list[KernelMember]) -> Kernel:
+        key = tuple(
+            (id(m.rule), tuple(sorted(m.kinds.items())), m.masked, tuple(w for w, _ in m.outputs))
+            for m in members
+        )
+        got = self._kernels.get(key)
+        if got is None:
+            got = self._kernels[key] = kernel(self.ns, members, f"col{len(self._kernels)}")
+        return got
+
+    def ground(
+        self, percepts: Sequence[Entity], intentions: Sequence[Intention], *, steps: bool
+    ) -> Grounding:
+        if self.unsupported:
+            raise Unsupported(self.unsupported)
+        return Grounding(self, Frame.of(percepts), intentions, steps=steps)
+
+    # ------------------------------------------------------------------ one cycle
+
+    def cycle(
+        self,
+        percepts: Sequence[Entity],
+        intentions: Sequence[Intention] = (),
+        ledger: Ledger | None = None,
+        threshold: float = 0.5,
+        *,
+        record: bool = True,
+    ) -> CycleResult:
+        ref.check_intentions(self.program, intentions)
+        ledger = ledger or Ledger()
+        g = self.ground(percepts, intentions, steps=False)
+        include = np.ones((1, len(g.intentions)))
+        detail = Detail()
+        st = g.step(g.initial[None, :], include, threshold, detail)
+        return _Report(g, st, detail, ledger, threshold, record).result()
+
+    # ------------------------------------------------------------------ rollouts
+
+    def rollouts(
+        self,
+        g: Grounding,
+        include: Arr,
+        horizon: int,
+        ledger: Ledger,
+        until: Collection[InstanceKey] | None,
+        threshold: float,
+        dt: float = 1.0,
+        give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
+        stop_on_goals: bool = True,
+    ) -> dict[str, Any]:
+        """Simulate ``include.shape[0]`` plans (which intentions, how many times) together."""
+        b = include.shape[0]
+        nk = len(g.ukeys)
+        uindex = {k: i for i, k in enumerate(g.ukeys)}
+        paid = {
+            mi: np.broadcast_to(
+                np.array(
+                    [(mi, (g.motive_inst[mi].pred, i)) in ledger.paid for i in g.motive_inst[mi].ids],
+                    dtype=bool,
+                ),
+                (b, len(g.motive_inst[mi].ids)),
+            ).copy()
+            for mi in g.motive_order
+        }
+        achievement = {r.index: r.achievement for r in self.program.motives}
+        focus = (
+            None
+            if until is None
+            else np.array([uindex.get(k, -1) for k in until if k in uindex], dtype=np.int64)
+        )
+        cut_k = np.full(b, -1, dtype=np.int64)
+        cut_floor = np.zeros(b)
+        if give_up is not None:
+            for i, cut in enumerate(give_up):
+                if cut is not None and cut[0] in uindex:
+                    cut_k[i], cut_floor[i] = uindex[cut[0]], cut[1]
+        cutting = bool((cut_k >= 0).any())
+        w = np.broadcast_to(g.initial, (b, g.width)).copy()
+        total = np.zeros(b)
+        steps = np.zeros(b, dtype=np.int64)
+        neg_first = np.full((b, nk), -1, dtype=np.int64)
+        neg_total = np.zeros((b, nk))
+        applicable = np.zeros((b, include.shape[1]), dtype=bool)
+        pending_end = np.zeros((b, nk), dtype=bool)
+        alive = np.ones(b, dtype=bool)
+        gave_up = np.zeros(b, dtype=bool)
+        final_w = w.copy()
+        final_paid = {mi: p.copy() for mi, p in paid.items()}
+        for t in range(horizon):
+            st = g.step(w, include, threshold)
+            util = np.zeros((b, nk))
+            pending = np.zeros((b, nk), dtype=bool)
+            new_paid = {}
+            for mi in g.motive_order:
+                u, exists, _, _ = st.motives[mi]
+                uk = g.ukey_of[mi]
+                if not len(uk):
+                    new_paid[mi] = paid[mi]
+                    continue
+                if achievement[mi]:
+                    before = paid[mi]
+                    pays = exists & (u != 0.0) & ~before
+                    pending[:, uk] |= exists & (u == 0.0) & ~before
+                    util[:, uk] += np.where(pays, u, 0.0)
+                    new_paid[mi] = before | pays
+                else:
+                    util[:, uk] += np.where(exists, u * dt if dt != 1.0 else u, 0.0)
+                    new_paid[mi] = paid[mi]
+            applicable |= st.applicable & alive[:, None]
+            live = alive
+            total = np.where(live, total + util.sum(axis=1), total)
+            neg = (util < 0.0) & live[:, None]
+            steps = np.where(live, t + 1, steps)
+            pending_end = np.where(live[:, None], pending, pending_end)
+            if neg.any():
+                neg_total += np.where(neg, util, 0.0)
+                neg_first = np.where(neg & (neg_first < 0), t, neg_first)
+            nxt = st.next if dt == 1.0 else st.wc + (st.next - st.wc) * dt
+            final_w[live] = nxt[live]
+            for mi in paid:
+                final_paid[mi][live] = new_paid[mi][live]
+            paid = new_paid
+            stop = np.zeros(b, dtype=bool)
+            if stop_on_goals:
+                left = pending if focus is None else pending[:, focus]
+                stop |= live & ~left.any(axis=1)
+            if cutting:
+                floor = neg_total[np.arange(b), np.maximum(cut_k, 0)]
+                quit_ = live & (cut_k >= 0) & (floor <= cut_floor)
+                gave_up |= quit_
+                stop |= quit_
+            alive = alive & ~stop
+            w = nxt
+            if not alive.any():
+                break
+        return {
+            "total": total,
+            "steps": steps,
+            "neg_first": neg_first,
+            "neg_total": neg_total,
+            "applicable": applicable,
+            "pending": pending_end,
+            "final_w": final_w,
+            "paid": final_paid,
+            "alive": alive,
+            "gave_up": gave_up,
+        }
+
+    def percepts_at(self, g: Grounding, row: Arr) -> Frame:
+        """The percepts with the numbers of one row of the working array (controls written on)."""
+        numbers = {}
+        controlled = {(t, a) for t, a, _ in g.control_cols}
+        for t, src in g.sources.items():
+            if t not in g.frame.tables:
+                continue
+            table = g.frame.tables[t]
+            for a, (start, present) in src.numbers.items():
+                if (t, a) in controlled:
+                    present = np.ones(src.n, dtype=bool)
+                values = row[start : start + src.n]
+                if a in table.numbers:
+                    numbers[(t, a)] = np.where(present, values, table.numbers[a])
+                elif present.any():
+                    numbers[(t, a)] = np.where(present, values, np.nan)
+        return g.frame.with_numbers(numbers)
+
+
+# --------------------------------------------------------------------------- what a single cycle reports
+
+
+class _Report:
+    """A single cycle's :class:`CycleResult`, from a grounding and one step (a batch of one)."""
+
+    def __init__(
+        self, g: Grounding, st: Step, detail: Detail, ledger: Ledger, threshold: float, record: bool
+    ):
+        self.g, self.st, self.detail = g, st, detail
+        self.ledger, self.threshold, self.record = ledger, threshold, record
+        self.diagnostics: list[Diagnostic] = []
+
+    def result(self) -> CycleResult:
+        g, st, detail = self.g, self.st, self.detail
+        program = g.backend.program
+        self._failures()
+        stores = {p: _InstanceStore(g, p, detail.instances[p]) for p in g.instances}
+        state = BeliefState(
+            g.frame,
+            None,
+            None,
+            self.threshold,
+            self.diagnostics,
+            stores=stores,
+            wm=None,
+            origin=g.backend,  # type: ignore[arg-type]
+        )
+        bests = [_MotiveStore(g, r.index, st.motives.get(r.index)) for r in program.motives]
+        motives = program.motives
+        new_ledger = ref.payments(motives, bests, self.ledger)  # type: ignore[arg-type]
+
+        def attrs_of(key: InstanceKey) -> dict[str, AttrValue] | None:
+            store = stores.get(key[0])
+            rec = store.get(key[1]) if store is not None else None
+            return None if rec is None else rec[1]
+
+        entries = lambda: ref.utility_entries(motives, bests, self.ledger, attrs_of)  # type: ignore[arg-type]
+        results, controls = self._intentions(stores)
+        predictions, changes = self._changes()
+        nxt = g.backend.percepts_at(g, st.next[0])
+        nxt = _changed(g, nxt, changes)
+        return CycleResult(
+            state, entries, None, results, controls, predictions, changes, nxt, new_ledger, self.diagnostics
+        )
+
+    def _entity(self, src: Source, row: int, w: Arr, controlled: bool) -> Entity:
+        """The entity a source row is, with the numbers of ``w`` (and its controls, if ``controlled``)."""
+        g = self.g
+        attrs: dict[str, Any] = {}
+        table = g.frame.tables.get(src.type)
+        if table is not None:
+            base = g.frame[self._position(src.type, row)]
+            attrs.update(base.attrs)
+        values = g.vocab.values
+        written = {a for t, a, _ in g.control_cols if t == src.type} if controlled else set()
+        for a, (start, present) in src.numbers.items():
+            if present[row] or a in written:
+                attrs[a] = float(w[start + row])
+        for a, codes in src.names.items():
+            if codes[row] >= 0:
+                attrs[a] = values[codes[row]]
+        return Entity(src.type, src.ids[row], attrs, float(w[src.veracity + row]))
+
+    def _position(self, t: str, row: int) -> int:
+        pos = getattr(self, "_pos", None)
+        if pos is None:
+            pos = self._pos = {key: i for i, key in enumerate(self.g.frame.order)}  # type: ignore[attr-defined]
+        return pos[(t, row)]  # type: ignore[no-any-return]
+
+    def _failures(self) -> None:
+        """Diagnostics of the matches that failed, from the reference on those very entities."""
+        g, st = self.g, self.st
+        self.diagnostics.extend(g.diagnostics)
+        seen: set[tuple[int, int, int, tuple[int, ...]]] = set()
+        for run, mem, bad, orig, owner in self.detail.failed:
+            rule = mem.rule
+            w = st.wc[0] if rule.kind is ir.Kind.PROCESS else st.w[0]
+            for j in np.flatnonzero(bad[0]).tolist():
+                controlled = rule.kind is ir.Kind.PROCESS
+                ents = [
+                    self._entity(src, int(rows[j]), w, controlled)  # type: ignore[arg-type]
+                    for src, rows in zip(run.join.sources, run.join.rows, strict=True)
+                ]
+                env: list[Any] = [None] * len(rule.slots)
+                which = -1
+                if mem.prebound is not None:
+                    which = int(self._which(owner, run, j))
+                    for slot, v in zip(rule.args, g.intentions[which].args, strict=True):
+                        env[slot] = v
+                done, level, failure = ref.pinned(rule, ents, env)
+                if failure is not None:
+                    rows_key = tuple(int(rows[j]) for rows in run.join.rows[: level + 1])
+                    key = (id(orig), level, which, rows_key)
+                    if key not in seen:
+                        seen.add(key)
+                        self.diagnostics.append(failure.diagnostic(orig))
+                    continue
+                if done is None or rule is not orig:  # a check has no values of its own
+                    continue
+                try:
+                    if rule.kind is ir.Kind.CONCEPT:
+                        ref.concept_instance(rule, done)
+                    elif rule.kind is ir.Kind.MOTIVE:
+                        ref.motive_instance(rule, done)
+                    elif rule.kind is ir.Kind.SKILL:
+                        ref.skill_match(rule, done, self._veracity)
+                    else:
+                        ref.outputs_of(rule, done, "change")
+                except ref.MatchError as f:
+                    self.diagnostics.append(f.diagnostic(rule))
+        if self.detail.overflow:
+            self.diagnostics.append(Diagnostic("<changes>", "the change of an attribute overflows"))
+
+    def _which(self, owner: GroupRun, run: GroupRun, j: int) -> int:
+        """The intention of match ``j`` of a skill's group (or of one of its checks)."""
+        assert run.join.prebound is not None
+        return self.g.kept[id(owner.rules[0])][int(run.join.prebound[j])]
+
+    def _veracity(self, key: InstanceKey) -> float:
+        pred, ident = key
+        inst = self.g.instances.get(pred)
+        if inst is None or inst.source is None:
+            return 0.0
+        idx = _ident_index(inst).get(ident)
+        if idx is None:
+            return 0.0
+        return float(self.detail.instances[pred][0][0, idx])
+
+    def _intentions(self, stores: Mapping[str, Any]) -> tuple[list[IntentionResult], Controls]:
+        g, st = self.g, self.st
+        program = g.backend.program
+        results = [IntentionResult(it, False, 0.0) for it in g.intentions]
+        controls: Controls = {}
+        unapplied: Controls = {}
+        for t, a, cols in g.control_cols:
+            src = g.sources[t]
+            values = st.controls[0, cols].tolist()
+            for ident, v in zip(src.ids, values, strict=True):
+                controls.setdefault((t, ident), {})[a] = v
+        applied = set(controls)
+        for r, it in zip(results, g.intentions, strict=True):
+            rule = program.skills[it.skill]
+            env: list[Any] = [None] * len(rule.slots)
+            for slot, v in zip(rule.args, it.args, strict=True):
+                env[slot] = v
+            first = ref.target_activation(rule, env, self._veracity)
+            if first is not None:
+                r.activation = first
+        for run, which, values, ok, mismatch in self.detail.skills:
+            (mem,) = run.members
+            rule = mem.rule
+            keys = []
+            for o in rule.outputs:
+                ids = decode(o.id, mem, g.vocab, np.arange(mem.n))
+                keys.append([(o.type, i) for i in ids])
+            for j in np.flatnonzero(ok[0]).tolist():
+                r = results[int(which[j])]
+                mm = float(mismatch[0, j])
+                produced = []
+                k = 0
+                for o, ks in zip(rule.outputs, keys, strict=True):
+                    for name, _ in o.attrs:
+                        produced.append((ks[j], name, float(values[k][0, j])))
+                        k += 1
+                mine: Controls = {}
+                ref.add_controls(r, mine, mm, produced)
+                for ent, d in mine.items():
+                    if ent in applied:
+                        continue  # in the totals already
+                    have = unapplied.setdefault(ent, {})
+                    for name, v in d.items():
+                        have[name] = have.get(name, 0.0) + v
+        for ent, d in unapplied.items():  # reported, not written on any entity
+            controls.setdefault(ent, {}).update(d)
+        return results, controls
+
+    def _changes(self) -> tuple[list[Prediction], Changes]:
+        g = self.g
+        preds: list[Prediction] = []
+        changes: Changes = {}
+        for run, mem, values, ok in self.detail.processes:
+            rule = mem.rule
+            at = np.flatnonzero(ok[0])
+            if not len(at):
+                continue
+            cols = []
+            for o in rule.outputs:
+                ids = decode(o.id, mem, g.vocab, at)
+                for name, _ in o.attrs:
+                    cols.append((o.type, ids, name))
+            vals = [v[0, at].tolist() for v in values]
+            args = [_slot_values(g, run, mem, s, at, self.st.wc[0]) for s in rule.args]
+            for n in range(len(at)):
+                produced = [(((t, ids[n])), name, vals[k][n]) for k, (t, ids, name) in enumerate(cols)]
+                env_args = [a[n] for a in args]
+                ref.add_changes(
+                    changes, preds if self.record else None, rule, _ArgsEnv(rule, env_args), produced
+                )  # type: ignore[arg-type]
+        return preds, changes
+
+
+def _slot_values(g: Grounding, run: GroupRun, mem: Member, slot: int, at: Arr, w: Arr) -> list[Any]:
+    """The values of a slot bound by an element, for the matches ``at``."""
+    if mem.kinds.get(slot) == STATIC:
+        values = g.vocab.values
+        return [values[c] for c in mem.codes[slot][at].tolist()]
+    return [float(x) for x in w[mem.cols[slot][at]].tolist()]
+
+
+class _ArgsEnv(list):  # type: ignore[type-arg]
+    """An environment in which only a rule's arguments are known (what a prediction records)."""
+
+    def __init__(self, rule: ir.Rule, values: list[Any]) -> None:
+        super().__init__([None] * len(rule.slots))
+        for slot, v in zip(rule.args, values, strict=True):
+            self[slot] = v
+
+
+def _changed(g: Grounding, nxt: Frame, changes: Changes) -> Frame:
+    """Attributes a change gave to entities that lacked them, or that held a name there."""
+    extra: dict[tuple[str, str], Arr] = {}
+    controlled = {(t, a) for t, a, _ in g.control_cols}
+    for (t, ident), d in changes.items():
+        table = nxt.tables.get(t)
+        if table is None:
+            continue
+        src = g.sources[t]
+        rows = _row_index(table).get(ident)
+        if rows is None:
+            continue
+        for a in d:
+            if (t, a) in controlled or (a in src.numbers and src.numbers[a][1][rows]):
+                continue  # applied in the working array
+            col = extra.get((t, a))
+            if col is None:
+                base = table.numbers.get(a)
+                col = extra[(t, a)] = base.copy() if base is not None else np.full(table.n, np.nan)
+            old = col[rows]
+            if old != old:
+                old = 0.0
+            new = old + d[a]
+            if math.isfinite(new):
+                col[rows] = new
+    if not extra:
+        return nxt
+    out = nxt.with_numbers(extra)
+    for (t, a), _ in extra.items():  # a name the change replaced by a number
+        table = out.tables[t]
+        if a in table.names:
+            codes = table.names[a].copy()
+            codes[extra[(t, a)] == extra[(t, a)]] = -1
+            table.names = {**table.names, a: codes}
+    return out
+
+
+def _row_index(table: Any) -> dict[EntityId, int]:
+    got = getattr(table, "_rows", None)
+    if got is None:
+        got = {ident: i for i, ident in enumerate(table.ids)}
+        table._rows = got
+    return got  # type: ignore[no-any-return]
+
+
+def _ident_index(inst: Instances) -> dict[EntityId, int]:
+    got = getattr(inst, "_index", None)
+    if got is None:
+        got = {ident: i for i, ident in enumerate(inst.ids)}
+        inst._index = got  # type: ignore[attr-defined]
+    return got  # type: ignore[no-any-return]
+
+
+class _InstanceStore(Mapping[EntityId, tuple[float, dict[str, AttrValue]]]):
+    """One predicate's instances of a single cycle, as the scalar backend's stores, made when read."""
+
+    def __init__(self, g: Grounding, pred: str, data: tuple[Arr, Arr, list[Arr], Arr | None]) -> None:
+        self.g, self.pred = g, pred
+        self.inst = g.instances[pred]
+        top, exists, attrs, _ = data
+        self.top, self.exists, self.attrs = top[0], exists[0], [a[0] for a in attrs]
+        self._dict: dict[EntityId, tuple[float, dict[str, AttrValue]]] | None = None
+
+    def _all(self) -> dict[EntityId, tuple[float, dict[str, AttrValue]]]:
+        got = self._dict
+        if got is None:
+            inst, values = self.inst, self.g.vocab.values
+            at = np.flatnonzero(self.exists)
+            top = self.top[at].tolist()
+            cols = [a[at].tolist() for a in self.attrs]
+            names = {k: c[at].tolist() for k, c in inst.static.items()}
+            got = {}
+            head = self.g.heads[self.pred]
+            for n, i in enumerate(at.tolist()):
+                attrs: dict[str, AttrValue] = {}
+                for name in head:
+                    if name in inst.static:
+                        attrs[name] = values[names[name][n]]  # type: ignore[assignment]
+                    else:
+                        attrs[name] = cols[inst.numeric.index(name)][n]
+                got[inst.ids[i]] = (top[n], attrs)
+            self._dict = got
+        return got
+
+    def get(self, key: EntityId, default: Any = None) -> Any:
+        i = _ident_index(self.inst).get(key)
+        if i is None or not self.exists[i]:
+            return default
+        return self._all()[key]
+
+    def __getitem__(self, key: EntityId) -> tuple[float, dict[str, AttrValue]]:
+        got = self.get(key)
+        if got is None:
+            raise KeyError(key)
+        return got  # type: ignore[no-any-return]
+
+    def __iter__(self) -> Iterator[EntityId]:
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return int(self.exists.sum())
+
+
+class _MotiveStore(_InstanceStore):
+    """One motive's best match per instance (utility, head attributes), made when read."""
+
+    def __init__(self, g: Grounding, index: int, data: tuple[Arr, Arr, list[Arr], Arr | None] | None) -> None:
+        self.g = g
+        self.pred = g.backend.program.motives[index].name
+        self.index = index
+        self.inst = (
+            g.motive_inst[index] if index in g.motive_inst else Instances(self.pred, [], [], True, [], {})
+        )
+        if data is None:
+            z = np.zeros(0)
+            self.top, self.exists, self.attrs = z, z.astype(bool), []
+        else:
+            top, exists, attrs, _ = data
+            self.top, self.exists, self.attrs = top[0], exists[0], [a[0] for a in attrs]
+        self._dict = None
+
+    def _all(self) -> dict[EntityId, tuple[float, dict[str, AttrValue]]]:
+        got = self._dict
+        if got is None:
+            rule = self.g.backend.program.motives[self.index]
+            assert rule.head is not None
+            inst, values = self.inst, self.g.vocab.values
+            at = np.flatnonzero(self.exists)
+            top = self.top[at].tolist()
+            cols = [a[at].tolist() for a in self.attrs]
+            got = {}
+            for n, i in enumerate(at.tolist()):
+                attrs: dict[str, AttrValue] = {}
+                for name, _ in rule.head.attrs:
+                    if name in inst.static:
+                        attrs[name] = values[int(inst.static[name][i])]  # type: ignore[assignment]
+                    else:
+                        attrs[name] = cols[inst.numeric.index(name)][n]
+                got[inst.ids[i]] = (top[n], attrs)
+            self._dict = got
+        return got
