@@ -11,15 +11,13 @@ entity and attribute, and every declared control attribute that nobody sets is 0
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from pug_agent import expressions as ex
 from pug_agent.errors import LanguageError, PugError
-from pug_agent.inference import BeliefState, Diagnostic, attr_builder, id_builder, where
+from pug_agent.language import expressions as ex
 from pug_agent.language.elements import Skill
 from pug_agent.language.reader import Number, SList, Symbol, read_text
-from pug_agent.matching import MatchPlan
 from pug_agent.memory import EntityId
 
 Controls = dict[tuple[str, EntityId], dict[str, float]]  # (type, id) -> attr -> value
@@ -101,103 +99,3 @@ class IntentionResult:
     applicable: bool
     activation: float
     controls: Controls = field(default_factory=dict)
-
-
-class CompiledSkill:
-    def __init__(self, skill: Skill) -> None:
-        self.skill = skill
-        self.arg_names = [a.name for a in skill.args]
-        self.plan = MatchPlan(skill.elements, skill.tests, prebound=self.arg_names, extra=[ex.MISMATCH])
-        self.arg_slots = [self.plan.slots[a] for a in self.arg_names]
-        self.mismatch_slot = self.plan.slots[ex.MISMATCH]
-        assert skill.target.id is not None
-        self.target_type = skill.target.type
-        self.target_id = id_builder(skill.target.id, self.plan)
-        self.target_from_args = all(
-            isinstance(t, ex.Const) or t.name in self.arg_names for t in skill.target.id.terms
-        )
-        self.controls = []
-        for p in skill.control:
-            assert p.id is not None
-            self.controls.append((p.type, id_builder(p.id, self.plan), attr_builder(p, self.plan)))
-        self.where = where(skill)
-
-    def bind(self, intention: Intention) -> list[object]:
-        if len(intention.args) != len(self.arg_names):
-            raise PugError(
-                f"intention {intention}: skill {self.skill.name} takes {len(self.arg_names)} "
-                f"argument(s) ({' '.join(self.arg_names)}), got {len(intention.args)}",
-                self.skill.span,
-            )
-        env = self.plan.new_env()
-        for slot, value in zip(self.arg_slots, intention.args, strict=True):
-            env[slot] = value
-        return env
-
-
-class Execution:
-    def __init__(self, skills: Sequence[Skill], control_attrs: Mapping[str, tuple[str, ...]]) -> None:
-        self.skills = {s.name: CompiledSkill(s) for s in skills}
-        self.control_attrs = control_attrs
-
-    def check(self, intentions: Sequence[Intention]) -> None:
-        """Raise :class:`PugError` for an intention naming no skill or with the wrong arity."""
-        for i in intentions:
-            cs = self.skills.get(i.skill)
-            if cs is None:
-                known = ", ".join(sorted(self.skills)) or "none"
-                raise PugError(f"intention {i}: no skill named '{i.skill}' (skills: {known})")
-            cs.bind(i)
-
-    def run(
-        self, state: BeliefState, intentions: Sequence[Intention]
-    ) -> tuple[list[IntentionResult], Controls]:
-        totals: Controls = {}
-        for decl_type, attrs in self.control_attrs.items():
-            for ent in state.memory.of_type(decl_type):
-                totals[(ent.type, ent.id)] = dict.fromkeys(attrs, 0.0)
-        results = []
-        for intention in intentions:
-            cs = self.skills[intention.skill]
-            results.append(self._one(cs, intention, state, totals))
-        return results, totals
-
-    def _one(
-        self, cs: CompiledSkill, intention: Intention, state: BeliefState, totals: Controls
-    ) -> IntentionResult:
-        env = cs.bind(intention)
-        result = IntentionResult(intention, False, 0.0)
-        if cs.target_from_args:
-            result.activation = 1.0 - state.veracity((cs.target_type, cs.target_id(env)))
-        instances = state.instances
-        mslot = cs.mismatch_slot
-
-        def emit(e: list[object]) -> None:
-            inst = instances.get((cs.target_type, cs.target_id(e)))
-            mismatch = 1.0 - (inst.veracity if inst is not None else 0.0)
-            e[mslot] = mismatch
-            produced: Controls = {}
-            try:
-                for ctype, make_id, attr_fns in cs.controls:
-                    values = produced.setdefault((ctype, make_id(e)), {})
-                    for name, fn in attr_fns:
-                        v = fn(e)
-                        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != v:
-                            raise ValueError(f"control ^{name} is not a number: {v!r}")
-                        values[name] = values.get(name, 0.0) + float(v)
-            except (ArithmeticError, ValueError, TypeError) as exc:
-                state.diagnostics.append(Diagnostic(cs.where, f"skill {cs.skill.name}: {exc}"))
-                return
-            if not result.applicable or mismatch > result.activation:
-                result.activation = mismatch
-            result.applicable = True
-            for key, values in produced.items():
-                mine = result.controls.setdefault(key, {})
-                total = totals.setdefault(key, {})
-                for name, v in values.items():
-                    mine[name] = mine.get(name, 0.0) + v
-                    total[name] = total.get(name, 0.0) + v
-
-        for message in cs.plan.run(state.memory, env, emit):
-            state.diagnostics.append(Diagnostic(cs.where, f"skill {cs.skill.name}: {message}"))
-        return result

@@ -1,4 +1,8 @@
-"""The matcher: shared variables, ^id lists, tests, binds; property tests with Hypothesis."""
+"""The matcher: shared variables, ^id lists, tests, binds; property tests with Hypothesis.
+
+Matching is defined by the reference semantics (``compiler.reference.matches``) over a rule
+lowered to the IR; the backends are held to it by tests/compiler/test_differential.py.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +11,10 @@ import itertools
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pug_agent.compiler import ir
+from pug_agent.compiler.reference import matches
+from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import loads
-from pug_agent.matching import MatchPlan
 from pug_agent.memory import Entity, Memory
 
 KB = loads(
@@ -22,11 +28,22 @@ KB = loads(
        :veracity 1.0))
     """
 )
-CONCEPT = KB.concepts[0]
+CONCEPT = KB.program().strata[0].rules[0]
 
 
-def plan() -> MatchPlan:
-    return MatchPlan(CONCEPT.elements, CONCEPT.tests, CONCEPT.binds)
+class Plan:
+    """A rule's matches as environments, with its variables' slots (what tests look at)."""
+
+    def __init__(self, rule: ir.Rule) -> None:
+        self.rule = rule
+        self.slots = {name: i for i, name in enumerate(rule.slots)}
+
+    def matches(self, memory: Memory) -> list[list[object]]:
+        return list(matches(self.rule, memory, []))
+
+
+def plan() -> Plan:
+    return Plan(CONCEPT)
 
 
 nodes = st.lists(
@@ -48,7 +65,7 @@ def brute_force(ents: list[Entity]) -> set[tuple[str, str, float]]:
     return out
 
 
-def found(p: MatchPlan, ents: list[Entity]) -> set[tuple[str, str, float]]:
+def found(p: Plan, ents: list[Entity]) -> set[tuple[str, str, float]]:
     s = p.slots
     return {(e[s["?a"]], e[s["?b"]], e[s["?s"]]) for e in p.matches(Memory(ents))}
 
@@ -81,15 +98,14 @@ def test_matching_does_not_depend_on_percept_order(spec: list[tuple[str, float]]
 @settings(max_examples=80, deadline=None)
 @given(nodes, st.randoms(use_true_random=False))
 def test_inference_does_not_depend_on_percept_order(spec: list[tuple[str, float]], rnd) -> None:  # type: ignore[no-untyped-def]
-    from pug_agent.inference import Inference
-
     ents = entities(spec)
     shuffled = list(ents)
     rnd.shuffle(shuffled)
-    inf = Inference(KB.concepts)
-    a = inf.run(ents).instances
-    b = inf.run(shuffled).instances
-    assert a == b
+    for backend in ("scalar", "columnar"):
+        interp = Interpreter(KB, backend=backend)
+        a = interp.cycle(ents).state.instances
+        b = interp.cycle(shuffled).state.instances
+        assert a == b
 
 
 def test_id_lists_match_compound_ids_only() -> None:
@@ -101,7 +117,7 @@ def test_id_lists_match_compound_ids_only() -> None:
            :veracity 1.0))
         """
     )
-    p = MatchPlan(kb.concepts[0].elements)
+    p = Plan(kb.program().strata[0].rules[0])
     mem = Memory([Entity("edge", ("A", "B"), {}), Entity("edge", "C", {}), Entity("edge", ("D",), {})])
     assert [e[p.slots["?x"]] for e in p.matches(mem)] == ["A"]
 
@@ -115,7 +131,7 @@ def test_constants_in_elements_filter() -> None:
            :veracity 1.0))
         """
     )
-    p = MatchPlan(kb.concepts[0].elements)
+    p = Plan(kb.program().strata[0].rules[0])
     mem = Memory(
         [
             Entity("thing", "a", {"kind": "stove", "t": 3.0}),
@@ -136,6 +152,6 @@ def test_a_bound_id_is_looked_up_not_scanned() -> None:
            :veracity 1.0))
         """
     )
-    p = MatchPlan(kb.concepts[0].elements)
-    assert p.steps[2].id_op is not None and p.steps[2].id_op.lookup is not None
-    assert p.steps[1].id_op is not None and p.steps[1].id_op.lookup is None
+    _, obj, seen = kb.program().strata[0].rules[0].join.matches
+    assert seen.ids is not None and seen.lookup
+    assert obj.ids is not None and not obj.lookup

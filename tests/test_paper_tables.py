@@ -61,7 +61,7 @@ def test_process_text_changes(robot_kb) -> None:  # type: ignore[no-untyped-def]
     r = Interpreter(robot_kb).cycle(percepts, [])
     # no intention sets move-rate, so the cycle's control is 0: use the process directly
     assert r.changes[("object", "O1")]["distance"] == pytest.approx(0.0)
-    from pug_agent.expressions import delta_angle, delta_distance
+    from pug_agent.compiler.builtins import delta_angle, delta_distance
 
     assert delta_distance(5.105, 33.189, 0.145) == pytest.approx(-0.121, abs=0.002)
     assert delta_angle(5.105, 33.189, 0.145) == pytest.approx(0.913, abs=0.002)

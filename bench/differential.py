@@ -1,0 +1,94 @@
+"""Differential testing at length: every backend against the reference on many random cases.
+
+The test suite checks at least 2,000 cases per backend (tests/compiler/test_differential.py);
+this runs as many as asked, with a fresh random seed each time unless one is given, and prints
+how many cases agreed and why the columnar backend left some to the scalar one.
+
+    python bench/differential.py [--worlds N] [--seed S]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import random
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from hypothesis import HealthCheck, Phase, given, seed, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from pug_agent.compiler.columnar import ColumnarBackend  # noqa: E402
+from pug_agent.compiler.ground import Unsupported  # noqa: E402
+from pug_agent.compiler.reference import Reference  # noqa: E402
+from pug_agent.compiler.scalar import ScalarBackend  # noqa: E402
+from pug_agent.knowledge import loads  # noqa: E402
+from pug_agent.motives import Ledger  # noqa: E402
+from tests.compiler.compare import assert_same  # noqa: E402
+from tests.compiler.strategies import World, intentions, scene, worlds  # noqa: E402
+
+SCENES = 5
+
+
+def run(n: int, s: int) -> collections.Counter[str]:
+    counts: collections.Counter[str] = collections.Counter()
+
+    @seed(s)
+    @settings(
+        max_examples=n,
+        deadline=None,
+        phases=[Phase.generate],
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(world=worlds(), exact=worlds(exact=True, names=False), data=st.data())
+    def check(world: World, exact: World, data: st.DataObject) -> None:
+        rnd = data.draw(st.randoms(use_true_random=False))
+        threshold = rnd.choice([0.3, 0.5, 0.8])
+        for text, names, backend in ((world.text, True, "scalar"), (exact.text, False, "columnar")):
+            kb = loads(text)
+            ref = Reference(kb.program(), threshold)
+            other = ScalarBackend(kb.program()) if backend == "scalar" else ColumnarBackend(kb.program())
+            skills = world.skills if backend == "scalar" else exact.skills
+            for _ in range(SCENES):
+                percepts = scene(rnd, names=names)
+                plan = intentions(rnd, World(text, skills))
+                la = lb = Ledger()
+                pa = pb = percepts
+                for _ in range(2):
+                    a = ref.cycle(pa, plan, la)
+                    try:
+                        b = other.cycle(pb, plan, lb, threshold)
+                    except Unsupported as exc:
+                        why = str(exc).split(": ", 1)[-1]
+                        counts[f"{backend}: left to the scalar backend ({why})"] += 1
+                        break
+                    assert_same(a, b)
+                    counts[f"{backend}: agreed"] += 1
+                    pa, pb, la, lb = a.next_percepts, b.next_percepts, a.ledger, b.ledger
+
+    check()
+    return counts
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--worlds", type=int, default=2000, help="random knowledge bases per backend (2000)")
+    ap.add_argument("--seed", type=int, default=None, help="the random seed (a fresh one by default)")
+    args = ap.parse_args(argv)
+    s = args.seed if args.seed is not None else random.randrange(1 << 30)
+    t0 = time.perf_counter()
+    counts = run(args.worlds, s)
+    took = time.perf_counter() - t0
+    print(f"seed {s}: {args.worlds} knowledge bases x {SCENES} scenes x 2 cycles, {took:.0f} s")
+    for what, n in sorted(counts.items(), key=lambda kv: -kv[1]):
+        print(f"  {n:>8}  {what}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""The columnar backend: chosen for large scenes, leaving to the scalar one what it does not run."""
+
+from __future__ import annotations
+
+import pytest
+
+from pug_agent import cycle
+from pug_agent.compiler.columnar import ColumnarBackend
+from pug_agent.compiler.ground import Unsupported
+from pug_agent.cycle import Interpreter
+from pug_agent.frame import Frame
+from pug_agent.knowledge import load, loads, parse_percepts, read_percepts
+from pug_agent.skills import parse_intentions
+
+from ..conftest import FIXTURES, TABLE1
+from .compare import assert_same
+
+PLAN = "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)"
+
+
+def test_large_scenes_run_on_the_columnar_backend(robot_kb, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
+    percepts = read_percepts(TABLE1)
+    monkeypatch.setattr(cycle, "COLUMNAR_FROM", len(percepts))
+    interp = Interpreter(robot_kb)
+    big = interp.cycle(percepts, parse_intentions(PLAN))
+    assert big.state.origin is interp.columnar
+    assert isinstance(big.next_percepts, Frame)
+    small = interp.cycle(percepts[:-1], parse_intentions(PLAN))
+    assert small.state.origin is interp.backend
+    scalar = Interpreter(robot_kb, backend="scalar").cycle(percepts, parse_intentions(PLAN))
+    assert scalar.state.origin is interp.backend
+    assert_same(scalar, big)
+
+
+def test_a_frame_of_the_next_percepts_goes_on_cycling(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    col = Interpreter(robot_kb, backend="columnar")
+    sca = Interpreter(robot_kb, backend="scalar")
+    a = b = read_percepts(TABLE1)
+    intentions = parse_intentions(PLAN)
+    for _ in range(30):
+        x, y = sca.cycle(a, intentions), col.cycle(b, intentions)
+        assert_same(x, y)
+        assert col.unsupported == ""
+        a, b = x.next_percepts, y.next_percepts
+
+
+def test_what_the_columnar_backend_does_not_run_goes_to_the_scalar_one() -> None:
+    kb = load(FIXTURES / "knowledge" / "recursive.lisp")
+    links = parse_percepts(
+        "(link ^id L1 ^from a ^to b ^quality 0.9) (link ^id L2 ^from b ^to c ^quality 0.8)"
+    )
+    interp = Interpreter(kb, backend="columnar")
+    r = interp.cycle(links)
+    assert interp.columnar.unsupported == "recursive concepts"
+    assert r.state.origin is interp.backend and r.state.veracity(("reach", ("a", "c"))) == pytest.approx(0.72)
+
+
+@pytest.mark.parametrize(
+    ("knowledge", "percepts", "reason"),
+    [
+        ("(concepts ((c ^id ?x) :elements ((t ^id ?x ^v ?v)) :veracity (+ ?v 1)))",
+         "(t ^id A ^v p)", "holds names where a number is needed"),
+        ("(concepts ((c ^id ?x) :elements ((t ^id ?x ^v ?v)) :veracity 1.0))",
+         "(t ^id A ^v p) (t ^id B ^v 1.0)", "holds numbers and names"),
+        ("(concepts ((t ^id ?x) :elements ((t ^id ?x)) :veracity 1.0))", "(t ^id A)", "recursive"),
+        ("(concepts ((c ^id ?x) :elements ((t ^id ?x)) :veracity 1.0))"
+         "(concepts ((t ^id ?x) :elements ((c ^id ?x)) :veracity 1.0))", "(u ^id A)", "recursive"),
+    ],
+)  # fmt: skip
+def test_unsupported_knowledge_and_scenes_say_why(knowledge: str, percepts: str, reason: str) -> None:
+    backend = ColumnarBackend(loads(knowledge).program())
+    with pytest.raises(Unsupported, match=reason):
+        backend.cycle(parse_percepts(percepts), [])
+
+
+def test_over_several_steps_numbers_may_not_appear(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    # one cycle can give an entity a control attribute it lacked; a rollout cannot ground that
+    percepts = parse_percepts(
+        "(robot ^id R1 ^radius 0.15) (object ^id O1 ^type target ^distance 3.0 ^angle 0.0 ^radius 0.4)"
+    )
+    backend = ColumnarBackend(robot_kb.program())
+    with pytest.raises(Unsupported, match="move-rate"):
+        backend.ground(percepts, parse_intentions("(move-to R1 O1)"), steps=True)
+    one = backend.cycle(percepts, parse_intentions("(turn-to R1 O1)"))
+    assert set(one.next_percepts[0].attrs) == {"radius", "move-rate", "turn-rate"}  # written on
+    assert_same(
+        Interpreter(robot_kb, backend="scalar").cycle(percepts, parse_intentions("(turn-to R1 O1)")), one
+    )
