@@ -20,6 +20,7 @@ class CycleResult:
 
     __slots__ = (
         "_goals",
+        "_totals",
         "_utilities",
         "changes",
         "controls",
@@ -43,7 +44,9 @@ class CycleResult:
         next_percepts: Sequence[Entity],
         ledger: Ledger,
         diagnostics: list[Diagnostic] | None = None,
+        totals: Callable[[float], tuple[dict[InstanceKey, float], set[InstanceKey]]] | None = None,
     ) -> None:
+        self._totals = totals
         self.state = state
         self._utilities = utilities
         self._goals = goals
@@ -68,6 +71,21 @@ class CycleResult:
         if got is None:
             got = self._goals = goals(self.state, self.utilities)
         return got
+
+    def utility_totals(self, dt: float = 1.0) -> tuple[dict[InstanceKey, float], set[InstanceKey]]:
+        """Each instance's utility this cycle when not 0 (maintenance motives' scaled by ``dt``, the
+        step in cycles), and the instances an achievement motive has still to pay: what a mental
+        simulation needs of :attr:`utilities`, without making them."""
+        if self._totals is not None:
+            return self._totals(dt)
+        per = {
+            k: sum(c.utility * (1.0 if c.motive.type == "achievement" else dt) for c in e.contributions)
+            if dt != 1.0
+            else e.utility
+            for k, e in self.utilities.items()
+            if e.utility != 0.0
+        }
+        return per, {e.key for e in self.utilities.values() if e.pending_achievement}
 
     @property
     def beliefs(self) -> list[Entity]:

@@ -43,7 +43,7 @@ def outstanding(result: CycleResult) -> list[UtilityEntry]:
 
 def pending_keys(result: CycleResult) -> set[InstanceKey]:
     """Instances an achievement motive still has to pay after this cycle."""
-    return {e.key for e in result.utilities.values() if e.pending_achievement}
+    return result.utility_totals()[1]
 
 
 @dataclass
@@ -130,11 +130,10 @@ def simulate(
     current: Sequence[Entity] = list(percepts)
     for n in range(horizon):
         r = interpreter.cycle(current, intentions, ledger, record=False)
+        per, pending = r.utility_totals(dt)
         if dt == 1.0:
-            per = {k: e.utility for k, e in r.utilities.items() if e.utility != 0.0}
             nxt = r.next_percepts
         else:
-            per = {k: _scaled(e, dt) for k, e in r.utilities.items() if e.utility != 0.0}
             scaled = {key: {a: v * dt for a, v in d.items()} for key, d in r.changes.items()}
             nxt = apply_changes(with_controls(r.state.percepts, r.controls), scaled, r.diagnostics)
         step_u = sum(per.values())
@@ -148,13 +147,7 @@ def simulate(
         if give_up is not None and negative.get(give_up[0], 0.0) <= give_up[1]:
             stopped = "gave up"
             break
-        if stop_on_goals:
-            pending = pending_keys(r)
-            if not (pending & focus if focus is not None else pending):
-                stopped = "goals"
-                break
+        if stop_on_goals and not (pending & focus if focus is not None else pending):
+            stopped = "goals"
+            break
     return Trajectory(tuple(intentions), steps, current, ledger, stopped, running)
-
-
-def _scaled(entry: UtilityEntry, dt: float) -> float:
-    return sum(c.utility * (1.0 if c.motive.type == "achievement" else dt) for c in entry.contributions)

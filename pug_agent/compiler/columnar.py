@@ -85,11 +85,13 @@ def full(x: Any, b: int, n: int) -> Arr:
     return np.broadcast_to(np.asarray(x, dtype=bool if isinstance(x, (bool, np.bool_)) else float), (b, n))
 
 
-def scatter(b: int, width: int, cols: Arr, values: Arr) -> Arr:
-    """(b, width) sums of ``values`` (b, n) into columns ``cols`` (n,), in match order."""
+def scatter(b: int, width: int, cols: Arr, values: Arr, flat: Arr | None = None) -> Arr:
+    """(b, width) sums of ``values`` (b, n) into columns ``cols`` (n,), in match order (``flat``:
+    the indices into the flattened result, when already made for this ``b``)."""
     if b == 1:
         return np.bincount(cols, weights=values[0], minlength=width)[None, :]
-    flat = (np.arange(b, dtype=np.int64)[:, None] * width + cols[None, :]).ravel()
+    if flat is None:
+        flat = (np.arange(b, dtype=np.int64)[:, None] * width + cols[None, :]).ravel()
     return np.bincount(flat, weights=values.ravel(), minlength=b * width).reshape(b, width)
 
 
@@ -108,6 +110,7 @@ class GroupRun:
     gathers: dict[tuple[object, ...], Gather] = field(default_factory=dict)  # numeric places
     statics: dict[tuple[object, ...], Arr] = field(default_factory=dict)  # places of names and ids
     mismatch: Gather | None = None  # skills: their target's veracity per match
+    _statics: list[Any] | None = None
 
     @property
     def n(self) -> int:
@@ -115,8 +118,13 @@ class GroupRun:
 
     def masks(self, w: Arr, threshold: float) -> list[Any]:
         out: list[Any] = []
-        for m in self.members:
-            mask: Any = m.static if not m.static.all() else True
+        statics = self._statics
+        if statics is None:
+            statics = self._statics = [m.static if not m.static.all() else True for m in self.members]
+        for m, mask in zip(self.members, statics, strict=True):
+            if not m.equal and not m.held:
+                out.append(mask)
+                continue
             for a, b in m.equal:
                 mask = np.logical_and(mask, w[:, a] == w[:, b])
             for e, v in m.held:
@@ -148,9 +156,8 @@ class GroupRun:
         failed (b, n) (None: none did)."""
         b, n = w.shape[0], self.n
         masks = self.masks(w, threshold)
-        try:
-            with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
-                outs = self.kernel.fn(*self.inputs(w, masks, codes))
+        try:  # floating-point errors raise here: see Grounding.step
+            outs = self.kernel.fn(*self.inputs(w, masks, codes))
         except (FloatingPointError, ArithmeticError, ValueError):  # numbers of Python's own raise too
             return self.careful(w, masks, codes)
         result: list[tuple[list[Arr], Arr, Arr | None]] = []
@@ -215,6 +222,8 @@ class Instances:
     static: dict[str, Arr]  # name attributes: code per instance
     pad: Arr | None = None  # (n_inst, k) positions into the concatenated matches; -1 padded
     source: Source | None = None  # for elements that match these (concepts only)
+    identity: bool = False  # one member, whose matches are the instances, in order
+    ordered: Arr | None = None  # one member, some of whose matches (these) are the instances, in order
 
 
 def instances(
@@ -282,6 +291,11 @@ def instances(
             else:
                 numeric.append(name)
     made = Instances(pred, ids, of_match, unique, numeric, static)
+    made.identity = len(of_match) == 1 and np.array_equal(of_match[0], np.arange(n_inst))
+    if len(of_match) == 1 and unique:
+        given = np.flatnonzero(of_match[0] >= 0)
+        if np.array_equal(of_match[0][given], np.arange(n_inst)):
+            made.ordered = given
     if not unique and len(inst_valid):
         kmax = int(counts.max())
         pad = np.full((n_inst, kmax), -1, dtype=np.int64)
@@ -305,6 +319,23 @@ def best(
     """Each instance's best match: (best value, exists, numeric attributes, winning position or
     None when every instance has at most one match).  Ties go to the smaller attributes."""
     n_inst = len(inst.ids)
+    if inst.identity and len(values) == 1:  # one match per instance, in order: nothing to move
+        ok = valid[0]
+        return (
+            np.where(ok, values[0], 0.0),
+            ok,
+            [np.where(ok, a, 0.0) for a in attrs[0]],
+            None,
+        )
+    if inst.ordered is not None and len(values) == 1:  # one match per instance, in order among some
+        sel = inst.ordered
+        ok = valid[0][:, sel]
+        return (
+            np.where(ok, values[0][:, sel], 0.0),
+            ok,
+            [np.where(ok, a[:, sel], 0.0) for a in attrs[0]],
+            None,
+        )
     v = np.concatenate(values, axis=1) if len(values) > 1 else values[0]
     ok = np.concatenate(valid, axis=1) if len(valid) > 1 else valid[0]
     cols = [
@@ -474,6 +505,69 @@ class Grounding:
             self.sources[t].numbers[a] = kept
         self.width = layout.width
         self.initial = layout.initial()
+        self._prepare()
+
+    def _prepare(self) -> None:
+        """What every step needs that depends only on the grounding, made once."""
+        # each skill's outputs that land on a perceived entity's attribute: (value index, matches, columns)
+        self.skill_outs: list[list[tuple[int, Arr, Arr]]] = []
+        ctl_cols = []
+        for run, _ in self.skills:
+            (mem,) = run.members
+            outs = []
+            k = 0
+            for o in mem.rule.outputs:
+                src = self.sources.get(o.type)
+                keys = output_keys(o.id, mem, self.vocab)
+                rows = src.row_of(keys[0], keys[1]) if (src is not None and keys is not None) else None
+                for name, _ in o.attrs:
+                    if rows is not None and src is not None and name in src.numbers:
+                        start, _ = src.numbers[name]
+                        keep = np.flatnonzero(rows >= 0)
+                        if len(keep):
+                            outs.append((k, keep, start + rows[keep]))
+                            ctl_cols.append(start + rows[keep])
+                    k += 1
+            self.skill_outs.append(outs)
+        self.ctl_all = np.concatenate(ctl_cols) if ctl_cols else np.zeros(0, dtype=np.int64)
+        self.which_all = (
+            np.concatenate([which for _, which in self.skills])
+            if self.skills
+            else np.zeros(0, dtype=np.int64)
+        )
+        chg_cols = []
+        self.change_outs: list[list[list[tuple[Arr, Arr]]]] = []
+        for per_member in self.change_cols:
+            mine = []
+            for per_output in per_member:
+                pairs = []
+                for cols in per_output:
+                    keep = np.flatnonzero(cols >= 0)
+                    pairs.append((keep, cols[keep]))
+                    chg_cols.append(cols[keep])
+                mine.append(pairs)
+            self.change_outs.append(mine)
+        self.chg_all = np.concatenate(chg_cols) if chg_cols else np.zeros(0, dtype=np.int64)
+        self.ctl_written = (
+            np.concatenate([cols for _, _, cols in self.control_cols])
+            if self.control_cols
+            else np.zeros(0, dtype=np.int64)
+        )
+        self._flat: dict[tuple[int, int], Arr] = {}
+        # the predicates whose instances a later rule matches, or a skill aims at
+        self.read = {src.type for runs in (*self.concepts, self.motives, self.processes) for run in runs
+                     for src in run.join.sources if src is not None and src.exists is not None}  # fmt: skip
+        self.read |= {src.type for run, _ in self.skills for src in run.join.sources if src is not None}
+        self.read |= {r.target.type for run, _ in self.skills for r in run.rules if r.target is not None}
+
+    def flat(self, b: int, cols: Arr, width: int) -> Arr | None:
+        if b == 1:
+            return None
+        key = (b, id(cols))
+        got = self._flat.get(key)
+        if got is None:
+            got = self._flat[key] = (np.arange(b, dtype=np.int64)[:, None] * width + cols[None, :]).ravel()
+        return got
 
     # ------------------------------------------------------------------ pieces
 
@@ -601,6 +695,10 @@ class Grounding:
 
     def step(self, w: Arr, include: Arr, threshold: float, detail: Detail | None = None) -> Step:
         """One cycle for every row of ``w``: inference, utilities, controls, predictions."""
+        with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+            return self._step(w, include, threshold, detail)
+
+    def _step(self, w: Arr, include: Arr, threshold: float, detail: Detail | None) -> Step:
         b = w.shape[0]
         w = w.copy()
         codes = _CodeView(self)
@@ -617,6 +715,8 @@ class Grounding:
                     if detail is not None:
                         detail.failure(self, run, mem, bad, w, threshold, codes)
             for pred, (vs, oks, attrs) in per_pred.items():
+                if detail is None and pred not in self.read:
+                    continue  # nothing reads its instances during a simulation
                 inst = self.instances[pred]
                 top, exists, out_attrs, choice = best(inst, vs, oks, attrs, {}, b)
                 vcol, ecol, acols = self.inst_blocks[pred]
@@ -637,51 +737,51 @@ class Grounding:
                     detail.failure(self, run, mem, bad, w, threshold, codes)
         # controls of the included intentions, written onto their entities
         n_int = include.shape[1]
-        applicable = np.zeros((b, n_int), dtype=bool)
-        totals = np.zeros((b, self.width))
-        for run, which in self.skills:
+        oks = []
+        ctl_parts = []
+        for (run, which), lands in zip(self.skills, self.skill_outs, strict=True):
             ((values, ok, bad),) = run.run(w, threshold, codes)  # type: ignore[arg-type]
-            (mem,) = run.members
             weight = include[:, which]
             ok = np.logical_and(ok, weight > 0)
+            oks.append(ok)
             if detail is not None:
+                (mem,) = run.members
                 detail.failure(self, run, mem, bad, w, threshold, codes)
                 detail.skills.append((run, which, values, ok, full(1.0 - read(w, run.mismatch), b, run.n)))  # type: ignore[arg-type]
-            if which.size:
-                got = scatter(b, n_int, which, ok.astype(float))
-                applicable |= got > 0
-            k = 0
-            for o in mem.rule.outputs:
-                src = self.sources.get(o.type)
-                keys = output_keys(o.id, mem, self.vocab)
-                rows = src.row_of(keys[0], keys[1]) if (src is not None and keys is not None) else None
-                for name, _ in o.attrs:
-                    v = np.where(ok, values[k] * weight, 0.0)
-                    k += 1
-                    if rows is None or src is None or name not in src.numbers:
-                        continue
-                    start, _ = src.numbers[name]
-                    cols = np.where(rows >= 0, start + rows, -1)
-                    keep = cols >= 0
-                    if keep.any():
-                        totals += scatter(b, self.width, cols[keep], v[:, keep])
+            for k, keep, _ in lands:
+                ctl_parts.append(np.where(ok[:, keep], values[k][:, keep] * weight[:, keep], 0.0))
+        if oks:
+            got = np.concatenate(oks, axis=1) if len(oks) > 1 else oks[0]
+            applicable = (
+                scatter(b, n_int, self.which_all, got.astype(float), self.flat(b, self.which_all, n_int)) > 0
+            )
+        else:
+            applicable = np.zeros((b, n_int), dtype=bool)
+        if ctl_parts:
+            vals = np.concatenate(ctl_parts, axis=1) if len(ctl_parts) > 1 else ctl_parts[0]
+            totals = scatter(b, self.width, self.ctl_all, vals, self.flat(b, self.ctl_all, self.width))
+        else:
+            totals = np.zeros((b, self.width))
         wc = w
-        if self.control_cols:
+        if len(self.ctl_written):
             wc = w.copy()
-            for _, _, cols in self.control_cols:
-                wc[:, cols] = totals[:, cols]
+            wc[:, self.ctl_written] = totals[:, self.ctl_written]
         # predictions
-        delta = np.zeros((b, self.width))
-        for run, per_member in zip(self.processes, self.change_cols, strict=True):
-            outs = run.run(wc, threshold, codes)  # type: ignore[arg-type]
-            for mem, (values, ok, bad), per_output in zip(run.members, outs, per_member, strict=True):
+        chg_parts = []
+        for run, per_member in zip(self.processes, self.change_outs, strict=True):
+            outs_ = run.run(wc, threshold, codes)  # type: ignore[arg-type]
+            for mem, (values, ok, bad), per_output in zip(run.members, outs_, per_member, strict=True):
                 if detail is not None:
                     detail.failure(self, run, mem, bad, wc, threshold, codes)
                     detail.processes.append((run, mem, values, ok))
-                for v, cols in zip(values, per_output, strict=True):
-                    keep = cols >= 0
-                    if keep.any():
-                        delta += scatter(b, self.width, cols[keep], np.where(ok[:, keep], v[:, keep], 0.0))
+                for v, (keep, _) in zip(values, per_output, strict=True):
+                    if len(keep):
+                        chg_parts.append(np.where(ok[:, keep], v[:, keep], 0.0))
+        if chg_parts:
+            vals = np.concatenate(chg_parts, axis=1) if len(chg_parts) > 1 else chg_parts[0]
+            delta = scatter(b, self.width, self.chg_all, vals, self.flat(b, self.chg_all, self.width))
+        else:
+            delta = np.zeros((b, self.width))
         try:
             with np.errstate(over="raise", invalid="raise"):
                 nxt = wc + delta

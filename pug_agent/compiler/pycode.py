@@ -34,6 +34,8 @@ MISSING = object()  # an attribute an entity does not have (``_M`` in generated 
 MAXF = sys.float_info.max
 NUM, BOOL, NAME, ANY = Type.NUM, Type.BOOL, Type.NAME, Type.ANY
 _ATOM = re.compile(r"[A-Za-z_][A-Za-z0-9_]*|\(?-?[0-9][0-9.e+-]*\)?")
+RADIANS = math.pi / 180.0  # what math.radians multiplies by
+DEGREES = 180.0 / math.pi  # and math.degrees
 PURE_COND_CLAUSES = 6  # a cond of plain expressions becomes one nested conditional up to this size
 MAX_INLINE_PARENS = 24  # deeper inline code is split into temporaries
 
@@ -88,16 +90,20 @@ def is_atom(code: str) -> bool:
 
 
 class Block:
-    """Statements in one straight line of control, and the names known to hold floats there."""
+    """Statements in one straight line of control, the names known to hold floats there, and the
+    displacements (``*dd``, ``*da``) already computed there."""
 
-    __slots__ = ("floats", "lines")
+    __slots__ = ("floats", "lines", "moved")
 
-    def __init__(self, floats: set[str] | None = None) -> None:
+    def __init__(
+        self, floats: set[str] | None = None, moved: dict[tuple[str, ...], tuple[str, str]] | None = None
+    ) -> None:
         self.lines = Lines()
         self.floats: set[str] = set(floats or ())
+        self.moved: dict[tuple[str, ...], tuple[str, str]] = dict(moved or {})
 
     def child(self) -> Block:
-        return Block(self.floats)
+        return Block(self.floats, self.moved)
 
     def add(self, text: str) -> None:
         self.lines.add(text)
@@ -117,6 +123,13 @@ class ExprCode:
         self.fresh = fresh  # a new local name
         ns.helper("_E", Fail)
         ns.helper("_M", MISSING)
+        for hname, fn in (
+            ("_cos", math.cos),
+            ("_sin", math.sin),
+            ("_hypot", math.hypot),
+            ("_atan2", math.atan2),
+        ):
+            ns.helper(hname, fn)
 
     # ------------------------------------------------------------------ pieces
 
@@ -181,7 +194,27 @@ class ExprCode:
             codes.append(x)
         if fn.arg is NUM:
             self._names_raise(e, codes, blk)
+        if fn.name in ("*dd", "*da"):
+            return self._displacement(fn.name, codes, blk)
         return fn.code(codes)
+
+    def _displacement(self, name: str, codes: list[str], blk: Block) -> str:
+        """``*dd`` and ``*da`` inline, the displacement they share computed once per block: the
+        same arithmetic as :func:`~pug_agent.compiler.builtins.moved`, operation for operation."""
+        d, a, m = (self.atom(c, blk) for c in codes)
+        got = blk.moved.get((d, a, m))
+        if got is None:
+            r, x, y, dist, ang = (self.fresh("t") for _ in range(5))
+            blk.add(f"{r} = {a} * {literal(RADIANS)}")
+            blk.add(f"{x} = {d} * _cos({r}) - {m}")
+            blk.add(f"{y} = {d} * _sin({r})")
+            blk.add(f"{dist} = _hypot({x}, {y})")
+            blk.add(f"{ang} = _atan2({y}, {x}) * {literal(DEGREES)}")
+            got = blk.moved[(d, a, m)] = (dist, ang)
+        dist, ang = got
+        if name == "*dd":
+            return f"({dist} - {d})"
+        return f"(({ang} - {a} + 180.0) % 360.0 - 180.0)"
 
     def _names_raise(self, e: ir.Call, codes: list[str], blk: Block) -> None:
         """Guard arguments where Python would accept names silently: a one-argument ``+``, ``*``,

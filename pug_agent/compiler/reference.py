@@ -311,6 +311,38 @@ def utility_entries(
     return entries
 
 
+def utility_totals(
+    motives: Sequence[ir.Rule], bests: Sequence[Store], ledger: Ledger, dt: float = 1.0
+) -> tuple[dict[InstanceKey, float], set[InstanceKey]]:
+    """What :func:`utility_entries` says in short: each instance's utility this cycle when it is not
+    0 (maintenance scaled by ``dt``, the step in cycles), and the instances an achievement motive
+    has still to pay.  The same sums, in the same order."""
+    util: dict[InstanceKey, float] = {}
+    scaled: dict[InstanceKey, float] = {}
+    pending: set[InstanceKey] = set()
+    paid = ledger.paid
+    for rule, best in zip(motives, bests, strict=True):
+        name = rule.name
+        for ident, (u, _) in best.items():
+            key = (name, ident)
+            if not rule.achievement:
+                util[key] = util.get(key, 0.0) + u
+                scaled[key] = scaled.get(key, 0.0) + u * dt
+            elif (rule.index, key) in paid:
+                util.setdefault(key, 0.0)
+                scaled.setdefault(key, 0.0)
+            elif u != 0.0:
+                util[key] = util.get(key, 0.0) + u
+                scaled[key] = scaled.get(key, 0.0) + u
+            else:
+                pending.add(key)
+                util.setdefault(key, 0.0)
+                scaled.setdefault(key, 0.0)
+    if dt == 1.0:
+        return {k: v for k, v in util.items() if v != 0.0}, pending
+    return {k: scaled[k] for k, v in util.items() if v != 0.0}, pending
+
+
 def payments(motives: Sequence[ir.Rule], bests: Sequence[Store], ledger: Ledger) -> Ledger:
     """The ledger after this cycle: every achievement whose utility is not 0 and had not paid."""
     new = ledger.copy()

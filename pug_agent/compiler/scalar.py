@@ -23,7 +23,7 @@ from typing import Any
 
 from pug_agent.compiler import ir
 from pug_agent.compiler import reference as ref
-from pug_agent.compiler.builtins import BUILTINS
+from pug_agent.compiler.builtins import BUILTINS, is_number
 from pug_agent.compiler.codegen import Lines, Namespace, compile_source
 from pug_agent.compiler.pycode import Block, ExprCode
 from pug_agent.compiler.reference import MatchError, Store
@@ -145,6 +145,31 @@ def fixpoint(
     return found
 
 
+def apply_changes(percepts: Sequence[Entity], changes: Changes, d: list[Diagnostic]) -> PerceptList:
+    """:func:`pug_agent.compiler.reference.apply_changes`, on the way a cycle of this backend has."""
+    if not changes:
+        return PerceptList(percepts)
+    out = PerceptList()
+    add = out.append
+    get = changes.get
+    for p in percepts:
+        delta = get((p.type, p.id))
+        if delta:
+            attrs = p.attrs.copy()
+            for attr, change in delta.items():
+                old: Any = attrs.get(attr, 0.0)
+                if old.__class__ is not float:
+                    old = old if is_number(old) else 0.0
+                new = old + change
+                if new - new == 0.0:
+                    attrs[attr] = new
+                else:
+                    return ref.apply_changes(percepts, changes, d)  # an overflow: as the reference says
+            p = Entity(p.type, p.id, attrs, p.veracity)
+        add(p)
+    return out
+
+
 def with_controls(
     percepts: Sequence[Entity], w: WorkingMemory, controls: Controls
 ) -> tuple[list[Entity], WorkingMemory]:
@@ -245,10 +270,21 @@ class NestCode:
     def source(self, prebound: str | None = None) -> str:
         body = Lines()
         first = self.members[0]
-        if prebound is not None:  # a skill: its arguments
+        if prebound is not None:  # a skill: its arguments, and its activation if they name its target
             args = [self.name_of(first, s) for s in first.rule.args]
             if args:
                 body.add(f"{', '.join(args)}, = {prebound}")
+            target = first.rule.target
+            assert target is not None
+            known = set(first.rule.args)
+            if all(isinstance(t, ir.Const) or t.slot in known for t in target.id.terms):
+                self._current = first
+                blk = Block()
+                tid = self.code.ident(target.id, blk)
+                rec = self.fresh("o")
+                body.extend(blk.lines)
+                body.add(f"{rec} = {first.out}.get({tid})")
+                body.add(f"{first.extra[0]}.activation = 1.0 - {rec}[0] if {rec} is not None else 1.0")
         matches = first.rule.join.matches
         fetch = Lines()
         for k, m in enumerate(matches):
@@ -627,6 +663,7 @@ class ScalarBackend:
         self._infer: Callable[..., Any] = f["inf"]
         self._motives: Callable[..., Any] = f["mot"]
         self._skills: dict[str, Callable[..., None]] = f["SK"]
+        self._cycle: Callable[..., Any] = f["cyc"]
 
     # ------------------------------------------------------------------ generation
 
@@ -712,13 +749,118 @@ class ScalarBackend:
         prj.add("return T", 1)
         for part in (infer, mot, prj):
             src.extend(part)
+        src.extend(self._cycle_source(nest, store, writers, skills))
         ns.helper("_WM", WorkingMemory)
         ns.helper("_HELD", add_held)
         ns.helper("_FIX", fixpoint)
+        ns.helper("_IR", IntentionResult)
+        ns.helper("_WC", with_controls)
+        ns.helper("_AC", apply_changes)
+        ns.helper("_CT", functools.partial(ref.control_totals, program))
+        ns.helper("_EMPTY", {})
+        dispatch = ns.helper("_SKD", {})
         text = src.text()
         scope = compile_source(text, ns.values, "<pug generated>")
         scope["SK"] = {name: scope[fn] for name, fn in skills.items()}
+        scope[dispatch].update(
+            {
+                name: (scope[fn], self.store_index.get(program.skills[name].target.type, -1))  # type: ignore[union-attr]
+                for name, fn in skills.items()
+            }
+        )
         return Compiled(text, scope, rule_fn)
+
+    def _cycle_source(
+        self,
+        nest: Callable[[list[str], list[Member]], str],
+        store: Callable[[str], str],
+        writers: dict[str, int],
+        skills: dict[str, str],
+    ) -> Lines:
+        """One function for a whole cycle: inference level by level with the motives that can run
+        at each level in the same loop nests, the intentions, the processes, the next percepts."""
+        program, ns = self.program, self.ns
+        levels = _levels(program)
+        level_of = {p: n for n, level in enumerate(levels) for st in level for p in st.predicates}
+        placed: dict[int, list[ir.Rule]] = {}
+        later: list[ir.Rule] = []
+        for m in program.motives:
+            deps = [level_of[t] for t in m.reads if t in level_of]
+            at = 1 + max(deps, default=-1)
+            if at < len(levels) and not any(st.recursive for st in levels[at]):
+                placed.setdefault(at, []).append(m)
+            else:
+                later.append(m)
+        runners = Lines()  # the fixpoints' functions, defined before the cycle's
+        out = Lines()
+        out.add("def cyc(P, I, thr, rec):")
+        body = Lines()
+        body.add("D = []")
+        body.add("W = _WM(P)")
+        for p in self.preds:
+            body.add(f"{store(p)} = {{}}")
+        for i in range(len(program.motives)):
+            body.add(f"B{i} = {{}}")
+        for n, level in enumerate(levels):
+            for stratum in level:
+                if stratum.recursive:
+                    params = [store(p) for p in stratum.predicates]
+                    runner = f"rx{n}"
+                    fns = [
+                        nest(params, [self._member(r, store(r.name)) for r in g])
+                        for g in _groups(list(stratum.rules))
+                    ]
+                    rec = Lines()
+                    rec.add(f"def {runner}(W, D, {', '.join(params)}):")
+                    for fn in fns:
+                        rec.add(f"{fn}(W, D, {', '.join(params)})", 1)
+                    runners.extend(rec)
+                    preds, where = ns.const(tuple(stratum.predicates)), ns.const(stratum.rules[0].where())
+                    body.add(f"_FIX(W, D, thr, {preds}, [{', '.join(params)}], {runner}, {where})")
+            rules = [r for st in level if not st.recursive for r in st.rules] + placed.get(n, [])
+            for g in _groups(rules):
+                members = []
+                for r in g:
+                    if r.kind is ir.Kind.CONCEPT:
+                        unique = writers[r.name] == 1 and unique_key(r)
+                        members.append(self._member(r, store(r.name), unique=unique))
+                    else:
+                        members.append(self._member(r, f"B{r.index}", unique=unique_key(r)))
+                outs = list(dict.fromkeys(m.out for m in members))
+                body.add(f"{nest(outs, members)}(W, D, {', '.join(outs)})")
+            for st in level:
+                for p in st.predicates:
+                    if p in self.read_preds:
+                        body.add(f"_HELD(W, {ns.const(p)}, {store(p)}, thr)")
+        for g in _groups(later):
+            outs = [f"B{r.index}" for r in g]
+            members = [self._member(r, f"B{r.index}", unique=unique_key(r)) for r in g]
+            body.add(f"{nest(outs, members)}(W, D, {', '.join(outs)})")
+        stores = "".join(f"{store(p)}, " for p in self.preds)
+        body.add(f"ST = ({stores})")
+        body.add("C = _CT(P)")
+        body.add("RS = []")
+        loop = Lines()
+        loop.add("f, k = _SKD[it.skill]")
+        loop.add("r = _IR(it, False, 0.0)")
+        loop.add("f(W, D, ST[k] if k >= 0 else _EMPTY, r, C, it.args)")
+        loop.add("RS.append(r)")
+        body.add("for it in I:")
+        body.extend(loop, 1)
+        body.add("PP, WW = _WC(P, W, C)")
+        body.add("T = {}")
+        body.add("PR = [] if rec else None")
+        for g in _groups(list(program.processes)):
+            body.add(f"{nest(['T', 'PR'], [self._member(r, 'T', ('PR',)) for r in g])}(WW, D, T, PR)")
+        body.add("N = _AC(PP, T, D)")
+        body.add(
+            "return W, ST, D, ["
+            + "".join(f"B{i}, " for i in range(len(program.motives)))
+            + "], RS, C, PR, T, N"
+        )
+        out.extend(body, 1)
+        runners.extend(out)
+        return runners
 
     # ------------------------------------------------------------------ phases
 
@@ -770,9 +912,6 @@ class ScalarBackend:
             assert rule.target is not None
             target = stores.get(rule.target.type, empty)
             r = IntentionResult(it, False, 0.0)
-            first = ref.target_activation(rule, _args_env(rule, it), functools.partial(_veracity_in, target))
-            if first is not None:
-                r.activation = first
             self._skills[it.skill](w, state.diagnostics, target, r, totals, it.args)
             results.append(r)
         return results, totals
@@ -798,23 +937,33 @@ class ScalarBackend:
     ) -> CycleResult:
         ref.check_intentions(self.program, intentions)
         ledger = ledger or Ledger()
-        state = self.infer(percepts, threshold)
-        bests = self.bests(state)
+        p = check_percepts(percepts)
+        w, stores, d, bests, results, controls, predictions, changes, nxt = self._cycle(
+            p, intentions, threshold, record
+        )
+        state = BeliefState(
+            list(p),
+            None,
+            None,
+            threshold,
+            d,
+            stores=dict(zip(self.preds, stores, strict=True)),
+            wm=w,
+            origin=self,
+        )
         motives = self.program.motives
-        new_ledger = ref.payments(motives, bests, ledger)
-        results, controls = self.execute(state, intentions)
-        predictions, changes, next_percepts = self.project(state, controls, record=record)
         return CycleResult(
             state,
             _entries(motives, bests, ledger, state),
             None,
             results,
             controls,
-            predictions,
+            predictions or [],
             changes,
-            next_percepts,
-            new_ledger,
-            state.diagnostics,
+            nxt,
+            ref.payments(motives, bests, ledger),
+            d,
+            functools.partial(ref.utility_totals, motives, bests, ledger),
         )
 
     # ------------------------------------------------------------------ for people

@@ -165,5 +165,11 @@ def test_show_code_prints_a_rule_and_its_generated_function(capsys: pytest.Captu
 
 def test_rules_of_one_shape_share_one_loop_nest(robot_kb) -> None:  # type: ignore[no-untyped-def]
     backend = ScalarBackend(robot_kb.program())
-    functions = {code.splitlines()[0] for rule, code in backend.rule_code() if rule.kind.value == "concept"}
-    assert len(functions) == 1  # robot-at, robot-facing, approaching, clear-on-left, clear-on-right
+    runs: dict[str, set[str]] = {}
+    for rule, code in backend.rule_code():
+        runs.setdefault(code.splitlines()[0], set()).add(f"{rule.kind.value} {rule.name}")
+    concepts = {f"concept {c.name}" for c in robot_kb.concepts}
+    # robot-at, robot-facing, approaching, clear-on-left, clear-on-right: one nest for inference alone,
+    # one in the whole cycle, where the motives (of the same shape) join them
+    assert [names & concepts for names in runs.values() if names & concepts] == [concepts, concepts]
+    assert any(names == concepts | {f"motive {m.name}" for m in robot_kb.motives} for names in runs.values())
