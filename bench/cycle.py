@@ -2,11 +2,18 @@
 
 One cycle = inference, utilities, controls and predictions, for a robot and N
 objects (one target, the rest obstacles), with the intentions
-``(move-to R1 T) (turn-to R1 T)``.  Side by side, in the same run: the
-interpreter, and a hand-written Python function that computes the same numbers
-for the same percepts (checked equal before timing).
+``(move-to R1 T) (turn-to R1 T)``.  Side by side, in the same run:
 
-    python bench/cycle.py [--quick]
+- the scalar backend on a list of entities, against a hand-written Python
+  function computing the same numbers for the same percepts;
+- the columnar backend on a frame (the percepts as columns), against a
+  hand-written numpy function computing the same numbers from the same arrays;
+- the default interpreter (which picks a backend by the size of the scene);
+- loading and compiling the knowledge.
+
+Every pair is checked to give the same numbers before it is timed.
+
+    python bench/cycle.py [--quick] [--sizes 4 100 ...]
 """
 
 from __future__ import annotations
@@ -23,7 +30,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
+
+from pug_agent import cycle as pug_cycle  # noqa: E402
 from pug_agent.cycle import Interpreter  # noqa: E402
+from pug_agent.frame import Frame  # noqa: E402
 from pug_agent.knowledge import load  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
 from pug_agent.skills import Intention  # noqa: E402
@@ -111,6 +122,72 @@ def hand_written(percepts: list[Entity], target: str, threshold: float = 0.5) ->
     return {"veracity": veracity, "utility": utility, "controls": controls, "changes": changes, "next": nxt}
 
 
+def columns(percepts: list[Entity]) -> dict[str, object]:
+    """The scene as the arrays a hand-written numpy cycle takes."""
+    robot, objects = percepts[0], percepts[1:]
+    return {
+        "rr": float(robot.attrs["radius"]),  # type: ignore[arg-type]
+        "distance": np.array([o.attrs["distance"] for o in objects], dtype=float),
+        "angle": np.array([o.attrs["angle"] for o in objects], dtype=float),
+        "radius": np.array([o.attrs["radius"] for o in objects], dtype=float),
+        "obstacle": np.array([o.attrs["type"] == "obstacle" for o in objects]),
+        "target": np.array([o.attrs["type"] == "target" for o in objects]),
+        "ids": [o.id for o in objects],
+    }
+
+
+def hand_numpy(c: dict[str, object], target: int) -> dict[str, object]:
+    """The same cycle written directly with numpy, for one robot and arrays of objects."""
+    od, ang, orad = c["distance"], c["angle"], c["radius"]
+    obstacle, tgt = c["obstacle"], c["target"]
+    rr = c["rr"]
+    d = od - (rr + orad)  # type: ignore[operator]
+    at = np.clip(np.where(d > 10.0, 0.0, 1.0 - d / 10.0), 0.0, 1.0)
+    facing = np.clip(
+        np.where(ang < 0.0, 1.0 - ang / -180.0, np.where(ang > 0.0, 1.0 - ang / 180.0, 1.0)),
+        0.0,
+        1.0,  # type: ignore[operator]
+    )
+    approaching = np.where(
+        obstacle, np.clip(np.where(d > 1.0, 0.0, np.where(d < 0.0, 1.0, 1.0 - d)), 0.0, 1.0), 0.0
+    )
+    u_obstacle = np.where(obstacle & (od < rr + orad), -20.0, 0.0)  # type: ignore[operator]
+    u_target = np.where(tgt & (od < rr + orad + 0.25), 10.0, 0.0)  # type: ignore[operator]
+    ta = float(ang[target])  # type: ignore[index]
+    move = 0.3 * (1.0 - float(at[target])) if -90 < ta < 90 else 0.0
+    sign = 1.0 if ta > 0 else (-1.0 if ta < 0 else 0.0)
+    turn = 5.0 * sign * (1.0 - float(facing[target]))
+    rad = np.radians(ang)
+    x = od * np.cos(rad) - move  # type: ignore[operator]
+    y = od * np.sin(rad)  # type: ignore[operator]
+    dd = np.hypot(x, y) - od  # type: ignore[operator]
+    da = np.remainder(np.degrees(np.arctan2(y, x)) - ang + 180.0, 360.0) - 180.0  # type: ignore[operator]
+    da = da + -turn
+    return {
+        "at": at, "facing": facing, "approaching": approaching, "u_obstacle": u_obstacle,
+        "u_target": u_target, "controls": (move, turn), "dd": dd, "da": da,
+        "distance": od + dd, "angle": ang + da,  # type: ignore[operator]
+    }  # fmt: skip
+
+
+def check_numpy(interp: Interpreter, frame: Frame, c: dict[str, object], target: str) -> None:
+    r = interp.cycle(frame, [Intention("move-to", ("R1", target)), Intention("turn-to", ("R1", target))])
+    ids = c["ids"]
+    h = hand_numpy(c, ids.index(target))  # type: ignore[attr-defined]
+    assert interp.unsupported == "", interp.unsupported
+    for pred, key in (("robot-at", "at"), ("robot-facing", "facing")):
+        got = np.array([r.state.veracity((pred, ("R1", i))) for i in ids])  # type: ignore[attr-defined]
+        assert np.allclose(got, h[key], rtol=0, atol=1e-9), pred  # type: ignore[call-overload]
+    got = np.array([r.state.veracity(("approaching", ("R1", i))) for i in ids])  # type: ignore[attr-defined]
+    assert np.allclose(got, h["approaching"], rtol=0, atol=1e-9)  # type: ignore[call-overload]
+    c_ = r.controls[("robot", "R1")]
+    assert math.isclose(c_["move-rate"], h["controls"][0], abs_tol=1e-12)  # type: ignore[index]
+    assert math.isclose(c_["turn-rate"], h["controls"][1], abs_tol=1e-12)  # type: ignore[index]
+    nxt = r.next_percepts.tables["object"]  # type: ignore[attr-defined]
+    assert np.allclose(nxt.numbers["distance"], h["distance"], rtol=0, atol=1e-9)
+    assert np.allclose(nxt.numbers["angle"], h["angle"], rtol=0, atol=1e-9)
+
+
 def check_same(interp: Interpreter, percepts: list[Entity], target: str) -> None:
     r = interp.cycle(percepts, [Intention("move-to", ("R1", target)), Intention("turn-to", ("R1", target))])
     h = hand_written(percepts, target)
@@ -153,27 +230,46 @@ def best_time(fn: Callable[[], object], budget: float) -> float:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter timings")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[4, 100, 1000, 10000], help="numbers of objects")
     args = ap.parse_args()
     budget = 0.3 if args.quick else 1.5
-    interp = Interpreter(load(KB_FILES))
+    t0 = time.perf_counter()
+    kb = load(KB_FILES)
+    t1 = time.perf_counter()
+    scalar = Interpreter(kb, backend="scalar")
+    t2 = time.perf_counter()
+    columnar = Interpreter(kb, backend="columnar")
+    auto = Interpreter(kb)
+    print(f"load {1e3 * (t1 - t0):.1f} ms, compile {1e3 * (t2 - t1):.1f} ms (the scalar backend's code)")
     rows = []
-    for n in (4, 100, 1000, 10000):
+    for n in args.sizes:
         percepts = scene(n)
         target = "O0"
-        check_same(interp, percepts, target)
         intentions = [Intention("move-to", ("R1", target)), Intention("turn-to", ("R1", target))]
-        t_pug = best_time(lambda p=percepts, i=intentions: interp.cycle(p, i, record=False), budget)
+        check_same(scalar, percepts, target)
+        frame = Frame.of(percepts)
+        c = columns(percepts)
+        check_numpy(columnar, frame, c, target)
+        t_sc = best_time(lambda p=percepts, i=intentions: scalar.cycle(p, i, record=False), budget)
         t_hand = best_time(lambda p=percepts, t=target: hand_written(p, t), budget)
-        rows.append((n, t_pug, t_hand))
+        t_col = best_time(lambda f=frame, i=intentions: columnar.cycle(f, i, record=False), budget)
+        t_np = best_time(lambda c=c: hand_numpy(c, 0), budget)
+        t_auto = best_time(lambda p=percepts, i=intentions: auto.cycle(p, i, record=False), budget)
+        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto))
     print("one full cycle of robot2d (infer, utilities, controls, predictions); same numbers checked equal")
-    print(f"{'objects':>8} {'pug (us)':>12} {'hand (us)':>12} {'ratio':>7} {'pug us/object':>14}")
-    for n, tp, th in rows:
-        print(f"{n:>8} {tp * 1e6:>12.1f} {th * 1e6:>12.1f} {tp / th:>7.2f} {tp * 1e6 / n:>14.2f}")
-    n0, t0, _ = rows[1]
-    n1, t1, _ = rows[-1]
-    print(f"growth from {n0} to {n1} objects: x{t1 / t0:.1f} time for x{n1 / n0:.0f} objects")
+    head = ("objects", "scalar", "hand Py", "ratio", "columnar", "hand np", "ratio", "auto")
+    print(" ".join(f"{h:>9}" for h in head) + "   (microseconds; columnar on a frame, the rest on entities)")
+    for n, ts, th, tc, tn, ta in rows:
+        print(
+            f"{n:>9} {ts * 1e6:>9.1f} {th * 1e6:>9.1f} {ts / th:>9.2f} {tc * 1e6:>9.1f} {tn * 1e6:>9.1f} "
+            f"{tc / tn:>9.2f} {ta * 1e6:>9.1f}"
+        )
+    cross = next((n for n, ts, _, tc, _, _ in rows if tc < ts), None)
+    print(
+        f"the columnar backend is faster from {cross} objects on (COLUMNAR_FROM = {pug_cycle.COLUMNAR_FROM})"
+    )
 
 
 if __name__ == "__main__":

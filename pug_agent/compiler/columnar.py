@@ -17,6 +17,7 @@ gets its diagnostics from the reference for exactly the matches that failed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -36,6 +37,7 @@ from pug_agent.compiler.ground import (
     Source,
     Unsupported,
     decode,
+    id_keys,
     join,
     member,
     needs_numbers,
@@ -215,7 +217,9 @@ class Instances:
     """The possible instances of one predicate (or one motive's head), and the matches giving them."""
 
     pred: str
-    ids: list[EntityId]
+    parts: Arr  # (n_inst, parts) codes of each instance's id
+    compound: bool  # its ids are lists of names
+    vocab: Any
     of_match: list[Arr]  # per contributing member: instance of each match
     unique: bool  # at most one match per instance
     numeric: list[str]  # numeric attributes, in head order
@@ -224,18 +228,48 @@ class Instances:
     source: Source | None = None  # for elements that match these (concepts only)
     identity: bool = False  # one member, whose matches are the instances, in order
     ordered: Arr | None = None  # one member, some of whose matches (these) are the instances, in order
+    _ids: list[EntityId] | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.parts)
+
+    @property
+    def ids(self) -> list[EntityId]:
+        """The instances' ids, made when first read."""
+        got = self._ids
+        if got is None:
+            values = self.vocab.values
+            cols = [[values[c] for c in col.tolist()] for col in self.parts.T]
+            got = [tuple(p) for p in zip(*cols, strict=True)] if self.compound else (cols[0] if cols else [])
+            self._ids = got  # type: ignore[assignment]
+        return got  # type: ignore[return-value]
+
+
+def id_parts(spec: ir.IdSpec, mem: Member, vocab: Any) -> list[Arr] | None:
+    """The codes of each part of the id an output or head names, per match (None: a number in it)."""
+    parts = []
+    for t in spec.terms:
+        if isinstance(t, ir.Const):
+            parts.append(np.full(mem.n, vocab.code(t.value), dtype=np.int64))
+        elif mem.kinds.get(t.slot) == STATIC:
+            parts.append(mem.codes[t.slot])
+        else:
+            return None
+    return parts
 
 
 def instances(
     pred: str, members: list[tuple[Member, ir.Output]], vocab: Any, compound: bool | None
 ) -> Instances:
-    keys_all, widths = [], set()
+    keys_all, parts_all, widths = [], [], set()
     for mem, out in members:
-        got = output_keys(out.id, mem, vocab)
-        if got is None:
+        parts = id_parts(out.id, mem, vocab)
+        if parts is None:
             raise Unsupported(f"{pred}: an id made of numbers")
-        keys_all.append(got[0])
-        widths.add(got[1])
+        keys_all.append(id_keys(parts) if out.id.compound else parts[0])
+        parts_all.append(parts)
+        widths.add(len(parts) if out.id.compound else 0)
     if len(widths) > 1:
         raise Unsupported(f"{pred}: ids of different shapes")
     names = {tuple(a for a, _ in out.attrs) for _, out in members}
@@ -251,17 +285,19 @@ def instances(
     inst = np.full(len(keys), -1, dtype=np.int64)
     inst[at] = rank[inverse.ravel()] if len(at) else inst[at]
     n_inst = len(uniq)
-    # ids: decoded from the first match of each instance
-    ids: list[EntityId] = [""] * n_inst
-    firsts = at[first[order]] if len(at) else np.zeros(0, dtype=np.int64)  # each instance's first match
+    # each instance's id: the parts' codes at its first match
+    width = max(widths, default=0)
+    every = (
+        np.concatenate([np.stack(p, axis=1) for p in parts_all])
+        if parts_all
+        else np.zeros((0, 1), dtype=np.int64)
+    )
+    firsts = at[first[order]] if len(at) else np.zeros(0, dtype=np.int64)
+    inst_parts = every[firsts] if len(firsts) else np.zeros((0, max(width, 1)), dtype=np.int64)
     offset = 0
     of_match = []
-    for (mem, out), k in zip(members, keys_all, strict=True):
+    for k in keys_all:
         of_match.append(inst[offset : offset + len(k)])
-        sel = (firsts >= offset) & (firsts < offset + len(k))
-        mine = np.flatnonzero(sel)
-        for i, ident in zip(mine.tolist(), decode(out.id, mem, vocab, firsts[sel] - offset), strict=True):
-            ids[i] = ident
         offset += len(k)
     inst_valid = inst[inst >= 0]
     counts = (
@@ -290,7 +326,7 @@ def instances(
                 static[name] = codes
             else:
                 numeric.append(name)
-    made = Instances(pred, ids, of_match, unique, numeric, static)
+    made = Instances(pred, inst_parts, width > 0, vocab, of_match, unique, numeric, static)
     made.identity = len(of_match) == 1 and np.array_equal(of_match[0], np.arange(n_inst))
     if len(of_match) == 1 and unique:
         given = np.flatnonzero(of_match[0] >= 0)
@@ -318,7 +354,7 @@ def best(
 ) -> tuple[Arr, Arr, list[Arr], Arr | None]:
     """Each instance's best match: (best value, exists, numeric attributes, winning position or
     None when every instance has at most one match).  Ties go to the smaller attributes."""
-    n_inst = len(inst.ids)
+    n_inst = inst.n
     if inst.identity and len(values) == 1:  # one match per instance, in order: nothing to move
         ok = valid[0]
         return (
@@ -425,23 +461,14 @@ class Grounding:
         # motives: each with its instances; utility instances shared by motives of one head
         self.motives = [self._group(g) for g in backend.motive_groups]
         self.motive_inst: dict[int, Instances] = {}
-        self.ukeys: list[InstanceKey] = []
-        self.ukey_of: dict[int, Arr] = {}
-        uindex: dict[InstanceKey, int] = {}
         for run in self.motives:
             for mem in run.members:
                 assert mem.rule.head is not None
-                inst = instances(mem.rule.name, [(mem, mem.rule.head)], vocab, None)
-                self.motive_inst[mem.rule.index] = inst
-                ks = []
-                for ident in inst.ids:
-                    key = (mem.rule.name, ident)
-                    if key not in uindex:
-                        uindex[key] = len(self.ukeys)
-                        self.ukeys.append(key)
-                    ks.append(uindex[key])
-                self.ukey_of[mem.rule.index] = np.array(ks, dtype=np.int64)
+                self.motive_inst[mem.rule.index] = instances(
+                    mem.rule.name, [(mem, mem.rule.head)], vocab, None
+                )
         self.motive_order = sorted(self.motive_inst)
+        self._ukeys: tuple[list[InstanceKey], dict[int, Arr]] | None = None
         # skills, one grounding each over its intentions
         self.skills: list[tuple[GroupRun, Arr]] = []  # (group, intention index per match)
         for rule in program.skills.values():
@@ -503,6 +530,7 @@ class Grounding:
             self.change_cols.append(per_member)
         for (t, a), kept in saved.items():
             self.sources[t].numbers[a] = kept
+        self.lacking = self._lacking()
         self.width = layout.width
         self.initial = layout.initial()
         self._prepare()
@@ -571,6 +599,87 @@ class Grounding:
 
     # ------------------------------------------------------------------ pieces
 
+    def again(self, frame: Frame) -> Grounding | None:
+        """This grounding for another frame of the same entities, names and attributes present
+        (only its numbers differ), or None when they are not the same."""
+        initial = self.initial.copy()
+        for t, tb in frame.tables.items():
+            src = self.sources.get(t)
+            mine = self.frame.tables.get(t)
+            if src is None or mine is None or tb.ids is not mine.ids or tb.names is not mine.names:
+                return None
+            for k, nums in tb.numbers.items():
+                have = src.numbers.get(k)
+                present = nums == nums
+                if have is None:
+                    if present.any() and k not in src.mixed:
+                        return None
+                    continue
+                start, was = have
+                if not np.array_equal(present, was):
+                    return None
+                initial[start : start + src.n] = np.where(present, nums, 0.0)
+            ver = tb.veracity if tb.veracity is not None else None
+            if ver is not None:
+                initial[src.veracity : src.veracity + src.n] = ver
+        copy = dataclasses.replace(self) if dataclasses.is_dataclass(self) else _shallow(self)
+        copy.frame = frame
+        copy.initial = initial
+        return copy
+
+    def _lacking(self) -> bool:
+        """Can a change land where the working array holds no number for it (an attribute a
+        perceived entity lacks or holds a name in)?  Then a single cycle adds it afterwards."""
+        controlled = {(t, a) for t, a, _ in self.control_cols}
+        for run in self.processes:
+            for mem in run.members:
+                for o in mem.rule.outputs:
+                    src = self.sources.get(o.type)
+                    got = id_parts(o.id, mem, self.vocab)
+                    if src is None or got is None or o.type not in self.frame.tables:
+                        continue
+                    keys = id_keys(got) if o.id.compound else got[0]
+                    rows = src.row_of(keys, len(got) if o.id.compound else 0)
+                    hit = rows[(rows >= 0) & mem.static]
+                    if not len(hit):
+                        continue
+                    for name, _ in o.attrs:
+                        if (o.type, name) in controlled:
+                            continue
+                        have = src.numbers.get(name)
+                        if have is None or not have[1][hit].all():
+                            return True
+        return False
+
+    def _utility_keys(self) -> tuple[list[InstanceKey], dict[int, Arr]]:
+        """The instances utilities are for, motives of one head sharing them, and where each
+        motive's instances are among them (made when a simulation first needs them)."""
+        got = self._ukeys
+        if got is None:
+            ukeys: list[InstanceKey] = []
+            ukey_of: dict[int, Arr] = {}
+            uindex: dict[InstanceKey, int] = {}
+            for mi in self.motive_order:
+                inst = self.motive_inst[mi]
+                ks = []
+                for ident in inst.ids:
+                    key = (inst.pred, ident)
+                    if key not in uindex:
+                        uindex[key] = len(ukeys)
+                        ukeys.append(key)
+                    ks.append(uindex[key])
+                ukey_of[mi] = np.array(ks, dtype=np.int64)
+            got = self._ukeys = (ukeys, ukey_of)
+        return got
+
+    @property
+    def ukeys(self) -> list[InstanceKey]:
+        return self._utility_keys()[0]
+
+    @property
+    def ukey_of(self) -> dict[int, Arr]:
+        return self._utility_keys()[1]
+
     def code(self, name: str) -> int:
         c = self.codes.get(name)
         if c is None:
@@ -578,13 +687,11 @@ class Grounding:
         return c
 
     def _instance_source(self, inst: Instances) -> None:
-        layout, vocab = self.layout, self.vocab
-        n = len(inst.ids)
-        parts = None
-        if n and isinstance(inst.ids[0], tuple):
-            parts = np.array([[vocab.code(p) for p in ident] for ident in inst.ids], dtype=np.int64)  # type: ignore[union-attr]
-        codes = vocab.encode(inst.ids)
-        src = Source(inst.pred, inst.ids, codes, parts)
+        layout = self.layout
+        n = inst.n
+        parts = inst.parts if inst.compound else None
+        codes = inst.parts[:, 0] if not inst.compound and n else np.zeros(n, dtype=np.int64)
+        src = Source(inst.pred, _LazyIds(inst), codes, parts)  # type: ignore[arg-type]
         src.veracity = layout.block(np.zeros(n))
         src.exists = layout.block(np.zeros(n))
         attrs = {}
@@ -694,13 +801,13 @@ class Grounding:
     # ------------------------------------------------------------------ one step
 
     def step(self, w: Arr, include: Arr, threshold: float, detail: Detail | None = None) -> Step:
-        """One cycle for every row of ``w``: inference, utilities, controls, predictions."""
+        """One cycle for every row of ``w`` (which it writes the instances into, and, in a
+        simulation, the controls): inference, utilities, controls, predictions."""
         with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
             return self._step(w, include, threshold, detail)
 
     def _step(self, w: Arr, include: Arr, threshold: float, detail: Detail | None) -> Step:
         b = w.shape[0]
-        w = w.copy()
         codes = _CodeView(self)
         for level, runs in zip(self.backend.levels, self.concepts, strict=True):
             del level
@@ -720,7 +827,7 @@ class Grounding:
                 inst = self.instances[pred]
                 top, exists, out_attrs, choice = best(inst, vs, oks, attrs, {}, b)
                 vcol, ecol, acols = self.inst_blocks[pred]
-                n = len(inst.ids)
+                n = inst.n
                 w[:, vcol : vcol + n] = top
                 w[:, ecol : ecol + n] = exists
                 for name, a in zip(inst.numeric, out_attrs, strict=True):
@@ -764,7 +871,8 @@ class Grounding:
             totals = np.zeros((b, self.width))
         wc = w
         if len(self.ctl_written):
-            wc = w.copy()
+            if detail is not None:  # a single cycle reports the entities as they were, too
+                wc = w.copy()
             wc[:, self.ctl_written] = totals[:, self.ctl_written]
         # predictions
         chg_parts = []
@@ -828,6 +936,25 @@ class Detail:
                 self.failed.append((check, check.members[0], cbad, mem.rule, run))
 
 
+def _shallow(g: Grounding) -> Grounding:
+    new = Grounding.__new__(Grounding)
+    new.__dict__.update(g.__dict__)
+    return new
+
+
+class _LazyIds(Sequence[EntityId]):
+    """An instance table's ids, made only if read."""
+
+    def __init__(self, inst: Instances) -> None:
+        self.inst = inst
+
+    def __len__(self) -> int:
+        return self.inst.n
+
+    def __getitem__(self, i: Any) -> Any:
+        return self.inst.ids[i]
+
+
 class _CodeView(Mapping[str, int]):
     """Name constants' codes in a grounding's vocabulary, looked up as kernels ask."""
 
@@ -860,6 +987,7 @@ class ColumnarBackend:
         self.process_groups = _groups(list(program.processes))
         self.ns = Namespace()
         self._kernels: dict[object, Kernel] = {}
+        self._groundings: dict[object, Grounding] = {}
 
     def kernel_for(self, rules: list[ir.Rule], members: list[KernelMember]) -> Kernel:
         key = tuple(
@@ -874,9 +1002,27 @@ class ColumnarBackend:
     def ground(
         self, percepts: Sequence[Entity], intentions: Sequence[Intention], *, steps: bool
     ) -> Grounding:
+        """The grounding of a frame (kept: a frame of the same entities, names and attributes,
+        such as the next percepts of a cycle, reuses it with its own numbers)."""
         if self.unsupported:
             raise Unsupported(self.unsupported)
-        return Grounding(self, Frame.of(percepts), intentions, steps=steps)
+        frame = Frame.of(percepts)
+        key = (
+            tuple((t, id(tb.ids), id(tb.names), tuple(tb.numbers)) for t, tb in frame.tables.items()),
+            id(frame.vocab),
+            tuple(intentions),
+            steps,
+        )
+        got = self._groundings.get(key)
+        if got is not None:
+            again = got.again(frame)
+            if again is not None:
+                return again
+        g = Grounding(self, frame, intentions, steps=steps)
+        if len(self._groundings) >= 8:
+            self._groundings.clear()
+        self._groundings[key] = g
+        return g
 
     # ------------------------------------------------------------------ one cycle
 
@@ -894,7 +1040,7 @@ class ColumnarBackend:
         g = self.ground(percepts, intentions, steps=False)
         include = np.ones((1, len(g.intentions)))
         detail = Detail()
-        st = g.step(g.initial[None, :], include, threshold, detail)
+        st = g.step(g.initial[None, :].copy(), include, threshold, detail)
         return _Report(g, st, detail, ledger, threshold, record).result()
 
     # ------------------------------------------------------------------ rollouts
@@ -1058,7 +1204,7 @@ class _Report:
         )
         bests = [_MotiveStore(g, r.index, st.motives.get(r.index)) for r in program.motives]
         motives = program.motives
-        new_ledger = ref.payments(motives, bests, self.ledger)  # type: ignore[arg-type]
+        new_ledger = self._payments()
 
         def attrs_of(key: InstanceKey) -> dict[str, AttrValue] | None:
             store = stores.get(key[0])
@@ -1067,12 +1213,44 @@ class _Report:
 
         entries = lambda: ref.utility_entries(motives, bests, self.ledger, attrs_of)  # type: ignore[arg-type]
         results, controls = self._intentions(stores)
-        predictions, changes = self._changes()
+        if self.record or g.lacking:
+            predictions, changes = self._changes()
+            changes_made: Any = changes
+        else:  # made when read
+            predictions, changes_made = [], _Lazy(lambda: self._changes()[1])
         nxt = g.backend.percepts_at(g, st.next[0])
-        nxt = _changed(g, nxt, changes)
+        if g.lacking:
+            nxt = _changed(g, nxt, changes_made)
+        totals = functools.partial(ref.utility_totals, motives, bests, self.ledger)
         return CycleResult(
-            state, entries, None, results, controls, predictions, changes, nxt, new_ledger, self.diagnostics
+            state,
+            entries,
+            None,
+            results,
+            controls,
+            predictions,
+            changes_made,
+            nxt,
+            new_ledger,
+            self.diagnostics,
+            totals,  # type: ignore[arg-type]
         )
+
+    def _payments(self) -> Ledger:
+        """The ledger after this cycle, from the motives' arrays: :func:`reference.payments`."""
+        g, ledger = self.g, self.ledger
+        new = ledger.copy()
+        for r in g.backend.program.motives:
+            got = self.st.motives.get(r.index)
+            if not r.achievement or got is None:
+                continue
+            u, exists = got[0][0], got[1][0]
+            inst = g.motive_inst[r.index]
+            for i in np.flatnonzero(exists & (u != 0.0)).tolist():
+                key = (r.index, (inst.pred, inst.ids[i]))
+                if key not in ledger.paid:
+                    new.paid.add(key)
+        return new
 
     def _entity(self, src: Source, row: int, w: Arr, controlled: bool) -> Entity:
         """The entity a source row is, with the numbers of ``w`` (and its controls, if ``controlled``)."""
@@ -1152,10 +1330,15 @@ class _Report:
         inst = self.g.instances.get(pred)
         if inst is None or inst.source is None:
             return 0.0
-        idx = _ident_index(inst).get(ident)
-        if idx is None:
+        find = self.g.vocab.find
+        if isinstance(ident, tuple):
+            k = id_keys([np.array([find(p)], dtype=np.int64) for p in ident])
+            rows = inst.source.row_of(k, len(ident))
+        else:
+            rows = inst.source.row_of(np.array([find(ident)], dtype=np.int64), 0)
+        if rows[0] < 0:
             return 0.0
-        return float(self.detail.instances[pred][0][0, idx])
+        return float(self.detail.instances[pred][0][0, rows[0]])
 
     def _intentions(self, stores: Mapping[str, Any]) -> tuple[list[IntentionResult], Controls]:
         g, st = self.g, self.st
@@ -1236,6 +1419,31 @@ def _slot_values(g: Grounding, run: GroupRun, mem: Member, slot: int, at: Arr, w
         values = g.vocab.values
         return [values[c] for c in mem.codes[slot][at].tolist()]
     return [float(x) for x in w[mem.cols[slot][at]].tolist()]
+
+
+class _Lazy(Mapping[Any, Any]):
+    """A mapping made the first time it is read."""
+
+    def __init__(self, make: Any) -> None:
+        self._make = make
+        self._got: dict[Any, Any] | None = None
+
+    def _all(self) -> dict[Any, Any]:
+        if self._got is None:
+            self._got = self._make()
+        return self._got
+
+    def __getitem__(self, key: Any) -> Any:
+        return self._all()[key]
+
+    def __iter__(self) -> Iterator[Any]:
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+    def __repr__(self) -> str:
+        return repr(self._all())
 
 
 class _ArgsEnv(list):  # type: ignore[type-arg]
@@ -1358,7 +1566,9 @@ class _MotiveStore(_InstanceStore):
         self.pred = g.backend.program.motives[index].name
         self.index = index
         self.inst = (
-            g.motive_inst[index] if index in g.motive_inst else Instances(self.pred, [], [], True, [], {})
+            g.motive_inst[index]
+            if index in g.motive_inst
+            else Instances(self.pred, np.zeros((0, 1), dtype=np.int64), False, g.vocab, [], True, [], {})
         )
         if data is None:
             z = np.zeros(0)

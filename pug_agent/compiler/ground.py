@@ -88,6 +88,14 @@ class Source:
         """The row of each id key (see :func:`id_keys`), -1 where none."""
         if self.n == 0 or len(keys) == 0:
             return np.full(len(keys), -1, dtype=np.int64)
+        if width == 0 and self.parts is None:  # single names: a table indexed by code
+            lut = self._index.get(-1)
+            if lut is None:
+                lut = np.full(int(self.id_codes.max()) + 2, -1, dtype=np.int64)
+                lut[self.id_codes] = np.arange(self.n, dtype=np.int64)
+                self._index[-1] = lut
+            inside = (keys >= 0) & (keys < len(lut) - 1)
+            return np.where(inside, lut[np.where(inside, keys, len(lut) - 1)], -1)
         table = self._index.get(width)
         if table is None:
             mine = self.keys(width)
@@ -139,7 +147,17 @@ def percept_source(table: Table, layout: Layout, vocab: Vocabulary) -> Source:
 
 
 def compound_parts(table: Table, vocab: Vocabulary) -> Arr | None:
-    """The codes of the parts of a table's compound ids (None when its ids are single names)."""
+    """The codes of the parts of a table's compound ids (None when its ids are single names); kept
+    with the table, which the frames a cycle derives from it share."""
+    have: Any = getattr(table, "_parts", False)
+    if have is not False:
+        return have  # type: ignore[no-any-return]
+    got = _compound_parts(table, vocab)
+    table._parts = got  # type: ignore[attr-defined]  # a cache, not a field
+    return got
+
+
+def _compound_parts(table: Table, vocab: Vocabulary) -> Arr | None:
     shapes = {len(i) if isinstance(i, tuple) else 0 for i in table.ids}
     if len(shapes) > 1:
         raise Unsupported(f"ids of {table.type} of different shapes")

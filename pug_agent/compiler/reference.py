@@ -255,6 +255,7 @@ def motive_instance(rule: ir.Rule, env: Env) -> tuple[EntityId, float, dict[str,
 
 
 Store = dict[EntityId, tuple[float, dict[str, AttrValue]]]  # one predicate's (or motive's) best per id
+Bests = Mapping[EntityId, tuple[float, dict[str, AttrValue]]]  # a Store, or a view that reads like one
 
 
 def keep_best(store: Store, ident: EntityId, v: float, attrs: dict[str, AttrValue]) -> None:
@@ -277,7 +278,7 @@ def outputs_of(rule: ir.Rule, env: Env, what: str) -> list[tuple[tuple[str, Enti
 
 def utility_entries(
     motives: Sequence[ir.Rule],
-    bests: Sequence[Store],
+    bests: Sequence[Bests],
     ledger: Ledger,
     attrs_of: Callable[[InstanceKey], dict[str, AttrValue] | None],
 ) -> dict[InstanceKey, UtilityEntry]:
@@ -312,7 +313,7 @@ def utility_entries(
 
 
 def utility_totals(
-    motives: Sequence[ir.Rule], bests: Sequence[Store], ledger: Ledger, dt: float = 1.0
+    motives: Sequence[ir.Rule], bests: Sequence[Bests], ledger: Ledger, dt: float = 1.0
 ) -> tuple[dict[InstanceKey, float], set[InstanceKey]]:
     """What :func:`utility_entries` says in short: each instance's utility this cycle when it is not
     0 (maintenance scaled by ``dt``, the step in cycles), and the instances an achievement motive
@@ -343,7 +344,7 @@ def utility_totals(
     return {k: scaled[k] for k, v in util.items() if v != 0.0}, pending
 
 
-def payments(motives: Sequence[ir.Rule], bests: Sequence[Store], ledger: Ledger) -> Ledger:
+def payments(motives: Sequence[ir.Rule], bests: Sequence[Bests], ledger: Ledger) -> Ledger:
     """The ledger after this cycle: every achievement whose utility is not 0 and had not paid."""
     new = ledger.copy()
     paid = ledger.paid
