@@ -256,19 +256,25 @@ def main() -> None:
         t_hand = best_time(lambda p=percepts, t=target: hand_written(p, t), budget)
         t_col = best_time(lambda f=frame, i=intentions: columnar.cycle(f, i, record=False), budget)
         t_np = best_time(lambda c=c: hand_numpy(c, 0), budget)
+        t_cent = best_time(lambda p=percepts, i=intentions: columnar.cycle(p, i, record=False), budget)
+        t_sfr = best_time(lambda f=frame, i=intentions: scalar.cycle(f, i, record=False), budget)
         t_auto = best_time(lambda p=percepts, i=intentions: auto.cycle(p, i, record=False), budget)
-        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto))
+        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_cent, t_sfr))
     print("one full cycle of robot2d (infer, utilities, controls, predictions); same numbers checked equal")
     head = ("objects", "scalar", "hand Py", "ratio", "columnar", "hand np", "ratio", "auto")
     print(" ".join(f"{h:>9}" for h in head) + "   (microseconds; columnar on a frame, the rest on entities)")
-    for n, ts, th, tc, tn, ta in rows:
+    for n, ts, th, tc, tn, ta, _, _ in rows:
         print(
             f"{n:>9} {ts * 1e6:>9.1f} {th * 1e6:>9.1f} {ts / th:>9.2f} {tc * 1e6:>9.1f} {tn * 1e6:>9.1f} "
             f"{tc / tn:>9.2f} {ta * 1e6:>9.1f}"
         )
-    cross = next((n for n, ts, _, tc, _, _ in rows if tc < ts), None)
+    print("where the columnar backend overtakes the scalar one (scalar time / columnar time; > 1: columnar)")
+    print(f"{'objects':>9} {'entities':>9} {'frame':>9}")
+    for n, ts, _, tc, _, _, tce, tsf in rows:
+        print(f"{n:>9} {ts / tce:>9.2f} {tsf / tc:>9.2f}")
     print(
-        f"the columnar backend is faster from {cross} objects on (COLUMNAR_FROM = {pug_cycle.COLUMNAR_FROM})"
+        f"chosen: COLUMNAR_FROM = {pug_cycle.COLUMNAR_FROM} (entities), "
+        f"COLUMNAR_FRAME_FROM = {pug_cycle.COLUMNAR_FRAME_FROM} (a frame)"
     )
 
 

@@ -14,6 +14,7 @@ from pug_agent.compiler import reference as ref
 from pug_agent.compiler.columnar import ColumnarBackend
 from pug_agent.compiler.ground import Unsupported
 from pug_agent.compiler.scalar import ScalarBackend
+from pug_agent.frame import Frame
 from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
@@ -25,10 +26,14 @@ from pug_agent.skills import Controls, Intention, IntentionResult
 DEFAULT_THRESHOLD = 0.5
 # From this many percepts a cycle runs on the columnar backend (bench/cycle.py measures where
 # it overtakes the scalar one); smaller scenes, and knowledge it does not run, on the scalar one.
-COLUMNAR_FROM = 1_000_000  # for now: measured again once the columnar cycle is tuned
+# Percepts already in columns (a Frame, as the columnar backend's next percepts are) skip the
+# conversion into columns and make the scalar backend read through entity views: there the
+# columnar backend overtakes far sooner.
+COLUMNAR_FROM = 1200
+COLUMNAR_FRAME_FROM = 150
 BACKENDS = ("auto", "scalar", "columnar")
 
-__all__ = ["COLUMNAR_FROM", "DEFAULT_THRESHOLD", "Agent", "CycleResult", "Interpreter"]
+__all__ = ["COLUMNAR_FRAME_FROM", "COLUMNAR_FROM", "DEFAULT_THRESHOLD", "Agent", "CycleResult", "Interpreter"]
 
 
 def scalar_backend(kb: KnowledgeBase) -> ScalarBackend:
@@ -78,7 +83,8 @@ class ExecutionPhase:
 class Interpreter:
     """A compiled knowledge base, ready to run cycles.
 
-    ``backend``: ``"auto"`` runs a cycle of :data:`COLUMNAR_FROM` percepts or more on the columnar
+    ``backend``: ``"auto"`` runs a cycle of :data:`COLUMNAR_FROM` percepts or more (of
+    :data:`COLUMNAR_FRAME_FROM` or more when they come as a :class:`Frame`) on the columnar
     backend (when it runs the knowledge and the scene) and smaller ones on the scalar backend;
     ``"scalar"`` and ``"columnar"`` choose one (the columnar one still leaves to the scalar one
     what it does not run).  Both give the same results (tests/compiler/test_differential.py).
@@ -118,7 +124,10 @@ class Interpreter:
         record: bool = True,
     ) -> CycleResult:
         """Infer, compute utilities, controls and predictions for one cycle."""
-        large = self.choice == "columnar" or (self.choice == "auto" and len(percepts) >= COLUMNAR_FROM)
+        large = self.choice == "columnar" or (
+            self.choice == "auto"
+            and len(percepts) >= (COLUMNAR_FRAME_FROM if isinstance(percepts, Frame) else COLUMNAR_FROM)
+        )
         if large and not self.columnar.unsupported:
             try:
                 return self.columnar.cycle(percepts, intentions, ledger, self.threshold, record=record)

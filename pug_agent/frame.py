@@ -110,12 +110,19 @@ class Frame(Sequence[Entity]):
             names: dict[str, list[int]] = {}
             numbers: dict[str, list[float]] = {}
             n = len(group)
+            code = vocab.code
             for i, e in enumerate(group):
                 for k, v in e.attrs.items():
-                    if isinstance(v, str):
-                        names.setdefault(k, [-1] * n)[i] = vocab.code(v)
+                    if v.__class__ is str:
+                        col = names.get(k)
+                        if col is None:
+                            col = names[k] = [-1] * n
+                        col[i] = code(v)  # type: ignore[arg-type]
                     else:
-                        numbers.setdefault(k, [math.nan] * n)[i] = float(v)
+                        got = numbers.get(k)
+                        if got is None:
+                            got = numbers[k] = [math.nan] * n
+                        got[i] = v  # type: ignore[assignment]  # a float: checked above
             table.numbers = {k: np.array(v, dtype=float) for k, v in numbers.items()}
             table.names = {k: np.array(v, dtype=np.int64) for k, v in names.items()}
             if any(e.veracity != 1.0 for e in group):

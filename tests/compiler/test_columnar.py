@@ -32,6 +32,17 @@ def test_large_scenes_run_on_the_columnar_backend(robot_kb, monkeypatch: pytest.
     assert_same(scalar, big)
 
 
+def test_a_frame_of_percepts_goes_columnar_sooner(robot_kb, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[no-untyped-def]
+    percepts = read_percepts(TABLE1)
+    monkeypatch.setattr(cycle, "COLUMNAR_FROM", len(percepts) + 1)
+    monkeypatch.setattr(cycle, "COLUMNAR_FRAME_FROM", len(percepts))
+    interp = Interpreter(robot_kb)
+    assert interp.cycle(percepts, parse_intentions(PLAN)).state.origin is interp.backend
+    framed = interp.cycle(Frame.of(percepts), parse_intentions(PLAN))
+    assert framed.state.origin is interp.columnar
+    assert interp.cycle(Frame.of(percepts[:-1]), parse_intentions(PLAN)).state.origin is interp.backend
+
+
 def test_a_frame_of_the_next_percepts_goes_on_cycling(robot_kb) -> None:  # type: ignore[no-untyped-def]
     col = Interpreter(robot_kb, backend="columnar")
     sca = Interpreter(robot_kb, backend="scalar")
