@@ -45,6 +45,7 @@ from pug_agent.compiler.ground import (
     percept_source,
 )
 from pug_agent.compiler.npcode import Careful, Kernel, KernelMember, kernel, member_outputs
+from pug_agent.compiler.npstep import StepFn, step_function
 from pug_agent.compiler.scalar import _groups, _levels
 from pug_agent.frame import Arr, Frame
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
@@ -81,10 +82,15 @@ def read(w: Arr, g: Gather) -> Arr:
 
 
 def full(x: Any, b: int, n: int) -> Arr:
-    """``x`` (an array or a number or truth value) as a (b, n) array (a read-only view when broadcast)."""
-    if isinstance(x, np.ndarray):
-        return x if x.shape == (b, n) else np.broadcast_to(x, (b, n))
-    return np.broadcast_to(np.asarray(x, dtype=bool if isinstance(x, (bool, np.bool_)) else float), (b, n))
+    """``x`` (an array or a number or truth value) as a (b, n) array (itself when it is one)."""
+    if x.__class__ is np.ndarray:
+        if x.shape == (b, n):
+            return x  # type: ignore[no-any-return]  # an array, as just checked
+        out = np.empty((b, n), dtype=x.dtype)
+    else:
+        out = np.empty((b, n), dtype=bool if isinstance(x, (bool, np.bool_)) else float)
+    out[...] = x  # much faster than np.broadcast_to for the small arrays of a simulation
+    return out
 
 
 def scatter(b: int, width: int, cols: Arr, values: Arr, flat: Arr | None = None) -> Arr:
@@ -582,11 +588,19 @@ class Grounding:
             else np.zeros(0, dtype=np.int64)
         )
         self._flat: dict[tuple[int, int], Arr] = {}
+        self._fused: list[tuple[str, StepFn]] = []  # the generated step, shared with copies (again)
         # the predicates whose instances a later rule matches, or a skill aims at
         self.read = {src.type for runs in (*self.concepts, self.motives, self.processes) for run in runs
                      for src in run.join.sources if src is not None and src.exists is not None}  # fmt: skip
         self.read |= {src.type for run, _ in self.skills for src in run.join.sources if src is not None}
         self.read |= {r.target.type for run, _ in self.skills for r in run.rules if r.target is not None}
+
+    def fused(self) -> tuple[str, StepFn]:
+        """The generated source of a simulated step on this grounding, and its function
+        (:mod:`pug_agent.compiler.npstep`), made when first asked for."""
+        if not self._fused:
+            self._fused.append(step_function(self))
+        return self._fused[0]
 
     def flat(self, b: int, cols: Arr, width: int) -> Arr | None:
         if b == 1:
@@ -1095,53 +1109,78 @@ class ColumnarBackend:
         gave_up = np.zeros(b, dtype=bool)
         final_w = w.copy()
         final_paid = {mi: p.copy() for mi, p in paid.items()}
-        for t in range(horizon):
-            st = g.step(w, include, threshold)
-            util = np.zeros((b, nk))
-            pending = np.zeros((b, nk), dtype=bool)
-            new_paid = {}
-            for mi in g.motive_order:
-                u, exists, _, _ = st.motives[mi]
-                uk = g.ukey_of[mi]
-                if not len(uk):
-                    new_paid[mi] = paid[mi]
-                    continue
-                if achievement[mi]:
-                    before = paid[mi]
-                    pays = exists & (u != 0.0) & ~before
-                    pending[:, uk] |= exists & (u == 0.0) & ~before
-                    util[:, uk] += np.where(pays, u, 0.0)
-                    new_paid[mi] = before | pays
+        step = g.fused()[1]
+        plan = [(mi, g.ukey_of[mi], achievement[mi]) for mi in g.motive_order]
+        everyone = True
+        ran = 0
+        pending = pending_end
+        with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+            for t in range(horizon):
+                st = step(w, include, threshold, b)
+                util = np.zeros((b, nk))
+                pending = np.zeros((b, nk), dtype=bool)
+                new_paid = {}
+                for mi, uk, achieving in plan:
+                    u, exists, _, _ = st.motives[mi]
+                    if not len(uk):
+                        new_paid[mi] = paid[mi]
+                        continue
+                    if achieving:
+                        before = paid[mi]
+                        pays = exists & (u != 0.0) & ~before
+                        pending[:, uk] |= exists & (u == 0.0) & ~before
+                        util[:, uk] += np.where(pays, u, 0.0)
+                        new_paid[mi] = before | pays
+                    else:
+                        util[:, uk] += np.where(exists, u * dt if dt != 1.0 else u, 0.0)
+                        new_paid[mi] = paid[mi]
+                nxt = st.next if dt == 1.0 else st.wc + (st.next - st.wc) * dt
+                if everyone:  # no row has stopped yet
+                    applicable |= st.applicable
+                    total += util.sum(axis=1)
+                    neg = util < 0.0
                 else:
-                    util[:, uk] += np.where(exists, u * dt if dt != 1.0 else u, 0.0)
-                    new_paid[mi] = paid[mi]
-            applicable |= st.applicable & alive[:, None]
-            live = alive
-            total = np.where(live, total + util.sum(axis=1), total)
-            neg = (util < 0.0) & live[:, None]
-            steps = np.where(live, t + 1, steps)
-            pending_end = np.where(live[:, None], pending, pending_end)
-            if neg.any():
-                neg_total += np.where(neg, util, 0.0)
-                neg_first = np.where(neg & (neg_first < 0), t, neg_first)
-            nxt = st.next if dt == 1.0 else st.wc + (st.next - st.wc) * dt
-            final_w[live] = nxt[live]
+                    applicable |= st.applicable & alive[:, None]
+                    total = np.where(alive, total + util.sum(axis=1), total)
+                    neg = (util < 0.0) & alive[:, None]
+                if neg.any():
+                    neg_total += np.where(neg, util, 0.0)
+                    neg_first = np.where(neg & (neg_first < 0), t, neg_first)
+                paid = new_paid
+                stop: Arr | None = None
+                if stop_on_goals:
+                    left = pending if focus is None else pending[:, focus]
+                    stop = np.logical_not(left.any(axis=1))
+                if cutting:
+                    floor = neg_total[np.arange(b), np.maximum(cut_k, 0)]
+                    quit_ = (cut_k >= 0) & (floor <= cut_floor)
+                    if not everyone:
+                        quit_ &= alive
+                    gave_up |= quit_
+                    stop = quit_ if stop is None else stop | quit_
+                w = nxt
+                ran = t + 1
+                if stop is not None:
+                    if not everyone:
+                        stop &= alive
+                    if stop.any():  # these rows end here, with this step's outcome
+                        rows = np.flatnonzero(stop)
+                        final_w[rows] = nxt[rows]
+                        steps[rows] = ran
+                        pending_end[rows] = pending[rows]
+                        for mi in paid:
+                            final_paid[mi][rows] = paid[mi][rows]
+                        alive = alive & ~stop
+                        everyone = False
+                        if not alive.any():
+                            break
+        if ran and alive.any():  # the rows that ran to the horizon
+            rows = np.flatnonzero(alive)
+            final_w[rows] = w[rows]
+            steps[rows] = ran
+            pending_end[rows] = pending[rows]
             for mi in paid:
-                final_paid[mi][live] = new_paid[mi][live]
-            paid = new_paid
-            stop = np.zeros(b, dtype=bool)
-            if stop_on_goals:
-                left = pending if focus is None else pending[:, focus]
-                stop |= live & ~left.any(axis=1)
-            if cutting:
-                floor = neg_total[np.arange(b), np.maximum(cut_k, 0)]
-                quit_ = live & (cut_k >= 0) & (floor <= cut_floor)
-                gave_up |= quit_
-                stop |= quit_
-            alive = alive & ~stop
-            w = nxt
-            if not alive.any():
-                break
+                final_paid[mi][rows] = paid[mi][rows]
         return {
             "total": total,
             "steps": steps,

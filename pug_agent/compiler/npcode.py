@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from pug_agent.compiler import ir
-from pug_agent.compiler.builtins import BUILTINS, Type
+from pug_agent.compiler.builtins import BUILTINS, Type, vmoved, vwrap180
 from pug_agent.compiler.codegen import Lines, Namespace, compile_source, literal
 from pug_agent.compiler.ground import NUM, STATIC, Unsupported
 
@@ -43,6 +43,7 @@ class Kernel:
     source: str
     fn: Callable[..., Any]
     inputs: list[Place]  # the inputs, in order: ("in", place), ("mask", i), ("name", value)
+    unmasked: list[bool] = field(default_factory=list)  # per member: its mask is always True
 
 
 def member_outputs(rule: ir.Rule, kinds: dict[int, str]) -> list[tuple[str, ir.Expr]]:
@@ -67,6 +68,7 @@ class KernelCode:
         self.lines = Lines()
         self.memo: dict[object, str] = {}
         self.inputs: list[Place] = []
+        self.unmasked: list[bool] = []
         self.count = 0
 
     def temp(self) -> str:
@@ -128,12 +130,27 @@ class KernelCode:
             args = [self.gen(a, m, binds, names) for a in e.args]  # every argument, failures and all
             if fn.arg is Type.ANY and len({self.kind(a, m) for a in e.args}) > 1:
                 out = "False" if fn.name == "=" else "True"  # a number never equals a name
+            elif fn.name in ("*dd", "*da"):
+                out = self._displacement(fn.name, args, tuple(self.key(a, m, binds) for a in e.args))
             else:
                 out = fn.vcode(args)
         t = self.temp()
         self.lines.add(f"{t} = {out}")
         self.memo[k] = t
         return t
+
+    def _displacement(self, name: str, args: list[str], key: tuple[object, ...]) -> str:
+        """``*dd`` and ``*da`` of the same arguments share one displacement (the arithmetic of
+        ``_vdd`` and ``_vda``, operation for operation)."""
+        got = self.memo.get(("moved", key))
+        if got is None:
+            got = self.temp()
+            self.lines.add(f"{got} = _vmoved({', '.join(args)})")
+            self.memo[("moved", key)] = got
+        d, a, _ = args
+        if name == "*dd":
+            return f"({got}[0] - {d})"
+        return f"_vwrap180({got}[1] - {a})"
 
     # ------------------------------------------------------------------ the kernel
 
@@ -163,6 +180,7 @@ class KernelCode:
                     code = t
                 outs.append(code)
             returns.append("(" + "".join(f"{o}, " for o in outs) + f"), {mask}")
+            self.unmasked.append(mask == "True")
         head = Lines()
         params = ", ".join(f"p{i}" for i in range(len(self.inputs)))
         head.add(f"def {name}({params}):")
@@ -179,13 +197,15 @@ class KernelCode:
 def kernel(ns: Namespace, members: list[KernelMember], name: str) -> Kernel:
     """Generate and compile one kernel for the rules of a group."""
     ns.helper("_np", np)
+    ns.helper("_vmoved", vmoved)
+    ns.helper("_vwrap180", vwrap180)
     for b in BUILTINS.values():
         for hname, fn in b.helpers.items():
             ns.helper(hname, fn)
     code = KernelCode(ns, members)
     text = code.source(name)
     scope = compile_source(text, ns.values, f"<pug kernel {name}>")
-    return Kernel(text, scope[name], code.inputs)
+    return Kernel(text, scope[name], code.inputs, code.unmasked)
 
 
 # --------------------------------------------------------------------------- the careful evaluator

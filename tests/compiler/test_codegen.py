@@ -21,9 +21,11 @@ from pug_agent.compiler.codegen import (
     compile_source,
     literal,
 )
+from pug_agent.compiler.columnar import ColumnarBackend
 from pug_agent.compiler.scalar import ScalarBackend
 from pug_agent.errors import ErrorList, InternalError
-from pug_agent.knowledge import load, loads
+from pug_agent.knowledge import load, loads, parse_percepts, read_percepts
+from pug_agent.skills import Intention, parse_intentions
 
 from ..conftest import FIXTURES, KNOWLEDGE
 from .strategies import worlds
@@ -75,6 +77,31 @@ def test_every_repository_knowledge_base_generates_only_checked_tokens(paths) ->
     assert not {n for n in names if not own_word(n)} & names_in(source)
 
 
+def columnar_sources(kb, percepts, intentions) -> list[str]:  # type: ignore[no-untyped-def]
+    """Every source the columnar backend generates for a scene: its kernels, a simulated step."""
+    backend = ColumnarBackend(kb.program())
+    g = backend.ground(percepts, intentions, steps=True)
+    return [k.source for k in backend._kernels.values()] + [g.fused()[0]]
+
+
+SCENES = [
+    (KNOWLEDGE / "robot2d", "table1", "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1)"),
+    (KNOWLEDGE / "thermostat", "cold-kitchen", ""),
+]
+
+
+@pytest.mark.parametrize(("kb_path", "scene", "plan"), SCENES, ids=lambda x: getattr(x, "stem", x))
+def test_the_columnar_backend_generates_only_checked_tokens(kb_path, scene: str, plan: str) -> None:  # type: ignore[no-untyped-def]
+    kb = load(kb_path)
+    percepts = read_percepts(kb_path / "scenes" / f"{scene}.percepts.lisp")
+    sources = columnar_sources(kb, percepts, parse_intentions(plan))
+    assert len(sources) >= 2 and sources[-1].startswith("def stp(")
+    names = knowledge_names(kb.program())
+    for source in sources:
+        check_tokens(source)
+        assert not {n for n in names if not own_word(n)} & names_in(source)
+
+
 HOSTILE_NAMES = [
     "__import__", "os", "system", "eval", "exec", "lambda", "import", "print", "open", "globals",
     "__builtins__", "exit", "x.y", "a;b", "a'b", "a\\b", "#x", "s1", "K0", "W", "raise", "def",
@@ -111,6 +138,15 @@ def test_hostile_names_never_reach_the_source(name: str) -> None:
     if not own_word(name):
         assert name not in names_in(source)
     assert "'" not in source and '"' not in source and "#" not in source
+    # the same names through the columnar backend (which does not run that recursive concept)
+    kb = loads(hostile(name).replace(f"(({name} ^id (?a ?b) ^{name} ?x)", f"(({name}-c ^id (?a ?b) ^{name} ?x)")
+                .replace(f":conditions (({name} ^id", f":conditions (({name}-c ^id")
+                .replace(f":target (({name} ^id", f":target (({name}-c ^id"))  # fmt: skip
+    scene = parse_percepts(f"({name} ^id a1 ^{name} 1.0 ^kind {name}) (other ^id b1 ^{name} 2.0)")
+    for source in columnar_sources(kb, scene, [Intention(name, ("a1",))]):
+        check_tokens(source)
+        if not own_word(name):
+            assert name not in names_in(source)
 
 
 @settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])

@@ -1,0 +1,279 @@
+"""The columnar backend's simulated step, generated once per grounding.
+
+:meth:`Grounding.step` decides at every call what each rule group, instance block, skill and
+process needs, and a rollout repeats those decisions at each of its steps.  :func:`step_function`
+makes them once: one straight-line function per grounding that calls the kernels, writes the
+instances' blocks, and sums the controls and changes.  The grounding's columns, masks and index
+arrays are bound as constants, under the rules of :mod:`pug_agent.compiler.codegen` (no text of
+any file in the source).  It computes what ``Grounding.step`` computes without a ``Detail``
+(the motives' numeric attributes aside, which a rollout does not read), and is run with numpy's
+floating-point errors raising, as that is.  Where anything raises (a value somewhere not finite),
+it leaves the step to ``Grounding.step`` itself, which evaluates the failing rules carefully: it
+writes only instance blocks into ``w`` (made again from the same entities) before it could raise,
+and the controls into a copy.  tests/compiler/test_differential.py checks rollouts against
+cycles one plan at a time; its generated cases reach the careful path too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from pug_agent.compiler.codegen import Lines, Namespace, compile_source
+
+if TYPE_CHECKING:
+    from pug_agent.compiler.columnar import Grounding, GroupRun, Step
+
+Arr = np.ndarray[Any, Any]
+StepFn = Callable[[Arr, Arr, float, int], "Step"]
+_ERRORS = (FloatingPointError, ArithmeticError, ValueError)  # as in GroupRun.run
+
+
+def _hcat(parts: list[Arr]) -> Arr:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+
+
+class _Code:
+    def __init__(self, g: Grounding) -> None:
+        from pug_agent.compiler import columnar as col
+
+        self.g = g
+        self.col = col
+        self.ns = ns = Namespace()
+        self.body = Lines()
+        self.count = 0
+        self.src = "w"  # the working array kernels read: w, then (for predictions) wc
+        for name, obj in (
+            ("_where", np.where), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", col.full),
+            ("_best", col.best), ("_scatter", col.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
+            ("_Step", col.Step), ("_flat", g.flat), ("_slow", g._step),
+        ):  # fmt: skip
+            ns.helper(name, obj)
+
+    def temp(self, prefix: str = "t") -> str:
+        self.count += 1
+        return f"{prefix}{self.count}"
+
+    def add(self, text: str) -> None:
+        self.body.add(text)
+
+    def const(self, value: object, prefix: str = "c") -> str:
+        return self.ns.bind(prefix, value)
+
+    def read(self, gather: tuple[str, Any]) -> str:
+        kind, x = gather
+        if kind == "col":
+            return f"{self.src}[:, {self.const(slice(x, x + 1))}]"
+        if kind == "slice":
+            return f"{self.src}[:, {self.const(slice(x[0], x[1]))}]"
+        if kind == "take":
+            return f"{self.src}[:, {self.const(x)}]"
+        return f"{self.src}[:, {self.const(slice(0, 0))}]"
+
+    def block(self, start: int, n: int) -> str:
+        return self.const(slice(start, start + n))
+
+    # ------------------------------------------------------------------ one group
+
+    def run(self, run: GroupRun) -> list[tuple[list[str], str]]:
+        """Code calling the group's kernel; per member, the names of its values and its mask."""
+        masks: dict[int, str] = {}
+        inputs = []
+        for key in run.kernel.inputs:
+            kind = key[0]
+            if kind == "in":
+                place: Any = key[1]
+                if place == ("mismatch",):
+                    assert run.mismatch is not None
+                    inputs.append(f"1.0 - {self.read(run.mismatch)}")
+                elif place in run.gathers:
+                    inputs.append(self.read(run.gathers[place]))
+                else:
+                    inputs.append(self.const(run.statics[place]))
+            elif kind == "mask":
+                i: int = key[1]  # type: ignore[assignment]  # a member's place
+                if i not in masks:
+                    masks[i] = self.mask(run, i)
+                inputs.append(masks[i])
+            else:
+                inputs.append(self.const(self.g.code(key[1])))  # type: ignore[arg-type]  # a name
+        out = self.temp("o")
+        self.add(f"{out} = {self.const(run.kernel.fn, 'k')}({', '.join(inputs)})")
+        result = []
+        for j, km in enumerate(run.kmembers):
+            values = []
+            for k in range(len(km.outputs)):
+                v = self.temp("v")
+                self.add(f"{v} = {out}[{j}][0][{k}]")
+                values.append(v)
+            if run.kernel.unmasked[j]:
+                ok = "True"
+            else:
+                ok = self.temp("m")
+                self.add(f"{ok} = {out}[{j}][1]")
+            result.append((values, ok))
+        return result
+
+    def mask(self, run: GroupRun, i: int) -> str:
+        m = run.members[i]
+        tests = [] if m.static.all() else [self.const(m.static)]
+        if not m.equal and not m.held:
+            return tests[0] if tests else "True"
+        for a, b in m.equal:
+            tests.append(f"{self.src}[:, {self.const(a)}] == {self.src}[:, {self.const(b)}]")
+        for e, v in m.held:
+            tests.append(f"_and({self.src}[:, {self.const(e)}] > 0.5, {self.src}[:, {self.const(v)}] >= thr)")
+        expr = tests[0]
+        for more in tests[1:]:
+            expr = f"_and({expr}, {more})"
+        t = self.temp("q")
+        self.add(f"{t} = {expr}")
+        return t
+
+    def full(self, x: str, n: int) -> str:
+        return f"_full({x}, b, {n})"
+
+    @staticmethod
+    def where(ok: str, v: str) -> str:
+        """``v`` where ``ok``, else 0.0 (``v`` itself where ``ok`` always holds)."""
+        return v if ok == "True" else f"_where({ok}, {v}, 0.0)"
+
+    # ------------------------------------------------------------------ instances
+
+    def best(
+        self, inst: Any, got: list[tuple[str, str, list[str]]], width: int
+    ) -> tuple[str, str, list[str]]:
+        """Code choosing each instance's best match: names of (value, exists, attributes), each
+        of shape (b, instances) or one broadcast to it."""
+        if inst.identity and len(got) == 1:
+            ((v, ok, attrs),) = got
+            return self.where(ok, v), ok, [self.where(ok, a) for a in attrs]
+        if inst.ordered is not None and len(got) == 1:
+            ((v, ok, attrs),) = got
+            sel = self.const(inst.ordered)
+            oks = "True"
+            if ok != "True":
+                oks = self.temp("m")
+                self.add(f"{oks} = {self.full(ok, width)}[:, {sel}]")
+            return (
+                self.where(oks, f"{self.full(v, width)}[:, {sel}]"),
+                oks,
+                [self.where(oks, f"{self.full(a, width)}[:, {sel}]") for a in attrs],
+            )
+        t = self.temp("x")
+        ns = [len(m) for m in inst.of_match]
+        vs = ", ".join(self.full(v, n) for (v, _, _), n in zip(got, ns, strict=True))
+        okays = ", ".join(self.full(ok, n) for (_, ok, _), n in zip(got, ns, strict=True))
+        lists = ", ".join(
+            "[" + "".join(f"{self.full(a, n)}, " for a in a_) + "]"
+            for (_, _, a_), n in zip(got, ns, strict=True)
+        )
+        self.add(f"{t} = _best({self.const(inst, 'i')}, [{vs}], [{okays}], [{lists}], {self.const({})}, b)")
+        return f"{t}[0]", f"{t}[1]", [f"{t}[2][{k}]" for k in range(len(inst.numeric))]
+
+    # ------------------------------------------------------------------ the step
+
+    def step(self) -> str:
+        g = self.g
+        for runs in g.concepts:
+            per_pred: dict[str, list[tuple[str, str, list[str]]]] = {}
+            for run in runs:
+                for mem, (values, ok) in zip(run.members, self.run(run), strict=True):
+                    per_pred.setdefault(mem.rule.name, []).append((values[0], ok, values[1:]))
+            for pred, got in per_pred.items():
+                if pred not in g.read:
+                    continue  # nothing reads its instances during a simulation
+                inst = g.instances[pred]
+                width = len(inst.of_match[0]) if inst.of_match else 0
+                v, ok, attrs = self.best(inst, got, width)
+                vcol, ecol, acols = g.inst_blocks[pred]
+                self.add(f"w[:, {self.block(vcol, inst.n)}] = {v}")
+                self.add(f"w[:, {self.block(ecol, inst.n)}] = {ok}")
+                for name, a in zip(inst.numeric, attrs, strict=True):
+                    self.add(f"w[:, {self.block(acols[name], inst.n)}] = {a}")
+        motives = []
+        for run in g.motives:
+            for mem, (values, ok) in zip(run.members, self.run(run), strict=True):
+                inst = g.motive_inst[mem.rule.index]
+                n = len(inst.of_match[0])
+                u, ok2, _ = self.best(inst, [(values[0], ok, values[1:])], n)
+                okn, un = self.temp("e"), self.temp("u")
+                self.add(f"{okn} = {self.full(ok2, inst.n)}")
+                self.add(f"{un} = {self.full(u, inst.n)}")
+                motives.append(f"{mem.rule.index}: ({un}, {okn}, (), None)")
+        # the included intentions' controls, written onto their entities
+        n_int = len(g.intentions)
+        oks, parts = [], []
+        for (run, which), lands in zip(g.skills, g.skill_outs, strict=True):
+            ((values, ok),) = self.run(run)
+            wt, okw = self.temp("h"), self.temp("m")
+            self.add(f"{wt} = inc[:, {self.const(which)}]")
+            test = f"{wt} > 0" if ok == "True" else f"_and({ok}, {wt} > 0)"
+            self.add(f"{okw} = {self.full(test, run.n)}")
+            oks.append(okw)
+            for k, keep, _ in lands:
+                if len(keep) == run.n:
+                    parts.append(self.full(self.where(okw, f"{values[k]} * {wt}"), run.n))
+                else:
+                    kp = self.const(keep)
+                    parts.append(
+                        f"_where({okw}[:, {kp}], {self.full(values[k], run.n)}[:, {kp}] * {wt}[:, {kp}], 0.0)"
+                    )
+        if oks:
+            wa = self.const(g.which_all)
+            okd = f"_hcat([{', '.join(oks)}]) * 1.0"
+            self.add(f"app = _scatter(b, {n_int}, {wa}, {okd}, _flat(b, {wa}, {n_int})) > 0")
+        else:
+            self.add(f"app = _zeros((b, {n_int}), {self.const(bool)})")
+        width = g.width
+        if parts:
+            ca = self.const(g.ctl_all)
+            self.add(
+                f"tot = _scatter(b, {width}, {ca}, _hcat([{', '.join(parts)}]), _flat(b, {ca}, {width}))"
+            )
+        else:
+            self.add(f"tot = _zeros((b, {width}))")
+        self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
+        if len(g.ctl_written):
+            cw = self.const(g.ctl_written)
+            self.add(f"wc[:, {cw}] = tot[:, {cw}]")
+        # predictions
+        self.src = "wc"
+        parts = []
+        for run, per_member in zip(g.processes, g.change_outs, strict=True):
+            for (values, ok), per_output in zip(self.run(run), per_member, strict=True):
+                for v, (keep, _) in zip(values, per_output, strict=True):
+                    if not len(keep):
+                        continue
+                    if len(keep) == run.n:
+                        parts.append(self.full(self.where(ok, v), run.n))
+                    else:
+                        kp = self.const(keep)
+                        parts.append(
+                            f"_where({self.full(ok, run.n)}[:, {kp}], {self.full(v, run.n)}[:, {kp}], 0.0)"
+                        )
+        if parts:
+            ch = self.const(g.chg_all)
+            self.add(f"dl = _scatter(b, {width}, {ch}, _hcat([{', '.join(parts)}]), _flat(b, {ch}, {width}))")
+            self.add("nx = wc + dl")
+        else:
+            self.add("nx = wc + 0.0")
+        self.add(f"return _Step(w, wc, nx, {{{', '.join(motives)}}}, app, tot)")
+        head = Lines()
+        head.add("def stp(w, inc, thr, b):")
+        head.add("try:", 1)
+        head.extend(self.body, 2)
+        head.add("except _err:", 1)
+        head.add("return _slow(w, inc, thr, None)", 2)
+        return head.text()
+
+
+def step_function(g: Grounding) -> tuple[str, StepFn]:
+    """The generated source of one simulated step on ``g`` and the function compiled from it:
+    ``fn(w, include, threshold, b)`` for ``w`` of ``b`` rows, numpy's errors raising."""
+    code = _Code(g)
+    text = code.step()
+    scope = compile_source(text, code.ns.values, "<pug columnar step>")
+    return text, scope["stp"]
