@@ -139,10 +139,11 @@ class InterpreterEvaluator:
         return out
 
 
-# A batch step costs about as much as one scalar cycle of a small scene whatever the batch size,
-# and a batch runs until its longest candidate stops (bench/planning.py): with fewer than this
-# many candidates x percepts, the scalar backend, one plan after another, is as fast or faster.
-MIN_BATCH = 64
+# A batch step costs about as much as three or four scalar cycles of a small scene whatever the
+# batch size, and a batch runs until its longest candidate stops: with fewer than this many
+# candidates x percepts, the scalar backend, one plan after another, is as fast or faster
+# (measured on the motion planner's rounds of bench/planning.py, sections 1 and 3).
+MIN_BATCH = 32
 
 
 class BatchEvaluator:
