@@ -587,7 +587,18 @@ class Grounding:
             if self.control_cols
             else np.zeros(0, dtype=np.int64)
         )
-        self._flat: dict[tuple[int, int], Arr] = {}
+        self._flat: dict[tuple[int, int, int], Arr] = {}
+        self.owns_initial = False  # its initial array is shared with later groundings (again)
+        # the columns of perceived entities come first: a single cycle's controls and changes
+        # land there, and its next percepts are read from there
+        ends = [2]  # Layout.ZERO and Layout.ONE
+        for t in self.frame.tables:
+            src = self.sources[t]
+            ends.append(src.veracity + src.n)
+            ends.extend(start + src.n for start, _ in src.numbers.values())
+        self.percept_width = p = max(ends)
+        # beyond them: the instances' blocks, which a single cycle's step writes in full, and constants
+        self.tail_consts = np.array([c for c in self.layout.consts if c >= p], dtype=np.int64)
         self._fused: list[tuple[str, StepFn]] = []  # the generated step, shared with copies (again)
         # the predicates whose instances a later rule matches, or a skill aims at
         self.read = {src.type for runs in (*self.concepts, self.motives, self.processes) for run in runs
@@ -605,7 +616,7 @@ class Grounding:
     def flat(self, b: int, cols: Arr, width: int) -> Arr | None:
         if b == 1:
             return None
-        key = (b, id(cols))
+        key = (b, id(cols), width)
         got = self._flat.get(key)
         if got is None:
             got = self._flat[key] = (np.arange(b, dtype=np.int64)[:, None] * width + cols[None, :]).ravel()
@@ -616,7 +627,13 @@ class Grounding:
     def again(self, frame: Frame) -> Grounding | None:
         """This grounding for another frame of the same entities, names and attributes present
         (only its numbers differ), or None when they are not the same."""
-        initial = self.initial.copy()
+        if self.steps:
+            initial = self.initial.copy()
+        else:  # a single cycle writes every instance block before reading it: left as it comes
+            initial = np.empty_like(self.initial)
+            p, tail = self.percept_width, self.tail_consts
+            initial[:p] = self.initial[:p]
+            initial[tail] = self.initial[tail]
         for t, tb in frame.tables.items():
             src = self.sources.get(t)
             mine = self.frame.tables.get(t)
@@ -639,6 +656,7 @@ class Grounding:
         copy = dataclasses.replace(self) if dataclasses.is_dataclass(self) else _shallow(self)
         copy.frame = frame
         copy.initial = initial
+        copy.owns_initial = True  # a single cycle may work in it
         return copy
 
     def _lacking(self) -> bool:
@@ -870,7 +888,10 @@ class Grounding:
                 detail.failure(self, run, mem, bad, w, threshold, codes)
                 detail.skills.append((run, which, values, ok, full(1.0 - read(w, run.mismatch), b, run.n)))  # type: ignore[arg-type]
             for k, keep, _ in lands:
-                ctl_parts.append(np.where(ok[:, keep], values[k][:, keep] * weight[:, keep], 0.0))
+                if len(keep) == run.n:
+                    ctl_parts.append(np.where(ok, values[k] * weight, 0.0))
+                else:
+                    ctl_parts.append(np.where(ok[:, keep], values[k][:, keep] * weight[:, keep], 0.0))
         if oks:
             got = np.concatenate(oks, axis=1) if len(oks) > 1 else oks[0]
             applicable = (
@@ -878,15 +899,18 @@ class Grounding:
             )
         else:
             applicable = np.zeros((b, n_int), dtype=bool)
+        # a single cycle needs sums, and next numbers, of the perceived entities' columns only
+        width = self.width if detail is None else self.percept_width
         if ctl_parts:
             vals = np.concatenate(ctl_parts, axis=1) if len(ctl_parts) > 1 else ctl_parts[0]
-            totals = scatter(b, self.width, self.ctl_all, vals, self.flat(b, self.ctl_all, self.width))
+            totals = scatter(b, width, self.ctl_all, vals, self.flat(b, self.ctl_all, width))
         else:
-            totals = np.zeros((b, self.width))
+            totals = np.zeros((b, width))
         wc = w
+        before = None
         if len(self.ctl_written):
             if detail is not None:  # a single cycle reports the entities as they were, too
-                wc = w.copy()
+                before = (self.ctl_written, w[0, self.ctl_written].copy())
             wc[:, self.ctl_written] = totals[:, self.ctl_written]
         # predictions
         chg_parts = []
@@ -897,23 +921,26 @@ class Grounding:
                     detail.failure(self, run, mem, bad, wc, threshold, codes)
                     detail.processes.append((run, mem, values, ok))
                 for v, (keep, _) in zip(values, per_output, strict=True):
-                    if len(keep):
+                    if len(keep) == run.n:  # every match lands: no need to pick
+                        chg_parts.append(np.where(ok, v, 0.0))
+                    elif len(keep):
                         chg_parts.append(np.where(ok[:, keep], v[:, keep], 0.0))
         if chg_parts:
             vals = np.concatenate(chg_parts, axis=1) if len(chg_parts) > 1 else chg_parts[0]
-            delta = scatter(b, self.width, self.chg_all, vals, self.flat(b, self.chg_all, self.width))
+            delta = scatter(b, width, self.chg_all, vals, self.flat(b, self.chg_all, width))
         else:
-            delta = np.zeros((b, self.width))
+            delta = np.zeros((b, width))
+        base = wc if width == self.width else wc[:, :width]
         try:
             with np.errstate(over="raise", invalid="raise"):
-                nxt = wc + delta
+                nxt = base + delta
         except FloatingPointError:
             with np.errstate(all="ignore"):
-                nxt = wc + delta
-            nxt = np.where(np.isfinite(nxt), nxt, wc)  # a sum that overflows leaves the value as it was
+                nxt = base + delta
+            nxt = np.where(np.isfinite(nxt), nxt, base)  # a sum that overflows leaves the value as it was
             if detail is not None:
                 detail.overflow = True
-        return Step(w, wc, nxt, motives, applicable, totals)
+        return Step(w, wc, nxt, motives, applicable, totals, before)
 
 
 @dataclass
@@ -925,7 +952,16 @@ class Step:
         int, tuple[Arr, Arr, list[Arr], Arr | None]
     ]  # motive index -> (best u, exists, attrs, choice)
     applicable: Arr  # (b, intentions)
-    controls: Arr  # (b, width) control totals
+    controls: Arr  # (b, width) control totals (a single cycle: up to the perceived entities' columns)
+    before: tuple[Arr, Arr] | None = None  # a single cycle: the control columns and their values in w
+
+    def entities_before(self) -> Arr:
+        """Row 0 of the working array as the entities were perceived (controls not yet written)."""
+        if self.before is None:
+            return self.w[0]
+        row = self.w[0].copy()
+        row[self.before[0]] = self.before[1]
+        return row
 
 
 @dataclass
@@ -1054,7 +1090,8 @@ class ColumnarBackend:
         g = self.ground(percepts, intentions, steps=False)
         include = np.ones((1, len(g.intentions)))
         detail = Detail()
-        st = g.step(g.initial[None, :].copy(), include, threshold, detail)
+        w = g.initial[None, :] if g.owns_initial else g.initial[None, :].copy()
+        st = g.step(w, include, threshold, detail)
         return _Report(g, st, detail, ledger, threshold, record).result()
 
     # ------------------------------------------------------------------ rollouts
@@ -1322,7 +1359,7 @@ class _Report:
         seen: set[tuple[int, int, int, tuple[int, ...]]] = set()
         for run, mem, bad, orig, owner in self.detail.failed:
             rule = mem.rule
-            w = st.wc[0] if rule.kind is ir.Kind.PROCESS else st.w[0]
+            w = st.wc[0] if rule.kind is ir.Kind.PROCESS else st.entities_before()
             for j in np.flatnonzero(bad[0]).tolist():
                 controlled = rule.kind is ir.Kind.PROCESS
                 ents = [

@@ -49,6 +49,7 @@ class Layout:
     def __init__(self) -> None:
         self.parts: list[Arr] = [np.zeros(1), np.ones(1)]  # column 0 is 0.0, column 1 is 1.0
         self.width = 2
+        self.consts: list[int] = []  # columns holding a constant
 
     ZERO, ONE = 0, 1
 
@@ -59,7 +60,9 @@ class Layout:
         return start
 
     def const(self, value: float) -> int:
-        return self.block(np.array([value]))
+        col = self.block(np.array([value]))
+        self.consts.append(col)
+        return col
 
     def initial(self) -> Arr:
         return np.concatenate(self.parts)

@@ -139,9 +139,10 @@ def test_hostile_names_never_reach_the_source(name: str) -> None:
         assert name not in names_in(source)
     assert "'" not in source and '"' not in source and "#" not in source
     # the same names through the columnar backend (which does not run that recursive concept)
-    kb = loads(hostile(name).replace(f"(({name} ^id (?a ?b) ^{name} ?x)", f"(({name}-c ^id (?a ?b) ^{name} ?x)")
-                .replace(f":conditions (({name} ^id", f":conditions (({name}-c ^id")
-                .replace(f":target (({name} ^id", f":target (({name}-c ^id"))  # fmt: skip
+    text = hostile(name)
+    for before in (f"(({name} ^id (?a ?b) ^{name} ?x)", f":conditions (({name} ^id", f":target (({name} ^id"):
+        text = text.replace(before, before.replace(f"({name} ^id", f"({name}-c ^id"))
+    kb = loads(text)
     scene = parse_percepts(f"({name} ^id a1 ^{name} 1.0 ^kind {name}) (other ^id b1 ^{name} 2.0)")
     for source in columnar_sources(kb, scene, [Intention(name, ("a1",))]):
         check_tokens(source)
