@@ -70,7 +70,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--interpreter",
         action="store_true",
-        help="simulate with the generic interpreter instead of the numpy batch",
+        help="simulate one plan after another on the scalar backend, never in batches on the columnar one",
     )
 
 

@@ -93,7 +93,7 @@ class Evaluator(Protocol):
 
 
 class InterpreterEvaluator:
-    """Simulate each plan with the generic interpreter."""
+    """Simulate each plan on the interpreter (its scalar backend), one after another."""
 
     def __init__(self, interpreter: Interpreter) -> None:
         self.interpreter = interpreter
