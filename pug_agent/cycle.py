@@ -1,67 +1,119 @@
-"""One state-processing cycle, built from inference, utilities, skills and processes.
+"""One state-processing cycle: inference, utilities, controls and predictions, on a backend.
 
-:class:`Interpreter` compiles a knowledge base once; :meth:`Interpreter.cycle`
-runs one cycle on percepts and intentions and returns everything it computed
-as a :class:`CycleResult`.  :class:`Agent` keeps what carries over between
-cycles (which achievements have paid) for programs that run cycle after cycle.
+:class:`Interpreter` takes a knowledge base lowered to the IR (:mod:`pug_agent.compiler`) and
+its compiled backend; :meth:`Interpreter.cycle` runs one cycle on percepts and intentions and
+returns everything it computed as a :class:`CycleResult`.  :class:`Agent` keeps what carries
+over between cycles (which achievements have paid) for programs that run cycle after cycle.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
-from pug_agent.inference import BeliefState, Diagnostic, Inference, InstanceKey
+from pug_agent.compiler import reference as ref
+from pug_agent.compiler.columnar import ColumnarBackend
+from pug_agent.compiler.ground import Unsupported
+from pug_agent.compiler.scalar import ScalarBackend
+from pug_agent.frame import Frame
+from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
-from pug_agent.motives import Ledger, Utilities, UtilityEntry, goals
-from pug_agent.processes import Changes, Prediction, Projection
-from pug_agent.skills import Controls, Execution, Intention, IntentionResult
+from pug_agent.motives import Ledger, UtilityEntry
+from pug_agent.processes import Changes, Prediction
+from pug_agent.results import CycleResult
+from pug_agent.skills import Controls, Intention, IntentionResult
 
 DEFAULT_THRESHOLD = 0.5
+# From this many percepts a cycle runs on the columnar backend (bench/cycle.py measures where
+# it overtakes the scalar one); smaller scenes, and knowledge it does not run, on the scalar one.
+# Percepts already in columns (a Frame, as the columnar backend's next percepts are) skip the
+# conversion into columns and make the scalar backend read through entity views: there the
+# columnar backend overtakes far sooner.
+COLUMNAR_FROM = 1200
+COLUMNAR_FRAME_FROM = 150
+BACKENDS = ("auto", "scalar", "columnar")
+
+__all__ = ["COLUMNAR_FRAME_FROM", "COLUMNAR_FROM", "DEFAULT_THRESHOLD", "Agent", "CycleResult", "Interpreter"]
 
 
-@dataclass
-class CycleResult:
-    state: BeliefState
-    utilities: dict[InstanceKey, UtilityEntry]
-    goals: list[UtilityEntry]
-    intentions: list[IntentionResult]
-    controls: Controls
-    predictions: list[Prediction]
-    changes: Changes
-    next_percepts: list[Entity]
-    ledger: Ledger
-    diagnostics: list[Diagnostic] = field(default_factory=list)
+def scalar_backend(kb: KnowledgeBase) -> ScalarBackend:
+    """The knowledge base's generated code, compiled once and shared by its interpreters."""
+    got = kb._compiled.get("scalar")
+    if got is None:
+        got = kb._compiled["scalar"] = ScalarBackend(kb.program())
+    return got  # type: ignore[return-value]
 
-    @property
-    def beliefs(self) -> list[Entity]:
-        return self.state.beliefs()
 
-    def utility(self, key: InstanceKey) -> float:
-        e = self.utilities.get(key)
-        return 0.0 if e is None else e.utility
+def columnar_backend(kb: KnowledgeBase) -> ColumnarBackend:
+    """The knowledge base's columnar backend (its kernels are made as scenes need them), shared."""
+    got = kb._compiled.get("columnar")
+    if got is None:
+        got = kb._compiled["columnar"] = ColumnarBackend(kb.program())
+    return got  # type: ignore[return-value]
 
-    @property
-    def total_utility(self) -> float:
-        return sum(e.utility for e in self.utilities.values())
+
+class UtilitiesPhase:
+    """``interpreter.utilities``: the utilities of a belief state."""
+
+    def __init__(self, interpreter: Interpreter) -> None:
+        self._interpreter = interpreter
+        self.motives = interpreter.program.motives  # each with its index and type
+
+    def run(self, state: BeliefState, ledger: Ledger) -> tuple[dict[InstanceKey, UtilityEntry], Ledger]:
+        """Utilities per instance this cycle, and the ledger after this cycle's payments."""
+        return self._interpreter.backend.utilities(state, ledger)
+
+
+class ExecutionPhase:
+    """``interpreter.execution``: the controls of intentions on a belief state."""
+
+    def __init__(self, interpreter: Interpreter) -> None:
+        self._interpreter = interpreter
+
+    def check(self, intentions: Sequence[Intention]) -> None:
+        """Raise :class:`PugError` for an intention naming no skill or with the wrong arity."""
+        ref.check_intentions(self._interpreter.program, intentions)
+
+    def run(
+        self, state: BeliefState, intentions: Sequence[Intention]
+    ) -> tuple[list[IntentionResult], Controls]:
+        return self._interpreter.backend.execute(state, intentions)
 
 
 class Interpreter:
-    """A compiled knowledge base, ready to run cycles."""
+    """A compiled knowledge base, ready to run cycles.
 
-    def __init__(self, kb: KnowledgeBase, threshold: float = DEFAULT_THRESHOLD) -> None:
+    ``backend``: ``"auto"`` runs a cycle of :data:`COLUMNAR_FROM` percepts or more (of
+    :data:`COLUMNAR_FRAME_FROM` or more when they come as a :class:`Frame`) on the columnar
+    backend (when it runs the knowledge and the scene) and smaller ones on the scalar backend;
+    ``"scalar"`` and ``"columnar"`` choose one (the columnar one still leaves to the scalar one
+    what it does not run).  Both give the same results (tests/compiler/test_differential.py).
+    """
+
+    def __init__(
+        self, kb: KnowledgeBase, threshold: float = DEFAULT_THRESHOLD, *, backend: str = "auto"
+    ) -> None:
         if not 0.0 <= threshold <= 1.0:
             raise ValueError(f"threshold must be within [0, 1], got {threshold}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend is one of {', '.join(BACKENDS)}, got {backend!r}")
         self.kb = kb
         self.threshold = threshold
-        self.inference = Inference(kb.concepts)
-        self.utilities = Utilities(kb.motives)
-        self.execution = Execution(kb.skills, kb.control_attrs())
-        self.projection = Projection(kb.processes)
+        self.program = kb.program()
+        self.backend = scalar_backend(kb)
+        self.columnar = columnar_backend(kb)
+        self.choice = backend
+        self.unsupported = ""  # why the last cycle asked of the columnar backend ran on the scalar one
+        self.utilities = UtilitiesPhase(self)
+        self.execution = ExecutionPhase(self)
 
     def infer(self, percepts: Sequence[Entity]) -> BeliefState:
-        return self.inference.run(percepts, self.threshold)
+        return self.backend.infer(percepts, self.threshold)
+
+    def project(
+        self, state: BeliefState, controls: Controls, *, record: bool = True
+    ) -> tuple[list[Prediction], Changes, list[Entity]]:
+        return self.backend.project(state, controls, record=record)
 
     def cycle(
         self,
@@ -72,23 +124,16 @@ class Interpreter:
         record: bool = True,
     ) -> CycleResult:
         """Infer, compute utilities, controls and predictions for one cycle."""
-        self.execution.check(intentions)
-        state = self.infer(percepts)
-        entries, new_ledger = self.utilities.run(state, ledger or Ledger())
-        results, controls = self.execution.run(state, intentions)
-        predictions, changes, next_percepts = self.projection.run(state, controls, record=record)
-        return CycleResult(
-            state,
-            entries,
-            goals(state, entries),
-            results,
-            controls,
-            predictions,
-            changes,
-            next_percepts,
-            new_ledger,
-            state.diagnostics,
+        large = self.choice == "columnar" or (
+            self.choice == "auto"
+            and len(percepts) >= (COLUMNAR_FRAME_FROM if isinstance(percepts, Frame) else COLUMNAR_FROM)
         )
+        if large and not self.columnar.unsupported:
+            try:
+                return self.columnar.cycle(percepts, intentions, ledger, self.threshold, record=record)
+            except Unsupported as exc:
+                self.unsupported = str(exc)
+        return self.backend.cycle(percepts, intentions, ledger, self.threshold, record=record)
 
     def simulate(
         self,

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from typing import Any
 
 from pug_agent.cli import dump_json
@@ -68,7 +69,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--interpreter",
         action="store_true",
-        help="simulate with the generic interpreter instead of the numpy batch",
+        help="simulate one plan after another on the scalar backend, never in batches on the columnar one",
     )
 
 
@@ -333,7 +334,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
         mp = plan_motion(interp, percepts, params=motion, evaluator=evaluator)
         segments.append((list(mp.intentions), set(mp.goals)))
     trajs = []
-    here, ledger = list(percepts), None
+    here: Sequence[Any] = list(percepts)
+    ledger = None
     for intentions, until in segments:
         traj = simulate(interp, here, intentions, motion.horizon, ledger, until=until, dt=motion.dt)
         trajs.append(traj)
