@@ -62,6 +62,13 @@ class Watch:
         return bool(self.targets) and self.targets <= self.arrived
 
 
+def _count(value: object) -> int | None:
+    """A count from a status's values (numbers travel as floats there) as the integer it is."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        return int(value)
+    return None
+
+
 def default_out_dir() -> Path:
     return Path("pug-runs") / time.strftime("run-%Y%m%d-%H%M%S")
 
@@ -334,7 +341,7 @@ class Runner:
                 for k in ("rate_hz", "overruns", "jitter_median_ms", "jitter_p99_ms", "step_p99_ms")
             },
             "rejected": rejected,
-            "sim_collisions": sim.get("values", {}).get("collisions"),
+            "sim_collisions": _count(sim.get("values", {}).get("collisions")),
             "exit_codes": codes,
             "finished": ok,
         }

@@ -18,7 +18,7 @@ Stable interface:
 
 Zenoh peers do not relay for one another: with several processes, either every process listens on its
 own endpoint and connects to the others, or they all connect to one that listens and also listen
-themselves so that gossip can link them (see FIELD-NOTES).
+themselves so that gossip can link them.
 """
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ def wait_matched(publisher: zenoh.Publisher, timeout: float = 5.0) -> bool:
 
     listener = publisher.declare_matching_listener(on_status)
     try:
-        # zenoh's stub types matching_status as bool; it is a MatchingStatus object (FIELD-NOTES)
+        # zenoh's stub types matching_status as bool; at run time it is a MatchingStatus object
         return bool(publisher.matching_status.matching) or done.wait(timeout)  # type: ignore[attr-defined]
     finally:
         listener.undeclare()

@@ -75,6 +75,7 @@ def test_pug_run_reaches_o3_without_collision(tmp_path: Path) -> None:
     validate(result, "cli/run.json")
     assert result["reached"] is True
     assert result["collisions"] == []
+    assert type(result["sim_collisions"]) is int and result["sim_collisions"] == 0  # a count, as the list
     assert 2.0 < result["sim_time"] < 20.0
     # the control loop's figures are reported (its rate and jitter are measured in bench/latency.py)
     assert result["control_loop"] is not None  # the agent answered with its loop's figures
