@@ -10,11 +10,14 @@ import argparse
 import json
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
-from pug_agent.errors import PugError
+from pug_agent.errors import InternalError, PugError
 
-Register = Callable[[argparse._SubParsersAction], None]  # type: ignore[type-arg]
+if TYPE_CHECKING:
+    from pug_agent.settings import Sources
+
+Register = Callable[[argparse._SubParsersAction], None]
 
 
 def _kb_args(p: argparse.ArgumentParser) -> None:
@@ -37,20 +40,40 @@ def _cycle_args(p: argparse.ArgumentParser, intentions: bool) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object (schemas/cli/)")
 
 
-def register_knowledge(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("check", help="check knowledge files and report every error")
+def register_knowledge(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "check",
+        help="check knowledge files and report every error",
+        description="Load the knowledge and report every error as FILE:LINE:COL: error: MESSAGE, with the "
+        "line and a caret.  Exit 0 when it loads, 2 when it does not.",
+    )
     _kb_args(p)
     p.set_defaults(func=cmd_check)
 
-    p = sub.add_parser("infer", help="infer beliefs, utilities and goals from percepts")
+    p = sub.add_parser(
+        "infer",
+        help="infer beliefs, utilities and goals from percepts",
+        description="One round of conceptual inference on a percepts file: the beliefs held (veracity at "
+        "least --threshold), their utilities, and the goals (instances worth reaching that are not held).",
+    )
     _cycle_args(p, intentions=False)
     p.set_defaults(func=cmd_infer)
 
-    p = sub.add_parser("step", help="run one state-processing cycle with intentions")
+    p = sub.add_parser(
+        "step",
+        help="run one state-processing cycle with intentions",
+        description="One cycle of state processing: infer beliefs from the percepts, execute the given "
+        "intentions (their controls, summed), and predict the next percepts with the processes.",
+    )
     _cycle_args(p, intentions=True)
     p.set_defaults(func=cmd_step)
 
-    p = sub.add_parser("simulate", help="repeat the cycle on its own predictions")
+    p = sub.add_parser(
+        "simulate",
+        help="repeat the cycle on its own predictions",
+        description="Mental simulation: run --steps cycles with the given intentions, each on the percepts "
+        "the processes predicted in the one before, and print each step's utility and the final percepts.",
+    )
     _cycle_args(p, intentions=True)
     p.add_argument("--steps", type=int, required=True, metavar="N", help="number of cycles")
     p.set_defaults(func=cmd_simulate)
@@ -63,7 +86,7 @@ ENTRY_POINTS = "pug.commands"
 def commands() -> list[Register]:
     """The subcommand groups: pug_agent's own, then those of the ``pug.commands`` entry points."""
     # imported here rather than at the top: these modules import this one (dump_json, the printers)
-    from pug_agent import logger
+    from pug_agent import logger, router
     from pug_agent.planning import cli as planning
     from pug_agent.runtime import agent_node, watch
     from pug_agent.transport import security
@@ -74,6 +97,7 @@ def commands() -> list[Register]:
         agent_node.register,
         watch.register,
         logger.register,
+        router.register,
         planning.register,
         security.register,
         view.register,
@@ -98,32 +122,99 @@ def plugins() -> list[Register]:
     return out
 
 
+def version() -> str:
+    """What ``pug --version`` prints: the distribution's version, and Zenoh's and Python's."""
+    import platform
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    from pug_agent import DISTRIBUTION, __version__
+
+    try:
+        zenoh = installed("eclipse-zenoh")
+    except PackageNotFoundError:  # not installed: every command that needs it says so
+        zenoh = "not installed"
+    return f"pug {__version__} ({DISTRIBUTION}; eclipse-zenoh {zenoh}; Python {platform.python_version()})"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="pug", description="PUG: a cognitive architecture for embodied agents."
+    from pug_agent.settings import Parser, add_common_args, prepare
+
+    parser = Parser(
+        prog="pug",
+        description="PUG: a cognitive architecture for embodied agents.  Every command has --help; "
+        "settings come from flags, then PUG_* variables, then pug.toml (docs/configuration.md).",
     )
+    parser.add_argument("--version", action="version", version=version())
+    add_common_args(parser, top=True)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for register in commands():
         register(sub)
+    prepare(parser)
     return parser
 
 
+def parse_args(argv: Sequence[str] | None = None, sources: Sources | None = None) -> argparse.Namespace:
+    """``argv`` parsed, every option that no flag gave taken from the environment, the settings file or
+    its default (:mod:`pug_agent.settings`); :class:`SettingsError` for a bad setting."""
+    from pug_agent.settings import resolve
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    resolve(args, parser, sources)
+    return args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import logging
+
+    from pug_agent.settings import resolve
+
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    pug_log = logging.getLogger("pug")
+    previous = pug_log.level  # restored, for programs (and tests) that call main() more than once
     try:
+        resolve(args, parser)
+        configure_logging(args)
         return int(args.func(args))
+    except InternalError as exc:  # a bug: not the user's input
+        print(f"pug {args.command}: internal error (a bug of pug): {exc.message}", file=sys.stderr)
+        return 1
     except PugError as exc:
         print(exc.render(), file=sys.stderr)
         return 2
     except BrokenPipeError:
         return _closed_pipe()
+    except KeyboardInterrupt:  # a command that does not handle SIGINT itself: no traceback
+        print(f"pug {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPT
+    finally:
+        pug_log.setLevel(previous)
+
+
+def configure_logging(args: argparse.Namespace) -> None:
+    """The ``pug`` loggers at ``args.log_level`` (resolved), to stderr: with the time for the daemons
+    (whose default level is INFO), as ``pug.NAME: LEVEL: message`` for the other commands."""
+    import logging
+
+    from pug_agent.settings import DEFAULT_LEVEL
+
+    logging.getLogger("pug").setLevel(getattr(logging, args.log_level))
+    if not logging.getLogger().handlers:  # a program that embeds pug keeps its own handlers
+        daemon = getattr(args, "default_log_level", DEFAULT_LEVEL) != DEFAULT_LEVEL
+        logging.basicConfig(format=DAEMON_FORMAT if daemon else TOOL_FORMAT, stream=sys.stderr)
+
+
+DAEMON_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
+TOOL_FORMAT = "%(name)s: %(levelname)s: %(message)s"
 
 
 EXIT_PIPE = 128 + 13  # what a shell reports for a writer stopped by SIGPIPE (`pug ... | head`)
+EXIT_INTERRUPT = 128 + 2  # ... and for a command stopped by SIGINT (Ctrl-C)
 
 
 def _closed_pipe() -> int:

@@ -64,7 +64,8 @@ from pug_agent.transport.codec import (
 )
 from pug_agent.transport.counters import Counters
 from pug_agent.transport.order import new_publisher_id
-from pug_agent.transport.session import add_zenoh_args, config_from_args
+from pug_agent.transport.session import add_zenoh_args, config_from_args, open_session
+from pug_agent.transport.shown import WIDTH
 from pug_agent.transport.topics import Topics, check_chunk
 from pug_agent.view.recording import McapView
 
@@ -427,16 +428,14 @@ def _is_name(text: str) -> bool:
 # --------------------------------------------------------------------------- command line
 
 COMMANDS = ("record", "show", "stats", "recover")
-LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "log",
         help="record a robot's topics to MCAP; show, count or recover a log",
         description="Record a robot's topics to an MCAP file (pug log record), or read one back.",
     )
-    _log_level(p, "INFO")
     p.set_defaults(func=lambda args: _no_command(p))
     inner = p.add_subparsers(dest="log_command", title="commands", metavar="{" + ",".join(COMMANDS) + "}")
     r = inner.add_parser(
@@ -447,15 +446,29 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "FILE-2.mcap, ... unless --overwrite is given.",
     )
     add_args(r)
-    r.set_defaults(func=cmd_record)
-    s = inner.add_parser("show", help="print a log as a person reads it")
+    r.set_defaults(func=cmd_record, default_log_level="INFO")
+    s = inner.add_parser(
+        "show",
+        help="print a log as a person reads it",
+        description="Print a log, a short line per message: time, topic, seq and what it says (a kind of "
+        f"many items as its count, a line of about {WIDTH} characters; --full for all).  The live view's "
+        "channels (/pug/ROBOT/view/*, for Foxglove) only with --all.  A file cut short is shown up to the "
+        "cut, and says so.",
+    )
     s.add_argument("file", metavar="FILE")
     s.add_argument("--topic", default="", metavar="TEXT", help="only topics containing TEXT")
     s.add_argument("--limit", type=int, metavar="N", help="at most N messages")
+    s.add_argument("--all", action="store_true", help="the live view's channels too")
+    s.add_argument("--full", action="store_true", help="every item of a message, however long the line")
     s.set_defaults(func=cmd_show)
-    s = inner.add_parser("stats", help="count the messages of a log per topic")
+    s = inner.add_parser(
+        "stats",
+        help="count the messages of a log per topic",
+        description="Count a log's messages per topic, with their rates, the time it spans and the "
+        "messages the logger rejected; whether the file is complete.",
+    )
     s.add_argument("file", metavar="FILE")
-    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--json", action="store_true", help="print one JSON object (schemas/cli/log-stats.json)")
     s.set_defaults(func=cmd_stats)
     s = inner.add_parser(
         "recover",
@@ -467,34 +480,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     s.add_argument("file", metavar="FILE")
     s.add_argument("--out", metavar="FILE", help="write the complete log there, leaving FILE as it is")
     s.set_defaults(func=cmd_recover)
-    for command in inner.choices.values():
-        _log_level(command, argparse.SUPPRESS)  # given after the subcommand, it wins over the one before
-
-
-def _log_level(p: argparse.ArgumentParser, default: str) -> None:
-    p.add_argument(
-        "--log-level",
-        type=str.upper,
-        choices=LEVELS,
-        default=default,
-        metavar="LEVEL",
-        help=f"what the logger says on stderr: {', '.join(LEVELS)} (INFO)",
-    )
 
 
 def _no_command(p: argparse.ArgumentParser) -> int:
     p.print_usage(sys.stderr)
     print(f"pug log: error: choose a command: {', '.join(COMMANDS)} (pug log --help)", file=sys.stderr)
     return 2
-
-
-def _setup_logging(args: argparse.Namespace) -> None:
-    logging.basicConfig(
-        level=getattr(logging, args.log_level),
-        format="%(asctime)s %(name)s %(levelname)s %(message)s",
-        stream=sys.stderr,
-    )
-    logging.getLogger("pug").setLevel(getattr(logging, args.log_level))
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -520,13 +511,12 @@ def cmd_record(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise PugError(str(exc)) from None
     path = Path(args.out) if args.out else paths.default_name(robot)
-    _setup_logging(args)
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
     try:
-        with zenoh.open(conf) as session:
+        with open_session(conf) as session:
             node = LogNode(session, robot, path, args.flush, args.overwrite)
             return node.run(stop)
     except OSError as exc:
@@ -541,17 +531,16 @@ def _readable(path: str) -> None:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    _setup_logging(args)
     _readable(args.file)
     try:
-        show(args.file, sys.stdout, args.topic, args.limit)
+        width = None if args.full else WIDTH
+        show(args.file, sys.stdout, args.topic, args.limit, views=args.all, width=width)
     except McapError as exc:  # not MCAP at all (bad magic)
         raise PugError(f"{args.file}: {exc}") from None
     return 0  # a file cut short is shown up to the cut, and says so
 
 
 def cmd_stats(args: argparse.Namespace) -> int:
-    _setup_logging(args)
     _readable(args.file)
     try:
         data = stats(args.file)
@@ -573,7 +562,6 @@ def cmd_stats(args: argparse.Namespace) -> int:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    _setup_logging(args)
     _readable(args.file)
     result = recover(args.file, args.out)
     if result.written is None:
@@ -587,11 +575,7 @@ def cmd_recover(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="pug")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["log", *(argv or [])])
-    try:
-        return int(args.func(args))
-    except PugError as exc:
-        print(exc.render(), file=sys.stderr)
-        return 2
+    """``pug log ARGV``."""
+    from pug_agent import cli
+
+    return cli.main(["log", *(sys.argv[1:] if argv is None else argv)])

@@ -11,7 +11,6 @@ cleanly (exit 0); a simulator whose step cannot go on withdraws its liveliness t
 from __future__ import annotations
 
 import argparse
-import logging
 import sys
 from collections.abc import Sequence
 from dataclasses import replace
@@ -20,7 +19,7 @@ from pathlib import Path
 from pug_agent.runtime.defaults import CANDIDATES
 from pug_agent.runtime.supervise import EXIT_GRACE, Signals
 from pug_agent.transport.order import add_window_args, window_from_args
-from pug_agent.transport.session import add_zenoh_args, config_from_args
+from pug_agent.transport.session import add_zenoh_args, config_from_args, open_session
 from pug_agent.transport.topics import check_chunk
 
 _FIGURE1 = Path("robot2d") / "scenes" / "figure1.world.lisp"
@@ -31,10 +30,16 @@ DEFAULT_WORLD = next(
 )
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("sim", help="run the 2-D simulator as a daemon over Zenoh")
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sim",
+        help="run the 2-D simulator as a daemon over Zenoh",
+        description="Simulate a world file's robot and objects: publish the robot's percepts and the "
+        "ground truth on pug/<robot>/..., take its controls, and say arrivals and collisions as events, "
+        "until a stop signal (exit 0).  Exit 3 when its step cannot go on.",
+    )
     add_args(p)
-    p.set_defaults(func=cmd_sim)
+    p.set_defaults(func=cmd_sim, default_log_level="INFO")
 
 
 def add_args(p: argparse.ArgumentParser) -> None:
@@ -67,7 +72,7 @@ def add_args(p: argparse.ArgumentParser) -> None:
         nargs=2,
         default=(0.0, 0.0),
         metavar=("SD", "SA"),
-        help="Gaussian sensor noise: sigma of distance (m) and of angle (degrees)",
+        help="Gaussian sensor noise: sigma of distance (m) and of angle (degrees) (0 0: none)",
     )
     p.add_argument("--seed", type=int, help="seed of the sensor noise")
     p.add_argument("--max-time", type=float, metavar="S", help="stop after S simulated seconds")
@@ -76,8 +81,6 @@ def add_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    import zenoh
-
     from pug_agent.errors import PugError
     from pug_sim.node import SimNode, SimOptions
     from pug_sim.world import load_world
@@ -101,11 +104,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
         conf = config_from_args(args)
     except ValueError as exc:
         raise PugError(str(exc)) from None
-    _logging()
     signals = Signals(reload=False)  # SIGHUP stops the simulator too
     signals.install()
     try:
-        with zenoh.open(conf) as session:
+        with open_session(conf) as session:
             node = SimNode(session, state, options, exit_after=EXIT_GRACE)
             code = node.run(signals.stop)
         node.supervisor.exited()  # out of its loop and its session by itself: no hard exit needed
@@ -114,23 +116,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
         signals.restore()
 
 
-def _logging() -> None:
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s", stream=sys.stderr
-    )
-
-
 def main(argv: Sequence[str] | None = None) -> int:
-    from pug_agent.errors import PugError
+    """``pug sim ARGV``."""
+    from pug_agent import cli
 
-    parser = argparse.ArgumentParser(prog="pug sim", description="the 2-D simulator daemon")
-    add_args(parser)
-    args = parser.parse_args(argv)
-    try:
-        return cmd_sim(args)
-    except PugError as exc:
-        print(exc.render(), file=sys.stderr)
-        return 2
+    return cli.main(["sim", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

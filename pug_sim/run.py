@@ -80,6 +80,7 @@ class Runner:
         self.stop = threading.Event()
         self.children: Children | None = None
         self.failed: ChildError | None = None
+        self.interrupted: signal.Signals | None = None  # the signal that stopped the run, if one did
 
     def say(self, text: str) -> None:
         if not self.args.json and not self.args.quiet:
@@ -234,6 +235,7 @@ class Runner:
                             break
                         child = children.spawn(name, argv, config=configs[name])
                         self.say(f"  started {name} (pid {child.pid})")
+                        log.info("started %s (pid %s)", name, child.pid)
                         if not children.started(child, Topics(robot).alive(token), cancel=self.stop):
                             if self.stop.is_set():
                                 break
@@ -250,6 +252,8 @@ class Runner:
                     with contextlib.suppress(Exception):
                         s.undeclare()
         result = self._summary(watch, started, log_path, statuses, codes, ok)
+        if self.interrupted is not None:
+            result["interrupted"] = self.interrupted.name
         if self.failed is not None:
             result["error"] = str(self.failed)
         self._print_summary(result)
@@ -355,6 +359,8 @@ class Runner:
             self.out.write("\n")
             return
         verdict = "reached" if r["reached"] else "NOT reached"
+        if r.get("interrupted"):
+            verdict = f"interrupted by {r['interrupted']}, {verdict}"
         cl = r["control_loop"]
         arrived = ", ".join(r["arrived"]) or "nothing"
         of = ", ".join(r["targets"]) or "no targets"
@@ -375,19 +381,23 @@ class Runner:
 # --------------------------------------------------------------------------- command line
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     from pug_agent.view.cli import add_view_args
 
     p = sub.add_parser(
         "run",
         help="run simulator, agent and logger as three processes on the Figure 1 world",
         description="Start pug sim, pug agent and pug log as child processes on loopback Zenoh, run "
-        "until the robot reaches its target (or the timeout), and print a summary.  "
-        "Exit 0 when the target is reached without collision.",
+        "until the robot reaches its target (or the timeout), and print a summary (-q: the summary "
+        "only).  Exit 0 when the target is reached without collision, 1 when not, 2 on bad input, 130 "
+        "when interrupted by SIGINT (Ctrl-C), 143 by SIGTERM.",
     )
     p.add_argument("--world", metavar="FILE", help="a world file (default: the packaged Figure 1 world)")
     p.add_argument(
-        "--knowledge", metavar="KB", action="append", help="knowledge files or folders (default: robot2d)"
+        "--knowledge",
+        metavar="KB",
+        action="append",
+        help="a knowledge file or folder (repeatable; default: robot2d)",
     )
     p.add_argument("--robot", metavar="ID", help="the robot id (default: the world's robot)")
     p.add_argument("--timeout", type=float, default=60.0, metavar="S", help="give up after S seconds (60)")
@@ -395,7 +405,6 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--json", action="store_true", help="print one JSON object at the end (schemas/cli/run.json)"
     )
-    p.add_argument("--quiet", action="store_true", help="no progress, only the summary")
     p.add_argument("--no-log", action="store_true", help="do not start the logger")
     p.add_argument(
         "--secure",
@@ -418,14 +427,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=logging.WARNING, format="pug run: %(message)s", stream=sys.stderr)
     runner = Runner(args, sys.stdout)
     previous = {}
+
+    def on_signal(signum: int, _frame: object) -> None:
+        runner.interrupted = runner.interrupted or signal.Signals(signum)
+        runner.stop.set()
+
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: runner.stop.set())
+            previous[sig] = signal.signal(sig, on_signal)
     try:
-        return runner.run()
+        code = runner.run()
+        if runner.interrupted is not None:  # as a shell reports a command a signal stopped: 128 + its number
+            print(f"pug run: interrupted by {runner.interrupted.name}", file=sys.stderr)
+            return 128 + runner.interrupted.value
+        return code
     except ChildError as exc:
         print(f"pug run: {exc}", file=sys.stderr)
         tail = exc.child.tail()

@@ -1,8 +1,17 @@
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+from pug_agent.settings import ENVIRONMENT, SETTINGS_VARIABLE
+
+# The tests, and the processes they start, take no settings from the shell that runs them: no PUG_*
+# variable of the settings, no pug.toml (the settings tests give theirs explicitly).
+for _variable in ENVIRONMENT:
+    os.environ.pop(_variable.name, None)
+os.environ[SETTINGS_VARIABLE] = ""
 
 ROOT = Path(__file__).resolve().parent.parent
 KNOWLEDGE = ROOT / "knowledge"

@@ -16,7 +16,7 @@ from .conftest import ROOT
 PACKAGE = ROOT / "pug_agent"
 # The live system's wire contract is per robot by design (pug/<robot-id>/...); the interpreter is not.
 LIVE = {"runtime", "transport", "logs"}  # logs/: the logger's files, named and read per robot
-LIVE_FILES = {"logger.py"}
+LIVE_FILES = {"logger.py", "router.py", "settings.py"}  # pug log, pug router, the flags of the live system
 VIEWS = {"planning/plot.py"}
 VIEW_PACKAGES = {"view"}  # pug view: every module of it draws one domain's world
 # names and attributes of the robot domain (knowledge/robot2d and its scenes)

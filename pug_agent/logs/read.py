@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -20,6 +21,8 @@ from typing import Any, TextIO
 from mcap.exceptions import InvalidMagic
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
+
+from pug_agent.transport import shown
 
 # --------------------------------------------------------------------------- reading
 
@@ -119,66 +122,74 @@ def stats(path: str | Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------- printing
 
 
-def _num(x: Any) -> str:
-    return f"{x:.3f}".rstrip("0").rstrip(".") if isinstance(x, float) else str(x)
+def is_view(topic: str) -> bool:
+    """A channel of the live view (``/pug/<robot>/view/<name>``, written for Foxglove), not a topic."""
+    return VIEW.match(topic) is not None
 
 
-def _attrs(a: dict[str, Any]) -> str:
-    return " ".join(f"{k}={_num(v)}" for k, v in a.items())
+VIEW = re.compile(r"/pug/[^/]+/view/")  # what pug_agent.view.scene.topic() names
 
 
-def _id(x: Any) -> str:
-    return " ".join(x) if isinstance(x, list) else str(x)
-
-
-def _item(i: dict[str, Any]) -> str:
-    head = " ".join([i["name"], *i.get("args", [])])
-    return f"{i['kind']} ({head}) {_attrs(i.get('values', {}))}".rstrip()
-
-
-def summary(rec: LogRecord) -> str:
+def summary(rec: LogRecord, width: int | None = shown.WIDTH) -> str:
+    """One line for a record (:mod:`pug_agent.transport.shown`: short unless ``width`` is None)."""
     d = rec.data
     if not isinstance(d, dict):
         return "(not JSON)"
     s = rec.schema
-    if s in ("pug.percepts", "pug.world"):
-        head = f"t={_num(d['time'])}  " if s == "pug.world" else ""
-        return head + " | ".join(f"{_id(e['id'])} {_attrs(e['attributes'])}" for e in d.get("entities", []))
-    if s == "pug.control":
-        extra = f"  (from percepts #{d['percept_seq']})" if d.get("percept_seq") is not None else ""
-        note = f"  [{d['note']}]" if d.get("note") else ""
-        return f"{d['robot']} {_attrs(d['controls'])}{extra}{note}"
-    if s == "pug.event":
-        return f"{d['kind']} from {d['source']}: {d.get('text', '')}  {_attrs(d.get('data', {}))}".rstrip()
-    if s == "pug.trace":
-        items = "; ".join(_item(i) for i in d.get("items", []))
-        return f"{d['level']} cycle {d['cycle']}: {items or '(nothing)'}"
-    if s == "pug.status":
-        loops = "; ".join(f"{k} {_attrs(v)}" for k, v in d.get("loops", {}).items())
-        return f"{d['process']} up {_num(d['uptime'])} s  {loops}"
-    if s == "pug.rejected":
-        return f"REJECTED {d.get('key')}: {d.get('reason')} ({d.get('size')} bytes)"
-    if s == "pug.alive":
-        return f"{d.get('key')} {'appears' if d.get('alive') else 'is gone'}"
-    return json.dumps(d)[:200]
+    try:
+        if s == "pug.percepts":
+            return shown.entities(d.get("entities", []), width)
+        if s == "pug.world":
+            return f"t={shown.number(d['time'])}  {shown.entities(d.get('entities', []), width)}"
+        if s == "pug.control":
+            extra = f"  (from percepts #{d['percept_seq']})" if d.get("percept_seq") is not None else ""
+            note = f"  [{d['note']}]" if d.get("note") else ""
+            return f"{d['robot']} {shown.values(d['controls'])}{extra}{note}"
+        if s == "pug.event":
+            return shown.event(d, width)
+        if s == "pug.trace":
+            return shown.trace(d, width)
+        if s == "pug.status":
+            loops = "; ".join(f"{k} {shown.values(v)}" for k, v in d.get("loops", {}).items())
+            return shown.joined([f"{d['process']} up {shown.number(d['uptime'])} s  {loops}"], "", width)
+        if s == "pug.rejected":
+            return f"REJECTED {d.get('key')}: {d.get('reason')} ({d.get('size')} bytes)"
+        if s == "pug.alive":
+            return f"{d.get('key')} {'appears' if d.get('alive') else 'is gone'}"
+    except (KeyError, TypeError, AttributeError):  # a record of another shape than its schema says
+        pass
+    text = json.dumps(d)
+    return text if width is None or len(text) <= width else text[: width - 3] + "..."
 
 
-def show(path: str | Path, out: TextIO, topic: str = "", limit: int | None = None) -> LogFile:
+def show(
+    path: str | Path,
+    out: TextIO,
+    topic: str = "",
+    limit: int | None = None,
+    *,
+    views: bool = False,
+    width: int | None = shown.WIDTH,
+) -> LogFile:
+    """Print a log, a line per message; the view's channels only with ``views`` (or a ``topic`` that
+    names one of them)."""
     lf = LogFile(Path(path))
     t0: float | None = None
-    shown = 0
+    count = 0
     for r in iter_log(path, lf):
         if t0 is None:
             t0 = r.log_time
             print(f"# {path}: starts {time.strftime('%Y-%m-%d %H:%M:%S', time.gmtime(t0))} UTC", file=out)
         if topic and topic not in r.topic:
             continue
-        if limit is not None and shown >= limit:
+        if is_view(r.topic) and not (views or (topic and "view" in topic)):
+            continue
+        if limit is not None and count >= limit:
             lf.stopped = True
             break
         seq = r.data.get("seq", r.sequence) if isinstance(r.data, dict) else r.sequence
-        print(f"{r.log_time - t0:9.3f}  {r.topic:<22} #{seq:<6} {summary(r)}", file=out)
-        shown += 1
+        print(f"{r.log_time - t0:9.3f}  {r.topic:<22} #{seq:<6} {summary(r, width)}", file=out)
+        count += 1
     if lf.problem:
         print(f"# the file ends early ({lf.problem}): a logger stopped without finishing it", file=out)
     return lf

@@ -641,7 +641,10 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="zero control when percepts are older (0.5)",
     )
-    p.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD, metavar="X", help="belief threshold")
+    p.add_argument(
+        "--threshold", type=float, default=DEFAULT_THRESHOLD, metavar="X",
+        help=f"veracity at which a belief is held ({DEFAULT_THRESHOLD:g})",
+    )  # fmt: skip
     p.add_argument(
         "--state-on-percepts",
         action="store_true",
@@ -669,12 +672,12 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         help="reload the knowledge when its files change (also on SIGHUP and `pug reload`, always)",
     )
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0: never)")
-    p.add_argument("--log-level", default="INFO", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    p.set_defaults(default_log_level="INFO")  # -v, -q and --log-level come with every command
     add_window_args(p)
     add_zenoh_args(p)
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "agent",
         help="run the agent daemon: percepts in, controls out, over Zenoh",
@@ -699,7 +702,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
     from pug_agent.runtime.defaults import knowledge_dir
     from pug_agent.transport.order import window_from_args
-    from pug_agent.transport.session import config_from_args
+    from pug_agent.transport.session import config_from_args, open_session
 
     logging.basicConfig(
         level=getattr(logging, args.log_level),
@@ -717,7 +720,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
         raise PugError(str(exc)) from None
     # a CPU-bound planner thread hands the GIL back sooner (default 5 ms): the control loop waits less
     sys.setswitchinterval(0.001)
-    with zenoh.open(conf) as session:
+    with open_session(conf) as session:
         try:
             node = AgentNode(
                 knowledge.kb,

@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from pug_agent.errors import PugError
+
 log = logging.getLogger("pug.children")
 
 START_TIMEOUT = 20.0  # seconds for a child to declare its liveliness token
@@ -38,9 +40,9 @@ def mesh_flags(listen: str, connect: Sequence[str], config: Path | None = None) 
     flags = ["--mode", "peer", "--no-multicast-scouting", "--listen", listen]
     for c in connect:
         flags += ["--connect", c]
-    if config is not None:
-        flags += ["--config", str(config)]
-    return flags
+    # always a --config, empty for none: the parent's Zenoh settings (a PUG_CONFIG, a pug.toml) are not
+    # the child's, whose place in the mesh is given here
+    return [*flags, "--config", "" if config is None else str(config)]
 
 
 def _pdeathsig() -> None:  # runs in the child between fork and exec
@@ -109,7 +111,7 @@ class Child:
         return "\n".join(text[-lines:])
 
 
-class ChildError(Exception):
+class ChildError(PugError):
     """A child that did not start, or exited while it should have run."""
 
     def __init__(self, child: Child, what: str) -> None:

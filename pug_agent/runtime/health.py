@@ -17,12 +17,19 @@ from typing import Any
 from pug_agent.transport.codec import StatusMsg
 
 
+def problems(msg: StatusMsg) -> list[str]:
+    """What is wrong with the process that sent ``msg`` (``no loops``, ``monitor (failing)``, ...)."""
+    if not msg.loops:
+        return ["no loops"]
+    bad = sorted(name for name, figures in msg.loops.items() if figures.get("healthy", 1) == 0)
+    return bad + sorted(f"{name} ({h.state})" for name, h in msg.health.items() if h.state != "ok")
+
+
 def unhealthy(msg: StatusMsg) -> str | None:
     """Why the process that sent ``msg`` is not healthy, or None if it is."""
-    if not msg.loops:
+    bad = problems(msg)
+    if bad == ["no loops"]:
         return f"{msg.process} answers but reports no loops"
-    bad = sorted(name for name, figures in msg.loops.items() if figures.get("healthy", 1) == 0)
-    bad += sorted(f"{name} ({h.state})" for name, h in msg.health.items() if h.state != "ok")
     if bad:
         return f"{msg.process}: loop {', '.join(bad)} unhealthy"
     return None
@@ -64,7 +71,8 @@ def check(session: Any, args: argparse.Namespace) -> int:
     if args.json:
         dump_json([to_wire(msg)])
     elif why is None:
-        print(f"{msg.process}: healthy ({len(msg.loops)} loops, up {msg.uptime:.1f} s)")
+        loops = f"{len(msg.loops)} loop{'' if len(msg.loops) == 1 else 's'}"
+        print(f"{msg.process}: healthy ({loops}, up {msg.uptime:.1f} s)")
     if why is not None:
         print(why, file=sys.stderr)
         return 1

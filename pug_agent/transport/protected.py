@@ -27,6 +27,8 @@ from typing import Any
 
 import zenoh
 
+from pug_agent.errors import PugError
+
 SECURE_PROTOCOLS = frozenset({"tls"})
 LOCAL_PROTOCOLS = frozenset({"unixsock-stream", "unixpipe"})
 LOOPBACK_LISTEN = ["tcp/127.0.0.1:0"]
@@ -38,8 +40,12 @@ HOW_TO_SECURE = (
 )
 
 
-class UnprotectedError(ValueError):
-    """The configuration would expose an unsecured process beyond loopback."""
+class UnprotectedError(PugError, ValueError):
+    """The configuration would expose an unsecured process beyond loopback (a ``ValueError`` too: a bad
+    setting)."""
+
+    def __str__(self) -> str:  # the message alone, as a ValueError says it
+        return self.message
 
 
 def _get(conf: zenoh.Config, key: str) -> Any:

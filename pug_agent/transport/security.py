@@ -18,7 +18,10 @@ The roles, and what a peer of each may send (:data:`PUTS`, the one source of the
 =========  =====================================================================
 
 Every role may subscribe and query anything under ``pug/``, and declare liveliness tokens, queryables
-and the replies of those queryables on keys of its own name, ``pug/<robot>/<what>/<role>``.  A peer is
+and the replies of those queryables on keys of its own name, ``pug/<robot>/<what>/<role>``.  A ``tools``
+process is a Zenoh client of the process it connects to, which relays for it the others' replies,
+tokens, queryables and messages: so the tools' own configuration (:data:`RELAYED`) takes those from
+whichever role relays them (a tool only reads; it trusts the daemons it connects to).  A peer is
 known by the common name of its certificate (CN = the role), checked by mutual TLS against the
 authority.  The rules are enforced where data arrives (ingress): each process filters what its peers
 send it, whatever the peer's own configuration says, since a peer holding a valid certificate writes its
@@ -67,19 +70,25 @@ MESSAGES = (
 )
 READ = ("declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query")
 OWN = ("liveliness_token", "declare_queryable", "reply")
+# what a client (a tool) takes from the process it connects to, on behalf of the processes behind it
+RELAYED = ("put", "liveliness_token", "declare_queryable", "reply")
 
 DEFAULT_DAYS = 365
 
 
-def access_control() -> dict[str, Any]:
-    """The ``access_control`` section, the same in every role's configuration."""
+def access_control(of_role: str | None = None) -> dict[str, Any]:
+    """The ``access_control`` section of the configuration of role ``of_role``: the same for every role,
+    but that a ``tools`` process also takes what the process it is a client of relays (:data:`RELAYED`)."""
     rules: list[dict[str, Any]] = [
         _rule("egress", ["egress"], MESSAGES, ["**"]),
         _rule("read", ["ingress"], READ, ["pug/**"]),
     ]
+    relayed = of_role == "tools"
+    if relayed:
+        rules.append(_rule("relayed", ["ingress"], RELAYED, ["pug/**"]))
     policies = []
     for role in ROLES:
-        mine = ["egress", "read", f"{role}-own"]
+        mine = ["egress", "read", f"{role}-own", *(["relayed"] if relayed else [])]
         rules.append(_rule(f"{role}-own", ["ingress"], OWN, [f"pug/*/*/{role}"]))
         if PUTS[role]:
             rules.append(_rule(f"{role}-put", ["ingress"], ("put",), [f"pug/*/{k}" for k in PUTS[role]]))
@@ -108,12 +117,13 @@ class RolePaths:
 
 
 def role_config(role: str, paths: RolePaths) -> dict[str, Any]:
-    """A Zenoh configuration for a process of ``role``: peer mode, mutual TLS only, access control.
+    """A Zenoh configuration for a process of ``role``: peer mode (a tool: client mode), mutual TLS only,
+    access control.
 
     No endpoints: a daemon adds its own with ``--listen tls/HOST:PORT`` and ``--connect tls/HOST:PORT``.
     """
     return {
-        "mode": "peer",
+        "mode": "client" if role == "tools" else "peer",
         "scouting": {"multicast": {"enabled": False}},
         "listen": {"endpoints": []},
         "connect": {"endpoints": []},
@@ -132,7 +142,7 @@ def role_config(role: str, paths: RolePaths) -> dict[str, Any]:
                 },
             }
         },
-        "access_control": access_control(),
+        "access_control": access_control(role),
     }
 
 
@@ -276,7 +286,7 @@ def issue(
 # --------------------------------------------------------------------------- command line
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "secure",
         help="make the secured profile: a certificate authority, role certificates, Zenoh configurations",
@@ -307,7 +317,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         )
         q.add_argument("--ca-key", metavar="FILE", help="the authority's private key (default: DIR/ca.key)")
 
-    q = inner.add_parser("init", help="make a new authority and every role's certificate and configuration")
+    q = inner.add_parser(
+        "init",
+        help="make a new authority and every role's certificate and configuration",
+        description="Make a certificate authority in DIR (ca.pem, ca.key or --ca-key) and, for each role "
+        "(agent, sim, log, tools), a certificate, its key and a Zenoh configuration, ROLE.json5, that a "
+        "process takes with --config.  docs/security.md",
+    )
     q.add_argument("dir", metavar="DIR", help="the folder to write (made with mode 0700 if missing)")
     common(q)
     g = q.add_mutually_exclusive_group()
@@ -315,7 +331,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g.add_argument("--keep", action="store_true", help="leave a complete profile already in DIR as it is")
     q.set_defaults(func=cmd_init)
 
-    q = inner.add_parser("issue", help="sign one more certificate for a role (a sensor, or a renewal)")
+    q = inner.add_parser(
+        "issue",
+        help="sign one more certificate for a role (a sensor, or a renewal)",
+        description="Sign one more certificate of ROLE with DIR's authority, as NAME.pem, NAME.key and "
+        "NAME.json5: a second sensor, or a renewal (NAME is the role's own).",
+    )
     q.add_argument("dir", metavar="DIR", help="a folder made by `pug secure init`")
     q.add_argument("role", choices=ROLES, help="the role the certificate grants")
     q.add_argument("--name", metavar="NAME", help="the files' name, NAME.{pem,key,json5} (default: ROLE)")

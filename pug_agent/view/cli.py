@@ -10,10 +10,8 @@ other ``pug`` command starts without loading the Foxglove SDK.
 from __future__ import annotations
 
 import argparse
-import logging
 import math
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
@@ -36,7 +34,7 @@ def add_view_args(p: argparse.ArgumentParser, prefix: str = "") -> None:
     )  # fmt: skip
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     from pug_agent.transport.session import add_zenoh_args
 
     p = sub.add_parser(
@@ -54,13 +52,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--write-layout", metavar="FILE", help="write the Foxglove layout for --robot to FILE and exit"
     )
     add_zenoh_args(p)
-    p.set_defaults(func=cmd_view)
+    p.set_defaults(func=cmd_view, default_log_level="INFO")
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from pug_agent.transport.session import config_from_args
+    from pug_agent.transport.session import config_from_args, open_session
     from pug_agent.transport.topics import check_chunk
     from pug_agent.view.layout import layout_json
     from pug_agent.view.node import ViewNode
@@ -78,16 +74,13 @@ def cmd_view(args: argparse.Namespace) -> int:
         raise PugError(str(exc)) from None
     except OSError as exc:
         raise PugError(f"cannot write {args.write_layout}: {exc.strerror or exc}") from None
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s view %(levelname)s %(message)s", stream=sys.stderr
-    )
     stop = threading.Event()
     previous = {}
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
     try:
-        with zenoh.open(conf) as session:
+        with open_session(conf) as session:
             node = ViewNode(session, robot, args.host, args.port)
             node.start()
             print(f"pug view: robot {robot} on {node.address} (in Foxglove: Open connection, Foxglove "

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from pug_agent.cli import build_parser
+from pug_agent.cli import parse_args
 from pug_agent.logger import PROCESS as LOG_PROCESS
 from pug_agent.runtime.agent_node import PROCESS as AGENT_PROCESS
 from pug_agent.transport.session import config_from_args
@@ -73,7 +73,7 @@ def exec_start(unit: Unit, **override: str) -> argparse.Namespace:
     (command,) = service["ExecStart"]
     argv = expand(command, environment(service) | override)
     assert argv[0] == "/opt/pug/bin/pug"
-    return build_parser().parse_args(argv[1:])
+    return parse_args(argv[1:])
 
 
 @pytest.fixture(scope="module")

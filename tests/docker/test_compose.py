@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 import yaml
 
-from pug_agent.cli import build_parser
+from pug_agent.cli import parse_args
 from pug_agent.logger import PROCESS as LOG_PROCESS
 from pug_agent.runtime.agent_node import PROCESS as AGENT_PROCESS
 from pug_agent.transport.protected import UnprotectedError, is_secured
@@ -52,7 +52,7 @@ def secure() -> dict[str, Any]:
 
 
 def parse(command: list[str]) -> argparse.Namespace:
-    return build_parser().parse_args([str(c) for c in command])
+    return parse_args([str(c) for c in command])
 
 
 def test_each_daemon_command_is_a_valid_pug_command(compose: dict[str, Any]) -> None:

@@ -101,8 +101,8 @@ def test_stats_counts_per_topic(tmp_path: Path, capsys: pytest.CaptureFixture[st
     assert main(["log", "show", str(path)]) == 0
     text = capsys.readouterr().out
     assert "REJECTED pug/R1/control: not msgpack" in text
-    assert "collision from sim: R1 touches O1" in text
-    assert "belief (robot-at R1 O3) veracity=0.45" in text
+    assert "<sim> collision: R1 touches O1" in text
+    assert "belief: (robot-at R1 O3) veracity 0.45" in text
 
 
 def test_show_refuses_what_is_not_mcap(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -349,11 +349,11 @@ def test_a_second_start_does_not_overwrite_the_first(tmp_path: Path) -> None:
 def test_the_compose_logger_keeps_the_previous_run_s_log() -> None:
     import yaml
 
-    from pug_agent.cli import build_parser
+    from pug_agent.cli import parse_args
     from pug_agent.logger import cmd_record
 
     compose = yaml.safe_load((Path(__file__).resolve().parents[2] / "docker" / "compose.yaml").read_text())
-    args = build_parser().parse_args([str(c) for c in compose["services"]["logger"]["command"]])
+    args = parse_args([str(c) for c in compose["services"]["logger"]["command"]])
     assert args.func is cmd_record and args.out == "/logs/R1.mcap" and not args.overwrite
 
 
@@ -512,13 +512,12 @@ def test_pug_log_help_lists_every_command(capsys: pytest.CaptureFixture[str]) ->
 
 
 def test_log_level_is_taken_before_or_after_the_command(tmp_path: Path) -> None:
-    from pug_agent.cli import build_parser
+    from pug_agent.cli import parse_args
 
-    parser = build_parser()
-    assert parser.parse_args(["log", "record"]).log_level == "INFO"
-    assert parser.parse_args(["log", "--log-level", "DEBUG", "record"]).log_level == "DEBUG"
-    assert parser.parse_args(["log", "record", "--log-level", "warning"]).log_level == "WARNING"
-    assert parser.parse_args(["log", "--log-level", "ERROR", "stats", "x.mcap"]).log_level == "ERROR"
+    assert parse_args(["log", "record"]).log_level == "INFO"
+    assert parse_args(["log", "--log-level", "DEBUG", "record"]).log_level == "DEBUG"
+    assert parse_args(["log", "record", "--log-level", "warning"]).log_level == "WARNING"
+    assert parse_args(["log", "--log-level", "ERROR", "stats", "x.mcap"]).log_level == "ERROR"
     path = tmp_path / "run.mcap"
     _write(path)
     assert main(["log", "--log-level", "DEBUG", "stats", str(path)]) == 0

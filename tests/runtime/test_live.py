@@ -418,8 +418,8 @@ def test_sigterm_to_pug_run_stops_every_child(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
-    assert proc.returncode == 1, rest  # stopped before arrival: not reached
-    assert "NOT reached" in rest
+    assert proc.returncode == 128 + signal.SIGTERM, rest  # stopped by a signal, before arrival
+    assert "interrupted by SIGTERM, NOT reached" in rest
     for pid in pids.values():
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)  # gone (pug run waited for it), not merely signalled

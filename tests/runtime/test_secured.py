@@ -22,7 +22,7 @@ from typing import Any
 import pytest
 import zenoh
 
-from pug_agent.cli import build_parser
+from pug_agent.cli import parse_args
 from pug_agent.runtime.children import Child, mesh_flags
 from pug_agent.transport.codec import ControlMsg, StatusMsg, WorldMsg, decode, encode, to_wire
 from pug_agent.transport.order import new_publisher_id
@@ -148,7 +148,7 @@ def test_strangers_cannot_move_the_robot_and_the_agent_role_can(
 
 def test_pug_run_secure_reaches_the_target_over_mutual_tls(tmp_path: Path) -> None:
     argv = ["run", "--secure", "--json", "--out", str(tmp_path), "--timeout", "45"]
-    args: argparse.Namespace = build_parser().parse_args(argv)
+    args: argparse.Namespace = parse_args(argv)
     out = io.StringIO()
     runner = Runner(args, out)
     assert runner.run() == 0, out.getvalue()

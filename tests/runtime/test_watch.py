@@ -6,7 +6,7 @@ import io
 from typing import Any
 
 from pug_agent.runtime.watch import Watcher, format_event, format_status, format_trace, query_status
-from pug_agent.transport.codec import EventMsg, StatusMsg, TopicCount, TraceItem, TraceMsg
+from pug_agent.transport.codec import EventMsg, LoopHealth, StatusMsg, TopicCount, TraceItem, TraceMsg
 from tests import routes
 from tests.transport.test_codec import PUB
 
@@ -41,20 +41,20 @@ def test_formats() -> None:
         publisher="test-1",
     )
     assert format_status(status) == [
-        "agent: up 2.5 s",
+        "agent: up 2.5 s, healthy",
         "  loop state: rate_hz 20, overruns 0",
         "  pug/R1/percepts: 5 accepted, 1 rejected (last: bad)",
     ]
 
 
 def test_status_shows_the_loops_that_are_not_healthy() -> None:
-    from pug_agent.transport.codec import LoopHealth
 
     status = StatusMsg(
         0,
         1.0,
         "agent",
         2.5,
+        {"state": {"rate_hz": 20.0}},
         health={
             "state": LoopHealth(),
             "belief": LoopHealth(),
@@ -64,10 +64,24 @@ def test_status_shows_the_loops_that_are_not_healthy() -> None:
         publisher=PUB,
     )
     assert format_status(status) == [
-        "agent: up 2.5 s",
-        "  healthy: belief state",
-        "  monitor: failing, 7 errors (last: RuntimeError: bug)",
-        "  on-percepts: ok, 1 errors (last: RecursionError: deep)",
+        "agent: up 2.5 s, UNHEALTHY (monitor (failing))",
+        "  loop state: rate_hz 20",
+        "  health: belief ok, monitor failing, on-percepts ok, state ok",  # the whole map
+        "    monitor: 7 errors, last: RuntimeError: bug",
+        "    on-percepts: 1 error, last: RecursionError: deep",
+    ]
+
+
+def test_a_loop_without_the_usual_figures_shows_its_own() -> None:
+    # the logger's writer has no rate or jitter: its line showed nothing before
+    status = StatusMsg(
+        0, 1.0, "log", 2.5, {"write": {"written": 120, "durable": 118, "dropped": 0}},
+        health={"write": LoopHealth()}, publisher=PUB,
+    )  # fmt: skip
+    assert format_status(status) == [
+        "log: up 2.5 s, healthy",
+        "  loop write: dropped 0, durable 118, written 120",
+        "  health: write ok",
     ]
 
 
