@@ -27,7 +27,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("kb", nargs="+", metavar="KB", help="knowledge files or folders of .lisp files")
     p.add_argument("--percepts", required=True, metavar="FILE", help="the starting percepts")
     p.add_argument(
-        "--threshold", type=float, default=0.5, metavar="X", help="veracity at which a belief is held"
+        "--threshold", type=float, default=0.5, metavar="X", help="veracity at which a belief is held (0.5)"
     )
     d = MotionParams()
     g = p.add_argument_group("motion planning")
@@ -42,7 +42,13 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help=f"rounds without improvement before halting ({d.patience})",
     )
-    g.add_argument("--max-rounds", type=int, default=d.max_rounds, metavar="N", help=f"({d.max_rounds})")
+    g.add_argument(
+        "--max-rounds",
+        type=int,
+        default=d.max_rounds,
+        metavar="N",
+        help=f"rounds of repair (each tries the candidates and keeps the best) at most ({d.max_rounds})",
+    )
     g.add_argument(
         "--max-intentions",
         type=int,
@@ -72,8 +78,15 @@ def _common(p: argparse.ArgumentParser) -> None:
     )
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("plan", help="find a motion plan (or with --task, task plans) by mental simulation")
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plan",
+        help="find a motion plan (or with --task, task plans) by mental simulation",
+        description="Plan from a percepts file by mental simulation: a motion plan (the intentions whose "
+        "simulated trajectory reaches the goals), or with --task sequences of motion plans.  Exit 0 when "
+        "the goals are reached (motion) or a plan of high enough utility is found (task), 1 when not, 2 "
+        "on bad input.  docs/planning.md",
+    )
     _common(p)
     t = p.add_argument_group("task planning")
     t.add_argument("--task", action="store_true", help="search sequences of motion plans")
@@ -110,7 +123,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=cmd_plan)
 
     q = sub.add_parser(
-        "plot", help="draw a planned trajectory as a PNG, PDF or SVG figure (needs matplotlib)"
+        "plot",
+        help="draw a planned trajectory as a PNG, PDF or SVG figure (needs matplotlib)",
+        description="Plan (or take --intentions), simulate, and draw the simulated trajectory among the "
+        "objects as a figure for a paper: PNG, PDF or SVG by the extension of --out.  Needs the plot "
+        "extra (matplotlib).",
     )
     _common(q)
     q.add_argument(
