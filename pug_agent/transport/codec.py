@@ -86,15 +86,45 @@ REJECTS: dict[str, str] = {
 AttrValue = float | str
 Number = int | float
 
+# The fields of every map on the wire: (all it may have, those it must have).  schemas/ is the contract;
+# tests/transport/test_codec_tables.py checks that these, and the limits above, say what it says.
+ENVELOPE = frozenset({"schema", "version", "publisher", "seq", "stamp"})
+FIELDS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
+    # the messages, by kind, besides the envelope
+    "percepts": (frozenset({"entities"}), frozenset({"entities"})),
+    "control": (frozenset({"robot", "controls", "percept_seq", "note"}), frozenset({"robot", "controls"})),
+    "world": (frozenset({"time", "entities"}), frozenset({"time", "entities"})),
+    "events": (frozenset({"kind", "source", "text", "data"}), frozenset({"kind", "source"})),
+    "trace": (frozenset({"level", "cycle", "items"}), frozenset({"level", "cycle"})),
+    "status": (
+        frozenset({"process", "uptime", "loops", "counters", "values", "health"}),
+        frozenset({"process", "uptime"}),
+    ),
+    # the maps inside them
+    "entity": (frozenset({"type", "id", "attributes"}), frozenset({"type", "id", "attributes"})),
+    "trace item": (frozenset({"kind", "name", "args", "values"}), frozenset({"kind", "name"})),
+    "topic count": (
+        frozenset({"accepted", "rejected", "last_reject", "reasons", "restarts"}),
+        frozenset({"accepted", "rejected"}),
+    ),
+    "loop health": (
+        frozenset({"state", "errors", "last_error", "last_error_stamp"}),
+        frozenset({"state", "errors"}),
+    ),
+}
 
-class MessageError(ValueError):
+
+class MessageError(PugError, ValueError):
     """A message value that breaks its schema (raised while building one); ``code`` is one of
-    :data:`REJECTS`."""
+    :data:`REJECTS`.  (A ``ValueError`` too, as a bad value is.)"""
 
     def __init__(self, reason: str, code: str = "type") -> None:
         super().__init__(reason)
         self.reason = reason
         self.code = code
+
+    def __str__(self) -> str:  # the reason alone, as a ValueError says it
+        return self.reason
 
 
 class DecodeError(PugError):
@@ -132,7 +162,7 @@ def brief(value: object) -> str:
         return repr(value) if bits <= 64 else f"<an integer of {bits} bits>"
     if cls is str or cls is bytes:
         n = len(value)  # type: ignore[arg-type]  # a str or bytes
-        head = repr(value[:_BRIEF])  # type: ignore[index]
+        head = repr(value[:_BRIEF])  # type: ignore[index]  # a str or bytes
         if len(head) > 60:  # escapes take up to 4 characters each
             head = head[:57] + "..."
         return head if n <= _BRIEF else f"{head}... ({n} {'characters' if cls is str else 'bytes'})"
@@ -166,7 +196,7 @@ def _check_depth(obj: object) -> None:
         level = [
             v
             for c in level
-            for v in (c.values() if c.__class__ is dict else c)  # type: ignore[attr-defined]
+            for v in (c.values() if c.__class__ is dict else c)
             if v.__class__ in nested
         ]
 
@@ -179,7 +209,7 @@ _VALID_NAMES_MAX = 4096
 
 def _name(value: object, where: str) -> str:
     if value.__class__ is str and value in _VALID_NAMES:
-        return value  # type: ignore[return-value]  # checked just above
+        return value
     if not isinstance(value, str):
         raise _fail(where, "a name (string)", value)
     if not 0 < len(value) <= MAX_NAME or not _NAME.fullmatch(value):
@@ -204,8 +234,8 @@ def _text(value: object, where: str) -> str:
 
 
 def _float(value: object, where: str) -> float:
-    if value.__class__ is float and math.isfinite(value):  # type: ignore[arg-type]  # a float
-        return value  # type: ignore[return-value]
+    if value.__class__ is float and math.isfinite(value):
+        return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _fail(where, "a number", value)
     try:
@@ -228,8 +258,8 @@ def _number(value: object, where: str) -> Number:
 
 def _count(value: object, where: str) -> int:
     """An integer from 0 to 2**63-1; a float with no fraction counts too (JSON Schema's "integer")."""
-    if value.__class__ is float and value.is_integer():  # type: ignore[attr-defined]  # a float
-        value = int(value)  # type: ignore[call-overload]  # finite: is_integer() is False for inf and NaN
+    if value.__class__ is float and value.is_integer():
+        value = int(value)
     if isinstance(value, bool) or not isinstance(value, int):
         raise _fail(where, "an integer", value)
     if not 0 <= value < 2**63:
@@ -262,17 +292,17 @@ def _seq(value: object, where: str, limit: int) -> tuple[Any, ...]:
 def _attrs(value: object, where: str | Callable[[], str]) -> Mapping[str, AttrValue]:
     """A map of names to numbers or names.  ``where`` may be a function, called only to report a fault
     (this is the hot path of every percept)."""
-    if value.__class__ is dict and len(value) <= MAX_ATTRIBUTES:  # type: ignore[arg-type]
+    if value.__class__ is dict and len(value) <= MAX_ATTRIBUTES:
         valid = _VALID_NAMES
         fast = True
-        for k, v in value.items():  # type: ignore[attr-defined]
+        for k, v in value.items():
             if k not in valid or not (
                 (v.__class__ is float and math.isfinite(v)) or (v.__class__ is str and v in valid)
             ):
                 fast = False
                 break
         if fast:
-            return MappingProxyType(dict(value))  # type: ignore[call-overload]
+            return MappingProxyType(dict(value))
     w = where() if callable(where) else where
     m = _map(value, w)
     return MappingProxyType({_name(k, f"{w} key"): _value(v, f"{w}.{k}") for k, v in m.items()})
@@ -352,7 +382,7 @@ def _wire_id(ident: EntityId) -> str | list[str]:
     return ident if isinstance(ident, str) else list(ident)
 
 
-_ENTITY_KEYS = {"type", "id", "attributes"}
+_ENTITY_KEYS = FIELDS["entity"][0]
 
 
 def _entities(value: object, where: str) -> tuple[EntityMsg, ...]:
@@ -365,7 +395,7 @@ def _entities(value: object, where: str) -> tuple[EntityMsg, ...]:
         else:
             if not (item.__class__ is dict and item.keys() == _ENTITY_KEYS):
                 m = _map(item, f"{where}[{i}]")
-                _keys(m, f"{where}[{i}]", _ENTITY_KEYS, _ENTITY_KEYS)
+                _keys(m, f"{where}[{i}]", *FIELDS["entity"])
             e = EntityMsg(item["type"], item["id"], item["attributes"])
         if (e.type, e.id) in seen:
             raise MessageError(f"{where}: entity {e.type} {_shown(e.id)} is given twice", "duplicate")
@@ -531,7 +561,7 @@ class TraceMsg:
         for i, item in enumerate(items):
             if not isinstance(item, TraceItem):
                 m = _map(item, f"items[{i}]")
-                _keys(m, f"items[{i}]", {"kind", "name", "args", "values"}, {"kind", "name"})
+                _keys(m, f"items[{i}]", *FIELDS["trace item"])
                 item = TraceItem(m["kind"], m["name"], m.get("args", ()), m.get("values", {}))
             out.append(item)
         _set(self, "items", tuple(out))
@@ -568,9 +598,6 @@ class TopicCount:
         }
 
 
-_COUNT_KEYS = {"accepted", "rejected", "last_reject", "reasons", "restarts"}
-
-
 HEALTH_STATES = ("ok", "failing", "stalled", "stopped", "failed")
 
 
@@ -598,9 +625,6 @@ class LoopHealth:
             "last_error": self.last_error,
             "last_error_stamp": self.last_error_stamp,
         }
-
-
-_HEALTH_FIELDS = {"state", "errors", "last_error", "last_error_stamp"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -637,7 +661,7 @@ class StatusMsg:
         for k, v in counters.items():
             if not isinstance(v, TopicCount):
                 m = _map(v, f"counters.{k}")
-                _keys(m, f"counters.{k}", _COUNT_KEYS, {"accepted", "rejected"})
+                _keys(m, f"counters.{k}", *FIELDS["topic count"])
                 v = TopicCount(
                     m["accepted"], m["rejected"], m.get("last_reject", ""), m.get("reasons", {}),
                     m.get("restarts", 0),
@@ -650,7 +674,7 @@ class StatusMsg:
         for k, v in health.items():
             if not isinstance(v, LoopHealth):
                 m = _map(v, f"health.{k}")
-                _keys(m, f"health.{k}", _HEALTH_FIELDS, {"state", "errors"})
+                _keys(m, f"health.{k}", *FIELDS["loop health"])
                 v = LoopHealth(
                     m["state"], m["errors"], m.get("last_error", ""), m.get("last_error_stamp", 0.0)
                 )
@@ -684,21 +708,11 @@ Message = PerceptsMsg | ControlMsg | WorldMsg | EventMsg | TraceMsg | StatusMsg
 _TYPES: dict[str, Any] = {
     t.KIND: t for t in (PerceptsMsg, ControlMsg, WorldMsg, EventMsg, TraceMsg, StatusMsg)
 }
-# kind -> (all fields, required fields) besides the envelope
-_FIELDS: dict[str, tuple[set[str], set[str]]] = {
-    "percepts": ({"entities"}, {"entities"}),
-    "control": ({"robot", "controls", "percept_seq", "note"}, {"robot", "controls"}),
-    "world": ({"time", "entities"}, {"time", "entities"}),
-    "events": ({"kind", "source", "text", "data"}, {"kind", "source"}),
-    "trace": ({"level", "cycle", "items"}, {"level", "cycle"}),
-    "status": ({"process", "uptime", "loops", "counters", "values", "health"}, {"process", "uptime"}),
-}
-_ENVELOPE = {"schema", "version", "publisher", "seq", "stamp"}
 _ATTR = {"entities": "items"}  # wire field -> dataclass field where they differ
 SCHEMAS: dict[str, str] = {k: t.SCHEMA for k, t in _TYPES.items()}  # kind -> schema name
 
 
-def _keys(m: Mapping[Any, Any], where: str, allowed: set[str], required: set[str]) -> None:
+def _keys(m: Mapping[Any, Any], where: str, allowed: frozenset[str], required: frozenset[str]) -> None:
     for k in m:
         if k not in allowed:
             raise MessageError(f"{where}: unknown field {brief(k)}", "field")
@@ -746,8 +760,8 @@ def from_wire(kind: str, obj: object) -> Message:
     version = m.get("version")
     if isinstance(version, bool) or version != VERSION:
         raise MessageError(f"version: expected {VERSION}, got {brief(version)}", "schema")
-    allowed, required = _FIELDS[kind]
-    _keys(m, cls.SCHEMA, allowed | _ENVELOPE, required | _ENVELOPE)
+    allowed, required = FIELDS[kind]
+    _keys(m, cls.SCHEMA, allowed | ENVELOPE, required | ENVELOPE)
     body = {_ATTR.get(k, k): v for k, v in m.items() if k not in ("schema", "version")}
     msg: Message = cls(**body)
     return msg
