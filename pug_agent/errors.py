@@ -1,4 +1,4 @@
-"""One error hierarchy for pug.
+"""One error hierarchy for pug: every error class of the package is a :class:`PugError`.
 
 A :class:`PugError` with a :class:`Span` renders as ``FILE:LINE:COL: error: MESSAGE``
 followed by the source line and a caret, like a compiler.  Errors found while
@@ -150,5 +150,5 @@ def _error_order(error: PugError) -> tuple[str, int]:
     return (error.span.source.name, error.span.start)
 
 
-class InternalError(Exception):
-    """A bug in pug itself, never a user's mistake."""
+class InternalError(PugError):
+    """A bug in pug itself, never a user's mistake: the command line says so and exits 1, not 2."""
