@@ -35,13 +35,13 @@ def id_builder(pattern: IdPattern, plan: MatchPlan) -> Callable[[list[object]], 
     """A function of the environment giving the id a pattern names."""
     terms = pattern.terms
     if all(isinstance(t, ex.Var) for t in terms):
-        idx = [plan.slots[t.name] for t in terms]  # type: ignore[union-attr]
+        idx = [plan.slots[t.name] for t in terms]  # type: ignore[union-attr]  # every term is a Var (the all() above)
         if not pattern.compound:
             (i,) = idx
-            return lambda e: e[i]  # type: ignore[return-value]
+            return lambda e: e[i]  # type: ignore[return-value]  # the slot holds an id part (a str)
         if len(idx) == 2:
             i, j = idx
-            return lambda e: (e[i], e[j])  # type: ignore[return-value]
+            return lambda e: (e[i], e[j])  # type: ignore[return-value]  # two id parts: a compound id
     getters = []
     for t in pattern.terms:
         if isinstance(t, ex.Const):
@@ -51,11 +51,11 @@ def id_builder(pattern: IdPattern, plan: MatchPlan) -> Callable[[list[object]], 
             i = plan.slots[t.name]
             getters.append(lambda e, i=i: e[i])
     if not pattern.compound:
-        return getters[0]  # type: ignore[return-value]
+        return getters[0]
     if len(getters) == 2:
         g0, g1 = getters
-        return lambda e: (g0(e), g1(e))  # type: ignore[return-value]
-    return lambda e: tuple(g(e) for g in getters)  # type: ignore[misc]
+        return lambda e: (g0(e), g1(e))
+    return lambda e: tuple(g(e) for g in getters)
 
 
 def attr_builder(pattern: Pattern, plan: MatchPlan) -> tuple[tuple[str, ex.Compiled], ...]:
@@ -122,7 +122,7 @@ class CompiledConcept:
             key = (predicate, ident)
             old = out.get(key)
             if old is None or v > old.veracity or (v == old.veracity and _later(attrs, old.attrs)):
-                out[key] = Entity(predicate, ident, attrs, v)  # type: ignore[arg-type]
+                out[key] = Entity(predicate, ident, attrs, v)
 
         for message in self.plan.run(memory, self.plan.new_env(), emit):
             diagnostics.append(Diagnostic(self.where, f"concept {predicate}: {message}"))

@@ -170,7 +170,7 @@ def parse_percepts(text: str, name: str = "<percepts>") -> list[Entity]:
     return _percepts(read_text(text, name))
 
 
-def _percepts(nodes: list) -> list[Entity]:  # type: ignore[type-arg]
+def _percepts(nodes: list) -> list[Entity]:
     builder = Builder()
     forms = builder.percepts(nodes)
     errors: list[PugError] = list(builder.errors)

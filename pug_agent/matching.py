@@ -116,12 +116,12 @@ class MatchPlan:
             lookup: Callable[[list[Any]], EntityId]
             if not pattern.compound:
                 g = getters[0]
-                lookup = g  # type: ignore[assignment]
+                lookup = g  # type: ignore[assignment]  # one id part's getter gives the id itself
             elif len(getters) == 2:
                 g0, g1 = getters
-                lookup = lambda e: (g0(e), g1(e))  # type: ignore[assignment,return-value]
+                lookup = lambda e: (g0(e), g1(e))  # type: ignore[assignment,return-value]  # two id parts: a compound id
             else:
-                lookup = lambda e: tuple(g(e) for g in getters)  # type: ignore[assignment,misc]
+                lookup = lambda e: tuple(g(e) for g in getters)  # type: ignore[misc]  # id parts are str; the getters are typed Any
             return IdOp(lookup, (), pattern.compound)
         ops = []
         for t in terms:

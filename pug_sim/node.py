@@ -224,7 +224,7 @@ class SimNode:
             text = f"{self.topics.robot} reaches {e.object}"
         self._event(e.kind, text, {"object": e.object, "distance": e.distance})
 
-    def _publish(self, obs: list) -> None:  # type: ignore[type-arg]
+    def _publish(self, obs: list) -> None:
         stamp = time.time()
         pub = self.publisher
         self._percepts_pub.put(encode(PerceptsMsg.of(self._next("percepts"), stamp, obs, publisher=pub)))

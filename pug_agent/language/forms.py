@@ -160,7 +160,7 @@ class Builder:
             return None
         if head is None:
             return None
-        return Motive(head, conditions, tests, utility, type_node.name, span)  # type: ignore[arg-type]
+        return Motive(head, conditions, tests, utility, type_node.name, span)  # type: ignore[arg-type]  # one of MOTIVE_TYPES, checked above
 
     def _named_head(self, node: SList, word: str) -> tuple[str, tuple[ex.Var, ...]] | None:
         first = node.items[0] if node.items else None
@@ -332,7 +332,7 @@ class Builder:
         return None
 
     def expr(self, node: Node, bound: set[str], *, allow_mismatch: bool = False) -> ex.Expr:
-        expr = ex.build(node, self.errors, allow_mismatch=allow_mismatch)  # type: ignore[arg-type]
+        expr = ex.build(node, self.errors, allow_mismatch=allow_mismatch)
         for v in ex.variables(expr):
             if v.name not in bound:
                 self.error(f"unbound variable {v.name}", v.span)

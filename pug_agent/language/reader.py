@@ -110,7 +110,7 @@ def brief(node: Node, width: int = 60) -> str:
 _UNSET = "\x00"  # a token no text can produce: disables sexpdata's nil/t/false
 
 
-class _SpanParser(sexpdata.Parser):  # type: ignore[misc]  # sexpdata ships no type hints
+class _SpanParser(sexpdata.Parser):
     """sexpdata's parser, keeping spans.  It only ever sees text that :func:`check_text` passed, so
     brackets balance, strings end and nesting is bounded."""
 

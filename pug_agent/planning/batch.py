@@ -506,7 +506,7 @@ class BatchSimulator:
                         if self.motive_unique[mi]:
                             best[:, m.inst] = scored
                         else:
-                            np.maximum.at(best, (slice(None), m.inst), scored)  # type: ignore[arg-type]
+                            np.maximum.at(best, (slice(None), m.inst), scored)  # type: ignore[arg-type]  # numpy's stubs take no tuple with a slice as ufunc.at's index
                         matched = best > -np.inf
                         best = np.where(matched, best, 0.0)
                     if m.achievement:

@@ -175,20 +175,20 @@ def ground(
                     elif isinstance(term.value, str):
                         ok = False
                     else:
-                        chk.append((int(v), cols.const(float(term.value))))  # type: ignore[arg-type,call-overload]
+                        chk.append((int(v), cols.const(float(term.value))))  # type: ignore[call-overload]  # v is a column index (kind col)
                 elif term.name in new:
                     (k1, v1), (k2, v2) = new[term.name], have
                     if k1 == "static" and k2 == "static":
                         ok = v1 == v2
                     elif k1 == "col" and k2 == "col":
-                        chk.append((int(v1), int(v2)))  # type: ignore[call-overload]
+                        chk.append((int(v1), int(v2)))  # type: ignore[call-overload]  # both are column indices (kind col)
                     elif k1 == "col" or k2 == "col":
                         num = v2 if k1 == "col" else v1
                         if isinstance(num, str):
                             ok = False
                         else:
                             c = v1 if k1 == "col" else v2
-                            chk.append((int(c), cols.const(float(num))))  # type: ignore[arg-type, call-overload]
+                            chk.append((int(c), cols.const(float(num))))  # type: ignore[arg-type, call-overload]  # a column index and a number (a str was ruled out)
                 else:
                     new[term.name] = have
                 if not ok:
@@ -219,7 +219,7 @@ def ground(
                 raise GroundingError(f"{v} is a number in some matches and a string in others")
             for env, _, _ in matches:
                 if env[v][0] == "static":
-                    env[v] = ("col", cols.const(float(env[v][1])))  # type: ignore[arg-type]
+                    env[v] = ("col", cols.const(float(env[v][1])))  # type: ignore[arg-type]  # a number: strings were refused above
             kinds = {"col"}
         kinds_of[v] = kinds
     # numeric variables take the first slots, so one gather fills them in order
@@ -324,7 +324,7 @@ def make_id(pattern: IdPattern, static: dict[str, object]) -> EntityId:
         parts.append(t.value if isinstance(t, ex.Const) else static.get(t.name))
     if any(not isinstance(p, str) for p in parts):
         raise GroundingError("an id built from a number")
-    return tuple(parts) if pattern.compound else parts[0]  # type: ignore[return-value,arg-type]
+    return tuple(parts) if pattern.compound else parts[0]  # type: ignore[return-value,arg-type]  # every part is a str, checked above
 
 
 def full_shape(x: Any, b: int, n: int) -> Arr:
