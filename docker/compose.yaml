@@ -3,6 +3,8 @@
 #   docker-compose -f docker/compose.yaml up --build       (Compose v1; `docker compose` with the v2 plugin)
 #   docker-compose -f docker/compose.yaml ps               (each daemon's health: `pug status --check`)
 #   docker-compose -f docker/compose.yaml run --rm tools log stats /logs/R1.mcap
+#   docker-compose -f docker/compose.yaml run --rm tools status --connect tcp/agent:7447   (every process:
+#       a tool is a Zenoh client, and the daemon it connects to answers for all it is linked to)
 #   docker-compose -f docker/compose.yaml down             (stops and removes them; the log volume stays)
 #
 # Zenoh peers, multicast scouting off, explicit endpoints by service name: every service listens on
