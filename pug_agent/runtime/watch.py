@@ -142,7 +142,11 @@ class Watcher:
             self._say(
                 f"{', '.join(here)} of {robot} here" if here else f"no process of {robot} here yet: waiting"
             )
-            self.alive_sub = session.liveliness().declare_subscriber(self.topics.alive_all, self._on_alive)
+            # with history, so that no token that comes between the get and the subscriber is missed
+            # (those already said are not said again)
+            self.alive_sub = session.liveliness().declare_subscriber(
+                self.topics.alive_all, self._on_alive, history=True
+            )
 
     def _say(self, text: str) -> None:
         if self.note is not None:
