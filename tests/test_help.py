@@ -20,6 +20,11 @@ def _shown(default: object) -> list[str]:
     return [str(default)]
 
 
+def test_every_command_is_looked_at() -> None:
+    names = {" ".join(n.path) for n in COMMANDS}
+    assert {"agent", "sim", "log record", "status", "watch", "router", "plan", "secure init", "run"} <= names
+
+
 @pytest.mark.parametrize("node", COMMANDS, ids=[" ".join(n.path) for n in COMMANDS])
 def test_every_command_has_a_description(node: Parser) -> None:
     assert node.description and len(node.description) > 40, f"pug {' '.join(node.path)}"
