@@ -39,6 +39,10 @@ def test_version_is_the_distribution_s(capsys: pytest.CaptureFixture[str]) -> No
     assert pug_agent.__version__ != "0+unknown"  # the installed distribution's
 
 
+def test_every_command_is_looked_at() -> None:
+    assert {("agent",), ("log", "record"), ("status",), ("router",), ("run",)} <= set(leaf_commands())
+
+
 @pytest.mark.parametrize("command", leaf_commands(), ids=" ".join)
 def test_every_command_takes_verbosity_and_settings(
     command: tuple[str, ...], capsys: pytest.CaptureFixture[str]
