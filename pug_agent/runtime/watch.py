@@ -127,6 +127,7 @@ class Watcher:
         self.width = width
         self.lines = 0
         self.done = threading.Event()
+        self.pipe_closed = False  # the reader of ``out`` went away (on Zenoh's thread: said to the caller)
         self.counters = Counters()
         self._lock = threading.Lock()
         self.present: set[str] = set()
@@ -180,7 +181,12 @@ class Watcher:
         with self._lock:
             if self.done.is_set():
                 return
-            print(line, file=self.out, flush=True)
+            try:
+                print(line, file=self.out, flush=True)
+            except BrokenPipeError:  # the reader went away (`pug watch | head`): stop, as Unix tools do
+                self.pipe_closed = True
+                self.done.set()
+                return
             self.lines += 1
             if self.count and self.lines >= self.count:
                 self.done.set()
@@ -366,6 +372,8 @@ def cmd_watch(args: argparse.Namespace) -> int:
             while not stop.is_set() and not w.done.is_set() and time.monotonic() < end:
                 w.done.wait(min(0.2, max(0.0, end - time.monotonic())))
             w.close()
+        if w.pipe_closed:
+            raise BrokenPipeError  # on the main thread, where pug's main() ends it quietly (exit 141)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -100,3 +100,26 @@ def test_json_lines_and_who_is_here(sessions: Any, robot_kb: Any) -> None:
         node.stop()
     assert notes.wait_for("pug watch: agent of R1 is gone\n")  # its token withdrawn at stop
     watcher.close()
+
+
+class ClosedPipe(io.StringIO):
+    """stdout whose reader went away (``pug watch | head``)."""
+
+    def write(self, text: str) -> int:
+        raise BrokenPipeError(32, "Broken pipe")
+
+
+def test_a_closed_pipe_stops_the_watch(sessions: Any, robot_kb: Any) -> None:
+    # the line is printed on Zenoh's thread: the watcher stops and tells its caller, whose main() then
+    # ends quietly with 141 (as for every other command's output into a closed pipe)
+    agent_session, test_session = sessions
+    watcher = Watcher(test_session, "R1", ClosedPipe(), ("beliefs",), False)
+    node = start_node(agent_session, robot_kb)
+    feeder = Feeder(test_session)
+    try:
+        assert watcher.done.wait(20.0)
+        assert watcher.pipe_closed and watcher.lines == 0
+    finally:
+        feeder.close()
+        node.stop()
+        watcher.close()
