@@ -41,7 +41,7 @@ def scalar_backend(kb: KnowledgeBase) -> ScalarBackend:
     got = kb._compiled.get("scalar")
     if got is None:
         got = kb._compiled["scalar"] = ScalarBackend(kb.program())
-    return got  # type: ignore[return-value]
+    return got  # type: ignore[return-value]  # the cache holds this backend under this key only
 
 
 def columnar_backend(kb: KnowledgeBase) -> ColumnarBackend:
@@ -49,7 +49,7 @@ def columnar_backend(kb: KnowledgeBase) -> ColumnarBackend:
     got = kb._compiled.get("columnar")
     if got is None:
         got = kb._compiled["columnar"] = ColumnarBackend(kb.program())
-    return got  # type: ignore[return-value]
+    return got  # type: ignore[return-value]  # the cache holds this backend under this key only
 
 
 class UtilitiesPhase:

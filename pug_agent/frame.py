@@ -117,7 +117,7 @@ class Frame(Sequence[Entity]):
                         col = names.get(k)
                         if col is None:
                             col = names[k] = [-1] * n
-                        col[i] = code(v)  # type: ignore[arg-type]
+                        col[i] = code(v)
                     else:
                         got = numbers.get(k)
                         if got is None:

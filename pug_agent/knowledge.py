@@ -60,7 +60,7 @@ class KnowledgeBase:
             if errors:
                 raise ErrorList(errors)
             self._compiled["program"] = got
-        return got  # type: ignore[return-value]
+        return got  # type: ignore[return-value]  # the cache holds the program under this key only
 
     def control_attrs(self) -> dict[str, tuple[str, ...]]:
         """Declared control attributes by entity type, in declaration order."""
@@ -190,7 +190,7 @@ def parse_percepts(text: str, name: str = "<percepts>") -> list[Entity]:
     return _percepts(read_text(text, name))
 
 
-def _percepts(nodes: list) -> list[Entity]:  # type: ignore[type-arg]
+def _percepts(nodes: list) -> list[Entity]:
     builder = Builder()
     forms = builder.percepts(nodes)
     errors: list[PugError] = list(builder.errors)

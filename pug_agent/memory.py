@@ -65,14 +65,14 @@ def check_percepts(percepts: Iterable[Entity]) -> list[Entity]:
     :class:`PerceptList` is returned as it is.
     """
     if percepts.__class__ is PerceptList:
-        return percepts  # type: ignore[return-value]
+        return percepts
     out = percepts if isinstance(percepts, list) else list(percepts)
     fixed: dict[int, Entity] = {}
     for n, e in enumerate(out):
         for k, v in e.attrs.items():
             c = v.__class__
             if c is float:
-                if v - v == 0.0:  # type: ignore[operator]  # v is a float here
+                if v - v == 0.0:  # v is a float here
                     continue
             elif c is str:
                 continue

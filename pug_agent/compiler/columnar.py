@@ -85,7 +85,7 @@ def full(x: Any, b: int, n: int) -> Arr:
     """``x`` (an array or a number or truth value) as a (b, n) array (itself when it is one)."""
     if x.__class__ is np.ndarray:
         if x.shape == (b, n):
-            return x  # type: ignore[no-any-return]  # an array, as just checked
+            return x  # an array, as just checked
         out = np.empty((b, n), dtype=x.dtype)
     else:
         out = np.empty((b, n), dtype=bool if isinstance(x, (bool, np.bool_)) else float)
@@ -248,8 +248,8 @@ class Instances:
             values = self.vocab.values
             cols = [[values[c] for c in col.tolist()] for col in self.parts.T]
             got = [tuple(p) for p in zip(*cols, strict=True)] if self.compound else (cols[0] if cols else [])
-            self._ids = got  # type: ignore[assignment]
-        return got  # type: ignore[return-value]
+            self._ids = got
+        return got
 
 
 def id_parts(spec: ir.IdSpec, mem: Member, vocab: Any) -> list[Arr] | None:
@@ -723,7 +723,7 @@ class Grounding:
         n = inst.n
         parts = inst.parts if inst.compound else None
         codes = inst.parts[:, 0] if not inst.compound and n else np.zeros(n, dtype=np.int64)
-        src = Source(inst.pred, _LazyIds(inst), codes, parts)  # type: ignore[arg-type]
+        src = Source(inst.pred, _LazyIds(inst), codes, parts)  # type: ignore[arg-type]  # the lazy ids read as the list they stand for
         src.veracity = layout.block(np.zeros(n))
         src.exists = layout.block(np.zeros(n))
         attrs = {}
@@ -845,7 +845,7 @@ class Grounding:
             del level
             per_pred: dict[str, tuple[list[Arr], list[Arr], list[list[Arr]]]] = {}
             for run in runs:
-                outs = run.run(w, threshold, codes)  # type: ignore[arg-type]
+                outs = run.run(w, threshold, codes)  # type: ignore[arg-type]  # the codes table is read-only here
                 for mem, (values, ok, bad) in zip(run.members, outs, strict=True):
                     vs, oks, attrs = per_pred.setdefault(mem.rule.name, ([], [], []))
                     vs.append(values[0])
@@ -868,7 +868,7 @@ class Grounding:
                     detail.instances[pred] = (top, exists, out_attrs, choice)
         motives: dict[int, tuple[Arr, Arr, list[Arr], Arr | None]] = {}
         for run in self.motives:
-            outs = run.run(w, threshold, codes)  # type: ignore[arg-type]
+            outs = run.run(w, threshold, codes)  # type: ignore[arg-type]  # the codes table is read-only here
             for mem, (values, ok, bad) in zip(run.members, outs, strict=True):
                 inst = self.motive_inst[mem.rule.index]
                 motives[mem.rule.index] = best(inst, [values[0]], [ok], [values[1:]], {}, b)
@@ -879,14 +879,14 @@ class Grounding:
         oks = []
         ctl_parts = []
         for (run, which), lands in zip(self.skills, self.skill_outs, strict=True):
-            ((values, ok, bad),) = run.run(w, threshold, codes)  # type: ignore[arg-type]
+            ((values, ok, bad),) = run.run(w, threshold, codes)  # type: ignore[arg-type]  # the codes table is read-only here
             weight = include[:, which]
             ok = np.logical_and(ok, weight > 0)
             oks.append(ok)
             if detail is not None:
                 (mem,) = run.members
                 detail.failure(self, run, mem, bad, w, threshold, codes)
-                detail.skills.append((run, which, values, ok, full(1.0 - read(w, run.mismatch), b, run.n)))  # type: ignore[arg-type]
+                detail.skills.append((run, which, values, ok, full(1.0 - read(w, run.mismatch), b, run.n)))  # type: ignore[arg-type]  # the row of the detail is built from the same run
             for k, keep, _ in lands:
                 if len(keep) == run.n:
                     ctl_parts.append(np.where(ok, values[k] * weight, 0.0))
@@ -915,7 +915,7 @@ class Grounding:
         # predictions
         chg_parts = []
         for run, per_member in zip(self.processes, self.change_outs, strict=True):
-            outs_ = run.run(wc, threshold, codes)  # type: ignore[arg-type]
+            outs_ = run.run(wc, threshold, codes)  # type: ignore[arg-type]  # the codes table is read-only here
             for mem, (values, ok, bad), per_output in zip(run.members, outs_, per_member, strict=True):
                 if detail is not None:
                     detail.failure(self, run, mem, bad, wc, threshold, codes)
@@ -1276,7 +1276,7 @@ class _Report:
             self.diagnostics,
             stores=stores,
             wm=None,
-            origin=g.backend,  # type: ignore[arg-type]
+            origin=g.backend,
         )
         bests = [_MotiveStore(g, r.index, st.motives.get(r.index)) for r in program.motives]
         motives = program.motives
@@ -1287,7 +1287,7 @@ class _Report:
             rec = store.get(key[1]) if store is not None else None
             return None if rec is None else rec[1]
 
-        entries = lambda: ref.utility_entries(motives, bests, self.ledger, attrs_of)  # type: ignore[arg-type]
+        entries = lambda: ref.utility_entries(motives, bests, self.ledger, attrs_of)
         results, controls = self._intentions(stores)
         if self.record or g.lacking:
             predictions, changes = self._changes()
@@ -1309,7 +1309,7 @@ class _Report:
             nxt,
             new_ledger,
             self.diagnostics,
-            totals,  # type: ignore[arg-type]
+            totals,
         )
 
     def _payments(self) -> Ledger:
@@ -1349,8 +1349,8 @@ class _Report:
     def _position(self, t: str, row: int) -> int:
         pos = getattr(self, "_pos", None)
         if pos is None:
-            pos = self._pos = {key: i for i, key in enumerate(self.g.frame.order)}  # type: ignore[attr-defined]
-        return pos[(t, row)]  # type: ignore[no-any-return]
+            pos = self._pos = {key: i for i, key in enumerate(self.g.frame.order)}
+        return pos[(t, row)]
 
     def _failures(self) -> None:
         """Diagnostics of the matches that failed, from the reference on those very entities."""
@@ -1363,7 +1363,7 @@ class _Report:
             for j in np.flatnonzero(bad[0]).tolist():
                 controlled = rule.kind is ir.Kind.PROCESS
                 ents = [
-                    self._entity(src, int(rows[j]), w, controlled)  # type: ignore[arg-type]
+                    self._entity(src, int(rows[j]), w, controlled)  # type: ignore[arg-type]  # the working arrays are what _entity reads
                     for src, rows in zip(run.join.sources, run.join.rows, strict=True)
                 ]
                 env: list[Any] = [None] * len(rule.slots)
@@ -1485,7 +1485,7 @@ class _Report:
                 env_args = [a[n] for a in args]
                 ref.add_changes(
                     changes, preds if self.record else None, rule, _ArgsEnv(rule, env_args), produced
-                )  # type: ignore[arg-type]
+                )
         return preds, changes
 
 
@@ -1522,7 +1522,7 @@ class _Lazy(Mapping[Any, Any]):
         return repr(self._all())
 
 
-class _ArgsEnv(list):  # type: ignore[type-arg]
+class _ArgsEnv(list):
     """An environment in which only a rule's arguments are known (what a prediction records)."""
 
     def __init__(self, rule: ir.Rule, values: list[Any]) -> None:
@@ -1573,15 +1573,15 @@ def _row_index(table: Any) -> dict[EntityId, int]:
     if got is None:
         got = {ident: i for i, ident in enumerate(table.ids)}
         table._rows = got
-    return got  # type: ignore[no-any-return]
+    return got
 
 
 def _ident_index(inst: Instances) -> dict[EntityId, int]:
     got = getattr(inst, "_index", None)
     if got is None:
         got = {ident: i for i, ident in enumerate(inst.ids)}
-        inst._index = got  # type: ignore[attr-defined]
-    return got  # type: ignore[no-any-return]
+        inst._index = got  # type: ignore[attr-defined]  # a cache kept on the instances, not a declared field
+    return got
 
 
 class _InstanceStore(Mapping[EntityId, tuple[float, dict[str, AttrValue]]]):
@@ -1608,7 +1608,7 @@ class _InstanceStore(Mapping[EntityId, tuple[float, dict[str, AttrValue]]]):
                 attrs: dict[str, AttrValue] = {}
                 for name in head:
                     if name in inst.static:
-                        attrs[name] = values[names[name][n]]  # type: ignore[assignment]
+                        attrs[name] = values[names[name][n]]
                     else:
                         attrs[name] = cols[inst.numeric.index(name)][n]
                 got[inst.ids[i]] = (top[n], attrs)
@@ -1625,7 +1625,7 @@ class _InstanceStore(Mapping[EntityId, tuple[float, dict[str, AttrValue]]]):
         got = self.get(key)
         if got is None:
             raise KeyError(key)
-        return got  # type: ignore[no-any-return]
+        return got
 
     def __iter__(self) -> Iterator[EntityId]:
         return iter(self._all())
@@ -1668,7 +1668,7 @@ class _MotiveStore(_InstanceStore):
                 attrs: dict[str, AttrValue] = {}
                 for name, _ in rule.head.attrs:
                     if name in inst.static:
-                        attrs[name] = values[int(inst.static[name][i])]  # type: ignore[assignment]
+                        attrs[name] = values[int(inst.static[name][i])]  # type: ignore[assignment]  # static columns hold attribute values
                     else:
                         attrs[name] = cols[inst.numeric.index(name)][n]
                 got[inst.ids[i]] = (top[n], attrs)

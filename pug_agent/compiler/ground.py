@@ -154,7 +154,7 @@ def compound_parts(table: Table, vocab: Vocabulary) -> Arr | None:
     with the table, which the frames a cycle derives from it share."""
     have: Any = getattr(table, "_parts", False)
     if have is not False:
-        return have  # type: ignore[no-any-return]
+        return have
     got = _compound_parts(table, vocab)
     table._parts = got  # type: ignore[attr-defined]  # a cache, not a field
     return got
@@ -165,7 +165,7 @@ def _compound_parts(table: Table, vocab: Vocabulary) -> Arr | None:
     if len(shapes) > 1:
         raise Unsupported(f"ids of {table.type} of different shapes")
     if shapes != {0} and shapes:
-        return np.array([[vocab.code(p) for p in ident] for ident in table.ids], dtype=np.int64)  # type: ignore[union-attr]
+        return np.array([[vocab.code(p) for p in ident] for ident in table.ids], dtype=np.int64)
     return None
 
 
@@ -352,7 +352,7 @@ def member(rule: ir.Rule, j: Join, layout: Layout, vocab: Vocabulary) -> Member:
                 places[t.slot] = ("attr", k, name)
             elif t.op is ir.Op.CONST:
                 if kind == NUM and not isinstance(t.value, str):
-                    equal.append((where, np.full(n, layout.const(float(t.value)), dtype=np.int64)))  # type: ignore[arg-type]
+                    equal.append((where, np.full(n, layout.const(float(t.value)), dtype=np.int64)))  # type: ignore[arg-type]  # a numeric constant, not a name, on this branch
                 elif kind == STATIC and isinstance(t.value, str):
                     static &= where == vocab.find(t.value)
                 else:
@@ -443,5 +443,5 @@ def decode(spec: ir.IdSpec, mem: Member, vocab: Vocabulary, at: Arr) -> list[Ent
         else:
             cols.append([values[c] for c in mem.codes[t.slot][at].tolist()])
     if spec.compound:
-        return [tuple(p) for p in zip(*cols, strict=True)]  # type: ignore[misc]
-    return cols[0]  # type: ignore[return-value]
+        return [tuple(p) for p in zip(*cols, strict=True)]
+    return cols[0]

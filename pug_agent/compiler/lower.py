@@ -290,7 +290,7 @@ def fold(call: ir.Call) -> ir.Expr:
     """A call of constants is its value, computed at load time (unless it fails: that is for run time)."""
     if not all(isinstance(a, ir.Const) for a in call.args):
         return call
-    values = [a.value for a in call.args]  # type: ignore[union-attr]
+    values = [a.value for a in call.args]  # type: ignore[union-attr]  # every argument was just checked to be a constant
     fn = call.fn
     if fn.arg is NUM and not all(is_number(v) for v in values):
         return call

@@ -65,7 +65,7 @@ def bound(e: ir.Expr) -> float:
         divisors = args[1:] if len(args) > 1 else ()
         if len(args) == 1 or not all(isinstance(d, ir.Const) and d.value != 0.0 for d in divisors):
             return math.inf
-        return bs[0] / math.prod(abs(d.value) for d in divisors)  # type: ignore[union-attr,arg-type]
+        return bs[0] / math.prod(abs(d.value) for d in divisors)  # type: ignore[union-attr,arg-type]  # the divisors were just checked to be nonzero constants
     if name in ("abs", "min", "max"):
         return max(bs)
     if name == "sign":

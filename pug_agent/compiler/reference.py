@@ -299,16 +299,16 @@ def utility_entries(
                 have = attrs_of(key)
                 entry = entries[key] = UtilityEntry(key, dict(have) if have is not None else attrs)
             if not rule.achievement:
-                entry.contributions.append(Contribution(motive, u))  # type: ignore[arg-type]
+                entry.contributions.append(Contribution(motive, u))  # type: ignore[arg-type]  # the IR rule stands for the motive in its contributions
                 entry.utility += u
             elif (rule.index, key) in paid:
-                entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]
+                entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]  # the IR rule stands for the motive in its contributions
             elif u != 0.0:
-                entry.contributions.append(Contribution(motive, u, paid_now=True))  # type: ignore[arg-type]
+                entry.contributions.append(Contribution(motive, u, paid_now=True))  # type: ignore[arg-type]  # the IR rule stands for the motive in its contributions
                 entry.utility += u
             else:
                 entry.pending_achievement = True
-                entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]
+                entry.contributions.append(Contribution(motive, 0.0))  # type: ignore[arg-type]  # the IR rule stands for the motive in its contributions
     return entries
 
 
@@ -637,7 +637,7 @@ def apply_changes(
             attrs = dict(p.attrs)
             for attr, d in delta.items():
                 old = attrs.get(attr, 0.0)
-                new = (old if is_number(old) else 0.0) + d  # type: ignore[operator]
+                new = (old if is_number(old) else 0.0) + d  # type: ignore[operator]  # is_number narrows old to a float
                 if math.isfinite(new):
                     attrs[attr] = new
                 elif diagnostics is not None:

@@ -52,7 +52,7 @@ def slow_concept(
 def slow_motive(
     rule: ir.Rule, k: int, env: list[Any], w: WorkingMemory, d: list[Diagnostic], b: Store
 ) -> None:
-    for e in ref.resume(rule, k, env, w, d):  # type: ignore[arg-type]
+    for e in ref.resume(rule, k, env, w, d):  # type: ignore[arg-type]  # the store is the memory protocol resume reads
         try:
             ident, u, attrs = ref.motive_instance(rule, e)
         except MatchError as f:
@@ -75,7 +75,7 @@ def slow_skill(
         rec = target.get(key[1])
         return 0.0 if rec is None else rec[0]
 
-    for e in ref.resume(rule, k, env, w, d):  # type: ignore[arg-type]
+    for e in ref.resume(rule, k, env, w, d):  # type: ignore[arg-type]  # the store is the memory protocol resume reads
         try:
             mismatch, produced = ref.skill_match(rule, e, veracity)
         except MatchError as f:
@@ -93,7 +93,7 @@ def slow_process(
     totals: Changes,
     predictions: list[Prediction] | None,
 ) -> None:
-    for e in ref.resume(rule, k, env, w, d):  # type: ignore[arg-type]
+    for e in ref.resume(rule, k, env, w, d):  # type: ignore[arg-type]  # the store is the memory protocol resume reads
         try:
             produced = ref.outputs_of(rule, e, "change")
         except MatchError as f:
@@ -764,7 +764,7 @@ class ScalarBackend:
         scope["SK"] = {name: scope[fn] for name, fn in skills.items()}
         scope[dispatch].update(
             {
-                name: (scope[fn], self.store_index.get(program.skills[name].target.type, -1))  # type: ignore[union-attr]
+                name: (scope[fn], self.store_index.get(program.skills[name].target.type, -1))  # type: ignore[union-attr]  # a skill's target is always set once lowered
                 for name, fn in skills.items()
             }
         )
@@ -882,7 +882,7 @@ class ScalarBackend:
         """This backend's working memory and stores for ``state``, made from its entities if
         another backend inferred it."""
         if state.origin is self and state.wm is not None and state.stores is not None:
-            return state.wm, state.stores  # type: ignore[return-value]
+            return state.wm, state.stores  # type: ignore[return-value]  # states this backend made hold its own memory
         w = WorkingMemory(state.memory)
         stores: dict[str, Store] = {p: {} for p in self.preds}
         for (pred, ident), inst in state.instances.items():

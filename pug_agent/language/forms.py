@@ -160,7 +160,7 @@ class Builder:
             return None
         if head is None:
             return None
-        return Motive(head, conditions, tests, utility, type_node.name, span)  # type: ignore[arg-type]
+        return Motive(head, conditions, tests, utility, type_node.name, span)  # type: ignore[arg-type]  # one of MOTIVE_TYPES, checked above
 
     def _named_head(self, node: SList, word: str) -> tuple[str, tuple[ex.Var, ...]] | None:
         first = node.items[0] if node.items else None

@@ -213,7 +213,7 @@ class BatchEvaluator:
                     negative,
                     pending,
                     applicable,
-                    self.backend.percepts_at(g, out["final_w"][b]),  # type: ignore[arg-type]
+                    self.backend.percepts_at(g, out["final_w"][b]),
                     Ledger(paid),
                     "gave up" if out["gave_up"][b] else ("horizon" if out["alive"][b] else "goals"),
                 )
