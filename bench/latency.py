@@ -7,10 +7,14 @@
    ``pug_sim`` sends them): back to back, and paced at 20, 50 and 100 Hz.
 2. The agent's reaction time: from a percept's publication to the arrival back
    of the first control computed from it (``percept_seq``), with ``pug agent``
-   as a child process.  With the default state loop (20 Hz deadlines) a percept
-   waits for the next tick, up to one period; ``--state-on-percepts`` runs the
-   state step on each new belief.  The same table gives the agent's own
-   compute per cycle (belief processing plus state processing).
+   as a child process.  By default the state step runs at once on each new
+   belief state, at most and at least at the state rate (20 Hz): percepts at 20 Hz
+   are each answered at once, percepts at 50 Hz wait for the ceiling (the newest
+   is used); with ``--state-rate 50`` they are answered at once again.  With
+   ``--state-on-deadlines`` a percept waits for the next 20 Hz tick, up to one
+   period.  The same table gives the agent's own compute per cycle (belief
+   processing plus state processing), and the verdict: reaction against
+   1.5 times the raw round trip at the same pacing plus that compute.
 3. The control loop's period jitter (|period - 50 ms|, median and p99) and
    overruns, with the cheap goal planner (no search), with the motion planner
    at its 1 Hz, and with the motion planner running back to back (5 Hz).
@@ -260,16 +264,21 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
     with zenoh.open(loopback_config([listen], [])) as s:
         react = Reactions(s)
         seq = 0
-        for mode, extra in [("state on percepts", ["--state-on-percepts"]), ("20 Hz state loop", [])]:
+        modes = [
+            ("default", [], (20.0, 50.0)),
+            ("default, --state-rate 50", ["--state-rate", "50"], (50.0,)),
+            ("--state-on-deadlines", ["--state-on-deadlines"], (20.0, 50.0)),
+        ]
+        for mode, extra, rates in modes:
             agent = AgentProc(s, listen, ["--planner", "goals", *extra])
             try:
                 if not wait_matched(react.pub):
                     raise RuntimeError("the agent never subscribed")
                 react.run(1.0, 20.0, entities, seq)  # warm up
                 seq += 1000
-                for rate in (20.0, 50.0):
+                for rate in rates:
                     note = "percept out -> control back"
-                    if extra:
+                    if "--state-on-deadlines" not in extra:
                         r = react.run(seconds, rate, entities, seq)
                         seq += 10_000
                     else:
@@ -361,6 +370,41 @@ def print_tables(rows: list[dict[str, Any]], jitter: list[dict[str, Any]]) -> No
         )
 
 
+def verdicts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each reaction of the reactive state loop against 1.5 x the raw round trip at the same pacing plus
+    the agent's compute per cycle in that mode (medians)."""
+    raw = {r["pacing"]: r["median_us"] for r in rows if r["measurement"] == "zenoh round trip, raw"}
+    out = []
+    for r in rows:
+        head, _, mode = r["measurement"].partition(", ")
+        if head != "agent reaction" or not mode.startswith("default") or r["pacing"] not in raw:
+            continue
+        compute = next(c["median_us"] for c in rows if c["measurement"] == f"agent compute per cycle, {mode}")
+        goal = 1.5 * raw[r["pacing"]] + compute
+        met = r["median_us"] <= goal
+        out.append(
+            {
+                "mode": mode,
+                "pacing": r["pacing"],
+                "reaction_us": r["median_us"],
+                "goal_us": round(goal, 1),
+                "met": met,
+            }
+        )
+    return out
+
+
+def print_verdicts(vs: list[dict[str, Any]]) -> None:
+    head = f"{'reaction (median) of':<28} {'pacing':>7} {'reaction':>10} {'1.5 raw + compute':>18}  met"
+    print(head)
+    print("-" * len(head))
+    for v in vs:
+        print(
+            f"{v['mode']:<28} {v['pacing']:>7} {v['reaction_us']:>7.0f} us {v['goal_us']:>15.0f} us  "
+            f"{'yes' if v['met'] else 'NO'}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer samples (for a smoke run)")
@@ -373,11 +417,14 @@ def main(argv: list[str] | None = None) -> int:
     more = agent_rows(args.quick)
     jitter = more.pop()["jitter"]
     rows += more
+    vs = verdicts(rows)
     if args.json:
-        json.dump({"latency": rows, "control_loop": jitter}, sys.stdout, indent=2)
+        json.dump({"latency": rows, "control_loop": jitter, "reaction_goal": vs}, sys.stdout, indent=2)
         print()
     else:
         print_tables(rows, jitter)
+        print()
+        print_verdicts(vs)
     return 0
 
 

@@ -7,7 +7,8 @@ thread         when                          what
 =============  ============================  ===============================================
 ``belief``     every new percept sample      decode the newest sample (older ones are
                                              dropped unread), infer beliefs
-``state``      20 Hz deadlines               utilities, controls; publish ``control``
+``state``      each new belief state, at     utilities, controls; publish ``control``
+               most and at least 20 Hz
 ``monitor``    10 Hz deadlines               is the plan failing?  wake ``motion``
 ``motion``     1 Hz, or woken by monitor     call the planner; install the new plan
 ``task``       on demand / slow rate         the goal agenda
@@ -53,7 +54,7 @@ from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
 from pug_agent.runtime.levels.motion import Planner
 from pug_agent.runtime.levels.task import TaskPlanner
-from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop
+from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop, ReactiveLoop
 from pug_agent.runtime.outputs import ZenohOutputs
 from pug_agent.runtime.planners import resolve_planners
 from pug_agent.runtime.reload import (
@@ -166,7 +167,7 @@ class AgentNode:
         planner_name: str = "",
         task_planner: TaskPlanner | None = None,
         clock: Clock | None = None,
-        state_on_percepts: bool = False,
+        state_on_deadlines: bool = False,
         planner_kind: str = "auto",
         window: Window | None = None,
         paths: Sequence[PathLike] = (),
@@ -240,26 +241,28 @@ class AgentNode:
         )  # fmt: skip
         self.motion_wake = threading.Event()
         self.task_wake = threading.Event()
-        self.state_wake = threading.Event() if state_on_percepts else None
         self.belief_stats = LoopStats("belief", 0.0)
         limits = {**STALL_AFTER, **(stall_after or {})}
         sup = self.supervisor
         guards = {name: sup.guard(name, stall_after=limits.get(name)) for name in STALL_AFTER}
         self.reload_guard = sup.guard("reload", fatal=False)  # bad knowledge is never fatal
         now = self.clock.now
-        self.loops = {
-            # on percepts: each new belief runs the step at once (but not sooner than 0.8 of a period
-            # after the last run); deadlines two periods apart keep it going when percepts stop
-            "state": PeriodicLoop(
-                "state",
-                (2.0 if state_on_percepts else 1.0) / self.rates.state,
-                lambda: self.cascade.control(now()),
-                self.stop_event,
-                clock=self.clock,
-                wake=self.state_wake,
-                min_interval=0.8 / self.rates.state,
+        control = lambda: self.cascade.control(now())  # the state step, on its loop
+        state_period = 1.0 / self.rates.state
+        state_loop: PeriodicLoop | ReactiveLoop = (
+            # each new belief state runs the step at once, on the belief thread that inferred it; the
+            # state rate is its ceiling and its floor
+            ReactiveLoop(
+                "state", state_period, control, self.stop_event, self._perceive, clock=self.clock,
                 guard=guards["state"],
-            ),
+            )
+            if not state_on_deadlines
+            else PeriodicLoop(  # fixed deadlines: a new belief state waits for the next one
+                "state", state_period, control, self.stop_event, clock=self.clock, guard=guards["state"]
+            )
+        )  # fmt: skip
+        self.loops: dict[str, PeriodicLoop | ReactiveLoop] = {
+            "state": state_loop,
             "monitor": PeriodicLoop(
                 "monitor",
                 1.0 / self.rates.monitor,
@@ -357,37 +360,46 @@ class AgentNode:
             self.motion_wake.set()
 
     def _belief_thread(self) -> None:
-        guard = self.supervisor.guards["belief"]
-        mailbox = self.mailbox
+        """The belief thread: belief processing on each new sample, then (by default) state processing
+        on the new beliefs, as the reactive state loop paces it; else state runs on its own thread."""
+        state = self.loops["state"]
+        if isinstance(state, ReactiveLoop):
+            state.run()
+            return
         while not self.stop_event.is_set():
-            if not mailbox.ready.wait(0.1):
-                continue
-            item = mailbox.take()
-            if item is None:
-                continue
-            guard.call(self._belief_sample, *item)
+            self._perceive(0.1)
 
-    def _belief_sample(self, payload: bytes, received: float) -> None:
+    def _perceive(self, timeout: float) -> bool:
+        """Wait at most ``timeout`` seconds for percepts; decode the newest and infer beliefs.  True when
+        new beliefs were inferred."""
+        mailbox = self.mailbox
+        if not mailbox.ready.wait(timeout):
+            return False
+        item = mailbox.take()
+        if item is None:
+            return False
+        return bool(self.supervisor.guards["belief"].call(self._belief_sample, *item))
+
+    def _belief_sample(self, payload: bytes, received: float) -> bool:
         from pug_agent.transport.codec import PerceptsMsg
 
         topic = self.topics.percepts
         msg = self.counters.decode("percepts", topic, payload, order=self.order)
         if msg is None:
-            return
+            return False
         if not isinstance(msg, PerceptsMsg):  # decode("percepts") returns nothing else
             self.counters.reject(topic, f"not a percepts message: {type(msg).__name__}")
-            return
+            return False
         start = time.monotonic()
         sample = PerceptSample(msg.entities(), msg.seq, msg.stamp, received, msg.publisher)
         self.cascade.perceive(sample, start)
         self.belief_stats.record(start, time.monotonic())
-        if self.state_wake is not None:
-            self.state_wake.set()
         if self._first_beliefs:
             self._first_beliefs = False
             self.task_wake.set()
             self.motion.request("first percepts")
             self.motion_wake.set()
+        return True
 
     # ------------------------------------------------------------------ reloading
 
@@ -529,7 +541,8 @@ class AgentNode:
             sup.thread("reload", self._reload_thread, stop),
         ]
         for name, loop in self.loops.items():
-            self.threads.append(sup.thread(name, loop.run, stop))
+            if not isinstance(loop, ReactiveLoop):  # the reactive state loop runs on the belief thread
+                self.threads.append(sup.thread(name, loop.run, stop))
         for t in self.threads:
             t.start()
         sup.start_watchdog(stop)
@@ -643,10 +656,10 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--threshold", type=float, default=DEFAULT_THRESHOLD, metavar="X", help="belief threshold")
     p.add_argument(
-        "--state-on-percepts",
+        "--state-on-deadlines",
         action="store_true",
-        help="run state processing as soon as new beliefs arrive (at most 1.25 times the state rate, "
-        "at least half of it); default: on the state rate's deadlines",
+        help="run state processing on the state rate's deadlines only (a new belief state waits for "
+        "the next); default: at once on each new belief state, at most and at least at the state rate",
     )
     p.add_argument(
         "--planner",
@@ -726,7 +739,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 rates=rates,
                 threshold=args.threshold,
                 stale_after=args.stale_after,
-                state_on_percepts=args.state_on_percepts,
+                state_on_deadlines=args.state_on_deadlines,
                 planner_kind=args.planner,
                 window=window,
                 paths=paths,

@@ -8,6 +8,10 @@ ends after the next deadline is an *overrun*; the deadlines it missed are
 early (motion planning when monitoring sees the plan fail); an early run
 re-phases the deadlines from its own start.
 
+A :class:`ReactiveLoop` runs its step when new input comes (state processing on each new belief
+state), with its period as both a ceiling (no two runs on new input closer than a period) and a
+floor (a run a period after the previous one when no input comes).
+
 Loops take a :class:`Clock`, so tests drive them with :class:`FakeClock` and
 never sleep.  :class:`LoopStats` keeps the last periods and step durations for
 the jitter figures (median and p99) that ``status`` and the benchmark report.
@@ -223,4 +227,84 @@ class PeriodicLoop:
                 self.stats.skipped += missed
                 deadline += missed * self.period
             last_start = start
+        return self.stats
+
+
+POLL = 0.05  # seconds: how often a loop waiting for its input looks whether it must stop
+JITTER_TOLERANCE = 0.25  # of a period: how early input may come and still be answered at once
+
+Source = Callable[[float], bool]
+"""``source(timeout)``: wait at most ``timeout`` seconds for new input and take it (the agent: decode
+the newest percepts and infer beliefs); True when new input was taken."""
+
+
+class ReactiveLoop:
+    """Run ``step`` as soon as new input comes from ``source``, bounded by ``period``, until ``stop``.
+
+    * **ceiling**: runs on new input come at most once per ``period`` on average, with a tolerance of
+      a quarter period for input that comes early (the generic cell rate algorithm of network
+      shapers: each run moves a theoretical time one period on from itself or from the previous one,
+      whichever is later, and the next run may start a quarter period before it).  Input that comes at
+      the loop's rate, early or late by jitter, is answered at once, and lateness never builds up;
+      input that comes sooner waits (newer input is taken meanwhile, so the step sees the newest);
+    * **floor**: when no input comes, a run starts ``period`` after the previous run of any kind (a
+      deadline: the step sees that its input has grown old).
+
+    The step runs on the thread that takes the input, right after it (no hand-over between
+    threads).  The first run is at once.  Each step runs under ``guard``, as in
+    :class:`PeriodicLoop`; a step longer than the period is an overrun.  ``stats.woken`` counts the
+    runs on new input.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        period: float,
+        step: Step,
+        stop: threading.Event,
+        source: Source,
+        *,
+        clock: Clock | None = None,
+        guard: Guard | None = None,
+    ) -> None:
+        if not period > 0 or not math.isfinite(period):
+            raise ValueError(f"loop {name}: period must be a positive number of seconds, got {period}")
+        self.name = name
+        self.period = period
+        self.step = step
+        self.stop = stop
+        self.source = source
+        self.clock: Clock = clock or MonotonicClock()
+        self.guard = guard or Guard(name, clock=self.clock.now)
+        self.stats = LoopStats(name, period)
+
+    def run(self, iterations: int | None = None) -> LoopStats:
+        """Run until stopped (or for ``iterations`` steps, for tests); return the stats."""
+        clock, period = self.clock, self.period
+        tolerance = JITTER_TOLERANCE * period
+        tat = -math.inf  # the theoretical time of the next run on new input
+        last_run: float | None = None
+        pending = False  # new input not run on yet
+        n = 0
+        while (iterations is None or n < iterations) and not self.stop.is_set():
+            now = clock.now()
+            if pending:
+                due = tat - tolerance
+            else:
+                due = now if last_run is None else last_run + period
+            if now < due:
+                if self.source(min(due - now, POLL)):
+                    pending = True
+                continue
+            if pending:
+                tat = max(tat, now) + period
+                self.stats.woken += 1
+                pending = False
+            self.guard.call(self.step)
+            end = clock.now()
+            self.stats.record(now, end)
+            if end - now > period:
+                self.stats.overruns += 1
+            last_run = now
+            n += 1
         return self.stats

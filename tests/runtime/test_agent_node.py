@@ -211,3 +211,24 @@ def test_replayed_old_and_far_stamped_percepts_are_dropped_and_a_restart_is_acce
         assert not any(m.percept_seq in (5, 1001, 1002) for m in controls.messages(ControlMsg))
     finally:
         node.stop()
+
+
+def test_state_processing_runs_at_once_on_new_beliefs_not_on_its_deadline(
+    sessions: Any, robot_kb: Any
+) -> None:
+    # a state period of 50 s: the only run before its deadline is the one at start (no percepts yet);
+    # a control computed from the percepts can then only come from a run the new beliefs woke
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    node = start_node(agent_session, robot_kb, rates=Rates(state=0.02, monitor=0.02, motion=0.02))
+    pub = routes.matched(test_session.declare_publisher(T.percepts))
+    try:
+        assert controls.wait_for(lambda c: any(m.note == "stale-percepts" for m in c.messages(ControlMsg)))
+        sensor = new_publisher_id("sensor")
+        pub.put(encode(PerceptsMsg.of(7, time.time(), read_percepts(TABLE1), publisher=sensor)))
+        assert controls.wait_for(lambda c: any(m.percept_seq == 7 for m in c.messages(ControlMsg)))
+        state = query_status(test_session).loops["state"]
+        assert state["runs"] == 2 and state["woken"] == 1, state
+    finally:
+        pub.undeclare()
+        node.stop()

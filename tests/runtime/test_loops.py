@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
+from typing import Any
 
 import pytest
 
@@ -127,3 +129,89 @@ def test_bad_period_is_refused() -> None:
         PeriodicLoop("x", 0.0, lambda: None, threading.Event())
     with pytest.raises(ValueError, match="positive"):
         PeriodicLoop("x", float("nan"), lambda: None, threading.Event())
+
+
+# --------------------------------------------------------------------------- reacting to input
+
+
+class Arrivals(FakeClock):
+    """A fake clock on which input arrives at given times: a wait that reaches an arrival sets ``wake``
+    then (and returns there, as a real wait would)."""
+
+    def __init__(self, times: list[float], wake: threading.Event) -> None:
+        super().__init__(0.0)
+        self.pending = sorted(times)
+        self.arrived: list[float] = []
+        self.wake = wake
+
+    def wait(self, event: threading.Event, timeout: float) -> bool:
+        if event.is_set():
+            return True
+        until = self.t + max(0.0, timeout)
+        while self.pending and self.pending[0] <= until:
+            at = self.pending.pop(0)
+            self.t = max(self.t, at)  # input that came during a step is seen when the step is done
+            self.arrived.append(at)
+            self.wake.set()
+            if event.is_set():
+                return True
+        self.t = until
+        return event.is_set()
+
+
+def reactive(
+    times: list[float], iterations: int, period: float = 0.05
+) -> tuple[list[tuple[float, float]], Any]:
+    """(start, newest input seen) of each run of a reactive loop fed input at ``times``; and its stats."""
+    from pug_agent.runtime.loops import ReactiveLoop
+
+    wake = threading.Event()
+    clock = Arrivals(times, wake)
+    runs: list[tuple[float, float]] = []
+
+    def step() -> None:
+        runs.append((clock.now(), clock.arrived[-1] if clock.arrived else -1.0))
+        clock.advance(0.001)  # the step's own compute
+
+    def source(timeout: float) -> bool:
+        if clock.wait(wake, timeout):
+            wake.clear()
+            return True
+        return False
+
+    loop = ReactiveLoop("state", period, step, threading.Event(), source, clock=clock)
+    return runs, loop.run(iterations=iterations)
+
+
+def test_a_reactive_loop_runs_on_each_input_at_once_when_it_comes_at_the_rate() -> None:
+    # input at 20 Hz with a little jitter either way: every input runs at once (or, when a hair early
+    # for the ceiling, at the ceiling), never a period late
+    times = [0.003 + 0.05 * k + (0.0004 if k % 2 else -0.0004) for k in range(10)]
+    runs, stats = reactive(times, iterations=16)
+    reacted: dict[float, float] = {}  # each input: the first run that saw it
+    for start, seen in runs:
+        if seen >= 0:
+            reacted.setdefault(seen, start)
+    assert sorted(reacted) == pytest.approx(times)
+    assert max(start - seen for seen, start in reacted.items()) < 0.002
+    assert stats.woken == 10
+
+
+def test_faster_input_runs_at_most_once_a_period_on_average_on_the_newest() -> None:
+    times = [0.001 + 0.02 * k for k in range(60)]  # 50 Hz input, a 20 Hz loop
+    runs, stats = reactive(times, iterations=25)
+    starts = [start for start, _ in runs]
+    gaps = [b - a for a, b in itertools.pairwise(starts[1:])]
+    assert min(gaps) >= 0.75 * 0.05 - 1e-9  # never sooner than the tolerance allows
+    # from the second run on input: one per period, the first a quarter period early at most
+    assert starts[-1] - starts[2] == pytest.approx(0.05 * (len(starts) - 3), abs=0.0125 + 1e-9)
+    for start, seen in runs[1:]:
+        assert start - 0.02 < seen <= start  # the newest input, at most one input period old
+    assert stats.woken == 24
+
+
+def test_without_input_the_floor_runs_it_once_a_period() -> None:
+    runs, stats = reactive([0.12], iterations=6)
+    starts = [start for start, _ in runs]
+    assert starts == pytest.approx([0.0, 0.05, 0.10, 0.12, 0.17, 0.22])  # floor, floor, input, floor...
+    assert stats.woken == 1 and stats.overruns == 0
