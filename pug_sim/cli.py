@@ -1,7 +1,7 @@
 """``pug sim``: the simulator daemon.  ``register(sub)`` adds it to ``pug``; ``main(argv)`` runs it alone.
 
     pug sim [--world FILE] [--robot ID] [--rate HZ] [--agent-rate HZ] [--control-timeout S]
-            [--noise SD SA] [--seed N] [--max-time S] [zenoh flags]
+            [--noise SD SA] [--seed N] [--max-time S] [--lockstep [--lockstep-timeout S]] [zenoh flags]
 
 ``--robot`` renames the world's robot (its entity id and its topics ``pug/<ID>/...``), so one world file
 serves several robots on one network.  SIGINT, SIGTERM, SIGHUP or any other stop signal stops it
@@ -71,6 +71,19 @@ def add_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--seed", type=int, help="seed of the sensor noise")
     p.add_argument("--max-time", type=float, metavar="S", help="stop after S simulated seconds")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="share simulated time with the agent (pug agent --lockstep): wait for it, and advance a tick "
+        "only when its control for the last percepts has come, as fast as that goes",
+    )
+    p.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="with --lockstep: step with zero controls when no control came for S seconds (10)",
+    )
     add_window_args(p)
     add_zenoh_args(p)
 
@@ -95,6 +108,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
             seed=args.seed,
             max_time=args.max_time,
             window=window_from_args(args),
+            lockstep=args.lockstep,
+            lockstep_timeout=args.lockstep_timeout,
         )
         if min(options.noise) < 0:
             raise ValueError(f"--noise sigmas must be >= 0, got {args.noise}")

@@ -11,6 +11,14 @@ overrun and the missed deadlines are skipped, so the loop never drifts), it
 2. publishes the percepts (``pug/<robot>/percepts``), the ground truth (``pug/<robot>/world``) and the
    collisions and arrivals of the step (``pug/<robot>/events``).
 
+With ``lockstep`` the simulator and the agent share simulated time: it waits for the agent's liveliness
+token before its first tick, and advances a tick only once the control computed from its last percepts
+has arrived (a control whose ``percept_seq`` is theirs), as fast as that exchange goes, with no
+deadlines.  When none comes within ``lockstep_timeout`` seconds (10), it steps with zero controls and
+says so (``control-timeout``, then ``control-resumed``); while the agent's token is gone it waits for
+the agent to come back, and sends its percepts again (a new ``seq``, the same sample) when it does.
+Percepts always carry the simulated time of the sample (``time``).
+
 Control samples are decoded and validated when they arrive (a Zenoh callback); a malformed one, or one
 for another robot, is counted, logged and dropped.  The process holds the liveliness token
 ``pug/<robot>/alive/sim`` and answers ``pug/<robot>/status/sim`` with a ``StatusMsg``.
@@ -63,9 +71,11 @@ class SimOptions:
     seed: int | None = None
     max_time: float | None = None  # simulated seconds, then the node stops
     window: Window = field(default_factory=Window)  # how far a control's stamp may be from this clock
+    lockstep: bool = False  # advance a tick only when the agent's control for it has come
+    lockstep_timeout: float = 10.0  # seconds to wait for it before stepping with zero controls
 
     def __post_init__(self) -> None:
-        for name in ("rate", "agent_rate", "control_timeout"):
+        for name in ("rate", "agent_rate", "control_timeout", "lockstep_timeout"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value}")
@@ -112,6 +122,7 @@ class SimNode:
         self.order = Order(self.options.window)
         self.publisher = new_publisher_id(PROCESS)  # this run's id in every message's envelope
         self._lock = threading.Lock()
+        self._arrived = threading.Condition(self._lock)  # a valid control came (lockstep waits on it)
         self._control: ControlMsg | None = None
         self._control_at = -math.inf  # monotonic time of the last valid control
         self._seq = {"percepts": 0, "world": 0, "events": 0, "status": 0}
@@ -123,6 +134,10 @@ class SimNode:
         self.timed_out = True  # no control yet: the robot stands still
         self.arrivals: list[str] = []
         self.collisions = 0
+        self.lockstep_timeouts = 0  # ticks stepped with zero controls because no answer came in time
+        self._agent = threading.Event()  # lockstep: the agent's liveliness token is declared
+        self._obs: list = []  # type: ignore[type-arg]  # the percepts last published (lockstep resends them)
+        self._percept_seq = -1  # their seq
         self.supervisor = Supervisor(
             PROCESS, fatal_after=fatal_after, on_fatal=self._fatal, logger=log, exit_after=exit_after
         )
@@ -143,6 +158,7 @@ class SimNode:
         with self._lock:
             self._control = msg
             self._control_at = time.monotonic()
+            self._arrived.notify_all()
 
     def _for_this_robot(self, msg: Message) -> str | None:
         if isinstance(msg, ControlMsg) and msg.robot != self.topics.robot:
@@ -177,6 +193,8 @@ class SimNode:
                 "collisions": float(self.collisions),
                 "arrived": self.arrivals[0] if self.arrivals else "none",
                 "controls": "timed-out" if self.timed_out else "active",
+                "lockstep": 1.0 if self.options.lockstep else 0.0,
+                "lockstep_timeouts": float(self.lockstep_timeouts),
             },
             publisher=self.publisher,
             health=self.supervisor.health(),
@@ -224,17 +242,23 @@ class SimNode:
             text = f"{self.topics.robot} reaches {e.object}"
         self._event(e.kind, text, {"object": e.object, "distance": e.distance})
 
-    def _publish(self, obs: list) -> None:  # type: ignore[type-arg]
+    def _publish(self, obs: list, with_world: bool = True) -> None:  # type: ignore[type-arg]
         stamp = time.time()
-        pub = self.publisher
-        self._percepts_pub.put(encode(PerceptsMsg.of(self._next("percepts"), stamp, obs, publisher=pub)))
+        pub, t = self.publisher, self.env.state.time
+        seq = self._next("percepts")
+        self._obs, self._percept_seq = obs, seq
+        self._percepts_pub.put(encode(PerceptsMsg.of(seq, stamp, obs, publisher=pub, time=t)))
+        if not with_world:
+            return
         world = WorldMsg(
             self._next("world"), stamp, self.env.state.time, world_entities(self.env.state), publisher=pub
         )
         self._world_pub.put(encode(world))
 
-    def tick(self) -> None:
-        control = self.current_control(time.monotonic())
+    def tick(self, control: Control | None = None) -> None:
+        """One step with ``control`` (default: the latest valid control, or zero after the timeout)."""
+        if control is None:
+            control = self.current_control(time.monotonic())
         obs, _, _, _, info = self.env.step(control)
         self._publish(obs)
         for e in info["events"]:
@@ -256,21 +280,30 @@ class SimNode:
     def run(self, stop: threading.Event) -> int:
         """Run until ``stop`` (or ``max_time``); 0, or EXIT_FAILED when the simulator could not go on."""
         s, t, sup = self.session, self.topics, self.supervisor
-        self._percepts_pub = s.declare_publisher(t.percepts)
-        self._world_pub = s.declare_publisher(t.world)
+        # in lockstep a lost sample would stall the exchange: the publishers wait rather than drop
+        cc = zenoh.CongestionControl.BLOCK if self.options.lockstep else zenoh.CongestionControl.DROP
+        self._percepts_pub = s.declare_publisher(t.percepts, congestion_control=cc)
+        self._world_pub = s.declare_publisher(t.world, congestion_control=cc)
         self._events_pub = s.declare_publisher(t.events, congestion_control=zenoh.CongestionControl.BLOCK)
         sub = s.declare_subscriber(t.control, sup.handler("on-control", self._on_control))
         queryable = s.declare_queryable(t.status(PROCESS), sup.handler("on-status", self._on_query))
         self.presence = Presence(s.liveliness().declare_token(t.alive(PROCESS)))
+        agent = s.liveliness().declare_subscriber(t.alive("agent"), self._on_agent, history=True)
         halt = threading.Event()  # ends the watchdog with the loop
         sup.start_watchdog(halt)
-        log.info("sim %s: %d objects, %.0f Hz, agent rate %.0f Hz", t.robot, len(self.env.state.objects),
-                 self.options.rate, self.options.agent_rate)  # fmt: skip
+        mode = ", in lockstep with the agent" if self.options.lockstep else ""
+        log.info("sim %s: %d objects, %.0f Hz, agent rate %.0f Hz%s", t.robot, len(self.env.state.objects),
+                 self.options.rate, self.options.agent_rate, mode)  # fmt: skip
         try:
+            if self.options.lockstep and not self._await_agent(stop):
+                return 0
             obs, _ = self.env.reset(seed=self.options.seed)
             self._publish(obs)
             for e in initial_events(self.env.state):
                 self._sim_event(e)
+            if self.options.lockstep:
+                self._lockstep(stop)
+                return EXIT_FAILED if sup.failed.is_set() else 0
             period = 1.0 / self.options.rate
             start = self._loop_start = time.monotonic()
             k = 0
@@ -294,6 +327,76 @@ class SimNode:
             halt.set()
             self.step_guard.end("failed" if sup.failed.is_set() else "stopped")
             self.presence.withdraw()
+            agent.undeclare()
             queryable.undeclare()
             sub.undeclare()
         return EXIT_FAILED if sup.failed.is_set() else 0
+
+    # ------------------------------------------------------------------ lockstep
+
+    def _on_agent(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._agent.set()
+        else:
+            self._agent.clear()
+        with self._lock:
+            self._arrived.notify_all()
+
+    def _await_agent(self, stop: threading.Event) -> bool:
+        """Wait for the agent's token (until ``stop``: False)."""
+        if not self._agent.is_set():
+            log.info("lockstep: waiting for the agent (%s)", self.topics.alive("agent"))
+        while not self._agent.wait(0.1):
+            if stop.is_set() or self.supervisor.failed.is_set():
+                return False
+        return True
+
+    def _answer(self, stop: threading.Event) -> Control | None:
+        """The control computed from the percepts last published: waited for at most the lockstep
+        timeout (zero controls then), and for the agent while it is gone; None to stop."""
+        timeout = self.options.lockstep_timeout
+        deadline = time.monotonic() + timeout
+        while True:
+            with self._lock:
+                msg, seq = self._control, self._percept_seq
+                if msg is not None and msg.percept_seq is not None and msg.percept_seq >= seq:
+                    answered = msg
+                else:
+                    answered = None
+                    self._arrived.wait(min(0.1, max(0.0, deadline - time.monotonic())))
+            if answered is not None:
+                if self.timed_out:
+                    self.timed_out = False
+                    self._event("control-resumed", "the agent answers: stepping in lockstep", {})
+                return Control.of(answered.controls)
+            if stop.is_set() or self.supervisor.failed.is_set():
+                return None
+            if not self._agent.is_set():  # the agent left: the world waits for it, then shows itself again
+                if not self._await_agent(stop):
+                    return None
+                self._publish(self._obs, with_world=False)
+                deadline = time.monotonic() + timeout
+                continue
+            if time.monotonic() >= deadline:
+                self.lockstep_timeouts += 1
+                if not self.timed_out:
+                    self.timed_out = True
+                    self._event(
+                        "control-timeout",
+                        f"lockstep: no control for percepts {seq} within {timeout:g} s: a step with zero "
+                        "controls",
+                        {"age": timeout, "timeout": timeout},
+                    )
+                return ZERO
+
+    def _lockstep(self, stop: threading.Event) -> None:
+        """Tick on each answer of the agent, until ``stop``, a failure or ``max_time``."""
+        self._loop_start = time.monotonic()
+        while not stop.is_set() and not self.supervisor.failed.is_set():
+            max_time = self.options.max_time
+            if max_time is not None and self.env.state.time >= max_time - 1e-9:
+                return
+            control = self._answer(stop)
+            if control is None:
+                return
+            self.step_guard.call(self.tick, control)

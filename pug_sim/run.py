@@ -37,7 +37,7 @@ from pug_agent.runtime.children import ChildError, Children
 
 log = logging.getLogger("pug.run")
 
-SETTLE = 0.5  # seconds to keep running after arrival, so the log holds the robot at rest
+SETTLE = 0.5  # seconds to keep running after arrival (simulated in lockstep): the log holds the robot at rest
 STOP_ORDER = ("sim", "agent", "logger")  # the world first, then the controller, the recorder last
 
 
@@ -198,8 +198,9 @@ class Runner:
         own_ep = endpoint(free_tcp_port(), scheme)
         py = [sys.executable, "-m", "pug_agent.cli"]
         logger_argv = [*py, "log", "record", "--robot", robot, "--out", str(log_path)]
-        agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *self.args.agent_arg]
-        sim_argv = [*py, "sim", "--world", str(world_path), "--robot", robot, *self.args.sim_arg]
+        lockstep = ["--lockstep"] if self.args.lockstep else []
+        agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *lockstep, *self.args.agent_arg]
+        sim_argv = [*py, "sim", "--world", str(world_path), "--robot", robot, *lockstep, *self.args.sim_arg]
         plan = [  # (child, its liveliness token's process name, argv), each meshed with those before
             ("logger", "log", logger_argv),
             ("agent", "agent", agent_argv),
@@ -266,7 +267,7 @@ class Runner:
         """Wait for arrival, the timeout, a signal or a child's death; print progress meanwhile."""
         deadline = started + self.args.timeout
         next_line = time.monotonic()
-        arrived_at: float | None = None
+        arrived_at: float | None = None  # wall-clock; simulated time in lockstep
         while not self.stop.is_set():
             now = time.monotonic()
             gone = self.children.exited() if self.children is not None else None
@@ -275,11 +276,12 @@ class Runner:
             with watch.changed:
                 lines, watch.pending_lines = watch.pending_lines, []
                 done = watch.done()
+                clock = watch.sim_time if self.args.lockstep else now  # lockstep: the run's own time
             for line in lines:
                 self.say(line)
             if done and arrived_at is None:
-                arrived_at = now
-            if arrived_at is not None and now - arrived_at >= SETTLE:
+                arrived_at = clock
+            if arrived_at is not None and clock - arrived_at >= SETTLE:
                 return True
             if now >= deadline:
                 self.say(f"  timeout after {self.args.timeout:.0f} s")
@@ -337,6 +339,7 @@ class Runner:
             "sim_collisions": sim.get("values", {}).get("collisions"),
             "exit_codes": codes,
             "finished": ok,
+            "lockstep": bool(self.args.lockstep),
         }
 
     def _line(self, text: str) -> None:
@@ -356,10 +359,13 @@ class Runner:
             f"{verdict}: {arrived} of {of}; collisions {len(r['collisions'])}{hit}; "
             f"simulated {r['sim_time']:.2f} s in {r['wall_time']:.2f} s; {r['plans']} plans"
         )
-        self._line(
-            f"control loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
-            f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms"
-        )
+        if r["lockstep"]:
+            self._line("in lockstep: simulated time advanced with the agent's answers, planning took none")
+        else:
+            self._line(
+                f"control loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
+                f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms"
+            )
         if r["rejected"]:
             self._line("rejected messages: " + ", ".join(f"{k} {v}" for k, v in r["rejected"].items()))
         self._line(f"log: {r['log'] or '(none)'}")
@@ -390,6 +396,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--quiet", action="store_true", help="no progress, only the summary")
     p.add_argument("--no-log", action="store_true", help="do not start the logger")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="simulator and agent share simulated time (both get --lockstep): the world advances a tick "
+        "when the agent's control for it has come; a seeded run is the same run whatever the load",
+    )
     p.add_argument(
         "--secure",
         action="store_true",

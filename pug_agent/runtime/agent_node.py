@@ -41,6 +41,7 @@ import queue
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -54,6 +55,7 @@ from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
 from pug_agent.runtime.levels.motion import Planner
 from pug_agent.runtime.levels.task import TaskPlanner
+from pug_agent.runtime.lockstep import Lockstep
 from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop, ReactiveLoop
 from pug_agent.runtime.outputs import ZenohOutputs
 from pug_agent.runtime.planners import resolve_planners
@@ -89,6 +91,7 @@ ON_DEMAND_PERIOD = 3600.0  # an on-demand loop's "period": it runs when woken
 STALL_AFTER = {"belief": 5.0, "state": 5.0, "monitor": 5.0, "motion": 60.0, "task": 60.0}
 WATCH_INTERVAL = 0.5  # seconds between looks at the knowledge files with --watch
 RELOAD_REPLY_TIMEOUT = 30.0  # what `pug reload` waits for the agent's answer
+LOCKSTEP_MAILBOX = 256  # payloads kept unread in lockstep (beyond that the oldest go, counted)
 
 
 @dataclass
@@ -113,25 +116,33 @@ class Rates:
 
 
 class Mailbox:
-    """The newest payload only; a put replaces what was not taken yet (and counts it)."""
+    """The newest ``capacity`` payloads (by default the newest only): a put when full replaces the
+    oldest not taken yet (and counts it); ``take`` gives the oldest.
 
-    def __init__(self) -> None:
+    In lockstep the simulator waits for the answer to each of its samples, so none may be replaced
+    unread (by a flood of other payloads on the topic, say): the mailbox then holds many.
+    """
+
+    def __init__(self, capacity: int = 1) -> None:
         self._lock = threading.Lock()
-        self._item: tuple[bytes, float] | None = None
+        self._items: deque[tuple[bytes, float]] = deque()
+        self.capacity = capacity
         self.ready = threading.Event()
         self.replaced = 0
 
     def put(self, payload: bytes, received: float) -> None:
         with self._lock:
-            if self._item is not None:
+            if len(self._items) >= self.capacity:
+                self._items.popleft()
                 self.replaced += 1
-            self._item = (payload, received)
+            self._items.append((payload, received))
             self.ready.set()
 
     def take(self) -> tuple[bytes, float] | None:
         with self._lock:
-            item, self._item = self._item, None
-            self.ready.clear()
+            item = self._items.popleft() if self._items else None
+            if not self._items:
+                self.ready.clear()
             return item
 
 
@@ -175,6 +186,7 @@ class AgentNode:
         fatal_after: float = FATAL_AFTER,
         stall_after: dict[str, float] | None = None,
         exit_after: float | None = None,
+        lockstep: bool = False,
     ) -> None:
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.order import Order
@@ -197,7 +209,7 @@ class AgentNode:
         self.order = Order(window)
         self.stop_event = threading.Event()
         self.started = time.monotonic()
-        self.mailbox = Mailbox()
+        self.mailbox = Mailbox(LOCKSTEP_MAILBOX if lockstep else 1)
         self.supervisor = Supervisor(
             PROCESS,
             fatal_after=fatal_after,
@@ -213,14 +225,13 @@ class AgentNode:
         self.reload_failures = 0
         self._reload_lock = threading.Lock()
         self._reload_requests: queue.Queue[tuple[str, Any]] = queue.Queue()
-        default_motion, default_name, default_task, task_name = resolve_planners(planner_kind)
+        default_motion, default_name, default_task, task_name = resolve_planners(planner_kind, lockstep)
         if planner is None:
             planner, planner_name = default_motion, default_name
         self.planner_name = planner_name or "planner"
         self.task_name = task_name if task_planner is None else "task-planner"
-        self.out = ZenohOutputs(
-            session, self.topics, robot, ("beliefs", "intentions", "plans", "trajectory", "monitor"), PROCESS
-        )
+        levels = ("beliefs", "intentions", "plans", "trajectory", "monitor")
+        self.out = ZenohOutputs(session, self.topics, robot, levels, PROCESS, reliable=lockstep)
         trace_period = 1.0 / self.rates.trace if self.rates.trace > 0 else math.inf
         self.tracer = Tracer(self.out, trace_period)
         self.cascade = Cascade(
@@ -243,6 +254,8 @@ class AgentNode:
         self.task_wake = threading.Event()
         self.belief_stats = LoopStats("belief", 0.0)
         limits = {**STALL_AFTER, **(stall_after or {})}
+        if lockstep:  # the belief thread runs every level: it may take as long as planning
+            limits["belief"] = max(limits["belief"], limits["motion"], limits["task"])
         sup = self.supervisor
         guards = {name: sup.guard(name, stall_after=limits.get(name)) for name in STALL_AFTER}
         self.reload_guard = sup.guard("reload", fatal=False)  # bad knowledge is never fatal
@@ -304,6 +317,17 @@ class AgentNode:
                 clock=self.clock,
                 guard=sup.guard("watch", fatal=False),
             )
+        self.lockstep: Lockstep | None = None
+        if lockstep:
+            r = self.rates
+            self.lockstep = Lockstep(
+                self.cascade,
+                (r.state, r.monitor, r.motion, r.task),
+                guards,
+                {name: loop.stats for name, loop in self.loops.items()},
+                (self.motion_wake, self.task_wake),
+                self.out.control,
+            )
         self.threads: list[threading.Thread] = []
         self._declared: list[Any] = []
         self.presence = Presence(None)  # the liveliness token, once started
@@ -363,7 +387,7 @@ class AgentNode:
         """The belief thread: belief processing on each new sample, then (by default) state processing
         on the new beliefs, as the reactive state loop paces it; else state runs on its own thread."""
         state = self.loops["state"]
-        if isinstance(state, ReactiveLoop):
+        if isinstance(state, ReactiveLoop) and self.lockstep is None:
             state.run()
             return
         while not self.stop_event.is_set():
@@ -384,22 +408,36 @@ class AgentNode:
         from pug_agent.transport.codec import PerceptsMsg
 
         topic = self.topics.percepts
-        msg = self.counters.decode("percepts", topic, payload, order=self.order)
+        check = self._simulated if self.lockstep is not None else None
+        msg = self.counters.decode("percepts", topic, payload, check=check, order=self.order)
         if msg is None:
             return False
         if not isinstance(msg, PerceptsMsg):  # decode("percepts") returns nothing else
             self.counters.reject(topic, f"not a percepts message: {type(msg).__name__}")
             return False
         start = time.monotonic()
-        sample = PerceptSample(msg.entities(), msg.seq, msg.stamp, received, msg.publisher)
-        self.cascade.perceive(sample, start)
+        if self.lockstep is not None and msg.time is not None:
+            # simulated time: when the sample was taken is when it counts as arrived
+            sample = PerceptSample(msg.entities(), msg.seq, msg.time, msg.time, msg.publisher)
+            self.cascade.perceive(sample, msg.time)
+        else:
+            sample = PerceptSample(msg.entities(), msg.seq, msg.stamp, received, msg.publisher)
+            self.cascade.perceive(sample, start)
         self.belief_stats.record(start, time.monotonic())
         if self._first_beliefs:
             self._first_beliefs = False
             self.task_wake.set()
             self.motion.request("first percepts")
             self.motion_wake.set()
+        if self.lockstep is not None:
+            self.lockstep.after(sample)
         return True
+
+    @staticmethod
+    def _simulated(msg: Any) -> str | None:
+        if getattr(msg, "time", None) is None:
+            return "lockstep: percepts without a simulated time (only a simulator in lockstep sends them)"
+        return None
 
     # ------------------------------------------------------------------ reloading
 
@@ -532,7 +570,8 @@ class AgentNode:
             "started",
             f"agent for {self.robot}: state {self.rates.state} Hz, monitor {self.rates.monitor} Hz, "
             f"motion {self.rates.motion} Hz ({self.planner_name}), task "
-            f"{self.rates.task or 'on demand'} ({self.task_name}); knowledge {k.short}",
+            f"{self.rates.task or 'on demand'} ({self.task_name}); knowledge {k.short}"
+            + ("; in lockstep with the simulator" if self.lockstep is not None else ""),
             {"sha256": k.digest, "generation": float(k.generation)},
         )
         stop = self.stop_event
@@ -541,8 +580,11 @@ class AgentNode:
             sup.thread("reload", self._reload_thread, stop),
         ]
         for name, loop in self.loops.items():
-            if not isinstance(loop, ReactiveLoop):  # the reactive state loop runs on the belief thread
-                self.threads.append(sup.thread(name, loop.run, stop))
+            if isinstance(loop, ReactiveLoop):  # the reactive state loop runs on the belief thread
+                continue
+            if self.lockstep is not None and name in STALL_AFTER:  # the levels run on the belief thread
+                continue
+            self.threads.append(sup.thread(name, loop.run, stop))
         for t in self.threads:
             t.start()
         sup.start_watchdog(stop)
@@ -619,6 +661,8 @@ class AgentNode:
             "knowledge_files": float(len(k.files)),
             "reloads": float(self.reloads),
             "reload_failures": float(self.reload_failures),
+            "lockstep": 1.0 if self.lockstep is not None else 0.0,
+            "held_controls": float(self.lockstep.held if self.lockstep is not None else 0),
         }
         return codec.StatusMsg(
             self.out._next("status"),
@@ -660,6 +704,13 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run state processing on the state rate's deadlines only (a new belief state waits for "
         "the next); default: at once on each new belief state, at most and at least at the state rate",
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="share simulated time with the simulator (pug sim --lockstep): run every level on each "
+        "percept sample in turn, on the samples' simulated time, answering each with a control; planning "
+        "takes no simulated time (docs/runtime.md)",
     )
     p.add_argument(
         "--planner",
@@ -746,6 +797,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 watch=args.watch,
                 fatal_after=args.fatal_after,
                 exit_after=EXIT_GRACE,
+                lockstep=args.lockstep,
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None

@@ -233,6 +233,32 @@ class PeriodicLoop:
 POLL = 0.05  # seconds: how often a loop waiting for its input looks whether it must stop
 JITTER_TOLERANCE = 0.25  # of a period: how early input may come and still be answered at once
 
+class Pacer:
+    """When a step that reacts to input may run: the rule of :class:`ReactiveLoop`, on any clock.
+
+    Ceiling: runs on new input at most once per ``period`` on average, a quarter period early at most
+    (the generic cell rate algorithm); floor: a run ``period`` after the previous one of any kind when
+    no input comes.  The lockstep driver applies it on simulated time, sample by sample.
+    """
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.tolerance = JITTER_TOLERANCE * period
+        self.tat = -math.inf  # the theoretical time of the next run on new input
+        self.last_run: float | None = None
+
+    def due(self, now: float, pending: bool) -> float:
+        """When the next run may start: on the ``pending`` new input, or (none) at the floor."""
+        if pending:
+            return self.tat - self.tolerance
+        return now if self.last_run is None else self.last_run + self.period
+
+    def ran(self, start: float, on_input: bool) -> None:
+        if on_input:
+            self.tat = max(self.tat, start) + self.period
+        self.last_run = start
+
+
 Source = Callable[[float], bool]
 """``source(timeout)``: wait at most ``timeout`` seconds for new input and take it (the agent: decode
 the newest percepts and infer beliefs); True when new input was taken."""
@@ -280,31 +306,24 @@ class ReactiveLoop:
 
     def run(self, iterations: int | None = None) -> LoopStats:
         """Run until stopped (or for ``iterations`` steps, for tests); return the stats."""
-        clock, period = self.clock, self.period
-        tolerance = JITTER_TOLERANCE * period
-        tat = -math.inf  # the theoretical time of the next run on new input
-        last_run: float | None = None
+        clock, pacer = self.clock, Pacer(self.period)
         pending = False  # new input not run on yet
         n = 0
         while (iterations is None or n < iterations) and not self.stop.is_set():
             now = clock.now()
-            if pending:
-                due = tat - tolerance
-            else:
-                due = now if last_run is None else last_run + period
+            due = pacer.due(now, pending)
             if now < due:
                 if self.source(min(due - now, POLL)):
                     pending = True
                 continue
+            pacer.ran(now, pending)
             if pending:
-                tat = max(tat, now) + period
                 self.stats.woken += 1
                 pending = False
             self.guard.call(self.step)
             end = clock.now()
             self.stats.record(now, end)
-            if end - now > period:
+            if end - now > self.period:
                 self.stats.overruns += 1
-            last_run = now
             n += 1
         return self.stats

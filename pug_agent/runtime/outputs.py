@@ -21,8 +21,17 @@ class ZenohOutputs:
     """The cascade's outputs as messages on the robot's topics."""
 
     def __init__(
-        self, session: Any, topics: Any, robot: str, trace_levels: Sequence[str], process: str = "agent"
+        self,
+        session: Any,
+        topics: Any,
+        robot: str,
+        trace_levels: Sequence[str],
+        process: str = "agent",
+        *,
+        reliable: bool = False,
     ) -> None:
+        """``reliable`` (lockstep): the control publisher waits rather than drops a sample when its
+        queue is full, since the simulator waits for each answer."""
         from pug_agent.transport import codec
         from pug_agent.transport.order import new_publisher_id
 
@@ -34,7 +43,10 @@ class ZenohOutputs:
         self.robot = robot
         self._seq: dict[str, itertools.count[int]] = {}
         self._lock = threading.Lock()
-        self.control_pub = session.declare_publisher(topics.control)
+        import zenoh
+
+        cc = zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP
+        self.control_pub = session.declare_publisher(topics.control, congestion_control=cc)
         self.event_pub = session.declare_publisher(topics.events)
         self.trace_pubs = {lvl: session.declare_publisher(topics.trace(lvl)) for lvl in trace_levels}
         self.sent: dict[str, int] = {}

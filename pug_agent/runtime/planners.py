@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import math
 from collections.abc import Collection, Sequence
 from typing import Any
 
@@ -40,8 +41,9 @@ def _module(name: str) -> Any:
         return None
 
 
-def motion_adapter(motion: Any) -> Planner:
-    params = motion.MotionParams()
+def motion_adapter(motion: Any, simulated_time: bool = False) -> Planner:
+    # in lockstep the budget counts simulated time, which stands still while the planner thinks
+    params = motion.MotionParams(seconds=math.inf) if simulated_time else motion.MotionParams()
 
     def plan(
         percepts: Sequence[Entity],
@@ -54,8 +56,8 @@ def motion_adapter(motion: Any) -> Planner:
     return plan
 
 
-def task_adapter(task: Any) -> TaskPlanner:
-    params = task.TaskParams(n_plans=1, seconds=TASK_SECONDS)
+def task_adapter(task: Any, simulated_time: bool = False) -> TaskPlanner:
+    params = task.TaskParams(n_plans=1, seconds=math.inf if simulated_time else TASK_SECONDS)
 
     def agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[InstanceKey]:
         result = task.plan_task(interpreter, percepts, ledger, params)
@@ -70,15 +72,20 @@ def task_adapter(task: Any) -> TaskPlanner:
     return agenda
 
 
-def resolve_planners(kind: str = "auto") -> tuple[Planner, str, TaskPlanner, str]:
-    """(motion planner, its name, task planner, its name); ``kind`` ``"goals"`` forces the fallbacks."""
+def resolve_planners(
+    kind: str = "auto", simulated_time: bool = False
+) -> tuple[Planner, str, TaskPlanner, str]:
+    """(motion planner, its name, task planner, its name); ``kind`` ``"goals"`` forces the fallbacks.
+
+    ``simulated_time`` (lockstep): the planners' time budgets count simulated time, which does not pass
+    while they plan, so only their step and node budgets and their own stopping rules end a search."""
     if kind == "goals":
         return goal_planner, "goal-fallback", goal_agenda, "goal-agenda"
     motion = _module("pug_agent.planning.motion")
     task = _module("pug_agent.planning.task")
     return (
-        motion_adapter(motion) if motion else goal_planner,
+        motion_adapter(motion, simulated_time) if motion else goal_planner,
         "motion-planner" if motion else "goal-fallback",
-        task_adapter(task) if task else goal_agenda,
+        task_adapter(task, simulated_time) if task else goal_agenda,
         "task-planner" if task else "goal-agenda",
     )

@@ -376,11 +376,15 @@ def _entities(value: object, where: str) -> tuple[EntityMsg, ...]:
 
 @dataclass(frozen=True, slots=True)
 class PerceptsMsg:
-    """What the robot perceives now, egocentric (``pug/<robot>/percepts``)."""
+    """What the robot perceives now, egocentric (``pug/<robot>/percepts``).
+
+    ``time``, from a simulator, is the simulated time of the sample (seconds since its reset; None
+    from a real sensor): what an agent in lockstep with the simulator runs on."""
 
     seq: int
     stamp: float
     items: tuple[EntityMsg, ...]
+    time: float | None = None
     publisher: str = field(kw_only=True)
 
     SCHEMA = "pug.percepts"
@@ -389,17 +393,25 @@ class PerceptsMsg:
     def __post_init__(self) -> None:
         _envelope(self)
         _set(self, "items", _entities(self.items, "entities"))
+        if self.time is not None:
+            _set(self, "time", _float(self.time, "time"))
 
     def entities(self) -> list[Entity]:
         """The percepts as memory entities (veracity 1)."""
         return [e.entity() for e in self.items]
 
     @staticmethod
-    def of(seq: int, stamp: float, entities: list[Entity], *, publisher: str) -> PerceptsMsg:
-        return PerceptsMsg(seq, stamp, tuple(EntityMsg.from_entity(e) for e in entities), publisher=publisher)
+    def of(
+        seq: int, stamp: float, entities: list[Entity], *, publisher: str, time: float | None = None
+    ) -> PerceptsMsg:
+        items = tuple(EntityMsg.from_entity(e) for e in entities)
+        return PerceptsMsg(seq, stamp, items, time, publisher=publisher)
 
     def fields(self) -> dict[str, Any]:
-        return {"entities": [e.wire() for e in self.items]}
+        out: dict[str, Any] = {"entities": [e.wire() for e in self.items]}
+        if self.time is not None:
+            out["time"] = self.time
+        return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -686,7 +698,7 @@ _TYPES: dict[str, Any] = {
 }
 # kind -> (all fields, required fields) besides the envelope
 _FIELDS: dict[str, tuple[set[str], set[str]]] = {
-    "percepts": ({"entities"}, {"entities"}),
+    "percepts": ({"entities", "time"}, {"entities"}),
     "control": ({"robot", "controls", "percept_seq", "note"}, {"robot", "controls"}),
     "world": ({"time", "entities"}, {"time", "entities"}),
     "events": ({"kind", "source", "text", "data"}, {"kind", "source"}),

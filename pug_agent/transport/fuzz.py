@@ -80,7 +80,7 @@ def sample(kind: str, seq: int = 1, stamp: float = STAMP, publisher: str = PUBLI
         EntityMsg("object", ("R1", "O3"), {"type": "target", "distance": 6.0, "angle": -5.0, "radius": 0.4}),
     )
     if kind == "percepts":
-        return PerceptsMsg(seq, stamp, ents, publisher=p)
+        return PerceptsMsg(seq, stamp, ents, 2.5, publisher=p)
     if kind == "control":
         return ControlMsg(seq, stamp, "R1", {"move-rate": 0.05, "turn-rate": -1.0}, 7, "ok", publisher=p)
     if kind == "world":

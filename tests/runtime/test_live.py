@@ -63,8 +63,9 @@ def collisions(c: Collector) -> list[EventMsg]:
 
 
 def test_pug_run_reaches_o3_without_collision(tmp_path: Path) -> None:
+    # in lockstep: whether the robot passes O1 and O2 cleanly does not depend on the machine's load
     proc = subprocess.run(
-        [*PUG, "run", "--json", "--out", str(tmp_path), "--timeout", "45"],
+        [*PUG, "run", "--lockstep", "--json", "--out", str(tmp_path), "--timeout", "45"],
         capture_output=True,
         text=True,
         timeout=90,
@@ -73,7 +74,7 @@ def test_pug_run_reaches_o3_without_collision(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stdout + proc.stderr
     result = json.loads(proc.stdout)
     validate(result, "cli/run.json")
-    assert result["reached"] is True
+    assert result["reached"] is True and result["lockstep"] is True
     assert result["collisions"] == []
     assert 2.0 < result["sim_time"] < 20.0
     # the control loop's figures are reported (its rate and jitter are measured in bench/latency.py)

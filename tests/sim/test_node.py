@@ -304,3 +304,64 @@ def test_a_control_handler_that_raises_is_counted_and_the_next_control_applies(
     health = node.status().health["on-control"]
     assert health.errors == 1 and health.last_error.startswith("RecursionError")
     assert node.counters.get(T.control).accepted == 1
+
+
+# --------------------------------------------------------------------------- lockstep
+
+
+@pytest.fixture
+def lockstep() -> Iterator[tuple[zenoh.Session, SimNode]]:
+    port = free_tcp_port()
+    stop = threading.Event()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as sim_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as test_session,
+    ):
+        options = SimOptions(rate=50.0, lockstep=True, lockstep_timeout=0.5)
+        node = SimNode(sim_session, load_world(FIGURE1), options)
+        thread = threading.Thread(target=node.run, args=(stop,), daemon=True)
+        thread.start()
+        try:
+            yield test_session, node
+        finally:
+            stop.set()
+            thread.join(5.0)
+            assert not thread.is_alive()
+
+
+def test_in_lockstep_the_world_waits_for_the_agent_and_ticks_on_each_answer(
+    lockstep: tuple[zenoh.Session, SimNode],
+) -> None:
+    session, node = lockstep
+    percepts = Collector(session, T.percepts)
+    world = Collector(session, T.world)
+    pub = routes.matched(session.declare_publisher(T.control))
+    before = time.time()
+    token = session.liveliness().declare_token(T.alive("agent"))  # the agent is there
+    try:
+        answered = 0
+        for seq in range(25):  # an agent that answers each sample: a tick each, and time moves by dt
+            assert percepts.wait_for(lambda c, seq=seq: any(m.seq == seq for m in c.messages(PerceptsMsg)))
+            sample = next(m for m in percepts.messages(PerceptsMsg) if m.seq == seq)
+            assert sample.time == pytest.approx(seq * 0.02)
+            pub.put(encode(ControlMsg(seq, time.time(), "R1", {"move-rate": 0.01}, seq, publisher=PUB)))
+            answered += 1
+        assert percepts.wait_for(lambda c: len(c.messages(PerceptsMsg)) == answered + 1)
+        assert world.wait_for(lambda c: len(c.messages(WorldMsg)) == answered + 1)
+        assert node.lockstep_timeouts == 0  # one tick per answer: the world times below
+        assert min(m.stamp for m in percepts.messages(PerceptsMsg)) >= before  # none before the agent
+        times = [m.time for m in world.messages(WorldMsg)]
+        assert times == pytest.approx([k * 0.02 for k in range(answered + 1)])
+        x = [float(m.items[0].attributes["x"]) for m in world.messages(WorldMsg)]
+        assert x[-1] == pytest.approx(answered * 0.01 * 20 * 0.02)  # move-rate per agent cycle, 20 Hz
+        # an answer for an older sample does not count: the world waits, then steps with zero controls
+        events = Collector(session, T.events)
+        pub.put(encode(ControlMsg(99, time.time(), "R1", {"move-rate": 1.0}, 3, publisher=PUB)))
+        assert events.wait_for(lambda c: "control-timeout" in _kinds(c))
+        timeout = next(e for e in events.messages(EventMsg) if e.kind == "control-timeout")
+        assert timeout.data["time"] == pytest.approx(answered * 0.02)  # said before the tick
+        assert world.wait_for(lambda c: len(c.messages(WorldMsg)) >= answered + 2)
+        assert node.lockstep_timeouts >= 1
+        assert float(world.messages(WorldMsg)[answered + 1].items[0].attributes["x"]) == pytest.approx(x[-1])
+    finally:
+        token.undeclare()

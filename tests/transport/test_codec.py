@@ -98,6 +98,13 @@ def test_percepts_map_to_entities() -> None:
     assert ents[1].attrs["type"] == "obstacle"
 
 
+def test_percepts_carry_the_simulated_time_when_a_simulator_sends_them() -> None:
+    assert "time" not in to_wire(table1())  # a real sensor's percepts have none
+    msg = PerceptsMsg.of(3, 1700000000.25, table1().entities(), publisher=PUB, time=1.25)
+    back = decode("percepts", encode(msg))
+    assert isinstance(back, PerceptsMsg) and back.time == 1.25 and back == msg
+
+
 def test_integers_are_numbers() -> None:
     wire = to_wire(SAMPLES["control"])
     wire["controls"] = {"move-rate": 1, "turn-rate": 0}
@@ -165,6 +172,8 @@ MALFORMED: list[tuple[str, str, bytes, str]] = [
     ("NaN stamp", "control", _packed("control", stamp=math.nan), "finite"),
     ("NaN attribute", "percepts", _packed("percepts", entities__1__attributes__distance=math.nan), "finite"),
     ("inf in world", "world", _packed("world", time=math.inf), "finite"),
+    ("NaN simulated time", "percepts", _packed("percepts", time=math.nan), "finite"),
+    ("simulated time a name", "percepts", _packed("percepts", time="now"), "time"),
     ("NaN in event data", "events", _packed("events", data={"time": math.nan}), "finite"),
     ("NaN in trace", "trace", _packed("trace", items__0__values__veracity=math.nan), "finite"),
     ("NaN in status", "status", _packed("status", loops={"main": {"rate_hz": math.nan}}), "finite"),

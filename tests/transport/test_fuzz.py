@@ -146,6 +146,8 @@ EXPECTED_CODES = {
     "NaN in event data": "not-finite",
     "NaN in trace": "not-finite",
     "NaN in status": "not-finite",
+    "NaN simulated time": "not-finite",
+    "simulated time a name": "type",
     "entities not a list": "type",
     "entity without id": "field",
     "entity id a number": "type",
