@@ -18,6 +18,9 @@
 3. The control loop's period jitter (|period - 50 ms|, median and p99) and
    overruns, with the cheap goal planner (no search), with the motion planner
    at its 1 Hz, and with the motion planner running back to back (5 Hz).
+4. First control: a new agent (with its motion planner) gets Figure 1's percepts at 50 Hz for the
+   first time; from the first sample to its first moving control (the provisional fallback, goal
+   <= 100 ms), and to the first control of the searched plan.
 
 Times are wall-clock on this machine (two cores); they move with which cores
 the processes land on, so compare rows of the same run.
@@ -42,7 +45,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pug_agent.transport.codec import ControlMsg, PerceptsMsg, StatusMsg, decode, encode  # noqa: E402
+from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, decode, encode  # noqa: E402
 from pug_agent.transport.order import new_publisher_id  # noqa: E402
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched  # noqa: E402
 from pug_agent.transport.topics import Topics  # noqa: E402
@@ -344,6 +347,107 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
     return [*rows, {"jitter": jitter_rows}]
 
 
+# --------------------------------------------------------------------------- first control
+
+
+class FirstControl:
+    """A sensor that starts publishing Figure 1's percepts at 50 Hz to an agent that has seen none, and
+    when the first control computed from a plan (note "", not all zero) and the searched plan's first
+    control come back."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.lock = threading.Lock()
+        self.first_sent: float | None = None
+        self.first_control: float | None = None
+        self.searched_at: float | None = None  # the searched plan's new-plan event
+        self.searched_control: float | None = None
+        self.pub = session.declare_publisher(T.percepts)
+        self.subs = [
+            session.declare_subscriber(T.control, self._on_control),
+            session.declare_subscriber(T.events, self._on_event),
+        ]
+
+    def _on_control(self, smp: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        try:
+            msg = decode("control", smp.payload.to_bytes())
+        except Exception:  # the bench only counts valid controls
+            return
+        if not isinstance(msg, ControlMsg) or msg.note or not any(msg.controls.values()):
+            return
+        with self.lock:
+            if self.first_control is None:
+                self.first_control = now
+            if self.searched_at is not None and self.searched_control is None:
+                self.searched_control = now
+
+    def _on_event(self, smp: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        try:
+            msg = decode("events", smp.payload.to_bytes())
+        except Exception:  # the bench only counts valid events
+            return
+        if isinstance(msg, EventMsg) and msg.kind == "new-plan" and "by motion-planner" in msg.text:
+            with self.lock:
+                if self.searched_at is None:
+                    self.searched_at = now
+
+    def run(self, entities: list[Any], bound: float = 20.0) -> tuple[float, float]:
+        """(first control, searched plan's first control) after the first percepts, in seconds."""
+        pace = threading.Event()
+        start = next_t = time.perf_counter()
+        seq = 0
+        while time.perf_counter() - start < bound:
+            payload = percept_payload(seq, entities)
+            with self.lock:
+                if self.first_sent is None:
+                    self.first_sent = time.perf_counter()
+                done = self.searched_control is not None
+            if done:
+                break
+            self.pub.put(payload)
+            seq += 1
+            next_t += 0.02
+            pace.wait(max(0.0, next_t - time.perf_counter()))  # pacing the sensor: 50 Hz
+        with self.lock:
+            t0, a, b = self.first_sent, self.first_control, self.searched_control
+        if t0 is None or a is None or b is None:
+            raise RuntimeError("the agent did not act on its first percepts")
+        return a - t0, b - t0
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+        self.pub.undeclare()
+
+
+def first_control_rows(quick: bool) -> list[dict[str, Any]]:
+    """Each trial a new agent (its first percepts ever): the fallback's first control, and the searched
+    plan's."""
+    port = free_tcp_port()
+    listen = endpoint(port)
+    entities = figure1_percepts()
+    first, searched = [], []
+    with zenoh.open(loopback_config([listen], [])) as s:
+        for _ in range(3 if quick else 8):
+            probe = FirstControl(s)
+            agent = AgentProc(s, listen, [])
+            try:
+                if not wait_matched(probe.pub):
+                    raise RuntimeError("the agent never subscribed")
+                a, b = probe.run(entities)
+                first.append(a)
+                searched.append(b)
+            finally:
+                agent.stop()
+                probe.close()
+    note = "a new agent's first percepts -> its first moving control"
+    return [
+        row("first control (provisional fallback)", "50 Hz", first, note),
+        row("first control of the searched plan", "50 Hz", searched, note),
+    ]
+
+
 # --------------------------------------------------------------------------- output
 
 
@@ -415,16 +519,28 @@ def main(argv: list[str] | None = None) -> int:
         return echo(args.echo)
     rows = raw_round_trips(args.quick)
     more = agent_rows(args.quick)
+    firsts = first_control_rows(args.quick)
     jitter = more.pop()["jitter"]
     rows += more
+    rows += firsts
     vs = verdicts(rows)
+    fast = firsts[0]["median_us"] <= 100_000 and firsts[0]["p99_us"] <= 100_000
     if args.json:
-        json.dump({"latency": rows, "control_loop": jitter, "reaction_goal": vs}, sys.stdout, indent=2)
+        out = {
+            "latency": rows,
+            "control_loop": jitter,
+            "reaction_goal": vs,
+            "first_control_within_100ms": fast,
+        }
+        json.dump(out, sys.stdout, indent=2)
         print()
     else:
         print_tables(rows, jitter)
         print()
         print_verdicts(vs)
+        print(
+            f"first control within 100 ms of the first percepts (median and p99): {'yes' if fast else 'NO'}"
+        )
     return 0
 
 

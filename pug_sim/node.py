@@ -136,6 +136,7 @@ class SimNode:
         self.collisions = 0
         self.lockstep_timeouts = 0  # ticks stepped with zero controls because no answer came in time
         self._agent = threading.Event()  # lockstep: the agent's liveliness token is declared
+        self.awaiting_agent = False  # lockstep: the world waits for its agent
         self._obs: list = []  # type: ignore[type-arg]  # the percepts last published (lockstep resends them)
         self._percept_seq = -1  # their seq
         self.supervisor = Supervisor(
@@ -192,7 +193,9 @@ class SimNode:
                 "sim_time": self.env.state.time,
                 "collisions": float(self.collisions),
                 "arrived": self.arrivals[0] if self.arrivals else "none",
-                "controls": "timed-out" if self.timed_out else "active",
+                "controls": "awaiting-agent"
+                if self.awaiting_agent
+                else ("timed-out" if self.timed_out else "active"),
                 "lockstep": 1.0 if self.options.lockstep else 0.0,
                 "lockstep_timeouts": float(self.lockstep_timeouts),
             },
@@ -346,10 +349,14 @@ class SimNode:
         """Wait for the agent's token (until ``stop``: False)."""
         if not self._agent.is_set():
             log.info("lockstep: waiting for the agent (%s)", self.topics.alive("agent"))
-        while not self._agent.wait(0.1):
-            if stop.is_set() or self.supervisor.failed.is_set():
-                return False
-        return True
+        self.awaiting_agent = True
+        try:
+            while not self._agent.wait(0.1):
+                if stop.is_set() or self.supervisor.failed.is_set():
+                    return False
+            return True
+        finally:
+            self.awaiting_agent = False
 
     def _answer(self, stop: threading.Event) -> Control | None:
         """The control computed from the percepts last published: waited for at most the lockstep

@@ -378,9 +378,9 @@ class AgentNode:
         self.task_wake.set()
 
     def _plan_step(self) -> None:
-        discarded = self.motion.discarded
+        before = (self.motion.discarded, self.motion.refused)
         self.cascade.plan(self.clock.now(), self.clock.now)
-        if self.motion.discarded != discarded:  # made from what a restart or reload replaced: again
+        if (self.motion.discarded, self.motion.refused) != before:  # made from what changed meanwhile
             self.motion_wake.set()
 
     def _belief_thread(self) -> None:
@@ -423,6 +423,8 @@ class AgentNode:
         else:
             sample = PerceptSample(msg.entities(), msg.seq, msg.stamp, received, msg.publisher)
             self.cascade.perceive(sample, start)
+            if self.board.plan.hold:  # no plan to act on: the fallback at once, until the searched plan
+                self.cascade.provisional(start, 1.0 / self.rates.state)
         self.belief_stats.record(start, time.monotonic())
         if self._first_beliefs:
             self._first_beliefs = False
@@ -647,6 +649,8 @@ class AgentNode:
             "plan_ms_max": self.motion.max_ms,
             "planner_errors": float(self.motion.failures),
             "plans_discarded": float(self.motion.discarded),
+            "plans_refused": float(self.motion.refused),
+            "provisional_plans": float(self.motion.provisional_plans),
             "monitor_failures": float(self.monitor.failures),
             "stale": 1.0 if self.state.stale else 0.0,
             "stale_cycles": float(self.state.stale_cycles),

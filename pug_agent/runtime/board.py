@@ -71,6 +71,7 @@ class Plan:
     epoch: int = 0  # of the percepts it was made from
     generation: int = 0  # of the knowledge it was made (or accepted) with
     hold: bool = False  # a placeholder: zero controls until the planner replaces it
+    lasts: float = math.inf  # a provisional plan: seconds it may drive from its first cycle on
 
 
 def initial_plan() -> Plan:
@@ -139,17 +140,20 @@ class Board:
         *,
         epoch: int | None = None,
         generation: int | None = None,
+        lasts: float = math.inf,
+        hold: bool = False,
     ) -> Plan | None:
-        """Install a plan; None (nothing installed) when it was made from percepts of another
-        ``epoch`` or with knowledge of another ``generation`` than the board's now."""
+        """Install a plan (``hold``: zero controls instead, for ``reason``; ``lasts``: a provisional
+        plan, executed that many seconds from its first cycle on); None (nothing installed) when it was
+        made from percepts of another ``epoch`` or with knowledge of another ``generation`` than the
+        board's now."""
         with self.lock:
             if (epoch is not None and epoch != self.epoch) or (
                 generation is not None and generation != self.generation
             ):
                 return None
-            plan = Plan(
-                tuple(intentions), self.plan.version + 1, source, reason, now, ms, self.epoch, self.generation
-            )
+            v, epoch_, gen = self.plan.version + 1, self.epoch, self.generation
+            plan = Plan(tuple(intentions), v, source, reason, now, ms, epoch_, gen, hold, lasts)
             self.plan = plan
         return plan
 

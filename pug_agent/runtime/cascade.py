@@ -82,6 +82,11 @@ class Cascade:
     def plan(self, now: float, clock: Callable[[], float]) -> MotionReport:
         return tick(self.visitors, self.motion.step, now, clock)
 
+    def provisional(self, now: float, cycle: float) -> MotionReport:
+        """While the board holds: the fallback at once, as a provisional plan (on the caller's thread,
+        with the belief level's interpreter)."""
+        return tick(self.visitors, self.motion.provisional, now, cycle, self.belief.interpreter)
+
     def agenda(self, now: float) -> TaskReport:
         return tick(self.visitors, self.task.step, now)
 

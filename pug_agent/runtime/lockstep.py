@@ -120,7 +120,7 @@ class Lockstep:
 
     def _plan(self, t: float) -> None:
         motion = self.cascade.motion
-        discarded = motion.discarded
+        before = (motion.discarded, motion.refused)
         self.cascade.plan(t, time.monotonic)  # wall-clock for the plan's own duration, reported
-        if motion.discarded != discarded:  # made from what a restart or reload replaced: again
+        if (motion.discarded, motion.refused) != before:  # made from what changed meanwhile: again
             self.motion_wake.set()

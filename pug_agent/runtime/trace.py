@@ -274,6 +274,14 @@ class Tracer:
         out = self.out
         for e in r.errors:
             out.event("planner-error", e, {})
+        if r.refused:
+            version = float(r.plan.version) if r.plan is not None else -1.0
+            out.event(
+                "plan-refused",
+                f"{r.source or 'a plan'} not installed: {r.refused}",
+                {"plan_version": version},
+            )
+            return
         plan, beliefs = r.plan, r.beliefs
         if not r.new or plan is None or beliefs is None:
             return

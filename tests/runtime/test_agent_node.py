@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from typing import Any
 
@@ -231,4 +232,42 @@ def test_state_processing_runs_at_once_on_new_beliefs_not_on_its_deadline(
         assert state["runs"] == 2 and state["woken"] == 1, state
     finally:
         pub.undeclare()
+        node.stop()
+
+
+def test_the_agent_acts_on_its_first_percepts_before_the_searched_plan_comes(
+    sessions: Any, robot_kb: Any
+) -> None:
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    events = Collector(test_session, T.events)
+    for key in (T.control, T.events):  # the agent's session knows both subscriptions before it starts
+        routes.matched(agent_session.declare_publisher(key)).undeclare()
+    release = threading.Event()
+
+    def slow_planner(*_: Any, **__: Any) -> list[Intention]:  # thinks until the test lets it answer
+        assert release.wait(30.0), "never released"
+        return fixed_plan()
+
+    node = start_node(agent_session, robot_kb, planner=slow_planner)
+    feeder = Feeder(test_session)
+    try:
+
+        def moving(c: Collector) -> list[ControlMsg]:
+            return [m for m in c.messages(ControlMsg) if m.note == "" and m.controls.get("move-rate", 0) > 0]
+
+        assert controls.wait_for(lambda c: bool(moving(c)))  # while the planner is still thinking
+        first = moving(controls)[0]
+        assert first.percept_seq is not None
+        plans = [m.text for m in events.messages(EventMsg) if m.kind == "new-plan"]
+        assert plans and "by fallback (provisional" in plans[0] and "(move-to R1 O3)" in plans[0]
+        assert not any("by planner" in p for p in plans)
+        release.set()
+        assert events.wait_for(
+            lambda c: any(m.kind == "new-plan" and "by planner" in m.text for m in c.messages(EventMsg))
+        )
+        assert query_status(test_session).values["provisional_plans"] == 1.0
+    finally:
+        release.set()
+        feeder.close()
         node.stop()

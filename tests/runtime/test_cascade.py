@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -389,3 +390,98 @@ def test_swapping_in_knowledge_that_refuses_the_plan_holds_it(interp: Interprete
     # a plan the motion level made with the knowledge before the swap is not installed
     assert board.set_plan(parse_intentions("(move-to R1 O3)"), "x", "", 0.04, 0.0, generation=0) is None
     assert board.set_plan(parse_intentions("(go-to R1 O3)"), "x", "", 0.04, 0.0, generation=1) is not None
+
+
+# --------------------------------------------------------------------------- first control fast
+
+
+def _toward_o1(percepts: list[Entity], distance: float) -> list[Entity]:
+    """Table 1 seen from nearer O1 (the robot has driven straight at it)."""
+    out = [Entity(e.type, e.id, dict(e.attrs)) for e in percepts]
+    gone = 2.0 - distance
+    for e in out:
+        if e.type == "object":
+            e.attrs["distance"] = float(e.attrs["distance"]) - gone
+    return out
+
+
+def test_the_fallback_acts_at_once_and_only_while_simulation_predicts_it_safe(interp: Interpreter) -> None:
+    from pug_agent.simulation import simulate
+
+    board, out = Board(), Recorder()
+    belief = BeliefLevel(interp, board)
+    state = StateLevel(interp, board, out.control, "R1")
+    motion = MotionLevel(lambda *_a, **_k: [], interp, board)
+    percepts = read_percepts(TABLE1)
+    out.run(belief.step, sample(percepts, seq=1, at=0.0), 0.0)
+    report = out.run(motion.provisional, 0.0, 0.05, interp)
+    plan = report.plan
+    assert plan is not None and plan.source == "fallback" and not plan.hold
+    assert plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
+    # driving straight at O3 runs into O1 at some cycle (11): the fallback drives one cycle only
+    k = min(simulate(interp, percepts, plan.intentions, 40).first_negative().values())
+    assert k > 1 and plan.lasts == pytest.approx(0.05) and "for 1 cycle" in plan.reason
+    assert "provisional" in out.events[-1][1] and out.kinds()[-1] == "new-plan"
+    assert "trajectory" in {t[0] for t in out.traces}
+    out.run(state.step, 0.01)  # its first cycle: its time counts from here
+    controls, _, note = out.controls[-1]
+    assert note == "" and controls[("robot", "R1")]["move-rate"] > 0  # it acts on its first percepts
+    out.run(state.step, 0.01 + plan.lasts - 0.001)
+    assert out.controls[-1][2] == ""
+    out.run(state.step, 0.01 + plan.lasts)  # past its time: the robot holds until the searched plan
+    controls, _, note = out.controls[-1]
+    assert note == "awaiting-plan" and set(controls[("robot", "R1")].values()) == {0.0}
+    assert out.run(motion.provisional, 0.27, 0.05, interp).plan is None  # not a hold: nothing to do
+    # the searched plan replaces it, even when its intentions are the same: it does not expire
+    motion.planner = goal_planner
+    out.run(belief.step, sample(percepts, seq=2, at=0.3), 0.3)
+    searched = out.run(motion.step, 0.3, lambda: 0.3).plan
+    assert searched is not None and searched.version == plan.version + 1 and searched.lasts == math.inf
+    out.run(state.step, 0.31)
+    assert out.controls[-1][2] == "" and out.controls[-1][0][("robot", "R1")]["move-rate"] > 0
+
+
+def test_trouble_right_ahead_holds_rather_than_drives_into_it(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    out.run(BeliefLevel(interp, board).step, sample(_toward_o1(read_percepts(TABLE1), 0.56), at=0.0), 0.0)
+    report = out.run(MotionLevel(goal_planner, interp, board).provisional, 0.0, 0.05, interp)
+    assert report.plan is None and board.plan.hold and "negative utility predicted" in report.refused
+    assert "plan-refused" in out.kinds()
+
+
+def test_a_plan_that_predicts_new_trouble_from_the_newest_percepts_is_refused_and_asked_again(
+    interp: Interpreter,
+) -> None:
+    board, out = Board(), Recorder()
+    belief = BeliefLevel(interp, board)
+    percepts = read_percepts(TABLE1)
+    out.run(belief.step, sample(percepts, seq=1, at=0.0), 0.0)
+    searched = parse_intentions(
+        "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)"
+    )
+
+    def planner_while_the_robot_drives_on(*_: Any, **__: Any) -> list[Intention]:
+        # meanwhile the fallback drove the robot 1.2 m on, straight at O1: from there this plan hits it
+        out.run(belief.step, sample(_toward_o1(percepts, 0.8), seq=2, at=0.3), 0.3)
+        return searched
+
+    motion = MotionLevel(planner_while_the_robot_drives_on, interp, board)
+    report = out.run(motion.step, 0.3, lambda: 0.3)
+    assert report.refused and "approaching R1 O1" in report.refused
+    assert board.plan.hold and board.plan.source == "refused" and motion.refused == 1
+    assert "refused" in motion.reason  # it asks again at once
+    assert "plan-refused" in out.kinds() and "new-plan" not in out.kinds()
+    # and not the fallback again: the robot holds where it is
+    assert out.run(motion.provisional, 0.31, 0.05, interp).plan is None
+    # from where the robot now is, the same intentions are fine: installed
+    motion.planner = lambda *_a, **_k: searched
+    again = out.run(motion.step, 0.4, lambda: 0.4)
+    assert again.plan is not None and not again.plan.hold and not again.refused
+
+
+def test_a_fallback_predicted_free_of_trouble_drives_until_the_searched_plan(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    clear = [e for e in read_percepts(TABLE1) if e.id not in ("O1", "O2")]  # nothing in the way
+    out.run(BeliefLevel(interp, board).step, sample(clear, at=0.0), 0.0)
+    plan = out.run(MotionLevel(goal_planner, interp, board).provisional, 0.0, 0.05, interp).plan
+    assert plan is not None and plan.lasts > 1.0 and "provisional" in plan.reason

@@ -60,12 +60,15 @@ def test_a_simulator_killed_and_restarted_mid_run_the_robot_still_arrives_withou
     mesh.spawn("sim-again", ["sim", "--world", str(FIGURE1)], wait_for=SIM)  # from the start again
     assert events.wait_for(arrived, timeout=60.0), [m.text for m in events.messages(EventMsg)]
     assert collisions(events) == [], [m.text for m in collisions(events)]
-    after = [m.kind for m in events.messages(EventMsg)[restarted_at:] if m.source == "agent"]
-    # the old plan dropped, zero controls until a plan from the new percepts, then that plan
-    assert "percepts-restarted" in after
-    i = after.index("percepts-restarted")
-    assert "awaiting-plan" in after[i:] and "new-plan" in after[i:]
-    assert after.index("awaiting-plan", i) < after.index("new-plan", i)
+    after = [m for m in events.messages(EventMsg)[restarted_at:] if m.source == "agent"]
+    kinds_after = [m.kind for m in after]
+    # the old plan dropped; the next plan is one made from the new percepts: at once the provisional
+    # fallback (the robot is back at the start, where driving at O3 is safe for a few cycles)
+    assert "percepts-restarted" in kinds_after
+    i = kinds_after.index("percepts-restarted")
+    assert "new-plan" in kinds_after[i:]
+    first = after[kinds_after.index("new-plan", i)]
+    assert "by fallback (provisional" in first.text, first.text
     status = mesh.status("R1", "agent")
     assert status is not None and status["values"]["percept_restarts"] >= 1.0
 

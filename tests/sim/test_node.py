@@ -336,7 +336,8 @@ def test_in_lockstep_the_world_waits_for_the_agent_and_ticks_on_each_answer(
     percepts = Collector(session, T.percepts)
     world = Collector(session, T.world)
     pub = routes.matched(session.declare_publisher(T.control))
-    before = time.time()
+    waiting = routes.status(session, "R1", "sim", until=lambda s: s.values["controls"] == "awaiting-agent")
+    assert waiting.values["sim_time"] == 0.0 and not percepts.raw  # no agent: nothing happens yet
     token = session.liveliness().declare_token(T.alive("agent"))  # the agent is there
     try:
         answered = 0
@@ -349,7 +350,6 @@ def test_in_lockstep_the_world_waits_for_the_agent_and_ticks_on_each_answer(
         assert percepts.wait_for(lambda c: len(c.messages(PerceptsMsg)) == answered + 1)
         assert world.wait_for(lambda c: len(c.messages(WorldMsg)) == answered + 1)
         assert node.lockstep_timeouts == 0  # one tick per answer: the world times below
-        assert min(m.stamp for m in percepts.messages(PerceptsMsg)) >= before  # none before the agent
         times = [m.time for m in world.messages(WorldMsg)]
         assert times == pytest.approx([k * 0.02 for k in range(answered + 1)])
         x = [float(m.items[0].attributes["x"]) for m in world.messages(WorldMsg)]

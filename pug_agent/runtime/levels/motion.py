@@ -4,10 +4,26 @@ The level calls a :class:`Planner` (:mod:`pug_agent.runtime.planners` adapts ``p
 when it fails, the fallback :func:`goal_planner` (the skills that target each pending goal) stands in.
 Each new plan is simulated once more, with the knowledge and the ledger it was planned with, for what
 it predicts (its trajectory).
+
+Two rules keep a plan from driving the robot where its planner would not have:
+
+* **A provisional plan** (:meth:`MotionLevel.provisional`): while the board holds for want of a plan
+  (the first percepts, a restart, a reload that refused the plan; not after a refusal below), the
+  fallback's intentions are installed at once, so the robot acts on its first percepts.  When mental
+  simulation predicts them free of negative utility for :data:`FALLBACK_SECONDS`, they drive that
+  long; when it predicts trouble, one cycle only: a plan searched from the first percepts fits only
+  near where they were taken (Figure 1's, made at the start, runs into O1 once the robot has driven two
+  cycles straight at it), so the robot takes its first step and holds until the searched plan comes.
+* **A plan checked against the newest percepts**: the robot has moved while the planner thought, so a
+  plan made from older percepts is simulated again from the newest ones; if it then predicts negative
+  utility for an instance its own prediction did not (the robot now too close to an obstacle it would
+  have passed), it is not installed: the robot holds and planning runs again at once, from there.
 """
 
 from __future__ import annotations
 
+import logging
+import math
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -21,6 +37,12 @@ from pug_agent.motives import Ledger
 from pug_agent.runtime.board import Beliefs, Board, Plan, pending_goals
 from pug_agent.simulation import DEFAULT_HORIZON, Trajectory, simulate
 from pug_agent.skills import Intention
+
+log = logging.getLogger("pug.agent")
+
+FALLBACK_SECONDS = 2.0  # how far ahead a provisional plan is checked (the motion planner's budget)
+NEAR_TROUBLE_CYCLES = 1  # how long a provisional plan drives when it is predicted to run into trouble
+PROVISIONAL_AFTER = ("initial", "restart", "reload")  # the holds a provisional plan may end
 
 
 class Planner(Protocol):
@@ -37,6 +59,11 @@ class Planner(Protocol):
         ledger: Ledger,
         goals: Collection[InstanceKey] | None = None,
     ) -> list[Intention]: ...
+
+
+def plan_version(current: Plan) -> int:
+    """The version the next plan will have."""
+    return current.version + 1
 
 
 def intentions_for(kb: KnowledgeBase, key: InstanceKey) -> list[Intention]:
@@ -83,6 +110,7 @@ class MotionReport:
     discarded: bool = False
     trajectory: Trajectory | None = None
     trajectory_error: str = ""
+    refused: str = ""  # why the plan made was not installed (the robot holds): see the module
 
 
 class MotionLevel:
@@ -108,6 +136,8 @@ class MotionLevel:
         self.failures = 0
         self.trajectory_errors = 0
         self.discarded = 0  # plans made from percepts or knowledge replaced while planning
+        self.refused = 0  # plans that predicted trouble from the newest percepts
+        self.provisional_plans = 0
         self.last_ms = 0.0
         self.max_ms = 0.0
 
@@ -164,10 +194,21 @@ class MotionLevel:
             tuple(intentions) == old.intentions
             and old.version > 0
             and not old.hold
+            and math.isinf(old.lasts)  # a provisional plan is replaced, even by the same intentions
             and (old.epoch, old.generation) == (beliefs.epoch, generation)
         ):
             # the same plan: keep its version, so monitoring keeps judging it
             return MotionReport(old, False, source, reason, ms, beliefs, errors)
+        trajectory, why = self._trajectory(interp, intentions, plan_version(old), beliefs, ledger, focus)
+        trouble = self._trouble(interp, intentions, beliefs, trajectory, focus)
+        if trouble:
+            held = board.set_plan(
+                (), "refused", trouble, clock(), ms, epoch=beliefs.epoch, generation=generation, hold=True
+            )
+            if held is not None:
+                self.refused += 1
+                self.request(f"plan refused: {trouble}")
+                return MotionReport(held, True, source, reason, ms, beliefs, errors, refused=trouble)
         plan = board.set_plan(
             intentions, source, reason, clock(), ms, epoch=beliefs.epoch, generation=generation
         )
@@ -175,23 +216,99 @@ class MotionLevel:
             self.discarded += 1
             self.request("the percepts restarted or the knowledge changed while planning")
             return MotionReport(None, False, source, reason, ms, beliefs, errors, discarded=True)
-        trajectory, why = self._trajectory(interp, plan, beliefs, ledger, focus)
         return MotionReport(plan, True, source, reason, ms, beliefs, errors, False, trajectory, why)
+
+    def _trouble(
+        self,
+        interp: Interpreter,
+        intentions: Sequence[Intention],
+        beliefs: Beliefs,
+        own: Trajectory | None,
+        focus: Collection[InstanceKey] | None,
+    ) -> str:
+        """Why a plan made from ``beliefs`` must not be installed now ("" if it may): simulated from
+        the newest percepts (when newer, of the same epoch), it predicts negative utility for an
+        instance its own prediction ``own`` did not."""
+        with self.board.lock:
+            newest, ledger = self.board.beliefs, self.board.ledger.copy()
+        if own is None or newest is None or newest.epoch != beliefs.epoch:
+            return ""
+        if newest.sample.seq == beliefs.sample.seq:
+            return ""
+        try:
+            now = simulate(interp, newest.sample.entities, intentions, DEFAULT_HORIZON, ledger, until=focus)
+        except Exception as exc:  # the check cannot be made: the plan stands, as it did before
+            self.trajectory_errors += 1
+            log.warning("a plan not checked against the newest percepts: %s: %s", type(exc).__name__, exc)
+            return ""
+        new = sorted(set(now.first_negative()) - set(own.first_negative()), key=str)
+        if not new:
+            return ""
+        k = new[0]
+        step = now.first_negative()[k]
+        return (
+            f"from the newest percepts ({newest.sample.seq}, not {beliefs.sample.seq}) it predicts negative "
+            f"utility for ({k[0]} {id_key(k[1])}) at step {step}"
+        )
+
+    def provisional(self, now: float, cycle: float, interpreter: Interpreter) -> MotionReport:
+        """While the board holds: the fallback's intentions at once, as a provisional plan.  Simulated
+        :data:`FALLBACK_SECONDS` ahead (in cycles of ``cycle`` seconds): free of negative utility, it
+        lasts that long (or until the searched plan, when the goals are reached in simulation);
+        predicted to run into negative utility, it lasts :data:`NEAR_TROUBLE_CYCLES` (none when the
+        trouble is that near).  Its time counts from its first state cycle.  ``interpreter``: the
+        caller's (it runs on the belief thread)."""
+        board = self.board
+        with board.lock:
+            beliefs, plan = board.beliefs, board.plan
+            ledger, generation = board.ledger.copy(), board.generation
+        if beliefs is None or not plan.hold or plan.source not in PROVISIONAL_AFTER or self.fallback is None:
+            return MotionReport(None)  # (never after a refusal: the robot holds where it is)
+        focus = self.focus()
+        intentions = self.fallback(beliefs.sample.entities, interpreter, ledger, focus)
+        if not intentions:
+            return MotionReport(None)
+        horizon = max(1, min(DEFAULT_HORIZON, round(FALLBACK_SECONDS / cycle)))
+        percepts = beliefs.sample.entities
+        traj = simulate(interpreter, percepts, intentions, horizon, ledger, until=focus)
+        trouble = min(traj.first_negative().values(), default=None)
+        if trouble is not None:  # one cycle, if that leaves one more before the trouble; else none
+            cycles = NEAR_TROUBLE_CYCLES if trouble > NEAR_TROUBLE_CYCLES else 0
+            why = f"negative utility predicted at cycle {trouble}"
+        elif traj.stopped == "goals":
+            cycles, why = -1, "goals reached in simulation"
+        else:
+            cycles, why = len(traj.steps), f"nothing predicted for {len(traj.steps)} cycles"
+        if cycles == 0:  # trouble at once: better hold than drive into it
+            return MotionReport(None, refused=f"fallback {' '.join(map(str, intentions))}: {why}")
+        lasts = math.inf if cycles < 0 else cycles * cycle
+        span = "until the searched plan" if cycles < 0 else f"for {cycles} cycle{'s' if cycles > 1 else ''}"
+        reason = f"provisional, {span} ({why})"
+        epoch = beliefs.epoch
+        made = board.set_plan(
+            intentions, "fallback", reason, now, 0.0, epoch=epoch, generation=generation, lasts=lasts
+        )
+        if made is None:
+            return MotionReport(None)
+        self.provisional_plans += 1
+        return MotionReport(made, True, "fallback", reason, 0.0, beliefs, trajectory=traj)
 
     def _trajectory(
         self,
         interp: Interpreter,
-        plan: Plan,
+        intentions: Sequence[Intention],
+        version: int,
         beliefs: Beliefs,
         ledger: Ledger,
         focus: Collection[InstanceKey] | None,
     ) -> tuple[Trajectory | None, str]:
-        """What the new plan predicts: one more simulation of it, with the knowledge and the ledger it
-        was planned with; (None, why) when that fails (the plan stands; only its picture is missing)."""
+        """What the new plan (to be ``version``) predicts: one more simulation of it, with the knowledge
+        and the ledger it was planned with; (None, why) when that fails (the plan stands; only its
+        picture is missing)."""
         try:
             percepts = beliefs.sample.entities
-            traj = simulate(interp, percepts, plan.intentions, DEFAULT_HORIZON, ledger, until=focus)
+            traj = simulate(interp, percepts, intentions, DEFAULT_HORIZON, ledger, until=focus)
         except Exception as exc:  # the plan stands; the report says why its trajectory is missing
             self.trajectory_errors += 1
-            return None, f"plan {plan.version}: {type(exc).__name__}: {exc}"
+            return None, f"plan {version}: {type(exc).__name__}: {exc}"
         return traj, ""

@@ -23,9 +23,10 @@ class StateLevel:
     """Compute the cycle's utilities and controls and ``send`` them, every step.
 
     Zero controls go out instead of the plan's when the percepts are stale (``note``
-    ``stale-percepts``), when the plan is a hold plan or was made before the percepts restarted
-    (``awaiting-plan``), and when the step itself fails (``state-error``, then the error is raised
-    for the loop's guard to count).  ``step`` returns the :class:`StateOutcome` it put on the board.
+    ``stale-percepts``), when the plan is a hold plan, was made before the percepts restarted or is a
+    provisional plan past its time, counted from its first cycle (``awaiting-plan``), and when the
+    step itself fails (``state-error``, then the error is raised for the loop's guard to count).
+    ``step`` returns the :class:`StateOutcome` it put on the board.
     """
 
     name = "state"
@@ -45,6 +46,7 @@ class StateLevel:
         self.stale_after = stale_after
         self.stale = True
         self.checked: tuple[int, int] = (-1, -1)  # (plan version, id of the interpreter) checked
+        self.started: tuple[int, float] = (-1, 0.0)  # (plan version, its first cycle's time)
         self.cycles = 0
         self.stale_cycles = 0
         self.waiting_cycles = 0
@@ -87,7 +89,7 @@ class StateLevel:
         entries, ledger = interp.utilities.run(state, board.ledger)
         board.ledger = ledger
         gs = goals(state, entries)
-        if plan.hold or plan.epoch != beliefs.epoch:
+        if plan.hold or plan.epoch != beliefs.epoch or self._expired(plan, now):
             controls = self.zero_controls(interp)
             self.send(controls, beliefs.sample, "awaiting-plan")
             self.waiting_cycles += 1
@@ -138,6 +140,14 @@ class StateLevel:
                 zeroed=tuple(zeroed),
             )
         )
+
+    def _expired(self, plan: Plan, now: float) -> bool:
+        """A provisional plan past its time, counted from its first cycle here."""
+        if math.isinf(plan.lasts):
+            return False
+        if self.started[0] != plan.version:
+            self.started = (plan.version, now)
+        return now - self.started[1] >= plan.lasts
 
     def _stale(
         self, now: float, beliefs: Beliefs | None, plan: Plan, age: float, interp: Interpreter
