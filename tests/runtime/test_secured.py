@@ -147,7 +147,8 @@ def test_strangers_cannot_move_the_robot_and_the_agent_role_can(
 
 
 def test_pug_run_secure_reaches_the_target_over_mutual_tls(tmp_path: Path) -> None:
-    argv = ["run", "--secure", "--json", "--out", str(tmp_path), "--timeout", "45"]
+    # in lockstep, so that arriving without collision does not depend on the machine's load
+    argv = ["run", "--secure", "--lockstep", "--json", "--out", str(tmp_path), "--timeout", "45"]
     args: argparse.Namespace = build_parser().parse_args(argv)
     out = io.StringIO()
     runner = Runner(args, out)

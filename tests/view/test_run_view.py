@@ -34,8 +34,9 @@ def _robot_x(scene: dict[str, Any]) -> float:
 
 def test_pug_run_view_waits_for_foxglove_and_shows_the_run(tmp_path: Path) -> None:
     port = free_tcp_port()
+    # in lockstep, so that arriving without collision does not depend on the machine's load
     argv = [sys.executable, "-m", "pug_agent.cli", "run", "--view", "--view-port", str(port), "--json",
-            "--out", str(tmp_path), "--timeout", "45"]  # fmt: skip
+            "--lockstep", "--out", str(tmp_path), "--timeout", "45"]  # fmt: skip
     proc = subprocess.Popen(
         argv,
         stdout=subprocess.PIPE,
