@@ -232,30 +232,43 @@ class PeriodicLoop:
 
 POLL = 0.05  # seconds: how often a loop waiting for its input looks whether it must stop
 JITTER_TOLERANCE = 0.25  # of a period: how early input may come and still be answered at once
+BURST = 2.0  # periods' worth of runs a reactive loop may save up (it never runs faster on average)
 
 class Pacer:
     """When a step that reacts to input may run: the rule of :class:`ReactiveLoop`, on any clock.
 
-    Ceiling: runs on new input at most once per ``period`` on average, a quarter period early at most
-    (the generic cell rate algorithm); floor: a run ``period`` after the previous one of any kind when
-    no input comes.  The lockstep driver applies it on simulated time, sample by sample.
+    Ceiling: runs on new input at most once per ``period`` on average, by a token bucket (one token
+    per period, at most :data:`BURST` saved up, one spent per run), and never two closer than three
+    quarters of a period.  Input that comes at the rate is then answered at once, early or late by
+    jitter, and a late one does not delay the next (nothing here keeps a phase that a hiccup could
+    push back for good, as a theoretical arrival time would).  Floor: a run ``period`` after the
+    previous one of any kind when no input comes.  The lockstep driver applies it on simulated time.
     """
 
     def __init__(self, period: float) -> None:
         self.period = period
-        self.tolerance = JITTER_TOLERANCE * period
-        self.tat = -math.inf  # the theoretical time of the next run on new input
+        self.min_gap = (1.0 - JITTER_TOLERANCE) * period
+        self.tokens = BURST
+        self.at: float | None = None  # when ``tokens`` was counted
+        self.last_input = -math.inf  # the start of the previous run on new input
         self.last_run: float | None = None
+
+    def _tokens(self, now: float) -> float:
+        if self.at is None:
+            return self.tokens
+        return min(BURST, self.tokens + (now - self.at) / self.period)
 
     def due(self, now: float, pending: bool) -> float:
         """When the next run may start: on the ``pending`` new input, or (none) at the floor."""
         if pending:
-            return self.tat - self.tolerance
+            short = max(0.0, 1.0 - self._tokens(now)) * self.period  # until a token is there
+            return max(self.last_input + self.min_gap, now + short)
         return now if self.last_run is None else self.last_run + self.period
 
     def ran(self, start: float, on_input: bool) -> None:
         if on_input:
-            self.tat = max(self.tat, start) + self.period
+            self.tokens, self.at = self._tokens(start) - 1.0, start
+            self.last_input = start
         self.last_run = start
 
 
@@ -267,12 +280,11 @@ the newest percepts and infer beliefs); True when new input was taken."""
 class ReactiveLoop:
     """Run ``step`` as soon as new input comes from ``source``, bounded by ``period``, until ``stop``.
 
-    * **ceiling**: runs on new input come at most once per ``period`` on average, with a tolerance of
-      a quarter period for input that comes early (the generic cell rate algorithm of network
-      shapers: each run moves a theoretical time one period on from itself or from the previous one,
-      whichever is later, and the next run may start a quarter period before it).  Input that comes at
-      the loop's rate, early or late by jitter, is answered at once, and lateness never builds up;
-      input that comes sooner waits (newer input is taken meanwhile, so the step sees the newest);
+    * **ceiling**: runs on new input come at most once per ``period`` on average (a token bucket of
+      :data:`BURST` periods), never two closer than three quarters of a period (:class:`Pacer`).
+      Input that comes at the loop's rate, early or late by jitter, is answered at once, and a late
+      one does not delay the next; input that comes sooner waits (newer input is taken meanwhile, so
+      the step sees the newest);
     * **floor**: when no input comes, a run starts ``period`` after the previous run of any kind (a
       deadline: the step sees that its input has grown old).
 

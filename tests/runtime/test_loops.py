@@ -198,16 +198,29 @@ def test_a_reactive_loop_runs_on_each_input_at_once_when_it_comes_at_the_rate() 
 
 
 def test_faster_input_runs_at_most_once_a_period_on_average_on_the_newest() -> None:
-    times = [0.001 + 0.02 * k for k in range(60)]  # 50 Hz input, a 20 Hz loop
-    runs, stats = reactive(times, iterations=25)
+    times = [0.001 + 0.02 * k for k in range(100)]  # 50 Hz input, a 20 Hz loop
+    runs, stats = reactive(times, iterations=35)
     starts = [start for start, _ in runs]
     gaps = [b - a for a, b in itertools.pairwise(starts[1:])]
-    assert min(gaps) >= 0.75 * 0.05 - 1e-9  # never sooner than the tolerance allows
-    # from the second run on input: one per period, the first a quarter period early at most
-    assert starts[-1] - starts[2] == pytest.approx(0.05 * (len(starts) - 3), abs=0.0125 + 1e-9)
+    assert min(gaps) >= 0.75 * 0.05 - 1e-9  # never closer than three quarters of a period
+    assert gaps[-10:] == pytest.approx([0.05] * 10)  # once the saved-up run is spent: the rate itself
+    for n, start in enumerate(starts[1:], 1):  # never more than the rate allows, with one run saved up
+        assert n <= (start - starts[1]) / 0.05 + 2 + 1e-9
     for start, seen in runs[1:]:
         assert start - 0.02 < seen <= start  # the newest input, at most one input period old
-    assert stats.woken == 24
+    assert stats.woken == 34
+
+
+def test_a_late_input_does_not_delay_the_ones_after_it() -> None:
+    # 20 Hz input; the fifth comes 30 ms late (a hiccup of the sender or the network), the rest on time
+    times = [0.003 + 0.05 * k + (0.03 if k == 4 else 0.0) for k in range(16)]
+    runs, _ = reactive(times, iterations=40)
+    reacted: dict[float, float] = {}
+    for start, seen in runs:
+        if seen >= 0:
+            reacted.setdefault(seen, start)
+    late = [reacted[t] - t for t in times[7:]]  # two inputs after the hiccup, and on
+    assert max(late) < 0.002, late  # answered at once again (a shaper's phase would keep them 18 ms late)
 
 
 def test_without_input_the_floor_runs_it_once_a_period() -> None:
