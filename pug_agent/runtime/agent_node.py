@@ -260,7 +260,7 @@ class AgentNode:
         guards = {name: sup.guard(name, stall_after=limits.get(name)) for name in STALL_AFTER}
         self.reload_guard = sup.guard("reload", fatal=False)  # bad knowledge is never fatal
         now = self.clock.now
-        control = lambda: self.cascade.control(now())  # the state step, on its loop
+        control = self._control  # the state step, on its loop
         state_period = 1.0 / self.rates.state
         state_loop: PeriodicLoop | ReactiveLoop = (
             # each new belief state runs the step at once, on the belief thread that inferred it; the
@@ -333,6 +333,7 @@ class AgentNode:
         self.presence = Presence(None)  # the liveliness token, once started
         self._stopped = False
         self._first_beliefs = True
+        self._planners_after_control = False
 
     @property
     def belief_errors(self) -> int:
@@ -428,12 +429,27 @@ class AgentNode:
         self.belief_stats.record(start, time.monotonic())
         if self._first_beliefs:
             self._first_beliefs = False
-            self.task_wake.set()
             self.motion.request("first percepts")
-            self.motion_wake.set()
+            if self.lockstep is not None:
+                self._wake_planners()
+            else:  # after the first state cycle: the planners' threads must not delay its control
+                self._planners_after_control = True
         if self.lockstep is not None:
             self.lockstep.after(sample)
         return True
+
+    def _control(self) -> None:
+        """The state step; after the first one on beliefs, the planners start."""
+        try:
+            self.cascade.control(self.clock.now())
+        finally:
+            if self._planners_after_control:
+                self._planners_after_control = False
+                self._wake_planners()
+
+    def _wake_planners(self) -> None:
+        self.task_wake.set()
+        self.motion_wake.set()
 
     @staticmethod
     def _simulated(msg: Any) -> str | None:
