@@ -12,7 +12,9 @@ overrun and the missed deadlines are skipped, so the loop never drifts), it
    collisions and arrivals of the step (``pug/<robot>/events``).
 
 Control samples are decoded and validated when they arrive (a Zenoh callback); a malformed one, or one
-for another robot, is counted, logged and dropped.  The process holds the liveliness token
+for another robot, is counted, logged and dropped.  A fault on ``pug/<robot>/fault`` (a push or a
+teleport, :mod:`pug_sim.faults`) is applied before the next step, with a ``pushed`` or ``teleported``
+event; one that is not a fault is refused and counted.  The process holds the liveliness token
 ``pug/<robot>/alive/sim`` and answers ``pug/<robot>/status/sim`` with a ``StatusMsg``.
 
 The handlers and the step run under the guards of a
@@ -47,6 +49,7 @@ from pug_agent.transport.counters import Counters
 from pug_agent.transport.order import Order, Window, new_publisher_id
 from pug_agent.transport.topics import Topics
 from pug_sim.env import Env
+from pug_sim.faults import DONE, Fault, fault_of
 from pug_sim.world import AGENT_RATE, ZERO, Control, SimEvent, WorldState, initial_events
 
 log = logging.getLogger("pug.sim")
@@ -83,6 +86,7 @@ def world_entities(state: WorldState) -> tuple[EntityMsg, ...]:
             "radius": r.radius,
             "move-rate": r.move_rate,
             "turn-rate": r.turn_rate,
+            **({} if r.cargo is None else {"cargo": r.cargo}),
         },
     )
     objs = (
@@ -113,6 +117,7 @@ class SimNode:
         self.publisher = new_publisher_id(PROCESS)  # this run's id in every message's envelope
         self._lock = threading.Lock()
         self._control: ControlMsg | None = None
+        self._faults: list[tuple[Fault, EventMsg]] = []  # to apply before the next step
         self._control_at = -math.inf  # monotonic time of the last valid control
         self._seq = {"percepts": 0, "world": 0, "events": 0, "status": 0}
         self._started = time.monotonic()
@@ -143,6 +148,41 @@ class SimNode:
         with self._lock:
             self._control = msg
             self._control_at = time.monotonic()
+
+    def _on_fault(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.PUT:
+            return
+        topic = str(sample.key_expr)
+        faults: list[Fault] = []
+
+        def check(msg: Message) -> str | None:  # a valid event that is no fault is refused
+            if not isinstance(msg, EventMsg):
+                return f"not a fault: {type(msg).__name__}"
+            try:
+                faults.append(fault_of(msg.kind, msg.data))
+            except ValueError as exc:
+                return f"not a fault: {exc}"
+            return None
+
+        msg = self.counters.decode("events", topic, sample.payload.to_bytes(), check=check, order=self.order)
+        if isinstance(msg, EventMsg) and faults:
+            with self._lock:
+                self._faults.append((faults[0], msg))
+
+    def _apply_faults(self) -> None:
+        with self._lock:
+            faults, self._faults = self._faults, []
+        for fault, msg in faults:
+            before = self.env.state.robot
+            self.env.state = fault.apply(self.env.state)
+            r = self.env.state.robot
+            text = (
+                f"{self.topics.robot} {DONE[fault.kind]} ({fault.text()}): from x {before.x:.3f} "
+                f"y {before.y:.3f} heading {before.heading:.1f} to x {r.x:.3f} y {r.y:.3f} "
+                f"heading {r.heading:.1f}"
+            )
+            data: dict[str, float | str] = {"x": r.x, "y": r.y, "heading": r.heading, "by": msg.publisher}
+            self._event(DONE[fault.kind], text, data)
 
     def _for_this_robot(self, msg: Message) -> str | None:
         if isinstance(msg, ControlMsg) and msg.robot != self.topics.robot:
@@ -234,6 +274,7 @@ class SimNode:
         self._world_pub.put(encode(world))
 
     def tick(self) -> None:
+        self._apply_faults()
         control = self.current_control(time.monotonic())
         obs, _, _, _, info = self.env.step(control)
         self._publish(obs)
@@ -260,6 +301,7 @@ class SimNode:
         self._world_pub = s.declare_publisher(t.world)
         self._events_pub = s.declare_publisher(t.events, congestion_control=zenoh.CongestionControl.BLOCK)
         sub = s.declare_subscriber(t.control, sup.handler("on-control", self._on_control))
+        faults = s.declare_subscriber(t.fault, sup.handler("on-fault", self._on_fault))
         queryable = s.declare_queryable(t.status(PROCESS), sup.handler("on-status", self._on_query))
         self.presence = Presence(s.liveliness().declare_token(t.alive(PROCESS)))
         halt = threading.Event()  # ends the watchdog with the loop
@@ -295,5 +337,6 @@ class SimNode:
             self.step_guard.end("failed" if sup.failed.is_set() else "stopped")
             self.presence.withdraw()
             queryable.undeclare()
+            faults.undeclare()
             sub.undeclare()
         return EXIT_FAILED if sup.failed.is_set() else 0

@@ -37,7 +37,8 @@ from pug_agent.runtime.children import ChildError, Children
 
 log = logging.getLogger("pug.run")
 
-SETTLE = 0.5  # seconds to keep running after arrival, so the log holds the robot at rest
+SETTLE = 0.5  # seconds the robot stays at rest after every arrival before the run ends ...
+SETTLE_MAX = 5.0  # ... or seconds after the last arrival, at rest or not
 STOP_ORDER = ("sim", "agent", "logger")  # the world first, then the controller, the recorder last
 
 
@@ -51,6 +52,7 @@ class Watch:
     collisions: list[str] = field(default_factory=list)
     sim_time: float = 0.0
     pose: tuple[float, float, float] | None = None
+    still: bool = True  # the robot's controls are zero (the agent has stopped it)
     gaps: dict[str, float] = field(default_factory=dict)
     events: list[tuple[str, str, str]] = field(default_factory=list)  # (source, kind, text)
     plans: int = 0
@@ -125,7 +127,15 @@ class Runner:
                 elif msg.kind == "new-plan":
                     watch.plans += 1
                     watch.pending_lines.append(f"  {msg.source}: {msg.text}")
-                elif msg.kind in ("control-timeout", "stale-percepts", "planner-error", "plan-failing"):
+                elif msg.kind in ("achieved", "segment", "task-plan", "pushed", "teleported"):
+                    watch.pending_lines.append(f"  {msg.source}: {msg.text}")
+                elif msg.kind in (
+                    "control-timeout",
+                    "stale-percepts",
+                    "planner-error",
+                    "plan-failing",
+                    "diverging",
+                ):
                     watch.pending_lines.append(f"  {msg.source}: {msg.kind}: {msg.text}")
                 watch.changed.notify_all()
 
@@ -139,14 +149,17 @@ class Runner:
                 return tuple(vals) if all(isinstance(v, float) for v in vals) else None
 
             robot: tuple[float, ...] | None = None
+            rates: tuple[float, ...] | None = None
             objects: dict[str, tuple[float, ...] | None] = {}
             for e in msg.items:
                 if e.type == "robot":
                     robot = nums(e, ("x", "y", "heading", "radius"))
+                    rates = nums(e, ("move-rate", "turn-rate"))
                 else:
                     objects[str(e.id)] = nums(e, ("x", "y", "radius"))
             with watch.changed:
                 watch.sim_time = msg.time
+                watch.still = rates is None or all(v == 0.0 for v in rates)
                 if robot is not None:
                     rx, ry, rh, rr = robot
                     watch.pose = (rx, ry, rh)
@@ -186,7 +199,7 @@ class Runner:
 
         world_path, kb_paths, world = self.prepare()
         robot = self.args.robot or world.robot.id
-        targets = {o.id for o in world.objects if o.type == "target"}
+        targets = {o.id for o in world.destinations}
         out_dir = Path(self.args.out) if self.args.out else default_out_dir()
         out_dir.mkdir(parents=True, exist_ok=True)
         log_path = next_free(out_dir / "run.mcap")  # never the log of an earlier run in this folder
@@ -263,10 +276,12 @@ class Runner:
         return view
 
     def _progress(self, watch: Watch, started: float) -> bool:
-        """Wait for arrival, the timeout, a signal or a child's death; print progress meanwhile."""
+        """Wait for every arrival and the robot at rest after it (``SETTLE``; at most ``SETTLE_MAX``),
+        the timeout, a signal or a child's death; print progress meanwhile."""
         deadline = started + self.args.timeout
         next_line = time.monotonic()
         arrived_at: float | None = None
+        rest_since: float | None = None
         while not self.stop.is_set():
             now = time.monotonic()
             gone = self.children.exited() if self.children is not None else None
@@ -274,12 +289,16 @@ class Runner:
                 raise ChildError(gone, f"exited with code {gone.returncode}")
             with watch.changed:
                 lines, watch.pending_lines = watch.pending_lines, []
-                done = watch.done()
+                done, still = watch.done(), watch.still
             for line in lines:
                 self.say(line)
             if done and arrived_at is None:
                 arrived_at = now
-            if arrived_at is not None and now - arrived_at >= SETTLE:
+            rest_since = (rest_since or now) if still else None
+            if arrived_at is not None and (
+                (rest_since is not None and now - max(rest_since, arrived_at) >= SETTLE)
+                or now - arrived_at >= SETTLE_MAX
+            ):
                 return True
             if now >= deadline:
                 self.say(f"  timeout after {self.args.timeout:.0f} s")

@@ -3,15 +3,25 @@
 Stable interface: ``load_world(path) -> WorldState``, ``parse_world(text, name)``, ``WorldState``,
 ``Control``, ``transition(state, control, dt, *, agent_rate=20.0) -> WorldState``,
 ``percepts(state) -> list[Entity]``, ``events(before, after) -> list[SimEvent]``, ``touching(state)``,
-``arrived(state)``.
+``arrived(state)``, ``push(state, ...)``, ``teleport(state, ...)``.
 
 A world file holds one form::
 
     (world (robot  ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 0.15)
-           (object ^id O1 ^type obstacle ^x 2 ^y 0 ^radius 0.4) ...)
+           (object ^id O1 ^type obstacle ^x 2 ^y 0 ^radius 0.4)
+           (object ^id O3 ^type target   ^x 6 ^y 0 ^radius 0.4 ^arrival 0.25) ...)
 
 in world coordinates: metres, heading in degrees, counter-clockwise (to the left) positive, 0 along +x.
-The robot may also give ``^move-rate`` and ``^turn-rate`` (its controls at the start, default 0).
+The robot may also give ``^move-rate`` and ``^turn-rate`` (its controls at the start, default 0) and
+``^cargo`` (what it carries, perceived as the robot's ``cargo``; only a robot that declares it picks
+anything up).
+
+**Arrival is declared in the world.**  An object with ``^arrival X`` (X >= 0) is a *destination*: the
+robot arrives when its centre comes within robot radius + object radius + X of the object's centre.
+An object of type ``target`` without ``^arrival`` is a destination with X = 0.25 (the margin of the
+robot2d achievement motive; older world files say nothing).  Destinations never collide.  A robot that
+declares ``^cargo`` and arrives at a destination of type ``package`` while its cargo is below 0.5 picks
+the package up: its cargo becomes 1 (the errands domain).
 
 Units of the controls (docs/semantics.md, "The live system"): the knowledge predicts changes *per agent
 state cycle*, so ``move-rate`` is a distance per agent cycle and ``turn-rate`` degrees per agent cycle;
@@ -33,7 +43,7 @@ from pug_agent.language.reader import Node, Number, SList, Symbol, brief, read_f
 from pug_agent.memory import Entity
 
 AGENT_RATE = 20.0  # Hz, the agent's state-processing loop: controls are per cycle of it
-ARRIVAL_MARGIN = 0.25  # as the achievement motive in knowledge/robot2d/motives.lisp
+ARRIVAL_MARGIN = 0.25  # of a target without ^arrival: the achievement motive of knowledge/robot2d
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,6 +55,7 @@ class Robot:
     radius: float
     move_rate: float = 0.0  # distance per agent cycle
     turn_rate: float = 0.0  # degrees per agent cycle
+    cargo: float | None = None  # what it carries, when the world declares it
 
 
 @dataclass(frozen=True, slots=True)
@@ -54,6 +65,14 @@ class Obj:
     x: float
     y: float
     radius: float
+    arrival: float | None = None  # a destination: reached within the radii plus this margin
+
+    @property
+    def margin(self) -> float | None:
+        """The arrival margin of a destination (a target's default when it declares none), or None."""
+        if self.arrival is not None:
+            return self.arrival
+        return ARRIVAL_MARGIN if self.type == "target" else None
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,6 +80,11 @@ class WorldState:
     robot: Robot
     objects: tuple[Obj, ...]
     time: float = 0.0  # simulated seconds
+
+    @property
+    def destinations(self) -> tuple[Obj, ...]:
+        """The objects the robot can arrive at (``^arrival``, or of type ``target``)."""
+        return tuple(o for o in self.objects if o.margin is not None)
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,8 +115,9 @@ class SimEvent:
 
 
 _ROBOT = {"x", "y", "heading", "radius"}
-_ROBOT_OPTIONAL = {"move-rate", "turn-rate"}
+_ROBOT_OPTIONAL = {"move-rate", "turn-rate", "cargo"}
 _OBJECT = {"type", "x", "y", "radius"}
+_OBJECT_OPTIONAL = {"arrival"}
 
 
 def load_world(path: str | Path) -> WorldState:
@@ -109,14 +134,17 @@ def format_world(state: WorldState) -> str:
     from pug_agent.language.printer import number
 
     r = state.robot
+    cargo = "" if r.cargo is None else f" ^cargo {number(r.cargo)}"
     lines = [
         f"(world (robot ^id {r.id} ^x {number(r.x)} ^y {number(r.y)} ^heading {number(r.heading)}"
-        f" ^radius {number(r.radius)} ^move-rate {number(r.move_rate)} ^turn-rate {number(r.turn_rate)})"
+        f" ^radius {number(r.radius)} ^move-rate {number(r.move_rate)} ^turn-rate {number(r.turn_rate)}"
+        f"{cargo})"
     ]
     for o in state.objects:
+        arrival = "" if o.arrival is None else f" ^arrival {number(o.arrival)}"
         lines.append(
             f"       (object ^id {o.id} ^type {o.type} ^x {number(o.x)} ^y {number(o.y)}"
-            f" ^radius {number(o.radius)})"
+            f" ^radius {number(o.radius)}{arrival})"
         )
     return "\n".join(lines) + ")\n"
 
@@ -217,6 +245,10 @@ def _check(
     assert isinstance(radius, float)
     if radius <= 0:
         raise LanguageError(f"{kind}: ^radius must be positive, got {radius:g}", spans["radius"])
+    for attr in ("arrival", "cargo"):
+        value = values.get(attr)
+        if isinstance(value, float) and value < 0:
+            raise LanguageError(f"{kind}: ^{attr} must be 0 or more, got {value:g}", spans[attr])
 
 
 def _robot(form: SList) -> Robot:
@@ -231,14 +263,15 @@ def _robot(form: SList) -> Robot:
         num["radius"],
         num.get("move-rate", 0.0),
         num.get("turn-rate", 0.0),
+        num.get("cargo"),
     )
 
 
 def _object(form: SList) -> Obj:
     values, spans = _attrs(form)
-    _check(form, values, spans, _OBJECT, set())
+    _check(form, values, spans, _OBJECT, _OBJECT_OPTIONAL)
     num = {k: v for k, v in values.items() if isinstance(v, float)}
-    return Obj(str(values["id"]), str(values["type"]), num["x"], num["y"], num["radius"])
+    return Obj(str(values["id"]), str(values["type"]), num["x"], num["y"], num["radius"], num.get("arrival"))
 
 
 # --------------------------------------------------------------------------- dynamics
@@ -257,7 +290,8 @@ def wrap180(angle: float) -> float:
 def transition(
     state: WorldState, control: Control, dt: float, *, agent_rate: float = AGENT_RATE
 ) -> WorldState:
-    """The state ``dt`` seconds later with ``control`` held throughout (exact unicycle integration).
+    """The state ``dt`` seconds later with ``control`` held throughout (exact unicycle integration), a
+    package picked up at its end (:func:`pick_up`).
 
     Pure: no clock, no randomness, the input is not changed.
     """
@@ -277,7 +311,7 @@ def transition(
         y = r.y - v / w * (math.cos(th + w * dt) - math.cos(th))
     heading = wrap180(r.heading + math.degrees(w * dt))
     robot = replace(r, x=x, y=y, heading=heading, move_rate=control.move_rate, turn_rate=control.turn_rate)
-    return WorldState(robot, state.objects, state.time + dt)
+    return pick_up(WorldState(robot, state.objects, state.time + dt))
 
 
 def distance(state: WorldState, obj: Obj) -> float:
@@ -288,7 +322,10 @@ def percepts(state: WorldState) -> list[Entity]:
     """What the robot perceives, egocentric: its own radius and controls, and per object its ``type``,
     ``distance`` (centre to centre), ``angle`` (degrees, positive left, in [-180, 180]) and ``radius``."""
     r = state.robot
-    out = [Entity("robot", r.id, {"radius": r.radius, "move-rate": r.move_rate, "turn-rate": r.turn_rate})]
+    attrs: dict[str, float | str] = {"radius": r.radius, "move-rate": r.move_rate, "turn-rate": r.turn_rate}
+    if r.cargo is not None:
+        attrs["cargo"] = r.cargo
+    out = [Entity("robot", r.id, attrs)]
     for o in state.objects:
         bearing = math.degrees(math.atan2(o.y - r.y, o.x - r.x))
         out.append(
@@ -307,21 +344,62 @@ def percepts(state: WorldState) -> list[Entity]:
 
 
 def touching(state: WorldState) -> frozenset[str]:
-    """Objects (other than targets) whose circle overlaps the robot's."""
+    """Objects (other than destinations) whose circle overlaps the robot's."""
     r = state.robot
     return frozenset(
-        o.id for o in state.objects if o.type != "target" and distance(state, o) < r.radius + o.radius
+        o.id for o in state.objects if o.margin is None and distance(state, o) < r.radius + o.radius
     )
 
 
 def arrived(state: WorldState) -> frozenset[str]:
-    """Targets within ``robot radius + target radius + 0.25`` of the robot's centre."""
+    """Destinations within ``robot radius + object radius + its arrival margin`` of the robot's centre."""
     r = state.robot
-    return frozenset(
-        o.id
-        for o in state.objects
-        if o.type == "target" and distance(state, o) < r.radius + o.radius + ARRIVAL_MARGIN
+    out = []
+    for o in state.objects:
+        margin = o.margin
+        if margin is not None and distance(state, o) < r.radius + o.radius + margin:
+            out.append(o.id)
+    return frozenset(out)
+
+
+def pick_up(state: WorldState) -> WorldState:
+    """A robot that declares ``^cargo``, arriving at a ``package`` with cargo below 0.5, loads it."""
+    r = state.robot
+    if r.cargo is None or r.cargo >= 0.5:
+        return state
+    here = arrived(state)
+    if any(o.type == "package" and o.id in here for o in state.objects):
+        return replace(state, robot=replace(r, cargo=1.0))
+    return state
+
+
+def push(state: WorldState, dx: float = 0.0, dy: float = 0.0, dheading: float = 0.0) -> WorldState:
+    """The robot moved by ``(dx, dy)`` metres (world frame) and turned by ``dheading`` degrees."""
+    _finite(dx, dy, dheading)
+    r = state.robot
+    robot = replace(r, x=r.x + dx, y=r.y + dy, heading=wrap180(r.heading + dheading))
+    return replace(state, robot=robot)
+
+
+def teleport(
+    state: WorldState, x: float | None = None, y: float | None = None, heading: float | None = None
+) -> WorldState:
+    """The robot put at ``(x, y)`` facing ``heading`` (each one left as it is when None)."""
+    _finite(*(v for v in (x, y, heading) if v is not None))
+    r = state.robot
+    robot = replace(
+        r,
+        x=r.x if x is None else x,
+        y=r.y if y is None else y,
+        heading=r.heading if heading is None else wrap180(heading),
     )
+    return replace(state, robot=robot)
+
+
+def _finite(*values: float) -> None:
+    for v in values:
+        if not math.isfinite(v):
+            raise ValueError(f"a fault moves the robot by finite amounts, got {v}")
 
 
 def events(before: WorldState, after: WorldState) -> list[SimEvent]:

@@ -6,9 +6,12 @@ assignment, so a slow planner never holds anything the control loop needs.  The 
 * :class:`PerceptSample`, one decoded percept message, and :class:`Beliefs` inferred from it (the belief
   level's result);
 * :class:`Plan`, the intentions the state level executes (the motion level's result);
-* :class:`StateOutcome`, what one state cycle computed and sent (the state level's result, read by
-  monitoring and by the planners);
-* the ledger of paid achievements, and the task level's agenda.
+* :class:`StateOutcome`, what one state cycle computed, predicted and sent (the state level's
+  result, read by reactive execution, monitoring and the planners);
+* :class:`PlanPath`, the percepts the plan predicts step by step (its simulated trajectory, the
+  motion level's), which reactive execution follows;
+* the ledger of paid (confirmed) achievements, and the :class:`Agenda`: the task plan being
+  executed, segment by segment (the task level's result).
 
 Two things replace a plan without the planner:
 
@@ -101,6 +104,57 @@ class StateOutcome:
     age: float = math.inf  # of the percepts, seconds
     stale_after: float = math.inf  # the limit of that age
     zeroed: tuple[tuple[str, float], ...] = ()  # (attribute, value) of non-finite controls sent as 0
+    # the percepts the processes predict one agent cycle later, under the controls sent
+    prediction: tuple[Entity, ...] = field(default=(), compare=False)
+    achieved: tuple[InstanceKey, ...] = ()  # achievements confirmed (paid) on this cycle
+    confirming: tuple[InstanceKey, ...] = ()  # achievements that would pay, not confirmed yet
+
+
+@dataclass(frozen=True)
+class PlanPath:
+    """What a plan predicts: the percepts of each simulated step (``frames[0]`` the percepts it was
+    made from, taken at ``stamp`` on the sender's clock, sample ``seq``), one agent cycle apart."""
+
+    plan_version: int
+    epoch: int
+    stamp: float
+    seq: int
+    frames: tuple[tuple[Entity, ...], ...]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One motion plan of a task plan: its intentions, pursued until ``goal`` is reached."""
+
+    goal: InstanceKey
+    intentions: tuple[Intention, ...]
+    utility: float = 0.0  # what the task planner's simulation of it gave
+    steps: int = 0
+
+
+@dataclass(frozen=True)
+class Agenda:
+    """The task plan being executed: ``segments`` in order, ``index`` the one under way."""
+
+    segments: tuple[Segment, ...]
+    index: int = 0
+    version: int = 0
+    epoch: int = 0
+    generation: int = 0
+    source: str = ""
+
+    @property
+    def current(self) -> Segment | None:
+        return self.segments[self.index] if 0 <= self.index < len(self.segments) else None
+
+    @property
+    def goals(self) -> tuple[InstanceKey, ...]:
+        return tuple(s.goal for s in self.segments)
+
+
+def paid(ledger: Ledger, key: InstanceKey) -> bool:
+    """Has an achievement motive paid for the instance ``key``?"""
+    return any(k == key for _, k in ledger.paid)
 
 
 def pending_goals(state: BeliefState, entries: dict[InstanceKey, UtilityEntry]) -> list[UtilityEntry]:
@@ -124,7 +178,8 @@ class Board:
     plan: Plan = field(default_factory=initial_plan)
     ledger: Ledger = field(default_factory=Ledger)
     outcome: StateOutcome | None = None
-    task_goals: tuple[InstanceKey, ...] | None = None  # from the task level, when it runs
+    agenda: Agenda | None = None  # the task plan being executed, when the task level made one
+    path: PlanPath | None = None  # what the plan predicts, once simulated
     epoch: int = 0  # percept restarts so far
     generation: int = 0  # knowledge reloads installed so far
     lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
@@ -147,17 +202,49 @@ class Board:
                 generation is not None and generation != self.generation
             ):
                 return None
-            plan = Plan(
-                tuple(intentions), self.plan.version + 1, source, reason, now, ms, self.epoch, self.generation
-            )
-            self.plan = plan
+            return self._install(intentions, source, reason, now, ms)
+
+    def _install(
+        self, intentions: Sequence[Intention], source: str, reason: str, now: float, ms: float
+    ) -> Plan:
+        plan = Plan(
+            tuple(intentions), self.plan.version + 1, source, reason, now, ms, self.epoch, self.generation
+        )
+        self.plan = plan
         return plan
+
+    def offer(
+        self,
+        intentions: Sequence[Intention],
+        source: str,
+        reason: str,
+        now: float,
+        ms: float,
+        *,
+        epoch: int,
+        generation: int,
+    ) -> tuple[Plan | None, bool]:
+        """Install a plan unless it is the one in force (the same intentions, epoch and knowledge, not
+        a hold plan), which keeps its version so that monitoring keeps judging it.  (the plan in
+        force, whether it is new); (None, False) when refused as :meth:`set_plan` refuses."""
+        with self.lock:
+            old = self.plan
+            if (epoch, generation) != (self.epoch, self.generation):
+                return None, False
+            if (
+                tuple(intentions) == old.intentions
+                and old.version > 0
+                and not old.hold
+                and (old.epoch, old.generation) == (epoch, generation)
+            ):
+                return old, False
+            return self._install(intentions, source, reason, now, ms), True
 
     def restart(self, reason: str, now: float) -> Plan:
         """The percepts restarted: a new epoch, the plan dropped for a hold plan, no task agenda."""
         with self.lock:
             self.epoch += 1
-            self.task_goals = None
+            self.agenda = None
             plan = Plan(
                 (), self.plan.version + 1, "restart", reason, now, 0.0, self.epoch, self.generation, hold=True
             )
@@ -172,6 +259,7 @@ class Board:
         with self.lock:
             assign()
             self.generation += 1
+            self.agenda = None  # made with the old knowledge: the task level plans again
             plan = self.plan
             try:
                 check(plan.intentions)

@@ -1,14 +1,18 @@
-"""The cascade: PUG's five levels on one board, and the visitors that see what each step did.
+"""The cascade: PUG's levels on one board, and the visitors that see what each step did.
 
 From fast to slow (one module each in :mod:`pug_agent.runtime.levels`):
 
 * belief processing infers beliefs from each new percept sample;
 * state processing computes utilities and the summed controls of the current intentions on the
-  newest beliefs, and sends the controls;
-* monitoring watches the state outcomes for the plan failing, and asks for a new plan;
+  newest beliefs, sends the controls, and predicts the next percepts through the processes;
+* reactive execution, right after each state step, compares the new sample with the prediction made
+  for it and with the plan's path (a divergence asks for a new plan at once), and moves the task
+  plan on to its next segment when a segment's goal is reached;
+* monitoring watches the state outcomes for the plan failing, and asks for a new plan (and a new
+  task plan, when a segment of one fails);
 * motion planning asks a planner for a new intention set, and installs it with its predicted
   trajectory;
-* task planning asks a task planner for the goals to pursue.
+* task planning asks a task planner for a sequence of motion plans, and starts executing it.
 
 A :class:`Cascade` builds the levels (the belief and state levels share one compiled interpreter; the
 planning levels have their own, so a planner never shares one with the control loop), runs each
@@ -20,13 +24,15 @@ each level on its own loop.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import EntityId
 from pug_agent.runtime.board import Beliefs, Board, PerceptSample, StateOutcome
+from pug_agent.runtime.confirm import Confirmation
 from pug_agent.runtime.levels.belief import BeliefLevel
+from pug_agent.runtime.levels.execution import ExecutionLevel, Tolerance
 from pug_agent.runtime.levels.monitor import Failure, MonitorLevel
 from pug_agent.runtime.levels.motion import MotionLevel, MotionReport, Planner
 from pug_agent.runtime.levels.state import Send, StateLevel
@@ -57,16 +63,34 @@ class Cascade:
         stale_after: float = 0.5,
         on_restart: Callable[[str], None] | None = None,
         request_plan: Callable[[str], None] = lambda _reason: None,
+        wake: Callable[[str], None] = lambda _level: None,
         visitors: Sequence[Visitor] = (),
+        confirm: int = 3,
+        tolerances: Mapping[str, Tolerance] | None = None,
+        cycle_period: float = 0.05,
     ) -> None:
+        """``request_plan(reason)`` asks for a motion plan (the daemon wakes the motion loop, and the
+        task loop when nothing is planned); ``wake(level)`` runs the ``"motion"`` loop (a new plan's
+        path to simulate) or the ``"task"`` loop (after :meth:`request_task`) soon.  ``confirm``: the
+        state cycles that confirm an achievement; ``tolerances`` and ``cycle_period`` (seconds of one
+        agent cycle): reactive execution's."""
         control, planning, task = interpreters
         self.board = Board()
+        self.wake = wake
         self.belief = BeliefLevel(control, self.board, resume_after=stale_after, on_restart=on_restart)
-        self.state = StateLevel(control, self.board, send, robot, stale_after)
-        self.monitor = MonitorLevel(self.board, request_plan)
+        self.state = StateLevel(control, self.board, send, robot, stale_after, Confirmation(confirm))
+        self.execution = ExecutionLevel(
+            self.board, request_plan, lambda: wake("motion"), tolerances=tolerances, cycle_period=cycle_period
+        )
+        self.monitor = MonitorLevel(self.board, request_plan, request_task=self.request_task)
         self.motion = MotionLevel(planner, planning, self.board, planner_name)
         self.task = TaskLevel(task_planner, task, self.board)
         self.visitors = list(visitors)
+
+    def request_task(self, reason: str) -> None:
+        """Ask for a new task plan (a segment failed)."""
+        self.task.request(reason)
+        self.wake("task")
 
     # ------------------------------------------------------------------ one step of a level
 
@@ -74,7 +98,10 @@ class Cascade:
         return tick(self.visitors, self.belief.step, sample, now)
 
     def control(self, now: float) -> StateOutcome:
-        return tick(self.visitors, self.state.step, now)
+        """One state step, then reactive execution on what it computed."""
+        outcome = tick(self.visitors, self.state.step, now)
+        tick(self.visitors, self.execution.step, outcome, now)
+        return outcome
 
     def check(self, now: float) -> Failure | None:
         return tick(self.visitors, self.monitor.step, now)
@@ -83,7 +110,10 @@ class Cascade:
         return tick(self.visitors, self.motion.step, now, clock)
 
     def agenda(self, now: float) -> TaskReport:
-        return tick(self.visitors, self.task.step, now)
+        report = tick(self.visitors, self.task.step, now)
+        if report.new:
+            self.wake("motion")  # the first segment's path
+        return report
 
     # ------------------------------------------------------------------ knowledge
 

@@ -2,7 +2,8 @@
 
 The motion level calls ``plan(percepts, interpreter, ledger, goals=None) -> intentions``
 (:class:`pug_agent.runtime.levels.motion.Planner`); the task level calls
-``agenda(percepts, interpreter, ledger) -> goal instances`` in the order to pursue them.  Here they
+``agenda(percepts, interpreter, ledger) -> segments``: the motion plans of the best task plan, each
+with the goal it pursues, in the order to execute them.  Here they
 are adapters over :func:`pug_agent.planning.motion.plan_motion` and
 :func:`pug_agent.planning.task.plan_task` (the task plan's budget cut to a few seconds); when the
 planning package is missing, the goal planner and the goal agenda of the levels
@@ -20,6 +21,7 @@ from pug_agent.cycle import Interpreter
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.runtime.board import Segment
 from pug_agent.runtime.levels.motion import Planner, goal_planner
 from pug_agent.runtime.levels.task import TaskPlanner, goal_agenda
 from pug_agent.skills import Intention
@@ -57,15 +59,11 @@ def motion_adapter(motion: Any) -> Planner:
 def task_adapter(task: Any) -> TaskPlanner:
     params = task.TaskParams(n_plans=1, seconds=TASK_SECONDS)
 
-    def agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[InstanceKey]:
+    def agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Segment]:
         result = task.plan_task(interpreter, percepts, ledger, params)
         if not result.plans:
             return goal_agenda(percepts, interpreter, ledger)
-        out: list[InstanceKey] = []
-        for seg in result.plans[0].segments:
-            if seg.goal not in out:
-                out.append(seg.goal)
-        return out
+        return [Segment(s.goal, tuple(s.intentions), s.utility, s.steps) for s in result.plans[0].segments]
 
     return agenda
 

@@ -1,7 +1,9 @@
 """Tracing, attached from outside the levels: visitors turn what each step did into traces and events.
 
 The levels return reports (:class:`~pug_agent.runtime.board.Beliefs`,
-:class:`~pug_agent.runtime.board.StateOutcome`, :class:`~pug_agent.runtime.levels.monitor.Failure`,
+:class:`~pug_agent.runtime.board.StateOutcome`,
+:class:`~pug_agent.runtime.levels.execution.ExecutionReport`,
+:class:`~pug_agent.runtime.levels.monitor.Failure`,
 :class:`~pug_agent.runtime.levels.motion.MotionReport`,
 :class:`~pug_agent.runtime.levels.task.TaskReport`); whoever runs a level hands each report to its
 visitors (:func:`tick`), as py_trees' trees hand each behaviour to theirs.  The :class:`Tracer` is
@@ -19,7 +21,8 @@ from typing import Any, ParamSpec, Protocol, TypeVar
 from pug_agent.inference import BeliefState
 from pug_agent.memory import EntityId, id_key
 from pug_agent.motives import UtilityEntry
-from pug_agent.runtime.board import Beliefs, PerceptSample, StateOutcome
+from pug_agent.runtime.board import Beliefs, PerceptSample, Plan, StateOutcome
+from pug_agent.runtime.levels.execution import Deviation, ExecutionReport
 from pug_agent.runtime.levels.monitor import Failure
 from pug_agent.runtime.levels.motion import MotionReport
 from pug_agent.runtime.levels.task import TaskReport
@@ -164,16 +167,17 @@ def trajectory_items(traj: Trajectory, plan_version: int, percept_seq: int) -> l
 class Tracer:
     """The visitor that publishes traces and the levels' events through ``out``.
 
-    Traces of beliefs and of state cycles go out at most once per ``period`` seconds (of the
-    reports' own times); plans, trajectories, monitoring and tasks each time they change.  Staleness
-    and waiting for a plan are said once, when they begin (and the end of staleness once, when it
-    ends).
+    Traces of beliefs, of state cycles and of predictions go out at most once per ``period`` seconds
+    (of the reports' own times); plans, trajectories, divergences, monitoring and tasks each time they
+    change.  Staleness and waiting for a plan are said once, when they begin (and the end of staleness
+    once, when it ends).
     """
 
     def __init__(self, out: Outputs, period: float = 0.2) -> None:
         self.out = out
         self.beliefs_gate = RateGate(period)
         self.state_gate = RateGate(period)
+        self.predictions_gate = RateGate(period)
         self.said_stale = False
         self.said_waiting = -1  # the plan version an awaiting-plan event was sent for
 
@@ -182,6 +186,8 @@ class Tracer:
             self.beliefs(report)
         elif isinstance(report, StateOutcome):
             self.state(report)
+        elif isinstance(report, ExecutionReport):
+            self.execution(report)
         elif isinstance(report, Failure):
             self.failure(report)
         elif isinstance(report, MotionReport):
@@ -229,6 +235,7 @@ class Tracer:
             out.event("percepts-resumed", "percepts are fresh again", {"age_s": o.age})
         if o.waiting:
             plan = o.plan
+            self.achieved(o)
             if plan is not None and self.said_waiting != plan.version:
                 self.said_waiting = plan.version
                 out.event(
@@ -244,6 +251,7 @@ class Tracer:
             return
         for k, v in o.zeroed:
             out.event("bad-control", f"control ^{k} was {v!r}; sent 0", {})
+        self.achieved(o)
         if self.state_gate(o.at) and o.beliefs is not None:
             items = (
                 intention_items(o.intentions)
@@ -270,27 +278,87 @@ class Tracer:
         self.out.event("plan-failing", f.text(), {"plan_version": float(f.plan_version)})
         self.out.trace("monitor", f.check, [("failure", f.kind, (), {"plan_version": float(f.plan_version)})])
 
-    def motion(self, r: MotionReport) -> None:
-        out = self.out
-        for e in r.errors:
-            out.event("planner-error", e, {})
-        plan, beliefs = r.plan, r.beliefs
-        if not r.new or plan is None or beliefs is None:
-            return
+    def achieved(self, o: StateOutcome) -> None:
+        for key in o.achieved:
+            entry = o.utilities.get(key)
+            utility = entry.utility if entry is not None else 0.0
+            self.out.event(
+                "achieved",
+                f"({key[0]} {id_key(key[1])}) achieved: paid {utility:+.3g}",
+                {"utility": utility, "cycle": float(o.cycle)},
+            )
+
+    def execution(self, r: ExecutionReport) -> None:
+        out, o = self.out, r.outcome
+        if (
+            o is not None
+            and o.beliefs is not None
+            and (r.deviations or r.path)
+            and self.predictions_gate(o.at)
+        ):
+            items = prediction_items(r.deviations, r.path)
+            items.append(
+                (
+                    "cycle",
+                    "execution",
+                    (),
+                    {
+                        "percept_seq": float(o.beliefs.sample.seq),
+                        "plan_version": float(r.plan_version),
+                        "cycles": r.cycles,
+                        "worst": r.worst.ratio if r.worst is not None else 0.0,
+                        "path_step": float(r.path_step),
+                        "path_error": r.path_error if r.path else 0.0,
+                    },
+                )
+            )
+            out.trace("predictions", o.cycle, items)
+        if r.diverging and r.reported:
+            data: dict[str, Value] = {"plan_version": float(r.plan_version), "kind": r.kind}
+            far = r.worst if r.kind == "prediction" else max(r.path, key=lambda d: d.ratio, default=None)
+            if far is not None:
+                data.update(
+                    attribute=far.attr, predicted=far.predicted, observed=far.observed, limit=far.limit
+                )
+            out.event("diverging", r.diverging, data)
+            out.trace(
+                "monitor",
+                o.cycle if o is not None else 0,
+                [("failure", "diverging", (), {"plan_version": float(r.plan_version)}),
+                 *prediction_items(r.deviations if r.kind == "prediction" else (), r.path)],
+            )  # fmt: skip
+        if r.advanced:
+            out.event("segment", f"{r.advanced} started", {})
+        if r.finished and r.agenda is not None:
+            out.event("task-done", f"task plan {r.agenda.version}: every segment done", {})
+        if r.new and r.plan is not None and o is not None and o.beliefs is not None:
+            self.new_plan(r.plan, r.plan.source, r.plan.reason, 0.0, o.beliefs.sample.seq)
+
+    def new_plan(self, plan: Plan, source: str, reason: str, ms: float, percept_seq: int) -> None:
         items: list[Item] = [
             ("plan-step", i.skill, i.args, {"index": float(n)}) for n, i in enumerate(plan.intentions)
         ]
         items.append(
             (
                 "plan",
-                r.source,
+                source,
                 (),
-                {"version": float(plan.version), "plan_ms": r.ms, "percept_seq": float(beliefs.sample.seq)},
+                {"version": float(plan.version), "plan_ms": ms, "percept_seq": float(percept_seq)},
             )
         )
-        out.trace("plans", plan.version, items)
+        self.out.trace("plans", plan.version, items)
         text = " ".join(str(i) for i in plan.intentions) or "(no intentions)"
-        out.event("new-plan", f"plan {plan.version} by {r.source} ({r.reason}): {text}", {"plan_ms": r.ms})
+        self.out.event("new-plan", f"plan {plan.version} by {source} ({reason}): {text}", {"plan_ms": ms})
+
+    def motion(self, r: MotionReport) -> None:
+        out = self.out
+        for e in r.errors:
+            out.event("planner-error", e, {})
+        plan, beliefs = r.plan, r.beliefs
+        if plan is None or beliefs is None:
+            return
+        if r.new:
+            self.new_plan(plan, r.source, r.reason, r.ms, beliefs.sample.seq)
         if r.trajectory_error:
             out.event("trajectory-error", r.trajectory_error, {})
         elif r.trajectory is not None:
@@ -299,5 +367,40 @@ class Tracer:
             )
 
     def task(self, r: TaskReport) -> None:
-        if r.changed and r.agenda is not None:
-            self.out.trace("tasks", r.run, [("goal", k[0], _args(k[1]), {}) for k in r.agenda])
+        agenda = r.agenda
+        if not r.changed or agenda is None:
+            return
+        items: list[Item] = []
+        for n, seg in enumerate(agenda.segments):
+            values: dict[str, Value] = {
+                "segment": float(n),
+                "utility": seg.utility,
+                "steps": float(seg.steps),
+            }
+            items.append(("goal", seg.goal[0], _args(seg.goal[1]), values))
+            items += [("segment-step", i.skill, i.args, {"segment": float(n)}) for i in seg.intentions]
+        self.out.trace("tasks", r.run, items)
+        text = " then ".join(
+            f"({s.goal[0]} {id_key(s.goal[1])}) [{' '.join(str(i) for i in s.intentions)}]"
+            for s in agenda.segments
+        )
+        self.out.event("task-plan", f"task plan {agenda.version} ({r.reason}): {text or 'no goal'}", {})
+        if r.new and r.plan is not None:
+            self.new_plan(r.plan, r.plan.source, r.plan.reason, 0.0, -1)
+
+
+def prediction_items(deviations: Sequence[Deviation], path: Sequence[Deviation]) -> list[Item]:
+    """Per entity compared: ``predicted`` and ``observed`` values (the prediction made for the sample),
+    and ``path`` (the plan's path at its nearest step), each ``{ATTR: VALUE}``."""
+    out: list[Item] = []
+    for kind, devs, pick in (
+        ("predicted", deviations, lambda d: d.predicted),
+        ("observed", deviations or path, lambda d: d.observed),
+        ("path", path, lambda d: d.predicted),
+    ):
+        grouped: dict[tuple[str, EntityId], dict[str, Value]] = {}
+        for d in devs:
+            grouped.setdefault((d.type, d.id), {})[d.attr] = pick(d)
+        for (t, i), values in sorted(grouped.items(), key=lambda kv: (kv[0][0], id_key(kv[0][1]))):
+            out.append((kind, t, _args(i), values))
+    return out

@@ -14,7 +14,8 @@ The roles, and what a peer of each may send (:data:`PUTS`, the one source of the
 ``agent``  puts ``control``, ``events``, ``trace/*``
 ``sim``    puts ``percepts``, ``world``, ``events`` (real sensors hold this role too)
 ``log``    puts nothing
-``tools``  puts nothing (``pug watch``, ``pug status``, ``pug run``'s own session)
+``tools``  puts ``fault`` (``pug fault``: a push or teleport for ``pug sim``; also ``pug watch``,
+           ``pug status``, ``pug run``'s own session)
 =========  =====================================================================
 
 Every role may subscribe and query anything under ``pug/``, and declare liveliness tokens, queryables
@@ -50,7 +51,7 @@ PUTS: dict[str, tuple[str, ...]] = {
     "agent": ("control", "events", "trace/*"),
     "sim": ("percepts", "world", "events"),
     "log": (),
-    "tools": (),
+    "tools": ("fault",),  # only a tool moves the simulated robot by hand (docs/security.md)
 }
 
 # every kind of message Zenoh's access control knows

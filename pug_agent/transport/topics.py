@@ -11,6 +11,7 @@ attribute          key expression                   what
 ``control``        ``pug/R1/control``               agent -> robot, ``ControlMsg``
 ``world``          ``pug/R1/world``                 simulator's ground truth, ``WorldMsg``
 ``events``         ``pug/R1/events``                anyone, ``EventMsg``
+``fault``          ``pug/R1/fault``                 a tool -> ``pug sim``: a push or teleport, ``EventMsg``
 ``trace_all``      ``pug/R1/trace/*``               ``trace(level)`` is ``pug/R1/trace/<level>``
 ``status_all``     ``pug/R1/status/*``              ``status(process)``: a queryable per process
 ``alive_all``      ``pug/R1/alive/*``               ``alive(process)``: a liveliness token
@@ -48,6 +49,7 @@ class Topics:
         "all",
         "control",
         "events",
+        "fault",
         "percepts",
         "prefix",
         "robot",
@@ -64,6 +66,7 @@ class Topics:
         self.control = f"{self.prefix}/control"
         self.world = f"{self.prefix}/world"
         self.events = f"{self.prefix}/events"
+        self.fault = f"{self.prefix}/fault"
         self.trace_all = f"{self.prefix}/trace/*"
         self.status_all = f"{self.prefix}/status/*"
         self.alive_all = f"{self.prefix}/alive/*"
@@ -88,6 +91,8 @@ class Topics:
         rest = key[len(self.prefix) + 1 :].split("/")
         if len(rest) == 1 and rest[0] in ("percepts", "control", "world", "events"):
             return rest[0]
+        if rest == ["fault"]:  # faults to inject are events that a tool asks the simulator to make happen
+            return "events"
         if len(rest) == 2 and rest[0] in ("trace", "status", "alive") and _CHUNK.fullmatch(rest[1]):
             return rest[0]
         return None

@@ -11,12 +11,12 @@ from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
-from pug_agent.runtime.board import Board, PerceptSample
+from pug_agent.runtime.board import Agenda, Board, PerceptSample, Segment
 from pug_agent.runtime.levels.belief import BeliefLevel
 from pug_agent.runtime.levels.monitor import MonitorLevel
 from pug_agent.runtime.levels.motion import MotionLevel, goal_planner, intentions_for
 from pug_agent.runtime.levels.state import StateLevel
-from pug_agent.runtime.levels.task import TaskLevel, goal_agenda
+from pug_agent.runtime.levels.task import TaskLevel, goal_agenda, start_segment
 from pug_agent.runtime.trace import Tracer, tick
 from pug_agent.skills import Controls, Intention, parse_intentions
 from tests.conftest import TABLE1
@@ -68,7 +68,9 @@ def test_intentions_for_binds_the_target_id(interp: Interpreter) -> None:
 def test_goal_planner_on_table1(interp: Interpreter) -> None:
     plan = goal_planner(read_percepts(TABLE1), interp, Ledger())
     assert plan == parse_intentions("(move-to R1 O3)")
-    assert goal_agenda(read_percepts(TABLE1), interp, Ledger()) == [("robot-at", ("R1", "O3"))]
+    assert goal_agenda(read_percepts(TABLE1), interp, Ledger()) == [
+        Segment(("robot-at", ("R1", "O3")), tuple(parse_intentions("(move-to R1 O3)")))
+    ]
 
 
 def test_state_level_publishes_the_cycle_controls(interp: Interpreter) -> None:
@@ -182,15 +184,24 @@ def test_motion_level_makes_plans_and_falls_back(interp: Interpreter) -> None:
     assert again is not None and again.version == 1  # same intentions, same plan
 
 
-def test_task_level_sets_the_agenda(interp: Interpreter) -> None:
+def test_task_level_sets_the_agenda_and_starts_its_first_segment(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
     out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
-    agenda = out.run(TaskLevel(goal_agenda, interp, board).step, 0.0).agenda
-    assert agenda == (("robot-at", ("R1", "O3")),)
-    assert board.task_goals == agenda
+    task = TaskLevel(goal_agenda, interp, board)
+    report = out.run(task.step, 0.0)
+    assert report.agenda is not None and board.agenda == report.agenda
+    assert report.agenda.goals == (("robot-at", ("R1", "O3")),) and report.agenda.index == 0
+    assert report.new and report.plan is board.plan and board.plan.source == "task"
+    assert board.plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
+    assert "segment 1/1 for (robot-at R1 O3)" in board.plan.reason
+    assert {"task-plan", "new-plan"} <= set(out.kinds())
+    again = out.run(task.step, 1.0)  # the same task plan: nothing changes
+    assert not again.changed and board.plan.version == report.plan.version
 
 
-def test_motion_level_plans_for_the_first_pending_goal_of_the_agenda(interp: Interpreter) -> None:
+def test_motion_level_plans_for_the_segment_under_way_and_keeps_it_on_periodic_runs(
+    interp: Interpreter,
+) -> None:
     board, out = Board(), Recorder()
     out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
     out.run(StateLevel(interp, board, out.control, "R1").step, 0.0)
@@ -203,10 +214,19 @@ def test_motion_level_plans_for_the_first_pending_goal_of_the_agenda(interp: Int
         return goal_planner(read_percepts(TABLE1), interpreter, ledger, goals)  # type: ignore[arg-type]
 
     motion = MotionLevel(planner, interp, board)
-    out.run(motion.step, 0.0, lambda: 0.0)  # no agenda yet: every pending goal
-    board.task_goals = (("robot-at", ("R1", "O2")), ("robot-at", ("R1", "O3")))  # O2 is no goal: skipped
-    plan = out.run(motion.step, 1.0, lambda: 1.0).plan
-    assert seen == [None, frozenset({("robot-at", ("R1", "O3"))})]
+    out.run(motion.step, 0.0, lambda: 0.0)  # no task plan yet: every pending goal
+    assert seen == [None] and board.path is not None and board.path.plan_version == board.plan.version
+    o3 = ("robot-at", ("R1", "O3"))
+    turn = tuple(parse_intentions("(turn-to R1 O3)"))
+    _, plan, new = start_segment(board, Agenda((Segment(o3, turn),), epoch=0, generation=0), 1.0, "task")
+    assert new and plan is not None and board.plan.intentions == turn
+    report = out.run(motion.step, 1.0, lambda: 1.0)  # periodic: the segment's plan stands, its path made
+    assert seen == [None] and not report.searched and board.plan.intentions == turn
+    assert board.path is not None and board.path.plan_version == board.plan.version
+    assert out.traces[-1][0] == "trajectory"
+    motion.request("plan-failing: no-progress")  # asked: it plans, for the segment's goal alone
+    plan = out.run(motion.step, 2.0, lambda: 2.0).plan
+    assert seen == [None, frozenset({o3})]
     assert plan is not None and plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
 
 
@@ -216,7 +236,9 @@ def test_the_planning_package_adapters(interp: Interpreter) -> None:
     motion, mname, task, tname = resolve_planners()
     assert (mname, tname) == ("motion-planner", "task-planner")
     percepts = read_percepts(TABLE1)
-    assert task(percepts, interp, Ledger()) == [("robot-at", ("R1", "O3"))]
+    (segment,) = task(percepts, interp, Ledger())
+    assert segment.goal == ("robot-at", ("R1", "O3")) and segment.utility == 10.0
+    assert Intention("avoid-on-left", ("R1", "O1")) in segment.intentions
     plan = motion(percepts, interp, Ledger(), goals={("robot-at", ("R1", "O3"))})
     assert Intention("move-to", ("R1", "O3")) in plan
     assert resolve_planners("goals")[1] == "goal-fallback"
@@ -272,7 +294,7 @@ def test_a_restart_drops_the_plan_sends_zero_until_a_fresh_plan_and_asks_for_one
     out.run(belief.step, sample(percepts, seq=0, at=3.0), 3.0)
     assert board.epoch == 1 and len(restarts) == 1 and "resumed after 3.00 s" in restarts[0]
     assert board.plan.hold and board.plan.intentions == () and board.plan.version == before.version + 1
-    assert board.task_goals is None
+    assert board.agenda is None
     assert "percepts-restarted" in out.kinds()
     out.run(state.step, 3.01)
     controls, smp, note = out.controls[-1]

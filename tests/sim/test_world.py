@@ -103,8 +103,8 @@ def test_collision_then_arrival() -> None:
         if arrived(s):
             break
     assert seen == [("collision", "O1"), ("arrival", "O3")]
-    # the robot touches O1 from x = 2 - 0.55 and arrives within 0.15 + 0.4 + 0.25 of O3
-    assert s.robot.x == pytest.approx(6 - 0.8, abs=0.021)
+    # the robot touches O1 from x = 2 - 0.55 and arrives within 0.15 + 0.4 + 0.35 of O3 (its ^arrival)
+    assert s.robot.x == pytest.approx(6 - 0.9, abs=0.021)
 
 
 def test_touching_and_initial_events() -> None:

@@ -30,14 +30,14 @@ from pug_agent.transport.session import endpoint, free_tcp_port, wait_matched
 
 from .secured import Tokens, replies, role_config, until
 
-TOPICS = ("percepts", "world", "control", "events", "trace/beliefs")
+TOPICS = ("percepts", "world", "control", "events", "trace/beliefs", "fault")
 
 # what a receiver takes from a sender of each role (the table, written out, not derived)
 MAY_PUT = {
     "agent": {"control", "events", "trace/beliefs"},
     "sim": {"percepts", "world", "events"},
     "log": set(),
-    "tools": set(),
+    "tools": {"fault"},  # a push or a teleport for the simulator, by hand
 }
 
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import id_key
 from pug_agent.runtime.board import Board, Plan, StateOutcome, pending_goals
+from pug_agent.runtime.levels.task import show_segment
 from pug_agent.skills import Intention
 
 
@@ -41,9 +42,10 @@ class MonitorLevel:
       fallen by ``progress_eps`` within ``progress_window`` seconds;
     * no plan while goals are pending.
 
-    After reporting a failure (``request_plan(text)``) it stays quiet until a new plan arrives or
-    ``cooldown`` seconds pass, so a failure the planner cannot fix does not make it plan on every
-    check.
+    After reporting a failure (``request_plan(text)``, and ``request_task(text)`` while a segment of
+    the task plan is under way: the segment failed, so the task is planned again) it stays quiet until
+    a new plan arrives or ``cooldown`` seconds pass, so a failure the planner cannot fix does not make
+    it plan on every check.
     """
 
     name = "monitor"
@@ -53,6 +55,7 @@ class MonitorLevel:
         board: Board,
         request_plan: Callable[[str], None],
         *,
+        request_task: Callable[[str], None] = lambda _reason: None,
         progress_window: float = 3.0,
         progress_eps: float = 0.005,
         inapplicable_for: float = 0.5,
@@ -60,6 +63,7 @@ class MonitorLevel:
     ) -> None:
         self.board = board
         self.request_plan = request_plan
+        self.request_task = request_task
         self.progress_window = progress_window
         self.progress_eps = progress_eps
         self.inapplicable_for = inapplicable_for
@@ -110,10 +114,14 @@ class MonitorLevel:
         else:
             self.none_since = None
         state = outcome.beliefs.state if outcome.beliefs is not None else None
-        pending = pending_goals(state, outcome.utilities) if state is not None else []
+        pending = [g.key for g in pending_goals(state, outcome.utilities)] if state is not None else []
+        agenda = self.board.agenda
+        segment = None if agenda is None else agenda.current
+        if segment is not None and state is not None:  # a task plan's segment: progress toward its goal
+            pending = [segment.goal]
         if plan.intentions and pending and state is not None:
             # how far the pending goals are from held: their summed mismatch should fall
-            gap = sum(1.0 - state.veracity(g.key) for g in pending)
+            gap = sum(1.0 - state.veracity(g) for g in pending)
             self.history.append((now, gap))
             while self.history and now - self.history[0][0] > self.progress_window:
                 self.history.popleft()
@@ -148,4 +156,7 @@ class MonitorLevel:
         self.last_report = now
         self.failures += 1
         self.request_plan(failure.text())
+        agenda = self.board.agenda
+        if agenda is not None and agenda.current is not None:
+            self.request_task(f"{show_segment(agenda, agenda.index)} failing: {failure.text()}")
         return Failure(failure.kind, failure.detail, plan.version, True, self.checks)

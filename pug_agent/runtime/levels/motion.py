@@ -3,7 +3,12 @@
 The level calls a :class:`Planner` (:mod:`pug_agent.runtime.planners` adapts ``pug_agent.planning``'s);
 when it fails, the fallback :func:`goal_planner` (the skills that target each pending goal) stands in.
 Each new plan is simulated once more, with the knowledge and the ledger it was planned with, for what
-it predicts (its trajectory).
+it predicts (its trajectory, put on the board as the :class:`~pug_agent.runtime.board.PlanPath` that
+reactive execution follows); so is a plan another level installed (a task plan's segment).
+
+While a segment of the task plan is executed, the level does not plan on its periodic runs: the
+segment's plan stands until monitoring or reactive execution asks for a new one, which is then planned
+for the segment's goal alone.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from pug_agent.inference import InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger
-from pug_agent.runtime.board import Beliefs, Board, Plan, pending_goals
+from pug_agent.runtime.board import Beliefs, Board, Plan, PlanPath, pending_goals
 from pug_agent.simulation import DEFAULT_HORIZON, Trajectory, simulate
 from pug_agent.skills import Intention
 
@@ -69,8 +74,10 @@ class MotionReport:
 
     ``plan`` is the plan in force after it (None: no beliefs yet, or the plan made was discarded);
     ``new`` whether it installed that plan now; ``errors`` the planner's failures (``TYPE: MESSAGE``),
-    when the fallback stood in; ``trajectory`` what a new plan predicts, or ``trajectory_error`` why it
-    could not be simulated.
+    when the fallback stood in; ``trajectory`` what the plan predicts from the beliefs it was made from
+    (simulated for a new plan, for a plan kept after a request, and for a plan another level
+    installed), or ``trajectory_error`` why it could not be simulated; ``searched`` whether the
+    planner ran.
     """
 
     plan: Plan | None
@@ -83,6 +90,7 @@ class MotionReport:
     discarded: bool = False
     trajectory: Trajectory | None = None
     trajectory_error: str = ""
+    searched: bool = True
 
 
 class MotionLevel:
@@ -116,15 +124,10 @@ class MotionLevel:
         self.reason = reason
 
     def focus(self) -> frozenset[InstanceKey] | None:
-        """The first goal of the task agenda still pending, or None (plan for every pending goal)."""
-        agenda, outcome = self.board.task_goals, self.board.outcome
-        if not agenda or outcome is None or outcome.beliefs is None:
-            return None
-        pending = {g.key for g in pending_goals(outcome.beliefs.state, outcome.utilities)}
-        for key in agenda:
-            if key in pending:
-                return frozenset((key,))
-        return None
+        """The goal of the task plan's segment under way, or None (plan for every pending goal)."""
+        agenda = self.board.agenda
+        seg = None if agenda is None else agenda.current
+        return None if seg is None else frozenset((seg.goal,))
 
     def step(self, now: float, clock: Callable[[], float]) -> MotionReport:
         board = self.board
@@ -133,10 +136,18 @@ class MotionLevel:
             ledger = board.ledger.copy()
             interp = self.interpreter  # the knowledge this plan is made with
             generation = board.generation
+            plan, path = board.plan, board.path
         if beliefs is None:
             return MotionReport(None)
         reason, self.reason = self.reason, "periodic"
         focus = self.focus()
+        if focus is not None and reason == "periodic":  # a segment of the task plan is under way
+            if plan.hold or (path is not None and path.plan_version == plan.version) or plan.version == 0:
+                return MotionReport(plan, False, beliefs=beliefs, searched=False)
+            traj, why = self._path(interp, plan, beliefs, ledger, focus)
+            return MotionReport(
+                plan, False, plan.source, plan.reason, 0.0, beliefs, (), False, traj, why, False
+            )
         source = self.planner_name
         errors: tuple[str, ...] = ()
         t0 = clock()
@@ -157,28 +168,28 @@ class MotionLevel:
         self.runs += 1
         self.last_ms = ms
         self.max_ms = max(self.max_ms, ms)
-        old = board.plan
         if focus is not None:
             reason = f"{reason}; for {' '.join(f'({k[0]} {id_key(k[1])})' for k in sorted(focus, key=str))}"
-        if (
-            tuple(intentions) == old.intentions
-            and old.version > 0
-            and not old.hold
-            and (old.epoch, old.generation) == (beliefs.epoch, generation)
-        ):
-            # the same plan: keep its version, so monitoring keeps judging it
-            return MotionReport(old, False, source, reason, ms, beliefs, errors)
-        plan = board.set_plan(
+        installed, new = board.offer(
             intentions, source, reason, clock(), ms, epoch=beliefs.epoch, generation=generation
         )
-        if plan is None:  # the percepts restarted or the knowledge changed while planning
+        if installed is None:  # the percepts restarted or the knowledge changed while planning
             self.discarded += 1
             self.request("the percepts restarted or the knowledge changed while planning")
             return MotionReport(None, False, source, reason, ms, beliefs, errors, discarded=True)
-        trajectory, why = self._trajectory(interp, plan, beliefs, ledger, focus)
-        return MotionReport(plan, True, source, reason, ms, beliefs, errors, False, trajectory, why)
+        if (
+            not new
+            and reason.startswith("periodic")
+            and path is not None
+            and path.plan_version == installed.version
+        ):
+            # the same plan: it keeps its version (monitoring keeps judging it) and its path
+            return MotionReport(installed, False, source, reason, ms, beliefs, errors)
+        # a new plan, or the same one asked for again (after a failure): its path from here
+        trajectory, why = self._path(interp, installed, beliefs, ledger, focus)
+        return MotionReport(installed, new, source, reason, ms, beliefs, errors, False, trajectory, why)
 
-    def _trajectory(
+    def _path(
         self,
         interp: Interpreter,
         plan: Plan,
@@ -186,12 +197,18 @@ class MotionLevel:
         ledger: Ledger,
         focus: Collection[InstanceKey] | None,
     ) -> tuple[Trajectory | None, str]:
-        """What the new plan predicts: one more simulation of it, with the knowledge and the ledger it
-        was planned with; (None, why) when that fails (the plan stands; only its picture is missing)."""
+        """What ``plan`` predicts from ``beliefs``: one more simulation of it, with the knowledge and the
+        ledger it was planned with, put on the board as its path; (None, why) when that fails (the plan
+        stands; only its path is missing)."""
         try:
             percepts = beliefs.sample.entities
             traj = simulate(interp, percepts, plan.intentions, DEFAULT_HORIZON, ledger, until=focus)
         except Exception as exc:  # the plan stands; the report says why its trajectory is missing
             self.trajectory_errors += 1
             return None, f"plan {plan.version}: {type(exc).__name__}: {exc}"
+        frames = (*(tuple(s.percepts) for s in traj.steps), tuple(traj.final_percepts))
+        path = PlanPath(plan.version, beliefs.epoch, beliefs.sample.stamp, beliefs.sample.seq, frames)
+        with self.board.lock:
+            if self.board.plan.version == plan.version:
+                self.board.path = path
         return traj, ""

@@ -1,4 +1,5 @@
-"""State processing: utilities and controls of the current intentions on the newest beliefs."""
+"""State processing: utilities and controls of the current intentions on the newest beliefs, and
+what the processes predict those controls will make of the percepts."""
 
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ from dataclasses import replace
 
 from pug_agent.cycle import Interpreter
 from pug_agent.memory import EntityId
-from pug_agent.motives import goals
 from pug_agent.runtime.board import Beliefs, Board, PerceptSample, Plan, StateOutcome
+from pug_agent.runtime.confirm import Confirmation
 from pug_agent.skills import Controls
 
 log = logging.getLogger("pug.agent")
@@ -21,6 +22,11 @@ Send = Callable[[Controls, PerceptSample | None, str], None]
 
 class StateLevel:
     """Compute the cycle's utilities and controls and ``send`` them, every step.
+
+    One :meth:`Interpreter.cycle` on the newest percepts and the plan's intentions gives the
+    utilities, the controls and the percepts the processes predict one agent cycle later under those
+    controls (``StateOutcome.prediction``, which reactive execution compares with the next sample).
+    Achievements are paid into the board's ledger once ``confirmation`` confirms them.
 
     Zero controls go out instead of the plan's when the percepts are stale (``note``
     ``stale-percepts``), when the plan is a hold plan or was made before the percepts restarted
@@ -37,14 +43,15 @@ class StateLevel:
         send: Send,
         robot_id: EntityId,
         stale_after: float = 0.5,
+        confirmation: Confirmation | None = None,
     ) -> None:
         self.interpreter = interpreter
         self.board = board
         self.send = send
         self.robot_id = robot_id
         self.stale_after = stale_after
+        self.confirmation = confirmation or Confirmation()
         self.stale = True
-        self.checked: tuple[int, int] = (-1, -1)  # (plan version, id of the interpreter) checked
         self.cycles = 0
         self.stale_cycles = 0
         self.waiting_cycles = 0
@@ -80,14 +87,16 @@ class StateLevel:
             return self._stale(now, beliefs, plan, age, interp)
         self.stale = False
         assert beliefs is not None
+        waiting = plan.hold or plan.epoch != beliefs.epoch
+        intentions = () if waiting else plan.intentions
+        result = interp.cycle(beliefs.sample.entities, intentions, board.ledger, record=False)
         if beliefs.interpreter is not None and beliefs.interpreter is not interp:
-            # inferred with the knowledge before a reload: this cycle runs wholly on the new one
-            beliefs = replace(beliefs, state=interp.infer(beliefs.sample.entities), interpreter=interp)
-        state = beliefs.state
-        entries, ledger = interp.utilities.run(state, board.ledger)
-        board.ledger = ledger
-        gs = goals(state, entries)
-        if plan.hold or plan.epoch != beliefs.epoch:
+            # inferred with the knowledge before a reload: this cycle ran wholly on the new one
+            beliefs = replace(beliefs, state=result.state, interpreter=interp)
+        board.ledger, achieved, confirming = self.confirmation.settle(
+            board.ledger, result.ledger, (beliefs.epoch, beliefs.sample.seq)
+        )
+        if waiting:
             controls = self.zero_controls(interp)
             self.send(controls, beliefs.sample, "awaiting-plan")
             self.waiting_cycles += 1
@@ -95,8 +104,8 @@ class StateLevel:
                 StateOutcome(
                     beliefs,
                     plan.version,
-                    entries,
-                    gs,
+                    result.utilities,
+                    result.goals,
                     [],
                     controls,
                     False,
@@ -107,12 +116,11 @@ class StateLevel:
                     plan=plan,
                     age=age,
                     stale_after=self.stale_after,
+                    achieved=achieved,
+                    confirming=confirming,
                 )
             )
-        if (plan.version, id(interp)) != self.checked:
-            interp.execution.check(plan.intentions)  # the motion level validated it; a bug otherwise
-            self.checked = (plan.version, id(interp))
-        results, controls = interp.execution.run(state, plan.intentions)
+        controls = result.controls
         zeroed: list[tuple[str, float]] = []
         for values in controls.values():
             for k, v in values.items():
@@ -125,9 +133,9 @@ class StateLevel:
             StateOutcome(
                 beliefs,
                 plan.version,
-                entries,
-                gs,
-                results,
+                result.utilities,
+                result.goals,
+                result.intentions,
                 controls,
                 False,
                 now,
@@ -136,6 +144,9 @@ class StateLevel:
                 age=age,
                 stale_after=self.stale_after,
                 zeroed=tuple(zeroed),
+                prediction=tuple(result.next_percepts),
+                achieved=achieved,
+                confirming=confirming,
             )
         )
 
@@ -144,6 +155,7 @@ class StateLevel:
     ) -> StateOutcome:
         controls = self.zero_controls(interp)
         self.send(controls, None if beliefs is None else beliefs.sample, "stale-percepts")
+        self.confirmation.reset()
         self.stale = True
         self.stale_cycles += 1
         return self._done(

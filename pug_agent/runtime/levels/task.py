@@ -1,4 +1,11 @@
-"""Task planning: which goals to pursue, in which order, on demand or at a slow rate."""
+"""Task planning: a sequence of motion plans to execute, one segment per goal, on demand.
+
+The task planner returns the segments of its best plan: each a goal and the intentions that pursue it.
+The level puts them on the board as the :class:`~pug_agent.runtime.board.Agenda` and installs the
+intentions of the first segment whose goal has not been reached as the plan; reactive execution
+(:mod:`pug_agent.runtime.levels.execution`) moves on to the next segment when a segment's goal is
+reached, and monitoring asks for a new task plan when a segment fails.
+"""
 
 from __future__ import annotations
 
@@ -6,52 +13,115 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from pug_agent.cycle import Interpreter
-from pug_agent.inference import InstanceKey
-from pug_agent.memory import Entity
+from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger
-from pug_agent.runtime.board import Board, pending_goals
+from pug_agent.runtime.board import Agenda, Board, Plan, Segment, paid, pending_goals
+from pug_agent.runtime.levels.motion import intentions_for
 
-TaskPlanner = Callable[[Sequence[Entity], Interpreter, Ledger], list[InstanceKey]]
-"""``agenda(percepts, interpreter, ledger) -> goal instances``: what the task level calls."""
+TaskPlanner = Callable[[Sequence[Entity], Interpreter, Ledger], list[Segment]]
+"""``agenda(percepts, interpreter, ledger) -> segments``: what the task level calls."""
 
 
-def goal_agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[InstanceKey]:
-    """The fallback task planner: the pending goals, in order."""
+def goal_agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Segment]:
+    """The fallback task planner: one segment per pending goal, in order, with the skills that target
+    it."""
     state = interpreter.infer(percepts)
     entries, _ = interpreter.utilities.run(state, ledger)
-    return [g.key for g in pending_goals(state, entries)]
+    return [
+        Segment(g.key, tuple(intentions_for(interpreter.kb, g.key))) for g in pending_goals(state, entries)
+    ]
+
+
+def show_segment(agenda: Agenda, index: int) -> str:
+    seg = agenda.segments[index]
+    goal = f"({seg.goal[0]} {id_key(seg.goal[1])})"
+    return f"segment {index + 1}/{len(agenda.segments)} for {goal}"
+
+
+def start_segment(board: Board, agenda: Agenda, now: float, source: str) -> tuple[Agenda, Plan | None, bool]:
+    """Put ``agenda`` on the board at its first segment whose goal has not been paid, and install that
+    segment's intentions as the plan: (the agenda, the plan in force or None when refused, whether it
+    is new).  An agenda whose every goal has been paid installs nothing."""
+    index = agenda.index
+    while index < len(agenda.segments) and paid(board.ledger, agenda.segments[index].goal):
+        index += 1
+    agenda = Agenda(agenda.segments, index, agenda.version, agenda.epoch, agenda.generation, agenda.source)
+    with board.lock:
+        if (agenda.epoch, agenda.generation) != (board.epoch, board.generation):
+            return agenda, None, False
+        board.agenda = agenda
+    seg = agenda.current
+    if seg is None:
+        return agenda, None, False
+    plan, new = board.offer(
+        seg.intentions, source, show_segment(agenda, index), now, 0.0,
+        epoch=agenda.epoch, generation=agenda.generation,
+    )  # fmt: skip
+    return agenda, plan, new
 
 
 @dataclass(frozen=True)
 class TaskReport:
-    """What one run of the task level did: the agenda (None: no beliefs yet), whether it changed."""
+    """What one run of the task level did: the agenda (None: no beliefs yet, or discarded), whether
+    it changed, and the plan it installed (``new``: a new version)."""
 
-    agenda: tuple[InstanceKey, ...] | None
+    agenda: Agenda | None
     changed: bool = False
     run: int = 0
+    plan: Plan | None = None
+    new: bool = False
+    reason: str = ""
+    discarded: bool = False
 
 
 class TaskLevel:
-    """Ask the task planner for the goal agenda; the motion level plans for its first pending goal."""
+    """Ask the task planner for a task plan, and start executing it."""
 
     name = "task"
 
-    def __init__(self, planner: TaskPlanner, interpreter: Interpreter, board: Board) -> None:
+    def __init__(
+        self, planner: TaskPlanner, interpreter: Interpreter, board: Board, source: str = "task"
+    ) -> None:
         self.planner = planner
         self.interpreter = interpreter
         self.board = board
+        self.source = source
+        self.reason = "on demand"
         self.runs = 0
+        self.versions = 0
+        self.discarded = 0
+
+    def request(self, reason: str) -> None:
+        """Why the next run plans (the daemon also wakes the loop)."""
+        self.reason = reason
 
     def step(self, now: float) -> TaskReport:
-        with self.board.lock:
-            beliefs = self.board.beliefs
-            ledger = self.board.ledger.copy()
+        board = self.board
+        with board.lock:
+            beliefs = board.beliefs
+            ledger = board.ledger.copy()
             interp = self.interpreter
+            generation = board.generation
         if beliefs is None:
             return TaskReport(None)
-        agenda = tuple(self.planner(beliefs.sample.entities, interp, ledger))
+        reason, self.reason = self.reason, "on demand"
+        segments = tuple(self.planner(beliefs.sample.entities, interp, ledger))
         self.runs += 1
-        changed = agenda != self.board.task_goals
-        if changed:
-            self.board.task_goals = agenda
-        return TaskReport(agenda, changed, self.runs)
+        old = board.agenda
+        if (
+            old is not None
+            and old.segments == segments
+            and (old.epoch, old.generation)
+            == (
+                beliefs.epoch,
+                generation,
+            )
+        ):
+            return TaskReport(old, False, self.runs, board.plan, False, reason)
+        self.versions += 1
+        agenda = Agenda(segments, 0, self.versions, beliefs.epoch, generation, self.source)
+        agenda, plan, new = start_segment(board, agenda, now, self.source)
+        if board.agenda is not agenda:  # the percepts restarted or the knowledge changed meanwhile
+            self.discarded += 1
+            return TaskReport(None, False, self.runs, None, False, reason, discarded=True)
+        return TaskReport(agenda, True, self.runs, plan, new, reason)
