@@ -181,7 +181,11 @@ class SimNode:
                 f"y {before.y:.3f} heading {before.heading:.1f} to x {r.x:.3f} y {r.y:.3f} "
                 f"heading {r.heading:.1f}"
             )
-            data: dict[str, float | str] = {"x": r.x, "y": r.y, "heading": r.heading, "by": msg.publisher}
+            with self._lock:
+                first = self._seq["percepts"]  # the first percepts that show it
+            data: dict[str, float | str] = {
+                "x": r.x, "y": r.y, "heading": r.heading, "by": msg.publisher, "percept_seq": float(first)
+            }  # fmt: skip
             self._event(DONE[fault.kind], text, data)
 
     def _for_this_robot(self, msg: Message) -> str | None:

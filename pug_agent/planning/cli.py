@@ -5,8 +5,9 @@ prints the plan (schemas/cli/plan.json, schemas/cli/plan-task.json).
 ``pug plot KB... --percepts FILE --out FILE`` plans (or takes ``--intentions``),
 simulates and draws the trajectory as a PNG, PDF or SVG (needs the ``plot`` extra, matplotlib).
 
-Exit codes: 0 the goals were reached (motion) or a plan of high enough utility
-was found (task); 1 not; 2 bad input.
+Exit codes: 0 when the best plan is acceptable: it reaches its goals (motion: every
+one; task: at least one, with a complete plan of high enough utility found) with a
+utility of 0 or more; 1 when not, and the last line says why; 2 bad input.
 """
 
 from __future__ import annotations
@@ -242,6 +243,7 @@ def _task_plan(
                 "segment_utilities": [s.utility for s in p.segments],
                 "utility": p.utility,
                 "steps": p.steps,
+                "complete": p.complete,
             }
             for p in result.plans
         ],
@@ -253,7 +255,8 @@ def _task_plan(
     }
     lines = []
     for n, p in enumerate(result.plans):
-        lines.append(f"plan {n + 1}: utility {p.utility:+.2f} in {p.steps} steps")
+        cut = "" if p.complete else f"; partial: cut at the length limit {params.max_length}"
+        lines.append(f"plan {n + 1}: utility {p.utility:+.2f} in {p.steps} steps{cut}")
         for s in p.segments:
             lines.append(f"  for {show_key(s.goal)}: {show_plan(s.intentions)}  ({s.utility:+.2f})")
     if not result.plans:
@@ -262,7 +265,27 @@ def _task_plan(
         f"({result.nodes} motion plans, {result.simulated_steps} simulated steps, "
         f"{result.seconds:.3f} s; {result.halted})"
     )
-    return data, result.trace, lines, 0 if result.found > 0 else 1
+    why = _task_refusal(result, params)
+    data["acceptable"] = not why
+    if why:
+        lines.append(f"not acceptable: {why}")
+    return data, result.trace, lines, 1 if why else 0
+
+
+def _task_refusal(result: Any, params: TaskParams) -> str:
+    """Why the best task plan is not acceptable ("" when it is)."""
+    if not result.plans:
+        return "no task plan found"
+    best = result.plans[0]
+    if best.reached == 0:
+        return "the best plan reaches no goal"
+    if best.utility < 0:
+        return f"the best plan's utility {best.utility:+.2f} is negative"
+    if result.found == 0:
+        if not best.complete:
+            return f"no complete plan within the length limit {params.max_length} (--max-length)"
+        return f"no complete plan has a utility of at least {params.min_utility:g} (--min-utility)"
+    return ""
 
 
 def _motion_plan(interp: Any, percepts: Any, evaluator: Any, motion: MotionParams) -> Planned:
@@ -295,7 +318,17 @@ def _motion_plan(interp: Any, percepts: Any, evaluator: Any, motion: MotionParam
         f"({mp.candidates_considered} candidates, {mp.simulated_steps} simulated steps, "
         f"{mp.seconds:.3f} s; {mp.halted})"
     )
-    return data, mp.trace, lines, 0 if reached else 1
+    why = ""
+    if not reached:
+        why = "the plan does not reach its goals" + (
+            f" and its utility {mp.utility:+.2f} is negative" if mp.utility < 0 else ""
+        )
+    elif mp.utility < 0:
+        why = f"the goals are reached, but the utility {mp.utility:+.2f} is negative"
+    data["acceptable"] = not why
+    if why:
+        lines.append(f"not acceptable: {why}")
+    return data, mp.trace, lines, 1 if why else 0
 
 
 # --------------------------------------------------------------------------- plot

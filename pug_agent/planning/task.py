@@ -5,12 +5,15 @@ simulation, with its ledger of paid achievements) the planner finds the
 outstanding goals, asks the motion planner for a plan toward each one alone,
 and simulates it until that goal is paid or the horizon ends.  The children
 are tried best first (utility of the simulated segment, then fewer steps):
-heuristic depth-first search.  A branch ends when no goal is outstanding or
-when the plan has ``max_length`` motion plans (the search backtracks there);
-every such leaf is a complete task plan.  The search stops once it has found
+heuristic depth-first search.  A branch is a *complete* plan when no goal is
+outstanding at its end, or when no motion plan can pursue any goal left.  A
+branch that reaches ``max_length`` motion plans with goals still outstanding
+is not a plan: the search backtracks there, as the paper says, and keeps the
+branch only as a *partial* plan (``complete`` False), which counts for nothing
+and comes after every complete plan.  The search stops once it has found
 ``n_plans`` complete plans whose utility is at least ``min_utility``, or when
 its budget (seconds, nodes, simulated steps) is spent.  The plans come out
-best first.
+complete ones first, each group best first.
 
 Two small prunings keep the tree finite and useful: a motion plan without
 intentions is not a child, and a goal whose segment paid nothing is not tried
@@ -69,6 +72,12 @@ class Segment:
 @dataclass
 class TaskPlan:
     segments: list[Segment]
+    complete: bool = True  # False: cut at the length limit with goals still outstanding
+
+    @property
+    def reached(self) -> int:
+        """How many of its segments paid their goal."""
+        return sum(s.achieved for s in self.segments)
 
     @property
     def utility(self) -> float:
@@ -90,6 +99,7 @@ class TaskPlan:
 class _Search:
     found: int = 0
     nodes: int = 0
+    cut: int = 0  # branches cut at the length limit
     halted: str = ""
 
 
@@ -130,11 +140,17 @@ def plan_task(
             state.halted = budget.exhausted
         return bool(state.halted)
 
-    def leaf(prefix: list[Segment], why: str) -> None:
+    def leaf(prefix: list[Segment], why: str, whole: bool = True) -> None:
         if not prefix:
             return
-        plan = TaskPlan(list(prefix))
+        plan = TaskPlan(list(prefix), whole)
         complete.append(plan)
+        if not whole:
+            state.cut += 1
+            trace.notes.append(
+                f"partial plan ({why}; the search backtracks): {plan.describe()}; utility {plan.utility:+.2f}"
+            )
+            return
         good = plan.utility >= params.min_utility
         if good:
             state.found += 1
@@ -151,7 +167,8 @@ def plan_task(
             leaf(prefix, "no goal left")
             return
         if len(prefix) >= params.max_length:
-            leaf(prefix, f"length limit {params.max_length}")
+            left = ", ".join(show_key(g) for g in goals)
+            leaf(prefix, f"length limit {params.max_length} with {left} outstanding", whole=False)
             return
         children: list[Segment] = []
         rnd = trace.round("task")
@@ -205,14 +222,16 @@ def plan_task(
             expand(child.final_percepts, child.final_ledger, [*prefix, child])
 
     expand(list(percepts), ledger or Ledger(), [])
-    complete.sort(key=lambda p: (-p.utility, p.steps))
+    complete.sort(key=lambda p: (not p.complete, -p.utility, p.steps))
     halted = state.halted or "search space exhausted"
     best = complete[0] if complete else None
+    whole = sum(p.complete for p in complete)
     trace.outcome = (
-        f"Best of {len(complete)} plan(s): {best.describe()}; utility {best.utility:+.2f}; "
+        f"Best of {whole} complete plan(s): {best.describe()}; utility {best.utility:+.2f}; "
         f"halted because {halted}."
-        if best is not None
-        else f"No task plan found; halted because {halted}."
+        if best is not None and best.complete
+        else f"No complete task plan ({state.cut} cut at the length limit {params.max_length}); "
+        f"halted because {halted}."
     )
     return TaskResult(
         complete,

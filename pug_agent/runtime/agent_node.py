@@ -40,7 +40,7 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -51,6 +51,8 @@ from pug_agent.errors import PugError
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
+from pug_agent.runtime.confirm import DEFAULT_CYCLES
+from pug_agent.runtime.levels.execution import Tolerance, parse_noise, parse_tolerance, tolerances
 from pug_agent.runtime.levels.motion import Planner
 from pug_agent.runtime.levels.task import TaskPlanner
 from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop
@@ -174,6 +176,8 @@ class AgentNode:
         fatal_after: float = FATAL_AFTER,
         stall_after: dict[str, float] | None = None,
         exit_after: float | None = None,
+        confirm: int = DEFAULT_CYCLES,
+        tolerances: Mapping[str, Tolerance] | None = None,
     ) -> None:
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.order import Order
@@ -232,7 +236,11 @@ class AgentNode:
             stale_after=stale_after,
             on_restart=self._on_restart,
             request_plan=self._request_plan,
+            wake=self._wake,
             visitors=[self.tracer],
+            confirm=confirm,
+            tolerances=tolerances,
+            cycle_period=1.0 / self.rates.state,
         )
         c = self.cascade
         self.board, self.belief, self.state, self.monitor, self.motion, self.task = (
@@ -345,6 +353,9 @@ class AgentNode:
         self.motion_wake.set()
         if reason.startswith("no-plan"):
             self.task_wake.set()
+
+    def _wake(self, level: str) -> None:
+        {"motion": self.motion_wake, "task": self.task_wake}[level].set()
 
     def _on_restart(self, reason: str) -> None:
         self._request_plan(f"restart: {reason}")
@@ -593,6 +604,9 @@ class AgentNode:
             "planner_errors": float(self.motion.failures),
             "plans_discarded": float(self.motion.discarded),
             "monitor_failures": float(self.monitor.failures),
+            "divergences": float(self.cascade.execution.divergences),
+            "segments_done": float(self.cascade.execution.segments_done),
+            "achievements": float(self.state.confirmation.confirmed),
             "stale": 1.0 if self.state.stale else 0.0,
             "stale_cycles": float(self.state.stale_cycles),
             "awaiting_plan_cycles": float(self.state.waiting_cycles),
@@ -656,6 +670,30 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         "target each goal, no search)",
     )
     p.add_argument(
+        "--confirm",
+        type=int,
+        default=DEFAULT_CYCLES,
+        metavar="N",
+        help=f"pay an achievement once it holds on N new percept samples in a row ({DEFAULT_CYCLES}; 1: at "
+        "once, the paper's rule)",
+    )
+    p.add_argument(
+        "--tolerance",
+        action="append",
+        default=[],
+        metavar="ATTR=LIMIT[:PERIOD]",
+        help="how far an observed ATTR may be from its prediction before the plan is diverging "
+        "(default distance=0.1 angle=6:360; repeatable)",
+    )
+    p.add_argument(
+        "--sensor-noise",
+        action="append",
+        default=[],
+        metavar="ATTR=SIGMA",
+        help="the standard deviation of the sensor's readings of ATTR, which widens its tolerance "
+        "(e.g. distance=0.05 angle=3; repeatable)",
+    )
+    p.add_argument(
         "--fatal-after",
         type=float,
         default=FATAL_AFTER,
@@ -713,6 +751,10 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
         rates = Rates(args.state_rate, args.monitor_rate, args.motion_rate, args.task_rate, args.trace_rate)
         rates.check()
         window = window_from_args(args)
+        limits = dict(parse_tolerance(t) for t in args.tolerance)
+        checked = tolerances(limits, dict(parse_noise(n) for n in args.sensor_noise))
+        if args.confirm < 1:
+            raise ValueError(f"--confirm must be at least 1, got {args.confirm}")
     except ValueError as exc:
         raise PugError(str(exc)) from None
     # a CPU-bound planner thread hands the GIL back sooner (default 5 ms): the control loop waits less
@@ -733,6 +775,8 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 watch=args.watch,
                 fatal_after=args.fatal_after,
                 exit_after=EXIT_GRACE,
+                confirm=args.confirm,
+                tolerances=checked,
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None

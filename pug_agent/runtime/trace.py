@@ -315,6 +315,8 @@ class Tracer:
             out.trace("predictions", o.cycle, items)
         if r.diverging and r.reported:
             data: dict[str, Value] = {"plan_version": float(r.plan_version), "kind": r.kind}
+            if o is not None and o.beliefs is not None:
+                data.update(percept_seq=float(o.beliefs.sample.seq), cycle=float(o.cycle))
             far = r.worst if r.kind == "prediction" else max(r.path, key=lambda d: d.ratio, default=None)
             if far is not None:
                 data.update(

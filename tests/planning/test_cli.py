@@ -144,3 +144,29 @@ def test_plot_without_matplotlib_says_how_to_get_it(
     assert code == 2
     assert "pip install 'pug-agent[plot]'" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_a_colliding_plan_exits_1_and_says_why(capsys: pytest.CaptureFixture[str]) -> None:
+    # without repairs the robot drives through O1: it still reaches O3, at a utility of -190
+    code, out = _run(capsys, "plan", str(ROBOT2D), "--percepts", str(TABLE1), "--patience", "0")
+    assert code == 1
+    assert "utility -190.00" in out
+    assert (
+        out.splitlines()[-1] == "not acceptable: the goals are reached, but the utility -190.00 is negative"
+    )
+    code, out = _run(capsys, "plan", str(ROBOT2D), "--percepts", str(TABLE1), "--patience", "0", "--json")
+    data = json.loads(out)
+    validate(data, "cli/plan.json")
+    assert code == 1 and data["reached"] is True and data["acceptable"] is False
+
+
+def test_a_task_plan_cut_at_the_length_limit_exits_1_and_says_why(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out = _run(capsys, *ERRANDS, "--task", "--max-length", "1")
+    assert code == 1
+    assert "partial: cut at the length limit 1" in out
+    assert out.splitlines()[-1] == "not acceptable: no complete plan within the length limit 1 (--max-length)"
+    code, out = _run(capsys, *ERRANDS, "--task", "--max-length", "1", "--json")
+    data = json.loads(out)
+    validate(data, "cli/plan-task.json")
+    assert code == 1 and data["acceptable"] is False and data["found"] == 0
+    assert [p["complete"] for p in data["plans"]] == [False, False]

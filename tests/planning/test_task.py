@@ -83,3 +83,16 @@ def test_a_non_finite_utility_threshold_is_refused() -> None:
 
     with pytest.raises(ValueError, match="min_utility must be a finite number"):
         TaskParams(min_utility=float("nan"))
+
+
+def test_the_search_backtracks_at_the_length_limit(interp) -> None:  # type: ignore[no-untyped-def]
+    # one motion plan cannot do both errands: every branch is cut at the limit with a goal outstanding,
+    # which is no plan (the paper backtracks there): found nothing, the cut branches kept as partial
+    one = plan_task(interp, read_percepts(SCENE), params=TaskParams(max_length=1, n_plans=1))
+    assert one.found == 0 and one.plans and not any(p.complete for p in one.plans)
+    assert "search space exhausted" in one.halted  # n_plans=1 was never met: it searched on
+    assert "partial plan (length limit 1 with (robot-at (R1 D)) outstanding" in one.trace.render()
+    two = plan_task(interp, read_percepts(SCENE), params=TaskParams(max_length=2, n_plans=5))
+    assert [p.complete for p in two.plans] == [True, False]  # D then P leaves D to do again: cut
+    assert two.found == 1 and two.plans[0].utility == 25.0
+    assert two.plans[1].segments[0].goal == D and not two.plans[1].segments[0].achieved

@@ -227,7 +227,8 @@ class ExecutionLevel:
         self.off_path_for = off_path_for
         self.max_cycles = max_cycles
         self.cooldown = cooldown
-        self.previous: StateOutcome | None = None  # the last cycle on a new sample, with its prediction
+        self.previous: StateOutcome | None = None  # the last state cycle, with its prediction
+        self.earlier: dict[tuple[str, EntityId, str], float] = {}  # the changes of the one before it
         self.path_key: tuple[int, int, float] | None = None  # (plan version, epoch, stamp) followed
         self.path_index = 0
         self.off_path = 0
@@ -239,29 +240,56 @@ class ExecutionLevel:
 
     # ------------------------------------------------------------------ comparisons
 
+    def rates(self, outcome: StateOutcome | None) -> dict[tuple[str, EntityId, str], float]:
+        """The change of one agent cycle that ``outcome``'s prediction says its controls make, per
+        entity and attribute compared."""
+        if outcome is None or outcome.beliefs is None or not outcome.prediction:
+            return {}
+        start = _by_key(outcome.beliefs.sample.entities)
+        out: dict[tuple[str, EntityId, str], float] = {}
+        for p in outcome.prediction:
+            for attr, tol in self.tolerances.items():
+                v1, v0 = _number(p, attr), _number(start.get((p.type, p.id)), attr)
+                if v1 is not None and v0 is not None:
+                    out[(p.type, p.id, attr)] = tol.difference(v1, v0)
+        return out
+
     def predicted_against_observed(
-        self, before: StateOutcome, now: StateOutcome
+        self,
+        before: StateOutcome,
+        now: StateOutcome,
+        earlier: Mapping[tuple[str, EntityId, str], float] | None = None,
     ) -> tuple[float, list[Deviation]]:
-        """The prediction ``before`` made, carried to ``now``'s sample, against that sample."""
+        """The prediction ``before`` made, carried to ``now``'s sample, against that sample.
+
+        ``before``'s controls took effect only when its cycle ran, ``before.age`` seconds after its
+        sample arrived; until then the controls before them (whose changes per cycle are
+        ``earlier``) were in force, so the prediction is the sum of both over their shares of the
+        interval.  Half the difference of the two controls' changes is allowed more: when exactly
+        the robot switched is not known to a fraction of a cycle.
+        """
         assert before.beliefs is not None and now.beliefs is not None
         cycles = (now.beliefs.sample.stamp - before.beliefs.sample.stamp) / self.cycle_period
         if not (0.0 < cycles <= self.max_cycles) or not before.prediction:
             return cycles, []
+        late = min(cycles, before.age / self.cycle_period) if math.isfinite(before.age) else 0.0
         start = _by_key(before.beliefs.sample.entities)
         seen = _by_key(now.beliefs.sample.entities)
+        rates = self.rates(before)
         out: list[Deviation] = []
-        for p in before.prediction:
-            key = (p.type, p.id)
-            for attr, tol in self.tolerances.items():
-                v1, v0, obs = _number(p, attr), _number(start.get(key), attr), _number(seen.get(key), attr)
-                if v1 is None or v0 is None or obs is None:
-                    continue
-                change = cycles * tol.difference(v1, v0)
-                predicted = v0 + change
-                if tol.period > 0:
-                    predicted = tol.difference(predicted, 0.0)
-                error = abs(tol.difference(obs, predicted))
-                out.append(Deviation(p.type, p.id, attr, predicted, obs, error, tol.allowed(change)))
+        for (t, ident, attr), rate in rates.items():
+            tol = self.tolerances[attr]
+            v0, obs = _number(start.get((t, ident)), attr), _number(seen.get((t, ident)), attr)
+            if v0 is None or obs is None:
+                continue
+            old = rate if earlier is None else earlier.get((t, ident, attr), rate)
+            change = late * old + (cycles - late) * rate
+            predicted = v0 + change
+            if tol.period > 0:
+                predicted = tol.difference(predicted, 0.0)
+            error = abs(tol.difference(obs, predicted))
+            allowed = tol.allowed(change) + CHANGE_SHARE * abs(rate - old)
+            out.append(Deviation(t, ident, attr, predicted, obs, error, allowed))
         return cycles, out
 
     def along_path(self, path: PlanPath, sample: Sequence[Entity]) -> tuple[int, list[Deviation]]:
@@ -293,19 +321,23 @@ class ExecutionLevel:
     # ------------------------------------------------------------------ the step
 
     def step(self, outcome: StateOutcome | None, now: float) -> ExecutionReport:
-        if outcome is None or outcome.stale or outcome.waiting or outcome.beliefs is None:
-            self.previous = None
+        if outcome is None or outcome.stale or outcome.beliefs is None:
+            self.previous, self.earlier = None, {}
             self.off_path = 0
             return ExecutionReport(outcome)
         beliefs = outcome.beliefs
-        before, self.previous = self.previous, outcome
+        before, earlier = self.previous, self.earlier
+        self.previous, self.earlier = outcome, self.rates(before)
+        if outcome.waiting:  # zero controls, no plan to follow: what they predict is kept, for later
+            self.off_path = 0
+            return ExecutionReport(outcome)
         fresh = before is None or before.beliefs is None or before.beliefs.sample is not beliefs.sample
         if before is not None and before.beliefs is not None and before.beliefs.epoch != beliefs.epoch:
             before = None
         cycles, deviations, path_step, along = 0.0, list[Deviation](), -1, list[Deviation]()
         if fresh:
             if before is not None:
-                cycles, deviations = self.predicted_against_observed(before, outcome)
+                cycles, deviations = self.predicted_against_observed(before, outcome, earlier or None)
                 self.compared += bool(deviations)
             path = self.board.path
             if path is not None and path.plan_version == outcome.plan_version and path.epoch == beliefs.epoch:

@@ -116,6 +116,7 @@ class StateLevel:
                     plan=plan,
                     age=age,
                     stale_after=self.stale_after,
+                    prediction=tuple(result.next_percepts),  # no intention: what zero controls make
                     achieved=achieved,
                     confirming=confirming,
                 )
