@@ -304,3 +304,41 @@ def test_a_control_handler_that_raises_is_counted_and_the_next_control_applies(
     health = node.status().health["on-control"]
     assert health.errors == 1 and health.last_error.startswith("RecursionError")
     assert node.counters.get(T.control).accepted == 1
+
+
+def test_a_fault_on_its_topic_pushes_or_teleports_the_robot_and_a_bad_one_is_refused(
+    sim: tuple[zenoh.Session, SimNode],
+) -> None:
+    from pug_sim.faults import Fault, send
+
+    session, node = sim
+    events = Collector(session, T.events)
+    world = Collector(session, T.world)
+    assert world.wait_for(lambda c: len(c.messages(WorldMsg)) > 2)
+    text = send(session, "R1", Fault("push", {"dx": -0.5, "dy": 1.25, "dheading": 30.0}))
+    assert text is not None and "R1 pushed (push dx -0.5 dy 1.25 dheading 30)" in text
+    pushed = next(e for e in events.messages(EventMsg) if e.kind == "pushed")
+    first = int(pushed.data["percept_seq"])
+
+    def pose(m: WorldMsg) -> tuple[float, float, float]:
+        r = m.items[0].attributes
+        return (float(r["x"]), float(r["y"]), float(r["heading"]))
+
+    assert world.wait_for(lambda c: c.messages(WorldMsg)[-1].seq >= first)
+    after = next(m for m in world.messages(WorldMsg) if m.seq >= first)  # at rest: no control came
+    assert pose(after) == pytest.approx((-0.5, 1.25, 30.0))
+    assert send(session, "R1", Fault("teleport", {"x": 3.0, "heading": -90.0})) is not None
+    assert world.wait_for(lambda c: pose(c.messages(WorldMsg)[-1]) == pytest.approx((3.0, 1.25, -90.0)))
+
+    # an event that is no fault is a counted refusal, never a move
+    pub = session.declare_publisher(T.fault)
+    assert wait_matched(pub)
+    for kind, data in (("push", {"dz": 1.0}), ("collision", {}), ("teleport", {"x": "far"})):
+        pub.put(
+            encode(EventMsg(len(kind), time.time(), kind, "test", "", data, publisher=new_publisher_id("t")))
+        )
+    assert node.counters.wait(T.fault, rejected=3)
+    count = node.counters.get(T.fault)
+    assert (count.accepted, count.rejected) == (2, 3) and count.reasons == {"refused": 3}
+    assert "not a fault" in count.last_reject
+    assert pose(world.messages(WorldMsg)[-1]) == pytest.approx((3.0, 1.25, -90.0))

@@ -139,6 +139,17 @@ BAD = [
         "id R1 is given twice",
     ),
     ("(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)", "<world>:1:1", "unbalanced"),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)\n"
+        " (object ^id T ^type t ^x 1 ^y 0 ^radius 1 ^arrival -1))",
+        "<world>:2:53",
+        "^arrival must be 0 or more",
+    ),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1 ^cargo x))",
+        "<world>:1:60",
+        "^cargo expects a number",
+    ),
 ]
 
 
@@ -183,3 +194,48 @@ def test_world_files_round_trip_through_the_printer(path: Path) -> None:
     text = format_world(state)
     assert parse_world(text) == state
     assert format_world(parse_world(text)) == text
+
+
+def test_arrival_is_declared_in_the_world_and_destinations_never_collide() -> None:
+    s = parse_world(
+        "(world (robot ^id R ^x 0 ^y 0 ^heading 0 ^radius 0.15)"
+        " (object ^id A ^type place ^x 1.0 ^y 0 ^radius 0.4 ^arrival 0.5)"
+        " (object ^id B ^type obstacle ^x 0.5 ^y 0 ^radius 0.4)"
+        " (object ^id T ^type target ^x 0.7 ^y 0 ^radius 0.4))"
+    )
+    assert [o.id for o in s.destinations] == ["A", "T"]  # declared, and a target by default
+    assert s.objects[2].margin == 0.25 and s.objects[0].margin == 0.5 and s.objects[1].margin is None
+    assert arrived(s) == {"A", "T"} and touching(s) == {"B"}  # A within 0.15 + 0.4 + 0.5 of 1.0
+
+
+def test_a_robot_with_cargo_picks_a_package_up_on_arrival() -> None:
+    s = parse_world(
+        "(world (robot ^id R ^x 0 ^y 0 ^heading 0 ^radius 0.15 ^cargo 0)"
+        " (object ^id P ^type package ^x 2 ^y 0 ^radius 0.4 ^arrival 0.25))"
+    )
+    assert percepts(s)[0].attrs["cargo"] == 0.0
+    loads = []
+    for _ in range(100):
+        s = transition(s, Control(0.05, 0.0), 0.02)
+        loads.append((bool(arrived(s)), s.robot.cargo))
+        if s.robot.cargo == 1.0:
+            break
+    assert loads[-1] == (True, 1.0) and all(c == 0.0 for a, c in loads[:-1] if not a)
+    assert percepts(s)[0].attrs["cargo"] == 1.0
+    without = parse_world("(world (robot ^id R ^x 2 ^y 0 ^heading 0 ^radius 0.15)"
+                          " (object ^id P ^type package ^x 2 ^y 0 ^radius 0.4 ^arrival 0.25))")  # fmt: skip
+    assert transition(without, Control(), 0.02).robot.cargo is None  # no cargo declared: nothing loads
+    assert "cargo" not in percepts(without)[0].attrs
+
+
+def test_push_and_teleport_are_pure() -> None:
+    from pug_sim.world import push, teleport
+
+    s = load_world(FIGURE1)
+    moved = push(s, 0.5, -0.25, 190.0)
+    assert (moved.robot.x, moved.robot.y, moved.robot.heading) == (0.5, -0.25, -170.0)
+    assert (s.robot.x, s.robot.y, s.robot.heading) == (0.0, 0.0, 0.0)
+    there = teleport(moved, y=3.0)
+    assert (there.robot.x, there.robot.y, there.robot.heading) == (0.5, 3.0, -170.0)
+    with pytest.raises(ValueError, match="finite"):
+        push(s, math.nan)
