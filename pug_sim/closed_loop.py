@@ -57,6 +57,7 @@ class LoopOptions:
     threshold: float = 0.5
     stale_after: float = 0.5
     faults: tuple[Fault, ...] = ()
+    delay: int = 0  # world ticks before a control takes effect (0: from the next tick on)
 
 
 @dataclass
@@ -200,6 +201,7 @@ def run_closed_loop(
     done_at: float | None = None  # when every destination had been reached
     rest_since: float | None = None  # since when the robot has been still (zero controls applied)
     tick = 0
+    sent: list[Control] = []  # the controls of the last ticks, the oldest applied first
     while True:
         t = clock[0] = tick / o.sim_rate
         sample = PerceptSample(obs, tick, t, t, "sim")
@@ -221,7 +223,9 @@ def run_closed_loop(
             break
         while faults and faults[0].time <= t + EPS:
             env.state = faults.pop(0).apply(env.state)
-        obs, _, _, _, info = env.step(outs.control_now)
+        sent.append(outs.control_now)
+        applied = sent.pop(0) if len(sent) > o.delay else ZERO
+        obs, _, _, _, info = env.step(applied)
         tick += 1
         for e in info["events"]:
             (arrived if e.kind == "arrival" else collisions).append((e.time, e.object))

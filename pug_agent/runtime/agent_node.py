@@ -7,7 +7,8 @@ thread         when                          what
 =============  ============================  ===============================================
 ``belief``     every new percept sample      decode the newest sample (older ones are
                                              dropped unread), infer beliefs
-``state``      20 Hz deadlines               utilities, controls; publish ``control``
+``state``      20 Hz deadlines               utilities, controls; publish ``control``;
+                                             reactive execution (predictions, segments)
 ``monitor``    10 Hz deadlines               is the plan failing?  wake ``motion``
 ``motion``     1 Hz, or woken by monitor     call the planner; install the new plan
 ``task``       on demand / slow rate         the goal agenda

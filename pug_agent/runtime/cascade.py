@@ -79,8 +79,18 @@ class Cascade:
         self.wake = wake
         self.belief = BeliefLevel(control, self.board, resume_after=stale_after, on_restart=on_restart)
         self.state = StateLevel(control, self.board, send, robot, stale_after, Confirmation(confirm))
+
+        def diverging(reason: str) -> None:  # ask for a plan, the one in force checked first
+            self.motion.recheck = True
+            request_plan(reason)
+
         self.execution = ExecutionLevel(
-            self.board, request_plan, lambda: wake("motion"), tolerances=tolerances, cycle_period=cycle_period
+            self.board,
+            request_plan,
+            lambda: wake("motion"),
+            diverging=diverging,
+            tolerances=tolerances,
+            cycle_period=cycle_period,
         )
         self.monitor = MonitorLevel(self.board, request_plan, request_task=self.request_task)
         self.motion = MotionLevel(planner, planning, self.board, planner_name)

@@ -361,6 +361,12 @@ class Tracer:
             return
         if r.new:
             self.new_plan(plan, r.source, r.reason, r.ms, beliefs.sample.seq)
+        elif r.kept:
+            out.event(
+                "plan-kept",
+                f"plan {plan.version} kept ({r.reason}): a new path from here",
+                {},
+            )
         if r.trajectory_error:
             out.event("trajectory-error", r.trajectory_error, {})
         elif r.trajectory is not None:
@@ -388,7 +394,7 @@ class Tracer:
         )
         self.out.event("task-plan", f"task plan {agenda.version} ({r.reason}): {text or 'no goal'}", {})
         if r.new and r.plan is not None:
-            self.new_plan(r.plan, r.plan.source, r.plan.reason, 0.0, -1)
+            self.new_plan(r.plan, r.plan.source, r.plan.reason, 0.0, r.percept_seq)
 
 
 def prediction_items(deviations: Sequence[Deviation], path: Sequence[Deviation]) -> list[Item]:

@@ -93,7 +93,7 @@ GREEN = (0.173, 0.627, 0.173)  # tab:green
 RED = (0.839, 0.153, 0.157)  # matplotlib's tab:red, as in pug plot
 GREY = (0.5, 0.5, 0.5)
 
-WARNING_EVENTS = {"collision", "control-timeout", "stale-percepts", "plan-failing", "diagnostic"}
+WARNING_EVENTS = {"collision", "control-timeout", "stale-percepts", "plan-failing", "diverging", "diagnostic"}
 ERROR_EVENTS = {"planner-error", "bad-control", "trajectory-error"}
 
 Pose2 = tuple[float, float, float]  # x, y, heading in degrees

@@ -206,12 +206,13 @@ def test_motion_level_plans_for_the_segment_under_way_and_keeps_it_on_periodic_r
     out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
     out.run(StateLevel(interp, board, out.control, "R1").step, 0.0)
     seen: list[object] = []
+    answers = [FIGURE1_PLAN, FIGURE1_PLAN, "(move-to R1 O3)"]
 
     def planner(
         percepts: object, interpreter: Interpreter, ledger: Ledger, goals: object = None
     ) -> list[Intention]:
         seen.append(goals)
-        return goal_planner(read_percepts(TABLE1), interpreter, ledger, goals)  # type: ignore[arg-type]
+        return parse_intentions(answers[len(seen) - 1])
 
     motion = MotionLevel(planner, interp, board)
     out.run(motion.step, 0.0, lambda: 0.0)  # no task plan yet: every pending goal
@@ -225,9 +226,16 @@ def test_motion_level_plans_for_the_segment_under_way_and_keeps_it_on_periodic_r
     assert board.path is not None and board.path.plan_version == board.plan.version
     assert out.traces[-1][0] == "trajectory"
     motion.request("plan-failing: no-progress")  # asked: it plans, for the segment's goal alone
-    plan = out.run(motion.step, 2.0, lambda: 2.0).plan
+    plan = out.run(motion.step, 2.0, lambda: 2.0).plan  # turning on the spot reaches nothing: replaced
     assert seen == [None, frozenset({o3})]
-    assert plan is not None and plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
+    assert plan is not None and plan.intentions == tuple(parse_intentions(FIGURE1_PLAN))
+    motion.request("plan-failing: no-progress")
+    report = out.run(motion.step, 3.0, lambda: 3.0)  # straight through O1 does worse: the plan stays
+    assert report.kept and not report.new and board.plan is plan
+    assert "does no better" in report.reason and out.kinds()[-1] == "plan-kept"
+
+
+FIGURE1_PLAN = "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)"
 
 
 def test_the_planning_package_adapters(interp: Interpreter) -> None:

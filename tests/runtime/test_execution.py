@@ -201,9 +201,11 @@ def test_following_the_plans_path_and_leaving_it() -> None:
     board.path = PlanPath(1, 0, 10.0, 0, frames)
     r = ex.step(_outcome(0, 10.0, _entities(5.52, 0.0), None), 10.0)  # late or early does not matter
     assert r.path_step == 5 and r.path_error < 1.0 and r.off_path == 0
-    r = ex.step(_outcome(1, 10.05, _entities(5.9, 0.0), None), 10.05)  # never back before the last match
+    # never back before the last match: 0.5 m from step 5, beyond four times 0.1 and half a step
+    r = ex.step(_outcome(1, 10.05, _entities(6.0, 0.0), None), 10.05)
     assert r.path_step == 5 and r.off_path == 1 and not r.diverging
-    r = ex.step(_outcome(2, 10.1, _entities(5.9, 0.0), None), 10.1)
+    assert r.path_error == pytest.approx(0.5 / (4 * 0.1 + 0.05))
+    r = ex.step(_outcome(2, 10.1, _entities(6.0, 0.0), None), 10.1)
     assert r.kind == "path" and r.reported and "off the path of plan 1 near its step 5" in asked[0]
     board.path = PlanPath(1, 0, 10.1, 2, frames)  # replanned: a new path, followed afresh
     r = ex.step(_outcome(3, 10.15, _entities(5.9, 0.0), None), 10.15)

@@ -20,8 +20,9 @@ level's controls); this level watches them, after every state step, on the state
    plan (the motion level then simulates its path).  After the last, planning is asked for whatever
    may still be pending.
 
-A divergence asks for a new plan at once (``request_plan``); the same plan and path are not reported
-again within ``cooldown`` seconds.  Tolerances are per attribute, in the attribute's units, and an
+A divergence asks for a new plan at once (``diverging``: the motion level first checks whether the plan
+in force still works from here); the same plan and path are not reported again within ``cooldown``
+seconds.  Tolerances are per attribute, in the attribute's units, and an
 attribute without one is not compared (the defaults, :data:`DEFAULT_TOLERANCES`, and why:
 docs/semantics.md, "Predictions and divergence").
 """
@@ -207,9 +208,10 @@ class ExecutionLevel:
         request_plan: Callable[[str], None] = lambda _reason: None,
         wake_motion: Callable[[], None] = lambda: None,
         *,
+        diverging: Callable[[str], None] | None = None,
         tolerances: Mapping[str, Tolerance] | None = None,
         cycle_period: float = 0.05,
-        path_factor: float = 2.0,
+        path_factor: float = 4.0,
         window: int = 40,
         off_path_for: int = 2,
         max_cycles: float = 4.0,
@@ -218,7 +220,8 @@ class ExecutionLevel:
         if not (math.isfinite(cycle_period) and cycle_period > 0):
             raise ValueError(f"the agent cycle's period must be positive, got {cycle_period}")
         self.board = board
-        self.request_plan = request_plan
+        self.request_plan = request_plan  # when the task plan is done
+        self.diverging = diverging or request_plan  # when the world diverged from what was predicted
         self.wake_motion = wake_motion
         self.tolerances = dict(DEFAULT_TOLERANCES if tolerances is None else tolerances)
         self.cycle_period = cycle_period
@@ -347,22 +350,22 @@ class ExecutionLevel:
                 path_step, along = self.along_path(path, beliefs.sample.entities)
                 off = any(d.ratio > 1.0 for d in along)
                 self.off_path = self.off_path + 1 if off else 0
-        diverging, kind = "", ""
+        why, kind = "", ""
         worst = max(deviations, key=lambda d: d.ratio, default=None)
         if worst is not None and worst.ratio > 1.0:
-            diverging, kind = f"diverging from the prediction: {worst.text()}", "prediction"
+            why, kind = f"diverging from the prediction: {worst.text()}", "prediction"
         elif self.off_path >= self.off_path_for and along:
             far = max(along, key=lambda d: d.ratio)
-            diverging = f"off the path of plan {outcome.plan_version} near its step {path_step}: {far.text()}"
+            why = f"off the path of plan {outcome.plan_version} near its step {path_step}: {far.text()}"
             kind = "path"
         reported = False
-        if diverging:
+        if why:
             tag = (outcome.plan_version, self.path_key)
             if tag != self.reported or now - self.last_report >= self.cooldown:
                 self.reported, self.last_report, reported = tag, now, True
                 self.divergences += 1
                 self.off_path = 0
-                self.request_plan(diverging)
+                self.diverging(why)
         report = ExecutionReport(
             outcome,
             tuple(deviations),
@@ -370,7 +373,7 @@ class ExecutionLevel:
             path_step,
             tuple(along),
             self.off_path,
-            diverging,
+            why,
             kind,
             reported,
             outcome.plan_version,

@@ -6,13 +6,19 @@ Each new plan is simulated once more, with the knowledge and the ledger it was p
 it predicts (its trajectory, put on the board as the :class:`~pug_agent.runtime.board.PlanPath` that
 reactive execution follows); so is a plan another level installed (a task plan's segment).
 
-While a segment of the task plan is executed, the level does not plan on its periodic runs: the
-segment's plan stands until monitoring or reactive execution asks for a new one, which is then planned
-for the segment's goal alone.
+While a segment of the task plan is executed, the level plans for the segment's goal alone, so the
+segment's plan is refined, never replaced by a plan for other goals.  The plan in force is one more
+candidate of every search: it stays when it scores better from here than the plan found (utility,
+then fewer steps), and when the plan found is empty while a goal is still to be confirmed (one reading
+showed it reached: the achievement is not paid yet, docs/semantics.md, "Achievements, live").  When
+reactive execution asks (the world diverged from what was predicted: :attr:`MotionLevel.recheck`),
+the plan in force is first simulated from the newest percepts: if it still reaches its goals without
+negative utility from there, it stays, with that new path, and nothing is searched.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -23,7 +29,7 @@ from pug_agent.inference import InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger
-from pug_agent.runtime.board import Beliefs, Board, Plan, PlanPath, pending_goals
+from pug_agent.runtime.board import Beliefs, Board, Plan, PlanPath, paid, pending_goals
 from pug_agent.simulation import DEFAULT_HORIZON, Trajectory, simulate
 from pug_agent.skills import Intention
 
@@ -91,6 +97,7 @@ class MotionReport:
     trajectory: Trajectory | None = None
     trajectory_error: str = ""
     searched: bool = True
+    kept: bool = False  # asked again after a divergence, the plan in force still works from here
 
 
 class MotionLevel:
@@ -105,6 +112,7 @@ class MotionLevel:
         board: Board,
         planner_name: str = "planner",
         fallback: Planner | None = goal_planner,
+        refine: bool = True,
     ) -> None:
         self.planner = planner
         self.interpreter = interpreter  # its own compiled copy: never shared with the control loop
@@ -112,6 +120,9 @@ class MotionLevel:
         self.planner_name = planner_name
         self.fallback = fallback
         self.reason = "periodic"
+        self.recheck = False  # the next run first checks whether the plan in force still works
+        self.refine = refine  # periodic runs during a segment search too (a plan found must do better)
+        self.kept = 0
         self.runs = 0
         self.failures = 0
         self.trajectory_errors = 0
@@ -140,13 +151,60 @@ class MotionLevel:
         if beliefs is None:
             return MotionReport(None)
         reason, self.reason = self.reason, "periodic"
+        recheck, self.recheck = self.recheck, False
         focus = self.focus()
+        current = (
+            bool(plan.intentions)
+            and not plan.hold
+            and (plan.epoch, plan.generation)
+            == (
+                beliefs.epoch,
+                generation,
+            )
+        )  # a plan in force that a new one can be compared with
+        here: Simulated | None = None  # the plan in force, simulated from the newest percepts
+        if recheck and current:
+            here = self._simulate(interp, plan.intentions, beliefs, ledger, focus)
+            if here.works:
+                self.kept += 1
+                self._set_path(plan, beliefs, here)
+                return MotionReport(
+                    plan,
+                    False,
+                    plan.source,
+                    f"{reason}; it still works from here",
+                    0.0,
+                    beliefs,
+                    (),
+                    False,
+                    here.trajectory,
+                    "",
+                    False,
+                    kept=True,
+                )
         if focus is not None and reason == "periodic":  # a segment of the task plan is under way
-            if plan.hold or (path is not None and path.plan_version == plan.version) or plan.version == 0:
+            pathless = (
+                not plan.hold and plan.version > 0 and (path is None or path.plan_version != plan.version)
+            )
+            if not pathless and (self.refine and current):
+                pass  # a periodic search for the segment's goal, which must beat the segment's plan
+            elif not pathless:
                 return MotionReport(plan, False, beliefs=beliefs, searched=False)
-            traj, why = self._path(interp, plan, beliefs, ledger, focus)
+        if focus is not None and reason == "periodic" and pathless:
+            here = self._simulate(interp, plan.intentions, beliefs, ledger, focus)
+            self._set_path(plan, beliefs, here)
             return MotionReport(
-                plan, False, plan.source, plan.reason, 0.0, beliefs, (), False, traj, why, False
+                plan,
+                False,
+                plan.source,
+                plan.reason,
+                0.0,
+                beliefs,
+                (),
+                False,
+                here.trajectory,
+                here.error,
+                False,
             )
         source = self.planner_name
         errors: tuple[str, ...] = ()
@@ -170,6 +228,42 @@ class MotionLevel:
         self.max_ms = max(self.max_ms, ms)
         if focus is not None:
             reason = f"{reason}; for {' '.join(f'({k[0]} {id_key(k[1])})' for k in sorted(focus, key=str))}"
+        same = current and tuple(intentions) == plan.intentions
+        if same and reason.startswith("periodic") and path is not None and path.plan_version == plan.version:
+            # the same plan: it keeps its version (monitoring keeps judging it) and its path
+            return MotionReport(plan, False, source, reason, ms, beliefs, errors)
+        unconfirmed = self.unconfirmed(ledger, focus)
+        if current and not intentions and unconfirmed:
+            # the planner saw the goal reached in one reading; it is not paid until confirmed: go on
+            self.kept += 1
+            why = f"{reason}; nothing planned, but {unconfirmed} is not confirmed yet"
+            return MotionReport(plan, False, plan.source, why, ms, beliefs, errors, kept=True)
+        found = (
+            here
+            if same and here is not None
+            else self._simulate(interp, tuple(intentions), beliefs, ledger, focus)
+        )
+        if current and not same:
+            # the plan in force is one more candidate: it stays only if it does better from here
+            here = here or self._simulate(interp, plan.intentions, beliefs, ledger, focus)
+            if here.trajectory is not None and (found.trajectory is None or here.score > found.score):
+                self.kept += 1
+                self._set_path(plan, beliefs, here)
+                why = f"{reason}; the plan found ({' '.join(map(str, intentions)) or 'none'}) does no better"
+                return MotionReport(
+                    plan,
+                    False,
+                    plan.source,
+                    why,
+                    ms,
+                    beliefs,
+                    errors,
+                    False,
+                    here.trajectory,
+                    "",
+                    True,
+                    kept=True,
+                )
         installed, new = board.offer(
             intentions, source, reason, clock(), ms, epoch=beliefs.epoch, generation=generation
         )
@@ -177,38 +271,64 @@ class MotionLevel:
             self.discarded += 1
             self.request("the percepts restarted or the knowledge changed while planning")
             return MotionReport(None, False, source, reason, ms, beliefs, errors, discarded=True)
-        if (
-            not new
-            and reason.startswith("periodic")
-            and path is not None
-            and path.plan_version == installed.version
-        ):
-            # the same plan: it keeps its version (monitoring keeps judging it) and its path
-            return MotionReport(installed, False, source, reason, ms, beliefs, errors)
         # a new plan, or the same one asked for again (after a failure): its path from here
-        trajectory, why = self._path(interp, installed, beliefs, ledger, focus)
-        return MotionReport(installed, new, source, reason, ms, beliefs, errors, False, trajectory, why)
+        self._set_path(installed, beliefs, found)
+        return MotionReport(
+            installed, new, source, reason, ms, beliefs, errors, False, found.trajectory, found.error
+        )
 
-    def _path(
+    def unconfirmed(self, ledger: Ledger, focus: Collection[InstanceKey] | None) -> str:
+        """A goal that the newest percepts may show reached but that has not been paid (confirmed) yet:
+        the goal of the segment under way, or an achievement being confirmed ("" when none)."""
+        outcome = self.board.outcome
+        keys = [g for g in (focus or ()) if not paid(ledger, g)]
+        keys += list(outcome.confirming) if outcome is not None else []
+        return " ".join(f"({k[0]} {id_key(k[1])})" for k in dict.fromkeys(keys))
+
+    def _simulate(
         self,
         interp: Interpreter,
-        plan: Plan,
+        intentions: Sequence[Intention],
         beliefs: Beliefs,
         ledger: Ledger,
         focus: Collection[InstanceKey] | None,
-    ) -> tuple[Trajectory | None, str]:
-        """What ``plan`` predicts from ``beliefs``: one more simulation of it, with the knowledge and the
-        ledger it was planned with, put on the board as its path; (None, why) when that fails (the plan
-        stands; only its path is missing)."""
+    ) -> Simulated:
+        """What ``intentions`` predict from ``beliefs``: one more simulation, with the knowledge and the
+        ledger they are planned with (a failure says why; the plan stands, only its path is missing)."""
         try:
-            percepts = beliefs.sample.entities
-            traj = simulate(interp, percepts, plan.intentions, DEFAULT_HORIZON, ledger, until=focus)
+            traj = simulate(interp, beliefs.sample.entities, intentions, DEFAULT_HORIZON, ledger, until=focus)
         except Exception as exc:  # the plan stands; the report says why its trajectory is missing
             self.trajectory_errors += 1
-            return None, f"plan {plan.version}: {type(exc).__name__}: {exc}"
+            return Simulated(None, f"{type(exc).__name__}: {exc}")
+        return Simulated(traj)
+
+    def _set_path(self, plan: Plan, beliefs: Beliefs, sim: Simulated) -> None:
+        """Put what ``plan`` predicts from ``beliefs`` on the board as its path."""
+        traj = sim.trajectory
+        if traj is None:
+            return
         frames = (*(tuple(s.percepts) for s in traj.steps), tuple(traj.final_percepts))
         path = PlanPath(plan.version, beliefs.epoch, beliefs.sample.stamp, beliefs.sample.seq, frames)
         with self.board.lock:
             if self.board.plan.version == plan.version:
                 self.board.path = path
-        return traj, ""
+
+
+@dataclass(frozen=True)
+class Simulated:
+    """A plan simulated from the newest percepts (``trajectory`` None: the simulation failed)."""
+
+    trajectory: Trajectory | None
+    error: str = ""
+
+    @property
+    def works(self) -> bool:
+        """It reaches its goals without negative utility on any step."""
+        t = self.trajectory
+        return t is not None and t.stopped == "goals" and not t.first_negative()
+
+    @property
+    def score(self) -> tuple[float, int]:
+        """As the planners compare plans: utility, then fewer steps."""
+        t = self.trajectory
+        return (-math.inf, 0) if t is None else (t.total_utility, -len(t.steps))

@@ -72,6 +72,7 @@ class TaskReport:
     new: bool = False
     reason: str = ""
     discarded: bool = False
+    percept_seq: int = -1  # of the percepts it was made from
 
 
 class TaskLevel:
@@ -117,11 +118,11 @@ class TaskLevel:
                 generation,
             )
         ):
-            return TaskReport(old, False, self.runs, board.plan, False, reason)
+            return TaskReport(old, False, self.runs, board.plan, False, reason, False, beliefs.sample.seq)
         self.versions += 1
         agenda = Agenda(segments, 0, self.versions, beliefs.epoch, generation, self.source)
         agenda, plan, new = start_segment(board, agenda, now, self.source)
         if board.agenda is not agenda:  # the percepts restarted or the knowledge changed meanwhile
             self.discarded += 1
-            return TaskReport(None, False, self.runs, None, False, reason, discarded=True)
-        return TaskReport(agenda, True, self.runs, plan, new, reason)
+            return TaskReport(None, False, self.runs, None, False, reason, True, beliefs.sample.seq)
+        return TaskReport(agenda, True, self.runs, plan, new, reason, False, beliefs.sample.seq)
