@@ -41,7 +41,11 @@ def test_pug_agent_never_imports_pug_sim() -> None:
 def test_the_simulator_s_commands_come_through_entry_points() -> None:
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     declared = pyproject["project"]["entry-points"][cli.ENTRY_POINTS]
-    assert declared == {"run": "pug_sim.run:register", "sim": "pug_sim.cli:register"}
+    assert declared == {
+        "fault": "pug_sim.faults:register",
+        "run": "pug_sim.run:register",
+        "sim": "pug_sim.cli:register",
+    }
     installed = {ep.name: ep.value for ep in importlib.metadata.entry_points(group=cli.ENTRY_POINTS)}
     assert installed == declared, "the installed metadata is stale: run scripts/setup.sh"
 
@@ -51,7 +55,7 @@ def test_every_command_is_registered(capsys: pytest.CaptureFixture[str]) -> None
     sub = next(a for a in parser._actions if a.dest == "command")
     names = set(sub.choices or {})  # type: ignore[arg-type]  # the subparsers' table
     own = {"check", "infer", "step", "simulate", "agent", "watch", "reload", "status", "log", "plan"}
-    assert names >= own | {"plot", "secure", "view", "run", "sim"}
+    assert names >= own | {"plot", "secure", "view", "run", "sim", "fault"}
     assert capsys.readouterr().err == ""  # every entry point loaded
 
 
@@ -72,7 +76,7 @@ def test_a_broken_add_on_is_left_out_with_a_warning(
 
 def test_one_module_per_level() -> None:
     levels = sorted(p.stem for p in (PACKAGE / "runtime" / "levels").glob("*.py") if p.stem != "__init__")
-    assert levels == ["belief", "monitor", "motion", "state", "task"]
+    assert levels == ["belief", "execution", "monitor", "motion", "state", "task"]
     for name in levels:  # the levels know nothing of Zenoh, tracing or the daemon that runs them
         used = imported_modules(PACKAGE / "runtime" / "levels" / f"{name}.py")
         assert not {m for m in used if m.startswith(("zenoh", "pug_agent.transport"))}, name

@@ -76,7 +76,10 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
         # one bad payload at a time, each counted before the next is sent: none can be replaced unread
         for n, payload in enumerate(bad, 1):
             pub.put(payload)
-            counts = query_status(test_session, until=lambda s, n=n: s.counters[T.percepts].rejected >= n)
+            counts = query_status(
+                test_session,
+                until=lambda s, n=n: T.percepts in s.counters and s.counters[T.percepts].rejected >= n,
+            )  # a reply from before the payload was counted has no count of the topic yet
             assert counts.counters[T.percepts].rejected == n
             assert counts.counters[T.percepts].accepted == 0
             assert counts.counters[T.percepts].last_reject
