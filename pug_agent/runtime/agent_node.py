@@ -7,8 +7,8 @@ thread         when                          what
 =============  ============================  ===============================================
 ``belief``     every new percept sample      decode the newest sample (older ones are
                                              dropped unread), infer beliefs
-``state``      each new belief state, at     utilities, controls; publish ``control``
-               most and at least 20 Hz
+``state``      each new belief state, at     utilities, controls; publish ``control``;
+               most and at least 20 Hz       reactive execution (predictions, segments)
 ``monitor``    10 Hz deadlines               is the plan failing?  wake ``motion``
 ``motion``     1 Hz, or woken by monitor     call the planner; install the new plan
 ``task``       on demand / slow rate         the goal agenda
@@ -42,7 +42,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -53,6 +53,8 @@ from pug_agent.errors import PugError
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
+from pug_agent.runtime.confirm import DEFAULT_CYCLES
+from pug_agent.runtime.levels.execution import Tolerance, parse_noise, parse_tolerance, tolerances
 from pug_agent.runtime.levels.motion import Planner
 from pug_agent.runtime.levels.task import TaskPlanner
 from pug_agent.runtime.lockstep import Lockstep
@@ -187,6 +189,8 @@ class AgentNode:
         stall_after: dict[str, float] | None = None,
         exit_after: float | None = None,
         lockstep: bool = False,
+        confirm: int = DEFAULT_CYCLES,
+        tolerances: Mapping[str, Tolerance] | None = None,
     ) -> None:
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.order import Order
@@ -244,7 +248,11 @@ class AgentNode:
             stale_after=stale_after,
             on_restart=self._on_restart,
             request_plan=self._request_plan,
+            wake=self._wake,
             visitors=[self.tracer],
+            confirm=confirm,
+            tolerances=tolerances,
+            cycle_period=1.0 / self.rates.state,
         )
         c = self.cascade
         self.board, self.belief, self.state, self.monitor, self.motion, self.task = (
@@ -373,6 +381,9 @@ class AgentNode:
         self.motion_wake.set()
         if reason.startswith("no-plan"):
             self.task_wake.set()
+
+    def _wake(self, level: str) -> None:
+        {"motion": self.motion_wake, "task": self.task_wake}[level].set()
 
     def _on_restart(self, reason: str) -> None:
         self._request_plan(f"restart: {reason}")
@@ -668,6 +679,9 @@ class AgentNode:
             "plans_refused": float(self.motion.refused),
             "provisional_plans": float(self.motion.provisional_plans),
             "monitor_failures": float(self.monitor.failures),
+            "divergences": float(self.cascade.execution.divergences),
+            "segments_done": float(self.cascade.execution.segments_done),
+            "achievements": float(self.state.confirmation.confirmed),
             "stale": 1.0 if self.state.stale else 0.0,
             "stale_cycles": float(self.state.stale_cycles),
             "awaiting_plan_cycles": float(self.state.waiting_cycles),
@@ -740,6 +754,30 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         "target each goal, no search)",
     )
     p.add_argument(
+        "--confirm",
+        type=int,
+        default=DEFAULT_CYCLES,
+        metavar="N",
+        help=f"pay an achievement once it holds on N new percept samples in a row ({DEFAULT_CYCLES}; 1: at "
+        "once, the paper's rule)",
+    )
+    p.add_argument(
+        "--tolerance",
+        action="append",
+        default=[],
+        metavar="ATTR=LIMIT[:PERIOD]",
+        help="how far an observed ATTR may be from its prediction before the plan is diverging "
+        "(default distance=0.1 angle=6:360; repeatable)",
+    )
+    p.add_argument(
+        "--sensor-noise",
+        action="append",
+        default=[],
+        metavar="ATTR=SIGMA",
+        help="the standard deviation of the sensor's readings of ATTR, which widens its tolerance "
+        "(e.g. distance=0.05 angle=3; repeatable)",
+    )
+    p.add_argument(
         "--fatal-after",
         type=float,
         default=FATAL_AFTER,
@@ -797,6 +835,10 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
         rates = Rates(args.state_rate, args.monitor_rate, args.motion_rate, args.task_rate, args.trace_rate)
         rates.check()
         window = window_from_args(args)
+        limits = dict(parse_tolerance(t) for t in args.tolerance)
+        checked = tolerances(limits, dict(parse_noise(n) for n in args.sensor_noise))
+        if args.confirm < 1:
+            raise ValueError(f"--confirm must be at least 1, got {args.confirm}")
     except ValueError as exc:
         raise PugError(str(exc)) from None
     # a CPU-bound planner thread hands the GIL back sooner (default 5 ms): the control loop waits less
@@ -818,6 +860,8 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 fatal_after=args.fatal_after,
                 exit_after=EXIT_GRACE,
                 lockstep=args.lockstep,
+                confirm=args.confirm,
+                tolerances=checked,
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None

@@ -16,6 +16,8 @@ from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.runtime.agent_node import AgentNode, Rates
+from pug_agent.runtime.board import Segment
+from pug_agent.runtime.levels.task import goal_agenda
 from pug_agent.skills import Intention
 from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, encode
 from pug_agent.transport.order import new_publisher_id
@@ -50,7 +52,9 @@ def test_controls_follow_percepts_and_status_counts(sessions: Any, robot_kb: Any
         assert status.counters[T.percepts].accepted > 0
         assert status.counters[T.percepts].rejected == 0
         assert set(status.loops) >= {"state", "monitor", "motion", "task", "belief"}
-        assert status.values["plan_size"] == 2.0
+        # the plan in force: the motion planner's (two intentions) or the task plan's segment (four),
+        # whichever came last; status says which size it has
+        assert status.values["plan_size"] == float(len(node.board.plan.intentions)) >= 2.0
     finally:
         feeder.close()
         node.stop()
@@ -77,7 +81,10 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
         # one bad payload at a time, each counted before the next is sent: none can be replaced unread
         for n, payload in enumerate(bad, 1):
             pub.put(payload)
-            counts = query_status(test_session, until=lambda s, n=n: s.counters[T.percepts].rejected >= n)
+            counts = query_status(
+                test_session,
+                until=lambda s, n=n: T.percepts in s.counters and s.counters[T.percepts].rejected >= n,
+            )  # a reply from before the payload was counted has no count of the topic yet
             assert counts.counters[T.percepts].rejected == n
             assert counts.counters[T.percepts].accepted == 0
             assert counts.counters[T.percepts].last_reject
@@ -249,7 +256,11 @@ def test_the_agent_acts_on_its_first_percepts_before_the_searched_plan_comes(
         assert release.wait(30.0), "never released"
         return fixed_plan()
 
-    node = start_node(agent_session, robot_kb, planner=slow_planner)
+    def slow_task(*args: Any) -> list[Segment]:  # the task planner searches too: as slow
+        assert release.wait(30.0), "never released"
+        return goal_agenda(*args)
+
+    node = start_node(agent_session, robot_kb, planner=slow_planner, task_planner=slow_task)
     feeder = Feeder(test_session)
     try:
 
@@ -261,10 +272,12 @@ def test_the_agent_acts_on_its_first_percepts_before_the_searched_plan_comes(
         assert first.percept_seq is not None
         plans = [m.text for m in events.messages(EventMsg) if m.kind == "new-plan"]
         assert plans and "by fallback (provisional" in plans[0] and "(move-to R1 O3)" in plans[0]
-        assert not any("by planner" in p for p in plans)
+        assert all("by fallback (provisional" in p for p in plans)  # nothing searched yet
         release.set()
-        assert events.wait_for(
-            lambda c: any(m.kind == "new-plan" and "by planner" in m.text for m in c.messages(EventMsg))
+        assert events.wait_for(  # the searched plan: the motion planner's or the task plan's segment
+            lambda c: any(
+                m.kind == "new-plan" and "by fallback" not in m.text for m in c.messages(EventMsg)
+            )
         )
         assert query_status(test_session).values["provisional_plans"] == 1.0
     finally:
