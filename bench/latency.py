@@ -7,13 +7,20 @@
    ``pug_sim`` sends them): back to back, and paced at 20, 50 and 100 Hz.
 2. The agent's reaction time: from a percept's publication to the arrival back
    of the first control computed from it (``percept_seq``), with ``pug agent``
-   as a child process.  With the default state loop (20 Hz deadlines) a percept
-   waits for the next tick, up to one period; ``--state-on-percepts`` runs the
-   state step on each new belief.  The same table gives the agent's own
-   compute per cycle (belief processing plus state processing).
+   as a child process.  By default the state step runs at once on each new
+   belief state, at most and at least at the state rate (20 Hz): percepts at 20 Hz
+   are each answered at once, percepts at 50 Hz wait for the ceiling (the newest
+   is used); with ``--state-rate 50`` they are answered at once again.  With
+   ``--state-on-deadlines`` a percept waits for the next 20 Hz tick, up to one
+   period.  The same table gives the agent's own compute per cycle (belief
+   processing plus state processing), and the verdict: reaction against
+   1.5 times the raw round trip at the same pacing plus that compute.
 3. The control loop's period jitter (|period - 50 ms|, median and p99) and
    overruns, with the cheap goal planner (no search), with the motion planner
    at its 1 Hz, and with the motion planner running back to back (5 Hz).
+4. First control: a new agent (with its motion planner) gets Figure 1's percepts at 50 Hz for the
+   first time; from the first sample to its first moving control (the provisional fallback, goal
+   <= 100 ms), and to the first control of the searched plan.
 
 Times are wall-clock on this machine (two cores); they move with which cores
 the processes land on, so compare rows of the same run.
@@ -38,7 +45,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from pug_agent.transport.codec import ControlMsg, PerceptsMsg, StatusMsg, decode, encode  # noqa: E402
+from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, decode, encode  # noqa: E402
 from pug_agent.transport.order import new_publisher_id  # noqa: E402
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config, wait_matched  # noqa: E402
 from pug_agent.transport.topics import Topics  # noqa: E402
@@ -260,16 +267,21 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
     with zenoh.open(loopback_config([listen], [])) as s:
         react = Reactions(s)
         seq = 0
-        for mode, extra in [("state on percepts", ["--state-on-percepts"]), ("20 Hz state loop", [])]:
+        modes = [
+            ("default", [], (20.0, 50.0)),
+            ("default, --state-rate 50", ["--state-rate", "50"], (50.0,)),
+            ("--state-on-deadlines", ["--state-on-deadlines"], (20.0, 50.0)),
+        ]
+        for mode, extra, rates in modes:
             agent = AgentProc(s, listen, ["--planner", "goals", *extra])
             try:
                 if not wait_matched(react.pub):
                     raise RuntimeError("the agent never subscribed")
                 react.run(1.0, 20.0, entities, seq)  # warm up
                 seq += 1000
-                for rate in (20.0, 50.0):
+                for rate in rates:
                     note = "percept out -> control back"
-                    if extra:
+                    if "--state-on-deadlines" not in extra:
                         r = react.run(seconds, rate, entities, seq)
                         seq += 10_000
                     else:
@@ -335,6 +347,107 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
     return [*rows, {"jitter": jitter_rows}]
 
 
+# --------------------------------------------------------------------------- first control
+
+
+class FirstControl:
+    """A sensor that starts publishing Figure 1's percepts at 50 Hz to an agent that has seen none, and
+    when the first control computed from a plan (note "", not all zero) and the searched plan's first
+    control come back."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.lock = threading.Lock()
+        self.first_sent: float | None = None
+        self.first_control: float | None = None
+        self.searched_at: float | None = None  # the searched plan's new-plan event
+        self.searched_control: float | None = None
+        self.pub = session.declare_publisher(T.percepts)
+        self.subs = [
+            session.declare_subscriber(T.control, self._on_control),
+            session.declare_subscriber(T.events, self._on_event),
+        ]
+
+    def _on_control(self, smp: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        try:
+            msg = decode("control", smp.payload.to_bytes())
+        except Exception:  # the bench only counts valid controls
+            return
+        if not isinstance(msg, ControlMsg) or msg.note or not any(msg.controls.values()):
+            return
+        with self.lock:
+            if self.first_control is None:
+                self.first_control = now
+            if self.searched_at is not None and self.searched_control is None:
+                self.searched_control = now
+
+    def _on_event(self, smp: zenoh.Sample) -> None:
+        now = time.perf_counter()
+        try:
+            msg = decode("events", smp.payload.to_bytes())
+        except Exception:  # the bench only counts valid events
+            return
+        if isinstance(msg, EventMsg) and msg.kind == "new-plan" and "by motion-planner" in msg.text:
+            with self.lock:
+                if self.searched_at is None:
+                    self.searched_at = now
+
+    def run(self, entities: list[Any], bound: float = 20.0) -> tuple[float, float]:
+        """(first control, searched plan's first control) after the first percepts, in seconds."""
+        pace = threading.Event()
+        start = next_t = time.perf_counter()
+        seq = 0
+        while time.perf_counter() - start < bound:
+            payload = percept_payload(seq, entities)
+            with self.lock:
+                if self.first_sent is None:
+                    self.first_sent = time.perf_counter()
+                done = self.searched_control is not None
+            if done:
+                break
+            self.pub.put(payload)
+            seq += 1
+            next_t += 0.02
+            pace.wait(max(0.0, next_t - time.perf_counter()))  # pacing the sensor: 50 Hz
+        with self.lock:
+            t0, a, b = self.first_sent, self.first_control, self.searched_control
+        if t0 is None or a is None or b is None:
+            raise RuntimeError("the agent did not act on its first percepts")
+        return a - t0, b - t0
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()
+        self.pub.undeclare()
+
+
+def first_control_rows(quick: bool) -> list[dict[str, Any]]:
+    """Each trial a new agent (its first percepts ever): the fallback's first control, and the searched
+    plan's."""
+    port = free_tcp_port()
+    listen = endpoint(port)
+    entities = figure1_percepts()
+    first, searched = [], []
+    with zenoh.open(loopback_config([listen], [])) as s:
+        for _ in range(3 if quick else 8):
+            probe = FirstControl(s)
+            agent = AgentProc(s, listen, [])
+            try:
+                if not wait_matched(probe.pub):
+                    raise RuntimeError("the agent never subscribed")
+                a, b = probe.run(entities)
+                first.append(a)
+                searched.append(b)
+            finally:
+                agent.stop()
+                probe.close()
+    note = "a new agent's first percepts -> its first moving control"
+    return [
+        row("first control (provisional fallback)", "50 Hz", first, note),
+        row("first control of the searched plan", "50 Hz", searched, note),
+    ]
+
+
 # --------------------------------------------------------------------------- output
 
 
@@ -361,6 +474,41 @@ def print_tables(rows: list[dict[str, Any]], jitter: list[dict[str, Any]]) -> No
         )
 
 
+def verdicts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Each reaction of the reactive state loop against 1.5 x the raw round trip at the same pacing plus
+    the agent's compute per cycle in that mode (medians)."""
+    raw = {r["pacing"]: r["median_us"] for r in rows if r["measurement"] == "zenoh round trip, raw"}
+    out = []
+    for r in rows:
+        head, _, mode = r["measurement"].partition(", ")
+        if head != "agent reaction" or not mode.startswith("default") or r["pacing"] not in raw:
+            continue
+        compute = next(c["median_us"] for c in rows if c["measurement"] == f"agent compute per cycle, {mode}")
+        goal = 1.5 * raw[r["pacing"]] + compute
+        met = r["median_us"] <= goal
+        out.append(
+            {
+                "mode": mode,
+                "pacing": r["pacing"],
+                "reaction_us": r["median_us"],
+                "goal_us": round(goal, 1),
+                "met": met,
+            }
+        )
+    return out
+
+
+def print_verdicts(vs: list[dict[str, Any]]) -> None:
+    head = f"{'reaction (median) of':<28} {'pacing':>7} {'reaction':>10} {'1.5 raw + compute':>18}  met"
+    print(head)
+    print("-" * len(head))
+    for v in vs:
+        print(
+            f"{v['mode']:<28} {v['pacing']:>7} {v['reaction_us']:>7.0f} us {v['goal_us']:>15.0f} us  "
+            f"{'yes' if v['met'] else 'NO'}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer samples (for a smoke run)")
@@ -371,13 +519,28 @@ def main(argv: list[str] | None = None) -> int:
         return echo(args.echo)
     rows = raw_round_trips(args.quick)
     more = agent_rows(args.quick)
+    firsts = first_control_rows(args.quick)
     jitter = more.pop()["jitter"]
     rows += more
+    rows += firsts
+    vs = verdicts(rows)
+    fast = firsts[0]["median_us"] <= 100_000 and firsts[0]["p99_us"] <= 100_000
     if args.json:
-        json.dump({"latency": rows, "control_loop": jitter}, sys.stdout, indent=2)
+        out = {
+            "latency": rows,
+            "control_loop": jitter,
+            "reaction_goal": vs,
+            "first_control_within_100ms": fast,
+        }
+        json.dump(out, sys.stdout, indent=2)
         print()
     else:
         print_tables(rows, jitter)
+        print()
+        print_verdicts(vs)
+        print(
+            f"first control within 100 ms of the first percepts (median and p99): {'yes' if fast else 'NO'}"
+        )
     return 0
 
 

@@ -37,7 +37,8 @@ from pug_agent.runtime.children import ChildError, Children
 
 log = logging.getLogger("pug.run")
 
-SETTLE = 0.5  # seconds to keep running after arrival, so the log holds the robot at rest
+SETTLE = 0.5  # seconds the robot stays at rest after every arrival before the run ends ...
+SETTLE_MAX = 5.0  # ... or seconds after the last arrival, at rest or not (simulated time in lockstep)
 STOP_ORDER = ("sim", "agent", "logger")  # the world first, then the controller, the recorder last
 
 
@@ -51,6 +52,7 @@ class Watch:
     collisions: list[str] = field(default_factory=list)
     sim_time: float = 0.0
     pose: tuple[float, float, float] | None = None
+    still: bool = True  # the robot's controls are zero (the agent has stopped it)
     gaps: dict[str, float] = field(default_factory=dict)
     events: list[tuple[str, str, str]] = field(default_factory=list)  # (source, kind, text)
     plans: int = 0
@@ -133,7 +135,15 @@ class Runner:
                 elif msg.kind == "new-plan":
                     watch.plans += 1
                     watch.pending_lines.append(f"  {msg.source}: {msg.text}")
-                elif msg.kind in ("control-timeout", "stale-percepts", "planner-error", "plan-failing"):
+                elif msg.kind in ("achieved", "segment", "task-plan", "pushed", "teleported"):
+                    watch.pending_lines.append(f"  {msg.source}: {msg.text}")
+                elif msg.kind in (
+                    "control-timeout",
+                    "stale-percepts",
+                    "planner-error",
+                    "plan-failing",
+                    "diverging",
+                ):
                     watch.pending_lines.append(f"  {msg.source}: {msg.kind}: {msg.text}")
                 watch.changed.notify_all()
 
@@ -147,14 +157,17 @@ class Runner:
                 return tuple(vals) if all(isinstance(v, float) for v in vals) else None
 
             robot: tuple[float, ...] | None = None
+            rates: tuple[float, ...] | None = None
             objects: dict[str, tuple[float, ...] | None] = {}
             for e in msg.items:
                 if e.type == "robot":
                     robot = nums(e, ("x", "y", "heading", "radius"))
+                    rates = nums(e, ("move-rate", "turn-rate"))
                 else:
                     objects[str(e.id)] = nums(e, ("x", "y", "radius"))
             with watch.changed:
                 watch.sim_time = msg.time
+                watch.still = rates is None or all(v == 0.0 for v in rates)
                 if robot is not None:
                     rx, ry, rh, rr = robot
                     watch.pose = (rx, ry, rh)
@@ -194,7 +207,7 @@ class Runner:
 
         world_path, kb_paths, world = self.prepare()
         robot = self.args.robot or world.robot.id
-        targets = {o.id for o in world.objects if o.type == "target"}
+        targets = {o.id for o in world.destinations}
         out_dir = Path(self.args.out) if self.args.out else default_out_dir()
         out_dir.mkdir(parents=True, exist_ok=True)
         log_path = next_free(out_dir / "run.mcap")  # never the log of an earlier run in this folder
@@ -206,8 +219,9 @@ class Runner:
         own_ep = endpoint(free_tcp_port(), scheme)
         py = [sys.executable, "-m", "pug_agent.cli"]
         logger_argv = [*py, "log", "record", "--robot", robot, "--out", str(log_path)]
-        agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *self.args.agent_arg]
-        sim_argv = [*py, "sim", "--world", str(world_path), "--robot", robot, *self.args.sim_arg]
+        lockstep = ["--lockstep"] if self.args.lockstep else []
+        agent_argv = [*py, "agent", "--robot", robot, *kb_paths, *lockstep, *self.args.agent_arg]
+        sim_argv = [*py, "sim", "--world", str(world_path), "--robot", robot, *lockstep, *self.args.sim_arg]
         plan = [  # (child, its liveliness token's process name, argv), each meshed with those before
             ("logger", "log", logger_argv),
             ("agent", "agent", agent_argv),
@@ -274,10 +288,12 @@ class Runner:
         return view
 
     def _progress(self, watch: Watch, started: float) -> bool:
-        """Wait for arrival, the timeout, a signal or a child's death; print progress meanwhile."""
+        """Wait for every arrival and the robot at rest after it (``SETTLE``; at most ``SETTLE_MAX``),
+        the timeout, a signal or a child's death; print progress meanwhile."""
         deadline = started + self.args.timeout
         next_line = time.monotonic()
-        arrived_at: float | None = None
+        arrived_at: float | None = None  # wall-clock; simulated time in lockstep
+        rest_since: float | None = None
         while not self.stop.is_set():
             now = time.monotonic()
             gone = self.children.exited() if self.children is not None else None
@@ -285,12 +301,17 @@ class Runner:
                 raise ChildError(gone, f"exited with code {gone.returncode}")
             with watch.changed:
                 lines, watch.pending_lines = watch.pending_lines, []
-                done = watch.done()
+                done, still = watch.done(), watch.still
+                clock = watch.sim_time if self.args.lockstep else now  # lockstep: the run's own time
             for line in lines:
                 self.say(line)
             if done and arrived_at is None:
-                arrived_at = now
-            if arrived_at is not None and now - arrived_at >= SETTLE:
+                arrived_at = clock
+            rest_since = (clock if rest_since is None else rest_since) if still else None
+            if arrived_at is not None and (
+                (rest_since is not None and clock - max(rest_since, arrived_at) >= SETTLE)
+                or clock - arrived_at >= SETTLE_MAX
+            ):
                 return True
             if now >= deadline:
                 self.say(f"  timeout after {self.args.timeout:.0f} s")
@@ -348,6 +369,7 @@ class Runner:
             "sim_collisions": _count(sim.get("values", {}).get("collisions")),
             "exit_codes": codes,
             "finished": ok,
+            "lockstep": bool(self.args.lockstep),
         }
 
     def _line(self, text: str) -> None:
@@ -369,10 +391,13 @@ class Runner:
             f"{verdict}: {arrived} of {of}; collisions {len(r['collisions'])}{hit}; "
             f"simulated {r['sim_time']:.2f} s in {r['wall_time']:.2f} s; {r['plans']} plans"
         )
-        self._line(
-            f"control loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
-            f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms"
-        )
+        if r["lockstep"]:
+            self._line("in lockstep: simulated time advanced with the agent's answers, planning took none")
+        else:
+            self._line(
+                f"control loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
+                f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms"
+            )
         if r["rejected"]:
             self._line("rejected messages: " + ", ".join(f"{k} {v}" for k, v in r["rejected"].items()))
         self._line(f"log: {r['log'] or '(none)'}")
@@ -406,6 +431,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--json", action="store_true", help="print one JSON object at the end (schemas/cli/run.json)"
     )
     p.add_argument("--no-log", action="store_true", help="do not start the logger")
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="simulator and agent share simulated time (both get --lockstep): the world advances a tick "
+        "when the agent's control for it has come; a seeded run is the same run whatever the load",
+    )
     p.add_argument(
         "--secure",
         action="store_true",

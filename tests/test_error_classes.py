@@ -14,15 +14,6 @@ from pug_agent.errors import InternalError, PugError
 from pug_agent.transport.codec import MessageError
 from pug_agent.transport.protected import UnprotectedError
 
-# The compiler's internal signals: each is caught inside pug_agent, near where it is raised, and becomes a
-# diagnostic with a location or a choice of the other path; none reaches a user as an exception.
-INTERNAL_SIGNALS = {
-    "pug_agent.compiler.builtins.EvaluationError",  # an operation undefined on one match's values
-    "pug_agent.compiler.reference.MatchError",  # the same, with the expression's span
-    "pug_agent.compiler.pycode.Fail",  # generated code's signal to take the careful path
-    "pug_agent.compiler.ground.Unsupported",  # the columnar backend's signal to use the scalar one
-}
-
 
 def defined_errors() -> list[type[BaseException]]:
     out = []
@@ -39,7 +30,7 @@ def test_every_error_class_is_a_pug_error() -> None:
     found = defined_errors()
     assert len(found) >= 10
     outside = sorted(f"{c.__module__}.{c.__qualname__}" for c in found if not issubclass(c, PugError))
-    assert set(outside) <= INTERNAL_SIGNALS, outside
+    assert outside == [], outside
 
 
 def test_value_errors_stay_value_errors_and_say_their_message_alone() -> None:

@@ -36,6 +36,8 @@ from typing import Any
 
 import numpy as np
 
+from pug_agent.errors import InternalError
+
 
 class Type(enum.Enum):
     """The type of a value, as far as it is known before running."""
@@ -49,8 +51,9 @@ class Type(enum.Enum):
 Value = float | str | bool
 
 
-class EvaluationError(Exception):
-    """An operation that is not defined on the values of one match."""
+class EvaluationError(InternalError):
+    """An operation that is not defined on the values of one match (caught where the match is
+    evaluated and made a diagnostic; one that escaped would be a bug of pug)."""
 
     def __init__(self, message: str) -> None:
         super().__init__(message)

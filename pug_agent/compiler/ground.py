@@ -30,14 +30,16 @@ import numpy as np
 
 from pug_agent.compiler import ir
 from pug_agent.compiler.builtins import Type
+from pug_agent.errors import InternalError
 from pug_agent.frame import Arr, Table, Vocabulary
 from pug_agent.memory import EntityId
 
 EMPTY = np.zeros(0, dtype=np.int64)
 
 
-class Unsupported(Exception):  # noqa: N818  # a reason to use the other backend, not an error
-    """Knowledge or percepts this backend does not run (the scalar backend does)."""
+class Unsupported(InternalError):  # noqa: N818  # a reason to use the other backend, not an error
+    """Knowledge or percepts this backend does not run (the scalar backend does); one that escaped
+    would be a bug of pug."""
 
 
 # --------------------------------------------------------------------------- the working array

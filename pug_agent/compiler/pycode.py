@@ -40,8 +40,12 @@ PURE_COND_CLAUSES = 6  # a cond of plain expressions becomes one nested conditio
 MAX_INLINE_PARENS = 24  # deeper inline code is split into temporaries
 
 
-class Fail(Exception):  # noqa: N818  # a signal to take the slow path, never an error of its own
-    """Raised by generated code where the reference may fail: that match takes the slow path."""
+class Fail(InternalError):  # noqa: N818  # a signal to take the slow path, never an error of its own
+    """Raised by generated code where the reference may fail: that match takes the slow path (one
+    that escaped would be a bug of pug: hence an :class:`InternalError`)."""
+
+    def __init__(self, message: str = "generated code left for the careful path") -> None:
+        super().__init__(message)
 
 
 def bound(e: ir.Expr) -> float:

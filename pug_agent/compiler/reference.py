@@ -27,7 +27,7 @@ from typing import Any
 
 from pug_agent.compiler import ir
 from pug_agent.compiler.builtins import EvaluationError, Type, is_number
-from pug_agent.errors import PugError, Span
+from pug_agent.errors import InternalError, PugError, Span
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
 from pug_agent.memory import AttrValue, Entity, EntityId, Memory, PerceptList, check_percepts, format_id
 from pug_agent.motives import Contribution, Ledger, UtilityEntry, goals
@@ -40,8 +40,9 @@ _MISSING = object()
 Env = list[Any]
 
 
-class MatchError(Exception):
-    """One expression failed on one match: where, and why."""
+class MatchError(InternalError):
+    """One expression failed on one match: where, and why (caught and made a diagnostic; one that
+    escaped would be a bug of pug)."""
 
     def __init__(self, span: Span | None, message: str) -> None:
         super().__init__(message)

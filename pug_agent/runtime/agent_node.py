@@ -7,7 +7,8 @@ thread         when                          what
 =============  ============================  ===============================================
 ``belief``     every new percept sample      decode the newest sample (older ones are
                                              dropped unread), infer beliefs
-``state``      20 Hz deadlines               utilities, controls; publish ``control``
+``state``      each new belief state, at     utilities, controls; publish ``control``;
+               most and at least 20 Hz       reactive execution (predictions, segments)
 ``monitor``    10 Hz deadlines               is the plan failing?  wake ``motion``
 ``motion``     1 Hz, or woken by monitor     call the planner; install the new plan
 ``task``       on demand / slow rate         the goal agenda
@@ -40,7 +41,8 @@ import queue
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections import deque
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -51,9 +53,12 @@ from pug_agent.errors import PugError
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
+from pug_agent.runtime.confirm import DEFAULT_CYCLES
+from pug_agent.runtime.levels.execution import Tolerance, parse_noise, parse_tolerance, tolerances
 from pug_agent.runtime.levels.motion import Planner
 from pug_agent.runtime.levels.task import TaskPlanner
-from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop
+from pug_agent.runtime.lockstep import Lockstep
+from pug_agent.runtime.loops import Clock, LoopStats, MonotonicClock, PeriodicLoop, ReactiveLoop
 from pug_agent.runtime.outputs import ZenohOutputs
 from pug_agent.runtime.planners import resolve_planners
 from pug_agent.runtime.reload import (
@@ -88,6 +93,7 @@ ON_DEMAND_PERIOD = 3600.0  # an on-demand loop's "period": it runs when woken
 STALL_AFTER = {"belief": 5.0, "state": 5.0, "monitor": 5.0, "motion": 60.0, "task": 60.0}
 WATCH_INTERVAL = 0.5  # seconds between looks at the knowledge files with --watch
 RELOAD_REPLY_TIMEOUT = 30.0  # what `pug reload` waits for the agent's answer
+LOCKSTEP_MAILBOX = 256  # payloads kept unread in lockstep (beyond that the oldest go, counted)
 
 
 @dataclass
@@ -112,25 +118,33 @@ class Rates:
 
 
 class Mailbox:
-    """The newest payload only; a put replaces what was not taken yet (and counts it)."""
+    """The newest ``capacity`` payloads (by default the newest only): a put when full replaces the
+    oldest not taken yet (and counts it); ``take`` gives the oldest.
 
-    def __init__(self) -> None:
+    In lockstep the simulator waits for the answer to each of its samples, so none may be replaced
+    unread (by a flood of other payloads on the topic, say): the mailbox then holds many.
+    """
+
+    def __init__(self, capacity: int = 1) -> None:
         self._lock = threading.Lock()
-        self._item: tuple[bytes, float] | None = None
+        self._items: deque[tuple[bytes, float]] = deque()
+        self.capacity = capacity
         self.ready = threading.Event()
         self.replaced = 0
 
     def put(self, payload: bytes, received: float) -> None:
         with self._lock:
-            if self._item is not None:
+            if len(self._items) >= self.capacity:
+                self._items.popleft()
                 self.replaced += 1
-            self._item = (payload, received)
+            self._items.append((payload, received))
             self.ready.set()
 
     def take(self) -> tuple[bytes, float] | None:
         with self._lock:
-            item, self._item = self._item, None
-            self.ready.clear()
+            item = self._items.popleft() if self._items else None
+            if not self._items:
+                self.ready.clear()
             return item
 
 
@@ -166,7 +180,7 @@ class AgentNode:
         planner_name: str = "",
         task_planner: TaskPlanner | None = None,
         clock: Clock | None = None,
-        state_on_percepts: bool = False,
+        state_on_deadlines: bool = False,
         planner_kind: str = "auto",
         window: Window | None = None,
         paths: Sequence[PathLike] = (),
@@ -174,6 +188,9 @@ class AgentNode:
         fatal_after: float = FATAL_AFTER,
         stall_after: dict[str, float] | None = None,
         exit_after: float | None = None,
+        lockstep: bool = False,
+        confirm: int = DEFAULT_CYCLES,
+        tolerances: Mapping[str, Tolerance] | None = None,
     ) -> None:
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.order import Order
@@ -196,7 +213,7 @@ class AgentNode:
         self.order = Order(window)
         self.stop_event = threading.Event()
         self.started = time.monotonic()
-        self.mailbox = Mailbox()
+        self.mailbox = Mailbox(LOCKSTEP_MAILBOX if lockstep else 1)
         self.supervisor = Supervisor(
             PROCESS,
             fatal_after=fatal_after,
@@ -212,14 +229,13 @@ class AgentNode:
         self.reload_failures = 0
         self._reload_lock = threading.Lock()
         self._reload_requests: queue.Queue[tuple[str, Any]] = queue.Queue()
-        default_motion, default_name, default_task, task_name = resolve_planners(planner_kind)
+        default_motion, default_name, default_task, task_name = resolve_planners(planner_kind, lockstep)
         if planner is None:
             planner, planner_name = default_motion, default_name
         self.planner_name = planner_name or "planner"
         self.task_name = task_name if task_planner is None else "task-planner"
-        self.out = ZenohOutputs(
-            session, self.topics, robot, ("beliefs", "intentions", "plans", "trajectory", "monitor"), PROCESS
-        )
+        levels = ("beliefs", "intentions", "plans", "trajectory", "monitor")
+        self.out = ZenohOutputs(session, self.topics, robot, levels, PROCESS, reliable=lockstep)
         trace_period = 1.0 / self.rates.trace if self.rates.trace > 0 else math.inf
         self.tracer = Tracer(self.out, trace_period)
         self.cascade = Cascade(
@@ -232,7 +248,11 @@ class AgentNode:
             stale_after=stale_after,
             on_restart=self._on_restart,
             request_plan=self._request_plan,
+            wake=self._wake,
             visitors=[self.tracer],
+            confirm=confirm,
+            tolerances=tolerances,
+            cycle_period=1.0 / self.rates.state,
         )
         c = self.cascade
         self.board, self.belief, self.state, self.monitor, self.motion, self.task = (
@@ -240,26 +260,30 @@ class AgentNode:
         )  # fmt: skip
         self.motion_wake = threading.Event()
         self.task_wake = threading.Event()
-        self.state_wake = threading.Event() if state_on_percepts else None
         self.belief_stats = LoopStats("belief", 0.0)
         limits = {**STALL_AFTER, **(stall_after or {})}
+        if lockstep:  # the belief thread runs every level: it may take as long as planning
+            limits["belief"] = max(limits["belief"], limits["motion"], limits["task"])
         sup = self.supervisor
         guards = {name: sup.guard(name, stall_after=limits.get(name)) for name in STALL_AFTER}
         self.reload_guard = sup.guard("reload", fatal=False)  # bad knowledge is never fatal
         now = self.clock.now
-        self.loops = {
-            # on percepts: each new belief runs the step at once (but not sooner than 0.8 of a period
-            # after the last run); deadlines two periods apart keep it going when percepts stop
-            "state": PeriodicLoop(
-                "state",
-                (2.0 if state_on_percepts else 1.0) / self.rates.state,
-                lambda: self.cascade.control(now()),
-                self.stop_event,
-                clock=self.clock,
-                wake=self.state_wake,
-                min_interval=0.8 / self.rates.state,
+        control = self._control  # the state step, on its loop
+        state_period = 1.0 / self.rates.state
+        state_loop: PeriodicLoop | ReactiveLoop = (
+            # each new belief state runs the step at once, on the belief thread that inferred it; the
+            # state rate is its ceiling and its floor
+            ReactiveLoop(
+                "state", state_period, control, self.stop_event, self._perceive, clock=self.clock,
                 guard=guards["state"],
-            ),
+            )
+            if not state_on_deadlines
+            else PeriodicLoop(  # fixed deadlines: a new belief state waits for the next one
+                "state", state_period, control, self.stop_event, clock=self.clock, guard=guards["state"]
+            )
+        )  # fmt: skip
+        self.loops: dict[str, PeriodicLoop | ReactiveLoop] = {
+            "state": state_loop,
             "monitor": PeriodicLoop(
                 "monitor",
                 1.0 / self.rates.monitor,
@@ -301,11 +325,23 @@ class AgentNode:
                 clock=self.clock,
                 guard=sup.guard("watch", fatal=False),
             )
+        self.lockstep: Lockstep | None = None
+        if lockstep:
+            r = self.rates
+            self.lockstep = Lockstep(
+                self.cascade,
+                (r.state, r.monitor, r.motion, r.task),
+                guards,
+                {name: loop.stats for name, loop in self.loops.items()},
+                (self.motion_wake, self.task_wake),
+                self.out.control,
+            )
         self.threads: list[threading.Thread] = []
         self._declared: list[Any] = []
         self.presence = Presence(None)  # the liveliness token, once started
         self._stopped = False
         self._first_beliefs = True
+        self._planners_after_control = False
 
     @property
     def belief_errors(self) -> int:
@@ -346,48 +382,91 @@ class AgentNode:
         if reason.startswith("no-plan"):
             self.task_wake.set()
 
+    def _wake(self, level: str) -> None:
+        {"motion": self.motion_wake, "task": self.task_wake}[level].set()
+
     def _on_restart(self, reason: str) -> None:
         self._request_plan(f"restart: {reason}")
         self.task_wake.set()
 
     def _plan_step(self) -> None:
-        discarded = self.motion.discarded
+        before = (self.motion.discarded, self.motion.refused)
         self.cascade.plan(self.clock.now(), self.clock.now)
-        if self.motion.discarded != discarded:  # made from what a restart or reload replaced: again
+        if (self.motion.discarded, self.motion.refused) != before:  # made from what changed meanwhile
             self.motion_wake.set()
 
     def _belief_thread(self) -> None:
-        guard = self.supervisor.guards["belief"]
-        mailbox = self.mailbox
+        """The belief thread: belief processing on each new sample, then (by default) state processing
+        on the new beliefs, as the reactive state loop paces it; else state runs on its own thread."""
+        state = self.loops["state"]
+        if isinstance(state, ReactiveLoop) and self.lockstep is None:
+            state.run()
+            return
         while not self.stop_event.is_set():
-            if not mailbox.ready.wait(0.1):
-                continue
-            item = mailbox.take()
-            if item is None:
-                continue
-            guard.call(self._belief_sample, *item)
+            self._perceive(0.1)
 
-    def _belief_sample(self, payload: bytes, received: float) -> None:
+    def _perceive(self, timeout: float) -> bool:
+        """Wait at most ``timeout`` seconds for percepts; decode the newest and infer beliefs.  True when
+        new beliefs were inferred."""
+        mailbox = self.mailbox
+        if not mailbox.ready.wait(timeout):
+            return False
+        item = mailbox.take()
+        if item is None:
+            return False
+        return bool(self.supervisor.guards["belief"].call(self._belief_sample, *item))
+
+    def _belief_sample(self, payload: bytes, received: float) -> bool:
         from pug_agent.transport.codec import PerceptsMsg
 
         topic = self.topics.percepts
-        msg = self.counters.decode("percepts", topic, payload, order=self.order)
+        check = self._simulated if self.lockstep is not None else None
+        msg = self.counters.decode("percepts", topic, payload, check=check, order=self.order)
         if msg is None:
-            return
+            return False
         if not isinstance(msg, PerceptsMsg):  # decode("percepts") returns nothing else
             self.counters.reject(topic, f"not a percepts message: {type(msg).__name__}")
-            return
+            return False
         start = time.monotonic()
-        sample = PerceptSample(msg.entities(), msg.seq, msg.stamp, received, msg.publisher)
-        self.cascade.perceive(sample, start)
+        if self.lockstep is not None and msg.time is not None:
+            # simulated time: when the sample was taken is when it counts as arrived
+            sample = PerceptSample(msg.entities(), msg.seq, msg.time, msg.time, msg.publisher)
+            self.cascade.perceive(sample, msg.time)
+        else:
+            sample = PerceptSample(msg.entities(), msg.seq, msg.stamp, received, msg.publisher)
+            self.cascade.perceive(sample, start)
+            if self.board.plan.hold:  # no plan to act on: the fallback at once, until the searched plan
+                self.cascade.provisional(start, 1.0 / self.rates.state)
         self.belief_stats.record(start, time.monotonic())
-        if self.state_wake is not None:
-            self.state_wake.set()
         if self._first_beliefs:
             self._first_beliefs = False
-            self.task_wake.set()
             self.motion.request("first percepts")
-            self.motion_wake.set()
+            if self.lockstep is not None:
+                self._wake_planners()
+            else:  # after the first state cycle: the planners' threads must not delay its control
+                self._planners_after_control = True
+        if self.lockstep is not None:
+            self.lockstep.after(sample)
+        return True
+
+    def _control(self) -> None:
+        """The state step; after the first one on beliefs, the planners start."""
+        try:
+            self.cascade.control(self.clock.now())
+        finally:
+            if self._planners_after_control:
+                self._planners_after_control = False
+                self._wake_planners()
+
+    def _wake_planners(self) -> None:
+        self.task_wake.set()
+        self.motion_wake.set()
+
+    @staticmethod
+    def _simulated(msg: Any) -> str | None:
+        if getattr(msg, "time", None) is None:
+            return "lockstep: percepts without a simulated time (only a simulator in lockstep sends them)"
+        return None
 
     # ------------------------------------------------------------------ reloading
 
@@ -520,7 +599,8 @@ class AgentNode:
             "started",
             f"agent for {self.robot}: state {self.rates.state} Hz, monitor {self.rates.monitor} Hz, "
             f"motion {self.rates.motion} Hz ({self.planner_name}), task "
-            f"{self.rates.task or 'on demand'} ({self.task_name}); knowledge {k.short}",
+            f"{self.rates.task or 'on demand'} ({self.task_name}); knowledge {k.short}"
+            + ("; in lockstep with the simulator" if self.lockstep is not None else ""),
             {"sha256": k.digest, "generation": float(k.generation)},
         )
         stop = self.stop_event
@@ -529,6 +609,10 @@ class AgentNode:
             sup.thread("reload", self._reload_thread, stop),
         ]
         for name, loop in self.loops.items():
+            if isinstance(loop, ReactiveLoop):  # the reactive state loop runs on the belief thread
+                continue
+            if self.lockstep is not None and name in STALL_AFTER:  # the levels run on the belief thread
+                continue
             self.threads.append(sup.thread(name, loop.run, stop))
         for t in self.threads:
             t.start()
@@ -592,7 +676,12 @@ class AgentNode:
             "plan_ms_max": self.motion.max_ms,
             "planner_errors": float(self.motion.failures),
             "plans_discarded": float(self.motion.discarded),
+            "plans_refused": float(self.motion.refused),
+            "provisional_plans": float(self.motion.provisional_plans),
             "monitor_failures": float(self.monitor.failures),
+            "divergences": float(self.cascade.execution.divergences),
+            "segments_done": float(self.cascade.execution.segments_done),
+            "achievements": float(self.state.confirmation.confirmed),
             "stale": 1.0 if self.state.stale else 0.0,
             "stale_cycles": float(self.state.stale_cycles),
             "awaiting_plan_cycles": float(self.state.waiting_cycles),
@@ -606,6 +695,8 @@ class AgentNode:
             "knowledge_files": float(len(k.files)),
             "reloads": float(self.reloads),
             "reload_failures": float(self.reload_failures),
+            "lockstep": 1.0 if self.lockstep is not None else 0.0,
+            "held_controls": float(self.lockstep.held if self.lockstep is not None else 0),
         }
         return codec.StatusMsg(
             self.out._next("status"),
@@ -646,10 +737,17 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         help=f"veracity at which a belief is held ({DEFAULT_THRESHOLD:g})",
     )  # fmt: skip
     p.add_argument(
-        "--state-on-percepts",
+        "--state-on-deadlines",
         action="store_true",
-        help="run state processing as soon as new beliefs arrive (at most 1.25 times the state rate, "
-        "at least half of it); default: on the state rate's deadlines",
+        help="run state processing on the state rate's deadlines only (a new belief state waits for "
+        "the next); default: at once on each new belief state, at most and at least at the state rate",
+    )
+    p.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="share simulated time with the simulator (pug sim --lockstep): run every level on each "
+        "percept sample in turn, on the samples' simulated time, answering each with a control; planning "
+        "takes no simulated time (docs/runtime.md)",
     )
     p.add_argument(
         "--planner",
@@ -657,6 +755,30 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="motion planner: auto (pug_agent.planning's when present) or goals (the skills that "
         "target each goal, no search)",
+    )
+    p.add_argument(
+        "--confirm",
+        type=int,
+        default=DEFAULT_CYCLES,
+        metavar="N",
+        help=f"pay an achievement once it holds on N new percept samples in a row ({DEFAULT_CYCLES}; 1: at "
+        "once, the paper's rule)",
+    )
+    p.add_argument(
+        "--tolerance",
+        action="append",
+        default=[],
+        metavar="ATTR=LIMIT[:PERIOD]",
+        help="how far an observed ATTR may be from its prediction before the plan is diverging "
+        "(default distance=0.1 angle=6:360; repeatable)",
+    )
+    p.add_argument(
+        "--sensor-noise",
+        action="append",
+        default=[],
+        metavar="ATTR=SIGMA",
+        help="the standard deviation of the sensor's readings of ATTR, which widens its tolerance "
+        "(e.g. distance=0.05 angle=3; repeatable)",
     )
     p.add_argument(
         "--fatal-after",
@@ -716,6 +838,10 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
         rates = Rates(args.state_rate, args.monitor_rate, args.motion_rate, args.task_rate, args.trace_rate)
         rates.check()
         window = window_from_args(args)
+        limits = dict(parse_tolerance(t) for t in args.tolerance)
+        checked = tolerances(limits, dict(parse_noise(n) for n in args.sensor_noise))
+        if args.confirm < 1:
+            raise ValueError(f"--confirm must be at least 1, got {args.confirm}")
     except ValueError as exc:
         raise PugError(str(exc)) from None
     # a CPU-bound planner thread hands the GIL back sooner (default 5 ms): the control loop waits less
@@ -729,13 +855,16 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 rates=rates,
                 threshold=args.threshold,
                 stale_after=args.stale_after,
-                state_on_percepts=args.state_on_percepts,
+                state_on_deadlines=args.state_on_deadlines,
                 planner_kind=args.planner,
                 window=window,
                 paths=paths,
                 watch=args.watch,
                 fatal_after=args.fatal_after,
                 exit_after=EXIT_GRACE,
+                lockstep=args.lockstep,
+                confirm=args.confirm,
+                tolerances=checked,
             )
         except ValueError as exc:
             raise PugError(str(exc)) from None

@@ -8,6 +8,10 @@ ends after the next deadline is an *overrun*; the deadlines it missed are
 early (motion planning when monitoring sees the plan fail); an early run
 re-phases the deadlines from its own start.
 
+A :class:`ReactiveLoop` runs its step when new input comes (state processing on each new belief
+state), with its period as both a ceiling (no two runs on new input closer than a period) and a
+floor (a run a period after the previous one when no input comes).
+
 Loops take a :class:`Clock`, so tests drive them with :class:`FakeClock` and
 never sleep.  :class:`LoopStats` keeps the last periods and step durations for
 the jitter figures (median and p99) that ``status`` and the benchmark report.
@@ -223,4 +227,115 @@ class PeriodicLoop:
                 self.stats.skipped += missed
                 deadline += missed * self.period
             last_start = start
+        return self.stats
+
+
+POLL = 0.05  # seconds: how often a loop waiting for its input looks whether it must stop
+JITTER_TOLERANCE = 0.25  # of a period: how early input may come and still be answered at once
+BURST = 2.0  # periods' worth of runs a reactive loop may save up (it never runs faster on average)
+
+class Pacer:
+    """When a step that reacts to input may run: the rule of :class:`ReactiveLoop`, on any clock.
+
+    Ceiling: runs on new input at most once per ``period`` on average, by a token bucket (one token
+    per period, at most :data:`BURST` saved up, one spent per run), and never two closer than three
+    quarters of a period.  Input that comes at the rate is then answered at once, early or late by
+    jitter, and a late one does not delay the next (nothing here keeps a phase that a hiccup could
+    push back for good, as a theoretical arrival time would).  Floor: a run ``period`` after the
+    previous one of any kind when no input comes.  The lockstep driver applies it on simulated time.
+    """
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self.min_gap = (1.0 - JITTER_TOLERANCE) * period
+        self.tokens = BURST
+        self.at: float | None = None  # when ``tokens`` was counted
+        self.last_input = -math.inf  # the start of the previous run on new input
+        self.last_run: float | None = None
+
+    def _tokens(self, now: float) -> float:
+        if self.at is None:
+            return self.tokens
+        return min(BURST, self.tokens + (now - self.at) / self.period)
+
+    def due(self, now: float, pending: bool) -> float:
+        """When the next run may start: on the ``pending`` new input, or (none) at the floor."""
+        if pending:
+            short = max(0.0, 1.0 - self._tokens(now)) * self.period  # until a token is there
+            return max(self.last_input + self.min_gap, now + short)
+        return now if self.last_run is None else self.last_run + self.period
+
+    def ran(self, start: float, on_input: bool) -> None:
+        if on_input:
+            self.tokens, self.at = self._tokens(start) - 1.0, start
+            self.last_input = start
+        self.last_run = start
+
+
+Source = Callable[[float], bool]
+"""``source(timeout)``: wait at most ``timeout`` seconds for new input and take it (the agent: decode
+the newest percepts and infer beliefs); True when new input was taken."""
+
+
+class ReactiveLoop:
+    """Run ``step`` as soon as new input comes from ``source``, bounded by ``period``, until ``stop``.
+
+    * **ceiling**: runs on new input come at most once per ``period`` on average (a token bucket of
+      :data:`BURST` periods), never two closer than three quarters of a period (:class:`Pacer`).
+      Input that comes at the loop's rate, early or late by jitter, is answered at once, and a late
+      one does not delay the next; input that comes sooner waits (newer input is taken meanwhile, so
+      the step sees the newest);
+    * **floor**: when no input comes, a run starts ``period`` after the previous run of any kind (a
+      deadline: the step sees that its input has grown old).
+
+    The step runs on the thread that takes the input, right after it (no hand-over between
+    threads).  The first run is at once.  Each step runs under ``guard``, as in
+    :class:`PeriodicLoop`; a step longer than the period is an overrun.  ``stats.woken`` counts the
+    runs on new input.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        period: float,
+        step: Step,
+        stop: threading.Event,
+        source: Source,
+        *,
+        clock: Clock | None = None,
+        guard: Guard | None = None,
+    ) -> None:
+        if not period > 0 or not math.isfinite(period):
+            raise ValueError(f"loop {name}: period must be a positive number of seconds, got {period}")
+        self.name = name
+        self.period = period
+        self.step = step
+        self.stop = stop
+        self.source = source
+        self.clock: Clock = clock or MonotonicClock()
+        self.guard = guard or Guard(name, clock=self.clock.now)
+        self.stats = LoopStats(name, period)
+
+    def run(self, iterations: int | None = None) -> LoopStats:
+        """Run until stopped (or for ``iterations`` steps, for tests); return the stats."""
+        clock, pacer = self.clock, Pacer(self.period)
+        pending = False  # new input not run on yet
+        n = 0
+        while (iterations is None or n < iterations) and not self.stop.is_set():
+            now = clock.now()
+            due = pacer.due(now, pending)
+            if now < due:
+                if self.source(min(due - now, POLL)):
+                    pending = True
+                continue
+            pacer.ran(now, pending)
+            if pending:
+                self.stats.woken += 1
+                pending = False
+            self.guard.call(self.step)
+            end = clock.now()
+            self.stats.record(now, end)
+            if end - now > self.period:
+                self.stats.overruns += 1
+            n += 1
         return self.stats

@@ -2,7 +2,8 @@
 
 The motion level calls ``plan(percepts, interpreter, ledger, goals=None) -> intentions``
 (:class:`pug_agent.runtime.levels.motion.Planner`); the task level calls
-``agenda(percepts, interpreter, ledger) -> goal instances`` in the order to pursue them.  Here they
+``agenda(percepts, interpreter, ledger) -> segments``: the motion plans of the best task plan, each
+with the goal it pursues, in the order to execute them.  Here they
 are adapters over :func:`pug_agent.planning.motion.plan_motion` and
 :func:`pug_agent.planning.task.plan_task` (the task plan's budget cut to a few seconds); when the
 planning package is missing, the goal planner and the goal agenda of the levels
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import math
 from collections.abc import Collection, Sequence
 from typing import Any
 
@@ -20,6 +22,7 @@ from pug_agent.cycle import Interpreter
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.runtime.board import Segment
 from pug_agent.runtime.levels.motion import Planner, goal_planner
 from pug_agent.runtime.levels.task import TaskPlanner, goal_agenda
 from pug_agent.skills import Intention
@@ -40,8 +43,9 @@ def _module(name: str) -> Any:
         return None
 
 
-def motion_adapter(motion: Any) -> Planner:
-    params = motion.MotionParams()
+def motion_adapter(motion: Any, simulated_time: bool = False) -> Planner:
+    # in lockstep the budget counts simulated time, which stands still while the planner thinks
+    params = motion.MotionParams(seconds=math.inf) if simulated_time else motion.MotionParams()
 
     def plan(
         percepts: Sequence[Entity],
@@ -54,31 +58,32 @@ def motion_adapter(motion: Any) -> Planner:
     return plan
 
 
-def task_adapter(task: Any) -> TaskPlanner:
-    params = task.TaskParams(n_plans=1, seconds=TASK_SECONDS)
+def task_adapter(task: Any, simulated_time: bool = False) -> TaskPlanner:
+    params = task.TaskParams(n_plans=1, seconds=math.inf if simulated_time else TASK_SECONDS)
 
-    def agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[InstanceKey]:
+    def agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Segment]:
         result = task.plan_task(interpreter, percepts, ledger, params)
         if not result.plans:
             return goal_agenda(percepts, interpreter, ledger)
-        out: list[InstanceKey] = []
-        for seg in result.plans[0].segments:
-            if seg.goal not in out:
-                out.append(seg.goal)
-        return out
+        return [Segment(s.goal, tuple(s.intentions), s.utility, s.steps) for s in result.plans[0].segments]
 
     return agenda
 
 
-def resolve_planners(kind: str = "auto") -> tuple[Planner, str, TaskPlanner, str]:
-    """(motion planner, its name, task planner, its name); ``kind`` ``"goals"`` forces the fallbacks."""
+def resolve_planners(
+    kind: str = "auto", simulated_time: bool = False
+) -> tuple[Planner, str, TaskPlanner, str]:
+    """(motion planner, its name, task planner, its name); ``kind`` ``"goals"`` forces the fallbacks.
+
+    ``simulated_time`` (lockstep): the planners' time budgets count simulated time, which does not pass
+    while they plan, so only their step and node budgets and their own stopping rules end a search."""
     if kind == "goals":
         return goal_planner, "goal-fallback", goal_agenda, "goal-agenda"
     motion = _module("pug_agent.planning.motion")
     task = _module("pug_agent.planning.task")
     return (
-        motion_adapter(motion) if motion else goal_planner,
+        motion_adapter(motion, simulated_time) if motion else goal_planner,
         "motion-planner" if motion else "goal-fallback",
-        task_adapter(task) if task else goal_agenda,
+        task_adapter(task, simulated_time) if task else goal_agenda,
         "task-planner" if task else "goal-agenda",
     )

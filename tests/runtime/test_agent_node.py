@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import threading
 import time
 from typing import Any
 
@@ -15,6 +16,8 @@ from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.runtime.agent_node import AgentNode, Rates
+from pug_agent.runtime.board import Segment
+from pug_agent.runtime.levels.task import goal_agenda
 from pug_agent.skills import Intention
 from pug_agent.transport.codec import ControlMsg, EventMsg, PerceptsMsg, StatusMsg, encode
 from pug_agent.transport.order import new_publisher_id
@@ -49,7 +52,9 @@ def test_controls_follow_percepts_and_status_counts(sessions: Any, robot_kb: Any
         assert status.counters[T.percepts].accepted > 0
         assert status.counters[T.percepts].rejected == 0
         assert set(status.loops) >= {"state", "monitor", "motion", "task", "belief"}
-        assert status.values["plan_size"] == 2.0
+        # the plan in force: the motion planner's (two intentions) or the task plan's segment (four),
+        # whichever came last; status says which size it has
+        assert status.values["plan_size"] == float(len(node.board.plan.intentions)) >= 2.0
     finally:
         feeder.close()
         node.stop()
@@ -76,7 +81,10 @@ def test_malformed_percepts_are_dropped_and_counted(sessions: Any, robot_kb: Any
         # one bad payload at a time, each counted before the next is sent: none can be replaced unread
         for n, payload in enumerate(bad, 1):
             pub.put(payload)
-            counts = query_status(test_session, until=lambda s, n=n: s.counters[T.percepts].rejected >= n)
+            counts = query_status(
+                test_session,
+                until=lambda s, n=n: T.percepts in s.counters and s.counters[T.percepts].rejected >= n,
+            )  # a reply from before the payload was counted has no count of the topic yet
             assert counts.counters[T.percepts].rejected == n
             assert counts.counters[T.percepts].accepted == 0
             assert counts.counters[T.percepts].last_reject
@@ -210,4 +218,69 @@ def test_replayed_old_and_far_stamped_percepts_are_dropped_and_a_restart_is_acce
         assert node.order.current(T.percepts) == (restarted, 0)
         assert not any(m.percept_seq in (5, 1001, 1002) for m in controls.messages(ControlMsg))
     finally:
+        node.stop()
+
+
+def test_state_processing_runs_at_once_on_new_beliefs_not_on_its_deadline(
+    sessions: Any, robot_kb: Any
+) -> None:
+    # a state period of 50 s: the only run before its deadline is the one at start (no percepts yet);
+    # a control computed from the percepts can then only come from a run the new beliefs woke
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    node = start_node(agent_session, robot_kb, rates=Rates(state=0.02, monitor=0.02, motion=0.02))
+    pub = routes.matched(test_session.declare_publisher(T.percepts))
+    try:
+        assert controls.wait_for(lambda c: any(m.note == "stale-percepts" for m in c.messages(ControlMsg)))
+        sensor = new_publisher_id("sensor")
+        pub.put(encode(PerceptsMsg.of(7, time.time(), read_percepts(TABLE1), publisher=sensor)))
+        assert controls.wait_for(lambda c: any(m.percept_seq == 7 for m in c.messages(ControlMsg)))
+        state = query_status(test_session).loops["state"]
+        assert state["runs"] == 2 and state["woken"] == 1, state
+    finally:
+        pub.undeclare()
+        node.stop()
+
+
+def test_the_agent_acts_on_its_first_percepts_before_the_searched_plan_comes(
+    sessions: Any, robot_kb: Any
+) -> None:
+    agent_session, test_session = sessions
+    controls = Collector(test_session, T.control)
+    events = Collector(test_session, T.events)
+    for key in (T.control, T.events):  # the agent's session knows both subscriptions before it starts
+        routes.matched(agent_session.declare_publisher(key)).undeclare()
+    release = threading.Event()
+
+    def slow_planner(*_: Any, **__: Any) -> list[Intention]:  # thinks until the test lets it answer
+        assert release.wait(30.0), "never released"
+        return fixed_plan()
+
+    def slow_task(*args: Any) -> list[Segment]:  # the task planner searches too: as slow
+        assert release.wait(30.0), "never released"
+        return goal_agenda(*args)
+
+    node = start_node(agent_session, robot_kb, planner=slow_planner, task_planner=slow_task)
+    feeder = Feeder(test_session)
+    try:
+
+        def moving(c: Collector) -> list[ControlMsg]:
+            return [m for m in c.messages(ControlMsg) if m.note == "" and m.controls.get("move-rate", 0) > 0]
+
+        assert controls.wait_for(lambda c: bool(moving(c)))  # while the planner is still thinking
+        first = moving(controls)[0]
+        assert first.percept_seq is not None
+        plans = [m.text for m in events.messages(EventMsg) if m.kind == "new-plan"]
+        assert plans and "by fallback (provisional" in plans[0] and "(move-to R1 O3)" in plans[0]
+        assert all("by fallback (provisional" in p for p in plans)  # nothing searched yet
+        release.set()
+        assert events.wait_for(  # the searched plan: the motion planner's or the task plan's segment
+            lambda c: any(
+                m.kind == "new-plan" and "by fallback" not in m.text for m in c.messages(EventMsg)
+            )
+        )
+        assert query_status(test_session).values["provisional_plans"] == 1.0
+    finally:
+        release.set()
+        feeder.close()
         node.stop()

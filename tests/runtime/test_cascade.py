@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -11,12 +12,12 @@ from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
-from pug_agent.runtime.board import Board, PerceptSample
+from pug_agent.runtime.board import Agenda, Board, PerceptSample, Segment
 from pug_agent.runtime.levels.belief import BeliefLevel
 from pug_agent.runtime.levels.monitor import MonitorLevel
 from pug_agent.runtime.levels.motion import MotionLevel, goal_planner, intentions_for
 from pug_agent.runtime.levels.state import StateLevel
-from pug_agent.runtime.levels.task import TaskLevel, goal_agenda
+from pug_agent.runtime.levels.task import TaskLevel, goal_agenda, start_segment
 from pug_agent.runtime.trace import Tracer, tick
 from pug_agent.skills import Controls, Intention, parse_intentions
 from tests.conftest import TABLE1
@@ -68,7 +69,9 @@ def test_intentions_for_binds_the_target_id(interp: Interpreter) -> None:
 def test_goal_planner_on_table1(interp: Interpreter) -> None:
     plan = goal_planner(read_percepts(TABLE1), interp, Ledger())
     assert plan == parse_intentions("(move-to R1 O3)")
-    assert goal_agenda(read_percepts(TABLE1), interp, Ledger()) == [("robot-at", ("R1", "O3"))]
+    assert goal_agenda(read_percepts(TABLE1), interp, Ledger()) == [
+        Segment(("robot-at", ("R1", "O3")), tuple(parse_intentions("(move-to R1 O3)")))
+    ]
 
 
 def test_state_level_publishes_the_cycle_controls(interp: Interpreter) -> None:
@@ -182,32 +185,58 @@ def test_motion_level_makes_plans_and_falls_back(interp: Interpreter) -> None:
     assert again is not None and again.version == 1  # same intentions, same plan
 
 
-def test_task_level_sets_the_agenda(interp: Interpreter) -> None:
+def test_task_level_sets_the_agenda_and_starts_its_first_segment(interp: Interpreter) -> None:
     board, out = Board(), Recorder()
     out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
-    agenda = out.run(TaskLevel(goal_agenda, interp, board).step, 0.0).agenda
-    assert agenda == (("robot-at", ("R1", "O3")),)
-    assert board.task_goals == agenda
+    task = TaskLevel(goal_agenda, interp, board)
+    report = out.run(task.step, 0.0)
+    assert report.agenda is not None and board.agenda == report.agenda
+    assert report.agenda.goals == (("robot-at", ("R1", "O3")),) and report.agenda.index == 0
+    assert report.new and report.plan is board.plan and board.plan.source == "task"
+    assert board.plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
+    assert "segment 1/1 for (robot-at R1 O3)" in board.plan.reason
+    assert {"task-plan", "new-plan"} <= set(out.kinds())
+    again = out.run(task.step, 1.0)  # the same task plan: nothing changes
+    assert not again.changed and board.plan.version == report.plan.version
 
 
-def test_motion_level_plans_for_the_first_pending_goal_of_the_agenda(interp: Interpreter) -> None:
+def test_motion_level_plans_for_the_segment_under_way_and_keeps_it_on_periodic_runs(
+    interp: Interpreter,
+) -> None:
     board, out = Board(), Recorder()
     out.run(BeliefLevel(interp, board).step, sample(read_percepts(TABLE1)), 0.0)
     out.run(StateLevel(interp, board, out.control, "R1").step, 0.0)
     seen: list[object] = []
+    answers = [FIGURE1_PLAN, FIGURE1_PLAN, "(move-to R1 O3)"]
 
     def planner(
         percepts: object, interpreter: Interpreter, ledger: Ledger, goals: object = None
     ) -> list[Intention]:
         seen.append(goals)
-        return goal_planner(read_percepts(TABLE1), interpreter, ledger, goals)  # type: ignore[arg-type]
+        return parse_intentions(answers[len(seen) - 1])
 
     motion = MotionLevel(planner, interp, board)
-    out.run(motion.step, 0.0, lambda: 0.0)  # no agenda yet: every pending goal
-    board.task_goals = (("robot-at", ("R1", "O2")), ("robot-at", ("R1", "O3")))  # O2 is no goal: skipped
-    plan = out.run(motion.step, 1.0, lambda: 1.0).plan
-    assert seen == [None, frozenset({("robot-at", ("R1", "O3"))})]
-    assert plan is not None and plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
+    out.run(motion.step, 0.0, lambda: 0.0)  # no task plan yet: every pending goal
+    assert seen == [None] and board.path is not None and board.path.plan_version == board.plan.version
+    o3 = ("robot-at", ("R1", "O3"))
+    turn = tuple(parse_intentions("(turn-to R1 O3)"))
+    _, plan, new = start_segment(board, Agenda((Segment(o3, turn),), epoch=0, generation=0), 1.0, "task")
+    assert new and plan is not None and board.plan.intentions == turn
+    report = out.run(motion.step, 1.0, lambda: 1.0)  # periodic: the segment's plan stands, its path made
+    assert seen == [None] and not report.searched and board.plan.intentions == turn
+    assert board.path is not None and board.path.plan_version == board.plan.version
+    assert out.traces[-1][0] == "trajectory"
+    motion.request("plan-failing: no-progress")  # asked: it plans, for the segment's goal alone
+    plan = out.run(motion.step, 2.0, lambda: 2.0).plan  # turning on the spot reaches nothing: replaced
+    assert seen == [None, frozenset({o3})]
+    assert plan is not None and plan.intentions == tuple(parse_intentions(FIGURE1_PLAN))
+    motion.request("plan-failing: no-progress")
+    report = out.run(motion.step, 3.0, lambda: 3.0)  # straight through O1 does worse: the plan stays
+    assert report.kept and not report.new and board.plan is plan
+    assert "does no better" in report.reason and out.kinds()[-1] == "plan-kept"
+
+
+FIGURE1_PLAN = "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)"
 
 
 def test_the_planning_package_adapters(interp: Interpreter) -> None:
@@ -216,7 +245,9 @@ def test_the_planning_package_adapters(interp: Interpreter) -> None:
     motion, mname, task, tname = resolve_planners()
     assert (mname, tname) == ("motion-planner", "task-planner")
     percepts = read_percepts(TABLE1)
-    assert task(percepts, interp, Ledger()) == [("robot-at", ("R1", "O3"))]
+    (segment,) = task(percepts, interp, Ledger())
+    assert segment.goal == ("robot-at", ("R1", "O3")) and segment.utility == 10.0
+    assert Intention("avoid-on-left", ("R1", "O1")) in segment.intentions
     plan = motion(percepts, interp, Ledger(), goals={("robot-at", ("R1", "O3"))})
     assert Intention("move-to", ("R1", "O3")) in plan
     assert resolve_planners("goals")[1] == "goal-fallback"
@@ -272,7 +303,7 @@ def test_a_restart_drops_the_plan_sends_zero_until_a_fresh_plan_and_asks_for_one
     out.run(belief.step, sample(percepts, seq=0, at=3.0), 3.0)
     assert board.epoch == 1 and len(restarts) == 1 and "resumed after 3.00 s" in restarts[0]
     assert board.plan.hold and board.plan.intentions == () and board.plan.version == before.version + 1
-    assert board.task_goals is None
+    assert board.agenda is None
     assert "percepts-restarted" in out.kinds()
     out.run(state.step, 3.01)
     controls, smp, note = out.controls[-1]
@@ -312,11 +343,11 @@ def test_a_failed_state_step_sends_a_zero_control_and_raises(interp: Interpreter
     board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
     state = StateLevel(interp, board, out.control, "R1")
 
-    def broken(*_: Any) -> Any:
+    def broken(*_: Any, **__: Any) -> Any:
         raise RuntimeError("execution bug")
 
     state.interpreter = Interpreter(interp.kb)
-    state.interpreter.execution.run = broken  # type: ignore[method-assign]  # a failing cycle
+    state.interpreter.cycle = broken  # type: ignore[method-assign]  # a failing cycle
     with pytest.raises(RuntimeError, match="execution bug"):
         out.run(state.step, 0.01)
     controls, _, note = out.controls[-1]
@@ -389,3 +420,98 @@ def test_swapping_in_knowledge_that_refuses_the_plan_holds_it(interp: Interprete
     # a plan the motion level made with the knowledge before the swap is not installed
     assert board.set_plan(parse_intentions("(move-to R1 O3)"), "x", "", 0.04, 0.0, generation=0) is None
     assert board.set_plan(parse_intentions("(go-to R1 O3)"), "x", "", 0.04, 0.0, generation=1) is not None
+
+
+# --------------------------------------------------------------------------- first control fast
+
+
+def _toward_o1(percepts: list[Entity], distance: float) -> list[Entity]:
+    """Table 1 seen from nearer O1 (the robot has driven straight at it)."""
+    out = [Entity(e.type, e.id, dict(e.attrs)) for e in percepts]
+    gone = 2.0 - distance
+    for e in out:
+        if e.type == "object":
+            e.attrs["distance"] = float(e.attrs["distance"]) - gone
+    return out
+
+
+def test_the_fallback_acts_at_once_and_only_while_simulation_predicts_it_safe(interp: Interpreter) -> None:
+    from pug_agent.simulation import simulate
+
+    board, out = Board(), Recorder()
+    belief = BeliefLevel(interp, board)
+    state = StateLevel(interp, board, out.control, "R1")
+    motion = MotionLevel(lambda *_a, **_k: [], interp, board)
+    percepts = read_percepts(TABLE1)
+    out.run(belief.step, sample(percepts, seq=1, at=0.0), 0.0)
+    report = out.run(motion.provisional, 0.0, 0.05, interp)
+    plan = report.plan
+    assert plan is not None and plan.source == "fallback" and not plan.hold
+    assert plan.intentions == tuple(parse_intentions("(move-to R1 O3)"))
+    # driving straight at O3 runs into O1 at some cycle (11): the fallback drives one cycle only
+    k = min(simulate(interp, percepts, plan.intentions, 40).first_negative().values())
+    assert k > 1 and plan.lasts == pytest.approx(0.05) and "for 1 cycle" in plan.reason
+    assert "provisional" in out.events[-1][1] and out.kinds()[-1] == "new-plan"
+    assert "trajectory" in {t[0] for t in out.traces}
+    out.run(state.step, 0.01)  # its first cycle: its time counts from here
+    controls, _, note = out.controls[-1]
+    assert note == "" and controls[("robot", "R1")]["move-rate"] > 0  # it acts on its first percepts
+    out.run(state.step, 0.01 + plan.lasts - 0.001)
+    assert out.controls[-1][2] == ""
+    out.run(state.step, 0.01 + plan.lasts)  # past its time: the robot holds until the searched plan
+    controls, _, note = out.controls[-1]
+    assert note == "awaiting-plan" and set(controls[("robot", "R1")].values()) == {0.0}
+    assert out.run(motion.provisional, 0.27, 0.05, interp).plan is None  # not a hold: nothing to do
+    # the searched plan replaces it, even when its intentions are the same: it does not expire
+    motion.planner = goal_planner
+    out.run(belief.step, sample(percepts, seq=2, at=0.3), 0.3)
+    searched = out.run(motion.step, 0.3, lambda: 0.3).plan
+    assert searched is not None and searched.version == plan.version + 1 and searched.lasts == math.inf
+    out.run(state.step, 0.31)
+    assert out.controls[-1][2] == "" and out.controls[-1][0][("robot", "R1")]["move-rate"] > 0
+
+
+def test_trouble_right_ahead_holds_rather_than_drives_into_it(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    out.run(BeliefLevel(interp, board).step, sample(_toward_o1(read_percepts(TABLE1), 0.56), at=0.0), 0.0)
+    report = out.run(MotionLevel(goal_planner, interp, board).provisional, 0.0, 0.05, interp)
+    assert report.plan is None and board.plan.hold and "negative utility predicted" in report.refused
+    assert "plan-refused" in out.kinds()
+
+
+def test_a_plan_that_predicts_new_trouble_from_the_newest_percepts_is_refused_and_asked_again(
+    interp: Interpreter,
+) -> None:
+    board, out = Board(), Recorder()
+    belief = BeliefLevel(interp, board)
+    percepts = read_percepts(TABLE1)
+    out.run(belief.step, sample(percepts, seq=1, at=0.0), 0.0)
+    searched = parse_intentions(
+        "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)"
+    )
+
+    def planner_while_the_robot_drives_on(*_: Any, **__: Any) -> list[Intention]:
+        # meanwhile the fallback drove the robot 1.2 m on, straight at O1: from there this plan hits it
+        out.run(belief.step, sample(_toward_o1(percepts, 0.8), seq=2, at=0.3), 0.3)
+        return searched
+
+    motion = MotionLevel(planner_while_the_robot_drives_on, interp, board)
+    report = out.run(motion.step, 0.3, lambda: 0.3)
+    assert report.refused and "approaching R1 O1" in report.refused
+    assert board.plan.hold and board.plan.source == "refused" and motion.refused == 1
+    assert "refused" in motion.reason  # it asks again at once
+    assert "plan-refused" in out.kinds() and "new-plan" not in out.kinds()
+    # and not the fallback again: the robot holds where it is
+    assert out.run(motion.provisional, 0.31, 0.05, interp).plan is None
+    # from where the robot now is, the same intentions are fine: installed
+    motion.planner = lambda *_a, **_k: searched
+    again = out.run(motion.step, 0.4, lambda: 0.4)
+    assert again.plan is not None and not again.plan.hold and not again.refused
+
+
+def test_a_fallback_predicted_free_of_trouble_drives_until_the_searched_plan(interp: Interpreter) -> None:
+    board, out = Board(), Recorder()
+    clear = [e for e in read_percepts(TABLE1) if e.id not in ("O1", "O2")]  # nothing in the way
+    out.run(BeliefLevel(interp, board).step, sample(clear, at=0.0), 0.0)
+    plan = out.run(MotionLevel(goal_planner, interp, board).provisional, 0.0, 0.05, interp).plan
+    assert plan is not None and plan.lasts > 1.0 and "provisional" in plan.reason

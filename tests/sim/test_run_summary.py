@@ -14,7 +14,7 @@ from tests.schema_util import validate
 
 
 def summary(sim_values: dict[str, object], tmp_path: Path) -> dict[str, object]:
-    runner = Runner(argparse.Namespace(json=True, quiet=True), io.StringIO())
+    runner = Runner(argparse.Namespace(json=True, quiet=True, lockstep=False), io.StringIO())
     watch = Watch({"O3"}, "R1", arrived={"O3"})
     statuses = {"sim": {"values": sim_values}, "agent": None, "log": None}
     result = runner._summary(watch, time.monotonic(), tmp_path / "run.mcap", statuses, {"sim": 0}, True)
