@@ -235,7 +235,8 @@ def test_state_processing_runs_at_once_on_new_beliefs_not_on_its_deadline(
         sensor = new_publisher_id("sensor")
         pub.put(encode(PerceptsMsg.of(7, time.time(), read_percepts(TABLE1), publisher=sensor)))
         assert controls.wait_for(lambda c: any(m.percept_seq == 7 for m in c.messages(ControlMsg)))
-        state = query_status(test_session).loops["state"]
+        # the run's figures are recorded once its control is out: ask until they are
+        state = query_status(test_session, until=lambda s: s.loops["state"]["runs"] >= 2).loops["state"]
         assert state["runs"] == 2 and state["woken"] == 1, state
     finally:
         pub.undeclare()

@@ -40,8 +40,9 @@ def test_a_pushed_robot_is_flagged_as_diverging_within_two_state_cycles_and_the_
     controls = Collector(mesh.session, R1.control)
     traces = Collector(mesh.session, R1.trace_all)
     world = Collector(mesh.session, R1.world)
-    mesh.spawn("agent", ["agent"], wait_for="pug/R1/alive/agent")
-    mesh.spawn("sim", ["sim", "--world", str(FIGURE1)], wait_for="pug/R1/alive/sim")
+    # in lockstep, so that what the agent predicted for each sample does not depend on the machine's load
+    mesh.spawn("agent", ["agent", "--lockstep"], wait_for="pug/R1/alive/agent")
+    mesh.spawn("sim", ["sim", "--world", str(FIGURE1), "--lockstep"], wait_for="pug/R1/alive/sim")
     assert world.wait_for(lambda c: any(robot_x(m) > 0.8 for m in c.messages(WorldMsg)), 30.0)
     assert send(mesh.session, "R1", Fault("push", {"dy": 0.5}), timeout=20.0) is not None
     assert said.wait_for(lambda c: bool(events(c, "pushed")))  # the reply may come before the event
@@ -90,8 +91,8 @@ def test_the_errands_task_plan_is_executed_live_both_goals_paid_in_the_planned_o
     said = Collector(mesh.session, R1.events)
     traces = Collector(mesh.session, R1.trace("tasks"))
     kb = [str(KNOWLEDGE / "robot2d"), str(KNOWLEDGE / "errands")]
-    mesh.spawn("agent", ["agent", *kb], wait_for="pug/R1/alive/agent")
-    mesh.spawn("sim", ["sim", "--world", str(ERRANDS)], wait_for="pug/R1/alive/sim")
+    mesh.spawn("agent", ["agent", *kb, "--lockstep"], wait_for="pug/R1/alive/agent")
+    mesh.spawn("sim", ["sim", "--world", str(ERRANDS), "--lockstep"], wait_for="pug/R1/alive/sim")
     assert said.wait_for(lambda c: len(events(c, "achieved")) >= 2, 120.0), [
         m.text for m in said.messages(EventMsg)
     ]
