@@ -16,9 +16,11 @@ from pathlib import Path
 from pug_agent.compiler import ir
 from pug_agent.compiler.lower import lower_elements
 from pug_agent.errors import ErrorList, LanguageError, PugError
+from pug_agent.language import printer
 from pug_agent.language.elements import (
     Concept,
     ControlDecl,
+    ControlLimit,
     KnowledgeFile,
     Motive,
     PerceptForm,
@@ -55,7 +57,12 @@ class KnowledgeBase:
         got = self._compiled.get("program")
         if got is None:
             got, errors = lower_elements(
-                self.concepts, self.motives, self.skills, self.processes, self.control_attrs()
+                self.concepts,
+                self.motives,
+                self.skills,
+                self.processes,
+                self.control_attrs(),
+                self.control_limits(),
             )
             if errors:
                 raise ErrorList(errors)
@@ -69,6 +76,14 @@ class KnowledgeBase:
             attrs = out.setdefault(decl.type, [])
             attrs.extend(a for a in decl.attrs if a not in attrs)
         return {k: tuple(v) for k, v in out.items()}
+
+    def control_limits(self) -> dict[str, dict[str, tuple[float, float]]]:
+        """Declared limits ``(lo, hi)`` of control attributes, by entity type and attribute."""
+        out: dict[str, dict[str, tuple[float, float]]] = {}
+        for decl in self.controls:
+            for lim in decl.limits:
+                out.setdefault(decl.type, {}).setdefault(lim.attr, (lim.lo, lim.hi))
+        return out
 
 
 def knowledge_paths(paths: Iterable[str | Path]) -> list[Path]:
@@ -143,7 +158,7 @@ def _assemble(files: Sequence[KnowledgeFile], errors: list[PugError]) -> Knowled
     )
     errors.extend(_cross_checks(kb))
     program, problems = lower_elements(
-        kb.concepts, kb.motives, kb.skills, kb.processes, kb.control_attrs()
+        kb.concepts, kb.motives, kb.skills, kb.processes, kb.control_attrs(), kb.control_limits()
     )  # every check of meaning, even when the forms had errors: all of them are reported at once
     errors.extend(problems)
     if errors:
@@ -160,6 +175,19 @@ def _cross_checks(kb: KnowledgeBase) -> list[PugError]:
             if e.name in seen:
                 errors.append(LanguageError(f"{kind} '{e.name}' is defined twice", e.span))
             seen[e.name] = e
+    limits: dict[tuple[str, str], ControlLimit] = {}
+    for decl in kb.controls:
+        for lim in decl.limits:
+            first = limits.setdefault((decl.type, lim.attr), lim)
+            if (first.lo, first.hi) != (lim.lo, lim.hi):
+                where = f" at {first.span.where()}" if first.span is not None else ""
+                errors.append(
+                    LanguageError(
+                        f"^{lim.attr} of {decl.type} has other limits already "
+                        f"({printer.number(first.lo)} {printer.number(first.hi)}){where}",
+                        lim.span,
+                    )
+                )
     declared = kb.control_attrs()
     for skill in kb.skills:
         for p in skill.control:

@@ -94,6 +94,51 @@ def test_inapplicable_intention_contributes_nothing_but_reports_its_mismatch() -
     assert all(v == 0.0 for c in r.controls.values() for v in c.values())
 
 
+LIMITED = """
+(controls (thing ^push (-1 1.5)))
+(concepts ((moved ^id ?x) :elements ((thing ^id ?x ^size ?s)) :veracity (/ ?s 8.0)))
+(skills
+  ((push ?x)
+   :elements ((thing ^id ?x))
+   :control  ((thing ^id ?x ^push (* 4.0 $mismatch)))
+   :target   ((moved ^id ?x)))
+  ((pull ?x)
+   :elements ((thing ^id ?x))
+   :control  ((thing ^id ?x ^push (* -4.0 $mismatch)))
+   :target   ((moved ^id ?x))))
+(processes
+  ((pushed ?x)
+   :elements ((thing ^id ?x ^push ?p ^size ?s))
+   :changes  ((thing ^id ?x ^size ?p))))
+"""
+
+
+@pytest.mark.parametrize("backend", ["scalar", "columnar"])
+def test_a_control_limit_bounds_the_sum_not_each_intention(backend: str) -> None:
+    # A at size 4: mismatch 0.5, so push contributes 2 and pull -2; the sum 2 - 2 - 2 = -2 is held at
+    # -1 (limiting each contribution first would give 1.5 - 1 - 1 = -0.5)
+    interp = Interpreter(loads(LIMITED), backend=backend)
+    r = interp.cycle(THINGS, parse_intentions("(push A) (pull A) (pull A)"))
+    assert [i.controls[("thing", "A")]["push"] for i in r.intentions] == [2.0, -2.0, -2.0]
+    assert r.controls[("thing", "A")]["push"] == -1.0
+    r = interp.cycle(THINGS, parse_intentions("(push A) (push A) (pull B)"))
+    assert r.controls[("thing", "A")]["push"] == 1.5  # 2 + 2
+    assert r.controls[("thing", "B")]["push"] == -1.0  # B at size 0: mismatch 1, -4
+
+
+@pytest.mark.parametrize("backend", ["scalar", "columnar"])
+def test_predictions_and_mental_simulation_see_the_limited_controls(backend: str) -> None:
+    interp = Interpreter(loads(LIMITED), backend=backend)
+    steps = interp.simulate(THINGS, parse_intentions("(push A) (push A)"), 2)
+    a0, a1 = ({e.id: e for e in s.next_percepts}["A"] for s in steps)
+    assert a0.attrs["push"] == 1.5 and a0.attrs["size"] == 4.0 + 1.5  # predicted from the limited push
+    assert steps[0].changes[("thing", "A")] == {"size": 1.5}
+    # one cycle on: mismatch 1 - 5.5 / 8, two pushes of 1.25 each, 2.5 held at 1.5 again
+    assert a1.attrs["size"] == 5.5 + 1.5
+    _, changes, _ = interp.project(interp.infer(THINGS), {("thing", "A"): {"push": 1.0}})
+    assert changes[("thing", "A")] == {"size": 1.0}  # controls given to project are taken as they are
+
+
 PROCS = """
 (processes
   ((grow ?x)

@@ -587,6 +587,18 @@ class Grounding:
             if self.control_cols
             else np.zeros(0, dtype=np.int64)
         )
+        # the control columns with declared limits, and their limits: the sums are kept within them
+        limits = self.backend.program.limits
+        held = [(cols, *limits[t][a]) for t, a, cols in self.control_cols if a in limits.get(t, {})]
+        self.ctl_limited: tuple[Arr, Arr, Arr] | None = (
+            (
+                np.concatenate([cols for cols, _, _ in held]),
+                np.concatenate([np.full(len(cols), lo) for cols, lo, _ in held]),
+                np.concatenate([np.full(len(cols), hi) for cols, _, hi in held]),
+            )
+            if held
+            else None
+        )
         self._flat: dict[tuple[int, int, int], Arr] = {}
         self.owns_initial = False  # its initial array is shared with later groundings (again)
         # the columns of perceived entities come first: a single cycle's controls and changes
@@ -906,6 +918,9 @@ class Grounding:
             totals = scatter(b, width, self.ctl_all, vals, self.flat(b, self.ctl_all, width))
         else:
             totals = np.zeros((b, width))
+        if self.ctl_limited is not None:  # ref.limit_controls over arrays
+            cols, lo, hi = self.ctl_limited
+            totals[:, cols] = np.minimum(np.maximum(totals[:, cols], lo), hi)
         wc = w
         before = None
         if len(self.ctl_written):
@@ -1460,7 +1475,7 @@ class _Report:
                     have = unapplied.setdefault(ent, {})
                     for name, v in d.items():
                         have[name] = have.get(name, 0.0) + v
-        for ent, d in unapplied.items():  # reported, not written on any entity
+        for ent, d in ref.limit_controls(program, unapplied).items():  # reported, not written on any entity
             controls.setdefault(ent, {}).update(d)
         return results, controls
 

@@ -218,6 +218,8 @@ class Program:
     skills: Mapping[str, Rule]  # in knowledge-base order
     processes: tuple[Rule, ...]
     controls: Mapping[str, tuple[str, ...]]  # declared control attributes by entity type
+    # declared limits (lo, hi) of the summed controls, by entity type and attribute
+    limits: Mapping[str, Mapping[str, tuple[float, float]]] = field(default_factory=dict)
 
     def rules(self) -> Iterator[Rule]:
         for s in self.strata:

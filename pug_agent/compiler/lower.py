@@ -349,6 +349,7 @@ def lower_elements(
     skills: Iterable[Skill],
     processes: Iterable[Process],
     controls: Mapping[str, tuple[str, ...]],
+    limits: Mapping[str, Mapping[str, tuple[float, float]]] | None = None,
 ) -> tuple[ir.Program, list[PugError]]:
     """The program of these elements and every problem found (the program is only usable without)."""
     lw = Lowering()
@@ -359,6 +360,7 @@ def lower_elements(
         {s.name: lw.skill(s, i) for i, s in enumerate(skills)},
         tuple(lw.process(p, i) for i, p in enumerate(processes)),
         dict(controls),
+        {t: dict(by_attr) for t, by_attr in (limits or {}).items()},
     )
     return program, lw.errors
 

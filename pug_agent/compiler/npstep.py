@@ -47,6 +47,7 @@ class _Code:
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
         for name, obj in (
             ("_where", np.where), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", col.full),
+            ("_min", np.minimum), ("_max", np.maximum),
             ("_best", col.best), ("_scatter", col.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
             ("_Step", col.Step), ("_flat", g.flat), ("_slow", g._step),
         ):  # fmt: skip
@@ -235,6 +236,9 @@ class _Code:
             )
         else:
             self.add(f"tot = _zeros((b, {width}))")
+        if g.ctl_limited is not None:  # the declared limits of the summed controls
+            cols, lo, hi = (self.const(x) for x in g.ctl_limited)
+            self.add(f"tot[:, {cols}] = _min(_max(tot[:, {cols}], {lo}), {hi})")
         self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
         if len(g.ctl_written):
             cw = self.const(g.ctl_written)

@@ -427,6 +427,25 @@ def control_totals(program: ir.Program, percepts: Sequence[Entity]) -> Controls:
     return totals
 
 
+def limited(v: float, lo: float, hi: float) -> float:
+    """A summed control within its limits: ``hi`` above them, ``lo`` below (NaN stays NaN, as
+    numpy's ``minimum`` and ``maximum`` keep it)."""
+    return hi if v > hi else lo if v < lo else v
+
+
+def limit_controls(program: ir.Program, totals: Controls) -> Controls:
+    """The cycle's summed controls, each kept within its declared limits (in place): what is
+    written onto the entities, predicted from and acted on.  An intention's own controls are
+    its contribution to the sums and are not limited."""
+    if program.limits:
+        for (t, _), values in totals.items():
+            for name, (lo, hi) in program.limits.get(t, {}).items():
+                v = values.get(name)
+                if v is not None:
+                    values[name] = limited(v, lo, hi)
+    return totals
+
+
 # --------------------------------------------------------------------------- the cycle
 
 
@@ -546,7 +565,7 @@ class Reference:
                     continue
                 add_controls(result, totals, mismatch, produced)
             results.append(result)
-        return results, totals
+        return results, limit_controls(self.program, totals)
 
     # ------------------------------------------------------------------ predictions
 

@@ -757,6 +757,7 @@ class ScalarBackend:
         ns.helper("_WC", with_controls)
         ns.helper("_AC", apply_changes)
         ns.helper("_CT", functools.partial(ref.control_totals, program))
+        ns.helper("_LIM", functools.partial(ref.limit_controls, program))
         ns.helper("_EMPTY", {})
         dispatch = ns.helper("_SKD", {})
         text = src.text()
@@ -847,6 +848,8 @@ class ScalarBackend:
         loop.add("RS.append(r)")
         body.add("for it in I:")
         body.extend(loop, 1)
+        if program.limits:
+            body.add("_LIM(C)")
         body.add("PP, WW = _WC(P, W, C)")
         body.add("T = {}")
         body.add("PR = [] if rec else None")
@@ -914,7 +917,7 @@ class ScalarBackend:
             r = IntentionResult(it, False, 0.0)
             self._skills[it.skill](w, state.diagnostics, target, r, totals, it.args)
             results.append(r)
-        return results, totals
+        return results, ref.limit_controls(self.program, totals)
 
     def project(
         self, state: BeliefState, controls: Controls, *, record: bool = True

@@ -104,11 +104,23 @@ class Process:
 
 
 @dataclass(frozen=True, slots=True)
+class ControlLimit:
+    """``^ATTR (LO HI)`` in a control declaration: the summed control is kept within [LO, HI]."""
+
+    attr: str
+    lo: float
+    hi: float
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+@dataclass(frozen=True, slots=True)
 class ControlDecl:
-    """``(TYPE ^ATTR ...)`` in a ``(controls ...)`` section: attributes skills may set."""
+    """``(TYPE ^ATTR [(LO HI)] ...)`` in a ``(controls ...)`` section: attributes skills may set,
+    and the limits of those that have them."""
 
     type: str
     attrs: tuple[str, ...]
+    limits: tuple[ControlLimit, ...] = ()
     span: Span | None = field(default=None, compare=False, repr=False)
 
 

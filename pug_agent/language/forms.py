@@ -19,6 +19,7 @@ from pug_agent.language.elements import (
     Bind,
     Concept,
     ControlDecl,
+    ControlLimit,
     Element,
     IdPattern,
     KnowledgeFile,
@@ -212,15 +213,51 @@ class Builder:
         if not isinstance(node, SList) or not node.items or not isinstance(node.items[0], Symbol):
             self.error(f"expected (TYPE ^ATTR ...) in controls, found {_show(node)}", node.span)
             return None
-        attrs = []
+        attrs: list[str] = []
+        limits: list[ControlLimit] = []
+        last: str | None = None  # the attribute just named, which a (LO HI) may follow
         for a in node.items[1:]:
             if isinstance(a, Symbol) and a.name.startswith("^") and len(a.name) > 1 and a.name != "^id":
-                attrs.append(a.name[1:])
+                last = a.name[1:]
+                attrs.append(last)
+                continue
+            if isinstance(a, SList) and last is not None:
+                limit = self.control_limit(last, a)
+                if limit is not None:
+                    limits.append(limit)
+            elif isinstance(a, SList):
+                self.error(f"limits (LO HI) follow the ^attribute they bound, found {_show(a)}", a.span)
             else:
                 self.error(f"expected a control attribute (^NAME), found {_show(a)}", a.span)
+            last = None
         if not attrs:
             self.error("a control declaration names at least one ^attribute", node.span)
-        return ControlDecl(node.items[0].name, tuple(attrs), node.span)
+        return ControlDecl(node.items[0].name, tuple(attrs), tuple(limits), node.span)
+
+    def control_limit(self, attr: str, node: SList) -> ControlLimit | None:
+        """``(LO HI)`` after ``^ATTR``: two numbers, LO <= 0 <= HI."""
+        if len(node.items) != 2:
+            self.error(f"the limits of ^{attr} are (LO HI), two numbers, found {_show(node)}", node.span)
+            return None
+        ok = True
+        for item in node.items:
+            if not isinstance(item, Number):
+                self.error(f"a limit of ^{attr} is a number, found {_show(item)}", item.span)
+                ok = False
+        if not ok:
+            return None
+        lo, hi = (float(i.value) for i in node.items if isinstance(i, Number))
+        if lo > hi:
+            self.error(f"the limits of ^{attr} are (LO HI) with LO <= HI, found {_show(node)}", node.span)
+            return None
+        if not lo <= 0.0 <= hi:
+            self.error(
+                f"the limits of ^{attr} must include 0 (the value of a control no intention sets, "
+                f"and of a stop), found {_show(node)}",
+                node.span,
+            )
+            return None
+        return ControlLimit(attr, lo, hi, node.span)
 
     # ------------------------------------------------------------------ parts
 

@@ -108,7 +108,15 @@ def element(e: Element) -> str:
             fields += [(":changes", _patterns(e.changes, col))]
         return _fields(head, fields)
     assert isinstance(e, ControlDecl)
-    return "(" + " ".join([e.type, *(f"^{a}" for a in e.attrs)]) + ")"
+    limits = list(e.limits)  # in the order written, each after its attribute
+    parts = [e.type]
+    for a in e.attrs:
+        parts.append(f"^{a}")
+        lim = next((x for x in limits if x.attr == a), None)
+        if lim is not None:
+            limits.remove(lim)
+            parts.append(f"({number(lim.lo)} {number(lim.hi)})")
+    return "(" + " ".join(parts) + ")"
 
 
 def section(s: Section) -> str:

@@ -22,7 +22,8 @@ PERCEPT_TYPES = {"a": ("x", "y", "k"), "b": ("x", "z", "k")}  # k holds names
 NAME_ATTRS = {"k"}
 NAMES = ("p", "q")
 IDS = {"a": ("A1", "A2", "A3"), "b": ("B1", "B2")}
-CONTROL = ("a", "u")  # (controls (a ^u))
+CONTROL = ("a", "u")  # (controls (a ^u)), or (controls (a ^u (LO HI))) with one of LIMITS
+LIMITS = ((-1.0, 0.5), (0.0, 2.0), (-0.5, 0.5), (-3.0, 0.0), (0.0, 0.0), (-1e300, 1.0))
 NUMBERS = (0.0, 1.0, -1.0, 0.5, 2.0, 3.0, -2.5, 7.0, 10.0)
 SCENE_NUMBERS = (0.0, 1.0, -1.0, 0.5, 2.0, 3.0)  # few values, so that joins on equal values hold
 RARE_NUMBERS = (1e200, -1e200, 1e-300)
@@ -62,6 +63,7 @@ class Concept:
 class World:
     text: str
     skills: list[tuple[str, int]]  # (name, number of arguments)
+    limit: tuple[float, float] | None = None  # of the control's sum
 
 
 # --------------------------------------------------------------------------- expressions
@@ -303,7 +305,12 @@ def worlds(draw: st.DrawFn, *, exact: bool = False, names: bool = True) -> World
         out.append(f"  ((p{n} {args}) {' '.join(fields)} :changes ({' '.join(changes)}))")
     if out:
         sections.append("(processes\n" + "\n".join(out) + ")")
-    return World("\n".join(sections), skills)
+    # limits of the summed control, now and then (drawn last, so the rest of a world is drawn as
+    # it was before limits existed)
+    limit = draw(st.sampled_from([None, None, *LIMITS]))
+    if limit is not None:
+        sections[0] = f"(controls ({CONTROL[0]} ^{CONTROL[1]} ({_number(limit[0])} {_number(limit[1])})))"
+    return World("\n".join(sections), skills, limit)
 
 
 def scene(rnd: random.Random, *, names: bool = True) -> list[Entity]:

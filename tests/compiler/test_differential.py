@@ -24,12 +24,29 @@ from pug_agent.compiler.reference import Reference
 from pug_agent.compiler.scalar import ScalarBackend
 from pug_agent.knowledge import loads
 from pug_agent.motives import Ledger
+from pug_agent.results import CycleResult
 
 from .compare import assert_same
 from .strategies import World, intentions, scene, worlds
 
 SCENES_PER_WORLD = 5
-CHECKED = {"cases": 0}
+CHECKED = {"cases": 0, "limited": 0}
+
+
+def limited(result: CycleResult) -> bool:
+    """Whether a declared limit changed a sum of this cycle's controls (the intentions' own
+    controls are their unlimited contributions)."""
+    sums: dict[object, float] = {}
+    for r in result.intentions:
+        for ent, values in r.controls.items():
+            for name, v in values.items():
+                sums[(ent, name)] = sums.get((ent, name), 0.0) + v
+    return any(
+        not math.isclose(sums.get((ent, name), 0.0), v, rel_tol=1e-9, abs_tol=1e-9)
+        for ent, values in result.controls.items()
+        for name, v in values.items()
+        if not math.isnan(v)
+    )
 
 
 def run_world(world: World, data: st.DataObject, threshold: float) -> int:
@@ -46,6 +63,7 @@ def run_world(world: World, data: st.DataObject, threshold: float) -> int:
             a = ref.cycle(pa, plan, la)
             b = scalar.cycle(pb, plan, lb, threshold)
             assert_same(a, b)
+            CHECKED["limited"] += limited(a)
             pa, pb, la, lb = a.next_percepts, b.next_percepts, a.ledger, b.ledger
     return SCENES_PER_WORLD
 
@@ -63,7 +81,13 @@ def test_the_scalar_backend_agrees_with_the_reference(
     CHECKED["cases"] += run_world(world, data, threshold)
 
 
-COLUMNAR = {"cases": 0, "worlds": 0}
+def test_the_scalar_comparison_covered_limited_controls() -> None:
+    # (runs after the test above, in file order): declared limits bound a sum in enough cases
+    if CHECKED["cases"]:
+        assert CHECKED["limited"] >= 100, CHECKED
+
+
+COLUMNAR = {"cases": 0, "worlds": 0, "limited": 0}
 
 
 @settings(
@@ -94,6 +118,7 @@ def test_the_columnar_backend_agrees_with_the_reference(
                 return
             assert_same(a, b)
             COLUMNAR["cases"] += 1
+            COLUMNAR["limited"] += limited(a)
             pa, pb, la, lb = a.next_percepts, b.next_percepts, a.ledger, b.ledger
 
 
@@ -101,6 +126,7 @@ def test_the_columnar_comparison_covered_enough_cases() -> None:
     # (runs after the test above, in file order)
     if COLUMNAR["worlds"]:
         assert COLUMNAR["cases"] >= 2000, COLUMNAR
+        assert COLUMNAR["limited"] >= 100, COLUMNAR
 
 
 def test_a_backend_that_computes_one_operation_differently_is_caught() -> None:
@@ -131,7 +157,7 @@ def test_a_backend_that_computes_one_operation_differently_is_caught() -> None:
     assert caught > 0
 
 
-ROLLOUTS = {"batched": 0, "worlds": 0}
+ROLLOUTS = {"batched": 0, "worlds": 0, "limited": 0}
 
 
 @settings(
@@ -158,6 +184,8 @@ def test_batched_rollouts_agree_with_one_plan_after_another(
         got = batch.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6))
         want = InterpreterEvaluator(interp).rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6))
         ROLLOUTS["batched"] += len(plans) if not batch.fallbacks else 0
+        if not batch.fallbacks:  # plans whose rollout meets a limit
+            ROLLOUTS["limited"] += sum(any(map(limited, interp.simulate(percepts, p, 6))) for p in plans)
         for x, y in zip(want, got, strict=True):
             assert x.plan == y.plan and x.steps == y.steps and x.stopped == y.stopped, (x, y)
             assert math.isclose(x.utility, y.utility, rel_tol=1e-9, abs_tol=1e-9), (x.utility, y.utility)
@@ -176,3 +204,4 @@ def test_batched_rollouts_agree_with_one_plan_after_another(
 def test_the_rollout_comparison_covered_enough_plans() -> None:
     if ROLLOUTS["worlds"]:
         assert ROLLOUTS["batched"] >= 300, ROLLOUTS
+        assert ROLLOUTS["limited"] >= 20, ROLLOUTS

@@ -69,3 +69,10 @@ def test_percept_files_round_trip(path: Path) -> None:
     text = "\n".join(printer.percept(f) for f in forms)
     again = Builder()
     assert again.percepts(read_text(text)) == forms and not again.errors
+
+
+def test_control_limits_print_after_their_attributes() -> None:
+    kb = loads("(controls (robot ^move-rate (0 0.15) ^lamp ^turn-rate (-8 8.5)))")
+    (decl,) = kb.controls
+    assert printer.element(decl) == "(robot ^move-rate (0 0.15) ^lamp ^turn-rate (-8 8.5))"
+    assert kb.control_limits() == {"robot": {"move-rate": (0.0, 0.15), "turn-rate": (-8.0, 8.5)}}
