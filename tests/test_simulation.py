@@ -45,14 +45,16 @@ def test_running_total_is_the_sum_of_step_utilities(interp) -> None:  # type: ig
 
 
 def test_maintenance_pays_every_step_it_holds(interp) -> None:  # type: ignore[no-untyped-def]
-    # driving straight at O3 runs through O1: -20 on each step the two overlap
+    # driving straight at O3 runs through O1: -20 on each step the two overlap (Table 2), -1 on each
+    # step they are less than 0.1 apart (the near-miss motive)
     t = simulate(interp, read_percepts(TABLE1), parse_intentions(STRAIGHT), 200)
-    overlapping = [
-        s.index for s in t.steps for e in s.percepts if e.id == "O1" and float(e.attrs["distance"]) < 0.55
-    ]
-    assert len(overlapping) >= 3
-    assert t.running[NEAR_O1] == pytest.approx(-20.0 * len(overlapping))
-    assert {s.index for s in t.steps if s.utilities.get(NEAR_O1)} == set(overlapping)
+    gaps = {s.index: float(e.attrs["distance"]) - 0.55 for s in t.steps for e in s.percepts if e.id == "O1"}
+    overlapping = {i for i, g in gaps.items() if g < 0.0}
+    near = {i for i, g in gaps.items() if 0.0 <= g < 0.1}
+    assert len(overlapping) >= 3 and len(near) >= 1
+    assert t.running[NEAR_O1] == pytest.approx(-20.0 * len(overlapping) - 1.0 * len(near))
+    assert {s.index for s in t.steps if s.utilities.get(NEAR_O1) == -20.0} == overlapping
+    assert {s.index for s in t.steps if s.utilities.get(NEAR_O1) == -1.0} == near
 
 
 def test_achievement_pays_once_even_when_it_keeps_holding(interp) -> None:  # type: ignore[no-untyped-def]
@@ -112,7 +114,8 @@ def test_give_up_stops_once_the_negative_sum_reaches_the_floor(interp) -> None: 
     p = read_percepts(TABLE1)
     t = simulate(interp, p, parse_intentions(STRAIGHT), 200, give_up=(NEAR_O1, -40.0))
     assert t.stopped == "gave up"
-    assert t.running[NEAR_O1] == -40.0
+    # the step that reached the floor was the last one simulated
+    assert t.running[NEAR_O1] <= -40.0 < t.running[NEAR_O1] - t.steps[-1].utilities[NEAR_O1]
     full = simulate(interp, p, parse_intentions(STRAIGHT), 200)
     assert full.running[NEAR_O1] < -40.0 and len(full.steps) > len(t.steps)
     for a, b in zip(t.steps, full.steps[: len(t.steps)], strict=True):  # the same steps up to the cut

@@ -3,13 +3,19 @@
 ;;; To pass an obstacle on its left, the robot keeps the obstacle far enough to
 ;;; its right that, driving straight on, it would clear it: the obstacle's angle
 ;;; must be at most -?need degrees, where ?need is the angle under which the
-;;; combined radii plus a margin of 0.15 are seen at the obstacle's distance
+;;; combined radii plus a margin of 0.3 are seen at the obstacle's distance
 ;;; (small-angle estimate, capped at 90).  Veracity grows linearly from 0 with
 ;;; the obstacle dead ahead to 1 at -?need.  `clear-on-right` is the mirror.
 ;;;
-;;; Each skill applies only while the obstacle is ahead, nearer than 2.5 and on
-;;; the side it is turning away from; an obstacle dead ahead (angle exactly 0)
-;;; is passed on its left, so the two never compete for it (docs/semantics.md).
+;;; Each skill applies only while the obstacle is ahead and nearer than 2.5, and
+;;; on the side of the way to the target it passes the obstacle on: avoid-on-left
+;;; while the obstacle is right of the target's direction (or on it), so the
+;;; robot goes round it on the target's side; avoid-on-right while it is left of
+;;; it.  An obstacle exactly on the way to the target is passed on its left, so
+;;; the two never compete for it (docs/semantics.md).  Comparing with the
+;;; target's direction rather than the heading keeps the side once the robot has
+;;; turned: with the turn rate limited (skills.lisp), Figure 1's swerve round O1
+;;; leaves O2 right of the heading but still left of the way to O3.
 ;;; The turn rate grows with the mismatch and, within 1.5, with nearness, so the
 ;;; nearest obstacle wins when two pull opposite ways.
 
@@ -17,7 +23,7 @@
   ((clear-on-left ^id (?r ?o))
    :elements ((robot ^id ?r ^radius ?rr)
               (object ^id ?o ^type obstacle ^distance ?d ^angle ?a ^radius ?or))
-   :binds    (?need (min 90.0 (* 57.2958 (/ (+ ?rr ?or 0.15) ?d))))
+   :binds    (?need (min 90.0 (* 57.2958 (/ (+ ?rr ?or 0.3) ?d))))
    :veracity (cond ((<= ?a (- ?need)) 1.0)
                    ((>= ?a 0.0) 0.0)
                    (t (/ (- ?a) ?need))))
@@ -25,7 +31,7 @@
   ((clear-on-right ^id (?r ?o))
    :elements ((robot ^id ?r ^radius ?rr)
               (object ^id ?o ^type obstacle ^distance ?d ^angle ?a ^radius ?or))
-   :binds    (?need (min 90.0 (* 57.2958 (/ (+ ?rr ?or 0.15) ?d))))
+   :binds    (?need (min 90.0 (* 57.2958 (/ (+ ?rr ?or 0.3) ?d))))
    :veracity (cond ((>= ?a ?need) 1.0)
                    ((<= ?a 0.0) 0.0)
                    (t (/ ?a ?need)))))
@@ -34,14 +40,16 @@
   ;; Turn left (positive turn-rate) until the obstacle is clear on the right.
   ((avoid-on-left ?r ?o)
    :elements ((robot ^id ?r)
-              (object ^id ?o ^type obstacle ^angle ?a ^distance ?d))
-   :tests    ((<= ?a 0.0) (> ?a -90.0) (< ?d 2.5))
+              (object ^id ?o ^type obstacle ^angle ?a ^distance ?d)
+              (object ^id ?t ^type target ^angle ?ta))
+   :tests    ((<= ?a ?ta) (> ?a -90.0) (< ?d 2.5))
    :control  ((robot ^id ?r ^turn-rate (* 30.0 $mismatch (min 1.0 (/ 1.5 ?d)))))
    :target   ((clear-on-left ^id (?r ?o))))
 
   ((avoid-on-right ?r ?o)
    :elements ((robot ^id ?r)
-              (object ^id ?o ^type obstacle ^angle ?a ^distance ?d))
-   :tests    ((> ?a 0.0) (< ?a 90.0) (< ?d 2.5))
+              (object ^id ?o ^type obstacle ^angle ?a ^distance ?d)
+              (object ^id ?t ^type target ^angle ?ta))
+   :tests    ((> ?a ?ta) (< ?a 90.0) (< ?d 2.5))
    :control  ((robot ^id ?r ^turn-rate (* -30.0 $mismatch (min 1.0 (/ 1.5 ?d)))))
    :target   ((clear-on-right ^id (?r ?o)))))

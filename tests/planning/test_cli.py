@@ -144,3 +144,41 @@ def test_plot_without_matplotlib_says_how_to_get_it(
     assert code == 2
     assert "pip install 'pug-agent[plot]'" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
+
+
+def _clearance_and_sides(data: dict) -> tuple[float, dict[str, float]]:  # type: ignore[type-arg]
+    """From ``pug plan --json``'s trajectory: the smallest gap between robot and obstacle edges, and
+    each obstacle's angle where it came nearest (negative: on the robot's right, passed on its left)."""
+    nearest: dict[str, tuple[float, float]] = {}
+    for step in data["trajectory"]:
+        ents = {e["id"]: e["attributes"] for e in step["percepts"]}
+        rr = ents["R1"]["radius"]
+        for ident, a in ents.items():
+            if a.get("type") == "obstacle":
+                gap = a["distance"] - rr - a["radius"]
+                if ident not in nearest or gap < nearest[ident][0]:
+                    nearest[ident] = (gap, a["angle"])
+    return min(g for g, _ in nearest.values()), {k: a for k, (_, a) in nearest.items()}
+
+
+def test_pug_plan_keeps_the_safety_margin_and_figure1s_sides(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    from pug_agent.language.printer import number
+    from pug_sim.world import load_world, percepts
+
+    # the repository's scenes: Table 1's percepts, and Figure 1's world as the robot first sees it
+    world = load_world(ROBOT2D / "scenes" / "figure1.world.lisp")
+    seen = tmp_path / "figure1.percepts.lisp"
+    lines = []
+    for e in percepts(world):
+        attrs = " ".join(f"^{k} {v if isinstance(v, str) else number(v)}" for k, v in e.attrs.items())
+        lines.append(f"({e.type} ^id {e.id} {attrs})")
+    seen.write_text("\n".join(lines) + "\n")
+    for scene in (TABLE1, seen):
+        code, out = _run(capsys, "plan", str(ROBOT2D), "--percepts", str(scene), "--json")
+        assert code == 0
+        data = json.loads(out)
+        gap, sides = _clearance_and_sides(data)
+        assert gap >= 0.1, (scene.name, gap)
+        assert sides["O1"] < 0 < sides["O2"]  # left of O1, right of O2

@@ -124,6 +124,48 @@ def test_mirrored_scene_gives_the_mirrored_plan(interp, objects) -> None:  # typ
         assert xb == pytest.approx(xa, abs=1e-9) and yb == pytest.approx(-ya, abs=1e-9)
 
 
+CLEARANCE = 0.1  # the near-miss motive's margin (knowledge/robot2d/motives.lisp)
+CLEARANCE_SCENES: dict[str, list[Obj]] = {
+    "figure1": FIGURE1,
+    "figure1-mirrored": mirrored(FIGURE1),
+    **dict(zip(["two", "one", "slalom3"], MIRROR_SCENES, strict=True)),
+    **{n + "-mirrored": mirrored(o) for n, o in zip(["two", "one", "slalom3"], MIRROR_SCENES, strict=True)},
+    "slalom4": [(f"O{k + 1}", "obstacle", 1.5 + 1.25 * k, 0.3 * (-1) ** k) for k in range(4)]
+    + [("T", "target", 7.5, 0.0)],
+    "aside": [("O1", "obstacle", 3.0, 2.0), ("O3", "target", 6.0, 0.0)],
+    "behind": [("O1", "obstacle", 2.0, 2.5), ("O3", "target", -4.0, 0.0)],
+}
+
+
+def clearance(traj, objects: list[Obj]) -> float:  # type: ignore[no-untyped-def]
+    """The smallest gap between the robot's edge and an obstacle's along a trajectory."""
+    return min(min(distances(traj, o[0])) - (0.15 + 0.4) for o in objects if o[1] == "obstacle")
+
+
+@pytest.mark.parametrize("name", CLEARANCE_SCENES)
+def test_planned_clearance_is_at_least_the_safety_margin(interp, name: str) -> None:  # type: ignore[no-untyped-def]
+    objects = CLEARANCE_SCENES[name]
+    mp, traj = _plan_and_fly(interp, objects)
+    assert mp.utility == 10.0 and traj.stopped == "goals"
+    assert clearance(traj, objects) >= CLEARANCE, clearance(traj, objects)
+    # and the near-miss motive never had to charge the chosen plan
+    assert all(u >= 0 for s in traj.steps for u in s.utilities.values())
+
+
+def test_planned_controls_keep_within_the_declared_limits(robot_kb, figure1) -> None:  # type: ignore[no-untyped-def]
+    limits = robot_kb.control_limits()["robot"]
+    _, traj = figure1
+    asked = sent = 0.0
+    for s in traj.steps:
+        for name, value in s.result.controls[("robot", "R1")].items():
+            lo, hi = limits[name]
+            assert lo <= value <= hi, (s.index, name, value)
+        turn = [r.controls.get(("robot", "R1"), {}).get("turn-rate", 0.0) for r in s.result.intentions]
+        asked = max(asked, abs(sum(turn)))
+        sent = max(sent, abs(s.result.controls[("robot", "R1")]["turn-rate"]))
+    assert asked > limits["turn-rate"][1] == sent  # the skills asked for more: the limit held them
+
+
 def test_no_obstacle_in_the_way_adds_no_avoidance(interp) -> None:  # type: ignore[no-untyped-def]
     mp, traj = _plan_and_fly(interp, [("O1", "obstacle", 3.0, 2.0), ("O3", "target", 6.0, 0.0)])
     assert set(mp.intentions) == {_i("(move-to R1 O3)"), _i("(turn-to R1 O3)")}
