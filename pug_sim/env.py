@@ -6,7 +6,9 @@ info = env.step(control)``; ``env.close()``.  An observation is the list of perc
 ``noise=(sigma_distance, sigma_angle)`` is not zero, drawn from a generator seeded by ``reset``: the
 same seed and the same controls give the same run.  Reward: +10 on arriving at a target, -20 on each new
 collision (as the motives of knowledge/robot2d).  ``terminated`` once a target is reached, ``truncated``
-once ``max_time`` simulated seconds have passed.
+once ``max_time`` simulated seconds have passed.  A control beyond the robot's limits (the world file's
+``(limits ...)``) is clamped before it is applied: ``info["applied"]`` is the control applied,
+``info["clamped"]`` whether it differs from the one given, and ``clamped`` counts them.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ class Env:
     max_time: float | None = None
     state: WorldState = field(init=False)
     collisions: int = field(init=False, default=0)
+    clamped: int = field(init=False, default=0)  # controls beyond the robot's limits, clamped
     _rng: np.random.Generator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -48,11 +51,15 @@ class Env:
         self._rng = np.random.default_rng(seed)
         self.state = self.initial
         self.collisions = 0
+        self.clamped = 0
         return self.observe(), {"time": self.state.time, "events": []}
 
     def step(self, control: Control) -> tuple[list[Entity], float, bool, bool, dict[str, Any]]:
         before = self.state
-        self.state = transition(before, control, self.dt, agent_rate=self.agent_rate)
+        applied = before.robot.limits.clamp(control)
+        clamped = applied != control
+        self.clamped += clamped
+        self.state = transition(before, applied, self.dt, agent_rate=self.agent_rate)
         happened: list[SimEvent] = events(before, self.state)
         reward = 0.0
         for e in happened:
@@ -63,7 +70,13 @@ class Env:
                 reward += ARRIVAL_REWARD
         terminated = bool(arrived(self.state))
         truncated = self.max_time is not None and self.state.time >= self.max_time - 1e-9
-        info = {"time": self.state.time, "events": happened, "collisions": self.collisions}
+        info = {
+            "time": self.state.time,
+            "events": happened,
+            "collisions": self.collisions,
+            "applied": applied,
+            "clamped": clamped,
+        }
         return self.observe(), reward, terminated, truncated, info
 
     def observe(self) -> list[Entity]:

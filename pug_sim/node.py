@@ -8,8 +8,12 @@ overrun and the missed deadlines are skipped, so the loop never drifts), it
    seconds, or zero controls when no valid control has arrived for ``control_timeout`` seconds (as
    diff_drive_controller's ``cmd_vel_timeout``), publishing a ``control-timeout`` event when that starts
    and a ``control-resumed`` event when valid controls come back;
-2. publishes the percepts (``pug/<robot>/percepts``), the ground truth (``pug/<robot>/world``) and the
-   collisions and arrivals of the step (``pug/<robot>/events``).
+2. clamps that control into the robot's limits (the world file's ``(limits ...)``), counting each
+   control it clamps (the status's ``clamped_controls``) and publishing a ``control-clamped`` event when
+   clamping starts (the control asked for and the one applied) and ``control-unclamped`` when the controls
+   are within the limits again;
+3. publishes the percepts (``pug/<robot>/percepts``), the ground truth (``pug/<robot>/world``, whose
+   robot carries the control applied) and the collisions and arrivals of the step (``pug/<robot>/events``).
 
 Control samples are decoded and validated when they arrive (a Zenoh callback); a malformed one, or one
 for another robot, is counted, logged and dropped.  The process holds the liveliness token
@@ -123,6 +127,7 @@ class SimNode:
         self.timed_out = True  # no control yet: the robot stands still
         self.arrivals: list[str] = []
         self.collisions = 0
+        self.clamping = False  # the last control applied was clamped into the robot's limits
         self.supervisor = Supervisor(
             PROCESS, fatal_after=fatal_after, on_fatal=self._fatal, logger=log, exit_after=exit_after
         )
@@ -175,6 +180,7 @@ class SimNode:
             values={
                 "sim_time": self.env.state.time,
                 "collisions": float(self.collisions),
+                "clamped_controls": float(self.env.clamped),
                 "arrived": self.arrivals[0] if self.arrivals else "none",
                 "controls": "timed-out" if self.timed_out else "active",
             },
@@ -215,6 +221,25 @@ class SimNode:
         self._events_pub.put(encode(msg))
         log.info("event %s: %s", kind, text)
 
+    def _note_clamping(self, asked: Control, applied: Control, clamped: bool) -> None:
+        """An event when the controls start to exceed the robot's limits, and when they stop (each one
+        is counted by the env)."""
+        if clamped and not self.clamping:
+            self._event(
+                "control-clamped",
+                f"control beyond the robot's limits: move-rate {asked.move_rate:g} turn-rate "
+                f"{asked.turn_rate:g} applied as {applied.move_rate:g} {applied.turn_rate:g}",
+                {
+                    "move-rate": asked.move_rate,
+                    "turn-rate": asked.turn_rate,
+                    "applied-move-rate": applied.move_rate,
+                    "applied-turn-rate": applied.turn_rate,
+                },
+            )
+        elif self.clamping and not clamped:
+            self._event("control-unclamped", "controls within the robot's limits again", {})
+        self.clamping = clamped
+
     def _sim_event(self, e: SimEvent) -> None:
         if e.kind == "collision":
             self.collisions += 1
@@ -236,6 +261,7 @@ class SimNode:
     def tick(self) -> None:
         control = self.current_control(time.monotonic())
         obs, _, _, _, info = self.env.step(control)
+        self._note_clamping(control, info["applied"], info["clamped"])
         self._publish(obs)
         for e in info["events"]:
             self._sim_event(e)

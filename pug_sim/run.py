@@ -346,6 +346,7 @@ class Runner:
             },
             "rejected": rejected,
             "sim_collisions": _count(sim.get("values", {}).get("collisions")),
+            "sim_clamped": _count(sim.get("values", {}).get("clamped_controls")),
             "exit_codes": codes,
             "finished": ok,
         }
@@ -373,6 +374,8 @@ class Runner:
             f"control loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
             f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms"
         )
+        if r["sim_clamped"]:
+            self._line(f"clamped into the robot's limits by the simulator: {r['sim_clamped']} steps")
         if r["rejected"]:
             self._line("rejected messages: " + ", ".join(f"{k} {v}" for k, v in r["rejected"].items()))
         self._line(f"log: {r['log'] or '(none)'}")

@@ -3,15 +3,22 @@
 Stable interface: ``load_world(path) -> WorldState``, ``parse_world(text, name)``, ``WorldState``,
 ``Control``, ``transition(state, control, dt, *, agent_rate=20.0) -> WorldState``,
 ``percepts(state) -> list[Entity]``, ``events(before, after) -> list[SimEvent]``, ``touching(state)``,
-``arrived(state)``.
+``arrived(state)``, ``Limits``.
 
 A world file holds one form::
 
     (world (robot  ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 0.15)
+           (limits ^move-rate (-0.2 0.2) ^turn-rate (-6 6))
            (object ^id O1 ^type obstacle ^x 2 ^y 0 ^radius 0.4) ...)
 
 in world coordinates: metres, heading in degrees, counter-clockwise (to the left) positive, 0 along +x.
 The robot may also give ``^move-rate`` and ``^turn-rate`` (its controls at the start, default 0).
+
+**The robot's control limits** are declared in an optional ``(limits ...)`` form, at most one: each of
+``^move-rate`` and ``^turn-rate`` may be followed by ``(LO HI)``, two numbers with LO <= 0 <= HI, in the
+units of the controls (per agent cycle, below).  Every control the simulator applies is first clamped
+into them (:meth:`Limits.clamp`): a robot cannot drive or turn faster than it can, whatever it is sent.
+A control without limits is applied as it comes.  The simulator counts the controls it had to clamp.
 
 Units of the controls (docs/semantics.md, "The live system"): the knowledge predicts changes *per agent
 state cycle*, so ``move-rate`` is a distance per agent cycle and ``turn-rate`` degrees per agent cycle;
@@ -36,6 +43,22 @@ AGENT_RATE = 20.0  # Hz, the agent's state-processing loop: controls are per cyc
 ARRIVAL_MARGIN = 0.25  # as the achievement motive in knowledge/robot2d/motives.lisp
 
 
+UNLIMITED = (-math.inf, math.inf)
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """The robot's control limits ``(lo, hi)``, per agent cycle as the controls."""
+
+    move_rate: tuple[float, float] = UNLIMITED
+    turn_rate: tuple[float, float] = UNLIMITED
+
+    def clamp(self, control: Control) -> Control:
+        """The control the robot can apply: each attribute held within its limits."""
+        (mlo, mhi), (tlo, thi) = self.move_rate, self.turn_rate
+        return Control(min(max(control.move_rate, mlo), mhi), min(max(control.turn_rate, tlo), thi))
+
+
 @dataclass(frozen=True, slots=True)
 class Robot:
     id: str
@@ -45,6 +68,7 @@ class Robot:
     radius: float
     move_rate: float = 0.0  # distance per agent cycle
     turn_rate: float = 0.0  # degrees per agent cycle
+    limits: Limits = Limits()  # what the robot can apply
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +137,12 @@ def format_world(state: WorldState) -> str:
         f"(world (robot ^id {r.id} ^x {number(r.x)} ^y {number(r.y)} ^heading {number(r.heading)}"
         f" ^radius {number(r.radius)} ^move-rate {number(r.move_rate)} ^turn-rate {number(r.turn_rate)})"
     ]
+    bounds = [(a, lim) for a, lim in (("move-rate", r.limits.move_rate), ("turn-rate", r.limits.turn_rate))
+              if lim != UNLIMITED]  # fmt: skip
+    if bounds:
+        lines.append(
+            "       (limits " + " ".join(f"^{a} ({number(lo)} {number(hi)})" for a, (lo, hi) in bounds) + ")"
+        )
     for o in state.objects:
         lines.append(
             f"       (object ^id {o.id} ^type {o.type} ^x {number(o.x)} ^y {number(o.y)}"
@@ -127,6 +157,7 @@ def _world(nodes: list[Node], name: str) -> WorldState:
         raise LanguageError(f"{name}: expected one (world (robot ...) (object ...) ...) form", span)
     form = nodes[0]
     robot: Robot | None = None
+    limits: Limits | None = None
     objects: list[Obj] = []
     seen: dict[str, Span | None] = {}
     errors: list[PugError] = []
@@ -141,8 +172,15 @@ def _world(nodes: list[Node], name: str) -> WorldState:
                 obj = _object(item)
                 objects.append(obj)
                 ident, span = obj.id, item.span
+            elif _is_form(item, "limits"):
+                if limits is not None:
+                    raise LanguageError("a world has one (limits ...) form; this is a second", item.span)
+                limits = _limits(item)
+                continue
             else:
-                raise LanguageError(f"expected (robot ...) or (object ...), got {brief(item)}", item.span)
+                raise LanguageError(
+                    f"expected (robot ...), (limits ...) or (object ...), got {brief(item)}", item.span
+                )
             if ident in seen:
                 raise LanguageError(f"id {ident} is given twice", span)
             seen[ident] = span
@@ -153,6 +191,8 @@ def _world(nodes: list[Node], name: str) -> WorldState:
     if errors:
         raise errors[0] if len(errors) == 1 else ErrorList(errors)
     assert robot is not None
+    if limits is not None:
+        robot = replace(robot, limits=limits)
     return WorldState(robot, tuple(objects))
 
 
@@ -234,6 +274,35 @@ def _robot(form: SList) -> Robot:
     )
 
 
+def _limits(form: SList) -> Limits:
+    """``(limits ^move-rate (LO HI) ^turn-rate (LO HI))``: either or both, LO <= 0 <= HI."""
+    found: dict[str, tuple[float, float]] = {}
+    items = form.items[1:]
+    for i in range(0, len(items), 2):
+        key = items[i]
+        if not isinstance(key, Symbol) or key.name not in ("^move-rate", "^turn-rate"):
+            raise LanguageError(f"limits: expected ^move-rate or ^turn-rate, got {brief(key)}", key.span)
+        attr = key.name[1:]
+        if attr in found:
+            raise LanguageError(f"limits: {key.name} is given twice", key.span)
+        if i + 1 >= len(items):
+            raise LanguageError(f"limits: {key.name} has no (LO HI)", key.span)
+        value = items[i + 1]
+        pair = value.items if isinstance(value, SList) else []
+        if len(pair) != 2 or not all(isinstance(v, Number) for v in pair):
+            raise LanguageError(
+                f"limits: {key.name} expects (LO HI), two numbers, got {brief(value)}", value.span
+            )
+        lo, hi = (float(v.value) for v in pair if isinstance(v, Number))
+        if not lo <= 0.0 <= hi:
+            raise LanguageError(
+                f"limits: {key.name} ({lo:g} {hi:g}) must have LO <= 0 <= HI (a stop is within them)",
+                value.span,
+            )
+        found[attr] = (lo, hi)
+    return Limits(found.get("move-rate", UNLIMITED), found.get("turn-rate", UNLIMITED))
+
+
 def _object(form: SList) -> Obj:
     values, spans = _attrs(form)
     _check(form, values, spans, _OBJECT, set())
@@ -257,7 +326,8 @@ def wrap180(angle: float) -> float:
 def transition(
     state: WorldState, control: Control, dt: float, *, agent_rate: float = AGENT_RATE
 ) -> WorldState:
-    """The state ``dt`` seconds later with ``control`` held throughout (exact unicycle integration).
+    """The state ``dt`` seconds later with ``control``, clamped into the robot's limits, held throughout
+    (exact unicycle integration).
 
     Pure: no clock, no randomness, the input is not changed.
     """
@@ -266,6 +336,7 @@ def transition(
     if not (math.isfinite(control.move_rate) and math.isfinite(control.turn_rate)):
         raise ValueError(f"controls must be finite, got {control}")
     r = state.robot
+    control = r.limits.clamp(control)
     v = control.move_rate * agent_rate  # metres per second
     w = math.radians(control.turn_rate * agent_rate)  # radians per second
     th = math.radians(r.heading)

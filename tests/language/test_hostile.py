@@ -154,7 +154,8 @@ def test_a_nul_inside_a_symbol_is_refused_in_every_reader(tmp_path: Path) -> Non
     assert _headline(lambda: parse_world(f"(world {text})", "w.lisp")).startswith("w.lisp:1:21: ")
     path = tmp_path / "w.world.lisp"
     path.write_bytes(FIGURE1.read_bytes().replace(b"^id O2", b"^id O\x002"))
-    assert _headline(lambda: load_world(path)).startswith(f"{path}:9:")
+    line = 1 + FIGURE1.read_bytes().split(b"^id O2")[0].count(b"\n")
+    assert _headline(lambda: load_world(path)).startswith(f"{path}:{line}:")
 
 
 def test_a_non_utf8_percepts_file_is_located(tmp_path: Path) -> None:

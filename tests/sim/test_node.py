@@ -94,6 +94,46 @@ def test_controls_move_the_robot_then_time_out(sim: tuple[zenoh.Session, SimNode
     assert status.loops["step"]["runs"] > 0
 
 
+def test_controls_beyond_the_robots_limits_are_clamped_counted_and_noted(
+    sim: tuple[zenoh.Session, SimNode],
+) -> None:
+    # Figure 1's world: (limits ^move-rate (-0.2 0.2) ^turn-rate (-6 6))
+    session, node = sim
+    events = Collector(session, T.events)
+    world = Collector(session, T.world)
+    pub = session.declare_publisher(T.control)
+    assert wait_matched(pub)
+    sent = [(0.5, 22.5), (0.1, -30.0), (-0.4, 3.0), (0.1, 2.0)]  # three beyond, the last within
+    seq = 0
+
+    def robot(w: WorldMsg) -> dict[str, Any]:
+        return next(dict(e.attributes) for e in w.items if e.type == "robot")
+
+    for move, turn in sent:
+        for _ in range(3):  # the node applies the latest control on each tick: send until it has
+            pub.put(encode(ControlMsg(seq, time.time(), "R1", {"move-rate": move, "turn-rate": turn},
+                                      publisher=PUB)))  # fmt: skip
+            seq += 1
+        want = (min(max(move, -0.2), 0.2), min(max(turn, -6.0), 6.0))
+
+        def seen(c: Collector, want: tuple[float, float] = want) -> bool:
+            return any((robot(w)["move-rate"], robot(w)["turn-rate"]) == want for w in c.messages(WorldMsg))
+
+        assert world.wait_for(seen)
+    applied = [robot(w) for w in world.messages(WorldMsg)]
+    assert all(-0.2 <= r["move-rate"] <= 0.2 and -6.0 <= r["turn-rate"] <= 6.0 for r in applied)
+    assert events.wait_for(lambda c: "control-unclamped" in _kinds(c))
+    # noted when clamping starts and when it stops (once each, unless a control timeout came between)
+    kinds = [k for k in _kinds(events) if k in ("control-clamped", "control-unclamped")]
+    assert kinds[:2] == ["control-clamped", "control-unclamped"] and len(kinds) % 2 == 0
+    first = next(e for e in events.messages(EventMsg) if e.kind == "control-clamped")
+    assert (first.data["turn-rate"], first.data["applied-turn-rate"]) == (22.5, 6.0)
+    assert (first.data["move-rate"], first.data["applied-move-rate"]) == (0.5, 0.2)
+    # each tick that applied a clamped control is counted: each of the three was applied at least once
+    status = routes.status(session, "R1", "sim")
+    assert status.values["clamped_controls"] == node.env.clamped >= 3
+
+
 def test_liveliness_token(sim: tuple[zenoh.Session, SimNode]) -> None:
     session, _ = sim
     routes.token(session, T.alive_all)

@@ -31,5 +31,12 @@ def test_the_simulator_s_collision_count_is_an_integer_beside_the_list(tmp_path:
     assert summary({"collisions": 3.0}, tmp_path)["sim_collisions"] == 3
 
 
+def test_the_simulator_s_clamped_controls_are_counted(tmp_path: Path) -> None:
+    assert summary({"collisions": 0.0, "clamped_controls": 0.0}, tmp_path)["sim_clamped"] == 0
+    result = summary({"collisions": 0.0, "clamped_controls": 12.0}, tmp_path)
+    assert type(result["sim_clamped"]) is int and result["sim_clamped"] == 12
+
+
 def test_no_answer_from_the_simulator_is_null(tmp_path: Path) -> None:
     assert summary({}, tmp_path)["sim_collisions"] is None
+    assert summary({}, tmp_path)["sim_clamped"] is None

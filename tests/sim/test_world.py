@@ -14,6 +14,7 @@ from pug_agent.errors import PugError
 from pug_agent.knowledge import read_percepts
 from pug_sim.world import (
     Control,
+    Limits,
     arrived,
     events,
     initial_events,
@@ -55,6 +56,23 @@ def test_units_are_per_agent_cycle() -> None:
     s = transition(s, Control(0.0, 1.0), 1.0)
     assert s.robot.heading == pytest.approx(20.0)
     assert s.robot.turn_rate == 1.0 and s.robot.move_rate == 0.0
+
+
+def test_the_world_declares_the_robots_limits_and_transition_clamps_into_them() -> None:
+    s = load_world(FIGURE1)
+    assert s.robot.limits == Limits((-0.2, 0.2), (-6.0, 6.0))
+    fast = transition(s, Control(0.5, 22.5), 1 / 20)  # one agent cycle of what the robot cannot do
+    held = transition(s, Control(0.2, 6.0), 1 / 20)
+    assert fast == held and (fast.robot.move_rate, fast.robot.turn_rate) == (0.2, 6.0)
+    back = transition(s, Control(-1.0, -30.0), 1 / 20)
+    assert (back.robot.move_rate, back.robot.turn_rate) == (-0.2, -6.0)
+    within = transition(s, Control(0.1, -2.5), 1 / 20)
+    assert (within.robot.move_rate, within.robot.turn_rate) == (0.1, -2.5)
+    # a world without (limits ...) applies what it gets
+    free = parse_world("(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 0.15))")
+    assert transition(free, Control(0.5, 22.5), 1 / 20).robot.turn_rate == 22.5
+    only = parse_world("(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 0.15) (limits ^turn-rate (0 3)))")
+    assert only.robot.limits.clamp(Control(9.0, -4.0)) == Control(9.0, 0.0)
 
 
 def test_turning_left_moves_objects_right() -> None:
@@ -131,7 +149,33 @@ BAD = [
     (
         "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1) (wall))",
         "<world>:1:54",
-        "expected (robot ...) or",
+        "expected (robot ...), (limits ...) or (object ...)",
+    ),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)\n (limits ^turn-rate (1 6)))",
+        "<world>:2:21",
+        "^turn-rate (1 6) must have LO <= 0 <= HI",
+    ),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)\n (limits ^turn-rate 6))",
+        "<world>:2:21",
+        "^turn-rate expects (LO HI), two numbers",
+    ),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)\n (limits ^speed (-1 1)))",
+        "<world>:2:10",
+        "expected ^move-rate or ^turn-rate",
+    ),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)\n"
+        " (limits ^turn-rate (-1 1) ^turn-rate (-2 2)))",
+        "<world>:2:28",
+        "^turn-rate is given twice",
+    ),
+    (
+        "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)\n (limits) (limits))",
+        "<world>:2:11",
+        "one (limits ...) form; this is a second",
     ),
     (
         "(world (robot ^id R1 ^x 0 ^y 0 ^heading 0 ^radius 1)\n (object ^id R1 ^type t ^x 1 ^y 0 ^radius 1))",
