@@ -12,10 +12,14 @@
 ;;; while the obstacle is right of the target's direction (or on it), so the
 ;;; robot goes round it on the target's side; avoid-on-right while it is left of
 ;;; it.  An obstacle exactly on the way to the target is passed on its left, so
-;;; the two never compete for it (docs/semantics.md).  Comparing with the
+;;; the two never compete for it there (docs/semantics.md).  Comparing with the
 ;;; target's direction rather than the heading keeps the side once the robot has
 ;;; turned: with the turn rate limited (skills.lisp), Figure 1's swerve round O1
-;;; leaves O2 right of the heading but still left of the way to O3.
+;;; leaves O2 right of the heading but still left of the way to O3.  Each skill
+;;; also applies while the obstacle is more than 10 degrees to the side it keeps
+;;; it on, whatever the target: an obstacle nearly on the way to the target
+;;; (Figure 1's O1) is then not dropped, once the swerve has begun, by a noisy
+;;; reading that puts it a degree on the other side of the target's direction.
 ;;; The turn rate grows with the mismatch and, within 1.5, with nearness, so the
 ;;; nearest obstacle wins when two pull opposite ways.
 
@@ -42,7 +46,7 @@
    :elements ((robot ^id ?r)
               (object ^id ?o ^type obstacle ^angle ?a ^distance ?d)
               (object ^id ?t ^type target ^angle ?ta))
-   :tests    ((<= ?a ?ta) (> ?a -90.0) (< ?d 2.5))
+   :tests    ((or (<= ?a ?ta) (<= ?a -10.0)) (> ?a -90.0) (< ?d 2.5))
    :control  ((robot ^id ?r ^turn-rate (* 30.0 $mismatch (min 1.0 (/ 1.5 ?d)))))
    :target   ((clear-on-left ^id (?r ?o))))
 
@@ -50,6 +54,6 @@
    :elements ((robot ^id ?r)
               (object ^id ?o ^type obstacle ^angle ?a ^distance ?d)
               (object ^id ?t ^type target ^angle ?ta))
-   :tests    ((> ?a ?ta) (< ?a 90.0) (< ?d 2.5))
+   :tests    ((or (> ?a ?ta) (> ?a 10.0)) (< ?a 90.0) (< ?d 2.5))
    :control  ((robot ^id ?r ^turn-rate (* -30.0 $mismatch (min 1.0 (/ 1.5 ?d)))))
    :target   ((clear-on-right ^id (?r ?o)))))
