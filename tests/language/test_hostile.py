@@ -154,7 +154,7 @@ def test_a_nul_inside_a_symbol_is_refused_in_every_reader(tmp_path: Path) -> Non
     assert _headline(lambda: parse_world(f"(world {text})", "w.lisp")).startswith("w.lisp:1:21: ")
     path = tmp_path / "w.world.lisp"
     path.write_bytes(FIGURE1.read_bytes().replace(b"^id O2", b"^id O\x002"))
-    line = next(n for n, t in enumerate(FIGURE1.read_text().splitlines(), 1) if "^id O2" in t)
+    line = 1 + FIGURE1.read_bytes().split(b"^id O2")[0].count(b"\n")
     assert _headline(lambda: load_world(path)).startswith(f"{path}:{line}:")
 
 
