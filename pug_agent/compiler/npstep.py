@@ -24,7 +24,9 @@ import numpy as np
 from pug_agent.compiler.codegen import Lines, Namespace, compile_source
 
 if TYPE_CHECKING:
-    from pug_agent.compiler.columnar import Grounding, GroupRun, Step
+    from pug_agent.compiler.colgrounding import Grounding
+    from pug_agent.compiler.colgroup import GroupRun
+    from pug_agent.compiler.colstep import Step
 
 Arr = np.ndarray[Any, Any]
 StepFn = Callable[[Arr, Arr, float, int], "Step"]
@@ -37,18 +39,17 @@ def _hcat(parts: list[Arr]) -> Arr:
 
 class _Code:
     def __init__(self, g: Grounding) -> None:
-        from pug_agent.compiler import columnar as col
+        from pug_agent.compiler import colgroup, colinstances, colstep
 
         self.g = g
-        self.col = col
         self.ns = ns = Namespace()
         self.body = Lines()
         self.count = 0
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
         for name, obj in (
-            ("_where", np.where), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", col.full),
-            ("_best", col.best), ("_scatter", col.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
-            ("_Step", col.Step), ("_flat", g.flat), ("_slow", g._step),
+            ("_where", np.where), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", colgroup.full),
+            ("_best", colinstances.best), ("_scatter", colgroup.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
+            ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
         ):  # fmt: skip
             ns.helper(name, obj)
 

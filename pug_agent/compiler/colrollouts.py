@@ -1,0 +1,171 @@
+"""Batches of rollouts on the columnar backend: several candidate plans simulated together for
+several steps on one grounding, keeping what the planners need (totals, negative utilities,
+what is still pending, payments, where each plan ended)."""
+
+from __future__ import annotations
+
+from collections.abc import Collection, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from pug_agent.compiler.colgrounding import Grounding
+from pug_agent.frame import Arr, Frame
+from pug_agent.inference import InstanceKey
+from pug_agent.motives import Ledger
+
+if TYPE_CHECKING:
+    from pug_agent.compiler.columnar import ColumnarBackend
+
+
+def rollouts(
+    backend: ColumnarBackend,
+    g: Grounding,
+    include: Arr,
+    horizon: int,
+    ledger: Ledger,
+    until: Collection[InstanceKey] | None,
+    threshold: float,
+    dt: float = 1.0,
+    give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
+    stop_on_goals: bool = True,
+) -> dict[str, Any]:
+    """Simulate ``include.shape[0]`` plans (which intentions, how many times) together."""
+    b = include.shape[0]
+    nk = len(g.ukeys)
+    uindex = {k: i for i, k in enumerate(g.ukeys)}
+    paid = {
+        mi: np.broadcast_to(
+            np.array(
+                [(mi, (g.motive_inst[mi].pred, i)) in ledger.paid for i in g.motive_inst[mi].ids],
+                dtype=bool,
+            ),
+            (b, len(g.motive_inst[mi].ids)),
+        ).copy()
+        for mi in g.motive_order
+    }
+    achievement = {r.index: r.achievement for r in backend.program.motives}
+    focus = (
+        None if until is None else np.array([uindex.get(k, -1) for k in until if k in uindex], dtype=np.int64)
+    )
+    cut_k = np.full(b, -1, dtype=np.int64)
+    cut_floor = np.zeros(b)
+    if give_up is not None:
+        for i, cut in enumerate(give_up):
+            if cut is not None and cut[0] in uindex:
+                cut_k[i], cut_floor[i] = uindex[cut[0]], cut[1]
+    cutting = bool((cut_k >= 0).any())
+    w = np.broadcast_to(g.initial, (b, g.width)).copy()
+    total = np.zeros(b)
+    steps = np.zeros(b, dtype=np.int64)
+    neg_first = np.full((b, nk), -1, dtype=np.int64)
+    neg_total = np.zeros((b, nk))
+    applicable = np.zeros((b, include.shape[1]), dtype=bool)
+    pending_end = np.zeros((b, nk), dtype=bool)
+    alive = np.ones(b, dtype=bool)
+    gave_up = np.zeros(b, dtype=bool)
+    final_w = w.copy()
+    final_paid = {mi: p.copy() for mi, p in paid.items()}
+    step = g.fused()[1]
+    plan = [(mi, g.ukey_of[mi], achievement[mi]) for mi in g.motive_order]
+    everyone = True
+    ran = 0
+    pending = pending_end
+    with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+        for t in range(horizon):
+            st = step(w, include, threshold, b)
+            util = np.zeros((b, nk))
+            pending = np.zeros((b, nk), dtype=bool)
+            new_paid = {}
+            for mi, uk, achieving in plan:
+                u, exists, _, _ = st.motives[mi]
+                if not len(uk):
+                    new_paid[mi] = paid[mi]
+                    continue
+                if achieving:
+                    before = paid[mi]
+                    pays = exists & (u != 0.0) & ~before
+                    pending[:, uk] |= exists & (u == 0.0) & ~before
+                    util[:, uk] += np.where(pays, u, 0.0)
+                    new_paid[mi] = before | pays
+                else:
+                    util[:, uk] += np.where(exists, u * dt if dt != 1.0 else u, 0.0)
+                    new_paid[mi] = paid[mi]
+            nxt = st.next if dt == 1.0 else st.wc + (st.next - st.wc) * dt
+            if everyone:  # no row has stopped yet
+                applicable |= st.applicable
+                total += util.sum(axis=1)
+                neg = util < 0.0
+            else:
+                applicable |= st.applicable & alive[:, None]
+                total = np.where(alive, total + util.sum(axis=1), total)
+                neg = (util < 0.0) & alive[:, None]
+            if neg.any():
+                neg_total += np.where(neg, util, 0.0)
+                neg_first = np.where(neg & (neg_first < 0), t, neg_first)
+            paid = new_paid
+            stop: Arr | None = None
+            if stop_on_goals:
+                left = pending if focus is None else pending[:, focus]
+                stop = np.logical_not(left.any(axis=1))
+            if cutting:
+                floor = neg_total[np.arange(b), np.maximum(cut_k, 0)]
+                quit_ = (cut_k >= 0) & (floor <= cut_floor)
+                if not everyone:
+                    quit_ &= alive
+                gave_up |= quit_
+                stop = quit_ if stop is None else stop | quit_
+            w = nxt
+            ran = t + 1
+            if stop is not None:
+                if not everyone:
+                    stop &= alive
+                if stop.any():  # these rows end here, with this step's outcome
+                    rows = np.flatnonzero(stop)
+                    final_w[rows] = nxt[rows]
+                    steps[rows] = ran
+                    pending_end[rows] = pending[rows]
+                    for mi in paid:
+                        final_paid[mi][rows] = paid[mi][rows]
+                    alive = alive & ~stop
+                    everyone = False
+                    if not alive.any():
+                        break
+    if ran and alive.any():  # the rows that ran to the horizon
+        rows = np.flatnonzero(alive)
+        final_w[rows] = w[rows]
+        steps[rows] = ran
+        pending_end[rows] = pending[rows]
+        for mi in paid:
+            final_paid[mi][rows] = paid[mi][rows]
+    return {
+        "total": total,
+        "steps": steps,
+        "neg_first": neg_first,
+        "neg_total": neg_total,
+        "applicable": applicable,
+        "pending": pending_end,
+        "final_w": final_w,
+        "paid": final_paid,
+        "alive": alive,
+        "gave_up": gave_up,
+    }
+
+
+def percepts_at(g: Grounding, row: Arr) -> Frame:
+    """The percepts with the numbers of one row of the working array (controls written on)."""
+    numbers = {}
+    controlled = {(t, a) for t, a, _ in g.control_cols}
+    for t, src in g.sources.items():
+        if t not in g.frame.tables:
+            continue
+        table = g.frame.tables[t]
+        for a, (start, present) in src.numbers.items():
+            if (t, a) in controlled:
+                present = np.ones(src.n, dtype=bool)
+            values = row[start : start + src.n]
+            if a in table.numbers:
+                numbers[(t, a)] = np.where(present, values, table.numbers[a])
+            elif present.any():
+                numbers[(t, a)] = np.where(present, values, np.nan)
+    return g.frame.with_numbers(numbers)
