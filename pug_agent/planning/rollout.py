@@ -14,10 +14,12 @@ from __future__ import annotations
 import time
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
+from pug_agent.compiler import pyrollout
+from pug_agent.compiler.colgrounding import Grounding
 from pug_agent.compiler.ground import Unsupported
 from pug_agent.cycle import Interpreter, columnar_backend
 from pug_agent.inference import InstanceKey
@@ -156,7 +158,8 @@ class BatchEvaluator:
         self.fallback = InterpreterEvaluator(interpreter)
         self.min_batch = min_batch
         self.fallbacks = 0  # calls the columnar backend could not run
-        self.small = 0  # calls too small to batch
+        self.small = 0  # calls too small to batch: each plan a generated scalar rollout
+        self.careful = 0  # plans whose generated rollout raised: simulated on the columnar backend
         self.last_unsupported = ""
 
     def rollouts(
@@ -172,9 +175,6 @@ class BatchEvaluator:
     ) -> list[Rollout]:
         if not plans:
             return []
-        if len(plans) * len(percepts) < self.min_batch:
-            self.small += 1
-            return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
         self.interpreter.execution.check([i for p in plans for i in p])
         union = list(dict.fromkeys(i for p in plans for i in p))
         try:
@@ -188,36 +188,57 @@ class BatchEvaluator:
         for b, p in enumerate(plans):
             for i in p:
                 include[b, index[i]] += 1.0
-        out = self.backend.rollouts(
-            g, include, horizon, ledger, until, self.interpreter.threshold, dt, give_up
-        )
-        rollouts = []
+        threshold = self.interpreter.threshold
+        if len(plans) * len(percepts) < self.min_batch:
+            self.small += 1
+            rollouts = []
+            for b, plan in enumerate(plans):
+                cut = give_up[b] if give_up is not None else None
+                try:
+                    out = pyrollout.rollout(g, include[b], horizon, ledger, until, threshold, dt, cut)
+                except pyrollout.ERRORS:  # the columnar backend evaluates the failing rules carefully
+                    self.careful += 1
+                    out = self.backend.rollouts(
+                        g, include[b : b + 1], horizon, ledger, until, threshold, dt, [cut]
+                    )
+                rollouts.append(self._rollout(g, out, 0, plan, index, ledger, budget))
+            return rollouts
+        out = self.backend.rollouts(g, include, horizon, ledger, until, threshold, dt, give_up)
+        return [self._rollout(g, out, b, plan, index, ledger, budget) for b, plan in enumerate(plans)]
+
+    def _rollout(
+        self,
+        g: Grounding,
+        out: dict[str, Any],
+        b: int,
+        plan: Plan,
+        index: dict[Intention, int],
+        ledger: Ledger,
+        budget: Budget,
+    ) -> Rollout:
+        """Row ``b`` of a batch's outcome as a rollout."""
         keys = g.ukeys
-        for b, plan in enumerate(plans):
-            firsts = out["neg_first"][b]
-            negative = {
-                keys[k]: (int(firsts[k]), float(out["neg_total"][b, k])) for k in np.flatnonzero(firsts >= 0)
-            }
-            pending = {keys[k] for k in np.flatnonzero(out["pending"][b])}
-            applicable = {i for i in plan if out["applicable"][b, index[i]]}
-            paid = set(ledger.paid)
-            for mi, got in out["paid"].items():
-                inst = g.motive_inst[mi]
-                for k in np.flatnonzero(got[b]):
-                    paid.add((mi, (inst.pred, inst.ids[int(k)])))
-            rollouts.append(
-                Rollout(
-                    tuple(plan),
-                    float(out["total"][b]),
-                    int(out["steps"][b]),
-                    negative,
-                    pending,
-                    applicable,
-                    self.backend.percepts_at(g, out["final_w"][b]),
-                    Ledger(paid),
-                    "gave up" if out["gave_up"][b] else ("horizon" if out["alive"][b] else "goals"),
-                )
-            )
-            budget.steps += int(out["steps"][b])
-            budget.sims += 1
-        return rollouts
+        firsts = out["neg_first"][b]
+        negative = {
+            keys[k]: (int(firsts[k]), float(out["neg_total"][b, k])) for k in np.flatnonzero(firsts >= 0)
+        }
+        pending = {keys[k] for k in np.flatnonzero(out["pending"][b])}
+        applicable = {i for i in plan if out["applicable"][b, index[i]]}
+        paid = set(ledger.paid)
+        for mi, got in out["paid"].items():
+            inst = g.motive_inst[mi]
+            for k in np.flatnonzero(got[b]):
+                paid.add((mi, (inst.pred, inst.ids[int(k)])))
+        budget.steps += int(out["steps"][b])
+        budget.sims += 1
+        return Rollout(
+            tuple(plan),
+            float(out["total"][b]),
+            int(out["steps"][b]),
+            negative,
+            pending,
+            applicable,
+            self.backend.percepts_at(g, out["final_w"][b]),
+            Ledger(paid),
+            "gave up" if out["gave_up"][b] else ("horizon" if out["alive"][b] else "goals"),
+        )

@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from pug_agent.cli import main
-from pug_agent.compiler import ir
+from pug_agent.compiler import ir, pyrollout
 from pug_agent.compiler.codegen import (
     ATTRIBUTES,
     GENERATED,
@@ -78,10 +78,13 @@ def test_every_repository_knowledge_base_generates_only_checked_tokens(paths) ->
 
 
 def columnar_sources(kb, percepts, intentions) -> list[str]:  # type: ignore[no-untyped-def]
-    """Every source the columnar backend generates for a scene: its kernels, a simulated step."""
+    """Every source the columnar backend generates for a scene: its kernels, a simulated step,
+    and a rollout of one plan in generated scalar code on its grounding."""
     backend = ColumnarBackend(kb.program())
     g = backend.ground(percepts, intentions, steps=True)
-    return [k.source for k in backend._kernels.values()] + [g.fused()[0]]
+    kernels = [k.source for k in backend._kernels.values()]
+    rollouts = [pyrollout.rollout_function(g, dt)[0] for dt in (1.0, 0.5)]
+    return [*kernels, *rollouts, g.fused()[0]]
 
 
 SCENES = [
@@ -95,7 +98,7 @@ def test_the_columnar_backend_generates_only_checked_tokens(kb_path, scene: str,
     kb = load(kb_path)
     percepts = read_percepts(kb_path / "scenes" / f"{scene}.percepts.lisp")
     sources = columnar_sources(kb, percepts, parse_intentions(plan))
-    assert len(sources) >= 2 and sources[-1].startswith("def stp(")
+    assert len(sources) >= 4 and sources[-1].startswith("def stp(") and sources[-2].startswith("def rol(")
     names = knowledge_names(kb.program())
     for source in sources:
         check_tokens(source)

@@ -131,7 +131,7 @@ def test_a_backend_that_computes_one_operation_differently_is_caught() -> None:
     assert caught > 0
 
 
-ROLLOUTS = {"batched": 0, "worlds": 0}
+ROLLOUTS = {"batched": 0, "worlds": 0, "generated": 0, "careful": 0}
 
 
 @settings(
@@ -144,20 +144,43 @@ ROLLOUTS = {"batched": 0, "worlds": 0}
 def test_batched_rollouts_agree_with_one_plan_after_another(
     world: World, data: st.DataObject, threshold: float
 ) -> None:
+    ROLLOUTS["worlds"] += 1
+    ROLLOUTS["batched"] += compare_rollouts(world, data, threshold, min_batch=1)
+
+
+@settings(
+    max_examples=250,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(world=worlds(exact=True, names=False), data=st.data(), threshold=st.sampled_from([0.5, 0.3]))
+def test_generated_scalar_rollouts_agree_with_one_plan_after_another(
+    world: World, data: st.DataObject, threshold: float
+) -> None:
+    # every call too small to batch: each plan one generated rollout (pyrollout), the columnar
+    # backend where its code raises
+    ROLLOUTS["generated"] += compare_rollouts(world, data, threshold, min_batch=10**9)
+
+
+def compare_rollouts(world: World, data: st.DataObject, threshold: float, min_batch: int) -> int:
     from pug_agent.cycle import Interpreter
     from pug_agent.planning.rollout import BatchEvaluator, Budget, InterpreterEvaluator
 
     interp = Interpreter(loads(world.text), threshold)
     rnd = data.draw(st.randoms(use_true_random=False))
-    ROLLOUTS["worlds"] += 1
+    compared = 0
     for _ in range(2):
         percepts = scene(rnd, names=False)
         pool = intentions(rnd, world) or intentions(rnd, world)
         plans = [tuple(i for i in pool if rnd.random() < 0.6) for _ in range(rnd.randint(1, 4))]
-        batch = BatchEvaluator(interp, min_batch=1)
-        got = batch.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6))
-        want = InterpreterEvaluator(interp).rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6))
-        ROLLOUTS["batched"] += len(plans) if not batch.fallbacks else 0
+        dt = rnd.choice((1.0, 1.0, 0.5))
+        batch = BatchEvaluator(interp, min_batch=min_batch)
+        got = batch.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6), dt)
+        one = InterpreterEvaluator(interp)
+        want = one.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6), dt)
+        compared += len(plans) if not batch.fallbacks else 0
+        ROLLOUTS["careful"] += batch.careful
         for x, y in zip(want, got, strict=True):
             assert x.plan == y.plan and x.steps == y.steps and x.stopped == y.stopped, (x, y)
             assert math.isclose(x.utility, y.utility, rel_tol=1e-9, abs_tol=1e-9), (x.utility, y.utility)
@@ -171,8 +194,12 @@ def test_batched_rollouts_agree_with_one_plan_after_another(
                 assert e.key == f.key and e.attrs.keys() == f.attrs.keys(), (e, f)
                 for k, v in e.attrs.items():
                     assert v == f.attrs[k] or math.isclose(v, f.attrs[k], rel_tol=1e-9, abs_tol=1e-9), (e, f)
+    return compared
 
 
 def test_the_rollout_comparison_covered_enough_plans() -> None:
     if ROLLOUTS["worlds"]:
         assert ROLLOUTS["batched"] >= 300, ROLLOUTS
+    if ROLLOUTS["generated"]:
+        assert ROLLOUTS["generated"] >= 300, ROLLOUTS
+        assert ROLLOUTS["careful"] > 0, ROLLOUTS  # generated code that raised, handed on
