@@ -28,6 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from pug_agent.compiler import pyrollout  # noqa: E402
 from pug_agent.cycle import Interpreter, columnar_backend  # noqa: E402
 from pug_agent.knowledge import load, parse_percepts, read_percepts  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
@@ -184,11 +185,23 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     assert python_loop(steps) == want, (python_loop(steps), want)
     rows = []
     t = best_of(lambda: simulate(interp, percepts, intentions, steps, stop_on_goals=False), runs)
-    rows.append(("scalar backend", 1, steps / t))
+    rows.append(("scalar backend (simulate)", 1, steps / t))
+    backend = columnar_backend(interp.kb)
+    g = backend.ground(percepts, intentions, steps=True)
+    t0 = time.perf_counter()
+    pyrollout.rollout_function(g, 1.0)
+    t_gen = time.perf_counter() - t0
+    one = [1.0] * len(intentions)
+
+    def generated() -> dict[str, object]:
+        return pyrollout.rollout(g, one, steps, Ledger(), None, interp.threshold, stop_on_goals=False)
+
+    assert generated()["total"][0] == want  # type: ignore[index]
+    t = best_of(generated, runs)
+    rows.append(("generated scalar rollout", 1, steps / t))
     t = best_of(lambda: python_loop(steps), runs)
     py_rate = steps / t
     rows.append(("hand-written Python loop", 1, py_rate))
-    backend = columnar_backend(interp.kb)
     for b in (1, 16, 64, 256):
         g = backend.ground(percepts, intentions, steps=True)
         include = np.ones((b, len(intentions)))
@@ -208,12 +221,13 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     for name, b, rate in rows:
         if name == "columnar batch":
             ratio = f"{hand[b] / rate:>12.1f}x"
-        elif name == "scalar backend":
+        elif name in ("scalar backend (simulate)", "generated scalar rollout"):
             ratio = f"{py_rate / rate:>12.1f}x"
         else:
             ratio = ""
         print(f"  {name:<28} {b:>6} {rate:>12,.0f} {ratio:>13}")
     print("  (vs hand loop: how many times faster the hand-written loop of the same kind and batch is)")
+    print(f"  (the generated rollout's code, made once per grounding: {1e3 * t_gen:.1f} ms)")
 
 
 def section3(interp: Interpreter, runs: int) -> None:

@@ -20,6 +20,7 @@ import math
 import re
 import tokenize
 from collections.abc import Mapping
+from types import CodeType
 from typing import Any
 
 from pug_agent.errors import InternalError
@@ -121,35 +122,83 @@ class Lines:
         return "".join(out)
 
 
+def _name_ok(text: str, allowed: frozenset[str]) -> bool:
+    return (
+        text in KEYWORDS
+        or text in PYTHON_NAMES
+        or text in ATTRIBUTES
+        or text in allowed
+        or GENERATED.fullmatch(text) is not None
+    )
+
+
+def _number_ok(text: str) -> bool:
+    if _SMALL_INT.fullmatch(text):
+        return True
+    try:
+        value = float(text)
+    except ValueError:
+        return False
+    return math.isfinite(value) and repr(value) == text
+
+
+# A source made only of spaces, newlines, ASCII names, plain decimal numbers and these operators
+# is cut into the very tokens Python's tokenizer makes of it: a number is never followed by a
+# letter, digit, dot or underscore (no 0x10, 1j, 1_0, 1.e5), a dot always starts an attribute
+# (never .5), and every operator here is one of Python's.  Anything else (a quote, a hash, a
+# backslash, a tab, any other character) leaves the source to the tokenizer itself.
+_PLAIN = re.compile(
+    r"(?P<ws>[ \n]+)"
+    r"|(?P<name>[A-Za-z_][A-Za-z0-9_]*)"
+    r"|(?P<num>[0-9]+(?:\.[0-9]+)?(?:e[-+]?[0-9]+)?)(?![A-Za-z0-9_.])"
+    r"|(?P<op>==|!=|<=|>=|//|\*\*|\+=|-=|\*=|/=|[-()\[\]{}:,+*/%<>=]|\.(?=[A-Za-z_]))"
+)
+
+
+def _plain_tokens(source: str, allowed: frozenset[str]) -> bool:
+    """Check ``source`` with :data:`_PLAIN` when it is made of such tokens only (True: checked;
+    False: it holds something else, for the tokenizer to look at); raise as :func:`check_tokens`."""
+    pos, end = 0, len(source)
+    match = _PLAIN.match
+    while pos < end:
+        m = match(source, pos)
+        if m is None:
+            return False
+        kind = m.lastgroup
+        text = m.group()
+        if (kind == "name" and not _name_ok(text, allowed)) or (kind == "num" and not _number_ok(text)):
+            token = "NAME" if kind == "name" else "NUMBER"
+            raise InternalError(f"generated source holds a token it must not: {token} {text!r}")
+        pos = m.end()
+    return True
+
+
 def check_tokens(source: str, allowed: frozenset[str] = frozenset()) -> None:
     """Raise :class:`InternalError` unless every token of ``source`` is one generated code may hold:
     one of :data:`KEYWORDS`, an operator, one of :data:`PYTHON_NAMES` or ``allowed``, a generated identifier,
-    the repr of a finite float or a small whole number.  No strings, no comments."""
+    the repr of a finite float or a small whole number.  No strings, no comments.
+
+    Sources of plain tokens only (as generated code is) are cut with one regular expression
+    (:data:`_PLAIN`), several times faster than the tokenizer and giving the same tokens; any
+    other source goes through :mod:`tokenize`."""
+    if _plain_tokens(source, allowed):
+        return
     for tok in tokenize.generate_tokens(io.StringIO(source).readline):
         kind, text = tok.type, tok.string
         if kind in (tokenize.NEWLINE, tokenize.NL, tokenize.INDENT, tokenize.DEDENT, tokenize.ENDMARKER):
             continue
         if kind == tokenize.OP:
             continue
-        if kind == tokenize.NAME:
-            if (
-                text in KEYWORDS
-                or text in PYTHON_NAMES
-                or text in ATTRIBUTES
-                or text in allowed
-                or GENERATED.fullmatch(text)
-            ):
-                continue
-        elif kind == tokenize.NUMBER:
-            if _SMALL_INT.fullmatch(text):
-                continue
-            try:
-                value = float(text)
-            except ValueError:
-                value = math.nan
-            if math.isfinite(value) and repr(value) == text:
-                continue
+        name_ok = kind == tokenize.NAME and _name_ok(text, allowed)
+        if name_ok or (kind == tokenize.NUMBER and _number_ok(text)):
+            continue
         raise InternalError(f"generated source holds a token it must not: {tokenize.tok_name[kind]} {text!r}")
+
+
+# Checked and compiled sources, by their text: the same source (a knowledge base loaded again, a
+# plan's rollout on a scene of the same shape) is checked and compiled once.
+_COMPILED: dict[str, CodeType] = {}
+_COMPILED_MAX = 256
 
 
 def compile_source(source: str, namespace: Mapping[str, Any], filename: str) -> dict[str, Any]:
@@ -158,8 +207,13 @@ def compile_source(source: str, namespace: Mapping[str, Any], filename: str) -> 
     The source is checked token by token first (:func:`check_tokens`); the knowledge never
     reaches here as text, only as the constants in ``namespace``.
     """
-    check_tokens(source)
+    code = _COMPILED.get(source)
+    if code is None or code.co_filename != filename:
+        check_tokens(source)
+        code = compile(source, filename, "exec")  # generated from the checked IR, tokens checked
+        if len(_COMPILED) >= _COMPILED_MAX:
+            _COMPILED.clear()
+        _COMPILED[source] = code
     scope = dict(namespace)
-    code = compile(source, filename, "exec")  # generated from the checked IR, tokens checked
     exec(code, scope)  # definitions only: nothing runs but def statements
     return scope

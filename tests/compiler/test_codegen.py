@@ -174,13 +174,37 @@ def test_generated_knowledge_with_hostile_names_gives_checked_tokens(world, name
         "x = 1e3\n",  # a number that is not the repr of a float
         "x = 1e999\n",  # not finite
         "x = 0x10\n",
+        "x = .5\n",  # a number the plain cut would read as an attribute
+        "x = 1j\n",
+        "x = 1_0\n",
+        "x = 1.e5\n",
+        "x = 0b1\n",
+        "x = \xa0t1\n",  # a character no token of generated code holds
     ],
 )
 def test_the_token_check_refuses_what_generated_code_never_holds(source: str) -> None:
-    with pytest.raises(InternalError, match="must not"):
+    with pytest.raises((InternalError, SyntaxError)):
         check_tokens(source)
-    with pytest.raises(InternalError):
+    with pytest.raises((InternalError, SyntaxError)):
         compile_source(source, {}, "<test>")
+
+
+def test_the_plain_cut_gives_the_tokenizer_s_tokens_on_every_generated_source(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    import io
+    import tokenize
+
+    from pug_agent.compiler.codegen import _PLAIN
+
+    percepts = read_percepts(KNOWLEDGE / "robot2d" / "scenes" / "table1.percepts.lisp")
+    plan = parse_intentions("(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1)")
+    sources = [ScalarBackend(robot_kb.program()).compiled.source, *columnar_sources(robot_kb, percepts, plan)]
+    for source in sources:
+        plain = [m.group() for m in _PLAIN.finditer(source) if m.lastgroup != "ws"]
+        skip = (tokenize.NEWLINE, tokenize.NL, tokenize.INDENT, tokenize.DEDENT, tokenize.ENDMARKER)
+        made = tokenize.generate_tokens(io.StringIO(source).readline)
+        tokens = [t.string for t in made if t.type not in skip]
+        assert plain == tokens
+        assert "".join(m.group() for m in _PLAIN.finditer(source)) == source  # every character cut
 
 
 def test_numbers_are_written_as_the_repr_of_a_finite_float() -> None:

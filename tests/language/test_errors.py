@@ -110,7 +110,7 @@ def test_only_the_code_generator_compiles_and_runs_source() -> None:
             ):
                 rel = path.relative_to(package).as_posix()
                 found.append((rel, owner.get(node, "<module>"), node.func.id))
-    assert found == [
+    assert sorted(found) == [
         ("compiler/codegen.py", "compile_source", "compile"),
         ("compiler/codegen.py", "compile_source", "exec"),
     ]
