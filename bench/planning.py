@@ -157,6 +157,13 @@ def numpy_loop(steps: int, b: int) -> np.ndarray:
 # --------------------------------------------------------------------------- the benchmark
 
 
+def cold() -> None:
+    """Forget the generated code made so far, as a process planning for the first time has none."""
+    from pug_agent.compiler import codegen
+
+    codegen._COMPILED.clear()
+
+
 def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     print("== 1. plan Figure 1 (Table 1(b) percepts)")
     mp = plan_motion(interp, percepts)
@@ -165,10 +172,12 @@ def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
         lambda: plan_motion(interp, percepts, evaluator=BatchEvaluator(interp, min_batch=1)), runs
     )
     t_interp = best_of(lambda: plan_motion(interp, percepts, evaluator=InterpreterEvaluator(interp)), runs)
+    t_cold = best_of(lambda: (cold(), plan_motion(interp, percepts)), 1)
     print(f"  plan: {' '.join(str(i) for i in mp.intentions)}; utility {mp.utility:+.1f}")
     print(f"  {'evaluator':<46} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
     rows = (
         (f"default (batch from {MIN_BATCH} candidates x percepts)", t_default),
+        ("default, code not yet made (the first plan)", t_cold),
         ("columnar batch always", t_batch),
         ("scalar backend always", t_interp),
     )
@@ -214,12 +223,15 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
         assert np.all(numpy_loop(steps, b) == want)
         t = best_of(run, runs)
         rows.append(("columnar batch", b, b * steps / t))
+        if b > 1:
+            t = best_of(lambda b=b: [generated() for _ in range(b)], max(1, runs // 2))
+            rows.append(("generated, one after another", b, b * steps / t))
         t = best_of(lambda b=b: numpy_loop(steps, b), runs)
         rows.append(("hand-written numpy loop", b, b * steps / t))
     print(f"  {'simulator':<28} {'batch':>6} {'steps/s':>12} {'vs hand loop':>13}")
     hand = {b: r for name, b, r in rows if name == "hand-written numpy loop"}
     for name, b, rate in rows:
-        if name == "columnar batch":
+        if name in ("columnar batch", "generated, one after another"):
             ratio = f"{hand[b] / rate:>12.1f}x"
         elif name in ("scalar backend (simulate)", "generated scalar rollout"):
             ratio = f"{py_rate / rate:>12.1f}x"

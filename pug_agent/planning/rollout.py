@@ -141,11 +141,12 @@ class InterpreterEvaluator:
         return out
 
 
-# A batch step costs about as much as three or four scalar cycles of a small scene whatever the
-# batch size, and a batch runs until its longest candidate stops: with fewer than this many
-# candidates x percepts, the scalar backend, one plan after another, is as fast or faster
-# (measured on the motion planner's rounds of bench/planning.py, sections 1 and 3).
-MIN_BATCH = 32
+# A columnar batch step costs some 200 microseconds whatever the batch size, plus about a third of
+# a microsecond per candidate x percept; a generated scalar rollout about half a microsecond per
+# percept per step, and a batch runs until its longest candidate stops: with fewer than this many
+# candidates x percepts, generated rollouts one plan after another are as fast or faster
+# (measured by bench/planning.py, section 2: batches of 16, 64 and 256 candidates of 4 percepts).
+MIN_BATCH = 768
 
 
 class BatchEvaluator:
