@@ -38,6 +38,16 @@ RolloutFn = Callable[..., tuple[Any, ...]]
 ERRORS = (ArithmeticError, ValueError, TypeError, KeyError, IndexError, RecursionError)
 
 
+ALWAYS = None  # a column every plan's step reads
+
+
+def _needed(need: dict[int, frozenset[int] | None], cols: set[int], who: frozenset[int] | None) -> None:
+    """Note that ``who`` (ALWAYS, or these intentions) read columns ``cols``."""
+    for c in cols:
+        have = need.get(c, frozenset())
+        need[c] = ALWAYS if (have is ALWAYS or who is ALWAYS) else have | who
+
+
 def _col(g: Gather, j: int) -> int:
     kind, x = g
     if kind == "col":
@@ -142,23 +152,23 @@ class _Roll:
     def step(self) -> tuple[Lines, list[str], list[str], list[tuple[int, int, bool, str]]]:
         g = self.g
         body = Block()
-        need: set[int] = set()
-        # what the motives, the included skills and the processes read
+        # who reads each column: ALWAYS (motives, processes, what they need), else the intentions
+        # whose skills (and what those need) read it: computed only for plans that include one
+        need: dict[int, frozenset[int] | None] = {}
         skill_matches: list[tuple[GroupRun, list[int]]] = []
-        for run, _ in g.skills:
+        for run, which in g.skills:
             keep = [j for j in range(run.n) if run.members[0].static[j]]
             skill_matches.append((run, keep))
             for j in keep:
-                need |= self._reads(run, 0, j)
                 assert run.mismatch is not None
-                need.add(_col(run.mismatch, j))
+                _needed(need, {*self._reads(run, 0, j), _col(run.mismatch, j)}, frozenset({int(which[j])}))
         for group in (g.motives, g.processes):
             for run in group:
                 for mi, mem in enumerate(run.members):
                     for j in np.flatnonzero(mem.static).tolist():
-                        need |= self._reads(run, mi, j)
+                        _needed(need, self._reads(run, mi, j), ALWAYS)
         # concepts, last level first: an instance is computed if something reads its columns
-        plan: list[list[tuple[str, int, list[tuple[GroupRun, int, int]]]]] = []
+        plan: list[list[tuple[str, int, list[tuple[GroupRun, int, int]], frozenset[int] | None]]] = []
         for runs in reversed(g.concepts):
             contributions: dict[str, dict[int, list[tuple[GroupRun, int, int]]]] = {}
             for run in runs:
@@ -170,20 +180,28 @@ class _Roll:
                         i = int(of[j])
                         if i >= 0:
                             contributions.setdefault(mem.rule.name, {}).setdefault(i, []).append((run, mi, j))
-            level: list[tuple[str, int, list[tuple[GroupRun, int, int]]]] = []
+            level: list[tuple[str, int, list[tuple[GroupRun, int, int]], frozenset[int] | None]] = []
             for pred, by_inst in contributions.items():
                 vcol, ecol, acols = g.inst_blocks[pred]
                 for i, cands in sorted(by_inst.items()):
-                    cols = {vcol + i, ecol + i, *(c + i for c in acols.values())}
-                    if cols & need:
-                        level.append((pred, i, cands))
-                        for run, mi, j in cands:
-                            need |= self._reads(run, mi, j)
+                    cols = [vcol + i, ecol + i, *(c + i for c in acols.values())]
+                    readers = [need[c] for c in cols if c in need]
+                    if not readers:
+                        continue
+                    who = ALWAYS if any(r is ALWAYS for r in readers) else frozenset().union(*readers)  # type: ignore[arg-type]  # no reader is ALWAYS on this branch
+                    level.append((pred, i, cands, who))
+                    for run, mi, j in cands:
+                        _needed(need, self._reads(run, mi, j), who)
             plan.append(level)
         plan.reverse()
         for level in plan:
-            for pred, i, cands in level:
-                self._instance(pred, i, cands, body)
+            for pred, i, cands, who in level:
+                if who is ALWAYS:
+                    self._instance(pred, i, cands, body)
+                else:
+                    guarded = body.child()
+                    body.nest("if " + " or ".join(f"i{n} > 0.0" for n in sorted(who)) + ":", guarded)
+                    self._instance(pred, i, cands, guarded)
         # motives: utilities per utility instance, what is still pending
         nk = len(g.ukeys)
         util: list[list[str]] = [[] for _ in range(nk)]

@@ -46,6 +46,10 @@ from pug_agent.planning.trace import Candidate, Trace, show_key, show_plan
 from pug_agent.simulation import outstanding
 from pug_agent.skills import Intention, intentions_for
 
+# The intentions about every instance with a utility at the start are grounded together once per
+# planning call when there are at most this many (the rounds' candidates are such intentions).
+MAX_POOL = 64
+
 
 @dataclass(frozen=True)
 class MotionParams:
@@ -133,7 +137,13 @@ def plan_motion(
     budget = budget or Budget(params.seconds, params.max_steps).start()
     steps0 = budget.steps
     kb = interpreter.kb
-    all_goals = goal_keys(interpreter, percepts, ledger)
+    start = interpreter.cycle(percepts, (), ledger, record=False)
+    all_goals = [g.key for g in outstanding(start)]
+    # the candidates of every round are intentions about instances with a utility: ground them once
+    keys = sorted(start.utilities, key=show_key)
+    pool = list(dict.fromkeys(i for k in keys for i in intentions_about(kb, k)))
+    if len(pool) <= MAX_POOL:
+        evaluator.prepare(percepts, pool)
     focus = [g for g in all_goals if goals is None or g in goals]
     until = set(focus)
     trace = Trace(

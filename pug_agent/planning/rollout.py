@@ -79,6 +79,11 @@ class Budget:
 class Evaluator(Protocol):
     interpreter: Interpreter
 
+    def prepare(self, percepts: Sequence[Entity], intentions: Sequence[Intention]) -> None:
+        """The intentions the plans of the calls to come from ``percepts`` will mostly be made of
+        (a hint: a plan may hold others)."""
+        ...
+
     def rollouts(
         self,
         percepts: Sequence[Entity],
@@ -99,6 +104,9 @@ class InterpreterEvaluator:
 
     def __init__(self, interpreter: Interpreter) -> None:
         self.interpreter = interpreter
+
+    def prepare(self, percepts: Sequence[Entity], intentions: Sequence[Intention]) -> None:
+        del percepts, intentions  # one plan after another: nothing to make ahead
 
     def rollouts(
         self,
@@ -162,6 +170,31 @@ class BatchEvaluator:
         self.small = 0  # calls too small to batch: each plan a generated scalar rollout
         self.careful = 0  # plans whose generated rollout raised: simulated on the columnar backend
         self.last_unsupported = ""
+        # the percepts of the calls to come, the intentions to ground with, and that grounding
+        self._pool: tuple[Sequence[Entity], list[Intention], Grounding | None] | None = None
+        self.groundings = 0  # groundings made
+
+    def prepare(self, percepts: Sequence[Entity], intentions: Sequence[Intention]) -> None:
+        """Ground the calls from ``percepts`` with ``intentions`` (and what their plans add), once:
+        rounds of one planning call then share one grounding and its generated code."""
+        self._pool = (percepts, list(dict.fromkeys(intentions)), None)
+
+    def _ground(
+        self, percepts: Sequence[Entity], union: list[Intention]
+    ) -> tuple[Grounding, list[Intention]]:
+        pool = self._pool
+        if pool is not None and pool[0] is percepts:
+            known, g = pool[1], pool[2]
+            have = set(known)
+            extra = [i for i in union if i not in have]
+            if g is None or extra:
+                known = known + extra
+                g = self.backend.ground(percepts, known, steps=True)
+                self.groundings += 1
+                self._pool = (percepts, known, g)
+            return g, known
+        self.groundings += 1
+        return self.backend.ground(percepts, union, steps=True), union
 
     def rollouts(
         self,
@@ -179,7 +212,7 @@ class BatchEvaluator:
         self.interpreter.execution.check([i for p in plans for i in p])
         union = list(dict.fromkeys(i for p in plans for i in p))
         try:
-            g = self.backend.ground(percepts, union, steps=True)
+            g, union = self._ground(percepts, union)
         except Unsupported as exc:
             self.fallbacks += 1
             self.last_unsupported = str(exc)

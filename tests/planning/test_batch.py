@@ -27,11 +27,11 @@ PLANS = [
 ]
 
 
-def _compare(interp, percepts, plans, horizon=250, ledger=None, until=None):  # type: ignore[no-untyped-def]
+def _compare(interp, percepts, plans, horizon=250, ledger=None, until=None, min_batch=1, ev=None):  # type: ignore[no-untyped-def]
     ps = [tuple(parse_intentions(t)) for t in plans]
     ledger = ledger or Ledger()
     a = InterpreterEvaluator(interp).rollouts(percepts, ledger, ps, horizon, until, Budget(60, 10**8).start())
-    ev = BatchEvaluator(interp, min_batch=1)
+    ev = ev or BatchEvaluator(interp, min_batch=min_batch)
     b = ev.rollouts(percepts, ledger, ps, horizon, until, Budget(60, 10**8).start())
     assert ev.fallbacks == 0, ev.last_unsupported
     for x, y in zip(a, b, strict=True):
@@ -57,6 +57,43 @@ def _compare(interp, percepts, plans, horizon=250, ledger=None, until=None):  # 
 
 def test_figure1_candidates_agree(robot_kb) -> None:  # type: ignore[no-untyped-def]
     _compare(Interpreter(robot_kb), read_percepts(TABLE1), PLANS)
+
+
+def test_figure1_candidates_agree_as_generated_scalar_rollouts(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    interp = Interpreter(robot_kb)
+    ev = BatchEvaluator(interp, min_batch=10**9)  # every call one plan after another, generated
+    _compare(interp, read_percepts(TABLE1), PLANS, ev=ev)
+    assert ev.small == 1 and ev.careful == 0
+
+
+def test_a_prepared_pool_is_grounded_once_and_grows_with_what_plans_add(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    interp = Interpreter(robot_kb)
+    percepts = read_percepts(TABLE1)
+    ev = BatchEvaluator(interp)
+    ev.prepare(percepts, parse_intentions("(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1)"))
+    _compare(interp, percepts, PLANS[:4], ev=ev)
+    assert ev.groundings == 1
+    _compare(interp, percepts, PLANS[1:3], ev=ev)  # intentions of the pool only: the same grounding
+    assert ev.groundings == 1
+    _compare(interp, percepts, PLANS, ev=ev)  # two plans hold intentions outside it
+    assert ev.groundings == 2
+    _compare(interp, percepts, PLANS[4:], ev=ev)
+    assert ev.groundings == 2
+    _compare(interp, scene([("T", "target", 2.0, 0.0)]), [""], ev=ev)  # other percepts: their own
+    assert ev.groundings == 3
+
+
+def test_a_motion_plan_grounds_its_rounds_once(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    from pug_agent.planning.motion import plan_motion
+
+    interp = Interpreter(robot_kb)
+    percepts = read_percepts(TABLE1)
+    ev = BatchEvaluator(interp)
+    got = plan_motion(interp, percepts, evaluator=ev)
+    want = plan_motion(interp, percepts, evaluator=InterpreterEvaluator(interp))
+    assert got.intentions == want.intentions and got.utility == want.utility
+    assert got.simulated_steps == want.simulated_steps and got.candidates_considered == 9
+    assert ev.groundings == 1 and ev.small >= 3  # three rounds, one grounding
 
 
 def test_agree_with_a_paid_ledger_and_a_focus(robot_kb) -> None:  # type: ignore[no-untyped-def]
