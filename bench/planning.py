@@ -249,7 +249,7 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
         t = best_of(run, runs)
         rows.append(("columnar batch", b, b * steps / t))
         if b > 1:
-            t = best_of(lambda b=b: [generated() for _ in range(b)], max(1, runs // 2))
+            t = best_of(lambda b=b: [generated() for _ in range(b)], runs)
             rows.append(("generated, one after another", b, b * steps / t))
         t = best_of(lambda b=b: numpy_loop(steps, b), runs)
         rows.append(("hand-written numpy loop", b, b * steps / t))
