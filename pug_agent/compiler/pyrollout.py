@@ -35,6 +35,10 @@ from pug_agent.inference import InstanceKey
 from pug_agent.motives import Ledger
 
 RolloutFn = Callable[..., tuple[Any, ...]]
+# Matches beyond which a rollout function is not worth writing: its source grows with them (some ten
+# lines each), and checking and compiling it costs about half a millisecond per match, against a
+# fraction of a microsecond per match and step saved (bench/planning.py; a scene of 50 objects).
+MAX_MATCHES = 400
 ERRORS = (ArithmeticError, ValueError, TypeError, KeyError, IndexError, RecursionError)
 
 
@@ -429,6 +433,18 @@ def _when(ok: str, cond: str) -> str:
 
 def _then(ok: str, stmt: str) -> str:
     return f"if {ok}: {stmt}" if ok else stmt
+
+
+def fits(g: Grounding) -> bool:
+    """Is ``g`` small enough (at most :data:`MAX_MATCHES` matches that can hold) for a rollout function?"""
+    runs = [r for runs in g.concepts for r in runs] + g.motives + g.processes + [r for r, _ in g.skills]
+    n = 0
+    for run in runs:
+        for mem in run.members:
+            n += int(np.count_nonzero(mem.static))
+            if n > MAX_MATCHES:
+                return False
+    return True
 
 
 def rollout_function(g: Grounding, dt: float) -> tuple[str, RolloutFn, list[Any]]:

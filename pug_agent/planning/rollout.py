@@ -155,6 +155,11 @@ class InterpreterEvaluator:
 # candidates x percepts, generated rollouts one plan after another are as fast or faster
 # (measured by bench/planning.py, section 2: batches of 16, 64 and 256 candidates of 4 percepts).
 MIN_BATCH = 768
+# Knowledge and percepts with more matches than pyrollout.MAX_MATCHES cost more to write out as a
+# rollout function than a planner's call simulates: below this many candidates x percepts they go
+# to the scalar backend, from it to a columnar batch (as a batch step costs about three or four
+# scalar cycles of a small scene).
+SCALAR_BELOW = 32
 
 
 class BatchEvaluator:
@@ -223,7 +228,14 @@ class BatchEvaluator:
             for i in p:
                 include[b, index[i]] += 1.0
         threshold = self.interpreter.threshold
-        if len(plans) * len(percepts) < self.min_batch:
+        size = len(plans) * len(percepts)
+        if size < self.min_batch and not pyrollout.fits(g):
+            # too many matches for a rollout function to be worth writing: a columnar batch from
+            # SCALAR_BELOW candidates x percepts, else the scalar backend one plan after another
+            if size < min(SCALAR_BELOW, self.min_batch):
+                self.small += 1
+                return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
+        elif size < self.min_batch:
             self.small += 1
             rollouts = []
             for b, plan in enumerate(plans):

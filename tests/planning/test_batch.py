@@ -83,6 +83,24 @@ def test_a_prepared_pool_is_grounded_once_and_grows_with_what_plans_add(robot_kb
     assert ev.groundings == 3
 
 
+def test_a_scene_too_large_to_write_out_is_batched_on_the_columnar_backend(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    from pug_agent.compiler import pyrollout
+
+    interp = Interpreter(robot_kb)
+    objects = [(f"O{k}", "obstacle", 1.0 + 0.2 * k, (-1.0) ** k) for k in range(60)] + [
+        ("O99", "target", 3.0, 0.0)
+    ]
+    percepts = scene(objects)
+    ev = BatchEvaluator(interp, min_batch=10**9)
+    plans = ["(move-to R1 O99) (turn-to R1 O99)", "(move-to R1 O99) (turn-to R1 O99) (avoid-on-left R1 O1)"]
+    _compare(interp, percepts, plans, horizon=30, ev=ev)
+    assert ev.small == 0 and ev.fallbacks == 0  # one columnar batch, not 60-object code written out
+    g = columnar_backend(robot_kb).ground(percepts, [], steps=True)
+    assert not pyrollout.fits(g)
+    small = columnar_backend(robot_kb).ground(read_percepts(TABLE1), [], steps=True)
+    assert pyrollout.fits(small)
+
+
 def test_a_motion_plan_grounds_its_rounds_once(robot_kb) -> None:  # type: ignore[no-untyped-def]
     from pug_agent.planning.motion import plan_motion
 
