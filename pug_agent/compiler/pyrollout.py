@@ -30,7 +30,7 @@ from pug_agent.compiler.codegen import Lines, Namespace, compile_source, literal
 from pug_agent.compiler.colgrounding import Grounding
 from pug_agent.compiler.colgroup import Gather, GroupRun
 from pug_agent.compiler.ground import NUM, Member
-from pug_agent.compiler.pycode import Block, ExprCode
+from pug_agent.compiler.pycode import Block, ExprCode, Fail
 from pug_agent.inference import InstanceKey
 from pug_agent.motives import Ledger
 
@@ -39,7 +39,8 @@ RolloutFn = Callable[..., tuple[Any, ...]]
 # lines each), and checking and compiling it costs about half a millisecond per match, against a
 # fraction of a microsecond per match and step saved (bench/planning.py; a scene of 50 objects).
 MAX_MATCHES = 400
-ERRORS = (ArithmeticError, ValueError, TypeError, KeyError, IndexError, RecursionError)
+# what the generated code raises where the reference could fail (Fail: its own checks)
+ERRORS = (Fail, ArithmeticError, ValueError, TypeError, KeyError, IndexError, RecursionError)
 
 
 ALWAYS = None  # a column every plan's step reads

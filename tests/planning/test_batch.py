@@ -192,6 +192,36 @@ def test_what_cannot_be_grounded_falls_back_to_the_interpreter() -> None:
     assert got[0].steps == want[0].steps
 
 
+def test_a_generated_rollout_whose_code_raises_is_simulated_on_the_columnar_backend() -> None:
+    # a veracity that overflows once the thing is far enough: the reference fails that match (a
+    # diagnostic), the generated code raises (its finiteness check), the columnar backend drops it
+    kb = loads(
+        """
+        (controls (agent ^speed))
+        (concepts ((near ^id (?a ?b)) :elements ((agent ^id ?a) (thing ^id ?b ^d ?d))
+                   :veracity (- 1.0 (* ?d 1e300 1e300 ?d))))
+        (motives ((near ^id (?a ?b)) :conditions ((agent ^id ?a) (thing ^id ?b ^d ?d))
+                  :utility (cond ((< ?d 0.5) 1.0) (t -1.0)) :type maintenance))
+        (skills ((go ?a ?b) :elements ((agent ^id ?a) (thing ^id ?b))
+                 :control ((agent ^id ?a ^speed (* 0.1 $mismatch))) :target ((near ^id (?a ?b)))))
+        (processes ((step ?a ?b) :elements ((agent ^id ?a ^speed ?s) (thing ^id ?b ^d ?d))
+                    :changes ((thing ^id ?b ^d (- ?s)))))
+        """
+    )
+    interp = Interpreter(kb)
+    percepts = parse_percepts("(agent ^id A ^speed 0.0) (thing ^id B ^d 0.9)")
+    ev = BatchEvaluator(interp, min_batch=10**9)
+    plans = [tuple(parse_intentions("(go A B)")), ()]
+    got = ev.rollouts(percepts, Ledger(), plans, 20, None, Budget(10, 10**6).start())
+    one = InterpreterEvaluator(interp)
+    want = one.rollouts(percepts, Ledger(), plans, 20, None, Budget(10, 10**6).start())
+    assert ev.careful == 1 and ev.fallbacks == 0  # the plan with (go A B) reads the veracity; () does not
+    for x, y in zip(want, got, strict=True):
+        assert (x.utility, x.steps, x.negative) == (y.utility, y.steps, y.negative)
+        assert x.applicable == y.applicable
+        assert [e.attrs for e in x.final_percepts] == [e.attrs for e in y.final_percepts]
+
+
 LAYERED = """
 (controls (agent ^speed))
 (concepts
