@@ -116,7 +116,8 @@ def goal_keys(interpreter: Interpreter, percepts: Sequence[Entity], ledger: Ledg
 
 
 def default_evaluator(interpreter: Interpreter) -> Evaluator:
-    """The batch evaluator (it uses the scalar backend for small calls and what it cannot run)."""
+    """The batch evaluator (generated scalar rollouts for small calls, the scalar backend for what
+    the columnar backend cannot run)."""
     return BatchEvaluator(interpreter)
 
 

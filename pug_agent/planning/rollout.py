@@ -3,10 +3,12 @@
 An :class:`Evaluator` simulates many candidate plans from one starting point
 and summarises each as a :class:`Rollout`.  :class:`InterpreterEvaluator` runs
 the scalar backend through :func:`pug_agent.simulation.simulate`, one plan
-after another; :class:`BatchEvaluator` simulates all candidates of a call
-together on the columnar backend (:mod:`pug_agent.compiler.columnar`), and
-uses the first for calls too small to gain from it and for knowledge the
-columnar backend does not run.
+after another; :class:`BatchEvaluator` grounds the candidates of a call (or of
+every round of a planning call, see :meth:`BatchEvaluator.prepare`) once, and
+simulates them together on the columnar backend
+(:mod:`pug_agent.compiler.columnar`), or for smaller calls one after another
+as generated scalar rollouts (:mod:`pug_agent.compiler.pyrollout`); it uses
+the first for knowledge the columnar backend does not run.
 """
 
 from __future__ import annotations
