@@ -61,11 +61,14 @@ def test_a_simulator_killed_and_restarted_mid_run_the_robot_still_arrives_withou
     assert events.wait_for(arrived, timeout=60.0), [m.text for m in events.messages(EventMsg)]
     assert collisions(events) == [], [m.text for m in collisions(events)]
     after = [m.kind for m in events.messages(EventMsg)[restarted_at:] if m.source == "agent"]
-    # the old plan dropped, zero controls until a plan from the new percepts, then that plan
+    # the old plan dropped, zero controls until a plan from the new percepts, then that plan; a
+    # plan can be made (some milliseconds) before the state level's next cycle, which then has no
+    # cycle to wait: when a cycle did wait, it said so before the new plan
     assert "percepts-restarted" in after
     i = after.index("percepts-restarted")
-    assert "awaiting-plan" in after[i:] and "new-plan" in after[i:]
-    assert after.index("awaiting-plan", i) < after.index("new-plan", i)
+    assert "new-plan" in after[i:]
+    if "awaiting-plan" in after[i:]:
+        assert after.index("awaiting-plan", i) < after.index("new-plan", i)
     status = mesh.status("R1", "agent")
     assert status is not None and status["values"]["percept_restarts"] >= 1.0
 
