@@ -28,6 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from pug_agent.compiler import pyrollout  # noqa: E402
 from pug_agent.cycle import Interpreter, columnar_backend  # noqa: E402
 from pug_agent.knowledge import load, parse_percepts, read_percepts  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
@@ -156,6 +157,13 @@ def numpy_loop(steps: int, b: int) -> np.ndarray:
 # --------------------------------------------------------------------------- the benchmark
 
 
+def cold() -> None:
+    """Forget the generated code made so far, as a process planning for the first time has none."""
+    from pug_agent.compiler import codegen
+
+    codegen._COMPILED.clear()
+
+
 def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     print("== 1. plan Figure 1 (Table 1(b) percepts)")
     mp = plan_motion(interp, percepts)
@@ -164,15 +172,42 @@ def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
         lambda: plan_motion(interp, percepts, evaluator=BatchEvaluator(interp, min_batch=1)), runs
     )
     t_interp = best_of(lambda: plan_motion(interp, percepts, evaluator=InterpreterEvaluator(interp)), runs)
+    t_cold = best_of(lambda: (cold(), plan_motion(interp, percepts)), 1)
     print(f"  plan: {' '.join(str(i) for i in mp.intentions)}; utility {mp.utility:+.1f}")
     print(f"  {'evaluator':<46} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
     rows = (
         (f"default (batch from {MIN_BATCH} candidates x percepts)", t_default),
+        ("default, code not yet made (the first plan)", t_cold),
         ("columnar batch always", t_batch),
         ("scalar backend always", t_interp),
     )
     for name, t in rows:
         print(f"  {name:<46} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
+    hand = hand_cycle_time(percepts)
+    per_step = t_default / mp.simulated_steps
+    print(
+        f"  per simulated step (default): {1e6 * per_step:.1f} us; one hand-written cycle of this scene: "
+        f"{1e6 * hand:.1f} us; ratio {per_step / hand:.1f}x"
+    )
+
+
+def hand_cycle_time(percepts: list[Entity]) -> float:
+    """One cycle of the scene by bench/cycle.py's hand-written Python function, best of several."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("cycle_bench", ROOT / "bench" / "cycle.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    target = next(e.id for e in percepts if e.attrs.get("type") == "target")
+    n = 2000
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            mod.hand_written(percepts, target)
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
 
 
 def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
@@ -184,11 +219,23 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     assert python_loop(steps) == want, (python_loop(steps), want)
     rows = []
     t = best_of(lambda: simulate(interp, percepts, intentions, steps, stop_on_goals=False), runs)
-    rows.append(("scalar backend", 1, steps / t))
+    rows.append(("scalar backend (simulate)", 1, steps / t))
+    backend = columnar_backend(interp.kb)
+    g = backend.ground(percepts, intentions, steps=True)
+    t0 = time.perf_counter()
+    pyrollout.rollout_function(g, 1.0)
+    t_gen = time.perf_counter() - t0
+    one = [1.0] * len(intentions)
+
+    def generated() -> dict[str, object]:
+        return pyrollout.rollout(g, one, steps, Ledger(), None, interp.threshold, stop_on_goals=False)
+
+    assert generated()["total"][0] == want  # type: ignore[index]
+    t = best_of(generated, runs)
+    rows.append(("generated scalar rollout", 1, steps / t))
     t = best_of(lambda: python_loop(steps), runs)
     py_rate = steps / t
     rows.append(("hand-written Python loop", 1, py_rate))
-    backend = columnar_backend(interp.kb)
     for b in (1, 16, 64, 256):
         g = backend.ground(percepts, intentions, steps=True)
         include = np.ones((b, len(intentions)))
@@ -201,19 +248,23 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
         assert np.all(numpy_loop(steps, b) == want)
         t = best_of(run, runs)
         rows.append(("columnar batch", b, b * steps / t))
+        if b > 1:
+            t = best_of(lambda b=b: [generated() for _ in range(b)], runs)
+            rows.append(("generated, one after another", b, b * steps / t))
         t = best_of(lambda b=b: numpy_loop(steps, b), runs)
         rows.append(("hand-written numpy loop", b, b * steps / t))
     print(f"  {'simulator':<28} {'batch':>6} {'steps/s':>12} {'vs hand loop':>13}")
     hand = {b: r for name, b, r in rows if name == "hand-written numpy loop"}
     for name, b, rate in rows:
-        if name == "columnar batch":
+        if name in ("columnar batch", "generated, one after another"):
             ratio = f"{hand[b] / rate:>12.1f}x"
-        elif name == "scalar backend":
+        elif name in ("scalar backend (simulate)", "generated scalar rollout"):
             ratio = f"{py_rate / rate:>12.1f}x"
         else:
             ratio = ""
         print(f"  {name:<28} {b:>6} {rate:>12,.0f} {ratio:>13}")
     print("  (vs hand loop: how many times faster the hand-written loop of the same kind and batch is)")
+    print(f"  (the generated rollout's code, made once per grounding: {1e3 * t_gen:.1f} ms)")
 
 
 def section3(interp: Interpreter, runs: int) -> None:

@@ -3,10 +3,12 @@
 An :class:`Evaluator` simulates many candidate plans from one starting point
 and summarises each as a :class:`Rollout`.  :class:`InterpreterEvaluator` runs
 the scalar backend through :func:`pug_agent.simulation.simulate`, one plan
-after another; :class:`BatchEvaluator` simulates all candidates of a call
-together on the columnar backend (:mod:`pug_agent.compiler.columnar`), and
-uses the first for calls too small to gain from it and for knowledge the
-columnar backend does not run.
+after another; :class:`BatchEvaluator` grounds the candidates of a call (or of
+every round of a planning call, see :meth:`BatchEvaluator.prepare`) once, and
+simulates them together on the columnar backend
+(:mod:`pug_agent.compiler.columnar`), or for smaller calls one after another
+as generated scalar rollouts (:mod:`pug_agent.compiler.pyrollout`); it uses
+the first for knowledge the columnar backend does not run.
 """
 
 from __future__ import annotations
@@ -14,10 +16,12 @@ from __future__ import annotations
 import time
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
+from pug_agent.compiler import pyrollout
+from pug_agent.compiler.colgrounding import Grounding
 from pug_agent.compiler.ground import Unsupported
 from pug_agent.cycle import Interpreter, columnar_backend
 from pug_agent.inference import InstanceKey
@@ -77,6 +81,11 @@ class Budget:
 class Evaluator(Protocol):
     interpreter: Interpreter
 
+    def prepare(self, percepts: Sequence[Entity], intentions: Sequence[Intention]) -> None:
+        """The intentions the plans of the calls to come from ``percepts`` will mostly be made of
+        (a hint: a plan may hold others)."""
+        ...
+
     def rollouts(
         self,
         percepts: Sequence[Entity],
@@ -97,6 +106,9 @@ class InterpreterEvaluator:
 
     def __init__(self, interpreter: Interpreter) -> None:
         self.interpreter = interpreter
+
+    def prepare(self, percepts: Sequence[Entity], intentions: Sequence[Intention]) -> None:
+        del percepts, intentions  # one plan after another: nothing to make ahead
 
     def rollouts(
         self,
@@ -139,11 +151,17 @@ class InterpreterEvaluator:
         return out
 
 
-# A batch step costs about as much as three or four scalar cycles of a small scene whatever the
-# batch size, and a batch runs until its longest candidate stops: with fewer than this many
-# candidates x percepts, the scalar backend, one plan after another, is as fast or faster
-# (measured on the motion planner's rounds of bench/planning.py, sections 1 and 3).
-MIN_BATCH = 32
+# A columnar batch step costs some 200 microseconds whatever the batch size, plus about a third of
+# a microsecond per candidate x percept; a generated scalar rollout about half a microsecond per
+# percept per step, and a batch runs until its longest candidate stops: with fewer than this many
+# candidates x percepts, generated rollouts one plan after another are as fast or faster
+# (measured by bench/planning.py, section 2: batches of 16, 64 and 256 candidates of 4 percepts).
+MIN_BATCH = 768
+# Knowledge and percepts with more matches than pyrollout.MAX_MATCHES cost more to write out as a
+# rollout function than a planner's call simulates: below this many candidates x percepts they go
+# to the scalar backend, from it to a columnar batch (as a batch step costs about three or four
+# scalar cycles of a small scene).
+SCALAR_BELOW = 32
 
 
 class BatchEvaluator:
@@ -156,8 +174,34 @@ class BatchEvaluator:
         self.fallback = InterpreterEvaluator(interpreter)
         self.min_batch = min_batch
         self.fallbacks = 0  # calls the columnar backend could not run
-        self.small = 0  # calls too small to batch
+        self.small = 0  # calls too small to batch: each plan a generated scalar rollout
+        self.careful = 0  # plans whose generated rollout raised: simulated on the columnar backend
         self.last_unsupported = ""
+        # the percepts of the calls to come, the intentions to ground with, and that grounding
+        self._pool: tuple[Sequence[Entity], list[Intention], Grounding | None] | None = None
+        self.groundings = 0  # groundings made
+
+    def prepare(self, percepts: Sequence[Entity], intentions: Sequence[Intention]) -> None:
+        """Ground the calls from ``percepts`` with ``intentions`` (and what their plans add), once:
+        rounds of one planning call then share one grounding and its generated code."""
+        self._pool = (percepts, list(dict.fromkeys(intentions)), None)
+
+    def _ground(
+        self, percepts: Sequence[Entity], union: list[Intention]
+    ) -> tuple[Grounding, list[Intention]]:
+        pool = self._pool
+        if pool is not None and pool[0] is percepts:
+            known, g = pool[1], pool[2]
+            have = set(known)
+            extra = [i for i in union if i not in have]
+            if g is None or extra:
+                known = known + extra
+                g = self.backend.ground(percepts, known, steps=True)
+                self.groundings += 1
+                self._pool = (percepts, known, g)
+            return g, known
+        self.groundings += 1
+        return self.backend.ground(percepts, union, steps=True), union
 
     def rollouts(
         self,
@@ -172,13 +216,10 @@ class BatchEvaluator:
     ) -> list[Rollout]:
         if not plans:
             return []
-        if len(plans) * len(percepts) < self.min_batch:
-            self.small += 1
-            return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
         self.interpreter.execution.check([i for p in plans for i in p])
         union = list(dict.fromkeys(i for p in plans for i in p))
         try:
-            g = self.backend.ground(percepts, union, steps=True)
+            g, union = self._ground(percepts, union)
         except Unsupported as exc:
             self.fallbacks += 1
             self.last_unsupported = str(exc)
@@ -188,36 +229,64 @@ class BatchEvaluator:
         for b, p in enumerate(plans):
             for i in p:
                 include[b, index[i]] += 1.0
-        out = self.backend.rollouts(
-            g, include, horizon, ledger, until, self.interpreter.threshold, dt, give_up
-        )
-        rollouts = []
+        threshold = self.interpreter.threshold
+        size = len(plans) * len(percepts)
+        if size < self.min_batch and not pyrollout.fits(g):
+            # too many matches for a rollout function to be worth writing: a columnar batch from
+            # SCALAR_BELOW candidates x percepts, else the scalar backend one plan after another
+            if size < min(SCALAR_BELOW, self.min_batch):
+                self.small += 1
+                return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
+        elif size < self.min_batch:
+            self.small += 1
+            rollouts = []
+            for b, plan in enumerate(plans):
+                cut = give_up[b] if give_up is not None else None
+                try:
+                    out = pyrollout.rollout(g, include[b], horizon, ledger, until, threshold, dt, cut)
+                except pyrollout.ERRORS:  # the columnar backend evaluates the failing rules carefully
+                    self.careful += 1
+                    out = self.backend.rollouts(
+                        g, include[b : b + 1], horizon, ledger, until, threshold, dt, [cut]
+                    )
+                rollouts.append(self._rollout(g, out, 0, plan, index, ledger, budget))
+            return rollouts
+        out = self.backend.rollouts(g, include, horizon, ledger, until, threshold, dt, give_up)
+        return [self._rollout(g, out, b, plan, index, ledger, budget) for b, plan in enumerate(plans)]
+
+    def _rollout(
+        self,
+        g: Grounding,
+        out: dict[str, Any],
+        b: int,
+        plan: Plan,
+        index: dict[Intention, int],
+        ledger: Ledger,
+        budget: Budget,
+    ) -> Rollout:
+        """Row ``b`` of a batch's outcome as a rollout."""
         keys = g.ukeys
-        for b, plan in enumerate(plans):
-            firsts = out["neg_first"][b]
-            negative = {
-                keys[k]: (int(firsts[k]), float(out["neg_total"][b, k])) for k in np.flatnonzero(firsts >= 0)
-            }
-            pending = {keys[k] for k in np.flatnonzero(out["pending"][b])}
-            applicable = {i for i in plan if out["applicable"][b, index[i]]}
-            paid = set(ledger.paid)
-            for mi, got in out["paid"].items():
-                inst = g.motive_inst[mi]
-                for k in np.flatnonzero(got[b]):
-                    paid.add((mi, (inst.pred, inst.ids[int(k)])))
-            rollouts.append(
-                Rollout(
-                    tuple(plan),
-                    float(out["total"][b]),
-                    int(out["steps"][b]),
-                    negative,
-                    pending,
-                    applicable,
-                    self.backend.percepts_at(g, out["final_w"][b]),
-                    Ledger(paid),
-                    "gave up" if out["gave_up"][b] else ("horizon" if out["alive"][b] else "goals"),
-                )
-            )
-            budget.steps += int(out["steps"][b])
-            budget.sims += 1
-        return rollouts
+        firsts = out["neg_first"][b]
+        negative = {
+            keys[k]: (int(firsts[k]), float(out["neg_total"][b, k])) for k in np.flatnonzero(firsts >= 0)
+        }
+        pending = {keys[k] for k in np.flatnonzero(out["pending"][b])}
+        applicable = {i for i in plan if out["applicable"][b, index[i]]}
+        paid = set(ledger.paid)
+        for mi, got in out["paid"].items():
+            inst = g.motive_inst[mi]
+            for k in np.flatnonzero(got[b]):
+                paid.add((mi, (inst.pred, inst.ids[int(k)])))
+        budget.steps += int(out["steps"][b])
+        budget.sims += 1
+        return Rollout(
+            tuple(plan),
+            float(out["total"][b]),
+            int(out["steps"][b]),
+            negative,
+            pending,
+            applicable,
+            self.backend.percepts_at(g, out["final_w"][b]),
+            Ledger(paid),
+            "gave up" if out["gave_up"][b] else ("horizon" if out["alive"][b] else "goals"),
+        )

@@ -27,11 +27,11 @@ PLANS = [
 ]
 
 
-def _compare(interp, percepts, plans, horizon=250, ledger=None, until=None):  # type: ignore[no-untyped-def]
+def _compare(interp, percepts, plans, horizon=250, ledger=None, until=None, min_batch=1, ev=None):  # type: ignore[no-untyped-def]
     ps = [tuple(parse_intentions(t)) for t in plans]
     ledger = ledger or Ledger()
     a = InterpreterEvaluator(interp).rollouts(percepts, ledger, ps, horizon, until, Budget(60, 10**8).start())
-    ev = BatchEvaluator(interp, min_batch=1)
+    ev = ev or BatchEvaluator(interp, min_batch=min_batch)
     b = ev.rollouts(percepts, ledger, ps, horizon, until, Budget(60, 10**8).start())
     assert ev.fallbacks == 0, ev.last_unsupported
     for x, y in zip(a, b, strict=True):
@@ -57,6 +57,61 @@ def _compare(interp, percepts, plans, horizon=250, ledger=None, until=None):  # 
 
 def test_figure1_candidates_agree(robot_kb) -> None:  # type: ignore[no-untyped-def]
     _compare(Interpreter(robot_kb), read_percepts(TABLE1), PLANS)
+
+
+def test_figure1_candidates_agree_as_generated_scalar_rollouts(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    interp = Interpreter(robot_kb)
+    ev = BatchEvaluator(interp, min_batch=10**9)  # every call one plan after another, generated
+    _compare(interp, read_percepts(TABLE1), PLANS, ev=ev)
+    assert ev.small == 1 and ev.careful == 0
+
+
+def test_a_prepared_pool_is_grounded_once_and_grows_with_what_plans_add(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    interp = Interpreter(robot_kb)
+    percepts = read_percepts(TABLE1)
+    ev = BatchEvaluator(interp)
+    ev.prepare(percepts, parse_intentions("(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1)"))
+    _compare(interp, percepts, PLANS[:4], ev=ev)
+    assert ev.groundings == 1
+    _compare(interp, percepts, PLANS[1:3], ev=ev)  # intentions of the pool only: the same grounding
+    assert ev.groundings == 1
+    _compare(interp, percepts, PLANS, ev=ev)  # two plans hold intentions outside it
+    assert ev.groundings == 2
+    _compare(interp, percepts, PLANS[4:], ev=ev)
+    assert ev.groundings == 2
+    _compare(interp, scene([("T", "target", 2.0, 0.0)]), [""], ev=ev)  # other percepts: their own
+    assert ev.groundings == 3
+
+
+def test_a_scene_too_large_to_write_out_is_batched_on_the_columnar_backend(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    from pug_agent.compiler import pyrollout
+
+    interp = Interpreter(robot_kb)
+    objects = [(f"O{k}", "obstacle", 1.0 + 0.2 * k, (-1.0) ** k) for k in range(60)] + [
+        ("O99", "target", 3.0, 0.0)
+    ]
+    percepts = scene(objects)
+    ev = BatchEvaluator(interp, min_batch=10**9)
+    plans = ["(move-to R1 O99) (turn-to R1 O99)", "(move-to R1 O99) (turn-to R1 O99) (avoid-on-left R1 O1)"]
+    _compare(interp, percepts, plans, horizon=30, ev=ev)
+    assert ev.small == 0 and ev.fallbacks == 0  # one columnar batch, not 60-object code written out
+    g = columnar_backend(robot_kb).ground(percepts, [], steps=True)
+    assert not pyrollout.fits(g)
+    small = columnar_backend(robot_kb).ground(read_percepts(TABLE1), [], steps=True)
+    assert pyrollout.fits(small)
+
+
+def test_a_motion_plan_grounds_its_rounds_once(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    from pug_agent.planning.motion import plan_motion
+
+    interp = Interpreter(robot_kb)
+    percepts = read_percepts(TABLE1)
+    ev = BatchEvaluator(interp)
+    got = plan_motion(interp, percepts, evaluator=ev)
+    want = plan_motion(interp, percepts, evaluator=InterpreterEvaluator(interp))
+    assert got.intentions == want.intentions and got.utility == want.utility
+    assert got.simulated_steps == want.simulated_steps and got.candidates_considered == 9
+    assert ev.groundings == 1 and ev.small >= 3  # three rounds, one grounding
 
 
 def test_agree_with_a_paid_ledger_and_a_focus(robot_kb) -> None:  # type: ignore[no-untyped-def]
@@ -135,6 +190,36 @@ def test_what_cannot_be_grounded_falls_back_to_the_interpreter() -> None:
     assert ev.fallbacks == 1
     assert got[0].utility == want[0].utility == 1.0
     assert got[0].steps == want[0].steps
+
+
+def test_a_generated_rollout_whose_code_raises_is_simulated_on_the_columnar_backend() -> None:
+    # a veracity that overflows once the thing is far enough: the reference fails that match (a
+    # diagnostic), the generated code raises (its finiteness check), the columnar backend drops it
+    kb = loads(
+        """
+        (controls (agent ^speed))
+        (concepts ((near ^id (?a ?b)) :elements ((agent ^id ?a) (thing ^id ?b ^d ?d))
+                   :veracity (- 1.0 (* ?d 1e300 1e300 ?d))))
+        (motives ((near ^id (?a ?b)) :conditions ((agent ^id ?a) (thing ^id ?b ^d ?d))
+                  :utility (cond ((< ?d 0.5) 1.0) (t -1.0)) :type maintenance))
+        (skills ((go ?a ?b) :elements ((agent ^id ?a) (thing ^id ?b))
+                 :control ((agent ^id ?a ^speed (* 0.1 $mismatch))) :target ((near ^id (?a ?b)))))
+        (processes ((step ?a ?b) :elements ((agent ^id ?a ^speed ?s) (thing ^id ?b ^d ?d))
+                    :changes ((thing ^id ?b ^d (- ?s)))))
+        """
+    )
+    interp = Interpreter(kb)
+    percepts = parse_percepts("(agent ^id A ^speed 0.0) (thing ^id B ^d 0.9)")
+    ev = BatchEvaluator(interp, min_batch=10**9)
+    plans = [tuple(parse_intentions("(go A B)")), ()]
+    got = ev.rollouts(percepts, Ledger(), plans, 20, None, Budget(10, 10**6).start())
+    one = InterpreterEvaluator(interp)
+    want = one.rollouts(percepts, Ledger(), plans, 20, None, Budget(10, 10**6).start())
+    assert ev.careful == 1 and ev.fallbacks == 0  # the plan with (go A B) reads the veracity; () does not
+    for x, y in zip(want, got, strict=True):
+        assert (x.utility, x.steps, x.negative) == (y.utility, y.steps, y.negative)
+        assert x.applicable == y.applicable
+        assert [e.attrs for e in x.final_percepts] == [e.attrs for e in y.final_percepts]
 
 
 LAYERED = """

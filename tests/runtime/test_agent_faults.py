@@ -17,6 +17,7 @@ from pug_agent.cli import main
 from pug_agent.knowledge import load
 from pug_agent.runtime.agent_node import AgentNode
 from pug_agent.runtime.levels.state import StateLevel
+from pug_agent.runtime.levels.task import goal_agenda  # plans of the fixed skills only: rates known
 from pug_agent.runtime.supervise import EXIT_FAILED
 from pug_agent.runtime.watch import reload_agent
 from pug_agent.transport.codec import ControlMsg, EventMsg, to_wire
@@ -75,7 +76,7 @@ def test_good_knowledge_takes_effect_within_one_cycle(mesh: Any, kb_dir: Path) -
     _, agent_session, test_session = mesh
     controls = Collector(test_session, T.control)
     events = Collector(test_session, T.events)
-    node = start_node(agent_session, load(kb_dir), paths=[kb_dir])
+    node = start_node(agent_session, load(kb_dir), paths=[kb_dir], task_planner=goal_agenda)
     feeder = Feeder(test_session)
     try:
         assert controls.wait_for(lambda c: len(fresh(c)) >= 3)
@@ -111,7 +112,7 @@ def test_bad_knowledge_keeps_the_old_one_and_reports_every_error(
     ep, agent_session, test_session = mesh
     controls = Collector(test_session, T.control)
     events = Collector(test_session, T.events)
-    node = start_node(agent_session, load(kb_dir), paths=[kb_dir])
+    node = start_node(agent_session, load(kb_dir), paths=[kb_dir], task_planner=goal_agenda)
     feeder = Feeder(test_session)
     cli = ["reload", "--connect", ep, "--no-multicast-scouting"]
     try:
@@ -156,7 +157,7 @@ def test_watch_reloads_when_the_files_change(mesh: Any, kb_dir: Path) -> None:
     _, agent_session, test_session = mesh
     controls = Collector(test_session, T.control)
     events = Collector(test_session, T.events)
-    node = start_node(agent_session, load(kb_dir), paths=[kb_dir], watch=True)
+    node = start_node(agent_session, load(kb_dir), paths=[kb_dir], task_planner=goal_agenda, watch=True)
     feeder = Feeder(test_session)
     try:
         assert controls.wait_for(lambda c: len(fresh(c)) >= 3)

@@ -57,9 +57,12 @@ def test_a_pushed_robot_is_flagged_as_diverging_within_two_state_cycles_and_the_
     seen = int(diverging.data["percept_seq"])
     assert controls.wait_for(lambda c: any(m.percept_seq == seen for m in c.messages(ControlMsg)))
     # the state cycles, in order, by the percepts each used: the divergence is on the first or second
-    # cycle that saw the push
+    # cycle that saw the push (in lockstep a sample between two state cycles is answered with the
+    # previous cycle's controls, note "held": no cycle of its own)
     cycles: list[int] = []
     for m in controls.messages(ControlMsg):
+        if m.note == "held":
+            continue
         if m.percept_seq is not None and m.percept_seq >= first and m.percept_seq not in cycles:
             cycles.append(m.percept_seq)
     assert cycles.index(seen) <= 1, (cycles[:5], seen)
