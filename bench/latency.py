@@ -15,12 +15,17 @@
    period.  The same table gives the agent's own compute per cycle (belief
    processing plus state processing), and the verdict: reaction against
    1.5 times the raw round trip at the same pacing plus that compute.
+   The agent runs as by default: its planning in a planner process it starts.
 3. The control loop's period jitter (|period - 50 ms|, median and p99) and
    overruns, with the cheap goal planner (no search), with the motion planner
-   at its 1 Hz, and with the motion planner running back to back (5 Hz).
+   at its 1 Hz and at 5 Hz in the planner process (the default), and at 5 Hz on a
+   thread of the agent's interpreter (``--planning threads``), side by side.
 4. First control: a new agent (with its motion planner) gets Figure 1's percepts at 50 Hz for the
    first time; from the first sample to its first moving control (the provisional fallback, goal
    <= 100 ms), and to the first control of the searched plan.
+5. A fleet: 8 robots (``pug sim`` and ``pug agent --planner-at``) sharing 2 planner services (4
+   robots each) through a ``pug router``, live, each robot in Figure 1; the plan latency (request to
+   reply, as each agent sees it: ``planner_round_trip_*`` of its status) per service and for all.
 
 Times are wall-clock on this machine (two cores); they move with which cores
 the processes land on, so compare rows of the same run.
@@ -273,7 +278,7 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
             ("--state-on-deadlines", ["--state-on-deadlines"], (20.0, 50.0)),
         ]
         for mode, extra, rates in modes:
-            agent = AgentProc(s, listen, ["--planner", "goals", *extra])
+            agent = AgentProc(s, listen, extra)
             try:
                 if not wait_matched(react.pub):
                     raise RuntimeError("the agent never subscribed")
@@ -318,8 +323,9 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
                 agent.stop()
         for label, extra in [
             ("goal planner (no search)", ["--planner", "goals"]),
-            ("motion planner at 1 Hz", []),
-            ("motion planner at 5 Hz", ["--motion-rate", "5"]),
+            ("motion 1 Hz, planner process", []),
+            ("motion 5 Hz, planner process", ["--motion-rate", "5"]),
+            ("motion 5 Hz, agent's threads", ["--motion-rate", "5", "--planning", "threads"]),
         ]:
             agent = AgentProc(s, listen, extra)
             try:
@@ -387,7 +393,12 @@ class FirstControl:
             msg = decode("events", smp.payload.to_bytes())
         except Exception:  # the bench only counts valid events
             return
-        if isinstance(msg, EventMsg) and msg.kind == "new-plan" and "by motion-planner" in msg.text:
+        searched = (
+            "by motion-planner" in msg.text or "by planner@" in msg.text
+            if isinstance(msg, EventMsg)
+            else False
+        )
+        if isinstance(msg, EventMsg) and msg.kind == "new-plan" and searched:
             with self.lock:
                 if self.searched_at is None:
                     self.searched_at = now
@@ -446,6 +457,116 @@ def first_control_rows(quick: bool) -> list[dict[str, Any]]:
         row("first control (provisional fallback)", "50 Hz", first, note),
         row("first control of the searched plan", "50 Hz", searched, note),
     ]
+
+
+# --------------------------------------------------------------------------- a fleet
+
+
+def fleet_rows(quick: bool, robots: int = 8, services: int = 2) -> list[dict[str, Any]]:
+    """``robots`` robots sharing ``services`` planner services through a router, live: per service and
+    for all, the plan latency as the agents see it (median of the robots' medians, worst robot's p99)."""
+    import tempfile
+
+    from pug_agent.runtime.children import Child
+
+    hub = endpoint(free_tcp_port())
+    client = ["--mode", "client", "--no-multicast-scouting", "--connect", hub, "--config", ""]
+    pug = [sys.executable, "-m", "pug_agent.cli"]
+    world = ROOT / "knowledge" / "robot2d" / "scenes" / "figure1.world.lisp"
+    seconds = 6.0 if quick else 12.0
+    names = [f"R{k + 1}" for k in range(robots)]
+    service_of = {r: f"fleet-{k % services + 1}" for k, r in enumerate(names)}
+    children: list[Child] = []
+    out = Path(tempfile.mkdtemp(prefix="pug-bench-fleet-"))
+
+    def start(name: str, args: list[str]) -> Child:
+        child = Child(name, [*pug, *args, "--log-level", "WARNING"], out / f"{name}.txt")
+        child.start()
+        children.append(child)
+        return child
+
+    def status(session: zenoh.Session, robot: str, process: str, bound: float = 30.0) -> StatusMsg:
+        deadline = time.monotonic() + bound
+        while time.monotonic() < deadline:
+            for reply in session.get(Topics(robot).status(process), timeout=2.0):
+                if reply.ok is not None:
+                    msg = decode("status", reply.ok.payload.to_bytes())
+                    assert isinstance(msg, StatusMsg)
+                    return msg
+            threading.Event().wait(0.1)  # a retry's pacing; the deadline bounds it
+        raise RuntimeError(f"no status from {robot}/{process}")
+
+    rows = []
+    try:
+        start(
+            "router",
+            ["router", "--robot", "fleet", "--listen", hub, "--no-multicast-scouting", "--config", ""],
+        )
+        conf = loopback_config([], [hub])
+        conf.insert_json5("mode", '"client"')
+        conf.insert_json5("listen/endpoints", "[]")
+        with open_when_up(conf, 30.0) as s:  # the router listens: its clients may start
+            for k in range(services):
+                start(f"planner-{k + 1}", ["planner", "--service", f"fleet-{k + 1}", *client])
+            for k in range(services):
+                status(s, f"fleet-{k + 1}", "planner")
+            for r in names:
+                start(f"agent-{r}", ["agent", "--robot", r, "--planner-at", service_of[r], *client])
+            for r in names:
+                status(s, r, "agent")
+            for r in names:
+                start(
+                    f"sim-{r}",
+                    ["sim", "--robot", r, "--world", str(world), "--max-time", f"{seconds:g}", *client],
+                )
+            for c in children:
+                if c.name.startswith("sim-") and c.proc is not None:
+                    c.proc.wait(seconds * 4 + 30)
+            per: dict[str, list[tuple[float, float, float]]] = {}
+            for r in names:
+                v = status(s, r, "agent").values
+                trip = (float(v["planner_round_trip_median_ms"]), float(v["planner_round_trip_p99_ms"]))
+                per.setdefault(service_of[r], []).append((*trip, float(v["planner_answers"])))
+            for service, got in [*sorted(per.items()), ("all", [g for v in per.values() for g in v])]:
+                rows.append(
+                    {
+                        "service": service,
+                        "robots": len(got),
+                        "requests": int(sum(g[2] for g in got)),
+                        "median_ms": round(percentile([g[0] for g in got], 50), 1),
+                        "p99_ms": round(max(g[1] for g in got), 1),
+                    }
+                )
+    finally:
+        for c in reversed(children):
+            c.stop(5.0)
+    return rows
+
+
+def open_when_up(conf: zenoh.Config, bound: float) -> zenoh.Session:
+    """A client session of a router that is starting: opened as soon as the router listens."""
+    deadline = time.monotonic() + bound
+    while True:
+        try:
+            return zenoh.open(conf)
+        except zenoh.ZError:
+            if time.monotonic() > deadline:
+                raise
+            threading.Event().wait(0.2)  # a retry's pacing; the deadline bounds it
+
+
+def print_fleet(rows: list[dict[str, Any]]) -> None:
+    head = f"{'fleet: plan latency, service':<30} {'robots':>6} {'requests':>9} {'median':>10} {'p99':>10}"
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        print(
+            f"{r['service']:<30} {r['robots']:>6} {r['requests']:>9} {r['median_ms']:>7.1f} ms "
+            f"{r['p99_ms']:>7.1f} ms"
+        )
+    print(
+        "(median: of the robots' medians; p99: the worst robot's p99; request to reply, as the agents see it)"
+    )
 
 
 # --------------------------------------------------------------------------- output
@@ -520,6 +641,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = raw_round_trips(args.quick)
     more = agent_rows(args.quick)
     firsts = first_control_rows(args.quick)
+    fleet = fleet_rows(args.quick)
     jitter = more.pop()["jitter"]
     rows += more
     rows += firsts
@@ -531,6 +653,7 @@ def main(argv: list[str] | None = None) -> int:
             "control_loop": jitter,
             "reaction_goal": vs,
             "first_control_within_100ms": fast,
+            "fleet": fleet,
         }
         json.dump(out, sys.stdout, indent=2)
         print()
@@ -541,6 +664,14 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"first control within 100 ms of the first percepts (median and p99): {'yes' if fast else 'NO'}"
         )
+        p99 = [j for j in jitter if j["planning"] == "motion 5 Hz, planner process"]
+        if p99:
+            ok = float(p99[0]["jitter_p99_ms"]) < 2.0
+            print(
+                f"control loop p99 jitter < 2 ms while motion planning runs at 5 Hz: {'yes' if ok else 'NO'}"
+            )
+        print()
+        print_fleet(fleet)
     return 0
 
 

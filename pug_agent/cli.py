@@ -97,13 +97,14 @@ def commands() -> list[Register]:
     # imported here rather than at the top: these modules import this one (dump_json, the printers)
     from pug_agent import logger, router
     from pug_agent.planning import cli as planning
-    from pug_agent.runtime import agent_node, watch
+    from pug_agent.runtime import agent_node, planner_node, watch
     from pug_agent.transport import security
     from pug_agent.view import cli as view
 
     own: list[Register] = [
         register_knowledge,
         agent_node.register,
+        planner_node.register,
         watch.register,
         logger.register,
         router.register,

@@ -75,7 +75,8 @@ __all__ = ["LogFile", "LogNode", "LogRecord", "McapLog", "iter_log", "read_log",
 log = logging.getLogger("pug.log")
 PROCESS = "log"
 SCHEMA_FILES = {"percepts": "percepts", "control": "control", "world": "world", "events": "event",
-                "trace": "trace", "status": "status"}  # fmt: skip
+                "trace": "trace", "status": "status", "plan-request": "plan-request",
+         "plan-reply": "plan-reply"}  # fmt: skip
 REJECTED_SCHEMA = {
     "title": "rejected sample",
     "type": "object",

@@ -70,6 +70,7 @@ from pug_agent.runtime.reload import (
     error_lines,
     load_knowledge,
 )
+from pug_agent.runtime.remote import OwnPlanner, PlannerLink, RemotePlanner
 from pug_agent.runtime.supervise import (
     EXIT_FAILED,
     EXIT_GRACE,
@@ -94,6 +95,9 @@ STALL_AFTER = {"belief": 5.0, "state": 5.0, "monitor": 5.0, "motion": 60.0, "tas
 WATCH_INTERVAL = 0.5  # seconds between looks at the knowledge files with --watch
 RELOAD_REPLY_TIMEOUT = 30.0  # what `pug reload` waits for the agent's answer
 LOCKSTEP_MAILBOX = 256  # payloads kept unread in lockstep (beyond that the oldest go, counted)
+PLANNER_CHECK = 0.5  # seconds between two looks at the planner process
+PLANNER_START_WAIT = 10.0  # seconds an agent waits for its planner before it declares its token
+LOCKSTEP_PLANNER_WAIT = 60.0  # the same in lockstep
 
 
 @dataclass
@@ -191,7 +195,9 @@ class AgentNode:
         lockstep: bool = False,
         confirm: int = DEFAULT_CYCLES,
         tolerances: Mapping[str, Tolerance] | None = None,
+        link: PlannerLink | None = None,
     ) -> None:
+        """``link``: the planner service the planning levels ask (None: in-process planners)."""
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.order import Order
         from pug_agent.transport.topics import Topics
@@ -230,10 +236,15 @@ class AgentNode:
         self._reload_lock = threading.Lock()
         self._reload_requests: queue.Queue[tuple[str, Any]] = queue.Queue()
         default_motion, default_name, default_task, task_name = resolve_planners(planner_kind, lockstep)
+        self.link = link
+        if link is not None:
+            link.bind(self._say, lambda: self.knowledge.digest)
+            planner, planner_name = link.remote.motion, link.remote.name
+            task_planner, task_name = link.remote.task, link.remote.name
         if planner is None:
             planner, planner_name = default_motion, default_name
         self.planner_name = planner_name or "planner"
-        self.task_name = task_name if task_planner is None else "task-planner"
+        self.task_name = task_name if task_planner is None or link is not None else "task-planner"
         levels = ("beliefs", "intentions", "plans", "trajectory", "monitor")
         self.out = ZenohOutputs(session, self.topics, robot, levels, PROCESS, reliable=lockstep)
         trace_period = 1.0 / self.rates.trace if self.rates.trace > 0 else math.inf
@@ -314,6 +325,15 @@ class AgentNode:
         }
         if self.rates.task == 0:
             self.loops["task"].stats.period = 0.0  # on demand: no period to jitter around
+        if link is not None:  # the planner process: started again when it exits or hangs
+            self.loops["planner"] = PeriodicLoop(
+                "planner",
+                PLANNER_CHECK,
+                link.check,
+                self.stop_event,
+                clock=self.clock,
+                guard=sup.guard("planner", fatal=False),
+            )
         self.file_watch: FileWatch | None = None
         if watch:
             self.file_watch = FileWatch(self.paths, lambda why: self.request_reload(why))
@@ -364,6 +384,9 @@ class AgentNode:
             self.counters.reject(self.topics.percepts, f"unreadable payload: {exc}", "not-msgpack")
             return
         self.mailbox.put(payload, time.monotonic())
+
+    def _say(self, kind: str, text: str, data: dict[str, Value]) -> None:
+        self.out.event(kind, text, data)
 
     def _on_status(self, query: Any) -> None:
         from pug_agent.transport import codec
@@ -546,6 +569,8 @@ class AgentNode:
 
         dropped = self.cascade.install(interpreters, self.clock.now(), also)
         self.reloads += 1
+        if self.link is not None:
+            self.link.reloaded()
         self.task_wake.set()
         self._request_plan(f"knowledge reloaded: {reason}")
         text = (
@@ -593,6 +618,14 @@ class AgentNode:
         self._declared.append(
             s.declare_queryable(self.topics.reload(PROCESS), sup.handler("on-reload", self._on_reload))
         )
+        if self.link is not None:
+            self.link.start()
+            # the agent is up once its planner is (bounded): whoever waits for this agent's token (pug
+            # run, a simulator in lockstep) then gets searched plans at once; in lockstep a plan asked
+            # for before the planner is up would be the fallback, and the run another run
+            wait = LOCKSTEP_PLANNER_WAIT if self.lockstep is not None else PLANNER_START_WAIT
+            if not self.link.remote.wait_up(wait):
+                log.warning("no planner after %g s; planning falls back until one answers", wait)
         self.presence = Presence(s.liveliness().declare_token(self.topics.alive(PROCESS)))
         k = self.knowledge
         self.out.event(
@@ -648,6 +681,8 @@ class AgentNode:
                 d.undeclare()
             except Exception as exc:
                 log.debug("undeclare: %s", exc)
+        if self.link is not None:
+            self.link.close()
         self.out.close()
 
     # ------------------------------------------------------------------ status
@@ -697,6 +732,7 @@ class AgentNode:
             "reload_failures": float(self.reload_failures),
             "lockstep": 1.0 if self.lockstep is not None else 0.0,
             "held_controls": float(self.lockstep.held if self.lockstep is not None else 0),
+            **(self.link.values() if self.link is not None else {"planner_state": "in-process"}),
         }
         return codec.StatusMsg(
             self.out._next("status"),
@@ -755,6 +791,19 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="motion planner: auto (pug_agent.planning's when present) or goals (the skills that "
         "target each goal, no search)",
+    )
+    p.add_argument(
+        "--planning",
+        choices=["process", "threads"],
+        default="process",
+        help="where motion and task planning run: process (a `pug planner` the agent starts, restarts "
+        "when it exits or hangs, and asks over Zenoh) or threads (of the agent's own interpreter)",
+    )
+    p.add_argument(
+        "--planner-at",
+        metavar="SERVICE",
+        help="ask the planner service SERVICE (pug/SERVICE/plan/..., a `pug planner --service SERVICE` "
+        "reached through this agent's Zenoh session) instead of starting one",
     )
     p.add_argument(
         "--confirm",
@@ -825,6 +874,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
     from pug_agent.runtime.defaults import knowledge_dir
     from pug_agent.transport.order import window_from_args
     from pug_agent.transport.session import config_from_args, open_session
+    from pug_agent.transport.topics import check_chunk
 
     logging.basicConfig(
         level=getattr(logging, args.log_level),
@@ -842,11 +892,18 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
         checked = tolerances(limits, dict(parse_noise(n) for n in args.sensor_noise))
         if args.confirm < 1:
             raise ValueError(f"--confirm must be at least 1, got {args.confirm}")
+        if args.planner_at is not None:
+            check_chunk(args.planner_at, "--planner-at")
+            if args.planning == "threads" or args.planner == "goals":
+                raise ValueError(
+                    "--planner-at asks a planner service: not with --planning threads or --planner goals"
+                )
     except ValueError as exc:
         raise PugError(str(exc)) from None
     # a CPU-bound planner thread hands the GIL back sooner (default 5 ms): the control loop waits less
     sys.setswitchinterval(0.001)
     with open_session(conf) as session:
+        link = planner_link(args, paths, session)
         try:
             node = AgentNode(
                 knowledge.kb,
@@ -865,8 +922,11 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 lockstep=args.lockstep,
                 confirm=args.confirm,
                 tolerances=checked,
+                link=link,
             )
         except ValueError as exc:
+            if link is not None:
+                link.close()
             raise PugError(str(exc)) from None
         try:
             node.start()
@@ -888,6 +948,26 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
         log.error("agent %s failed: %s", args.robot, node.failure)
         return EXIT_FAILED
     return 0
+
+
+def planner_link(args: argparse.Namespace, paths: Sequence[PathLike], session: Any) -> PlannerLink | None:
+    """The planner service the agent asks: one named by ``--planner-at`` on the agent's session, or
+    (by default) its own planner process on a private loopback link; None for in-process planning."""
+    from pug_agent.transport.counters import Counters
+
+    lockstep = bool(args.lockstep)
+    if args.planner_at is not None:
+        remote = RemotePlanner(
+            session, args.planner_at, args.robot, str, args.threshold, Counters(), lockstep=lockstep
+        )
+        return PlannerLink(remote)
+    if args.planning == "threads" or args.planner == "goals":
+        return None
+    own = OwnPlanner([str(p) for p in paths], args.robot, args.threshold)
+    remote = RemotePlanner(
+        own.session, args.robot, args.robot, str, args.threshold, Counters(), lockstep=lockstep
+    )
+    return PlannerLink(remote, own)
 
 
 def serve(node: AgentNode, signals: Signals, duration: float = 0.0) -> None:

@@ -55,21 +55,21 @@ def _pdeathsig() -> None:  # runs in the child between fork and exec
 
 @dataclass
 class Child:
-    """One child process, its output in a file."""
+    """One child process, its output in a file (None: the starting process's stdout and stderr)."""
 
     name: str
     argv: list[str]
-    output: Path
+    output: Path | None
     proc: subprocess.Popen[bytes] | None = None
     _file: IO[bytes] | None = field(default=None, repr=False)
 
     def start(self) -> None:
-        self._file = self.output.open("wb")
+        self._file = None if self.output is None else self.output.open("wb")
         self.proc = subprocess.Popen(
             self.argv,
             stdin=subprocess.DEVNULL,
             stdout=self._file,
-            stderr=subprocess.STDOUT,
+            stderr=None if self._file is None else subprocess.STDOUT,
             start_new_session=True,
             preexec_fn=_pdeathsig if sys.platform.startswith("linux") else None,
         )
@@ -104,6 +104,8 @@ class Child:
         return p.returncode
 
     def tail(self, lines: int = 15) -> str:
+        if self.output is None:
+            return ""
         try:
             text = self.output.read_text(errors="replace").splitlines()
         except OSError:

@@ -54,7 +54,8 @@ MAX_STRING = 4 * MAX_TEXT  # bytes of one msgpack string or binary (UTF-8: up to
 MAX_CONTAINER = MAX_ITEMS  # entries of one msgpack array or map, checked while unpacking
 MAX_STAMP = 2.0**32  # stamps are UNIX seconds before 2106 (so nanoseconds fit 64 bits)
 
-KINDS = ("percepts", "control", "world", "events", "trace", "status")
+KINDS = ("percepts", "control", "world", "events", "trace", "status", "plan-request", "plan-reply")
+PLAN_REFUSALS = ("knowledge", "request", "busy", "failed")  # why a planner did not plan (a reply's code)
 
 # A name must be readable back as a symbol of the knowledge language (and print as itself).
 _NAME = re.compile(r"[^\s()\[\]^\"';\\\x00-\x1f\x7f-\x9f]+")
@@ -110,6 +111,22 @@ FIELDS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
     "loop health": (
         frozenset({"state", "errors", "last_error", "last_error_stamp"}),
         frozenset({"state", "errors"}),
+    ),
+    # a planner's query and its answer (pug/<service>/plan/motion and .../task), and their maps
+    "plan-request": (
+        frozenset({"robot", "knowledge", "threshold", "entities", "ledger", "goals", "seconds"}),
+        frozenset({"robot", "knowledge", "threshold", "entities", "ledger", "seconds"}),
+    ),
+    "plan-reply": (
+        frozenset({"robot", "knowledge", "code", "error", "intentions", "segments", "ms"}),
+        frozenset({"robot", "knowledge", "ms"}),
+    ),
+    "paid": (frozenset({"motive", "name", "id"}), frozenset({"motive", "name", "id"})),
+    "goal": (frozenset({"name", "id"}), frozenset({"name", "id"})),
+    "intention": (frozenset({"skill", "args"}), frozenset({"skill", "args"})),
+    "segment": (
+        frozenset({"name", "id", "intentions", "utility", "steps"}),
+        frozenset({"name", "id", "intentions", "utility", "steps"}),
     ),
 }
 
@@ -194,10 +211,7 @@ def _check_depth(obj: object) -> None:
             raise MessageError(f"payload: containers nested deeper than {MAX_DEPTH}", "limit")
         nested = _NESTED
         level = [
-            v
-            for c in level
-            for v in (c.values() if c.__class__ is dict else c)
-            if v.__class__ in nested
+            v for c in level for v in (c.values() if c.__class__ is dict else c) if v.__class__ in nested
         ]
 
 
@@ -715,10 +729,213 @@ def _topic_key(value: object, where: str) -> str:
     return value
 
 
-Message = PerceptsMsg | ControlMsg | WorldMsg | EventMsg | TraceMsg | StatusMsg
+# --------------------------------------------------------------------------- planning over Zenoh
+
+
+def _item(value: object, where: str, kind: str) -> Mapping[str, Any]:
+    """A map with exactly the fields of ``FIELDS[kind]``."""
+    m = _map(value, where)
+    _keys(m, where, *FIELDS[kind])
+    return m
+
+
+@dataclass(frozen=True, slots=True)
+class PaidItem:
+    """An achievement paid already: ``motive`` (its index in the knowledge) for instance ``(name id)``."""
+
+    motive: int
+    name: str
+    id: EntityId
+
+    def __post_init__(self) -> None:
+        _set(self, "motive", _count(self.motive, "motive"))
+        _set(self, "name", _name(self.name, "name"))
+        _set(self, "id", _id(self.id, "id"))
+
+    def wire(self) -> dict[str, Any]:
+        return {"motive": self.motive, "name": self.name, "id": _wire_id(self.id)}
+
+
+@dataclass(frozen=True, slots=True)
+class GoalItem:
+    """A goal instance ``(name id)``."""
+
+    name: str
+    id: EntityId
+
+    def __post_init__(self) -> None:
+        _set(self, "name", _name(self.name, "name"))
+        _set(self, "id", _id(self.id, "id"))
+
+    def wire(self) -> dict[str, Any]:
+        return {"name": self.name, "id": _wire_id(self.id)}
+
+
+@dataclass(frozen=True, slots=True)
+class IntentionItem:
+    """An intention: a skill and its arguments."""
+
+    skill: str
+    args: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        _set(self, "skill", _name(self.skill, "skill"))
+        args = _seq(self.args, f"{self.skill} args", MAX_ATTRIBUTES)
+        _set(self, "args", tuple(_name(a, f"{self.skill} args[{i}]") for i, a in enumerate(args)))
+
+    def wire(self) -> dict[str, Any]:
+        return {"skill": self.skill, "args": list(self.args)}
+
+
+def _intentions(value: object, where: str) -> tuple[IntentionItem, ...]:
+    out = []
+    for i, item in enumerate(_seq(value, where, MAX_ATTRIBUTES)):
+        if not isinstance(item, IntentionItem):
+            m = _item(item, f"{where}[{i}]", "intention")
+            item = IntentionItem(m["skill"], m["args"])
+        out.append(item)
+    return tuple(out)
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentItem:
+    """One motion plan of a task plan: the goal ``(name id)`` it pursues, its intentions, and what the
+    task planner's simulation of it gave (``utility``, ``steps``)."""
+
+    name: str
+    id: EntityId
+    intentions: tuple[IntentionItem, ...]
+    utility: float = 0.0
+    steps: int = 0
+
+    def __post_init__(self) -> None:
+        _set(self, "name", _name(self.name, "name"))
+        _set(self, "id", _id(self.id, "id"))
+        _set(self, "intentions", _intentions(self.intentions, "intentions"))
+        _set(self, "utility", _float(self.utility, "utility"))
+        _set(self, "steps", _count(self.steps, "steps"))
+
+    def wire(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "id": _wire_id(self.id),
+            "intentions": [i.wire() for i in self.intentions],
+            "utility": self.utility,
+            "steps": self.steps,
+        }
+
+
+def _items(value: object, where: str, cls: Any, kind: str, limit: int = MAX_ITEMS) -> tuple[Any, ...]:
+    out = []
+    for i, item in enumerate(_seq(value, where, limit)):
+        if not isinstance(item, cls):
+            m = _item(item, f"{where}[{i}]", kind)
+            item = cls(**m)
+        out.append(item)
+    return tuple(out)
+
+
+@dataclass(frozen=True, slots=True)
+class PlanRequestMsg:
+    """A query to a planner (``pug/<service>/plan/motion`` or ``.../task``): plan for ``robot`` from its
+    percepts (``items``), with the achievements it has paid (``ledger``), for ``goals`` (None: every
+    outstanding goal), with the knowledge whose SHA-256 is ``knowledge`` read at ``threshold``, within
+    ``seconds`` of wall clock (0: no wall-clock budget, as in lockstep)."""
+
+    seq: int
+    stamp: float
+    robot: str
+    knowledge: str
+    threshold: float
+    items: tuple[EntityMsg, ...]
+    ledger: tuple[PaidItem, ...] = ()
+    goals: tuple[GoalItem, ...] | None = None
+    seconds: float = 0.0
+    publisher: str = field(kw_only=True)
+
+    SCHEMA = "pug.plan-request"
+    KIND = "plan-request"
+
+    def __post_init__(self) -> None:
+        _envelope(self)
+        _set(self, "robot", _name(self.robot, "robot"))
+        _set(self, "knowledge", _name(self.knowledge, "knowledge"))
+        _set(self, "threshold", _float(self.threshold, "threshold"))
+        _set(self, "items", _entities(self.items, "entities"))
+        _set(self, "ledger", _items(self.ledger, "ledger", PaidItem, "paid"))
+        if self.goals is not None:
+            _set(self, "goals", _items(self.goals, "goals", GoalItem, "goal"))
+        _set(self, "seconds", _float(self.seconds, "seconds"))
+        if self.seconds < 0:
+            raise MessageError(f"seconds: expected 0 or more, got {self.seconds}", "range")
+
+    def fields(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "robot": self.robot,
+            "knowledge": self.knowledge,
+            "threshold": self.threshold,
+            "entities": [e.wire() for e in self.items],
+            "ledger": [p.wire() for p in self.ledger],
+            "seconds": self.seconds,
+        }
+        if self.goals is not None:
+            out["goals"] = [g.wire() for g in self.goals]
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class PlanReplyMsg:
+    """A planner's answer: for ``robot``, with the knowledge ``knowledge`` (the planner's own SHA-256),
+    the ``intentions`` of a motion plan or the ``segments`` of a task plan, and the milliseconds it took
+    (``ms``); or, when it did not plan, ``code`` (one of :data:`PLAN_REFUSALS`) and ``error`` (why)."""
+
+    seq: int
+    stamp: float
+    robot: str
+    knowledge: str
+    ms: float
+    intentions: tuple[IntentionItem, ...] = ()
+    segments: tuple[SegmentItem, ...] = ()
+    code: str | None = None
+    error: str = ""
+    publisher: str = field(kw_only=True)
+
+    SCHEMA = "pug.plan-reply"
+    KIND = "plan-reply"
+
+    def __post_init__(self) -> None:
+        _envelope(self)
+        _set(self, "robot", _name(self.robot, "robot"))
+        _set(self, "knowledge", _name(self.knowledge, "knowledge"))
+        _set(self, "ms", _float(self.ms, "ms"))
+        if self.ms < 0:
+            raise MessageError(f"ms: expected 0 or more, got {self.ms}", "range")
+        _set(self, "intentions", _intentions(self.intentions, "intentions"))
+        _set(self, "segments", _items(self.segments, "segments", SegmentItem, "segment", MAX_ATTRIBUTES))
+        if self.code is not None and (self.code.__class__ is not str or self.code not in PLAN_REFUSALS):
+            raise _fail("code", f"one of {', '.join(PLAN_REFUSALS)}", self.code)
+        _set(self, "error", _text(self.error, "error"))
+
+    def fields(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"robot": self.robot, "knowledge": self.knowledge, "ms": self.ms}
+        if self.intentions:
+            out["intentions"] = [i.wire() for i in self.intentions]
+        if self.segments:
+            out["segments"] = [s.wire() for s in self.segments]
+        if self.code is not None:
+            out["code"] = self.code
+        if self.error:
+            out["error"] = self.error
+        return out
+
+
+Message = (
+    PerceptsMsg | ControlMsg | WorldMsg | EventMsg | TraceMsg | StatusMsg | PlanRequestMsg | PlanReplyMsg
+)
 
 _TYPES: dict[str, Any] = {
-    t.KIND: t for t in (PerceptsMsg, ControlMsg, WorldMsg, EventMsg, TraceMsg, StatusMsg)
+    t.KIND: t
+    for t in (PerceptsMsg, ControlMsg, WorldMsg, EventMsg, TraceMsg, StatusMsg, PlanRequestMsg, PlanReplyMsg)
 }
 _ATTR = {"entities": "items"}  # wire field -> dataclass field where they differ
 SCHEMAS: dict[str, str] = {k: t.SCHEMA for k, t in _TYPES.items()}  # kind -> schema name

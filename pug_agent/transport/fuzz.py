@@ -50,9 +50,15 @@ from pug_agent.transport.codec import (
     ControlMsg,
     EntityMsg,
     EventMsg,
+    GoalItem,
+    IntentionItem,
     Message,
+    PaidItem,
     PerceptsMsg,
+    PlanReplyMsg,
+    PlanRequestMsg,
     Reject,
+    SegmentItem,
     StatusMsg,
     TopicCount,
     TraceItem,
@@ -98,6 +104,14 @@ def sample(kind: str, seq: int = 1, stamp: float = STAMP, publisher: str = PUBLI
         counts = {"pug/R1/control": TopicCount(60, 2, "bad", {"not-msgpack": 2}, 1)}
         loops = {"step": {"rate_hz": 50.0, "runs": 175, "overruns": 0}}
         return StatusMsg(seq, stamp, "sim", 3.5, loops, counts, {"world": "figure1", "n": 2.0}, publisher=p)
+    if kind == "plan-request":
+        paid = (PaidItem(0, "robot-at", ("R1", "O3")),)
+        goals = (GoalItem("robot-at", ("R1", "O3")),)
+        return PlanRequestMsg(seq, stamp, "R1", "ab" * 32, 0.5, ents, paid, goals, 2.0, publisher=p)
+    if kind == "plan-reply":
+        move = (IntentionItem("move-to", ("R1", "O3")),)
+        seg = (SegmentItem("robot-at", ("R1", "O3"), move, 12.5, 90),)
+        return PlanReplyMsg(seq, stamp, "R1", "ab" * 32, 150.0, move, seg, "failed", "no", publisher=p)
     raise ValueError(f"unknown kind {kind!r}; expected one of {', '.join(KINDS)}")
 
 

@@ -127,6 +127,8 @@ def test_the_secured_daemons_run_their_roles_over_tls(secure: dict[str, Any], tm
         before.append(name)
         args.config = str(profile.config(ROLE[name]))
         assert is_secured(config_from_args(args))  # protected mode accepts the listen on 0.0.0.0
+
+
 # --------------------------------------------------------------------------- health and restarts
 
 PROCESS = {"logger": LOG_PROCESS, "agent": AGENT_PROCESS, "sim": SIM_PROCESS}
@@ -198,9 +200,7 @@ def test_the_image_holds_the_environment_only() -> None:
 def test_the_build_context_holds_every_copied_path() -> None:
     """``.dockerignore`` is an allowlist: each path the Dockerfile copies from the context is in it."""
     allowed = {
-        ln[1:].rstrip("/")
-        for ln in (ROOT / ".dockerignore").read_text().splitlines()
-        if ln.startswith("!")
+        ln[1:].rstrip("/") for ln in (ROOT / ".dockerignore").read_text().splitlines() if ln.startswith("!")
     }
     assert "*" in (ROOT / ".dockerignore").read_text().splitlines()
     build, _ = stages((DOCKER / "Dockerfile").read_text())
@@ -225,3 +225,27 @@ def test_the_secured_daemons_check_their_health_with_the_tools_role(secure: dict
         assert check.connect == [f"tls/{name}:7447"]  # the name its certificate holds
         assert check.mode == "client" and check.insecure is False
         assert check.timeout < seconds(health["timeout"])
+
+
+def test_the_fleet_reaches_its_planner_service_through_the_router() -> None:
+    fleet = _load("compose.fleet.yaml")["services"]
+    router = parse(fleet["router"]["command"])
+    assert router.listen == ["tcp/0.0.0.0:7447"] and router.insecure is True
+    services = set()
+    robots = []
+    for name, service in fleet.items():
+        if name in ("router", "tools"):
+            continue
+        args = parse(service["command"])
+        # a client of the router alone: it needs no endpoint of its own, nor to know where the others are
+        assert (args.mode, args.connect, args.listen) == ("client", ["tcp/router:7447"], None), name
+        assert "router" in service["depends_on"], name
+        config_from_args(args)  # protected mode accepts it without --insecure
+        if args.command == "planner":
+            services.add(args.service)
+        elif args.command == "agent":
+            robots.append(args.robot)
+            assert args.planner_at is not None and args.planner_at in services, name  # a planner started first
+    assert len(robots) >= 2 and len(set(robots)) == len(robots)
+    sims = sorted(parse(s["command"]).robot for n, s in fleet.items() if n.startswith("sim"))
+    assert sims == sorted(robots)

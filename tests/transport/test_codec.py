@@ -18,9 +18,15 @@ from pug_agent.transport.codec import (
     DecodeError,
     EntityMsg,
     EventMsg,
+    GoalItem,
+    IntentionItem,
     Message,
     MessageError,
+    PaidItem,
     PerceptsMsg,
+    PlanReplyMsg,
+    PlanRequestMsg,
+    SegmentItem,
     StatusMsg,
     TopicCount,
     TraceItem,
@@ -49,9 +55,7 @@ def table1() -> PerceptsMsg:
 
 SAMPLES: dict[str, Message] = {
     "percepts": table1(),
-    "control": ControlMsg(
-        3, 12.5, "R1", {"move-rate": 0.3, "turn-rate": -1.5}, percept_seq=7, publisher=PUB
-    ),
+    "control": ControlMsg(3, 12.5, "R1", {"move-rate": 0.3, "turn-rate": -1.5}, percept_seq=7, publisher=PUB),
     "world": WorldMsg(
         1,
         2.0,
@@ -78,6 +82,30 @@ SAMPLES: dict[str, Message] = {
         {"main": {"rate_hz": 50.0, "runs": 175, "overruns": 0}},
         {"pug/R1/control": TopicCount(60, 2, "controls.move-rate: expected a finite number")},
         {"world": "figure1"},
+        publisher=PUB,
+    ),
+    "plan-request": PlanRequestMsg(
+        5,
+        7.0,
+        "R1",
+        "9f" * 32,
+        0.5,
+        table1().items,
+        (PaidItem(0, "robot-at", ("R1", "O3")),),
+        (GoalItem("robot-at", ("R1", "O4")),),
+        2.0,
+        publisher=PUB,
+    ),
+    "plan-reply": PlanReplyMsg(
+        5,
+        7.5,
+        "R1",
+        "9f" * 32,
+        120.5,
+        (IntentionItem("move-to", ("R1", "O3")),),
+        (SegmentItem("robot-at", ("R1", "O3"), (IntentionItem("move-to", ("R1", "O3")),), 10.0, 80),),
+        "knowledge",
+        "the knowledge differs",
         publisher=PUB,
     ),
 }

@@ -19,7 +19,8 @@ from pug_agent.transport import codec
 
 SCHEMAS = Path(__file__).resolve().parents[2] / "schemas"
 FILES = {"percepts": "percepts", "control": "control", "world": "world", "events": "event",
-         "trace": "trace", "status": "status"}  # fmt: skip
+         "trace": "trace", "status": "status", "plan-request": "plan-request",
+         "plan-reply": "plan-reply"}  # fmt: skip
 
 # object (file, JSON pointer) -> the codec's table of its fields
 OBJECTS = {
@@ -29,6 +30,11 @@ OBJECTS = {
     ("trace", "/properties/items/items"): "trace item",
     ("status", "/properties/counters/additionalProperties"): "topic count",
     ("status", "/properties/health/additionalProperties"): "loop health",
+    ("plan-request", "/$defs/entity"): "entity",
+    ("plan-request", "/$defs/paid"): "paid",
+    ("plan-request", "/$defs/goal"): "goal",
+    ("plan-reply", "/$defs/intention"): "intention",
+    ("plan-reply", "/$defs/segment"): "segment",
 }
 
 COUNT_MAX = 2**63 - 1
@@ -41,7 +47,7 @@ for f in FILES.values():
     BOUNDS[(f, "/$defs/count", "maximum")] = COUNT_MAX
 for kind, f in FILES.items():
     BOUNDS[(f, "/properties/schema", "const")] = codec.SCHEMAS[kind]
-for f in ("percepts", "world"):
+for f in ("percepts", "world", "plan-request"):
     BOUNDS[(f, "/properties/entities", "maxItems")] = codec.MAX_ENTITIES
     BOUNDS[(f, "/$defs/entity/properties/id/oneOf/1", "maxItems")] = codec.MAX_ID_PARTS
     BOUNDS[(f, "/$defs/entity/properties/id/oneOf/1", "minItems")] = 1
@@ -66,6 +72,20 @@ BOUNDS.update({
     ("status", "/properties/health", "maxProperties"): codec.MAX_ITEMS,
     ("status", f"{HEALTH}/state", "enum"): list(codec.HEALTH_STATES),
     ("status", f"{HEALTH}/last_error", "maxLength"): codec.MAX_TEXT,
+    ("plan-request", "/properties/ledger", "maxItems"): codec.MAX_ITEMS,
+    ("plan-request", "/properties/goals/oneOf/0", "maxItems"): codec.MAX_ITEMS,
+    ("plan-request", "/$defs/paid/properties/id/oneOf/1", "maxItems"): codec.MAX_ID_PARTS,
+    ("plan-request", "/$defs/paid/properties/id/oneOf/1", "minItems"): 1,
+    ("plan-request", "/$defs/goal/properties/id/oneOf/1", "maxItems"): codec.MAX_ID_PARTS,
+    ("plan-request", "/$defs/goal/properties/id/oneOf/1", "minItems"): 1,
+    ("plan-reply", "/properties/code/oneOf/0", "enum"): list(codec.PLAN_REFUSALS),
+    ("plan-reply", "/properties/error", "maxLength"): codec.MAX_TEXT,
+    ("plan-reply", "/properties/intentions", "maxItems"): codec.MAX_ATTRIBUTES,
+    ("plan-reply", "/properties/segments", "maxItems"): codec.MAX_ATTRIBUTES,
+    ("plan-reply", "/$defs/intention/properties/args", "maxItems"): codec.MAX_ATTRIBUTES,
+    ("plan-reply", "/$defs/segment/properties/intentions", "maxItems"): codec.MAX_ATTRIBUTES,
+    ("plan-reply", "/$defs/segment/properties/id/oneOf/1", "maxItems"): codec.MAX_ID_PARTS,
+    ("plan-reply", "/$defs/segment/properties/id/oneOf/1", "minItems"): 1,
 })  # fmt: skip
 KEYWORDS = ("maxLength", "minLength", "maxItems", "minItems", "maxProperties", "minProperties", "maximum",
             "exclusiveMaximum", "minimum", "exclusiveMinimum", "const", "enum")  # fmt: skip

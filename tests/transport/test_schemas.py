@@ -19,7 +19,8 @@ from .test_codec import MALFORMED, SAMPLES
 
 SCHEMA_DIR = Path(__file__).resolve().parents[2] / "schemas"
 FILES = {"percepts": "percepts", "control": "control", "world": "world", "events": "event",
-         "trace": "trace", "status": "status"}  # fmt: skip
+         "trace": "trace", "status": "status", "plan-request": "plan-request",
+         "plan-reply": "plan-reply"}  # fmt: skip
 
 
 def validator(kind: str) -> jsonschema.Draft202012Validator:

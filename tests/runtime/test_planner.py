@@ -1,0 +1,226 @@
+"""Planning as a service: ``pug planner`` answers plan requests over Zenoh; the agent starts one by
+default, starts it again when it dies, or asks one elsewhere (``--planner-at``); a planner with other
+knowledge is refused with the reason; robots share a planner service through a router."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from pug_agent.cycle import Interpreter
+from pug_agent.knowledge import read_percepts
+from pug_agent.motives import Ledger
+from pug_agent.planning.motion import MotionParams, plan_motion
+from pug_agent.runtime.children import Child
+from pug_agent.runtime.planner_node import PlannerNode
+from pug_agent.runtime.reload import load_knowledge
+from pug_agent.runtime.remote import PlannerError, RemotePlanner
+from pug_agent.transport.codec import ControlMsg, EventMsg, PlanReplyMsg, decode
+from pug_agent.transport.counters import Counters
+from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
+from pug_agent.transport.topics import Topics
+from tests import routes
+from tests.transport.loopback import Collector
+
+from .mesh import PUG, Mesh
+from .test_live import FIGURE1
+
+ROOT = Path(__file__).resolve().parents[2]
+ROBOT2D = ROOT / "knowledge" / "robot2d"
+ERRANDS = ROOT / "knowledge" / "errands"
+TABLE1 = ROBOT2D / "scenes" / "table1.percepts.lisp"
+
+
+@pytest.fixture
+def pair() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
+    """Two loopback peers: (the planner's session, the asker's)."""
+    port = free_tcp_port()
+    with (
+        zenoh.open(loopback_config([endpoint(port)], [])) as planner_session,
+        zenoh.open(loopback_config([], [endpoint(port)])) as asker,
+    ):
+        yield planner_session, asker
+
+
+def serve(session: zenoh.Session, kb: Path, service: str = "shared") -> PlannerNode:
+    node = PlannerNode(load_knowledge([kb], 1), service, session)
+    node.start()
+    return node
+
+
+def asker(session: zenoh.Session, service: str = "shared") -> tuple[RemotePlanner, list[tuple[str, str]]]:
+    """A lockstep asker (no wall-clock budget, so plans do not depend on the machine) with the
+    robot2d knowledge's digest, and the events it says."""
+    said: list[tuple[str, str]] = []
+    digest = load_knowledge([ROBOT2D], 1).digest
+    remote = RemotePlanner(session, service, "R1", lambda: digest, 0.5, Counters(), lockstep=True, wait=20.0)
+    remote.say = lambda kind, text, _data: said.append((kind, text))
+    assert remote.wait_up(20.0), "the planner's token did not come"
+    return remote, said
+
+
+def test_the_service_plans_what_the_agent_would_plan_itself(
+    pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    node = serve(pair[0], ROBOT2D)
+    try:
+        remote, said = asker(pair[1])
+        kb = load_knowledge([ROBOT2D], 1).kb
+        percepts = read_percepts(TABLE1)
+        got = remote.motion(percepts, Interpreter(kb, 0.5), Ledger())
+        here = plan_motion(Interpreter(kb, 0.5), percepts, Ledger(), MotionParams(seconds=math.inf))
+        assert got == list(here.intentions) and got  # the same plan, and not an empty one
+        segments = remote.task(percepts, Interpreter(kb, 0.5), Ledger())
+        assert [s.goal for s in segments] == [("robot-at", ("R1", "O3"))]
+        assert said == [("planner-up", "planner@shared answers")]
+        values = node.status().values
+        assert values["requests_answered"] == 2.0 and values["robots"] == 1.0
+    finally:
+        node.stop()
+
+
+def test_a_planner_with_other_knowledge_refuses_with_the_reason(
+    pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    node = serve(pair[0], ERRANDS)
+    try:
+        remote, said = asker(pair[1])
+        kb = load_knowledge([ROBOT2D], 1).kb
+        with pytest.raises(PlannerError) as info:
+            remote.motion(read_percepts(TABLE1), Interpreter(kb, 0.5), Ledger())
+        mine, theirs = load_knowledge([ROBOT2D], 1).short, node.knowledge.short
+        assert info.value.code == "knowledge"
+        assert f"runs {theirs}" in info.value.reason and f"made with {mine}" in info.value.reason
+        assert (
+            remote.state == "refused" and said[0][0] == "planner-refused" and "other knowledge" in said[0][1]
+        )
+        assert node.status().values["requests_refused"] == 1.0
+    finally:
+        node.stop()
+
+
+def test_a_bad_request_is_a_counted_reject_answered_with_the_reason(
+    pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    node = serve(pair[0], ROBOT2D)
+    try:
+        asker(pair[1])  # the planner is up
+        key = "pug/shared/plan/motion"
+        replies = [r.ok.payload.to_bytes() for r in pair[1].get(key, payload=b"\xc1", timeout=10.0) if r.ok]
+        assert len(replies) == 1
+        reply = decode("plan-reply", replies[0])
+        assert isinstance(reply, PlanReplyMsg) and reply.code == "request" and "not-msgpack" in reply.error
+        assert node.counters.get(key).reasons == {"not-msgpack": 1}
+        assert node.supervisor.health()["motion"].state == "ok"  # the worker goes on
+    finally:
+        node.stop()
+
+
+# --------------------------------------------------------------------------- live
+
+
+def kinds(events: Collector, source: str = "agent") -> list[str]:
+    return [m.kind for m in events.messages(EventMsg) if m.source == source]
+
+
+@pytest.mark.live
+def test_an_agent_refused_by_its_planner_says_so_and_falls_back(mesh: Mesh) -> None:
+    r1 = Topics("R1")
+    events = Collector(mesh.session, r1.events)
+    controls = Collector(mesh.session, r1.control)
+    mesh.spawn(
+        "planner", ["planner", str(ERRANDS), "--service", "shared"], wait_for="pug/shared/alive/planner"
+    )
+    mesh.spawn("agent", ["agent", "--planner-at", "shared"], wait_for=r1.alive("agent"))
+    mesh.spawn("sim", ["sim", "--world", str(FIGURE1)], wait_for=r1.alive("sim"))
+    assert events.wait_for(lambda c: "planner-refused" in kinds(c), 30.0), kinds(events)
+    refused = next(m for m in events.messages(EventMsg) if m.kind == "planner-refused")
+    assert "other knowledge" in refused.text and refused.data["code"] == "knowledge"
+    # it acts on its fallback meanwhile: moving controls keep coming
+    assert controls.wait_for(
+        lambda c: any(m.controls.get("move-rate", 0.0) > 0 for m in c.messages(ControlMsg)), 30.0
+    )
+    values = routes.wire_status(mesh.session, "R1", "agent")["values"]
+    assert values["planner_state"] == "refused" and values["planner_answers"] == 0.0
+    assert values["planner_failures"] >= 1.0
+
+
+@pytest.mark.live
+def test_a_killed_planner_process_is_restarted_and_the_robot_still_arrives(mesh: Mesh) -> None:
+    r1 = Topics("R1")
+    events = Collector(mesh.session, r1.events)
+    mesh.spawn("agent", ["agent", "--lockstep"], wait_for=r1.alive("agent"))  # its planner is up first
+    first = routes.wire_status(mesh.session, "R1", "agent")["values"]
+    assert first["planner_state"] == "starting" and first["planner_restarts"] == 0.0
+    pid = int(first["planner_pid"])
+    os.kill(pid, signal.SIGKILL)  # the agent's own child: started by a process this test started
+    flags = ["--world", str(FIGURE1), "--max-time", "10", "--lockstep-timeout", "120"]
+    sim = mesh.spawn("sim", ["sim", "--lockstep", *flags])
+    assert sim.proc is not None and sim.proc.wait(timeout=180) == 0, sim.tail()
+    assert events.wait_for(lambda c: "arrival" in kinds(c, "sim"), 10.0), kinds(events, "sim")
+    assert "collision" not in kinds(events, "sim")
+    assert "planner-restarted" in kinds(events)
+    values = routes.wire_status(mesh.session, "R1", "agent")["values"]
+    assert values["planner_restarts"] >= 1.0 and values["planner_pid"] != float(pid)
+    assert values["planner_answers"] >= 1.0 and values["planner_state"] == "up"
+    plans = [m.text for m in events.messages(EventMsg) if m.kind == "new-plan"]
+    assert any("by planner@R1" in t for t in plans), plans  # the restarted planner planned
+
+
+@pytest.mark.live
+def test_four_robots_sharing_one_planner_through_a_router_all_arrive(mesh: Mesh) -> None:
+    robots = ["R1", "R2", "R3", "R4"]
+    port = free_tcp_port()
+    hub = endpoint(port)
+    client = ["--mode", "client", "--connect", hub, "--config", ""]
+
+    def start(name: str, args: list[str]) -> Child:
+        child = Child(name, [*PUG, *args], mesh.out / f"{name}.txt")
+        child.start()
+        mesh.children.append(child)  # stopped by PID with the others
+        return child
+
+    # the router links to the test's own session, so the test hears everything routed
+    own = mesh.processes.endpoints[0]
+    router = start(
+        "router",
+        [
+            "router",
+            "--robot",
+            "fleet",
+            "--listen",
+            hub,
+            "--connect",
+            own,
+            "--no-multicast-scouting",
+            "--config",
+            "",
+        ],
+    )
+    assert mesh.processes.started(router, "pug/fleet/alive/router"), router.tail()
+    planner = start("planner", ["planner", "--service", "fleet", *client])
+    assert mesh.processes.started(planner, "pug/fleet/alive/planner"), planner.tail()
+    events = {r: Collector(mesh.session, Topics(r).events, r) for r in robots}
+    agents = [
+        start(f"agent-{r}", ["agent", "--robot", r, "--lockstep", "--planner-at", "fleet", *client])
+        for r in robots
+    ]
+    for r, a in zip(robots, agents, strict=True):
+        assert mesh.processes.started(a, Topics(r).alive("agent"), 60.0), a.tail()
+    flags = ["--world", str(FIGURE1), "--max-time", "10", "--lockstep", "--lockstep-timeout", "120"]
+    sims = [start(f"sim-{r}", ["sim", "--robot", r, *flags, *client]) for r in robots]
+    for s in sims:
+        assert s.proc is not None and s.proc.wait(timeout=300) == 0, s.tail()
+    for r in robots:
+        assert events[r].wait_for(lambda c: "arrival" in kinds(c, "sim"), 10.0), (r, kinds(events[r], "sim"))
+        assert "collision" not in kinds(events[r], "sim"), r
+        plans = [m.text for m in events[r].messages(EventMsg) if m.kind == "new-plan"]
+        assert any("by planner@fleet" in t for t in plans), (r, plans)
+    status = routes.wire_status(mesh.session, "fleet", "planner")["values"]
+    assert status["robots"] == 4.0 and status["requests_refused"] == 0.0
