@@ -211,7 +211,10 @@ def _check_depth(obj: object) -> None:
             raise MessageError(f"payload: containers nested deeper than {MAX_DEPTH}", "limit")
         nested = _NESTED
         level = [
-            v for c in level for v in (c.values() if c.__class__ is dict else c) if v.__class__ in nested
+            v
+            for c in level
+            for v in (c.values() if c.__class__ is dict else c)
+            if v.__class__ in nested
         ]
 
 

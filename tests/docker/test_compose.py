@@ -200,7 +200,9 @@ def test_the_image_holds_the_environment_only() -> None:
 def test_the_build_context_holds_every_copied_path() -> None:
     """``.dockerignore`` is an allowlist: each path the Dockerfile copies from the context is in it."""
     allowed = {
-        ln[1:].rstrip("/") for ln in (ROOT / ".dockerignore").read_text().splitlines() if ln.startswith("!")
+        ln[1:].rstrip("/")
+        for ln in (ROOT / ".dockerignore").read_text().splitlines()
+        if ln.startswith("!")
     }
     assert "*" in (ROOT / ".dockerignore").read_text().splitlines()
     build, _ = stages((DOCKER / "Dockerfile").read_text())
@@ -245,7 +247,7 @@ def test_the_fleet_reaches_its_planner_service_through_the_router() -> None:
             services.add(args.service)
         elif args.command == "agent":
             robots.append(args.robot)
-            assert args.planner_at is not None and args.planner_at in services, name  # a planner started first
+            assert args.planner_at in services, name  # a planner service started before it
     assert len(robots) >= 2 and len(set(robots)) == len(robots)
     sims = sorted(parse(s["command"]).robot for n, s in fleet.items() if n.startswith("sim"))
     assert sims == sorted(robots)

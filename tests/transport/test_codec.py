@@ -55,7 +55,9 @@ def table1() -> PerceptsMsg:
 
 SAMPLES: dict[str, Message] = {
     "percepts": table1(),
-    "control": ControlMsg(3, 12.5, "R1", {"move-rate": 0.3, "turn-rate": -1.5}, percept_seq=7, publisher=PUB),
+    "control": ControlMsg(
+        3, 12.5, "R1", {"move-rate": 0.3, "turn-rate": -1.5}, percept_seq=7, publisher=PUB
+    ),
     "world": WorldMsg(
         1,
         2.0,
