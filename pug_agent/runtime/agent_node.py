@@ -44,6 +44,7 @@ import time
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import zenoh
@@ -903,7 +904,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
     # a CPU-bound planner thread hands the GIL back sooner (default 5 ms): the control loop waits less
     sys.setswitchinterval(0.001)
     with open_session(conf) as session:
-        link = planner_link(args, paths, session)
+        link = planner_link(args, paths, session, conf)
         try:
             node = AgentNode(
                 knowledge.kb,
@@ -950,10 +951,17 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
     return 0
 
 
-def planner_link(args: argparse.Namespace, paths: Sequence[PathLike], session: Any) -> PlannerLink | None:
+def planner_link(
+    args: argparse.Namespace, paths: Sequence[PathLike], session: Any, conf: zenoh.Config
+) -> PlannerLink | None:
     """The planner service the agent asks: one named by ``--planner-at`` on the agent's session, or
-    (by default) its own planner process on a private loopback link; None for in-process planning."""
+    (by default) its own planner process on a private loopback link; None for in-process planning.
+
+    In a secured profile the private link is mutual TLS too: the agent's session on it takes the agent's
+    role configuration (``--config``), the planner the ``planner`` role's file beside it.  Without that
+    file, the agent plans on its threads (and says why)."""
     from pug_agent.transport.counters import Counters
+    from pug_agent.transport.protected import is_secured
 
     lockstep = bool(args.lockstep)
     if args.planner_at is not None:
@@ -963,7 +971,17 @@ def planner_link(args: argparse.Namespace, paths: Sequence[PathLike], session: A
         return PlannerLink(remote)
     if args.planning == "threads" or args.planner == "goals":
         return None
-    own = OwnPlanner([str(p) for p in paths], args.robot, args.threshold)
+    secured: tuple[str, str] | None = None
+    if is_secured(conf):
+        planner_config = Path(args.config).parent / "planner.json5" if args.config else None
+        if planner_config is None or not planner_config.is_file():
+            log.warning(
+                "secured, but no planner.json5 beside --config (a profile of `pug secure init` has one): "
+                "planning on the agent's threads"
+            )
+            return None
+        secured = (str(args.config), str(planner_config))
+    own = OwnPlanner([str(p) for p in paths], args.robot, args.threshold, secured)
     remote = RemotePlanner(
         own.session, args.robot, args.robot, str, args.threshold, Counters(), lockstep=lockstep
     )

@@ -253,14 +253,24 @@ class OwnPlanner:
     """The planner process the agent starts, on a private loopback link; started again when it exits
     or stops answering."""
 
-    def __init__(self, paths: Sequence[str | Path], robot: str, threshold: float) -> None:
+    def __init__(
+        self,
+        paths: Sequence[str | Path],
+        robot: str,
+        threshold: float,
+        secured: tuple[str, str] | None = None,
+    ) -> None:
+        """``secured``: (the agent's role configuration, the planner's) of a secured profile, for a
+        link of mutual TLS under the profile's access control; None: plain TCP on loopback."""
         import zenoh
 
         from pug_agent.runtime.planner_node import planner_argv
         from pug_agent.transport.topics import Topics
 
-        self.own = endpoint(free_tcp_port())
-        self.session = zenoh.open(loopback_config([self.own], []))
+        self.scheme = "tcp" if secured is None else "tls"
+        self.own = endpoint(free_tcp_port(), self.scheme)
+        self.planner_config = None if secured is None else Path(secured[1])
+        self.session = zenoh.open(loopback_config([self.own], [], None if secured is None else secured[0]))
         self.argv = [sys.executable, "-m", "pug_agent.cli", *planner_argv(paths, robot, threshold)]
         self.status_key = Topics(robot).status("planner")
         self.child: Child | None = None
@@ -275,7 +285,7 @@ class OwnPlanner:
         old = self.child
         if old is not None:
             old.stop(2.0)
-        flags = mesh_flags(endpoint(free_tcp_port()), [self.own])
+        flags = mesh_flags(endpoint(free_tcp_port(), self.scheme), [self.own], self.planner_config)
         child = self.child = Child("planner", [*self.argv, *flags], None)
         child.start()
         self.pid = child.pid or 0

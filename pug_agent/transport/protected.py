@@ -34,8 +34,8 @@ LOCAL_PROTOCOLS = frozenset({"unixsock-stream", "unixpipe"})
 LOOPBACK_LISTEN = ["tcp/127.0.0.1:0"]
 
 HOW_TO_SECURE = (
-    "Secure it: `pug secure init DIR`, then `--config DIR/ROLE.json5` (ROLE: agent, sim, log or tools) "
-    "with tls/HOST:PORT endpoints (docs/security.md); or keep to loopback (`--listen "
+    "Secure it: `pug secure init DIR`, then `--config DIR/ROLE.json5` (ROLE: agent, sim, log, planner or "
+    "tools) with tls/HOST:PORT endpoints (docs/security.md); or keep to loopback (`--listen "
     "tcp/127.0.0.1:PORT --no-multicast-scouting`); or, on a private network only, pass `--insecure`."
 )
 

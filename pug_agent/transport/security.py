@@ -10,13 +10,15 @@ certificate for a role with the same authority: a second sensor, or a renewal.
 
 The roles, and what a peer of each may send (:data:`PUTS`, the one source of these rules):
 
-=========  =====================================================================
-``agent``  puts ``control``, ``events``, ``trace/*``
-``sim``    puts ``percepts``, ``world``, ``events`` (real sensors hold this role too)
-``log``    puts nothing
-``tools``  puts ``fault`` (``pug fault``: a push or teleport for ``pug sim``; also ``pug watch``,
-           ``pug status``, ``pug run``'s own session)
-=========  =====================================================================
+===========  =====================================================================
+``agent``    puts ``control``, ``events``, ``trace/*``
+``sim``      puts ``percepts``, ``world``, ``events`` (real sensors hold this role too)
+``log``      puts nothing
+``planner``  puts nothing; serves (queryables and their replies) ``plan/*``: ``pug planner``'s
+             ``pug/<service>/plan/motion`` and ``.../task`` (:data:`SERVES`)
+``tools``    puts ``fault`` (``pug fault``: a push or teleport for ``pug sim``; also ``pug watch``,
+             ``pug status``, ``pug run``'s own session)
+===========  =====================================================================
 
 Every role may subscribe and query anything under ``pug/``, and declare liveliness tokens, queryables
 and the replies of those queryables on keys of its own name, ``pug/<robot>/<what>/<role>``.  A ``tools``
@@ -47,15 +49,20 @@ from typing import Any
 from pug_agent.errors import PugError
 from pug_agent.transport.topics import check_chunk
 
-ROLES = ("agent", "sim", "log", "tools")
+ROLES = ("agent", "sim", "log", "planner", "tools")
 
 # what a peer of each role may put, as key expressions under pug/<robot>/
 PUTS: dict[str, tuple[str, ...]] = {
     "agent": ("control", "events", "trace/*"),
     "sim": ("percepts", "world", "events"),
     "log": (),
+    "planner": (),
     "tools": ("fault",),  # only a tool moves the simulated robot by hand (docs/security.md)
 }
+
+# what a peer of each role may serve besides its own name's keys: queryables and their replies, as key
+# expressions under pug/<service>/
+SERVES: dict[str, tuple[str, ...]] = {"planner": ("plan/*",)}
 
 # every kind of message Zenoh's access control knows
 MESSAGES = (
@@ -94,6 +101,10 @@ def access_control(of_role: str | None = None) -> dict[str, Any]:
         if PUTS[role]:
             rules.append(_rule(f"{role}-put", ["ingress"], ("put",), [f"pug/*/{k}" for k in PUTS[role]]))
             mine.append(f"{role}-put")
+        if SERVES.get(role):
+            serves = [f"pug/*/{k}" for k in SERVES[role]]
+            rules.append(_rule(f"{role}-serve", ["ingress"], ("declare_queryable", "reply"), serves))
+            mine.append(f"{role}-serve")
         policies.append({"id": role, "rules": mine, "subjects": [role]})
     return {
         "enabled": True,
@@ -322,8 +333,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "init",
         help="make a new authority and every role's certificate and configuration",
         description="Make a certificate authority in DIR (ca.pem, ca.key or --ca-key) and, for each role "
-        "(agent, sim, log, tools), a certificate, its key and a Zenoh configuration, ROLE.json5, that a "
-        "process takes with --config.  docs/security.md",
+        "(agent, sim, log, planner, tools), a certificate, its key and a Zenoh configuration, ROLE.json5, "
+        "that a process takes with --config.  docs/security.md",
     )
     q.add_argument("dir", metavar="DIR", help="the folder to write (made with mode 0700 if missing)")
     common(q)

@@ -165,3 +165,7 @@ def test_pug_run_secure_reaches_the_target_over_mutual_tls(tmp_path: Path) -> No
         assert argv[argv.index("--config") + 1] == str(tmp_path / "secure" / f"{role[child.name]}.json5")
         assert argv[argv.index("--listen") + 1].startswith("tls/127.0.0.1:")
         assert all(argv[i + 1].startswith("tls/") for i, a in enumerate(argv) if a == "--connect")
+    # the agent planned with its own planner process, linked over mutual TLS with the planner role's file
+    agent_output = (tmp_path / "agent.txt").read_text()
+    assert "event planner-up: planner@R1 answers" in agent_output
+    assert "by planner@R1" in agent_output and "planning on the agent's threads" not in agent_output

@@ -37,6 +37,7 @@ MAY_PUT = {
     "agent": {"control", "events", "trace/beliefs"},
     "sim": {"percepts", "world", "events"},
     "log": set(),
+    "planner": set(),
     "tools": {"fault"},  # a push or a teleport for the simulator, by hand
 }
 
@@ -235,6 +236,18 @@ def test_a_role_declares_tokens_and_queryables_only_in_its_own_name(
         ]
         for r in others:
             assert replies(receiver.session, f"pug/R2/status/{r}", timeout=2.0) == [], r
+
+
+@pytest.mark.parametrize("role", ROLES)
+def test_only_a_planner_serves_plans(profile: Profile, receiver: Receiver, role: str) -> None:
+    """A queryable on pug/<service>/plan/motion answers the receiver only from a peer of the planner
+    role: no other role can pose as a planner service and hand an agent its plans."""
+    with zenoh.open(role_config(profile, role, [], [receiver.endpoint], own_rules=False)) as sender:
+        _served = sender.declare_queryable("pug/fleet/plan/motion", _answer(role))
+        _token = sender.liveliness().declare_token(f"pug/R2/alive/{role}")
+        assert receiver.tokens.wait(f"pug/R2/alive/{role}")  # linked, its declarations sent before it
+        got = replies(receiver.session, "pug/fleet/plan/motion", timeout=2.0)
+        assert got == ([("pug/fleet/plan/motion", b"planner")] if role == "planner" else []), role
 
 
 def _answer(role: str) -> Callable[[zenoh.Query], None]:
