@@ -4,6 +4,7 @@ knowledge is refused with the reason; robots share a planner service through a r
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -171,6 +172,24 @@ def test_a_killed_planner_process_is_restarted_and_the_robot_still_arrives(mesh:
     assert values["planner_answers"] >= 1.0 and values["planner_state"] == "up"
     plans = [m.text for m in events.messages(EventMsg) if m.kind == "new-plan"]
     assert any("by planner@R1" in t for t in plans), plans  # the restarted planner planned
+
+
+@pytest.mark.live
+def test_a_planner_that_stops_answering_is_started_again(mesh: Mesh) -> None:
+    r1 = Topics("R1")
+    events = Collector(mesh.session, r1.events)
+    mesh.spawn("agent", ["agent"], wait_for=r1.alive("agent"))  # its planner is up first
+    pid = int(routes.wire_status(mesh.session, "R1", "agent")["values"]["planner_pid"])
+    os.kill(pid, signal.SIGSTOP)  # hung: alive, holding its token, answering nothing
+    try:
+        assert events.wait_for(lambda c: "planner-restarted" in kinds(c), 60.0), kinds(events)
+    finally:
+        with contextlib.suppress(ProcessLookupError):  # the agent has ended it by now (SIGKILL)
+            os.kill(pid, signal.SIGCONT)
+    said = next(m for m in events.messages(EventMsg) if m.kind == "planner-restarted")
+    assert "did not answer 3 status queries in a row" in said.text
+    values = routes.wire_status(mesh.session, "R1", "agent")["values"]
+    assert values["planner_restarts"] == 1.0 and values["planner_pid"] != float(pid)
 
 
 @pytest.mark.live
