@@ -10,8 +10,10 @@ thread         when                          what
 ``state``      each new belief state, at     utilities, controls; publish ``control``;
                most and at least 20 Hz       reactive execution (predictions, segments)
 ``monitor``    10 Hz deadlines               is the plan failing?  wake ``motion``
-``motion``     1 Hz, or woken by monitor     call the planner; install the new plan
-``task``       on demand / slow rate         the goal agenda
+``motion``     1 Hz, or woken by monitor     ask the planner (by default a planner process,
+                                             :mod:`pug_agent.runtime.remote`); install the plan
+``task``       on demand / slow rate         ask the task planner; start the task plan
+``planner``    2 Hz (a planner process)      started again when it exits or hangs
 ``reload``     on request                    load the knowledge again, install it
 ``watch``      2 Hz, with ``--watch``        have the knowledge files changed?
 ``watchdog``   4 Hz                          has a loop stopped returning?
@@ -981,7 +983,7 @@ def planner_link(
             )
             return None
         secured = (str(args.config), str(planner_config))
-    own = OwnPlanner([str(p) for p in paths], args.robot, args.threshold, secured)
+    own = OwnPlanner([str(p) for p in paths], args.robot, args.threshold, secured, args.log_level)
     remote = RemotePlanner(
         own.session, args.robot, args.robot, str, args.threshold, Counters(), lockstep=lockstep
     )

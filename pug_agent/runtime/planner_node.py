@@ -326,10 +326,13 @@ class PlannerNode:
 # --------------------------------------------------------------------------- command line
 
 
-def planner_argv(kb: Sequence[PathLike], service: str, threshold: float) -> list[str]:
-    """The arguments of ``pug planner`` for these knowledge files, service and threshold (what the agent
-    starts)."""
-    return ["planner", *map(str, kb), "--service", service, "--threshold", repr(threshold)]
+def planner_argv(
+    kb: Sequence[PathLike], service: str, threshold: float, log_level: str = "INFO"
+) -> list[str]:
+    """The arguments of ``pug planner`` for these knowledge files, service, threshold and log level (what
+    the agent starts)."""
+    flags = ["--service", service, "--threshold", repr(threshold), "--log-level", log_level]
+    return ["planner", *map(str, kb), *flags]
 
 
 def register(sub: argparse._SubParsersAction) -> None:

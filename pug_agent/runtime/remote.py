@@ -259,6 +259,7 @@ class OwnPlanner:
         robot: str,
         threshold: float,
         secured: tuple[str, str] | None = None,
+        log_level: str = "INFO",
     ) -> None:
         """``secured``: (the agent's role configuration, the planner's) of a secured profile, for a
         link of mutual TLS under the profile's access control; None: plain TCP on loopback."""
@@ -271,7 +272,7 @@ class OwnPlanner:
         self.own = endpoint(free_tcp_port(), self.scheme)
         self.planner_config = None if secured is None else Path(secured[1])
         self.session = zenoh.open(loopback_config([self.own], [], None if secured is None else secured[0]))
-        self.argv = [sys.executable, "-m", "pug_agent.cli", *planner_argv(paths, robot, threshold)]
+        self.argv = [sys.executable, "-m", "pug_agent.cli", *planner_argv(paths, robot, threshold, log_level)]
         self.status_key = Topics(robot).status("planner")
         self.child: Child | None = None
         self.starts = 0
