@@ -359,7 +359,7 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
 class FirstControl:
     """A sensor that starts publishing Figure 1's percepts at 50 Hz to an agent that has seen none, and
     when the first control computed from a plan (note "", not all zero) and the searched plan's first
-    control come back."""
+    control (after the first new plan not by the fallback) come back."""
 
     def __init__(self, session: zenoh.Session) -> None:
         self.lock = threading.Lock()
@@ -393,12 +393,8 @@ class FirstControl:
             msg = decode("events", smp.payload.to_bytes())
         except Exception:  # the bench only counts valid events
             return
-        searched = (
-            "by motion-planner" in msg.text or "by planner@" in msg.text
-            if isinstance(msg, EventMsg)
-            else False
-        )
-        if isinstance(msg, EventMsg) and msg.kind == "new-plan" and searched:
+        # a searched plan: the motion planner's or the task plan's first segment, not the provisional fallback
+        if isinstance(msg, EventMsg) and msg.kind == "new-plan" and "by fallback" not in msg.text:
             with self.lock:
                 if self.searched_at is None:
                     self.searched_at = now
