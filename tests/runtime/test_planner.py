@@ -243,3 +243,24 @@ def test_four_robots_sharing_one_planner_through_a_router_all_arrive(mesh: Mesh)
         assert any("by planner@fleet" in t for t in plans), (r, plans)
     status = routes.wire_status(mesh.session, "fleet", "planner")["values"]
     assert status["robots"] == 4.0 and status["requests_refused"] == 0.0
+
+
+def test_a_reply_for_another_robot_is_a_counted_reject_and_no_plan(
+    pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    from pug_agent.transport.codec import IntentionItem, encode
+
+    def impostor(query: zenoh.Query) -> None:  # answers for R9 whoever asks
+        move = (IntentionItem("move-to", ("R9", "O3")),)
+        query.reply(query.key_expr, encode(PlanReplyMsg(0, 1.0, "R9", "ab" * 32, 1.0, move, publisher="x-1")))
+
+    _served = pair[0].declare_queryable("pug/shared/plan/motion", impostor)
+    _token = pair[0].liveliness().declare_token("pug/shared/alive/planner")
+    remote, said = asker(pair[1])
+    remote.lockstep, remote.wait = False, 0.0  # one try: no answer for R1 is no plan
+    kb = load_knowledge([ROBOT2D], 1).kb
+    with pytest.raises(PlannerError) as info:
+        remote.motion(read_percepts(TABLE1), Interpreter(kb, 0.5), Ledger())
+    assert info.value.code == "silent" and said[-1][0] == "planner-down"
+    count = remote.counters.get("pug/shared/plan/motion")
+    assert count.reasons == {"refused": 1} and "a reply for robot R9, not R1" in count.last_reject
