@@ -25,7 +25,8 @@
    <= 100 ms), and to the first control of the searched plan.
 5. A fleet: 8 robots (``pug sim`` and ``pug agent --planner-at``) sharing 2 planner services (4
    robots each) through a ``pug router``, live, each robot in Figure 1; the plan latency (request to
-   reply, as each agent sees it: ``planner_round_trip_*`` of its status) per service and for all.
+   reply, as each agent sees it: ``planner_motion_*`` and ``planner_task_*`` of its status) per service
+   and for all.
 
 Times are wall-clock on this machine (two cores); they move with which cores
 the processes land on, so compare rows of the same run.
@@ -518,19 +519,24 @@ def fleet_rows(quick: bool, robots: int = 8, services: int = 2) -> list[dict[str
             for c in children:
                 if c.name.startswith("sim-") and c.proc is not None:
                     c.proc.wait(seconds * 4 + 30)
-            per: dict[str, list[tuple[float, float, float]]] = {}
+            per: dict[str, list[tuple[float, float, float, float, float]]] = {}
             for r in names:
                 v = status(s, r, "agent").values
-                trip = (float(v["planner_round_trip_median_ms"]), float(v["planner_round_trip_p99_ms"]))
-                per.setdefault(service_of[r], []).append((*trip, float(v["planner_answers"])))
+                m50, m99, t50, t99 = (
+                    float(v[f"planner_{k}_ms"])
+                    for k in ("motion_median", "motion_p99", "task_median", "task_p99")
+                )
+                per.setdefault(service_of[r], []).append((m50, m99, t50, t99, float(v["planner_answers"])))
             for service, got in [*sorted(per.items()), ("all", [g for v in per.values() for g in v])]:
                 rows.append(
                     {
                         "service": service,
                         "robots": len(got),
-                        "requests": int(sum(g[2] for g in got)),
-                        "median_ms": round(percentile([g[0] for g in got], 50), 1),
-                        "p99_ms": round(max(g[1] for g in got), 1),
+                        "requests": int(sum(g[4] for g in got)),
+                        "motion_median_ms": round(percentile([g[0] for g in got], 50), 1),
+                        "motion_p99_ms": round(max(g[1] for g in got), 1),
+                        "task_median_ms": round(percentile([g[2] for g in got], 50), 1),
+                        "task_p99_ms": round(max(g[3] for g in got), 1),
                     }
                 )
     finally:
@@ -552,13 +558,16 @@ def open_when_up(conf: zenoh.Config, bound: float) -> zenoh.Session:
 
 
 def print_fleet(rows: list[dict[str, Any]]) -> None:
-    head = f"{'fleet: plan latency, service':<30} {'robots':>6} {'requests':>9} {'median':>10} {'p99':>10}"
+    head = (
+        f"{'fleet: plan latency, service':<30} {'robots':>6} {'requests':>9} {'motion med':>11} "
+        f"{'motion p99':>11} {'task med':>11} {'task p99':>11}"
+    )
     print(head)
     print("-" * len(head))
     for r in rows:
         print(
-            f"{r['service']:<30} {r['robots']:>6} {r['requests']:>9} {r['median_ms']:>7.1f} ms "
-            f"{r['p99_ms']:>7.1f} ms"
+            f"{r['service']:<30} {r['robots']:>6} {r['requests']:>9} {r['motion_median_ms']:>8.1f} ms "
+            f"{r['motion_p99_ms']:>8.1f} ms {r['task_median_ms']:>8.1f} ms {r['task_p99_ms']:>8.1f} ms"
         )
     print(
         "(median: of the robots' medians; p99: the worst robot's p99; request to reply, as the agents see it)"

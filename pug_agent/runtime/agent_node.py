@@ -241,7 +241,7 @@ class AgentNode:
         default_motion, default_name, default_task, task_name = resolve_planners(planner_kind, lockstep)
         self.link = link
         if link is not None:
-            link.bind(self._say, lambda: self.knowledge.digest)
+            link.bind(self._say, lambda: self.knowledge.digest, self.counters)
             planner, planner_name = link.remote.motion, link.remote.name
             task_planner, task_name = link.remote.task, link.remote.name
         if planner is None:

@@ -106,7 +106,8 @@ class RemotePlanner:
         self.answers = 0
         self.failures = 0
         self.last_ms = 0.0
-        self.round_trips: deque[float] = deque(maxlen=ROUND_TRIPS)  # ms, request to reply, answered ones
+        # per kind, ms from request to reply of the answered ones
+        self.round_trips: dict[str, deque[float]] = {k: deque(maxlen=ROUND_TRIPS) for k in plan_wire.KINDS}
         self._seq = itertools.count()
         self._lock = threading.Lock()
         self._alive = threading.Condition()
@@ -202,7 +203,7 @@ class RemotePlanner:
         with self._lock:
             self.answers += 1
             self.last_ms = reply.ms
-            self.round_trips.append((time.monotonic() - start) * 1000.0)
+            self.round_trips[kind].append((time.monotonic() - start) * 1000.0)
         self._state("up", f"{self.name} answers", {"ms": reply.ms})
         return reply
 
@@ -236,11 +237,14 @@ class RemotePlanner:
 
     def values(self) -> dict[str, float | str]:
         with self._lock:
-            trips = sorted(self.round_trips)
-            n = len(trips)
+            trips = {k: sorted(v) for k, v in self.round_trips.items()}
+            out: dict[str, float | str] = {}
+            for kind, t in trips.items():
+                n = len(t)
+                out[f"planner_{kind}_median_ms"] = t[(n - 1) // 2] if n else 0.0
+                out[f"planner_{kind}_p99_ms"] = t[min(n - 1, math.ceil(0.99 * n) - 1)] if n else 0.0
             return {
-                "planner_round_trip_median_ms": trips[(n - 1) // 2] if n else 0.0,
-                "planner_round_trip_p99_ms": trips[min(n - 1, math.ceil(0.99 * n) - 1)] if n else 0.0,
+                **out,
                 "planner_state": self.state,
                 "planner_service": self.service,
                 "planner_answers": float(self.answers),
@@ -338,10 +342,12 @@ class PlannerLink:
         self.remote = remote
         self.own = own
 
-    def bind(self, say: Say, knowledge: Callable[[], str]) -> None:
-        """Where events go, and the digest of the knowledge the agent runs now."""
+    def bind(self, say: Say, knowledge: Callable[[], str], counters: Any) -> None:
+        """Where events go, the digest of the knowledge the agent runs now, and the agent's counters
+        (rejected replies show in its ``status`` with the key and the reason)."""
         self.remote.say = say
         self.remote.knowledge = knowledge
+        self.remote.counters = counters
         if self.own is not None:
             self.own.say = say
 
