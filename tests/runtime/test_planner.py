@@ -264,3 +264,20 @@ def test_a_reply_for_another_robot_is_a_counted_reject_and_no_plan(
     assert info.value.code == "silent" and said[-1][0] == "planner-down"
     count = remote.counters.get("pug/shared/plan/motion")
     assert count.reasons == {"refused": 1} and "a reply for robot R9, not R1" in count.last_reject
+
+
+@pytest.mark.parametrize(
+    ("flags", "says"),
+    [
+        (["--planner-at", "fleet", "--planning", "threads"], "--planner-at asks a planner service"),
+        (["--planner-at", "fleet", "--planner", "goals"], "--planner-at asks a planner service"),
+        (["--planner-at", "a b"], "--planner-at must be 1 to 64 letters"),
+    ],
+)
+def test_planner_flags_that_contradict_or_are_no_service_name_exit_2(
+    flags: list[str], says: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pug_agent import cli
+
+    assert cli.main(["agent", *flags, "--duration", "0.1"]) == 2
+    assert says in capsys.readouterr().err
