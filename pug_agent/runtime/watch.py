@@ -326,7 +326,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--check",
         metavar="PROCESS",
-        help="health check: exit 0 only if PROCESS (agent, sim, log) answers and its loops are healthy",
+        help="health check: exit 0 only if PROCESS (agent, sim, log, planner, router) answers and its "
+        "loops are healthy",
     )
     add_zenoh_args(p, tool=True)
     p.set_defaults(func=cmd_status)
