@@ -10,7 +10,8 @@
 # planning on pug/fleet/plan/*; each agent asks it (--planner-at fleet) instead of starting a planner of
 # its own.  Its knowledge must be the agents' (the image's robot2d): a planner with other knowledge
 # refuses, and the agent says so and falls back (docs/runtime.md, "Planning in processes").  A second
-# planner service with the same name shares the load (uncomment planner-2).  Every robot has its own
+# planner with the same --service also serves it: each query is answered by one of them, which Zenoh
+# picks (uncomment planner-2; no balancing is promised).  Every robot has its own
 # topics (pug/R1/..., pug/R2/...) and its own simulator; both start in the Figure 1 world.
 #
 # Not secured (--insecure: the router listens beyond loopback); only on a private network such as this
@@ -54,7 +55,7 @@ services:
       test: [CMD, pug, status, --check, planner, --robot, fleet, --timeout, "5",
              --mode, client, --no-multicast-scouting, --connect, "tcp/router:7447"]
 
-  # planner-2:                 # a second planner of the same service: Zenoh sends each query to one
+  # planner-2:                 # a second planner of the same service: Zenoh picks one per query
   #   <<: *pug
   #   command: [planner, --service, fleet,
   #             --mode, client, --no-multicast-scouting, --connect, "tcp/router:7447"]
