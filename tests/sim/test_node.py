@@ -418,6 +418,7 @@ def test_a_fault_on_its_topic_pushes_or_teleports_the_robot_and_a_bad_one_is_ref
     assert world.wait_for(lambda c: len(c.messages(WorldMsg)) > 2)
     text = send(session, "R1", Fault("push", {"dx": -0.5, "dy": 1.25, "dheading": 30.0}))
     assert text is not None and "R1 pushed (push dx -0.5 dy 1.25 dheading 30)" in text
+    assert events.wait_for(lambda c: "pushed" in _kinds(c))  # the reply may come before the event
     pushed = next(e for e in events.messages(EventMsg) if e.kind == "pushed")
     first = int(pushed.data["percept_seq"])
 
