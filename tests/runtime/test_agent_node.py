@@ -271,6 +271,8 @@ def test_the_agent_acts_on_its_first_percepts_before_the_searched_plan_comes(
         assert controls.wait_for(lambda c: bool(moving(c)))  # while the planner is still thinking
         first = moving(controls)[0]
         assert first.percept_seq is not None
+        # the plan's event is on another key: it may arrive after the control it led to
+        assert events.wait_for(lambda c: any(m.kind == "new-plan" for m in c.messages(EventMsg)))
         plans = [m.text for m in events.messages(EventMsg) if m.kind == "new-plan"]
         assert plans and "by fallback (provisional" in plans[0] and "(move-to R1 O3)" in plans[0]
         assert all("by fallback (provisional" in p for p in plans)  # nothing searched yet

@@ -99,6 +99,7 @@ def test_the_errands_task_plan_is_executed_live_both_goals_paid_in_the_planned_o
     assert said.wait_for(lambda c: len(events(c, "achieved")) >= 2, 120.0), [
         m.text for m in said.messages(EventMsg)
     ]
+    assert traces.wait_for(lambda c: bool(c.messages(TraceMsg)))  # a key of its own: no order with events
     plan = traces.messages(TraceMsg)[0]  # the task plan the agent executes
     order = [tuple(i.args) for i in plan.items if i.kind == "goal"]
     assert order == [("R1", "P"), ("R1", "D")]
