@@ -16,10 +16,16 @@
    processing plus state processing), and the verdict: reaction against
    1.5 times the raw round trip at the same pacing plus that compute.
    The agent runs as by default: its planning in a planner process it starts.
-3. The control loop's period jitter (|period - 50 ms|, median and p99) and
-   overruns, with the cheap goal planner (no search), with the motion planner
-   at its 1 Hz and at 5 Hz in the planner process (the default), and at 5 Hz on a
-   thread of the agent's interpreter (``--planning threads``), side by side.
+3. The control loop's period jitter (|period - 50 ms|, median, p99 and the worst): the control
+   clock's (the newest control sent on its own deadlines, on a thread of its own) and the reactive
+   state loop's (on each new belief state, the rate as ceiling and floor), per suspect, side by side:
+   a bare 20 Hz Python loop alone in its process (the machine's floor, at the process's priority and
+   at nice -10), the agent with the goal planner (no search) and no percepts, with percepts at
+   50 Hz, with Python's collector as it is (``--gc-as-is``), with the control thread at the
+   process's priority (``--control-nice 0``), and with the motion planner at its 1 Hz and at 5 Hz in
+   the planner process (the default) and at 5 Hz on a thread of the agent's interpreter
+   (``--planning threads``).  Each agent gets 2 s of percepts to warm up (its first plan, its
+   first traces), then its figures are reset (a status query with ``?reset``) and measured.
 4. First control: a new agent (with its motion planner) gets Figure 1's percepts at 50 Hz for the
    first time; from the first sample to its first moving control (the provisional fallback, goal
    <= 100 ms), and to the first control of the searched plan.
@@ -204,8 +210,9 @@ class AgentProc:
             self.stop()
             raise RuntimeError("pug agent did not start")
 
-    def status(self) -> StatusMsg:
-        for reply in self.session.get(T.status("agent"), timeout=3.0):
+    def status(self, reset: bool = False) -> StatusMsg:
+        """The agent's status (``reset``: then its loops' figures start afresh)."""
+        for reply in self.session.get(T.status("agent") + ("?reset" if reset else ""), timeout=3.0):
             if reply.ok is not None:
                 msg = decode("status", reply.ok.payload.to_bytes())
                 assert isinstance(msg, StatusMsg)
@@ -266,10 +273,8 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
     listen = endpoint(port)
     entities = figure1_percepts()
     seconds = 3.0 if quick else 8.0
-    jitter_seconds = 4.0 if quick else 20.0  # per planning configuration
     rng = random.Random(4)
     rows: list[dict[str, Any]] = []
-    jitter_rows: list[dict[str, Any]] = []
     with zenoh.open(loopback_config([listen], [])) as s:
         react = Reactions(s)
         seq = 0
@@ -322,36 +327,109 @@ def agent_rows(quick: bool) -> list[dict[str, Any]]:
                 )
             finally:
                 agent.stop()
-        for label, extra in [
-            ("goal planner (no search)", ["--planner", "goals"]),
-            ("motion 1 Hz, planner process", []),
-            ("motion 5 Hz, planner process", ["--motion-rate", "5"]),
-            ("motion 5 Hz, agent's threads", ["--motion-rate", "5", "--planning", "threads"]),
-        ]:
+    return rows
+
+
+def jitter_rows(quick: bool) -> list[dict[str, Any]]:
+    """The control loop's jitter per suspect (section 3): the floor's two rows, then the agent's."""
+    port = free_tcp_port()
+    listen = endpoint(port)
+    entities = figure1_percepts()
+    jitter_seconds = 4.0 if quick else 20.0  # per configuration
+    out = [floor_row(nice, jitter_seconds) for nice in (0, -10)]
+    with zenoh.open(loopback_config([listen], [])) as s:
+        react = Reactions(s)
+        seq = 0
+        for label, extra, rate in JITTER_CONFIGS:
             agent = AgentProc(s, listen, extra)
             try:
                 wait_matched(react.pub)
-                react.run(jitter_seconds, 50.0, entities, seq)
-                seq += 10_000
-                st = agent.status()
-                sl = st.loops["state"]
-                ml = st.loops["motion"]
-                busy = float(ml.get("step_median_ms", 0.0)) * float(ml.get("rate_hz") or 0.0) / 1000
-                jitter_rows.append(
-                    {
-                        "planning": label,
-                        "state_runs": int(sl.get("runs", 0)),
-                        "rate_hz": sl.get("rate_hz"),
-                        "jitter_median_ms": sl.get("jitter_median_ms"),
-                        "jitter_p99_ms": sl.get("jitter_p99_ms"),
-                        "overruns": int(sl.get("overruns", 0)),
-                        "plan_ms_median": ml.get("step_median_ms"),
-                        "planner_busy": round(busy, 2),
-                    }
-                )
+                if rate > 0:  # the percepts go on across the reset: the figures are of the steady state
+                    sensor = threading.Thread(
+                        target=react.run, args=(WARM_UP + jitter_seconds, rate, entities, seq)
+                    )
+                    sensor.start()
+                    threading.Event().wait(WARM_UP)  # the first plan, the first traces
+                    agent.status(reset=True)
+                    sensor.join()
+                    seq += 100_000
+                else:  # no percepts: the state level idles
+                    threading.Event().wait(WARM_UP)
+                    agent.status(reset=True)
+                    threading.Event().wait(jitter_seconds)
+                out.append(jitter_row(label, rate, agent.status()))
             finally:
                 agent.stop()
-    return [*rows, {"jitter": jitter_rows}]
+    return out
+
+
+WARM_UP = 2.0  # seconds of percepts before an agent's loop figures are reset and measured
+JITTER_CONFIGS: list[tuple[str, list[str], float]] = [  # what the agent runs, percepts' rate (0: none)
+    ("goal planner, no percepts", ["--planner", "goals"], 0.0),
+    ("goal planner", ["--planner", "goals"], 50.0),
+    ("goal planner, --gc-as-is", ["--planner", "goals", "--gc-as-is"], 50.0),
+    ("goal planner, --control-nice 0", ["--planner", "goals", "--control-nice", "0"], 50.0),
+    ("motion 1 Hz, planner process", [], 50.0),
+    ("motion 5 Hz, planner process", ["--motion-rate", "5"], 50.0),
+    ("motion 5 Hz, agent's threads", ["--motion-rate", "5", "--planning", "threads"], 50.0),
+]
+
+
+def jitter_row(label: str, rate: float, st: StatusMsg) -> dict[str, Any]:
+    sl, cl, ml = st.loops["state"], st.loops.get("control", {}), st.loops["motion"]
+    busy = float(ml.get("step_median_ms", 0.0)) * float(ml.get("rate_hz") or 0.0) / 1000
+    v = st.values
+    return {
+        "planning": label,
+        "percepts_hz": rate,
+        "runs": int(cl.get("runs", 0)),
+        "control_median_ms": cl.get("jitter_median_ms"),
+        "control_p99_ms": cl.get("jitter_p99_ms"),
+        "control_max_ms": cl.get("jitter_max_ms"),
+        "state_median_ms": sl.get("jitter_median_ms"),
+        "state_p99_ms": sl.get("jitter_p99_ms"),
+        "state_max_ms": sl.get("jitter_max_ms"),
+        "gc_pause_max_ms": v.get("gc_pause_max_ms"),
+        "control_nice": v.get("control_nice"),
+        "plan_ms_median": ml.get("step_median_ms"),
+        "planner_busy": round(busy, 2),
+    }
+
+
+def floor(nice: int, seconds: float) -> int:
+    """The floor child: a bare loop on 20 Hz deadlines (its thread at ``nice`` when it may), nothing
+    else in the process; prints its jitter figures as JSON."""
+    from pug_agent.runtime.control_clock import raise_priority
+    from pug_agent.runtime.loops import PeriodicLoop
+
+    got, _ = raise_priority(nice)
+    loop = PeriodicLoop("floor", 0.05, lambda: None, threading.Event())
+    stats = loop.run(int(seconds / 0.05)).summary()
+    print(json.dumps({**stats, "nice": got}))
+    return 0
+
+
+def floor_row(nice: int, seconds: float) -> dict[str, Any]:
+    out = subprocess.run(
+        [sys.executable, __file__, "--floor", str(nice), "--seconds", f"{seconds:g}"],
+        capture_output=True, text=True, timeout=seconds * 3 + 30, check=True,
+    )  # fmt: skip
+    f = json.loads(out.stdout)
+    return {
+        "planning": f"bare loop, own process, nice {f['nice']:g}",
+        "percepts_hz": 0.0,
+        "runs": f["runs"],
+        "control_median_ms": f["jitter_median_ms"],
+        "control_p99_ms": f["jitter_p99_ms"],
+        "control_max_ms": f["jitter_max_ms"],
+        "state_median_ms": None,
+        "state_p99_ms": None,
+        "state_max_ms": None,
+        "gc_pause_max_ms": None,
+        "control_nice": f["nice"],
+        "plan_ms_median": None,
+        "planner_busy": 0.0,
+    }
 
 
 # --------------------------------------------------------------------------- first control
@@ -577,7 +655,7 @@ def print_fleet(rows: list[dict[str, Any]]) -> None:
 # --------------------------------------------------------------------------- output
 
 
-def print_tables(rows: list[dict[str, Any]], jitter: list[dict[str, Any]]) -> None:
+def print_tables(rows: list[dict[str, Any]]) -> None:
     head = f"{'measurement':<44} {'pacing':>12} {'n':>6} {'median':>10} {'p99':>10}  note"
     print(head)
     print("-" * len(head))
@@ -585,19 +663,39 @@ def print_tables(rows: list[dict[str, Any]], jitter: list[dict[str, Any]]) -> No
         med = f"{r['median_us']:.0f} us" if r["median_us"] < 10_000 else f"{r['median_us'] / 1000:.1f} ms"
         p99 = f"{r['p99_us']:.0f} us" if r["p99_us"] < 10_000 else f"{r['p99_us'] / 1000:.1f} ms"
         print(f"{r['measurement']:<44} {r['pacing']:>12} {r['n']:>6} {med:>10} {p99:>10}  {r['note']}")
-    print()
+
+
+def print_jitter(jitter: list[dict[str, Any]]) -> None:
     head = (
-        f"{'control loop (20 Hz) while':<28} {'runs':>6} {'rate Hz':>8} {'jitter med':>11} "
-        f"{'jitter p99':>11} {'overruns':>9} {'plan ms':>8} {'busy':>5}"
+        f"{'20 Hz loop jitter (ms) while':<38} {'percepts':>8} {'runs':>5} | {'control clock: med':>18} "
+        f"{'p99':>6} {'max':>6} | {'state loop: med':>15} {'p99':>6} {'max':>6} | {'gc max':>6} "
+        f"{'nice':>4} {'plan ms':>7} {'busy':>5}"
     )
     print(head)
     print("-" * len(head))
+
+    def ms(x: object) -> str:
+        return "-" if x is None else f"{float(str(x)):.2f}"
+
     for j in jitter:
+        rate = f"{j['percepts_hz']:.0f} Hz" if j["percepts_hz"] else "none"
+        nice = "-" if j["control_nice"] is None else f"{j['control_nice']:.0f}"
+        plan = "-" if j["plan_ms_median"] is None else f"{j['plan_ms_median']:.0f}"
         print(
-            f"{j['planning']:<28} {j['state_runs']:>6} {j['rate_hz']!s:>8} "
-            f"{j['jitter_median_ms']!s:>8} ms {j['jitter_p99_ms']!s:>8} ms {j['overruns']:>9} "
-            f"{j['plan_ms_median']!s:>8} {j['planner_busy']:>5}"
+            f"{j['planning']:<38} {rate:>8} {j['runs']:>5} | {ms(j['control_median_ms']):>18} "
+            f"{ms(j['control_p99_ms']):>6} {ms(j['control_max_ms']):>6} | {ms(j['state_median_ms']):>15} "
+            f"{ms(j['state_p99_ms']):>6} {ms(j['state_max_ms']):>6} | {ms(j['gc_pause_max_ms']):>6} "
+            f"{nice:>4} {plan:>7} {j['planner_busy']:>5}"
         )
+    print("(the floor's rows: the bare loop's own jitter; the agent's: the control clock, the control loop")
+    print(" that sends on time, and the reactive state loop, whose period follows the percepts)")
+
+
+def print_jitter_verdict(jitter: list[dict[str, Any]]) -> None:
+    p99 = [j for j in jitter if j["planning"] == "motion 5 Hz, planner process"]
+    if p99:
+        ok = float(p99[0]["control_p99_ms"]) < 2.0
+        print(f"control loop p99 jitter < 2 ms while motion planning runs at 5 Hz: {'yes' if ok else 'NO'}")
 
 
 def verdicts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -640,15 +738,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="fewer samples (for a smoke run)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--echo", metavar="ENDPOINT", help=argparse.SUPPRESS)
+    p.add_argument("--floor", type=int, metavar="NICE", help=argparse.SUPPRESS)
+    p.add_argument("--seconds", type=float, default=4.0, help=argparse.SUPPRESS)
+    p.add_argument(
+        "--only", choices=["jitter"], help="only this part (the control loop's jitter, section 3)"
+    )
     args = p.parse_args(argv)
     if args.echo:
         return echo(args.echo)
+    if args.floor is not None:
+        return floor(args.floor, args.seconds)
+    if args.only == "jitter":
+        jitter = jitter_rows(args.quick)
+        if args.json:
+            json.dump({"control_loop": jitter}, sys.stdout, indent=2)
+            print()
+        else:
+            print_jitter(jitter)
+            print_jitter_verdict(jitter)
+        return 0
     rows = raw_round_trips(args.quick)
-    more = agent_rows(args.quick)
+    rows += agent_rows(args.quick)
+    jitter = jitter_rows(args.quick)
     firsts = first_control_rows(args.quick)
     fleet = fleet_rows(args.quick)
-    jitter = more.pop()["jitter"]
-    rows += more
     rows += firsts
     vs = verdicts(rows)
     fast = firsts[0]["median_us"] <= 100_000 and firsts[0]["p99_us"] <= 100_000
@@ -663,18 +776,15 @@ def main(argv: list[str] | None = None) -> int:
         json.dump(out, sys.stdout, indent=2)
         print()
     else:
-        print_tables(rows, jitter)
+        print_tables(rows)
+        print()
+        print_jitter(jitter)
         print()
         print_verdicts(vs)
         print(
             f"first control within 100 ms of the first percepts (median and p99): {'yes' if fast else 'NO'}"
         )
-        p99 = [j for j in jitter if j["planning"] == "motion 5 Hz, planner process"]
-        if p99:
-            ok = float(p99[0]["jitter_p99_ms"]) < 2.0
-            print(
-                f"control loop p99 jitter < 2 ms while motion planning runs at 5 Hz: {'yes' if ok else 'NO'}"
-            )
+        print_jitter_verdict(jitter)
         print()
         print_fleet(fleet)
     return 0

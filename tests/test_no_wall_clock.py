@@ -15,7 +15,7 @@ from pathlib import Path
 TESTS = Path(__file__).resolve().parent
 CLOCKS = {"monotonic", "perf_counter", "monotonic_ns", "perf_counter_ns", "time", "time_ns"}
 ORDER = (ast.Lt, ast.LtE, ast.Gt, ast.GtE)
-LOOP_FIGURES = {"rate_hz", "overruns", "jitter_median_ms", "jitter_p99_ms", "max_late_ms"}
+LOOP_FIGURES = {"rate_hz", "overruns", "jitter_median_ms", "jitter_p99_ms", "jitter_max_ms", "max_late_ms"}
 
 
 def _reads_clock(node: ast.AST) -> bool:

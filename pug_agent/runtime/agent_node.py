@@ -9,6 +9,7 @@ thread         when                          what
                                              dropped unread), infer beliefs
 ``state``      each new belief state, at     utilities, controls; publish ``control``;
                most and at least 20 Hz       reactive execution (predictions, segments)
+``control``    20 Hz deadlines               the newest control again (``held``), on time
 ``monitor``    10 Hz deadlines               is the plan failing?  wake ``motion``
 ``motion``     1 Hz, or woken by monitor     ask the planner (by default a planner process,
                                              :mod:`pug_agent.runtime.remote`); install the plan
@@ -56,7 +57,9 @@ from pug_agent.errors import PugError
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
+from pug_agent.runtime.collector import Collector
 from pug_agent.runtime.confirm import DEFAULT_CYCLES
+from pug_agent.runtime.control_clock import DEFAULT_NICE, ControlClock, raise_priority
 from pug_agent.runtime.levels.execution import Tolerance, parse_noise, parse_tolerance, tolerances
 from pug_agent.runtime.levels.motion import Planner
 from pug_agent.runtime.levels.task import TaskPlanner
@@ -94,7 +97,7 @@ PROCESS = "agent"
 ON_DEMAND_PERIOD = 3600.0  # an on-demand loop's "period": it runs when woken
 # how long a run of each loop may take before the loop counts as stalled (the process cannot go on):
 # the planners have budgets of a few seconds; the control loops take milliseconds
-STALL_AFTER = {"belief": 5.0, "state": 5.0, "monitor": 5.0, "motion": 60.0, "task": 60.0}
+STALL_AFTER = {"belief": 5.0, "state": 5.0, "control": 5.0, "monitor": 5.0, "motion": 60.0, "task": 60.0}
 WATCH_INTERVAL = 0.5  # seconds between looks at the knowledge files with --watch
 RELOAD_REPLY_TIMEOUT = 30.0  # what `pug reload` waits for the agent's answer
 LOCKSTEP_MAILBOX = 256  # payloads kept unread in lockstep (beyond that the oldest go, counted)
@@ -199,8 +202,13 @@ class AgentNode:
         confirm: int = DEFAULT_CYCLES,
         tolerances: Mapping[str, Tolerance] | None = None,
         link: PlannerLink | None = None,
+        collector: Collector | None = None,
+        control_nice: int = DEFAULT_NICE,
     ) -> None:
-        """``link``: the planner service the planning levels ask (None: in-process planners)."""
+        """``link``: the planner service the planning levels ask (None: in-process planners);
+        ``collector``: the process's collector, settled at start and after each reload (a daemon's
+        choice; None leaves it alone); ``control_nice``: the control clock thread's nice value, where
+        the process may set it (0 leaves it)."""
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.order import Order
         from pug_agent.transport.topics import Topics
@@ -252,10 +260,17 @@ class AgentNode:
         self.out = ZenohOutputs(session, self.topics, robot, levels, PROCESS, reliable=lockstep)
         trace_period = 1.0 / self.rates.trace if self.rates.trace > 0 else math.inf
         self.tracer = Tracer(self.out, trace_period)
+        self.collector = collector
+        self.control_nice = control_nice
+        self.control_thread_nice = math.nan  # the control clock thread's nice value, once it runs
+        # every control goes out through the control clock, which sends the newest again on time
+        self.controls = ControlClock(
+            self.out.control, self.clock.now, stale_after, lambda text: self._say("state-late", text, {})
+        )
         self.cascade = Cascade(
             compile_levels(kb, threshold),
             robot,
-            self.out.control,
+            self.controls.send,
             planner=planner,
             planner_name=self.planner_name,
             task_planner=task_planner or default_task,
@@ -328,6 +343,11 @@ class AgentNode:
         }
         if self.rates.task == 0:
             self.loops["task"].stats.period = 0.0  # on demand: no period to jitter around
+        if not lockstep:  # in lockstep every sample is answered, on simulated time: no clock of its own
+            self.loops["control"] = PeriodicLoop(
+                "control", state_period, self.controls.tick, self.stop_event, clock=self.clock,
+                guard=guards["control"],
+            )  # fmt: skip
         if link is not None:  # the planner process: started again when it exits or hangs
             self.loops["planner"] = PeriodicLoop(
                 "planner",
@@ -357,7 +377,7 @@ class AgentNode:
                 guards,
                 {name: loop.stats for name, loop in self.loops.items()},
                 (self.motion_wake, self.task_wake),
-                self.out.control,
+                self.controls.send,
             )
         self.threads: list[threading.Thread] = []
         self._declared: list[Any] = []
@@ -398,6 +418,17 @@ class AgentNode:
             query.reply(self.topics.status(PROCESS), codec.encode(self.status()))
         except Exception as exc:  # a failed reply must not take the daemon down
             log.warning("status reply failed: %s", exc)
+        if "reset" in query.parameters:  # `?reset`: the figures start afresh (a benchmark's new phase)
+            self.reset_figures()
+
+    def reset_figures(self) -> None:
+        """Forget the loops' recent periods and durations, and the collector's pauses, so that the
+        figures of ``status`` describe what comes next; the counts (runs, overruns, ...) go on."""
+        for loop in self.loops.values():
+            loop.stats.reset_window()
+        self.belief_stats.reset_window()
+        if self.collector is not None:
+            self.collector.reset_window()
 
     def _on_reload(self, query: Any) -> None:
         self.request_reload("reload query", query)  # answered by the reload thread
@@ -571,6 +602,8 @@ class AgentNode:
             self.knowledge = new
 
         dropped = self.cascade.install(interpreters, self.clock.now(), also)
+        if self.collector is not None:  # the old knowledge freed, the new one frozen
+            self.collector.settle(again=True)
         self.reloads += 1
         if self.link is not None:
             self.link.reloaded()
@@ -640,6 +673,8 @@ class AgentNode:
             {"sha256": k.digest, "generation": float(k.generation)},
         )
         stop = self.stop_event
+        if self.collector is not None:  # what is loaded by now lives as long as the process
+            self.collector.settle()
         self.threads = [
             sup.thread("belief", self._belief_thread, stop),
             sup.thread("reload", self._reload_thread, stop),
@@ -649,17 +684,24 @@ class AgentNode:
                 continue
             if self.lockstep is not None and name in STALL_AFTER:  # the levels run on the belief thread
                 continue
-            self.threads.append(sup.thread(name, loop.run, stop))
+            run = self._control_thread if name == "control" else loop.run
+            self.threads.append(sup.thread(name, run, stop))
         for t in self.threads:
             t.start()
         sup.start_watchdog(stop)
+
+    def _control_thread(self) -> None:
+        """The control clock's loop, at a raised priority where the process may raise it."""
+        self.control_thread_nice, done = raise_priority(self.control_nice)
+        log.info("control clock thread: priority %s", done)
+        self.loops["control"].run()
 
     def _fatal(self, reason: str) -> None:
         """The node cannot go on: stop the loops, leave (the token first), stop the robot, say why."""
         self.stop_event.set()
         self.presence.withdraw()
         try:
-            self.out.control(self.state.zero_controls(), None, "agent-failed")
+            self.controls.send(self.state.zero_controls(), None, "agent-failed")
             self.out.event("failed", f"agent cannot go on: {reason}", {})
         except Exception as exc:  # the session may be gone: the token's withdrawal has said it
             log.warning("messages after the failure not sent: %s", exc)
@@ -674,7 +716,7 @@ class AgentNode:
         for t in self.threads:
             t.join(max(0.0, deadline - time.monotonic()))
         try:
-            self.out.control(self.state.zero_controls(), None, "agent-stopping")
+            self.controls.send(self.state.zero_controls(), None, "agent-stopping")
             self.out.event("stopping", "agent stopping: zero control sent", {})
         except Exception as exc:  # the session may be closing already
             log.debug("final messages: %s", exc)
@@ -686,6 +728,8 @@ class AgentNode:
                 log.debug("undeclare: %s", exc)
         if self.link is not None:
             self.link.close()
+        if self.collector is not None:
+            self.collector.close()
         self.out.close()
 
     # ------------------------------------------------------------------ status
@@ -734,7 +778,10 @@ class AgentNode:
             "reloads": float(self.reloads),
             "reload_failures": float(self.reload_failures),
             "lockstep": 1.0 if self.lockstep is not None else 0.0,
-            "held_controls": float(self.lockstep.held if self.lockstep is not None else 0),
+            **self.controls.values(),
+            "held_controls": float(self.lockstep.held if self.lockstep is not None else self.controls.held),
+            **({"control_nice": self.control_thread_nice} if math.isfinite(self.control_thread_nice) else {}),
+            **(self.collector.values() if self.collector is not None else {}),
             **(self.link.values() if self.link is not None else {"planner_state": "in-process"}),
         }
         return codec.StatusMsg(
@@ -845,6 +892,20 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="reload the knowledge when its files change (also on SIGHUP and `pug reload`, always)",
     )
+    p.add_argument(
+        "--control-nice",
+        type=int,
+        default=DEFAULT_NICE,
+        metavar="N",
+        help=f"the nice value of the control clock's thread, which sends the newest control on time "
+        f"({DEFAULT_NICE}; Linux, where the process may: root or CAP_SYS_NICE; 0 leaves it)",
+    )
+    p.add_argument(
+        "--gc-as-is",
+        action="store_true",
+        help="leave Python's garbage collector as it is (default: collect once and freeze what is loaded, "
+        "at start and after each reload, so that collections stay short; docs/runtime.md)",
+    )
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0: never)")
     p.set_defaults(default_log_level="INFO")  # -v, -q and --log-level come with every command
     add_window_args(p)
@@ -893,6 +954,8 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
         window = window_from_args(args)
         limits = dict(parse_tolerance(t) for t in args.tolerance)
         checked = tolerances(limits, dict(parse_noise(n) for n in args.sensor_noise))
+        if not -20 <= args.control_nice <= 19:
+            raise ValueError(f"--control-nice must be a nice value from -20 to 19, got {args.control_nice}")
         if args.confirm < 1:
             raise ValueError(f"--confirm must be at least 1, got {args.confirm}")
         if args.planner_at is not None:
@@ -926,6 +989,8 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 confirm=args.confirm,
                 tolerances=checked,
                 link=link,
+                collector=Collector(freeze=not args.gc_as_is),
+                control_nice=args.control_nice,
             )
         except ValueError as exc:
             if link is not None:

@@ -117,7 +117,7 @@ class LoopStats:
             self._last_start = None
 
     def summary(self) -> dict[str, Any]:
-        """Plain data: rates, jitter (|period - nominal|) median and p99, in milliseconds."""
+        """Plain data: rates, jitter (|period - nominal|) median, p99 and the largest, in milliseconds."""
         with self._lock:
             periods = list(self.periods)
             durations = list(self.durations)
@@ -139,6 +139,7 @@ class LoopStats:
             "period_p99_ms": ms(percentile(periods, 99)),
             "jitter_median_ms": ms(percentile(jitter, 50)),
             "jitter_p99_ms": ms(percentile(jitter, 99)),
+            "jitter_max_ms": ms(max(jitter)) if jitter else None,
             "step_median_ms": ms(percentile(durations, 50)),
             "step_p99_ms": ms(percentile(durations, 99)),
         }

@@ -17,6 +17,7 @@ from pug_agent.runtime.defaults import figure1_world, knowledge_dir
         (["agent", "--motion-rate", "nan"], "--motion-rate must be a positive number"),
         (["agent", "--task-rate", "-1"], "--task-rate must be 0 or more"),
         (["agent", "--cfg", "nonsense"], "expected KEY:VALUE"),
+        (["agent", "--control-nice", "-21"], "--control-nice must be a nice value from -20 to 19"),
         (["run", "--timeout", "0"], "--timeout must be a positive number"),
         (["run", "--world", "/nonexistent/world.lisp"], "/nonexistent/world.lisp"),
     ],
