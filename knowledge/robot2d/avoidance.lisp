@@ -20,6 +20,19 @@
 ;;; it on, whatever the target: an obstacle nearly on the way to the target
 ;;; (Figure 1's O1) is then not dropped, once the swerve has begun, by a noisy
 ;;; reading that puts it a degree on the other side of the target's direction.
+;;;
+;;; An obstacle that *blocks the way* (within 10 degrees of the heading and 14
+;;; of the way to the target) is passed on its left while the robot is not
+;;; already swerving right (turning right by more than 1 degree a cycle): the
+;;; rule for an obstacle exactly on the way, widened, because a sensor's noise
+;;; (3 degrees on each of the two angles compared) puts such an obstacle on
+;;; either side of the way from one reading to the next.  Without it, Figure 1's
+;;; O1, exactly on the way to O3, was passed on its left only on the readings
+;;; that put it right of O3; in 12 of 200 seeded noisy runs the robot drove at
+;;; O1 for the 4 cycles or more that make a swerve at 6 degrees a cycle too late,
+;;; and touched it (none of 200 now).  The robot's own turn rate (a percept: the control it is executing) is
+;;; what keeps a swerve to the right that has begun (round an obstacle the plan
+;;; passes on its right, as Figure 1's O2) when the obstacle comes into the band.
 ;;; The turn rate grows with the mismatch and, within 1.5, with nearness, so the
 ;;; nearest obstacle wins when two pull opposite ways.
 
@@ -43,17 +56,22 @@
 (skills
   ;; Turn left (positive turn-rate) until the obstacle is clear on the right.
   ((avoid-on-left ?r ?o)
-   :elements ((robot ^id ?r)
+   :elements ((robot ^id ?r ^turn-rate ?tr)
               (object ^id ?o ^type obstacle ^angle ?a ^distance ?d)
               (object ^id ?t ^type target ^angle ?ta))
-   :tests    ((or (<= ?a ?ta) (<= ?a -10.0)) (> ?a -90.0) (< ?d 2.5))
+   :tests    ((or (<= ?a ?ta)
+                  (<= ?a -10.0)
+                  (and (< (abs ?a) 10.0) (< (abs (- ?a ?ta)) 14.0) (>= ?tr -1.0)))  ; blocking
+              (> ?a -90.0) (< ?d 2.5))
    :control  ((robot ^id ?r ^turn-rate (* 30.0 $mismatch (min 1.0 (/ 1.5 ?d)))))
    :target   ((clear-on-left ^id (?r ?o))))
 
   ((avoid-on-right ?r ?o)
-   :elements ((robot ^id ?r)
+   :elements ((robot ^id ?r ^turn-rate ?tr)
               (object ^id ?o ^type obstacle ^angle ?a ^distance ?d)
               (object ^id ?t ^type target ^angle ?ta))
-   :tests    ((or (> ?a ?ta) (> ?a 10.0)) (< ?a 90.0) (< ?d 2.5))
+   :tests    ((or (> ?a ?ta) (> ?a 10.0))
+              (or (>= (abs ?a) 10.0) (>= (abs (- ?a ?ta)) 14.0) (< ?tr -1.0))  ; not blocking
+              (< ?a 90.0) (< ?d 2.5))
    :control  ((robot ^id ?r ^turn-rate (* -30.0 $mismatch (min 1.0 (/ 1.5 ?d)))))
    :target   ((clear-on-right ^id (?r ?o)))))

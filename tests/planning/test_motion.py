@@ -109,19 +109,43 @@ MIRROR_SCENES: list[list[Obj]] = [
 ]
 
 
-@pytest.mark.parametrize("objects", MIRROR_SCENES, ids=["two", "one", "slalom"])
+# outside the blocking band (an obstacle within 10 degrees of the heading and 14 of the way to the
+# target, knowledge/robot2d/avoidance.lisp): the scene's mirror image is planned as its mirror image
+MIRROR_EXACT: list[list[Obj]] = [
+    [("O1", "obstacle", 2.0, -0.45), ("O2", "obstacle", 4.0, 1.0), ("O3", "target", 6.0, 0.0)],
+    [("O1", "obstacle", 2.5, -0.35), ("O3", "target", 5.0, 0.5)],
+    MIRROR_SCENES[2],
+]
+SWAP = {"avoid-on-left": "avoid-on-right", "avoid-on-right": "avoid-on-left"}
+
+
+@pytest.mark.parametrize("objects", MIRROR_EXACT, ids=["two-wide", "one-wide", "slalom"])
 def test_mirrored_scene_gives_the_mirrored_plan(interp, objects) -> None:  # type: ignore[no-untyped-def]
-    swap = {"avoid-on-left": "avoid-on-right", "avoid-on-right": "avoid-on-left"}
     a, ta = _plan_and_fly(interp, objects)
     b, tb = _plan_and_fly(interp, mirrored(objects))
     assert any(i.skill.startswith("avoid") for i in a.intentions)
-    assert {Intention(swap.get(i.skill, i.skill), i.args) for i in a.intentions} == set(b.intentions)
+    assert {Intention(SWAP.get(i.skill, i.skill), i.args) for i in a.intentions} == set(b.intentions)
     assert a.utility == b.utility == 10.0
     assert min(min(distances(ta, o[0])) for o in objects if o[1] == "obstacle") > 0.55
     pa, pb = path(ta), path(tb)
     assert len(pa) == len(pb)
     for (xa, ya, _), (xb, yb, _) in zip(pa, pb, strict=False):
         assert xb == pytest.approx(xa, abs=1e-9) and yb == pytest.approx(-ya, abs=1e-9)
+
+
+@pytest.mark.parametrize("objects", MIRROR_SCENES[:2], ids=["two", "one"])
+def test_an_obstacle_blocking_the_way_is_passed_on_its_left_in_the_mirror_too(interp, objects) -> None:  # type: ignore[no-untyped-def]
+    # O1 lies within a few degrees of the heading and of the way to the target, on one side in the scene
+    # and on the other in its mirror: a noisy reading could put it on either side, so it is passed on
+    # its left both ways (the convention of an obstacle exactly on the way, widened to a band)
+    for scene_objects in (objects, mirrored(objects)):
+        mp, traj = _plan_and_fly(interp, scene_objects)
+        assert _i("(avoid-on-left R1 O1)") in mp.intentions
+        assert _i("(avoid-on-right R1 O1)") not in mp.intentions
+        assert mp.utility == 10.0 and traj.stopped == "goals"
+        assert min(distances(traj, "O1")) - 0.55 >= CLEARANCE
+        ys = [y for x, y, _ in path(traj) if abs(x - scene_objects[0][2]) < 0.3]
+        assert ys and min(ys) > scene_objects[0][3]  # the robot goes by O1 on O1's left (above it)
 
 
 CLEARANCE = 0.1  # the near-miss motive's margin (knowledge/robot2d/motives.lisp)
@@ -132,6 +156,8 @@ CLEARANCE_SCENES: dict[str, list[Obj]] = {
     **{n + "-mirrored": mirrored(o) for n, o in zip(["two", "one", "slalom3"], MIRROR_SCENES, strict=True)},
     "slalom4": [(f"O{k + 1}", "obstacle", 1.5 + 1.25 * k, 0.3 * (-1) ** k) for k in range(4)]
     + [("T", "target", 7.5, 0.0)],
+    **dict(zip(["two-wide", "one-wide"], MIRROR_EXACT, strict=False)),
+    **{n + "-mirrored": mirrored(o) for n, o in zip(["two-wide", "one-wide"], MIRROR_EXACT, strict=False)},
     "aside": [("O1", "obstacle", 3.0, 2.0), ("O3", "target", 6.0, 0.0)],
     "behind": [("O1", "obstacle", 2.0, 2.5), ("O3", "target", -4.0, 0.0)],
 }

@@ -59,15 +59,18 @@ def test_under_noise_every_seed_does_both_errands_without_collision(
         assert math.hypot(x - 3.0, y) < 0.15 + 0.4 + 0.35, seed
 
 
-def test_under_noise_every_seed_reaches_the_target_of_figure1(
+def test_under_noise_every_seed_reaches_the_target_of_figure1_without_collision(
     figure1: tuple[KnowledgeBase, WorldState],
 ) -> None:
-    # whether the robot also grazes O2 under noise is up to the avoidance knowledge's margins (0.065 m
-    # planned clearance); what no seed may do is stop short after a noisy reading paid the achievement
+    # no seed may stop short after a noisy reading paid the achievement, nor touch an obstacle: O1 lies
+    # on the way to O3, so a noisy reading puts it on either side of the way; the avoidance knowledge
+    # passes an obstacle that blocks the way on its left whatever the reading (avoidance.lisp), where
+    # seed 5 once drove straight at O1 for seven cycles and grazed it
     kb, world = figure1
     for seed in SEEDS:
         r = run_closed_loop(kb, world, LoopOptions(noise=NOISE, seed=seed, max_time=40.0))
         assert r.reached, (seed, r.events)
+        assert r.collisions == [], (seed, r.collisions)
         assert paid(r) == ["(robot-at R1 O3)"], seed
 
 
