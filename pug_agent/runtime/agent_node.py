@@ -693,7 +693,7 @@ class AgentNode:
     def _control_thread(self) -> None:
         """The control clock's loop, at a raised priority where the process may raise it."""
         self.control_thread_nice, done = raise_priority(self.control_nice)
-        log.info("control clock thread: priority %s", done)
+        log.info("control clock thread %d: priority %s", threading.get_native_id(), done)
         self.loops["control"].run()
 
     def _fatal(self, reason: str) -> None:
