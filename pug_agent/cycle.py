@@ -19,6 +19,7 @@ from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger, UtilityEntry
+from pug_agent.pid import NONE, Memory
 from pug_agent.processes import Changes, Prediction
 from pug_agent.results import CycleResult
 from pug_agent.skills import Controls, Intention, IntentionResult
@@ -75,9 +76,11 @@ class ExecutionPhase:
         ref.check_intentions(self._interpreter.program, intentions)
 
     def run(
-        self, state: BeliefState, intentions: Sequence[Intention]
+        self, state: BeliefState, intentions: Sequence[Intention], memory: Memory = NONE
     ) -> tuple[list[IntentionResult], Controls]:
-        return self._interpreter.backend.execute(state, intentions)
+        """The intentions' results and summed controls; ``memory``: what PID skills' intentions
+        carry from the previous cycle (:mod:`pug_agent.pid`)."""
+        return self._interpreter.backend.execute(state, intentions, memory)
 
 
 class Interpreter:
@@ -122,18 +125,24 @@ class Interpreter:
         ledger: Ledger | None = None,
         *,
         record: bool = True,
+        memory: Memory | None = None,
     ) -> CycleResult:
-        """Infer, compute utilities, controls and predictions for one cycle."""
+        """Infer, compute utilities, controls and predictions for one cycle.
+
+        ``memory`` is what the intentions of PID skills carry from the previous cycle (the
+        previous result's :attr:`CycleResult.memory`; None: every intention starts afresh)."""
         large = self.choice == "columnar" or (
             self.choice == "auto"
             and len(percepts) >= (COLUMNAR_FRAME_FROM if isinstance(percepts, Frame) else COLUMNAR_FROM)
         )
         if large and not self.columnar.unsupported:
             try:
-                return self.columnar.cycle(percepts, intentions, ledger, self.threshold, record=record)
+                return self.columnar.cycle(
+                    percepts, intentions, ledger, self.threshold, record=record, memory=memory
+                )
             except Unsupported as exc:
                 self.unsupported = str(exc)
-        return self.backend.cycle(percepts, intentions, ledger, self.threshold, record=record)
+        return self.backend.cycle(percepts, intentions, ledger, self.threshold, record=record, memory=memory)
 
     def simulate(
         self,
@@ -145,10 +154,11 @@ class Interpreter:
         """Repeat the cycle on its own predictions: the simplest mental simulation."""
         out = []
         ledger = ledger or Ledger()
+        memory: Memory = NONE
         for _ in range(steps):
-            r = self.cycle(percepts, intentions, ledger)
+            r = self.cycle(percepts, intentions, ledger, memory=memory)
             out.append(r)
-            percepts, ledger = r.next_percepts, r.ledger
+            percepts, ledger, memory = r.next_percepts, r.ledger, r.memory
         return out
 
 
@@ -158,13 +168,15 @@ class Agent:
     def __init__(self, kb: KnowledgeBase, threshold: float = DEFAULT_THRESHOLD) -> None:
         self.interpreter = Interpreter(kb, threshold)
         self.ledger = Ledger()
+        self.memory: Memory = NONE
         self.intentions: list[Intention] = []
         self.last: CycleResult | None = None
 
     def step(self, percepts: Sequence[Entity], intentions: Sequence[Intention] | None = None) -> CycleResult:
         if intentions is not None:
             self.intentions = list(intentions)
-        result = self.interpreter.cycle(percepts, self.intentions, self.ledger)
+        result = self.interpreter.cycle(percepts, self.intentions, self.ledger, memory=self.memory)
         self.ledger = result.ledger
+        self.memory = result.memory
         self.last = result
         return result

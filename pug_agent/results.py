@@ -7,8 +7,9 @@ from collections.abc import Callable, Sequence
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger, UtilityEntry, goals
+from pug_agent.pid import Track
 from pug_agent.processes import Changes, Prediction
-from pug_agent.skills import Controls, IntentionResult
+from pug_agent.skills import Controls, Intention, IntentionResult
 
 
 class CycleResult:
@@ -86,6 +87,12 @@ class CycleResult:
             if e.utility != 0.0
         }
         return per, {e.key for e in self.utilities.values() if e.pending_achievement}
+
+    @property
+    def memory(self) -> dict[Intention, Track]:
+        """What the intentions of PID skills carry into the next cycle (:mod:`pug_agent.pid`): this
+        cycle's intentions only, so one that is not in the next cycle's set starts again from 0."""
+        return {r.intention: r.memory for r in self.intentions if r.memory is not None}
 
     @property
     def beliefs(self) -> list[Entity]:

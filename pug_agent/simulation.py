@@ -27,6 +27,7 @@ from pug_agent.cycle import CycleResult, Interpreter
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger, UtilityEntry, goals
+from pug_agent.pid import Memory
 from pug_agent.skills import Intention
 
 DEFAULT_HORIZON = 200
@@ -69,6 +70,7 @@ class Trajectory:
     final_ledger: Ledger
     stopped: str  # "goals" (none outstanding), "horizon", "gave up"
     running: dict[InstanceKey, float] = field(default_factory=dict)  # total per instance
+    final_memory: Memory = field(default_factory=dict)  # what PID skills' intentions carry on
 
     @property
     def total_utility(self) -> float:
@@ -99,6 +101,7 @@ def simulate(
     stop_on_goals: bool = True,
     dt: float = 1.0,
     give_up: tuple[InstanceKey, float] | None = None,
+    memory: Memory | None = None,
 ) -> Trajectory:
     """Simulate ``intentions`` from ``percepts`` for at most ``horizon`` steps.
 
@@ -114,6 +117,9 @@ def simulate(
     ``give_up=(key, floor)`` stops the run (``stopped == "gave up"``) as soon as
     the negative utility of ``key`` summed so far is at or below ``floor``: a
     planner's way to drop a candidate that can no longer beat another.
+
+    ``memory`` is what the intentions of PID skills carry into the first step (None: they start
+    afresh); each step's memory goes into the next, one step counting as one cycle whatever ``dt``.
     """
     if not dt > 0.0:
         raise ValueError(f"dt must be positive, got {dt}")
@@ -129,7 +135,7 @@ def simulate(
     stopped = "horizon"
     current: Sequence[Entity] = list(percepts)
     for n in range(horizon):
-        r = interpreter.cycle(current, intentions, ledger, record=False)
+        r = interpreter.cycle(current, intentions, ledger, record=False, memory=memory)
         per, pending = r.utility_totals(dt)
         if dt == 1.0:
             nxt = r.next_percepts
@@ -143,11 +149,11 @@ def simulate(
             if u < 0.0:
                 negative[k] = negative.get(k, 0.0) + u
         steps.append(SimStep(n, r, per, step_u, total))
-        current, ledger = nxt, r.ledger
+        current, ledger, memory = nxt, r.ledger, r.memory
         if give_up is not None and negative.get(give_up[0], 0.0) <= give_up[1]:
             stopped = "gave up"
             break
         if stop_on_goals and not (pending & focus if focus is not None else pending):
             stopped = "goals"
             break
-    return Trajectory(tuple(intentions), steps, current, ledger, stopped, running)
+    return Trajectory(tuple(intentions), steps, current, ledger, stopped, running, dict(memory or {}))

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from pug_agent.errors import LanguageError, PugError
 from pug_agent.language import expressions as ex
 from pug_agent.language.elements import Skill
 from pug_agent.language.reader import Number, SList, Symbol, read_text
 from pug_agent.memory import EntityId
+
+if TYPE_CHECKING:
+    from pug_agent.pid import Track
 
 Controls = dict[tuple[str, EntityId], dict[str, float]]  # (type, id) -> attr -> value
 
@@ -99,3 +103,4 @@ class IntentionResult:
     applicable: bool
     activation: float
     controls: Controls = field(default_factory=dict)
+    memory: Track | None = None  # a PID skill's: its integral and rate this cycle (pug_agent.pid)

@@ -18,6 +18,7 @@ from pug_agent.compiler import ir
 from pug_agent.compiler import reference as ref
 from pug_agent.compiler.colgroup import GroupRun, gather_spec
 from pug_agent.compiler.colinstances import Instances, id_parts, instances
+from pug_agent.compiler.colmemory import gathers, memory_blocks
 from pug_agent.compiler.colstep import Detail, Step, run_step
 from pug_agent.compiler.ground import (
     NUM,
@@ -94,6 +95,7 @@ class Grounding:
         self.motive_order = sorted(self.motive_inst)
         self._ukeys: tuple[list[InstanceKey], dict[int, Arr]] | None = None
         # skills, one grounding each over its intentions
+        self.memory = memory_blocks(self)  # the PID skills' memory, per intention
         self.skills: list[tuple[GroupRun, Arr]] = []  # (group, intention index per match)
         for rule in program.skills.values():
             mine = [(n, it) for n, it in enumerate(self.intentions) if it.skill == rule.name]
@@ -104,6 +106,9 @@ class Grounding:
             assert run.join.prebound is not None
             which = np.array(self.kept[id(rule)], dtype=np.int64)[run.join.prebound]
             self._mismatch(run)
+            if rule.remembers:
+                assert self.memory is not None
+                gathers(self.memory, run, which)
             self.skills.append((run, which))
         # control columns: every declared attribute of every perceived entity of its type
         self.control_cols: list[tuple[str, str, Arr]] = []
@@ -420,6 +425,8 @@ class Grounding:
                 outputs=(),
                 target=None,
                 mismatch=None,
+                integral=None,
+                rate=None,
             )
             run = self._run([cut], prebound)
             self.checks.setdefault(id(rule), []).append(run)
@@ -435,6 +442,10 @@ class Grounding:
             if mem.rule.mismatch is not None:
                 places[mem.rule.mismatch] = ("mismatch",)
                 kinds[mem.rule.mismatch] = NUM
+            for slot, term in ((mem.rule.integral, "integral"), (mem.rule.rate, "rate")):
+                if slot is not None:  # a PID skill's, per intention (colmemory)
+                    places[slot] = (term,)
+                    kinds[slot] = NUM
             masked = not mem.static.all() or bool(mem.equal) or bool(mem.held)
             kms.append(KernelMember(mem.rule, places, kinds, masked, member_outputs(mem.rule, kinds)))
         kern = self.backend.kernel_for(rules, kms)

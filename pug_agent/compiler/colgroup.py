@@ -16,6 +16,7 @@ from pug_agent.compiler.npcode import Careful, Kernel, KernelMember
 from pug_agent.frame import Arr
 
 Gather = tuple[str, Any]
+MEMORY = (("integral",), ("rate",))  # the places of a PID skill's integral and rate
 
 
 def gather_spec(cols: Arr) -> Gather:
@@ -75,11 +76,19 @@ class GroupRun:
     gathers: dict[tuple[object, ...], Gather] = field(default_factory=dict)  # numeric places
     statics: dict[tuple[object, ...], Arr] = field(default_factory=dict)  # places of names and ids
     mismatch: Gather | None = None  # skills: their target's veracity per match
+    integral: Gather | None = None  # PID skills: their intention's integral per match (colmemory)
+    rate: Gather | None = None  # PID skills: their intention's rate per match
     _statics: list[Any] | None = None
 
     @property
     def n(self) -> int:
         return self.join.n
+
+    def memory(self, place: tuple[object, ...]) -> Gather:
+        """Where a PID skill's matches read ``("integral",)`` or ``("rate",)``."""
+        got = self.integral if place == ("integral",) else self.rate
+        assert got is not None
+        return got
 
     def masks(self, w: Arr, threshold: float) -> list[Any]:
         out: list[Any] = []
@@ -106,6 +115,8 @@ class GroupRun:
                 if place == ("mismatch",):
                     assert self.mismatch is not None
                     out.append(1.0 - read(w, self.mismatch))
+                elif place in MEMORY:
+                    out.append(read(w, self.memory(place)))
                 elif place in self.gathers:
                     out.append(read(w, self.gathers[place]))
                 else:
@@ -142,6 +153,8 @@ class GroupRun:
                 if place == ("mismatch",):
                     assert self.mismatch is not None
                     env[slot] = 1.0 - read(w, self.mismatch)
+                elif place in MEMORY:
+                    env[slot] = read(w, self.memory(place))
                 elif place in self.gathers:
                     env[slot] = read(w, self.gathers[place])
                 else:

@@ -15,6 +15,7 @@ from pug_agent.compiler import ir
 from pug_agent.compiler import reference as ref
 from pug_agent.compiler.colgrounding import Grounding
 from pug_agent.compiler.colgroup import GroupRun
+from pug_agent.compiler.colmemory import tracks
 from pug_agent.compiler.colstep import Detail, Step
 from pug_agent.compiler.colstores import InstanceStore, MotiveStore
 from pug_agent.compiler.ground import STATIC, Member, Source, decode, id_keys
@@ -210,6 +211,8 @@ class Report:
             first = ref.target_activation(rule, env, self._veracity)
             if first is not None:
                 r.activation = first
+        for n, track in tracks(g.memory, st.w[0]).items():  # the PID skills' (colmemory)
+            results[n].memory = track
         for run, which, values, ok, mismatch in self.detail.skills:
             (mem,) = run.members
             rule = mem.rule

@@ -10,9 +10,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pug_agent.compiler.colgrounding import Grounding
+from pug_agent.compiler.colmemory import write_prior
 from pug_agent.frame import Arr, Frame
 from pug_agent.inference import InstanceKey
 from pug_agent.motives import Ledger
+from pug_agent.pid import NONE, Memory
 
 if TYPE_CHECKING:
     from pug_agent.compiler.columnar import ColumnarBackend
@@ -29,8 +31,11 @@ def rollouts(
     dt: float = 1.0,
     give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
     stop_on_goals: bool = True,
+    memory: Memory | None = None,
 ) -> dict[str, Any]:
-    """Simulate ``include.shape[0]`` plans (which intentions, how many times) together."""
+    """Simulate ``include.shape[0]`` plans (which intentions, how many times) together, the
+    intentions of PID skills starting from ``memory`` (each row carries its own from step to step
+    in its working array: colmemory)."""
     b = include.shape[0]
     nk = len(g.ukeys)
     uindex = {k: i for i, k in enumerate(g.ukeys)}
@@ -56,6 +61,7 @@ def rollouts(
                 cut_k[i], cut_floor[i] = uindex[cut[0]], cut[1]
     cutting = bool((cut_k >= 0).any())
     w = np.broadcast_to(g.initial, (b, g.width)).copy()
+    write_prior(g.memory, w, g.intentions, memory or NONE)
     total = np.zeros(b)
     steps = np.zeros(b, dtype=np.int64)
     neg_first = np.full((b, nk), -1, dtype=np.int64)

@@ -13,6 +13,7 @@ import numpy as np
 from pug_agent.compiler import ir
 from pug_agent.compiler.colgroup import GroupRun, full, read, scatter
 from pug_agent.compiler.colinstances import best
+from pug_agent.compiler.colmemory import advance, carry
 from pug_agent.compiler.ground import Member
 from pug_agent.frame import Arr
 
@@ -59,6 +60,7 @@ def run_step(g: Grounding, w: Arr, include: Arr, threshold: float, detail: Detai
                 detail.failure(g, run, mem, bad, w, threshold, codes)
     # controls of the included intentions, written onto their entities
     n_int = include.shape[1]
+    memory = None if g.memory is None else advance(g.memory, w, include)  # PID skills' (colmemory)
     oks = []
     ctl_parts = []
     for (run, which), lands in zip(g.skills, g.skill_outs, strict=True):
@@ -96,6 +98,9 @@ def run_step(g: Grounding, w: Arr, include: Arr, threshold: float, detail: Detai
         if detail is not None:  # a single cycle reports the entities as they were, too
             before = (g.ctl_written, w[0, g.ctl_written].copy())
         wc[:, g.ctl_written] = totals[:, g.ctl_written]
+    if memory is not None:
+        assert g.memory is not None
+        carry(g.memory, wc, include, *memory)
     # predictions
     chg_parts = []
     for run, per_member in zip(g.processes, g.change_outs, strict=True):

@@ -25,6 +25,7 @@ from pug_agent.compiler import ir
 from pug_agent.compiler import reference as ref
 from pug_agent.compiler.codegen import Namespace
 from pug_agent.compiler.colgrounding import Grounding
+from pug_agent.compiler.colmemory import write_prior
 from pug_agent.compiler.colreport import Report
 from pug_agent.compiler.colrollouts import percepts_at, rollouts
 from pug_agent.compiler.colstep import Detail
@@ -35,6 +36,7 @@ from pug_agent.frame import Arr, Frame
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.pid import NONE, Memory
 from pug_agent.results import CycleResult
 from pug_agent.skills import Intention
 
@@ -101,6 +103,7 @@ class ColumnarBackend:
         threshold: float = 0.5,
         *,
         record: bool = True,
+        memory: Memory | None = None,
     ) -> CycleResult:
         ref.check_intentions(self.program, intentions)
         ledger = ledger or Ledger()
@@ -108,6 +111,7 @@ class ColumnarBackend:
         include = np.ones((1, len(g.intentions)))
         detail = Detail()
         w = g.initial[None, :] if g.owns_initial else g.initial[None, :].copy()
+        write_prior(g.memory, w, g.intentions, memory or NONE)
         st = g.step(w, include, threshold, detail)
         return Report(g, st, detail, ledger, threshold, record).result()
 
@@ -124,10 +128,14 @@ class ColumnarBackend:
         dt: float = 1.0,
         give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
         stop_on_goals: bool = True,
+        memory: Memory | None = None,
     ) -> dict[str, Any]:
         """Simulate ``include.shape[0]`` plans (which intentions, how many times) together
-        (:func:`pug_agent.compiler.colrollouts.rollouts`)."""
-        return rollouts(self, g, include, horizon, ledger, until, threshold, dt, give_up, stop_on_goals)
+        (:func:`pug_agent.compiler.colrollouts.rollouts`), PID skills' intentions starting from
+        ``memory``."""
+        return rollouts(
+            self, g, include, horizon, ledger, until, threshold, dt, give_up, stop_on_goals, memory
+        )
 
     def percepts_at(self, g: Grounding, row: Arr) -> Frame:
         """The percepts with the numbers of one row of the working array (controls written on)."""

@@ -18,6 +18,7 @@ compute the same thing faster.
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 
@@ -186,9 +187,17 @@ class Rule:
     target: Output | None = None  # a skill's target instance (no attributes)
     args: tuple[int, ...] = ()  # a skill's argument slots (bound first); a process's matched ones
     mismatch: int | None = None  # a skill's $mismatch slot
+    integral: int | None = None  # a skill's $mismatch-integral slot, when its :control uses it
+    rate: int | None = None  # a skill's $mismatch-rate slot, when its :control uses it
+    integral_limit: float = math.inf  # the bound of the integral (:integral-limit)
     achievement: bool = False
     span: Span | None = field(default=None, compare=False, repr=False)
     source: object = field(default=None, compare=False, repr=False)  # the element it was lowered from
+
+    @property
+    def remembers(self) -> bool:
+        """A skill whose intentions carry memory from cycle to cycle (its integral or rate)."""
+        return self.integral is not None or self.rate is not None
 
     @property
     def reads(self) -> frozenset[str]:

@@ -70,9 +70,9 @@ class Lowering:
                 return ir.Const(0.0, NUM, e.span)
             return scope.var(e.name, e.span)
         if isinstance(e, syn.Mismatch):
-            if syn.MISMATCH not in scope.index:  # reported by the form builder
+            if e.name not in scope.index:  # reported by the form builder
                 return ir.Const(0.0, NUM, e.span)
-            return scope.var(syn.MISMATCH, e.span)
+            return scope.var(e.name, e.span)
         if isinstance(e, syn.Cond):
             return self.cond(e, scope)
         return self.call(e, scope)
@@ -263,13 +263,17 @@ class Lowering:
         args = tuple(scope.add(a.name, NAME) for a in s.args)
         join = self.join(scope, s.elements, s.tests, ())
         mismatch = scope.add(syn.MISMATCH, NUM)
+        integral = scope.add(syn.INTEGRAL, NUM) if s.uses(syn.INTEGRAL) else None
+        rate = scope.add(syn.RATE, NUM) if s.uses(syn.RATE) else None
         outputs = tuple(self.output(p, scope, NUM, "the control") for p in s.control)
         # the form builder requires the target's id and has reported its absence
         ident = ir.IdSpec((), False) if s.target.id is None else self.id_spec(s.target.id, scope)
         target = ir.Output(s.target.type, ident, (), s.target.span)
         return ir.Rule(
             ir.Kind.SKILL, s.name, index, tuple(scope.names), tuple(scope.types), join,
-            outputs=outputs, target=target, args=args, mismatch=mismatch, span=s.span, source=s,
+            outputs=outputs, target=target, args=args, mismatch=mismatch, integral=integral, rate=rate,
+            integral_limit=s.integral_limit if s.integral_limit is not None else math.inf,
+            span=s.span, source=s,
         )  # fmt: skip
 
     def process(self, p: Process, index: int) -> ir.Rule:

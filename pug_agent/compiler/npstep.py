@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pug_agent.compiler.codegen import Lines, Namespace, compile_source
+from pug_agent.compiler.colgroup import MEMORY
 
 if TYPE_CHECKING:
     from pug_agent.compiler.colgrounding import Grounding
@@ -39,7 +40,7 @@ def _hcat(parts: list[Arr]) -> Arr:
 
 class _Code:
     def __init__(self, g: Grounding) -> None:
-        from pug_agent.compiler import colgroup, colinstances, colstep
+        from pug_agent.compiler import colgroup, colinstances, colmemory, colstep
 
         self.g = g
         self.ns = ns = Namespace()
@@ -51,6 +52,7 @@ class _Code:
             ("_min", np.minimum), ("_max", np.maximum),
             ("_best", colinstances.best), ("_scatter", colgroup.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
             ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
+            ("_madv", colmemory.advance), ("_mcar", colmemory.carry),
         ):  # fmt: skip
             ns.helper(name, obj)
 
@@ -90,6 +92,8 @@ class _Code:
                 if place == ("mismatch",):
                     assert run.mismatch is not None
                     inputs.append(f"1.0 - {self.read(run.mismatch)}")
+                elif place in MEMORY:
+                    inputs.append(self.read(run.memory(place)))
                 elif place in run.gathers:
                     inputs.append(self.read(run.gathers[place]))
                 else:
@@ -207,6 +211,8 @@ class _Code:
                 motives.append(f"{mem.rule.index}: ({un}, {okn}, (), None)")
         # the included intentions' controls, written onto their entities
         n_int = len(g.intentions)
+        if g.memory is not None:  # the PID skills' integrals and rates first (colmemory)
+            self.add(f"mI, mE = _madv({self.const(g.memory, 'i')}, w, inc)")
         oks, parts = [], []
         for (run, which), lands in zip(g.skills, g.skill_outs, strict=True):
             ((values, ok),) = self.run(run)
@@ -241,6 +247,8 @@ class _Code:
             cols, lo, hi = (self.const(x) for x in g.ctl_limited)
             self.add(f"tot[:, {cols}] = _min(_max(tot[:, {cols}], {lo}), {hi})")
         self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
+        if g.memory is not None:
+            self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
         if len(g.ctl_written):
             cw = self.const(g.ctl_written)
             self.add(f"wc[:, {cw}] = tot[:, {cw}]")

@@ -29,10 +29,12 @@ from pug_agent.compiler.builtins import BUILTINS
 from pug_agent.compiler.codegen import Lines, Namespace, compile_source, literal
 from pug_agent.compiler.colgrounding import Grounding
 from pug_agent.compiler.colgroup import Gather, GroupRun
+from pug_agent.compiler.colmemory import write_prior
 from pug_agent.compiler.ground import NUM, Member
 from pug_agent.compiler.pycode import Block, ExprCode, Fail
 from pug_agent.inference import InstanceKey
 from pug_agent.motives import Ledger
+from pug_agent.pid import NONE, Memory
 
 RolloutFn = Callable[..., tuple[Any, ...]]
 # Matches beyond which a rollout function is not worth writing: its source grows with them (some ten
@@ -91,7 +93,13 @@ class _Roll:
     # ------------------------------------------------------------------ one match
 
     def match(
-        self, run: GroupRun, mi: int, j: int, blk: Block, mismatch: str | None = None
+        self,
+        run: GroupRun,
+        mi: int,
+        j: int,
+        blk: Block,
+        mismatch: str | None = None,
+        memory: dict[int, str] | None = None,
     ) -> tuple[Block, list[str], str]:
         """Code for match ``j`` of member ``mi`` of ``run``: the block where it holds, its
         values (``run.kmembers[mi].outputs`` in order) and the local that says it held."""
@@ -122,6 +130,9 @@ class _Roll:
             assert mismatch is not None
             self.names[rule.mismatch] = mismatch
             inner.floats.add(mismatch)
+        for slot, name in (memory or {}).items():  # a PID skill's integral and rate
+            self.names[slot] = name
+            inner.floats.add(name)
         for steps in (rule.join.before, *rule.join.after):
             for s in steps:
                 if isinstance(s, ir.Bind):
@@ -167,6 +178,10 @@ class _Roll:
             for j in keep:
                 assert run.mismatch is not None
                 _needed(need, {*self._reads(run, 0, j), _col(run.mismatch, j)}, frozenset({int(which[j])}))
+        mb = g.memory
+        if mb is not None:  # a PID skill's intention reads its target's veracity, applicable or not
+            for n, col in zip(mb.positions.tolist(), mb.target.tolist(), strict=True):
+                _needed(need, {int(col)}, frozenset({int(n)}))
         for group in (g.motives, g.processes):
             for run in group:
                 for mi, mem in enumerate(run.members):
@@ -250,6 +265,7 @@ class _Roll:
                     scaled = u if self.dt == 1.0 else f"{u} * {literal(self.dt)}"
                     util[k].append(f"({scaled} if {ex} else 0.0)")
         # controls of the included intentions, summed, then written on their entities
+        mism = self._advance(body)  # the PID skills' integrals and rates first (colmemory)
         sums: dict[int, str] = {}
         for (run, which), (_, keep), lands in zip(g.skills, skill_matches, g.skill_outs, strict=True):
             assert run.mismatch is not None
@@ -260,7 +276,7 @@ class _Roll:
                 body.nest(f"if i{n} > 0.0:", guarded)
                 mm = self.fresh("m")
                 guarded.add(f"{mm} = 1.0 - {self.w(_col(run.mismatch, j))}")
-                _, outs, ok = self.match(run, 0, j, guarded, mm)
+                _, outs, ok = self.match(run, 0, j, guarded, mm, self._memory(run.rules[0], n))
                 oks[j] = (outs, f"i{n} > 0.0 and {ok}" if ok else f"i{n} > 0.0")
                 guarded.add(_then(ok, f"a{n} = True"))
             for k, where, land_cols in lands:
@@ -282,6 +298,7 @@ class _Roll:
                 h, lw = literal(hi), literal(lo)
                 total = f"({h} if {t} > {h} else ({lw} if {t} < {lw} else {t}))"
             body.add(f"{self.w(col)} = {total}")
+        self._carry(body, mism)
         # predictions: changes summed, then added
         deltas: dict[int, str] = {}
         for run, per_member in zip(g.processes, g.change_outs, strict=True):
@@ -304,6 +321,52 @@ class _Roll:
         utils = [" + ".join(parts) if parts else "0.0" for parts in util]
         pending = [" or ".join(parts) if parts else "False" for parts in pend]
         return body.lines, utils, pending, paid
+
+    def _advance(self, body: Block) -> dict[int, str]:
+        """This step's integral and rate of each PID skill's intention the plan includes, as
+        colmemory.advance; the local holding each one's mismatch, by intention."""
+        mb = self.g.memory
+        out: dict[int, str] = {}
+        if mb is None:
+            return out
+        for i, (n, col, limit) in enumerate(zip(mb.positions.tolist(), mb.target.tolist(), mb.limit.tolist(),
+                                                strict=True)):  # fmt: skip
+            guarded = body.child()
+            body.nest(f"if i{n} > 0.0:", guarded)
+            e = out[n] = self.fresh("e")
+            ci, cd = self.w(mb.integral + i), self.w(mb.rate + i)
+            pi, pm, ps = (self.w(at + i) for at in (mb.prior_integral, mb.prior_mismatch, mb.prior_seen))
+            guarded.add(f"{e} = 1.0 - {self.w(col)}")
+            guarded.add(f"{ci} = ({pi} if {ps} > 0.5 else 0.0) + {e}")
+            if limit != float("inf"):
+                guarded.add(f"if {ci} > {literal(limit)}: {ci} = {literal(limit)}")
+            guarded.add(f"{cd} = ({e} - {pm}) if {ps} > 0.5 else 0.0")
+        return out
+
+    def _memory(self, rule: ir.Rule, n: int) -> dict[int, str]:
+        """The locals a PID skill's match of intention ``n`` reads its integral and rate from."""
+        mb = self.g.memory
+        if mb is None or not rule.remembers:
+            return {}
+        i = mb.index[n]
+        out = {}
+        if rule.integral is not None:
+            out[rule.integral] = self.w(mb.integral + i)
+        if rule.rate is not None:
+            out[rule.rate] = self.w(mb.rate + i)
+        return out
+
+    def _carry(self, body: Block, mism: dict[int, str]) -> None:
+        """Each included PID intention's track into its prior columns, for the next step."""
+        mb = self.g.memory
+        if mb is None:
+            return
+        for i, n in enumerate(mb.positions.tolist()):
+            guarded = body.child()
+            body.nest(f"if i{n} > 0.0:", guarded)
+            guarded.add(f"{self.w(mb.prior_integral + i)} = {self.w(mb.integral + i)}")
+            guarded.add(f"{self.w(mb.prior_mismatch + i)} = {mism[n]}")
+            guarded.add(f"{self.w(mb.prior_seen + i)} = 1.0")
 
     def _member_index(self, inst: Any, run: GroupRun, pos: int) -> int:
         """Which of ``inst.of_match`` belongs to member ``pos`` of ``run`` (members in level order)."""
@@ -484,10 +547,12 @@ def rollout(
     dt: float = 1.0,
     give_up: tuple[InstanceKey, float] | None = None,
     stop_on_goals: bool = True,
+    memory: Memory | None = None,
 ) -> dict[str, Any]:
     """One plan simulated as :func:`~pug_agent.compiler.colrollouts.rollouts` simulates a batch
-    of one, with the same keys (arrays of one row).  Raises one of :data:`ERRORS` where the
-    generated code could not go on; the caller then asks the columnar backend."""
+    of one, with the same keys (arrays of one row), PID skills' intentions starting from
+    ``memory``.  Raises one of :data:`ERRORS` where the generated code could not go on; the
+    caller then asks the columnar backend."""
     _, fn, paid_keys = rollout_function(g, dt)
     ukeys = g.ukeys
     uindex = {k: i for i, k in enumerate(ukeys)}
@@ -499,7 +564,12 @@ def rollout(
     if give_up is not None and give_up[0] in uindex:
         ck[uindex[give_up[0]]] = True
         cf = give_up[1]
-    w0 = g.initial.tolist()
+    if g.memory is not None:
+        w = g.initial.copy()
+        write_prior(g.memory, w, g.intentions, memory or NONE)
+        w0 = w.tolist()
+    else:
+        w0 = g.initial.tolist()
     inc = [float(x) for x in include]
     tot, ran, nf, ng, ap, pe, w, pa, alive, gave = fn(
         w0, horizon, pd, fo, ck, cf, stop_on_goals, threshold, inc

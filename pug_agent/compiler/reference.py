@@ -31,6 +31,8 @@ from pug_agent.errors import InternalError, PugError, Span
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
 from pug_agent.memory import AttrValue, Entity, EntityId, Memory, PerceptList, check_percepts, format_id
 from pug_agent.motives import Contribution, Ledger, UtilityEntry, goals
+from pug_agent.pid import NONE, Track, advance
+from pug_agent.pid import Memory as Remembered
 from pug_agent.processes import Changes, Prediction
 from pug_agent.results import CycleResult
 from pug_agent.skills import Controls, Intention, IntentionResult
@@ -382,6 +384,17 @@ def skill_match(
     return mismatch, outputs_of(rule, env, "control")
 
 
+def remember(rule: ir.Rule, env: Env, result: IntentionResult, memory: Remembered) -> Track:
+    """A PID skill's intention this cycle: its track from its memory and its activation (the
+    mismatch of the target its arguments name), into its result and its slots of ``env``."""
+    track = result.memory = advance(memory.get(result.intention), result.activation, rule.integral_limit)
+    if rule.integral is not None:
+        env[rule.integral] = track.integral
+    if rule.rate is not None:
+        env[rule.rate] = track.rate
+    return track
+
+
 def add_controls(
     result: IntentionResult,
     totals: Controls,
@@ -544,7 +557,7 @@ class Reference:
         check_intentions(self.program, intentions)
 
     def execute(
-        self, state: BeliefState, intentions: Sequence[Intention]
+        self, state: BeliefState, intentions: Sequence[Intention], memory: Remembered = NONE
     ) -> tuple[list[IntentionResult], Controls]:
         self.check(intentions)
         totals = control_totals(self.program, state.percepts)
@@ -558,6 +571,8 @@ class Reference:
             first = target_activation(rule, env, state.veracity)
             if first is not None:
                 result.activation = first
+            if rule.remembers:
+                remember(rule, env, result, memory)
             for e in matches(rule, state.memory, state.diagnostics, env):
                 try:
                     mismatch, produced = skill_match(rule, e, state.veracity)
@@ -598,11 +613,12 @@ class Reference:
         ledger: Ledger | None = None,
         *,
         record: bool = True,
+        memory: Remembered | None = None,
     ) -> CycleResult:
         self.check(intentions)
         state = self.infer(percepts)
         entries, new_ledger = self.utilities(state, ledger or Ledger())
-        results, controls = self.execute(state, intentions)
+        results, controls = self.execute(state, intentions, memory or NONE)
         predictions, changes, next_percepts = self.project(state, controls, record=record)
         return CycleResult(
             state,

@@ -30,6 +30,7 @@ from pug_agent.compiler.reference import MatchError, Store
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
 from pug_agent.memory import Entity, PerceptList, WorkingMemory, check_percepts
 from pug_agent.motives import Ledger, UtilityEntry
+from pug_agent.pid import NONE, Memory, Track, advance
 from pug_agent.processes import Changes, Prediction
 from pug_agent.results import CycleResult
 from pug_agent.skills import Controls, Intention, IntentionResult
@@ -110,6 +111,12 @@ _SLOW: dict[ir.Kind, Callable[..., None]] = {
 }
 
 # --------------------------------------------------------------------------- support called by generated code
+
+
+def advance_result(limit: float, result: IntentionResult) -> Track:
+    """A PID skill's track this cycle, from the prior one ``result.memory`` holds, into it."""
+    track = result.memory = advance(result.memory, result.activation, limit)
+    return track
 
 
 def add_held(w: WorkingMemory, pred: str, store: Store, threshold: float) -> None:
@@ -285,6 +292,8 @@ class NestCode:
                 body.extend(blk.lines)
                 body.add(f"{rec} = {first.out}.get({tid})")
                 body.add(f"{first.extra[0]}.activation = 1.0 - {rec}[0] if {rec} is not None else 1.0")
+                if first.rule.remembers:
+                    self._remember(first, body)
         matches = first.rule.join.matches
         fetch = Lines()
         for k, m in enumerate(matches):
@@ -303,6 +312,16 @@ class NestCode:
         if not body:
             head.add("pass", 1)
         return head.text()
+
+    def _remember(self, m: Member, body: Lines) -> None:
+        """A PID skill's integral and rate, from the prior track its result holds (the caller put
+        it there) and its activation: the result then holds this cycle's (ref.remember)."""
+        rule, res = m.rule, m.extra[0]
+        tr = self.fresh("r")
+        body.add(f"{tr} = {self.ns.bind('F', functools.partial(advance_result, rule.integral_limit))}({res})")
+        for slot, attr in ((rule.integral, "integral"), (rule.rate, "rate")):
+            if slot is not None:
+                body.add(f"{self.name_of(m, slot)} = {tr}.{attr}")
 
     def _before(self, m: Member, blk: Block) -> None:
         """A skill's steps on its arguments, before its first element."""
@@ -765,7 +784,8 @@ class ScalarBackend:
         scope["SK"] = {name: scope[fn] for name, fn in skills.items()}
         scope[dispatch].update(
             {
-                name: (scope[fn], self.store_index.get(program.skills[name].target.type, -1))  # type: ignore[union-attr]  # a skill's target is always set once lowered
+                name: (scope[fn], self.store_index.get(program.skills[name].target.type, -1),  # type: ignore[union-attr]  # a skill's target is always set once lowered
+                       program.skills[name].remembers)
                 for name, fn in skills.items()
             }
         )
@@ -794,7 +814,7 @@ class ScalarBackend:
                 later.append(m)
         runners = Lines()  # the fixpoints' functions, defined before the cycle's
         out = Lines()
-        out.add("def cyc(P, I, thr, rec):")
+        out.add("def cyc(P, I, thr, rec, M):")
         body = Lines()
         body.add("D = []")
         body.add("W = _WM(P)")
@@ -842,8 +862,9 @@ class ScalarBackend:
         body.add("C = _CT(P)")
         body.add("RS = []")
         loop = Lines()
-        loop.add("f, k = _SKD[it.skill]")
+        loop.add("f, k, rm = _SKD[it.skill]")
         loop.add("r = _IR(it, False, 0.0)")
+        loop.add("if rm: r.memory = M.get(it)")  # a PID skill's prior track
         loop.add("f(W, D, ST[k] if k >= 0 else _EMPTY, r, C, it.args)")
         loop.add("RS.append(r)")
         body.add("for it in I:")
@@ -903,7 +924,7 @@ class ScalarBackend:
         return _entries(motives, bests, ledger, state)(), ref.payments(motives, bests, ledger)
 
     def execute(
-        self, state: BeliefState, intentions: Sequence[Intention]
+        self, state: BeliefState, intentions: Sequence[Intention], memory: Memory = NONE
     ) -> tuple[list[IntentionResult], Controls]:
         ref.check_intentions(self.program, intentions)
         w, stores = self._view(state)
@@ -914,7 +935,7 @@ class ScalarBackend:
             rule = self.program.skills[it.skill]
             assert rule.target is not None
             target = stores.get(rule.target.type, empty)
-            r = IntentionResult(it, False, 0.0)
+            r = IntentionResult(it, False, 0.0, memory=memory.get(it) if rule.remembers else None)
             self._skills[it.skill](w, state.diagnostics, target, r, totals, it.args)
             results.append(r)
         return results, ref.limit_controls(self.program, totals)
@@ -937,12 +958,13 @@ class ScalarBackend:
         threshold: float = 0.5,
         *,
         record: bool = True,
+        memory: Memory | None = None,
     ) -> CycleResult:
         ref.check_intentions(self.program, intentions)
         ledger = ledger or Ledger()
         p = check_percepts(percepts)
         w, stores, d, bests, results, controls, predictions, changes, nxt = self._cycle(
-            p, intentions, threshold, record
+            p, intentions, threshold, record, memory or NONE
         )
         state = BeliefState(
             list(p),

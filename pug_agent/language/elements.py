@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from pug_agent.errors import Span
+from pug_agent.language import expressions as ex
 from pug_agent.language.expressions import Const, Expr, Var
 
 Term = Var | Const
@@ -91,6 +92,16 @@ class Skill:
     control: tuple[Pattern, ...]
     target: Pattern
     span: Span | None = field(default=None, compare=False, repr=False)
+    integral_limit: float | None = None  # the bound of $mismatch-integral (:integral-limit)
+
+    def uses(self, name: str) -> ex.Mismatch | None:
+        """The first use of the skill term ``name`` (``$mismatch-integral`` ...) in its :control."""
+        for p in self.control:
+            for _, e in p.attrs:
+                found = ex.uses_mismatch(e, name)
+                if found is not None:
+                    return found
+        return None
 
 
 @dataclass(frozen=True, slots=True)

@@ -18,6 +18,9 @@ from pug_agent.errors import LanguageError, Span
 from pug_agent.language.reader import Node, Number, String, Symbol
 
 MISMATCH = "$mismatch"
+INTEGRAL = "$mismatch-integral"  # the mismatch summed over the intention's cycles (docs/semantics.md)
+RATE = "$mismatch-rate"  # this cycle's mismatch less the previous cycle's
+SKILL_TERMS = (MISMATCH, INTEGRAL, RATE)
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,9 +39,11 @@ class Var:
 
 @dataclass(frozen=True, slots=True)
 class Mismatch:
-    """``$mismatch``: one minus the veracity of a skill's target instance."""
+    """``$mismatch``: one minus the veracity of a skill's target instance; or, by ``name``, its
+    integral (``$mismatch-integral``) or its rate (``$mismatch-rate``) over the intention's cycles."""
 
     span: Span | None = field(default=None, compare=False, repr=False)
+    name: str = MISMATCH
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,11 +85,12 @@ def variables(expr: Expr) -> list[Var]:
     return [v for c in children(expr) for v in variables(c)]
 
 
-def uses_mismatch(expr: Expr) -> Mismatch | None:
-    if isinstance(expr, Mismatch):
+def uses_mismatch(expr: Expr, name: str | None = None) -> Mismatch | None:
+    """The first ``$mismatch`` term in ``expr`` (of that ``name``, when given), or None."""
+    if isinstance(expr, Mismatch) and (name is None or expr.name == name):
         return expr
     for c in children(expr):
-        found = uses_mismatch(c)
+        found = uses_mismatch(c, name)
         if found is not None:
             return found
     return None
@@ -101,10 +107,10 @@ def build(node: Node, errors: list[LanguageError], *, allow_mismatch: bool) -> E
         name = node.name
         if name.startswith("?") and len(name) > 1:
             return Var(name, node.span)
-        if name == MISMATCH:
+        if name in SKILL_TERMS:
             if not allow_mismatch:
-                errors.append(LanguageError("$mismatch may only appear in a skill's :control", node.span))
-            return Mismatch(node.span)
+                errors.append(LanguageError(f"{name} may only appear in a skill's :control", node.span))
+            return Mismatch(node.span, name)
         if name == "t":
             return TrueLit(node.span)
         if name.startswith(("$", "^", ":", "?")):

@@ -10,6 +10,7 @@ user sees them all at once.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 from collections.abc import Iterable, Sequence
 
@@ -37,7 +38,7 @@ SECTIONS = ("concepts", "motives", "skills", "processes", "controls")
 FIELDS = {
     "concepts": ((":elements", ":veracity"), (":tests", ":binds")),
     "motives": ((":conditions", ":utility", ":type"), (":tests",)),
-    "skills": ((":elements", ":control", ":target"), (":tests",)),
+    "skills": ((":elements", ":control", ":target"), (":tests", ":integral-limit")),
     "processes": ((":elements", ":changes"), (":tests",)),
 }
 KIND_WORD = {"concepts": "concept", "motives": "motive", "skills": "skill", "processes": "process"}
@@ -194,7 +195,46 @@ class Builder:
             return None
         if named is None:
             return None
-        return Skill(named[0], named[1], elements, tests, control, targets[0], span)
+        skill = Skill(named[0], named[1], elements, tests, control, targets[0], span)
+        limit = self.integral_limit(f.get(":integral-limit"))
+        if limit is not None:
+            skill = dataclasses.replace(skill, integral_limit=limit)
+        self.check_memory(skill, f.get(":integral-limit"))
+        return skill
+
+    def integral_limit(self, node: Node | None) -> float | None:
+        """``:integral-limit L``: a positive number, the bound of ``$mismatch-integral``."""
+        if node is None:
+            return None
+        if not isinstance(node, Number) or not node.value > 0.0:
+            self.error(f"an :integral-limit is a positive number, found {_show(node)}", node.span)
+            return None
+        return float(node.value)
+
+    def check_memory(self, skill: Skill, limit: Node | None) -> None:
+        """A skill using ``$mismatch-integral`` or ``$mismatch-rate`` keeps them per intention: its
+        target is named by its arguments (one mismatch per intention), and an integral, which only
+        grows (a mismatch is never negative), has its bound (docs/semantics.md, "PID skills")."""
+        integral, rate = skill.uses(ex.INTEGRAL), skill.uses(ex.RATE)
+        if limit is not None and integral is None:
+            self.error(":integral-limit bounds $mismatch-integral, which this skill's :control does not use",
+                       limit.span)  # fmt: skip
+        if integral is not None and limit is None:
+            self.error(
+                "$mismatch-integral needs a bound: give the skill an :integral-limit (a positive number)",
+                integral.span,
+            )
+        used = integral or rate
+        if used is None or skill.target.id is None:
+            return
+        args = {a.name for a in skill.args}
+        for t in skill.target.id.terms:
+            if isinstance(t, ex.Var) and t.name not in args:
+                self.error(
+                    f"{used.name} is kept per intention, so the :target is named by the skill's "
+                    f"arguments; {t.name} is not one of them",
+                    t.span,
+                )
 
     def process(self, head_node: SList, f: dict[str, Node], span: Span | None) -> Process | None:
         named = self._named_head(head_node, "process")

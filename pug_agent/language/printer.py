@@ -37,7 +37,7 @@ def expr(e: ex.Expr) -> str:
     if isinstance(e, ex.Var):
         return e.name
     if isinstance(e, ex.Mismatch):
-        return ex.MISMATCH
+        return e.name
     if isinstance(e, ex.TrueLit):
         return "t"
     if isinstance(e, ex.Cond):
@@ -104,6 +104,8 @@ def element(e: Element) -> str:
         fields = [(":elements", _patterns(e.elements, col)), (":tests", _exprs(e.tests) if e.tests else None)]
         if isinstance(e, Skill):
             fields += [(":control", _patterns(e.control, col)), (":target", _patterns([e.target], col))]
+            if e.integral_limit is not None:
+                fields += [(":integral-limit", number(e.integral_limit))]
         else:
             fields += [(":changes", _patterns(e.changes, col))]
         return _fields(head, fields)

@@ -22,11 +22,13 @@ import numpy as np
 
 from pug_agent.compiler import pyrollout
 from pug_agent.compiler.colgrounding import Grounding
+from pug_agent.compiler.colmemory import tracks
 from pug_agent.compiler.ground import Unsupported
 from pug_agent.cycle import Interpreter, columnar_backend
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.pid import Memory
 from pug_agent.simulation import simulate
 from pug_agent.skills import Intention
 
@@ -44,6 +46,7 @@ class Rollout:
     final_percepts: Sequence[Entity]
     final_ledger: Ledger
     stopped: str
+    final_memory: Memory = field(default_factory=dict)  # what PID skills' intentions carry on
 
     def score(self) -> tuple[float, int]:
         """Higher is better: utility first, then fewer steps."""
@@ -96,8 +99,10 @@ class Evaluator(Protocol):
         budget: Budget,
         dt: float = 1.0,
         give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
+        memory: Memory | None = None,
     ) -> list[Rollout]:
-        """Simulate each plan; ``give_up[b]`` as in :func:`pug_agent.simulation.simulate`."""
+        """Simulate each plan; ``give_up[b]`` and ``memory`` (what PID skills' intentions carry
+        into the first step) as in :func:`pug_agent.simulation.simulate`."""
         ...
 
 
@@ -120,11 +125,15 @@ class InterpreterEvaluator:
         budget: Budget,
         dt: float = 1.0,
         give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
+        memory: Memory | None = None,
     ) -> list[Rollout]:
         out = []
         for n, plan in enumerate(plans):
             cut = give_up[n] if give_up is not None else None
-            t = simulate(self.interpreter, percepts, plan, horizon, ledger, until=until, dt=dt, give_up=cut)
+            t = simulate(
+                self.interpreter, percepts, plan, horizon, ledger,
+                until=until, dt=dt, give_up=cut, memory=memory,
+            )  # fmt: skip
             negative: dict[InstanceKey, tuple[int, float]] = {}
             for s in t.steps:
                 for key, u in s.utilities.items():
@@ -144,6 +153,7 @@ class InterpreterEvaluator:
                     t.final_percepts,
                     t.final_ledger,
                     t.stopped,
+                    t.final_memory,
                 )
             )
             budget.steps += len(t.steps)
@@ -213,6 +223,7 @@ class BatchEvaluator:
         budget: Budget,
         dt: float = 1.0,
         give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
+        memory: Memory | None = None,
     ) -> list[Rollout]:
         if not plans:
             return []
@@ -223,7 +234,9 @@ class BatchEvaluator:
         except Unsupported as exc:
             self.fallbacks += 1
             self.last_unsupported = str(exc)
-            return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
+            return self.fallback.rollouts(
+                percepts, ledger, plans, horizon, until, budget, dt, give_up, memory
+            )
         index = {i: n for n, i in enumerate(union)}
         include = np.zeros((len(plans), len(union)))
         for b, p in enumerate(plans):
@@ -236,22 +249,26 @@ class BatchEvaluator:
             # SCALAR_BELOW candidates x percepts, else the scalar backend one plan after another
             if size < min(SCALAR_BELOW, self.min_batch):
                 self.small += 1
-                return self.fallback.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up)
+                return self.fallback.rollouts(
+                    percepts, ledger, plans, horizon, until, budget, dt, give_up, memory
+                )
         elif size < self.min_batch:
             self.small += 1
             rollouts = []
             for b, plan in enumerate(plans):
                 cut = give_up[b] if give_up is not None else None
                 try:
-                    out = pyrollout.rollout(g, include[b], horizon, ledger, until, threshold, dt, cut)
+                    out = pyrollout.rollout(
+                        g, include[b], horizon, ledger, until, threshold, dt, cut, memory=memory
+                    )
                 except pyrollout.ERRORS:  # the columnar backend evaluates the failing rules carefully
                     self.careful += 1
                     out = self.backend.rollouts(
-                        g, include[b : b + 1], horizon, ledger, until, threshold, dt, [cut]
+                        g, include[b : b + 1], horizon, ledger, until, threshold, dt, [cut], memory=memory
                     )
                 rollouts.append(self._rollout(g, out, 0, plan, index, ledger, budget))
             return rollouts
-        out = self.backend.rollouts(g, include, horizon, ledger, until, threshold, dt, give_up)
+        out = self.backend.rollouts(g, include, horizon, ledger, until, threshold, dt, give_up, memory=memory)
         return [self._rollout(g, out, b, plan, index, ledger, budget) for b, plan in enumerate(plans)]
 
     def _rollout(
@@ -279,6 +296,7 @@ class BatchEvaluator:
                 paid.add((mi, (inst.pred, inst.ids[int(k)])))
         budget.steps += int(out["steps"][b])
         budget.sims += 1
+        mine = {index[i] for i in plan}  # the grounding's intentions this plan includes
         return Rollout(
             tuple(plan),
             float(out["total"][b]),
@@ -289,4 +307,5 @@ class BatchEvaluator:
             self.backend.percepts_at(g, out["final_w"][b]),
             Ledger(paid),
             "gave up" if out["gave_up"][b] else ("horizon" if out["alive"][b] else "goals"),
+            {g.intentions[n]: t for n, t in tracks(g.memory, out["final_w"][b]).items() if n in mine},
         )
