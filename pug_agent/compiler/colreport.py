@@ -147,6 +147,12 @@ class Report:
                     which = int(self._which(owner, run, j))
                     for slot, v in zip(rule.args, g.intentions[which].args, strict=True):
                         env[slot] = v
+                    if rule.remembers:  # a PID skill's integral and rate, as its kernel read them
+                        track = tracks(g.memory, st.w[0])[which]
+                        if rule.integral is not None:
+                            env[rule.integral] = track.integral
+                        if rule.rate is not None:
+                            env[rule.rate] = track.rate
                 done, level, failure = ref.pinned(rule, ents, env)
                 if failure is not None:
                     rows_key = tuple(int(rows[j]) for rows in run.join.rows[: level + 1])

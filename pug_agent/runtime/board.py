@@ -36,6 +36,7 @@ from pug_agent.errors import PugError
 from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger, UtilityEntry, goals
+from pug_agent.pid import Memory
 from pug_agent.skills import Controls, Intention, IntentionResult
 
 
@@ -178,6 +179,7 @@ class Board:
     beliefs: Beliefs | None = None
     plan: Plan = field(default_factory=initial_plan)
     ledger: Ledger = field(default_factory=Ledger)
+    memory: Memory = field(default_factory=dict)  # what PID skills' intentions carry (pug_agent.pid)
     outcome: StateOutcome | None = None
     agenda: Agenda | None = None  # the task plan being executed, when the task level made one
     path: PlanPath | None = None  # what the plan predicts, once simulated

@@ -68,6 +68,12 @@ def assert_same(want: CycleResult, got: CycleResult) -> None:
     for e, f in zip(want.next_percepts, got.next_percepts, strict=True):
         assert e.key == f.key and e.veracity == f.veracity, (e, f)
         _same_attrs(e.attrs, f.attrs, f"next percept {e.key}")
+    ma, mb = want.memory, got.memory  # what PID skills' intentions carry to the next cycle
+    assert ma.keys() == mb.keys(), ("memory", set(ma) ^ set(mb))
+    for k in ma:
+        for what in ("integral", "mismatch", "rate"):
+            x, y = getattr(ma[k], what), getattr(mb[k], what)
+            assert close(x, y), ("memory", k, what, x, y)
     da = sorted((d.where, d.message) for d in want.diagnostics)
     db = sorted((d.where, d.message) for d in got.diagnostics)
     assert da == db, ("diagnostics", da, db)

@@ -27,6 +27,8 @@ LIMITS = ((-1.0, 0.5), (0.0, 2.0), (-0.5, 0.5), (-3.0, 0.0), (0.0, 0.0), (-1e300
 NUMBERS = (0.0, 1.0, -1.0, 0.5, 2.0, 3.0, -2.5, 7.0, 10.0)
 SCENE_NUMBERS = (0.0, 1.0, -1.0, 0.5, 2.0, 3.0)  # few values, so that joins on equal values hold
 RARE_NUMBERS = (1e200, -1e200, 1e-300)
+INTEGRAL, RATE = "$mismatch-integral", "$mismatch-rate"
+INTEGRAL_LIMITS = (0.5, 2.0, 50.0)
 
 
 @dataclass
@@ -272,6 +274,7 @@ def worlds(draw: st.DrawFn, *, exact: bool = False, names: bool = True) -> World
     # skills: arguments, a target among the concepts, a control on the declared attribute
     out = []
     skills: list[tuple[str, int]] = []
+    drawn: list[tuple[_Scope, list[str], list[str], str, str]] = []  # to make PID skills of, below
     for n in range(draw(st.integers(0, 2))):
         scope = Scope()
         args = [scope.new("id") for _ in range(draw(st.integers(1, 2)))]
@@ -281,12 +284,15 @@ def worlds(draw: st.DrawFn, *, exact: bool = False, names: bool = True) -> World
         aim = "(" + " ".join(terms) + ")" if target.compound > 1 else terms[0]
         actor = draw(st.sampled_from(scope.of("id"))).name
         scope.vars.append(Var("$mismatch", "num"))
-        control = f"({CONTROL[0]} ^id {actor} ^{CONTROL[1]} {_num(draw, scope, 2, mismatch=True)})"
+        expr = _num(draw, scope, 2, mismatch=True)
         head = f"(s{n} {' '.join(a.name for a in args)})"
-        out.append(f"  ({head} {' '.join(fields)} :control ({control}) :target (({target.pred} ^id {aim})))")
+        out.append(f"  ({head} {' '.join(fields)} :control (({CONTROL[0]} ^id {actor} ^{CONTROL[1]} {{}}))"
+                   f" :target (({target.pred} ^id {aim})){{}})")  # fmt: skip
         skills.append((f"s{n}", len(args)))
+        drawn.append((scope, [a.name for a in args], terms, expr, ""))
+    skills_at, skill_lines = len(sections), out
     if out:
-        sections.append("(skills\n" + "\n".join(out) + ")")
+        sections.append("")
     # processes: changes to percept attributes (present, missing, or of entities not perceived)
     out = []
     for n in range(draw(st.integers(0, 2))):
@@ -310,6 +316,22 @@ def worlds(draw: st.DrawFn, *, exact: bool = False, names: bool = True) -> World
     limit = draw(st.sampled_from([None, None, *LIMITS]))
     if limit is not None:
         sections[0] = f"(controls ({CONTROL[0]} ^{CONTROL[1]} ({_number(limit[0])} {_number(limit[1])})))"
+    # PID skills, now and then (drawn after the rest too): a skill whose arguments name its target
+    # adds to its control a term of its mismatch's integral or rate, with a bound on the integral
+    for n, (scope, args, terms, expr, _) in enumerate(drawn):
+        if any(t not in args for t in terms) or draw(st.integers(0, 2)) != 0:
+            continue
+        scope.vars += [Var(INTEGRAL, "num"), Var(RATE, "num")]
+        first = draw(st.sampled_from([INTEGRAL, RATE]))
+        expr = f"(+ {expr} (* {_number(draw(st.sampled_from(NUMBERS)))} {first}) {_num(draw, scope, 2)})"
+        bound = ""
+        if INTEGRAL in expr:
+            bound = f" :integral-limit {_number(draw(st.sampled_from(INTEGRAL_LIMITS)))}"
+        drawn[n] = (scope, args, terms, expr, bound)
+    if skill_lines:
+        sections[skills_at] = "(skills\n" + "\n".join(
+            line.format(expr, bound) for line, (_, _, _, expr, bound) in zip(skill_lines, drawn, strict=True)
+        ) + ")"
     return World("\n".join(sections), skills, limit)
 
 

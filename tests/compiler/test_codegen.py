@@ -33,6 +33,7 @@ from .strategies import worlds
 REPOSITORY = [
     [KNOWLEDGE / "robot2d"],
     [KNOWLEDGE / "thermostat"],
+    [KNOWLEDGE / "heating"],
     [KNOWLEDGE / "robot2d", KNOWLEDGE / "errands"],
     [FIXTURES / "knowledge" / "recursive.lisp"],
 ]
@@ -90,6 +91,7 @@ def columnar_sources(kb, percepts, intentions) -> list[str]:  # type: ignore[no-
 SCENES = [
     (KNOWLEDGE / "robot2d", "table1", "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1)"),
     (KNOWLEDGE / "thermostat", "cold-kitchen", ""),
+    (KNOWLEDGE / "heating", "cold-room", "(heat-pid H1 lounge) (heat-pi H1 lounge) (heat H1 lounge)"),
 ]
 
 

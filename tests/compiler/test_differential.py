@@ -24,13 +24,14 @@ from pug_agent.compiler.reference import Reference
 from pug_agent.compiler.scalar import ScalarBackend
 from pug_agent.knowledge import loads
 from pug_agent.motives import Ledger
+from pug_agent.pid import Track
 from pug_agent.results import CycleResult
 
 from .compare import assert_same
 from .strategies import World, intentions, scene, worlds
 
 SCENES_PER_WORLD = 5
-CHECKED = {"cases": 0, "limited": 0}
+CHECKED = {"cases": 0, "limited": 0, "remembered": 0}
 
 
 def limited(result: CycleResult) -> bool:
@@ -59,12 +60,14 @@ def run_world(world: World, data: st.DataObject, threshold: float) -> int:
         plan = intentions(rnd, world)
         la = lb = Ledger()
         pa = pb = percepts
+        ma = mb = None
         for _ in range(2):
-            a = ref.cycle(pa, plan, la)
-            b = scalar.cycle(pb, plan, lb, threshold)
+            a = ref.cycle(pa, plan, la, memory=ma)
+            b = scalar.cycle(pb, plan, lb, threshold, memory=mb)
             assert_same(a, b)
             CHECKED["limited"] += limited(a)
-            pa, pb, la, lb = a.next_percepts, b.next_percepts, a.ledger, b.ledger
+            CHECKED["remembered"] += bool(ma)
+            pa, pb, la, lb, ma, mb = a.next_percepts, b.next_percepts, a.ledger, b.ledger, a.memory, b.memory
     return SCENES_PER_WORLD
 
 
@@ -85,9 +88,10 @@ def test_the_scalar_comparison_covered_limited_controls() -> None:
     # (runs after the test above, in file order): declared limits bound a sum in enough cases
     if CHECKED["cases"]:
         assert CHECKED["limited"] >= 100, CHECKED
+        assert CHECKED["remembered"] >= 100, CHECKED  # cycles of PID intentions with a memory
 
 
-COLUMNAR = {"cases": 0, "worlds": 0, "limited": 0}
+COLUMNAR = {"cases": 0, "worlds": 0, "limited": 0, "remembered": 0}
 
 
 @settings(
@@ -110,16 +114,18 @@ def test_the_columnar_backend_agrees_with_the_reference(
         plan = intentions(rnd, world)
         la = lb = Ledger()
         pa = pb = percepts
+        ma = mb = None
         for _ in range(2):
-            a = ref.cycle(pa, plan, la)
+            a = ref.cycle(pa, plan, la, memory=ma)
             try:
-                b = col.cycle(pb, plan, lb, threshold)
+                b = col.cycle(pb, plan, lb, threshold, memory=mb)
             except Unsupported:
                 return
             assert_same(a, b)
             COLUMNAR["cases"] += 1
             COLUMNAR["limited"] += limited(a)
-            pa, pb, la, lb = a.next_percepts, b.next_percepts, a.ledger, b.ledger
+            COLUMNAR["remembered"] += bool(ma)
+            pa, pb, la, lb, ma, mb = a.next_percepts, b.next_percepts, a.ledger, b.ledger, a.memory, b.memory
 
 
 def test_the_columnar_comparison_covered_enough_cases() -> None:
@@ -127,6 +133,7 @@ def test_the_columnar_comparison_covered_enough_cases() -> None:
     if COLUMNAR["worlds"]:
         assert COLUMNAR["cases"] >= 2000, COLUMNAR
         assert COLUMNAR["limited"] >= 100, COLUMNAR
+        assert COLUMNAR["remembered"] >= 100, COLUMNAR
 
 
 def test_a_backend_that_computes_one_operation_differently_is_caught() -> None:
@@ -157,7 +164,7 @@ def test_a_backend_that_computes_one_operation_differently_is_caught() -> None:
     assert caught > 0
 
 
-ROLLOUTS = {"batched": 0, "worlds": 0, "generated": 0, "careful": 0, "limited": 0}
+ROLLOUTS = {"batched": 0, "worlds": 0, "generated": 0, "careful": 0, "limited": 0, "remembered": 0}
 
 
 @settings(
@@ -201,10 +208,16 @@ def compare_rollouts(world: World, data: st.DataObject, threshold: float, min_ba
         pool = intentions(rnd, world) or intentions(rnd, world)
         plans = [tuple(i for i in pool if rnd.random() < 0.6) for _ in range(rnd.randint(1, 4))]
         dt = rnd.choice((1.0, 1.0, 0.5))
+        # PID intentions start now and then from a memory, as a planner's rollouts from the live one
+        memory = {
+            i: Track(rnd.choice((0.0, 0.25, 3.0)), rnd.choice((0.0, 0.5, 1.0)))
+            for i in pool
+            if interp.program.skills[i.skill].remembers and rnd.random() < 0.5
+        }
         batch = BatchEvaluator(interp, min_batch=min_batch)
-        got = batch.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6), dt)
+        got = batch.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6), dt, memory=memory)
         one = InterpreterEvaluator(interp)
-        want = one.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6), dt)
+        want = one.rollouts(percepts, Ledger(), plans, 6, None, Budget(60, 10**6), dt, memory=memory)
         compared += len(plans) if not batch.fallbacks else 0
         ROLLOUTS["careful"] += batch.careful
         if not batch.fallbacks:  # plans whose rollout meets a limit
@@ -218,6 +231,12 @@ def compare_rollouts(world: World, data: st.DataObject, threshold: float, min_ba
                 assert math.isclose(x.negative[k][1], y.negative[k][1], rel_tol=1e-9, abs_tol=1e-9)
             assert x.pending == y.pending and x.applicable == y.applicable
             assert x.final_ledger.paid == y.final_ledger.paid
+            assert x.final_memory.keys() == y.final_memory.keys(), (x.final_memory, y.final_memory)
+            for k, t in x.final_memory.items():  # PID intentions' memory, carried through the steps
+                u = y.final_memory[k]
+                for a, b in ((t.integral, u.integral), (t.mismatch, u.mismatch), (t.rate, u.rate)):
+                    assert math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-9), (k, t, u)
+                ROLLOUTS["remembered"] += x.steps > 1 or k in memory  # a memory carried, into or on
             for e, f in zip(x.final_percepts, y.final_percepts, strict=True):
                 assert e.key == f.key and e.attrs.keys() == f.attrs.keys(), (e, f)
                 for k, v in e.attrs.items():
@@ -229,6 +248,7 @@ def test_the_rollout_comparison_covered_enough_plans() -> None:
     if ROLLOUTS["worlds"]:
         assert ROLLOUTS["batched"] >= 300, ROLLOUTS
         assert ROLLOUTS["limited"] >= 20, ROLLOUTS
+        assert ROLLOUTS["remembered"] >= 20, ROLLOUTS  # PID intentions' memory over several steps
     if ROLLOUTS["generated"]:
         assert ROLLOUTS["generated"] >= 300, ROLLOUTS
         assert ROLLOUTS["careful"] > 0, ROLLOUTS  # generated code that raised, handed on

@@ -91,7 +91,12 @@ class StateLevel:
         assert beliefs is not None
         waiting = plan.hold or plan.epoch != beliefs.epoch or self._expired(plan, now)
         intentions = () if waiting else plan.intentions
-        result = interp.cycle(beliefs.sample.entities, intentions, board.ledger, record=False)
+        result = interp.cycle(
+            beliefs.sample.entities, intentions, board.ledger, record=False, memory=board.memory
+        )
+        # PID skills' intentions carry their track to the next cycle; those not in this cycle's
+        # set (a new plan without them, a hold, a restart) start again from 0 (pug_agent.pid)
+        board.memory = result.memory
         if beliefs.interpreter is not None and beliefs.interpreter is not interp:
             # inferred with the knowledge before a reload: this cycle ran wholly on the new one
             beliefs = replace(beliefs, state=result.state, interpreter=interp)
