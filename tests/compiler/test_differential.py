@@ -50,6 +50,11 @@ def limited(result: CycleResult) -> bool:
     )
 
 
+def cycles(world: World) -> int:
+    """Cycles run one after another on a scene: three when PID skills carry a memory through them."""
+    return 3 if "$mismatch-" in world.text else 2
+
+
 def run_world(world: World, data: st.DataObject, threshold: float) -> int:
     kb = loads(world.text)  # well typed by construction: a load error is a bug here or in pug
     ref = Reference(kb.program(), threshold)
@@ -61,7 +66,7 @@ def run_world(world: World, data: st.DataObject, threshold: float) -> int:
         la = lb = Ledger()
         pa = pb = percepts
         ma = mb = None
-        for _ in range(2):
+        for _ in range(cycles(world)):
             a = ref.cycle(pa, plan, la, memory=ma)
             b = scalar.cycle(pb, plan, lb, threshold, memory=mb)
             assert_same(a, b)
@@ -115,7 +120,7 @@ def test_the_columnar_backend_agrees_with_the_reference(
         la = lb = Ledger()
         pa = pb = percepts
         ma = mb = None
-        for _ in range(2):
+        for _ in range(cycles(world)):
             a = ref.cycle(pa, plan, la, memory=ma)
             try:
                 b = col.cycle(pb, plan, lb, threshold, memory=mb)
