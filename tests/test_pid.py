@@ -220,3 +220,21 @@ def test_an_inapplicable_intention_still_integrates(interp: Interpreter) -> None
     assert not r.applicable and second.controls[("heater", "H1")]["power"] == 0.0
     e1 = first.intentions[0].activation
     assert second.memory == {away: Track(e1 + r.activation, r.activation, r.activation - e1)}
+
+
+def test_the_motion_planner_hands_the_memory_to_every_rollout(robot_kb: object) -> None:
+    from pug_agent.planning.motion import plan_motion
+
+    from .conftest import TABLE1
+
+    interp = Interpreter(robot_kb)  # type: ignore[arg-type]  # the robot2d knowledge base fixture
+    memory = {Intention("move-to", ("R1", "O3")): Track(2.0, 0.5, 0.0)}
+    seen: list[object] = []
+
+    class Recording(InterpreterEvaluator):
+        def rollouts(self, *args: object, **kwargs: object) -> list[Rollout]:
+            seen.append(kwargs.get("memory"))
+            return super().rollouts(*args, **kwargs)  # type: ignore[arg-type]  # passed on as given
+
+    found = plan_motion(interp, read_percepts(TABLE1), evaluator=Recording(interp), memory=memory)
+    assert found.intentions and seen and all(m is memory for m in seen)

@@ -41,6 +41,7 @@ from pug_agent.inference import InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.pid import Memory
 from pug_agent.planning.rollout import BatchEvaluator, Budget, Evaluator, InterpreterEvaluator, Plan, Rollout
 from pug_agent.planning.trace import Candidate, Trace, show_key, show_plan
 from pug_agent.simulation import outstanding
@@ -130,8 +131,10 @@ def plan_motion(
     goals: Collection[InstanceKey] | None = None,
     evaluator: Evaluator | None = None,
     budget: Budget | None = None,
+    memory: Memory | None = None,
 ) -> MotionPlan:
-    """Find a set of intentions for ``goals`` (default: every outstanding goal)."""
+    """Find a set of intentions for ``goals`` (default: every outstanding goal); ``memory``: what
+    the intentions of PID skills already running carry (a candidate's go on from theirs)."""
     params = params or MotionParams()
     ledger = ledger or Ledger()
     evaluator = evaluator or default_evaluator(interpreter)
@@ -154,7 +157,9 @@ def plan_motion(
     def run(
         plans: Sequence[Plan], give_up: Sequence[tuple[InstanceKey, float] | None] | None = None
     ) -> list[Rollout]:
-        return evaluator.rollouts(percepts, ledger, plans, params.horizon, until, budget, params.dt, give_up)
+        return evaluator.rollouts(
+            percepts, ledger, plans, params.horizon, until, budget, params.dt, give_up, memory=memory
+        )
 
     # 1. seeds
     seeds: list[tuple[Plan, InstanceKey | None]] = []
