@@ -64,6 +64,17 @@ def scene(n: int, seed: int = 1) -> list[Entity]:
     return out
 
 
+def edge_scene() -> list[Entity]:
+    """A scene where every branch of the knowledge counts: the target beyond the move-rate limit, one
+    obstacle overlapping the robot, one a near miss (a gap under 0.1), one clear."""
+    out = [Entity("robot", "R1", {"radius": 0.15, "move-rate": 0.0, "turn-rate": 0.0})]
+    for i, (kind, d, a) in enumerate(
+        (("target", 9.0, 60.0), ("obstacle", 0.5, 10.0), ("obstacle", 0.6, -30.0), ("obstacle", 3.0, 0.0))
+    ):
+        out.append(Entity("object", f"O{i}", {"type": kind, "distance": d, "angle": a, "radius": 0.4}))
+    return out
+
+
 def _dd(d: float, a: float, m: float) -> tuple[float, float]:
     r = math.radians(a)
     x = d * math.cos(r) - m
@@ -95,7 +106,9 @@ def hand_written(percepts: list[Entity], target: str, threshold: float = 0.5) ->
             gap = d
             v = 0.0 if gap > 1.0 else (1.0 if gap < 0.0 else 1.0 - gap)  # type: ignore[operator]
             veracity[("approaching", o.id)] = v
-            utility[("approaching", o.id)] = -20.0 if od < rr + orad else 0.0  # type: ignore[operator]
+            # the overlap motive and the near-miss one rate the same instance: their utilities add
+            near = 0.0 if od < rr + orad else (-1.0 if od < rr + orad + 0.1 else 0.0)  # type: ignore[operator]
+            utility[("approaching", o.id)] = (-20.0 if od < rr + orad else 0.0) + near  # type: ignore[operator]
         elif a["type"] == "target":
             utility[("robot-at", o.id)] = 10.0 if od < rr + orad + 0.25 else 0.0  # type: ignore[operator]
     t = next(o for o in objects if o.id == target)
@@ -105,6 +118,8 @@ def hand_written(percepts: list[Entity], target: str, threshold: float = 0.5) ->
     ta = t.attrs["angle"]
     sign = 1.0 if ta > 0 else (-1.0 if ta < 0 else 0.0)  # type: ignore[operator]
     turn = 5.0 * sign * (1.0 - veracity[("robot-facing", target)])
+    move = 0.2 if move > 0.2 else (0.0 if move < 0.0 else move)  # the declared control limits
+    turn = 6.0 if turn > 6.0 else (-6.0 if turn < -6.0 else turn)
     changes: dict[str, tuple[float, float]] = {}
     nxt = [Entity("robot", rid, {**robot.attrs, "move-rate": move, "turn-rate": turn})]
     for o in objects:
@@ -151,12 +166,16 @@ def hand_numpy(c: dict[str, object], target: int) -> dict[str, object]:
     approaching = np.where(
         obstacle, np.clip(np.where(d > 1.0, 0.0, np.where(d < 0.0, 1.0, 1.0 - d)), 0.0, 1.0), 0.0
     )
-    u_obstacle = np.where(obstacle & (od < rr + orad), -20.0, 0.0)  # type: ignore[operator]
+    overlap = od < rr + orad  # type: ignore[operator]
+    near = ~overlap & (od < rr + orad + 0.1)  # type: ignore[operator]
+    u_obstacle = np.where(obstacle & overlap, -20.0, 0.0) + np.where(obstacle & near, -1.0, 0.0)
     u_target = np.where(tgt & (od < rr + orad + 0.25), 10.0, 0.0)  # type: ignore[operator]
     ta = float(ang[target])  # type: ignore[index]
     move = 0.3 * (1.0 - float(at[target])) if -90 < ta < 90 else 0.0
     sign = 1.0 if ta > 0 else (-1.0 if ta < 0 else 0.0)
     turn = 5.0 * sign * (1.0 - float(facing[target]))
+    move = min(max(move, 0.0), 0.2)  # the declared control limits
+    turn = min(max(turn, -6.0), 6.0)
     rad = np.radians(ang)
     x = od * np.cos(rad) - move  # type: ignore[operator]
     y = od * np.sin(rad)  # type: ignore[operator]
@@ -180,6 +199,9 @@ def check_numpy(interp: Interpreter, frame: Frame, c: dict[str, object], target:
         assert np.allclose(got, h[key], rtol=0, atol=1e-9), pred  # type: ignore[call-overload]
     got = np.array([r.state.veracity(("approaching", ("R1", i))) for i in ids])  # type: ignore[attr-defined]
     assert np.allclose(got, h["approaching"], rtol=0, atol=1e-9)  # type: ignore[call-overload]
+    for pred, key in (("approaching", "u_obstacle"), ("robot-at", "u_target")):
+        got = np.array([r.utility((pred, ("R1", i))) for i in ids])  # type: ignore[attr-defined]
+        assert np.allclose(got, h[key], rtol=0, atol=1e-12), pred  # type: ignore[call-overload]
     c_ = r.controls[("robot", "R1")]
     assert math.isclose(c_["move-rate"], h["controls"][0], abs_tol=1e-12)  # type: ignore[index]
     assert math.isclose(c_["turn-rate"], h["controls"][1], abs_tol=1e-12)  # type: ignore[index]
@@ -191,6 +213,7 @@ def check_numpy(interp: Interpreter, frame: Frame, c: dict[str, object], target:
 def check_same(interp: Interpreter, percepts: list[Entity], target: str) -> None:
     r = interp.cycle(percepts, [Intention("move-to", ("R1", target)), Intention("turn-to", ("R1", target))])
     h = hand_written(percepts, target)
+    assert len(r.utility_totals()[0]) == sum(1 for u in h["utility"].values() if u != 0.0)  # type: ignore[attr-defined]
     for (pred, oid), v in h["veracity"].items():  # type: ignore[attr-defined]
         got = r.state.veracity((pred, ("R1", oid)))
         assert math.isclose(got, v, abs_tol=1e-9), (pred, oid, got, v)
@@ -244,6 +267,9 @@ def main() -> None:
     auto = Interpreter(kb)
     print(f"load {1e3 * (t1 - t0):.1f} ms, compile {1e3 * (t2 - t1):.1f} ms (the scalar backend's code)")
     rows = []
+    edge = edge_scene()
+    check_same(scalar, edge, "O0")
+    check_numpy(columnar, Frame.of(edge), columns(edge), "O0")
     for n in args.sizes:
         percepts = scene(n)
         target = "O0"
