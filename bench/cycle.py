@@ -11,7 +11,11 @@ objects (one target, the rest obstacles), with the intentions
 - the default interpreter (which picks a backend by the size of the scene);
 - loading and compiling the knowledge.
 
-Every pair is checked to give the same numbers before it is timed.
+Every pair is checked to give the same numbers before it is timed.  A cycle's result makes some
+of its public values only when they are read (the belief state, the utilities, the ledger); each
+timed pug cycle reads what the hand-written functions return (the belief state that holds the
+veracities, the utilities per instance, the controls, the changes, the next percepts), so that
+what is timed is made on both sides.
 
     python bench/cycle.py [--quick] [--sizes 4 100 ...]
 """
@@ -24,7 +28,7 @@ import math
 import random
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,6 +41,7 @@ from pug_agent.cycle import Interpreter  # noqa: E402
 from pug_agent.frame import Frame  # noqa: E402
 from pug_agent.knowledge import load  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
+from pug_agent.results import CycleResult  # noqa: E402
 from pug_agent.skills import Intention  # noqa: E402
 
 # The paper's Tables 1 to 4 (and the approaching concept), not the planning knowledge beside them.
@@ -229,27 +234,34 @@ def check_same(interp: Interpreter, percepts: list[Entity], target: str) -> None
             assert a.attrs[k] == v or math.isclose(a.attrs[k], v, abs_tol=1e-9), (a.id, k)
 
 
-def best_time(fn: Callable[[], object], budget: float) -> float:
-    """Fastest of several batches, each timed over enough calls to last ~budget/7 seconds.
+def touch(r: CycleResult) -> object:
+    """What the hand-written cycles return, read from a result that makes some of it when read."""
+    return r.state, r.utility_totals(), r.controls, r.changes, r.next_percepts
 
-    The minimum is the figure least disturbed by other work on the machine.
+
+def best_times(fns: Sequence[Callable[[], object]], budget: float) -> list[float]:
+    """Each function's fastest batch, the batches of all the functions taken in turn (so that a
+    busy spell of the machine falls on all of them alike), each batch lasting ~2 ms, for about
+    ``budget`` seconds per function.  The minimum is the figure least disturbed by other work.
     """
-    t0 = time.perf_counter()
-    fn()
-    one = max(time.perf_counter() - t0, 1e-7)
-    calls = max(1, int(budget / 7 / one))
-    samples = []
+    calls = []
+    for fn in fns:
+        t0 = time.perf_counter()
+        fn()
+        calls.append(max(1, int(0.002 / max(time.perf_counter() - t0, 1e-7))))
+    best = [math.inf] * len(fns)
     gc.collect()
     gc.disable()  # a collection landing in one side's batch and not the other's is noise, not speed
     try:
-        for _ in range(7):
-            t0 = time.perf_counter()
-            for _ in range(calls):
-                fn()
-            samples.append((time.perf_counter() - t0) / calls)
+        for _ in range(max(3, int(budget / 0.002))):
+            for k, (fn, n) in enumerate(zip(fns, calls, strict=True)):
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    fn()
+                best[k] = min(best[k], (time.perf_counter() - t0) / n)
     finally:
         gc.enable()
-    return min(samples)
+    return best
 
 
 def main() -> None:
@@ -278,13 +290,28 @@ def main() -> None:
         frame = Frame.of(percepts)
         c = columns(percepts)
         check_numpy(columnar, frame, c, target)
-        t_sc = best_time(lambda p=percepts, i=intentions: scalar.cycle(p, i, record=False), budget)
-        t_hand = best_time(lambda p=percepts, t=target: hand_written(p, t), budget)
-        t_col = best_time(lambda f=frame, i=intentions: columnar.cycle(f, i, record=False), budget)
-        t_np = best_time(lambda c=c: hand_numpy(c, 0), budget)
-        t_cent = best_time(lambda p=percepts, i=intentions: columnar.cycle(p, i, record=False), budget)
-        t_sfr = best_time(lambda f=frame, i=intentions: scalar.cycle(f, i, record=False), budget)
-        t_auto = best_time(lambda p=percepts, i=intentions: auto.cycle(p, i, record=False), budget)
+        t_sc, t_hand = best_times(
+            [
+                lambda p=percepts, i=intentions: touch(scalar.cycle(p, i, record=False)),
+                lambda p=percepts, t=target: hand_written(p, t),
+            ],
+            budget,
+        )
+        t_col, t_np = best_times(
+            [
+                lambda f=frame, i=intentions: touch(columnar.cycle(f, i, record=False)),
+                lambda c=c: hand_numpy(c, 0),
+            ],
+            budget,
+        )
+        t_cent, t_sfr, t_auto = best_times(
+            [
+                lambda p=percepts, i=intentions: touch(columnar.cycle(p, i, record=False)),
+                lambda f=frame, i=intentions: touch(scalar.cycle(f, i, record=False)),
+                lambda p=percepts, i=intentions: touch(auto.cycle(p, i, record=False)),
+            ],
+            budget / 2,
+        )
         rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_cent, t_sfr))
     print("one full cycle of robot2d (infer, utilities, controls, predictions); same numbers checked equal")
     head = ("objects", "scalar", "hand Py", "ratio", "columnar", "hand np", "ratio", "auto")

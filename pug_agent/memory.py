@@ -19,9 +19,7 @@ class Entity:
 
     __slots__ = ("attrs", "id", "type", "veracity")
 
-    def __init__(
-        self, type: str, id: EntityId, attrs: dict[str, AttrValue], veracity: float = 1.0
-    ) -> None:
+    def __init__(self, type: str, id: EntityId, attrs: dict[str, AttrValue], veracity: float = 1.0) -> None:
         self.type = type
         self.id = id
         self.attrs = attrs
@@ -67,12 +65,23 @@ def check_percepts(percepts: Iterable[Entity]) -> list[Entity]:
     if percepts.__class__ is PerceptList:
         return percepts
     out = percepts if isinstance(percepts, list) else list(percepts)
+    for e in out:  # the common case, every value a finite float or a name, checked fast
+        for v in e.attrs.values():
+            c = type(v)
+            if not ((c is float and v - v == 0.0) or c is str):  # type: ignore[operator]  # v is a float there
+                return _dedup(_fix_values(out))
+    return _dedup(out)
+
+
+def _fix_values(out: list[Entity]) -> list[Entity]:
+    """Whole numbers (and subclasses of float) as floats, in copies of their entities; PugError
+    for any other value."""
     fixed: dict[int, Entity] = {}
     for n, e in enumerate(out):
         for k, v in e.attrs.items():
             c = v.__class__
             if c is float:
-                if v - v == 0.0:  # v is a float here
+                if v - v == 0.0:  # type: ignore[operator]  # v is a float here
                     continue
             elif c is str:
                 continue
@@ -86,8 +95,13 @@ def check_percepts(percepts: Iterable[Entity]) -> list[Entity]:
             raise PugError(
                 f"percept ({e.type} ^id {format_id(e.id)}): ^{k} is {v!r}, not a finite number or a name"
             )
-    if fixed:
-        out = [fixed.get(n, e) for n, e in enumerate(out)]
+    return [fixed.get(n, e) for n, e in enumerate(out)] if fixed else out
+
+
+def _dedup(out: list[Entity]) -> list[Entity]:
+    """Of two percepts with one type and id, the later one, in the place of the earlier."""
+    if len({e.id for e in out}) == len(out):  # no id twice, so no (type, id) twice
+        return out
     keys = {(e.type, e.id) for e in out}
     if len(keys) < len(out):
         place: dict[tuple[str, EntityId], int] = {}

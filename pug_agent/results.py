@@ -14,27 +14,28 @@ from pug_agent.skills import Controls, IntentionResult
 class CycleResult:
     """Beliefs, utilities, goals, intentions, controls, predictions and next percepts of one cycle.
 
-    ``utilities`` may be given as a function, called the first time they are read (a backend
-    that keeps them in its own layout); ``goals`` are then made from them when first read.
+    ``state``, ``utilities`` and ``ledger`` may each be given as a function, called the first time
+    it is read (a backend that keeps them in its own layout makes them only for a program that
+    reads them); ``goals`` are then made from the utilities when first read.
     """
 
     __slots__ = (
         "_goals",
+        "_ledger",
+        "_state",
         "_totals",
         "_utilities",
         "changes",
         "controls",
         "diagnostics",
         "intentions",
-        "ledger",
         "next_percepts",
         "predictions",
-        "state",
     )
 
     def __init__(
         self,
-        state: BeliefState,
+        state: BeliefState | Callable[[], BeliefState],
         utilities: dict[InstanceKey, UtilityEntry] | Callable[[], dict[InstanceKey, UtilityEntry]],
         goals: list[UtilityEntry] | None,
         intentions: list[IntentionResult],
@@ -42,12 +43,12 @@ class CycleResult:
         predictions: list[Prediction],
         changes: Changes,
         next_percepts: Sequence[Entity],
-        ledger: Ledger,
+        ledger: Ledger | Callable[[], Ledger],
         diagnostics: list[Diagnostic] | None = None,
         totals: Callable[[float], tuple[dict[InstanceKey, float], set[InstanceKey]]] | None = None,
     ) -> None:
         self._totals = totals
-        self.state = state
+        self._state = state
         self._utilities = utilities
         self._goals = goals
         self.intentions = intentions
@@ -55,8 +56,24 @@ class CycleResult:
         self.predictions = predictions
         self.changes = changes
         self.next_percepts = next_percepts
-        self.ledger = ledger
-        self.diagnostics = diagnostics if diagnostics is not None else state.diagnostics
+        self._ledger = ledger
+        self.diagnostics = diagnostics if diagnostics is not None else self.state.diagnostics
+
+    @property
+    def state(self) -> BeliefState:
+        """The percepts and every inferred instance."""
+        got = self._state
+        if not isinstance(got, BeliefState):
+            got = self._state = got()
+        return got
+
+    @property
+    def ledger(self) -> Ledger:
+        """Which achievements have paid, after this cycle's payments."""
+        got = self._ledger
+        if not isinstance(got, Ledger):
+            got = self._ledger = got()
+        return got
 
     @property
     def utilities(self) -> dict[InstanceKey, UtilityEntry]:

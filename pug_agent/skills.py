@@ -93,7 +93,7 @@ def parse_intentions(text: str, name: str = "<intentions>") -> list[Intention]:
     return out
 
 
-@dataclass
+@dataclass(slots=True)  # made for every intention of every cycle: slots make and read it faster
 class IntentionResult:
     intention: Intention
     applicable: bool

@@ -298,7 +298,7 @@ def utility_entries(
             entry = entries.get(key)
             if entry is None:
                 have = attrs_of(key)
-                entry = entries[key] = UtilityEntry(key, dict(have) if have is not None else attrs)
+                entry = entries[key] = UtilityEntry(key, dict(have if have is not None else attrs))
             if not rule.achievement:
                 entry.contributions.append(Contribution(motive, u))  # type: ignore[arg-type]  # the IR rule stands for the motive in its contributions
                 entry.utility += u
@@ -323,24 +323,28 @@ def utility_totals(
     scaled: dict[InstanceKey, float] = {}
     pending: set[InstanceKey] = set()
     paid = ledger.paid
+    scale = dt != 1.0  # else the scaled sums are the sums
+    get = util.get
     for rule, best in zip(motives, bests, strict=True):
         name = rule.name
+        if not rule.achievement:
+            for ident, (u, _) in best.items():
+                key = (name, ident)
+                util[key] = get(key, 0.0) + u
+                if scale:
+                    scaled[key] = scaled.get(key, 0.0) + u * dt
+            continue
+        index = rule.index
         for ident, (u, _) in best.items():
             key = (name, ident)
-            if not rule.achievement:
-                util[key] = util.get(key, 0.0) + u
-                scaled[key] = scaled.get(key, 0.0) + u * dt
-            elif (rule.index, key) in paid:
-                util.setdefault(key, 0.0)
-                scaled.setdefault(key, 0.0)
-            elif u != 0.0:
-                util[key] = util.get(key, 0.0) + u
-                scaled[key] = scaled.get(key, 0.0) + u
-            else:
+            if paid and (index, key) in paid:
+                u = 0.0
+            elif u == 0.0:
                 pending.add(key)
-                util.setdefault(key, 0.0)
-                scaled.setdefault(key, 0.0)
-    if dt == 1.0:
+            util[key] = get(key, 0.0) + u
+            if scale:
+                scaled[key] = scaled.get(key, 0.0) + u
+    if not scale:
         return {k: v for k, v in util.items() if v != 0.0}, pending
     return {k: scaled[k] for k, v in util.items() if v != 0.0}, pending
 

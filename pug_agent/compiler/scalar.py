@@ -149,10 +149,13 @@ def apply_changes(percepts: Sequence[Entity], changes: Changes, d: list[Diagnost
     """:func:`pug_agent.compiler.reference.apply_changes`, on the way a cycle of this backend has."""
     if not changes:
         return PerceptList(percepts)
-    out = PerceptList()
-    add = out.append
+    out = PerceptList(percepts)
     get = changes.get
-    for p in percepts:
+    ids = {i for _, i in changes}  # a percept whose id is not one of these has no change
+    make = Entity
+    for n, p in enumerate(percepts):
+        if p.id not in ids:
+            continue
         delta = get((p.type, p.id))
         if delta:
             attrs = p.attrs.copy()
@@ -165,17 +168,24 @@ def apply_changes(percepts: Sequence[Entity], changes: Changes, d: list[Diagnost
                     attrs[attr] = new
                 else:
                     return ref.apply_changes(percepts, changes, d)  # an overflow: as the reference says
-            p = Entity(p.type, p.id, attrs, p.veracity)
-        add(p)
+            out[n] = make(p.type, p.id, attrs, p.veracity)
     return out
 
 
 def with_controls(
     percepts: Sequence[Entity], w: WorkingMemory, controls: Controls
 ) -> tuple[list[Entity], WorkingMemory]:
-    """The percepts with this cycle's controls written on, and the working memory with them."""
-    out = ref.with_controls(percepts, controls)
-    changed = [q for p, q in zip(percepts, out, strict=True) if q is not p]
+    """The percepts with this cycle's controls written on (:func:`reference.with_controls`), and
+    the working memory with them."""
+    out = list(percepts)
+    ids = {i for _, i in controls}  # a percept whose id is not one of these has no control
+    changed = []
+    for n, p in enumerate(percepts):
+        if p.id in ids:
+            values = controls.get((p.type, p.id))
+            if values:
+                q = out[n] = Entity(p.type, p.id, {**p.attrs, **values}, p.veracity)
+                changed.append(q)
     return out, (w.replaced(changed) if changed else w)
 
 
@@ -511,7 +521,9 @@ class NestCode:
             items.append(f"{self.ns.const(name)}: {xx}")
         ident = self.fresh("q")
         blk.add(f"{ident} = {self.code.ident(rule.head.id, blk)}")
-        attrs = "{" + ", ".join(items) + "}"
+        # a motive's best match with no head attributes: one shared empty dict, read only
+        # (utility_entries copies what it keeps)
+        attrs = "_NA" if not items and rule.kind is ir.Kind.MOTIVE else "{" + ", ".join(items) + "}"
         out = m.out
 
         def store(done: Block) -> None:
@@ -756,9 +768,8 @@ class ScalarBackend:
         ns.helper("_IR", IntentionResult)
         ns.helper("_WC", with_controls)
         ns.helper("_AC", apply_changes)
-        ns.helper("_CT", functools.partial(ref.control_totals, program))
-        ns.helper("_LIM", functools.partial(ref.limit_controls, program))
         ns.helper("_EMPTY", {})
+        ns.helper("_NA", {})
         dispatch = ns.helper("_SKD", {})
         text = src.text()
         scope = compile_source(text, ns.values, "<pug generated>")
@@ -798,6 +809,7 @@ class ScalarBackend:
         body = Lines()
         body.add("D = []")
         body.add("W = _WM(P)")
+        body.extend(self._control_totals_source())
         for p in self.preds:
             body.add(f"{store(p)} = {{}}")
         for i in range(len(program.motives)):
@@ -839,7 +851,6 @@ class ScalarBackend:
             body.add(f"{nest(outs, members)}(W, D, {', '.join(outs)})")
         stores = "".join(f"{store(p)}, " for p in self.preds)
         body.add(f"ST = ({stores})")
-        body.add("C = _CT(P)")
         body.add("RS = []")
         loop = Lines()
         loop.add("f, k = _SKD[it.skill]")
@@ -848,8 +859,7 @@ class ScalarBackend:
         loop.add("RS.append(r)")
         body.add("for it in I:")
         body.extend(loop, 1)
-        if program.limits:
-            body.add("_LIM(C)")
+        body.extend(self._limits_source())
         body.add("PP, WW = _WC(P, W, C)")
         body.add("T = {}")
         body.add("PR = [] if rec else None")
@@ -864,6 +874,41 @@ class ScalarBackend:
         out.extend(body, 1)
         runners.extend(out)
         return runners
+
+    def _control_totals_source(self) -> Lines:
+        """``C``, :func:`reference.control_totals` of the percepts: every declared control
+        attribute of every perceived entity of its type at 0.  Run first, when the working memory
+        holds the percepts alone."""
+        ns, out = self.ns, Lines()
+        out.add("C = {}")
+        for decl_type, attrs in self.program.controls.items():
+            zeros = "{" + ", ".join(f"{ns.const(a)}: 0.0" for a in attrs) + "}"
+            t = ns.const(decl_type)
+            out.add(f"for e in W.of_type({t}):")
+            out.add(f"C[({t}, e.id)] = {zeros}", 1)
+        return out
+
+    def _limits_source(self) -> Lines:
+        """:func:`reference.limit_controls` on ``C``: each summed control within its limits."""
+        ns, out = self.ns, Lines()
+        if not self.program.limits:
+            return out
+        out.add("for k in C:")
+        first = True
+        for decl_type, limits in self.program.limits.items():
+            if not limits:
+                continue
+            out.add(f"{'if' if first else 'elif'} k[0] == {ns.const(decl_type)}:", 1)
+            first = False
+            out.add("d = C[k]", 2)
+            for name, (lo, hi) in limits.items():
+                a, low, high = ns.const(name), ns.const(float(lo)), ns.const(float(hi))
+                out.add(f"v = d.get({a})", 2)
+                out.add("if v is not None:", 2)
+                out.add(f"d[{a}] = {high} if v > {high} else ({low} if v < {low} else v)", 3)
+        if first:
+            out.add("pass", 1)
+        return out
 
     # ------------------------------------------------------------------ phases
 
@@ -939,34 +984,21 @@ class ScalarBackend:
         record: bool = True,
     ) -> CycleResult:
         ref.check_intentions(self.program, intentions)
-        ledger = ledger or Ledger()
         p = check_percepts(percepts)
-        w, stores, d, bests, results, controls, predictions, changes, nxt = self._cycle(
-            p, intentions, threshold, record
-        )
-        state = BeliefState(
-            list(p),
-            None,
-            None,
-            threshold,
-            d,
-            stores=dict(zip(self.preds, stores, strict=True)),
-            wm=w,
-            origin=self,
-        )
-        motives = self.program.motives
+        out = self._cycle(p, intentions, threshold, record)
+        made = _Made(self, p, threshold, ledger, out)
         return CycleResult(
-            state,
-            _entries(motives, bests, ledger, state),
+            made.state,
+            made.utilities,
             None,
-            results,
-            controls,
-            predictions or [],
-            changes,
-            nxt,
-            ref.payments(motives, bests, ledger),
-            d,
-            functools.partial(ref.utility_totals, motives, bests, ledger),
+            out[4],
+            out[5],
+            out[6] or [],
+            out[7],
+            out[8],
+            made.ledger,
+            out[2],
+            made.totals,
         )
 
     # ------------------------------------------------------------------ for people
@@ -984,6 +1016,59 @@ class ScalarBackend:
         """The names and symbols a piece of generated code refers to (``K4``: ``"distance"``)."""
         seen = dict.fromkeys(re.findall(r"\bK[0-9]+\b", code))
         return [(k, self.ns.values[k]) for k in seen if k in self.ns.values]
+
+
+_NO_PAYMENTS = Ledger()  # the ledger of a cycle given none: only read (payments makes a new one)
+
+
+class _Made:
+    """What one cycle's generated code returned, and the public values made from it when read."""
+
+    __slots__ = ("_state", "backend", "ledger_in", "out", "percepts", "threshold")
+
+    def __init__(
+        self,
+        backend: ScalarBackend,
+        percepts: list[Entity],
+        threshold: float,
+        ledger: Ledger | None,
+        out: Any,  # what the generated cycle returns
+    ) -> None:
+        self.backend = backend
+        self.percepts = percepts
+        self.threshold = threshold
+        self.ledger_in = ledger
+        self.out = out
+        self._state: BeliefState | None = None
+
+    def _ledger_in(self) -> Ledger:
+        return _NO_PAYMENTS if self.ledger_in is None else self.ledger_in
+
+    def state(self) -> BeliefState:
+        got = self._state
+        if got is None:
+            w, stores, d = self.out[0], self.out[1], self.out[2]
+            b = self.backend
+            got = self._state = BeliefState(
+                list(self.percepts),
+                None,
+                None,
+                self.threshold,
+                d,
+                stores=dict(zip(b.preds, stores, strict=True)),
+                wm=w,
+                origin=b,
+            )
+        return got
+
+    def ledger(self) -> Ledger:
+        return ref.payments(self.backend.program.motives, self.out[3], self._ledger_in())
+
+    def utilities(self) -> dict[InstanceKey, UtilityEntry]:
+        return _entries(self.backend.program.motives, self.out[3], self._ledger_in(), self.state())()
+
+    def totals(self, dt: float = 1.0) -> tuple[dict[InstanceKey, float], set[InstanceKey]]:
+        return ref.utility_totals(self.backend.program.motives, self.out[3], self._ledger_in(), dt)
 
 
 def _entries(
