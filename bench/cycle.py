@@ -12,10 +12,13 @@ objects (one target, the rest obstacles), with the intentions
 - loading and compiling the knowledge.
 
 Every pair is checked to give the same numbers before it is timed.  A cycle's result makes some
-of its public values only when they are read (the belief state, the utilities, the ledger); each
-timed pug cycle reads what the hand-written functions return (the belief state that holds the
-veracities, the utilities per instance, the controls, the changes, the next percepts), so that
-what is timed is made on both sides.
+of its public values only when they are read (the belief state, the utilities, the ledger, and on
+the columnar backend the changes as a dict); a scalar cycle timed against the hand-written Python
+function reads what that function returns (the belief state that holds the veracities, the
+utilities per instance, the controls, the changes, the next percepts), so that what is timed is
+made on both sides.  A columnar cycle timed against the hand-written numpy function, which returns
+arrays, reads the controls and the next percepts (a frame, whose columns are those arrays); the
+crossover between the backends reads the same of both.
 
     python bench/cycle.py [--quick] [--sizes 4 100 ...]
 """
@@ -239,6 +242,11 @@ def touch(r: CycleResult) -> object:
     return r.state, r.utility_totals(), r.controls, r.changes, r.next_percepts
 
 
+def touch_arrays(r: CycleResult) -> object:
+    """What the hand-written numpy cycle returns (arrays), read from a result."""
+    return r.controls, r.next_percepts
+
+
 def best_times(fns: Sequence[Callable[[], object]], budget: float) -> list[float]:
     """Each function's fastest batch, the batches of all the functions taken in turn (so that a
     busy spell of the machine falls on all of them alike), each batch lasting ~2 ms, for about
@@ -299,32 +307,33 @@ def main() -> None:
         )
         t_col, t_np = best_times(
             [
-                lambda f=frame, i=intentions: touch(columnar.cycle(f, i, record=False)),
+                lambda f=frame, i=intentions: touch_arrays(columnar.cycle(f, i, record=False)),
                 lambda c=c: hand_numpy(c, 0),
             ],
             budget,
         )
-        t_cent, t_sfr, t_auto = best_times(
+        t_sent, t_cent, t_sfr, t_auto = best_times(
             [
-                lambda p=percepts, i=intentions: touch(columnar.cycle(p, i, record=False)),
-                lambda f=frame, i=intentions: touch(scalar.cycle(f, i, record=False)),
-                lambda p=percepts, i=intentions: touch(auto.cycle(p, i, record=False)),
+                lambda p=percepts, i=intentions: touch_arrays(scalar.cycle(p, i, record=False)),
+                lambda p=percepts, i=intentions: touch_arrays(columnar.cycle(p, i, record=False)),
+                lambda f=frame, i=intentions: touch_arrays(scalar.cycle(f, i, record=False)),
+                lambda p=percepts, i=intentions: touch_arrays(auto.cycle(p, i, record=False)),
             ],
             budget / 2,
         )
-        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_cent, t_sfr))
+        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_sent, t_cent, t_sfr))
     print("one full cycle of robot2d (infer, utilities, controls, predictions); same numbers checked equal")
     head = ("objects", "scalar", "hand Py", "ratio", "columnar", "hand np", "ratio", "auto")
     print(" ".join(f"{h:>9}" for h in head) + "   (microseconds; columnar on a frame, the rest on entities)")
-    for n, ts, th, tc, tn, ta, _, _ in rows:
+    for n, ts, th, tc, tn, ta, _, _, _ in rows:
         print(
             f"{n:>9} {ts * 1e6:>9.1f} {th * 1e6:>9.1f} {ts / th:>9.2f} {tc * 1e6:>9.1f} {tn * 1e6:>9.1f} "
             f"{tc / tn:>9.2f} {ta * 1e6:>9.1f}"
         )
     print("where the columnar backend overtakes the scalar one (scalar time / columnar time; > 1: columnar)")
-    print(f"{'objects':>9} {'entities':>9} {'frame':>9}")
-    for n, ts, _, tc, _, _, tce, tsf in rows:
-        print(f"{n:>9} {ts / tce:>9.2f} {tsf / tc:>9.2f}")
+    print(f"{'objects':>9} {'entities':>9} {'frame':>9}   (controls and next percepts read, 'auto' too)")
+    for n, _, _, tc, _, _, tse, tce, tsf in rows:
+        print(f"{n:>9} {tse / tce:>9.2f} {tsf / tc:>9.2f}")
     print(
         f"chosen: COLUMNAR_FROM = {pug_cycle.COLUMNAR_FROM} (entities), "
         f"COLUMNAR_FRAME_FROM = {pug_cycle.COLUMNAR_FRAME_FROM} (a frame)"
