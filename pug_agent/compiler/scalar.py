@@ -258,6 +258,8 @@ class NestCode:
         self.code = ExprCode(ns, self._slot_of_current, self.fresh)
         self._current: Member | None = None
         self._pending: dict[int, list[str]] = {}  # a member's conditions not yet tested
+        self._id_locals: set[str] = set()  # locals holding a name from an entity's id, bound in the loops
+        self._keys: dict[str, str] = {}  # a key's code -> the local computed once per match of the nest
 
     def fresh(self, prefix: str) -> str:
         self._count += 1
@@ -364,6 +366,11 @@ class NestCode:
         matches = members[0].rule.join.matches
         if k == len(matches):
             for m in members:
+                for code in self._key_codes(m):
+                    if code not in self._keys:
+                        local = self._keys[code] = self.fresh("h")
+                        blk.add(f"{local} = {code}")
+            for m in members:
                 self._emit(m, blk)
             return
         el = matches[k]
@@ -425,6 +432,38 @@ class NestCode:
                 raise AssertionError("a shared nest holds a rule with steps before its last element")
         self._level(k + 1, inner)
 
+    def _pure_ident(self, m: Member, spec: ir.IdSpec) -> str | None:
+        """The code of an id made only of constants and names the loops bound from ids (it can
+        neither fail nor change within a match), else None."""
+        parts = []
+        for t in spec.terms:
+            if isinstance(t, ir.Const):
+                if not isinstance(t.value, str):
+                    return None
+                parts.append(self._const(t.value))
+                continue
+            name = m.names.get(t.slot)
+            if name is None or name not in self._id_locals:
+                return None
+            parts.append(name)
+        if spec.compound:
+            return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
+        return parts[0]
+
+    def _output_key(self, m: Member, o: ir.Output) -> str | None:
+        ident = self._pure_ident(m, o.id)
+        return None if ident is None else f"({self.ns.const(o.type)}, {ident})"
+
+    def _key_codes(self, m: Member) -> list[str]:
+        """The keys a member's match makes that every member of the nest can share: its head's id
+        (the key of its store) or its outputs' (type, id) (the keys of the sums)."""
+        rule = m.rule
+        if rule.kind in (ir.Kind.CONCEPT, ir.Kind.MOTIVE):
+            assert rule.head is not None
+            got = self._pure_ident(m, rule.head.id)
+            return [got] if got is not None and rule.head.id.compound else []
+        return [c for c in (self._output_key(m, o) for o in rule.outputs) if c is not None]
+
     def _const(self, value: float | str | None) -> str:
         assert value is not None
         return self.code.const(value)
@@ -463,6 +502,7 @@ class NestCode:
                 body.add(f"{shared} = {part}")
                 if not el.compound:
                     conds.append(f"{shared}.__class__ is not tuple")
+                self._id_locals.add(shared)  # a name: a part of a compound id, or checked not a tuple
             elif t.op is ir.Op.CHECK:
                 conds.append(f"{part} == {self.name_of(m0, t.slot)}")
             else:
@@ -519,8 +559,11 @@ class NestCode:
             xx = self.fresh("x")
             blk.add(f"{xx} = {x}")
             items.append(f"{self.ns.const(name)}: {xx}")
-        ident = self.fresh("q")
-        blk.add(f"{ident} = {self.code.ident(rule.head.id, blk)}")
+        pure = self._pure_ident(m, rule.head.id)
+        ident = self._keys.get(pure) if pure is not None else None
+        if ident is None:
+            ident = self.fresh("q")
+            blk.add(f"{ident} = {self.code.ident(rule.head.id, blk)}")
         # a motive's best match with no head attributes: one shared empty dict, read only
         # (utility_entries copies what it keeps)
         attrs = "_NA" if not items and rule.kind is ir.Kind.MOTIVE else "{" + ", ".join(items) + "}"
@@ -541,25 +584,29 @@ class NestCode:
 
         return store
 
-    def _outputs(self, m: Member, blk: Block) -> list[tuple[str, str, list[tuple[str, str]]]]:
+    def _outputs(self, m: Member, blk: Block) -> list[tuple[str, list[tuple[str, str]]]]:
+        """Each output's key, (type, id), and its values."""
         out = []
         for o in m.rule.outputs:
-            ident = self.fresh("q")
-            blk.add(f"{ident} = {self.code.ident(o.id, blk)}")
+            code = self._output_key(m, o)
+            key = self._keys.get(code) if code is not None else None
+            if key is None:
+                ident = self.code.ident(o.id, blk)
+                key = self.fresh("k")
+                blk.add(f"{key} = ({self.ns.const(o.type)}, {ident})")
             values = []
             for name, e in o.attrs:
                 x = self.code.number(e, blk)
                 xx = self.fresh("x")
                 blk.add(f"{xx} = {x}")
                 values.append((self.ns.const(name), xx))
-            out.append((self.ns.const(o.type), ident, values))
+            out.append((key, values))
         return out
 
-    def _adds(self, done: Block, into: str, outs: list[tuple[str, str, list[tuple[str, str]]]]) -> None:
+    def _adds(self, done: Block, into: str, outs: list[tuple[str, list[tuple[str, str]]]]) -> None:
         """Add every output's values into ``into`` (entity key -> attribute -> sum)."""
-        for type_name, ident, values in outs:
-            key, d = self.fresh("k"), self.fresh("d")
-            done.add(f"{key} = ({type_name}, {ident})")
+        for key, values in outs:
+            d = self.fresh("d")
             done.add(f"{d} = {into}.get({key})")
             make = Block()
             make.add(f"{d} = {into}[{key}] = {{}}")
