@@ -323,29 +323,42 @@ def utility_totals(
     scaled: dict[InstanceKey, float] = {}
     pending: set[InstanceKey] = set()
     paid = ledger.paid
-    scale = dt != 1.0  # else the scaled sums are the sums
     get = util.get
+    if dt == 1.0:  # the scaled sums are the sums (the common case, made fast)
+        for rule, best in zip(motives, bests, strict=True):
+            name = rule.name
+            if not rule.achievement:
+                for ident, rec in best.items():
+                    key = (name, ident)
+                    util[key] = get(key, 0.0) + rec[0]
+                continue
+            index = rule.index
+            for ident, rec in best.items():
+                key = (name, ident)
+                u = rec[0]
+                if paid and (index, key) in paid:
+                    u = 0.0
+                elif u == 0.0:
+                    pending.add(key)
+                util[key] = get(key, 0.0) + u
+        return {k: v for k, v in util.items() if v != 0.0}, pending
     for rule, best in zip(motives, bests, strict=True):
         name = rule.name
-        if not rule.achievement:
-            for ident, (u, _) in best.items():
-                key = (name, ident)
-                util[key] = get(key, 0.0) + u
-                if scale:
-                    scaled[key] = scaled.get(key, 0.0) + u * dt
-            continue
-        index = rule.index
         for ident, (u, _) in best.items():
             key = (name, ident)
-            if paid and (index, key) in paid:
-                u = 0.0
-            elif u == 0.0:
-                pending.add(key)
-            util[key] = get(key, 0.0) + u
-            if scale:
+            if not rule.achievement:
+                util[key] = util.get(key, 0.0) + u
+                scaled[key] = scaled.get(key, 0.0) + u * dt
+            elif (rule.index, key) in paid:
+                util.setdefault(key, 0.0)
+                scaled.setdefault(key, 0.0)
+            elif u != 0.0:
+                util[key] = util.get(key, 0.0) + u
                 scaled[key] = scaled.get(key, 0.0) + u
-    if not scale:
-        return {k: v for k, v in util.items() if v != 0.0}, pending
+            else:
+                pending.add(key)
+                util.setdefault(key, 0.0)
+                scaled.setdefault(key, 0.0)
     return {k: scaled[k] for k, v in util.items() if v != 0.0}, pending
 
 
