@@ -609,10 +609,20 @@ class NestCode:
             d = self.fresh("d")
             done.add(f"{d} = {into}.get({key})")
             make = Block()
-            make.add(f"{d} = {into}[{key}] = {{}}")
+            names = [name for name, _ in values]
+            if len(set(names)) < len(names):  # the form builder refuses an attribute given twice
+                make.add(f"{d} = {into}[{key}] = {{}}")
+                done.nest(f"if {d} is None:", make)
+                for name, x in values:
+                    done.add(f"{d}[{name}] = {d}.get({name}, 0.0) + {x}")
+                continue
+            # the first values for the key: a new dict of them (each added to 0.0, as a sum is)
+            make.add(f"{into}[{key}] = {{" + ", ".join(f"{name}: 0.0 + {x}" for name, x in values) + "}")
             done.nest(f"if {d} is None:", make)
+            more = Block()
             for name, x in values:
-                done.add(f"{d}[{name}] = {d}.get({name}, 0.0) + {x}")
+                more.add(f"{d}[{name}] = {d}.get({name}, 0.0) + {x}")
+            done.nest("else:", more)
 
     def _emit_skill(self, m: Member, blk: Block) -> Callable[[Block], None]:
         rule = m.rule
