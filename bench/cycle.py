@@ -252,16 +252,18 @@ def best_times(fns: Sequence[Callable[[], object]], budget: float) -> list[float
     busy spell of the machine falls on all of them alike), each batch lasting ~2 ms, for about
     ``budget`` seconds per function.  The minimum is the figure least disturbed by other work.
     """
-    calls = []
+    calls, batch = [], 0.0
     for fn in fns:
         t0 = time.perf_counter()
         fn()
-        calls.append(max(1, int(0.002 / max(time.perf_counter() - t0, 1e-7))))
+        one = max(time.perf_counter() - t0, 1e-7)
+        calls.append(max(1, int(0.002 / one)))
+        batch += calls[-1] * one
     best = [math.inf] * len(fns)
     gc.collect()
     gc.disable()  # a collection landing in one side's batch and not the other's is noise, not speed
     try:
-        for _ in range(max(3, int(budget / 0.002))):
+        for _ in range(max(3, int(budget * len(fns) / batch))):
             for k, (fn, n) in enumerate(zip(fns, calls, strict=True)):
                 t0 = time.perf_counter()
                 for _ in range(n):
