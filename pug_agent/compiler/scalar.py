@@ -923,8 +923,9 @@ class ScalarBackend:
         for g in _groups(list(program.processes)):
             body.add(f"{nest(['T', 'PR'], [self._member(r, 'T', ('PR',)) for r in g])}(WW, D, T, PR)")
         body.add("N = _AC(PP, T, D)")
+        by_pred = ", ".join(f"{ns.const(p)}: {store(p)}" for p in self.preds)
         body.add(
-            "return W, ST, D, ["
+            f"return W, {{{by_pred}}}, D, ["
             + "".join(f"B{i}, " for i in range(len(program.motives)))
             + "], RS, C, PR, T, N"
         )
@@ -1112,7 +1113,7 @@ class _Made:
                 None,
                 self.threshold,
                 d,
-                stores=dict(zip(b.preds, stores, strict=True)),
+                stores=stores,  # by predicate
                 wm=w,
                 origin=b,
             )
