@@ -11,7 +11,14 @@ objects (one target, the rest obstacles), with the intentions
 - the default interpreter (which picks a backend by the size of the scene);
 - loading and compiling the knowledge.
 
-Every pair is checked to give the same numbers before it is timed.
+Every pair is checked to give the same numbers before it is timed.  A cycle's result makes some
+of its public values only when they are read (the belief state, the utilities, the ledger, and on
+the columnar backend the changes as a dict); a scalar cycle timed against the hand-written Python
+function reads what that function returns (the belief state that holds the veracities, the
+utilities per instance, the controls, the changes, the next percepts), so that what is timed is
+made on both sides.  A columnar cycle timed against the hand-written numpy function, which returns
+arrays, reads the controls and the next percepts (a frame, whose columns are those arrays); the
+crossover between the backends reads the same of both.
 
     python bench/cycle.py [--quick] [--sizes 4 100 ...]
 """
@@ -24,7 +31,7 @@ import math
 import random
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,6 +44,7 @@ from pug_agent.cycle import Interpreter  # noqa: E402
 from pug_agent.frame import Frame  # noqa: E402
 from pug_agent.knowledge import load  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
+from pug_agent.results import CycleResult  # noqa: E402
 from pug_agent.skills import Intention  # noqa: E402
 
 # The paper's Tables 1 to 4 (and the approaching concept), not the planning knowledge beside them.
@@ -61,6 +69,17 @@ def scene(n: int, seed: int = 1) -> list[Entity]:
                 },
             )
         )
+    return out
+
+
+def edge_scene() -> list[Entity]:
+    """A scene where every branch of the knowledge counts: the target beyond the move-rate limit, one
+    obstacle overlapping the robot, one a near miss (a gap under 0.1), one clear."""
+    out = [Entity("robot", "R1", {"radius": 0.15, "move-rate": 0.0, "turn-rate": 0.0})]
+    for i, (kind, d, a) in enumerate(
+        (("target", 9.0, 60.0), ("obstacle", 0.5, 10.0), ("obstacle", 0.6, -30.0), ("obstacle", 3.0, 0.0))
+    ):
+        out.append(Entity("object", f"O{i}", {"type": kind, "distance": d, "angle": a, "radius": 0.4}))
     return out
 
 
@@ -95,7 +114,9 @@ def hand_written(percepts: list[Entity], target: str, threshold: float = 0.5) ->
             gap = d
             v = 0.0 if gap > 1.0 else (1.0 if gap < 0.0 else 1.0 - gap)  # type: ignore[operator]
             veracity[("approaching", o.id)] = v
-            utility[("approaching", o.id)] = -20.0 if od < rr + orad else 0.0  # type: ignore[operator]
+            # the overlap motive and the near-miss one rate the same instance: their utilities add
+            near = 0.0 if od < rr + orad else (-1.0 if od < rr + orad + 0.1 else 0.0)  # type: ignore[operator]
+            utility[("approaching", o.id)] = (-20.0 if od < rr + orad else 0.0) + near  # type: ignore[operator]
         elif a["type"] == "target":
             utility[("robot-at", o.id)] = 10.0 if od < rr + orad + 0.25 else 0.0  # type: ignore[operator]
     t = next(o for o in objects if o.id == target)
@@ -105,6 +126,8 @@ def hand_written(percepts: list[Entity], target: str, threshold: float = 0.5) ->
     ta = t.attrs["angle"]
     sign = 1.0 if ta > 0 else (-1.0 if ta < 0 else 0.0)  # type: ignore[operator]
     turn = 5.0 * sign * (1.0 - veracity[("robot-facing", target)])
+    move = 0.2 if move > 0.2 else (0.0 if move < 0.0 else move)  # the declared control limits
+    turn = 6.0 if turn > 6.0 else (-6.0 if turn < -6.0 else turn)
     changes: dict[str, tuple[float, float]] = {}
     nxt = [Entity("robot", rid, {**robot.attrs, "move-rate": move, "turn-rate": turn})]
     for o in objects:
@@ -151,12 +174,16 @@ def hand_numpy(c: dict[str, object], target: int) -> dict[str, object]:
     approaching = np.where(
         obstacle, np.clip(np.where(d > 1.0, 0.0, np.where(d < 0.0, 1.0, 1.0 - d)), 0.0, 1.0), 0.0
     )
-    u_obstacle = np.where(obstacle & (od < rr + orad), -20.0, 0.0)  # type: ignore[operator]
+    overlap = od < rr + orad  # type: ignore[operator]
+    near = ~overlap & (od < rr + orad + 0.1)  # type: ignore[operator]
+    u_obstacle = np.where(obstacle & overlap, -20.0, 0.0) + np.where(obstacle & near, -1.0, 0.0)
     u_target = np.where(tgt & (od < rr + orad + 0.25), 10.0, 0.0)  # type: ignore[operator]
     ta = float(ang[target])  # type: ignore[index]
     move = 0.3 * (1.0 - float(at[target])) if -90 < ta < 90 else 0.0
     sign = 1.0 if ta > 0 else (-1.0 if ta < 0 else 0.0)
     turn = 5.0 * sign * (1.0 - float(facing[target]))
+    move = min(max(move, 0.0), 0.2)  # the declared control limits
+    turn = min(max(turn, -6.0), 6.0)
     rad = np.radians(ang)
     x = od * np.cos(rad) - move  # type: ignore[operator]
     y = od * np.sin(rad)  # type: ignore[operator]
@@ -180,6 +207,9 @@ def check_numpy(interp: Interpreter, frame: Frame, c: dict[str, object], target:
         assert np.allclose(got, h[key], rtol=0, atol=1e-9), pred  # type: ignore[call-overload]
     got = np.array([r.state.veracity(("approaching", ("R1", i))) for i in ids])  # type: ignore[attr-defined]
     assert np.allclose(got, h["approaching"], rtol=0, atol=1e-9)  # type: ignore[call-overload]
+    for pred, key in (("approaching", "u_obstacle"), ("robot-at", "u_target")):
+        got = np.array([r.utility((pred, ("R1", i))) for i in ids])  # type: ignore[attr-defined]
+        assert np.allclose(got, h[key], rtol=0, atol=1e-12), pred  # type: ignore[call-overload]
     c_ = r.controls[("robot", "R1")]
     assert math.isclose(c_["move-rate"], h["controls"][0], abs_tol=1e-12)  # type: ignore[index]
     assert math.isclose(c_["turn-rate"], h["controls"][1], abs_tol=1e-12)  # type: ignore[index]
@@ -191,6 +221,7 @@ def check_numpy(interp: Interpreter, frame: Frame, c: dict[str, object], target:
 def check_same(interp: Interpreter, percepts: list[Entity], target: str) -> None:
     r = interp.cycle(percepts, [Intention("move-to", ("R1", target)), Intention("turn-to", ("R1", target))])
     h = hand_written(percepts, target)
+    assert len(r.utility_totals()[0]) == sum(1 for u in h["utility"].values() if u != 0.0)  # type: ignore[attr-defined]
     for (pred, oid), v in h["veracity"].items():  # type: ignore[attr-defined]
         got = r.state.veracity((pred, ("R1", oid)))
         assert math.isclose(got, v, abs_tol=1e-9), (pred, oid, got, v)
@@ -206,27 +237,41 @@ def check_same(interp: Interpreter, percepts: list[Entity], target: str) -> None
             assert a.attrs[k] == v or math.isclose(a.attrs[k], v, abs_tol=1e-9), (a.id, k)
 
 
-def best_time(fn: Callable[[], object], budget: float) -> float:
-    """Fastest of several batches, each timed over enough calls to last ~budget/7 seconds.
+def touch(r: CycleResult) -> object:
+    """What the hand-written cycles return, read from a result that makes some of it when read."""
+    return r.state, r.utility_totals(), r.controls, r.changes, r.next_percepts
 
-    The minimum is the figure least disturbed by other work on the machine.
+
+def touch_arrays(r: CycleResult) -> object:
+    """What the hand-written numpy cycle returns (arrays), read from a result."""
+    return r.controls, r.next_percepts
+
+
+def best_times(fns: Sequence[Callable[[], object]], budget: float) -> list[float]:
+    """Each function's fastest batch, the batches of all the functions taken in turn (so that a
+    busy spell of the machine falls on all of them alike), each batch lasting ~2 ms, for about
+    ``budget`` seconds per function.  The minimum is the figure least disturbed by other work.
     """
-    t0 = time.perf_counter()
-    fn()
-    one = max(time.perf_counter() - t0, 1e-7)
-    calls = max(1, int(budget / 7 / one))
-    samples = []
+    calls, batch = [], 0.0
+    for fn in fns:
+        t0 = time.perf_counter()
+        fn()
+        one = max(time.perf_counter() - t0, 1e-7)
+        calls.append(max(1, int(0.002 / one)))
+        batch += calls[-1] * one
+    best = [math.inf] * len(fns)
     gc.collect()
     gc.disable()  # a collection landing in one side's batch and not the other's is noise, not speed
     try:
-        for _ in range(7):
-            t0 = time.perf_counter()
-            for _ in range(calls):
-                fn()
-            samples.append((time.perf_counter() - t0) / calls)
+        for _ in range(max(3, int(budget * len(fns) / batch))):
+            for k, (fn, n) in enumerate(zip(fns, calls, strict=True)):
+                t0 = time.perf_counter()
+                for _ in range(n):
+                    fn()
+                best[k] = min(best[k], (time.perf_counter() - t0) / n)
     finally:
         gc.enable()
-    return min(samples)
+    return best
 
 
 def main() -> None:
@@ -244,6 +289,9 @@ def main() -> None:
     auto = Interpreter(kb)
     print(f"load {1e3 * (t1 - t0):.1f} ms, compile {1e3 * (t2 - t1):.1f} ms (the scalar backend's code)")
     rows = []
+    edge = edge_scene()
+    check_same(scalar, edge, "O0")
+    check_numpy(columnar, Frame.of(edge), columns(edge), "O0")
     for n in args.sizes:
         percepts = scene(n)
         target = "O0"
@@ -252,26 +300,42 @@ def main() -> None:
         frame = Frame.of(percepts)
         c = columns(percepts)
         check_numpy(columnar, frame, c, target)
-        t_sc = best_time(lambda p=percepts, i=intentions: scalar.cycle(p, i, record=False), budget)
-        t_hand = best_time(lambda p=percepts, t=target: hand_written(p, t), budget)
-        t_col = best_time(lambda f=frame, i=intentions: columnar.cycle(f, i, record=False), budget)
-        t_np = best_time(lambda c=c: hand_numpy(c, 0), budget)
-        t_cent = best_time(lambda p=percepts, i=intentions: columnar.cycle(p, i, record=False), budget)
-        t_sfr = best_time(lambda f=frame, i=intentions: scalar.cycle(f, i, record=False), budget)
-        t_auto = best_time(lambda p=percepts, i=intentions: auto.cycle(p, i, record=False), budget)
-        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_cent, t_sfr))
+        t_sc, t_hand = best_times(
+            [
+                lambda p=percepts, i=intentions: touch(scalar.cycle(p, i, record=False)),
+                lambda p=percepts, t=target: hand_written(p, t),
+            ],
+            budget,
+        )
+        t_col, t_np = best_times(
+            [
+                lambda f=frame, i=intentions: touch_arrays(columnar.cycle(f, i, record=False)),
+                lambda c=c: hand_numpy(c, 0),
+            ],
+            budget,
+        )
+        t_sent, t_cent, t_sfr, t_auto = best_times(
+            [
+                lambda p=percepts, i=intentions: touch_arrays(scalar.cycle(p, i, record=False)),
+                lambda p=percepts, i=intentions: touch_arrays(columnar.cycle(p, i, record=False)),
+                lambda f=frame, i=intentions: touch_arrays(scalar.cycle(f, i, record=False)),
+                lambda p=percepts, i=intentions: touch_arrays(auto.cycle(p, i, record=False)),
+            ],
+            budget / 2,
+        )
+        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_sent, t_cent, t_sfr))
     print("one full cycle of robot2d (infer, utilities, controls, predictions); same numbers checked equal")
     head = ("objects", "scalar", "hand Py", "ratio", "columnar", "hand np", "ratio", "auto")
     print(" ".join(f"{h:>9}" for h in head) + "   (microseconds; columnar on a frame, the rest on entities)")
-    for n, ts, th, tc, tn, ta, _, _ in rows:
+    for n, ts, th, tc, tn, ta, _, _, _ in rows:
         print(
             f"{n:>9} {ts * 1e6:>9.1f} {th * 1e6:>9.1f} {ts / th:>9.2f} {tc * 1e6:>9.1f} {tn * 1e6:>9.1f} "
             f"{tc / tn:>9.2f} {ta * 1e6:>9.1f}"
         )
     print("where the columnar backend overtakes the scalar one (scalar time / columnar time; > 1: columnar)")
-    print(f"{'objects':>9} {'entities':>9} {'frame':>9}")
-    for n, ts, _, tc, _, _, tce, tsf in rows:
-        print(f"{n:>9} {ts / tce:>9.2f} {tsf / tc:>9.2f}")
+    print(f"{'objects':>9} {'entities':>9} {'frame':>9}   (controls and next percepts read, 'auto' too)")
+    for n, _, _, tc, _, _, tse, tce, tsf in rows:
+        print(f"{n:>9} {tse / tce:>9.2f} {tsf / tc:>9.2f}")
     print(
         f"chosen: COLUMNAR_FROM = {pug_cycle.COLUMNAR_FROM} (entities), "
         f"COLUMNAR_FRAME_FROM = {pug_cycle.COLUMNAR_FRAME_FROM} (a frame)"

@@ -300,7 +300,7 @@ def utility_entries(
             entry = entries.get(key)
             if entry is None:
                 have = attrs_of(key)
-                entry = entries[key] = UtilityEntry(key, dict(have) if have is not None else attrs)
+                entry = entries[key] = UtilityEntry(key, dict(have if have is not None else attrs))
             if not rule.achievement:
                 entry.contributions.append(Contribution(motive, u))  # type: ignore[arg-type]  # the IR rule stands for the motive in its contributions
                 entry.utility += u
@@ -325,6 +325,25 @@ def utility_totals(
     scaled: dict[InstanceKey, float] = {}
     pending: set[InstanceKey] = set()
     paid = ledger.paid
+    get = util.get
+    if dt == 1.0:  # the scaled sums are the sums (the common case, made fast)
+        for rule, best in zip(motives, bests, strict=True):
+            name = rule.name
+            if not rule.achievement:
+                for ident, rec in best.items():
+                    key = (name, ident)
+                    util[key] = get(key, 0.0) + rec[0]
+                continue
+            index = rule.index
+            for ident, rec in best.items():
+                key = (name, ident)
+                u = rec[0]
+                if paid and (index, key) in paid:
+                    u = 0.0
+                elif u == 0.0:
+                    pending.add(key)
+                util[key] = get(key, 0.0) + u
+        return {k: v for k, v in util.items() if v != 0.0}, pending
     for rule, best in zip(motives, bests, strict=True):
         name = rule.name
         for ident, (u, _) in best.items():
@@ -342,8 +361,6 @@ def utility_totals(
                 pending.add(key)
                 util.setdefault(key, 0.0)
                 scaled.setdefault(key, 0.0)
-    if dt == 1.0:
-        return {k: v for k, v in util.items() if v != 0.0}, pending
     return {k: scaled[k] for k, v in util.items() if v != 0.0}, pending
 
 

@@ -156,10 +156,13 @@ def apply_changes(percepts: Sequence[Entity], changes: Changes, d: list[Diagnost
     """:func:`pug_agent.compiler.reference.apply_changes`, on the way a cycle of this backend has."""
     if not changes:
         return PerceptList(percepts)
-    out = PerceptList()
-    add = out.append
+    out = PerceptList(percepts)
     get = changes.get
-    for p in percepts:
+    ids = {i for _, i in changes}  # a percept whose id is not one of these has no change
+    make = Entity
+    for n, p in enumerate(percepts):
+        if p.id not in ids:
+            continue
         delta = get((p.type, p.id))
         if delta:
             attrs = p.attrs.copy()
@@ -172,17 +175,24 @@ def apply_changes(percepts: Sequence[Entity], changes: Changes, d: list[Diagnost
                     attrs[attr] = new
                 else:
                     return ref.apply_changes(percepts, changes, d)  # an overflow: as the reference says
-            p = Entity(p.type, p.id, attrs, p.veracity)
-        add(p)
+            out[n] = make(p.type, p.id, attrs, p.veracity)
     return out
 
 
 def with_controls(
     percepts: Sequence[Entity], w: WorkingMemory, controls: Controls
 ) -> tuple[list[Entity], WorkingMemory]:
-    """The percepts with this cycle's controls written on, and the working memory with them."""
-    out = ref.with_controls(percepts, controls)
-    changed = [q for p, q in zip(percepts, out, strict=True) if q is not p]
+    """The percepts with this cycle's controls written on (:func:`reference.with_controls`), and
+    the working memory with them."""
+    out = list(percepts)
+    ids = {i for _, i in controls}  # a percept whose id is not one of these has no control
+    changed = []
+    for n, p in enumerate(percepts):
+        if p.id in ids:
+            values = controls.get((p.type, p.id))
+            if values:
+                q = out[n] = Entity(p.type, p.id, {**p.attrs, **values}, p.veracity)
+                changed.append(q)
     return out, (w.replaced(changed) if changed else w)
 
 
@@ -255,6 +265,8 @@ class NestCode:
         self.code = ExprCode(ns, self._slot_of_current, self.fresh)
         self._current: Member | None = None
         self._pending: dict[int, list[str]] = {}  # a member's conditions not yet tested
+        self._id_locals: set[str] = set()  # locals holding a name from an entity's id, bound in the loops
+        self._keys: dict[str, str] = {}  # a key's code -> the local computed once per match of the nest
 
     def fresh(self, prefix: str) -> str:
         self._count += 1
@@ -373,6 +385,11 @@ class NestCode:
         matches = members[0].rule.join.matches
         if k == len(matches):
             for m in members:
+                for code in self._key_codes(m):
+                    if code not in self._keys:
+                        local = self._keys[code] = self.fresh("h")
+                        blk.add(f"{local} = {code}")
+            for m in members:
                 self._emit(m, blk)
             return
         el = matches[k]
@@ -434,6 +451,38 @@ class NestCode:
                 raise AssertionError("a shared nest holds a rule with steps before its last element")
         self._level(k + 1, inner)
 
+    def _pure_ident(self, m: Member, spec: ir.IdSpec) -> str | None:
+        """The code of an id made only of constants and names the loops bound from ids (it can
+        neither fail nor change within a match), else None."""
+        parts = []
+        for t in spec.terms:
+            if isinstance(t, ir.Const):
+                if not isinstance(t.value, str):
+                    return None
+                parts.append(self._const(t.value))
+                continue
+            name = m.names.get(t.slot)
+            if name is None or name not in self._id_locals:
+                return None
+            parts.append(name)
+        if spec.compound:
+            return "(" + ", ".join(parts) + ("," if len(parts) == 1 else "") + ")"
+        return parts[0]
+
+    def _output_key(self, m: Member, o: ir.Output) -> str | None:
+        ident = self._pure_ident(m, o.id)
+        return None if ident is None else f"({self.ns.const(o.type)}, {ident})"
+
+    def _key_codes(self, m: Member) -> list[str]:
+        """The keys a member's match makes that every member of the nest can share: its head's id
+        (the key of its store) or its outputs' (type, id) (the keys of the sums)."""
+        rule = m.rule
+        if rule.kind in (ir.Kind.CONCEPT, ir.Kind.MOTIVE):
+            assert rule.head is not None
+            got = self._pure_ident(m, rule.head.id)
+            return [got] if got is not None and rule.head.id.compound else []
+        return [c for c in (self._output_key(m, o) for o in rule.outputs) if c is not None]
+
     def _const(self, value: float | str | None) -> str:
         assert value is not None
         return self.code.const(value)
@@ -472,6 +521,7 @@ class NestCode:
                 body.add(f"{shared} = {part}")
                 if not el.compound:
                     conds.append(f"{shared}.__class__ is not tuple")
+                self._id_locals.add(shared)  # a name: a part of a compound id, or checked not a tuple
             elif t.op is ir.Op.CHECK:
                 conds.append(f"{part} == {self.name_of(m0, t.slot)}")
             else:
@@ -528,9 +578,14 @@ class NestCode:
             xx = self.fresh("x")
             blk.add(f"{xx} = {x}")
             items.append(f"{self.ns.const(name)}: {xx}")
-        ident = self.fresh("q")
-        blk.add(f"{ident} = {self.code.ident(rule.head.id, blk)}")
-        attrs = "{" + ", ".join(items) + "}"
+        pure = self._pure_ident(m, rule.head.id)
+        ident = self._keys.get(pure) if pure is not None else None
+        if ident is None:
+            ident = self.fresh("q")
+            blk.add(f"{ident} = {self.code.ident(rule.head.id, blk)}")
+        # a motive's best match with no head attributes: one shared empty dict, read only
+        # (utility_entries copies what it keeps)
+        attrs = "_NA" if not items and rule.kind is ir.Kind.MOTIVE else "{" + ", ".join(items) + "}"
         out = m.out
 
         def store(done: Block) -> None:
@@ -548,31 +603,45 @@ class NestCode:
 
         return store
 
-    def _outputs(self, m: Member, blk: Block) -> list[tuple[str, str, list[tuple[str, str]]]]:
+    def _outputs(self, m: Member, blk: Block) -> list[tuple[str, list[tuple[str, str]]]]:
+        """Each output's key, (type, id), and its values."""
         out = []
         for o in m.rule.outputs:
-            ident = self.fresh("q")
-            blk.add(f"{ident} = {self.code.ident(o.id, blk)}")
+            code = self._output_key(m, o)
+            key = self._keys.get(code) if code is not None else None
+            if key is None:
+                ident = self.code.ident(o.id, blk)
+                key = self.fresh("k")
+                blk.add(f"{key} = ({self.ns.const(o.type)}, {ident})")
             values = []
             for name, e in o.attrs:
                 x = self.code.number(e, blk)
                 xx = self.fresh("x")
                 blk.add(f"{xx} = {x}")
                 values.append((self.ns.const(name), xx))
-            out.append((self.ns.const(o.type), ident, values))
+            out.append((key, values))
         return out
 
-    def _adds(self, done: Block, into: str, outs: list[tuple[str, str, list[tuple[str, str]]]]) -> None:
+    def _adds(self, done: Block, into: str, outs: list[tuple[str, list[tuple[str, str]]]]) -> None:
         """Add every output's values into ``into`` (entity key -> attribute -> sum)."""
-        for type_name, ident, values in outs:
-            key, d = self.fresh("k"), self.fresh("d")
-            done.add(f"{key} = ({type_name}, {ident})")
+        for key, values in outs:
+            d = self.fresh("d")
             done.add(f"{d} = {into}.get({key})")
             make = Block()
-            make.add(f"{d} = {into}[{key}] = {{}}")
+            names = [name for name, _ in values]
+            if len(set(names)) < len(names):  # the form builder refuses an attribute given twice
+                make.add(f"{d} = {into}[{key}] = {{}}")
+                done.nest(f"if {d} is None:", make)
+                for name, x in values:
+                    done.add(f"{d}[{name}] = {d}.get({name}, 0.0) + {x}")
+                continue
+            # the first values for the key: a new dict of them (each added to 0.0, as a sum is)
+            make.add(f"{into}[{key}] = {{" + ", ".join(f"{name}: 0.0 + {x}" for name, x in values) + "}")
             done.nest(f"if {d} is None:", make)
+            more = Block()
             for name, x in values:
-                done.add(f"{d}[{name}] = {d}.get({name}, 0.0) + {x}")
+                more.add(f"{d}[{name}] = {d}.get({name}, 0.0) + {x}")
+            done.nest("else:", more)
 
     def _emit_skill(self, m: Member, blk: Block) -> Callable[[Block], None]:
         rule = m.rule
@@ -775,9 +844,8 @@ class ScalarBackend:
         ns.helper("_IR", IntentionResult)
         ns.helper("_WC", with_controls)
         ns.helper("_AC", apply_changes)
-        ns.helper("_CT", functools.partial(ref.control_totals, program))
-        ns.helper("_LIM", functools.partial(ref.limit_controls, program))
         ns.helper("_EMPTY", {})
+        ns.helper("_NA", {})
         dispatch = ns.helper("_SKD", {})
         text = src.text()
         scope = compile_source(text, ns.values, "<pug generated>")
@@ -818,6 +886,7 @@ class ScalarBackend:
         body = Lines()
         body.add("D = []")
         body.add("W = _WM(P)")
+        body.extend(self._control_totals_source())
         for p in self.preds:
             body.add(f"{store(p)} = {{}}")
         for i in range(len(program.motives)):
@@ -859,7 +928,6 @@ class ScalarBackend:
             body.add(f"{nest(outs, members)}(W, D, {', '.join(outs)})")
         stores = "".join(f"{store(p)}, " for p in self.preds)
         body.add(f"ST = ({stores})")
-        body.add("C = _CT(P)")
         body.add("RS = []")
         loop = Lines()
         loop.add("f, k, rm = _SKD[it.skill]")
@@ -869,22 +937,57 @@ class ScalarBackend:
         loop.add("RS.append(r)")
         body.add("for it in I:")
         body.extend(loop, 1)
-        if program.limits:
-            body.add("_LIM(C)")
+        body.extend(self._limits_source())
         body.add("PP, WW = _WC(P, W, C)")
         body.add("T = {}")
         body.add("PR = [] if rec else None")
         for g in _groups(list(program.processes)):
             body.add(f"{nest(['T', 'PR'], [self._member(r, 'T', ('PR',)) for r in g])}(WW, D, T, PR)")
         body.add("N = _AC(PP, T, D)")
+        by_pred = ", ".join(f"{ns.const(p)}: {store(p)}" for p in self.preds)
         body.add(
-            "return W, ST, D, ["
+            f"return W, {{{by_pred}}}, D, ["
             + "".join(f"B{i}, " for i in range(len(program.motives)))
             + "], RS, C, PR, T, N"
         )
         out.extend(body, 1)
         runners.extend(out)
         return runners
+
+    def _control_totals_source(self) -> Lines:
+        """``C``, :func:`reference.control_totals` of the percepts: every declared control
+        attribute of every perceived entity of its type at 0.  Run first, when the working memory
+        holds the percepts alone."""
+        ns, out = self.ns, Lines()
+        out.add("C = {}")
+        for decl_type, attrs in self.program.controls.items():
+            zeros = "{" + ", ".join(f"{ns.const(a)}: 0.0" for a in attrs) + "}"
+            t = ns.const(decl_type)
+            out.add(f"for e in W.of_type({t}):")
+            out.add(f"C[({t}, e.id)] = {zeros}", 1)
+        return out
+
+    def _limits_source(self) -> Lines:
+        """:func:`reference.limit_controls` on ``C``: each summed control within its limits."""
+        ns, out = self.ns, Lines()
+        if not self.program.limits:
+            return out
+        out.add("for k in C:")
+        first = True
+        for decl_type, limits in self.program.limits.items():
+            if not limits:
+                continue
+            out.add(f"{'if' if first else 'elif'} k[0] == {ns.const(decl_type)}:", 1)
+            first = False
+            out.add("d = C[k]", 2)
+            for name, (lo, hi) in limits.items():
+                a, low, high = ns.const(name), ns.const(float(lo)), ns.const(float(hi))
+                out.add(f"v = d.get({a})", 2)
+                out.add("if v is not None:", 2)
+                out.add(f"d[{a}] = {high} if v > {high} else ({low} if v < {low} else v)", 3)
+        if first:
+            out.add("pass", 1)
+        return out
 
     # ------------------------------------------------------------------ phases
 
@@ -961,34 +1064,21 @@ class ScalarBackend:
         memory: Memory | None = None,
     ) -> CycleResult:
         ref.check_intentions(self.program, intentions)
-        ledger = ledger or Ledger()
         p = check_percepts(percepts)
-        w, stores, d, bests, results, controls, predictions, changes, nxt = self._cycle(
-            p, intentions, threshold, record, memory or NONE
-        )
-        state = BeliefState(
-            list(p),
-            None,
-            None,
-            threshold,
-            d,
-            stores=dict(zip(self.preds, stores, strict=True)),
-            wm=w,
-            origin=self,
-        )
-        motives = self.program.motives
+        out = self._cycle(p, intentions, threshold, record, memory or NONE)
+        made = _Made(self, p, threshold, ledger, out)
         return CycleResult(
-            state,
-            _entries(motives, bests, ledger, state),
+            made.state,
+            made.utilities,
             None,
-            results,
-            controls,
-            predictions or [],
-            changes,
-            nxt,
-            ref.payments(motives, bests, ledger),
-            d,
-            functools.partial(ref.utility_totals, motives, bests, ledger),
+            out[4],
+            out[5],
+            out[6] or [],
+            out[7],
+            out[8],
+            made.ledger,
+            out[2],
+            made.totals,
         )
 
     # ------------------------------------------------------------------ for people
@@ -1006,6 +1096,59 @@ class ScalarBackend:
         """The names and symbols a piece of generated code refers to (``K4``: ``"distance"``)."""
         seen = dict.fromkeys(re.findall(r"\bK[0-9]+\b", code))
         return [(k, self.ns.values[k]) for k in seen if k in self.ns.values]
+
+
+_NO_PAYMENTS = Ledger()  # the ledger of a cycle given none: only read (payments makes a new one)
+
+
+class _Made:
+    """What one cycle's generated code returned, and the public values made from it when read."""
+
+    __slots__ = ("_state", "backend", "ledger_in", "out", "percepts", "threshold")
+
+    def __init__(
+        self,
+        backend: ScalarBackend,
+        percepts: list[Entity],
+        threshold: float,
+        ledger: Ledger | None,
+        out: Any,  # what the generated cycle returns
+    ) -> None:
+        self.backend = backend
+        self.percepts = percepts
+        self.threshold = threshold
+        self.ledger_in = ledger
+        self.out = out
+        self._state: BeliefState | None = None
+
+    def _ledger_in(self) -> Ledger:
+        return _NO_PAYMENTS if self.ledger_in is None else self.ledger_in
+
+    def state(self) -> BeliefState:
+        got = self._state
+        if got is None:
+            w, stores, d = self.out[0], self.out[1], self.out[2]
+            b = self.backend
+            got = self._state = BeliefState(
+                list(self.percepts),
+                None,
+                None,
+                self.threshold,
+                d,
+                stores=stores,  # by predicate
+                wm=w,
+                origin=b,
+            )
+        return got
+
+    def ledger(self) -> Ledger:
+        return ref.payments(self.backend.program.motives, self.out[3], self._ledger_in())
+
+    def utilities(self) -> dict[InstanceKey, UtilityEntry]:
+        return _entries(self.backend.program.motives, self.out[3], self._ledger_in(), self.state())()
+
+    def totals(self, dt: float = 1.0) -> tuple[dict[InstanceKey, float], set[InstanceKey]]:
+        return ref.utility_totals(self.backend.program.motives, self.out[3], self._ledger_in(), dt)
 
 
 def _entries(
