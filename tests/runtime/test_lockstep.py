@@ -70,6 +70,10 @@ def lockstep_run(out: Path, *sim_args: str) -> tuple[list[Pose], list[EventMsg],
         for m in world.messages(WorldMsg):
             r = next(e for e in m.items if e.type == "robot")
             poses.append((m.time, *(float(r.attributes[k]) for k in ("x", "y", "heading"))))
+        # the agent's controls come on a key of their own: the last may still be on their way
+        assert controls.wait_for(
+            lambda c: sum(m.percept_seq is not None for m in c.messages(ControlMsg)) >= n - 1, 30.0
+        ), len(controls.messages(ControlMsg))
         sim_events = [m for m in events.messages(EventMsg) if m.source == "sim"]
         return poses, sim_events, controls.messages(ControlMsg)
     finally:
