@@ -53,6 +53,7 @@ from pug_agent.errors import PugError
 from pug_agent.logs import paths
 from pug_agent.logs.read import LogFile, LogRecord, iter_log, read_log, show, stats, summary
 from pug_agent.logs.recover import recover
+from pug_agent.runtime.signal_relay import SignalRelay
 from pug_agent.transport.codec import (
     MAX_TEXT,
     SCHEMAS,
@@ -513,11 +514,8 @@ def cmd_record(args: argparse.Namespace) -> int:
         raise PugError(str(exc)) from None
     path = Path(args.out) if args.out else paths.default_name(robot)
     stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
     try:
-        with open_session(conf) as session:
+        with SignalRelay.setting((signal.SIGINT, signal.SIGTERM), stop), open_session(conf) as session:
             node = LogNode(session, robot, path, args.flush, args.overwrite)
             return node.run(stop)
     except OSError as exc:

@@ -23,6 +23,7 @@ import time
 from typing import Any
 
 from pug_agent.errors import PugError
+from pug_agent.runtime.signal_relay import SignalRelay
 
 log = logging.getLogger("pug.router")
 
@@ -146,13 +147,5 @@ def cmd_router(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise PugError(str(exc)) from None
     stop = threading.Event()
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: stop.set())
-    try:
-        with open_session(conf) as session:
-            return RouterNode(session, robot).run(stop)
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    with SignalRelay.setting((signal.SIGINT, signal.SIGTERM), stop), open_session(conf) as session:
+        return RouterNode(session, robot).run(stop)

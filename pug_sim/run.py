@@ -34,6 +34,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from pug_agent.runtime.children import ChildError, Children
+from pug_agent.runtime.signal_relay import SignalRelay
 
 log = logging.getLogger("pug.run")
 
@@ -462,15 +463,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     runner = Runner(args, sys.stdout)
-    previous = {}
 
-    def on_signal(signum: int, _frame: object) -> None:
-        runner.interrupted = runner.interrupted or signal.Signals(signum)
+    def on_signal(sig: signal.Signals) -> None:
+        runner.interrupted = runner.interrupted or sig
         runner.stop.set()
 
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, on_signal)
+    relay = SignalRelay(dict.fromkeys((signal.SIGINT, signal.SIGTERM), on_signal))
+    relay.install()
     try:
         code = runner.run()
         if runner.interrupted is not None:  # as a shell reports a command a signal stopped: 128 + its number
@@ -484,7 +483,6 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"--- last lines of {exc.child.output}:\n{tail}", file=sys.stderr)
         return 1
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        relay.restore()
         if runner.children is not None:
             runner.children.stop(STOP_ORDER)

@@ -22,9 +22,12 @@ import gc
 import threading
 import time
 from collections import deque
-from typing import Any
+from collections.abc import Iterable
+from typing import Any, TypeVar
 
 from pug_agent.runtime.loops import percentile
+
+T = TypeVar("T")
 
 WINDOW = 2000  # pauses kept for the figures
 
@@ -35,7 +38,6 @@ class Collector:
     def __init__(self, freeze: bool = True) -> None:
         """``freeze`` False: only measure (:meth:`settle` does nothing)."""
         self.freeze = freeze
-        self._lock = threading.Lock()
         self._started: dict[int, float] = {}  # thread id -> when its collection started
         self.durations: deque[float] = deque(maxlen=WINDOW)
         self.collections = [0, 0, 0]  # per generation
@@ -65,6 +67,9 @@ class Collector:
         return found
 
     def _on_gc(self, phase: str, info: dict[str, Any]) -> None:
+        # No lock here: a collection can start at any allocation, also one made by a thread that holds
+        # a lock of this object, and the callback runs on that thread.  Callbacks of all threads run
+        # one at a time (the interpreter starts no collection while one is on), under the GIL.
         if self._settling:
             return
         now = time.perf_counter()
@@ -75,22 +80,19 @@ class Collector:
         began = self._started.pop(tid, None)
         if began is None:  # installed during a collection
             return
-        with self._lock:
-            self.durations.append(now - began)
-            generation = int(info.get("generation", 0))
-            if 0 <= generation < len(self.collections):
-                self.collections[generation] += 1
+        self.durations.append(now - began)
+        generation = int(info.get("generation", 0))
+        if 0 <= generation < len(self.collections):
+            self.collections[generation] += 1
 
     def reset_window(self) -> None:
         """Forget the recent pauses (to measure a new phase); the counts go on."""
-        with self._lock:
-            self.durations.clear()
+        self.durations.clear()
 
     def values(self) -> dict[str, float]:
         """For ``status`` -> ``values``: collections per generation and their pauses in ms."""
-        with self._lock:
-            d = list(self.durations)
-            counts = list(self.collections)
+        d = _copy(self.durations)
+        counts = _copy(self.collections)
         out = {f"gc_collections_gen{g}": float(n) for g, n in enumerate(counts)}
         if d:
             out["gc_pause_median_ms"] = round(percentile(d, 50) * 1000.0, 4)
@@ -106,3 +108,13 @@ class Collector:
             gc.callbacks.remove(self._on_gc)
         except ValueError:  # closed twice
             return
+
+
+def _copy(items: Iterable[T]) -> list[T]:
+    """A copy of what a collector's callback may append to meanwhile (then copied again)."""
+    for _ in range(100):
+        try:
+            return list(items)
+        except RuntimeError:  # "deque mutated during iteration"
+            continue
+    return []

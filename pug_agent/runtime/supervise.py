@@ -38,6 +38,7 @@ import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
+from pug_agent.runtime.signal_relay import SignalRelay
 from pug_agent.transport.codec import MAX_TEXT, LoopHealth
 
 log = logging.getLogger("pug.supervise")
@@ -352,7 +353,8 @@ STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
 
 class Signals:
     """A daemon's signal handlers: every stop signal sets :attr:`stop`; ``SIGHUP`` sets :attr:`hup`
-    when ``reload`` is true (else it stops too).  :attr:`wake` is set by both."""
+    when ``reload`` is true (else it stops too).  :attr:`wake` is set by both.  The events are set
+    by a :class:`SignalRelay`'s thread, never in the handler itself (which must take no lock)."""
 
     def __init__(self, *, reload: bool = False) -> None:
         self.reload = reload
@@ -360,34 +362,29 @@ class Signals:
         self.hup = threading.Event()
         self.wake = threading.Event()
         self.received: list[str] = []
-        self._previous: dict[int, Any] = {}
+        actions: dict[signal.Signals, Callable[[signal.Signals], None]] = dict.fromkeys(
+            STOP_SIGNALS, self._on_stop
+        )
+        if hasattr(signal, "SIGHUP"):
+            actions[signal.SIGHUP] = self._on_hup if reload else self._on_stop
+        self.relay = SignalRelay(actions)
 
-    def _on_stop(self, signum: int, frame: object) -> None:
-        self.received.append(signal.Signals(signum).name)
+    def _on_stop(self, sig: signal.Signals) -> None:
+        self.received.append(sig.name)
         self.stop.set()
         self.wake.set()
 
-    def _on_hup(self, signum: int, frame: object) -> None:
-        self.received.append("SIGHUP")
+    def _on_hup(self, sig: signal.Signals) -> None:
+        self.received.append(sig.name)
         self.hup.set()
         self.wake.set()
 
     def install(self) -> bool:
         """Install the handlers (only the main thread may); False when called from another thread."""
-        if threading.current_thread() is not threading.main_thread():
-            return False  # in-process tests run commands from a thread: they stop them themselves
-        for sig in STOP_SIGNALS:
-            self._previous[sig] = signal.signal(sig, self._on_stop)
-        if hasattr(signal, "SIGHUP"):
-            self._previous[signal.SIGHUP] = signal.signal(
-                signal.SIGHUP, self._on_hup if self.reload else self._on_stop
-            )
-        return True
+        return self.relay.install()  # in-process tests run commands from a thread: they stop them
 
     def restore(self) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous.clear()
+        self.relay.restore()
 
     def take_hup(self) -> bool:
         """True once per batch of ``SIGHUP`` received since the last call."""

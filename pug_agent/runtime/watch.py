@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from pug_agent.cli import dump_json
+from pug_agent.runtime.signal_relay import SignalRelay
 from pug_agent.transport import shown
 from pug_agent.transport.codec import EventMsg, StatusMsg, TraceMsg, to_wire
 
@@ -352,10 +353,8 @@ def _open(args: argparse.Namespace) -> Any:
 
 def cmd_watch(args: argparse.Namespace) -> int:
     stop = threading.Event()
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: stop.set())
+    relay = SignalRelay.setting((signal.SIGINT, signal.SIGTERM), stop)
+    relay.install()
     try:
         with _open(args) as session:
             w = Watcher(
@@ -376,8 +375,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
         if w.pipe_closed:
             raise BrokenPipeError  # on the main thread, where pug's main() ends it quietly (exit 141)
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        relay.restore()
     return 0
 
 

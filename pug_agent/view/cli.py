@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from pug_agent.errors import PugError
+from pug_agent.runtime.signal_relay import SignalRelay
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -75,23 +76,15 @@ def cmd_view(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise PugError(f"cannot write {args.write_layout}: {exc.strerror or exc}") from None
     stop = threading.Event()
-    previous = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: stop.set())
-    try:
-        with open_session(conf) as session:
-            node = ViewNode(session, robot, args.host, args.port)
-            node.start()
-            print(f"pug view: robot {robot} on {node.address} (in Foxglove: Open connection, Foxglove "
-                  "WebSocket)", flush=True)  # fmt: skip
-            try:
-                end = time.monotonic() + args.duration if args.duration > 0 else math.inf
-                while not stop.wait(min(0.5, max(0.0, end - time.monotonic()))) and time.monotonic() < end:
-                    pass
-            finally:
-                node.stop()
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+    with SignalRelay.setting((signal.SIGINT, signal.SIGTERM), stop), open_session(conf) as session:
+        node = ViewNode(session, robot, args.host, args.port)
+        node.start()
+        print(f"pug view: robot {robot} on {node.address} (in Foxglove: Open connection, Foxglove "
+              "WebSocket)", flush=True)  # fmt: skip
+        try:
+            end = time.monotonic() + args.duration if args.duration > 0 else math.inf
+            while not stop.wait(min(0.5, max(0.0, end - time.monotonic()))) and time.monotonic() < end:
+                pass
+        finally:
+            node.stop()
     return 0

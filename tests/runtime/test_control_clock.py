@@ -242,6 +242,30 @@ def test_a_collector_as_is_freezes_nothing() -> None:
         c.close()
 
 
+def test_reading_the_figures_while_collections_start_at_any_allocation_never_hangs() -> None:
+    # a collection may start inside values() itself, on the thread reading: its callback must not
+    # wait for anything that thread holds (it once waited for the collector's own lock, for good)
+    c = Collector(freeze=False)
+    done = threading.Event()
+    seen: list[float] = []
+
+    def read() -> None:
+        for _ in range(2000):
+            seen.append(c.values().get("gc_collections_gen0", 0.0))
+        done.set()
+
+    thresholds = gc.get_threshold()
+    gc.set_threshold(1, 1_000_000, 1_000_000)  # a young collection at nearly every allocation
+    try:
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        assert done.wait(60.0), "values() hung under a collection that started inside it"
+    finally:
+        gc.set_threshold(*thresholds)
+        c.close()
+    assert len(seen) == 2000 and seen[-1] > seen[0]  # collections did come meanwhile
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a thread's own priority is Linux's")
 def test_the_control_thread_takes_its_own_priority() -> None:
     got: list[tuple[float, str]] = []

@@ -10,6 +10,7 @@ import threading
 import pytest
 
 from pug_agent.runtime.loops import FakeClock, PeriodicLoop
+from pug_agent.runtime.signal_relay import SignalRelay
 from pug_agent.runtime.supervise import (
     MIN_FAILURES,
     STOP_SIGNALS,
@@ -216,6 +217,56 @@ def test_signals_stop_or_reload_and_are_restored() -> None:
     finally:
         signals.restore()
     assert signal.getsignal(signal.SIGUSR1) == before
+
+
+def test_a_signal_that_comes_while_its_thread_holds_the_events_lock_is_still_relayed() -> None:
+    # a handler runs on the main thread between two bytecodes, maybe inside wake.wait() or
+    # wake.clear(), which hold the event's own lock: a handler that set the event there would wait
+    # for its own thread forever (a storm of SIGHUP once hung an agent so)
+    signals = Signals(reload=True)
+    assert signals.install()
+    try:
+        handler = signal.getsignal(signal.SIGHUP)
+        assert callable(handler)
+        returned = threading.Event()
+
+        def interrupted_inside_clear() -> None:
+            with signals.wake._cond:  # type: ignore[attr-defined]  # as Event.clear holds it
+                handler(signal.SIGHUP, None)
+            returned.set()
+
+        t = threading.Thread(target=interrupted_inside_clear, daemon=True)
+        t.start()
+        assert returned.wait(10.0), "the handler waited for a lock its own thread holds"
+        assert signals.hup.wait(10.0) and signals.received == ["SIGHUP"]
+    finally:
+        signals.restore()
+
+
+def test_a_storm_of_signals_is_relayed_in_order_and_a_failing_action_is_counted() -> None:
+    got: list[str] = []
+    last = threading.Event()
+
+    def action(sig: signal.Signals) -> None:
+        got.append(sig.name)
+        if sig == signal.SIGUSR1:
+            raise RuntimeError("an action that breaks")
+        if sig == signal.SIGUSR2:
+            last.set()
+
+    relay = SignalRelay(dict.fromkeys((signal.SIGHUP, signal.SIGUSR1, signal.SIGUSR2), action))
+    before = signal.getsignal(signal.SIGHUP)
+    assert relay.install()
+    try:
+        for _ in range(200):
+            os.kill(os.getpid(), signal.SIGHUP)
+        os.kill(os.getpid(), signal.SIGUSR1)
+        os.kill(os.getpid(), signal.SIGUSR2)
+        assert last.wait(10.0)
+    finally:
+        relay.restore()
+    assert got[-2:] == ["SIGUSR1", "SIGUSR2"] and set(got[:-2]) == {"SIGHUP"}  # the kernel may merge some
+    assert relay.failures == 1 and signal.getsignal(signal.SIGHUP) == before
 
 
 def test_signals_are_not_installed_off_the_main_thread() -> None:
