@@ -397,7 +397,8 @@ def print_cycle(out: TextIO, data: dict[str, Any], brief: bool = False) -> None:
     print("intentions:", file=out)
     for i in data["intentions"]:
         state = "applicable" if i["applicable"] else "not applicable"
-        print(f"  ({' '.join([i['skill'], *i['args']])})  [{i['activation']:.3f}]  {state}", file=out)
+        terms = f"  integral {i['integral']:.3f}  rate {i['rate']:+.3f}" if "integral" in i else ""
+        print(f"  ({' '.join([i['skill'], *i['args']])})  [{i['activation']:.3f}]  {state}{terms}", file=out)
     print("controls:", file=out)
     for ent, attrs in data["controls"].items():
         print(f"  {ent}: {_fmt_attrs(attrs)}", file=out)

@@ -13,6 +13,7 @@ from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.memory import Entity, EntityId, id_key
 from pug_agent.motives import UtilityEntry
 from pug_agent.processes import Changes
+from pug_agent.skills import IntentionResult
 
 Json = dict[str, Any]
 
@@ -78,17 +79,23 @@ def infer_json(
     }
 
 
+def intention_json(i: IntentionResult) -> Json:
+    """An intention's result; a PID skill's also says its mismatch's integral and rate this cycle."""
+    out: Json = {
+        "skill": i.intention.skill,
+        "args": list(i.intention.args),
+        "applicable": i.applicable,
+        "activation": i.activation,
+    }
+    if i.memory is not None:
+        out["integral"] = i.memory.integral
+        out["rate"] = i.memory.rate
+    return out
+
+
 def cycle_json(r: CycleResult) -> Json:
     out = infer_json(r.state, r.utilities, r.goals)
-    out["intentions"] = [
-        {
-            "skill": i.intention.skill,
-            "args": list(i.intention.args),
-            "applicable": i.applicable,
-            "activation": i.activation,
-        }
-        for i in r.intentions
-    ]
+    out["intentions"] = [intention_json(i) for i in r.intentions]
     out["controls"] = by_entity(r.controls)
     out["changes"] = by_entity(r.changes)
     out["predictions"] = [

@@ -110,6 +110,24 @@ def test_simulate_json(capsys: pytest.CaptureFixture[str]) -> None:
     assert final["attributes"]["distance"] == d[-1]
 
 
+def test_simulate_shows_the_integral_and_rate_of_a_pid_skill(capsys: pytest.CaptureFixture[str]) -> None:
+    heating = ROBOT2D.parent / "heating"
+    scene = heating / "scenes" / "cold-room.percepts.lisp"
+    argv = ["simulate", str(heating), "--percepts", str(scene), "--intentions", "(heat-pid H1 lounge)"]
+    code, out, _ = run(capsys, *argv, "--steps", "3", "--json")
+    assert code == 0
+    data = json.loads(out)
+    validate(data, "cli/simulate.json")
+    terms = [s["intentions"][0] for s in data["steps"]]
+    mismatches = [t["activation"] for t in terms]  # a skill's activation is its target's mismatch
+    assert [t["integral"] for t in terms] == pytest.approx(list(itertools.accumulate(mismatches)))
+    assert terms[0]["rate"] == 0.0 and terms[1]["rate"] == pytest.approx(mismatches[1] - mismatches[0])
+    code, text, _ = run(capsys, *argv, "--steps", "1")
+    assert code == 0 and f"integral {terms[0]['integral']:.3f}  rate +0.000" in text
+    _, out, _ = run(capsys, "step", KB, "--percepts", P, "--intentions", INTENTIONS, "--json")
+    assert all("integral" not in i for i in json.loads(out)["intentions"])  # no PID skill: no terms
+
+
 def test_bad_intention_is_an_error(capsys: pytest.CaptureFixture[str]) -> None:
     code, _, err = run(capsys, "step", KB, "--percepts", P, "--intentions", "(fly-to R1 O3)")
     assert code == 2 and "no skill named 'fly-to'" in err

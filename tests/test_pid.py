@@ -4,6 +4,7 @@ in mental simulation and planning, and in the live state level (knowledge/heatin
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import pytest
 
@@ -238,3 +239,68 @@ def test_the_motion_planner_hands_the_memory_to_every_rollout(robot_kb: object) 
 
     found = plan_motion(interp, read_percepts(TABLE1), evaluator=Recording(interp), memory=memory)
     assert found.intentions and seen and all(m is memory for m in seen)
+
+
+def test_the_live_motion_level_plans_and_predicts_with_the_memory_the_state_level_carries(
+    interp: Interpreter,
+) -> None:
+    from pug_agent.runtime.levels.motion import MotionLevel
+    from pug_agent.simulation import DEFAULT_HORIZON, simulate
+
+    plan = [heat("heat-pid")]
+    _, _, board = live_run(interp, read_percepts(COLD_ROOM), [(0, plan)], 30)
+    memory = board.memory
+    assert memory[heat("heat-pid")].integral > 4.0
+    asked: list[object] = []
+
+    def planner(percepts: object, interpreter: object, ledger: object, goals: object = None,
+                *, memory: Memory | None = None) -> list[Intention]:  # fmt: skip
+        asked.append(memory)
+        return list(plan)
+
+    level = MotionLevel(planner, interp, board, "recording")
+    level.request("test")
+    report = level.step(10.0, lambda: 10.0)
+    assert asked == [memory] and report.plan is not None and report.trajectory is not None
+    assert board.path is not None
+    beliefs = board.beliefs
+    assert beliefs is not None
+    percepts = beliefs.sample.entities
+    carried = simulate(interp, percepts, plan, DEFAULT_HORIZON, Ledger(), memory=memory)
+    afresh = simulate(interp, percepts, plan, DEFAULT_HORIZON, Ledger())
+    predicted = temperature(board.path.frames[-1])
+    assert predicted == pytest.approx(temperature(carried.final_percepts), abs=1e-12)
+    assert abs(predicted - temperature(afresh.final_percepts)) > 1e-3  # the memory made the difference
+
+
+def test_the_task_planner_carries_the_memory_from_one_segment_to_the_next(tmp_path: Path) -> None:
+    from pug_agent.planning.task import TaskParams, plan_task
+
+    # a PI skill the planners can ground from its target alone (its heater found by its elements)
+    text = (HEATING / "heating.lisp").read_text()
+    assert "((heat-pi ?h ?r)" in text
+    (tmp_path / "heating.lisp").write_text(text.replace("((heat-pi ?h ?r)", "((heat-pi ?r)"))
+    interp = Interpreter(load(tmp_path))
+    # two rooms, one after the other: the second segment starts from the memory the first left
+    percepts = [
+        Entity("room", "lounge", {"temperature": 19.0, "setpoint": 20.0, "outside": 5.0}),
+        Entity("heater", "H1", {"room": "lounge", "power": 0.0, "output": 0.0}),
+        Entity("room", "study", {"temperature": 18.0, "setpoint": 20.0, "outside": 5.0}),
+        Entity("heater", "H2", {"room": "study", "power": 0.0, "output": 0.0}),
+    ]
+    given = {Intention("heat-pi", ("study",)): Track(3.0, 1.0, 0.0)}
+    seen: list[object] = []
+
+    class Recording(InterpreterEvaluator):
+        def rollouts(self, *args: object, **kwargs: object) -> list[Rollout]:
+            seen.append(kwargs.get("memory"))
+            return super().rollouts(*args, **kwargs)  # type: ignore[arg-type]  # passed on as given
+
+    params = TaskParams(max_length=2, n_plans=1)
+    result = plan_task(interp, percepts, Ledger(), params, evaluator=Recording(interp), memory=given)
+    assert result.plans and len(result.plans[0].segments) == 2
+    first, second = result.plans[0].segments
+    assert first.achieved and second.achieved
+    assert first.final_memory and set(first.final_memory) == set(first.intentions)
+    assert seen[0] is given  # the first segment's candidates go on from the agent's memory
+    assert any(m is first.final_memory for m in seen)  # the next one's from the first segment's end

@@ -31,6 +31,7 @@ from pug_agent.cycle import Interpreter
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.pid import Memory
 from pug_agent.planning.motion import MotionParams, default_evaluator, goal_keys, plan_motion
 from pug_agent.planning.rollout import Budget, Evaluator, Plan
 from pug_agent.planning.trace import Candidate, Trace, show_key, show_plan
@@ -67,6 +68,7 @@ class Segment:
     achieved: bool  # the goal was paid by the end of the segment
     final_percepts: Sequence[Entity]
     final_ledger: Ledger
+    final_memory: Memory = field(default_factory=dict)  # what PID skills' intentions carry on
 
 
 @dataclass
@@ -121,7 +123,10 @@ def plan_task(
     params: TaskParams | None = None,
     *,
     evaluator: Evaluator | None = None,
+    memory: Memory | None = None,
 ) -> TaskResult:
+    """Search sequences of motion plans from ``percepts``; ``memory``: what the intentions of PID
+    skills under way carry (the first segment's go on from theirs, each next one's from the last's)."""
     params = params or TaskParams()
     evaluator = evaluator or default_evaluator(interpreter)
     budget = Budget(params.seconds, params.max_steps).start()
@@ -159,7 +164,7 @@ def plan_task(
             + ("" if good else f" (below {params.min_utility:g})")
         )
 
-    def expand(here: Sequence[Entity], led: Ledger, prefix: list[Segment]) -> None:
+    def expand(here: Sequence[Entity], led: Ledger, mem: Memory, prefix: list[Segment]) -> None:
         if stop():
             return
         goals = goal_keys(interpreter, here, led)
@@ -181,12 +186,26 @@ def plan_task(
                 break
             state.nodes += 1
             mp = plan_motion(
-                interpreter, here, led, params.motion, goals=[g], evaluator=evaluator, budget=budget
+                interpreter,
+                here,
+                led,
+                params.motion,
+                goals=[g],
+                evaluator=evaluator,
+                budget=budget,
+                memory=mem,
             )
             ro = mp.rollout
             achieved = g not in ro.pending
             seg = Segment(
-                g, mp.intentions, ro.utility, ro.steps, achieved, ro.final_percepts, ro.final_ledger
+                g,
+                mp.intentions,
+                ro.utility,
+                ro.steps,
+                achieved,
+                ro.final_percepts,
+                ro.final_ledger,
+                ro.final_memory,
             )
             rnd.candidates.append(
                 Candidate(
@@ -219,9 +238,9 @@ def plan_task(
         for child in ranked:
             if stop():
                 return
-            expand(child.final_percepts, child.final_ledger, [*prefix, child])
+            expand(child.final_percepts, child.final_ledger, child.final_memory, [*prefix, child])
 
-    expand(list(percepts), ledger or Ledger(), [])
+    expand(list(percepts), ledger or Ledger(), memory or {}, [])
     complete.sort(key=lambda p: (not p.complete, -p.utility, p.steps))
     halted = state.halted or "search space exhausted"
     best = complete[0] if complete else None

@@ -14,6 +14,7 @@ from collections.abc import Collection, Sequence
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.pid import Memory, Track
 from pug_agent.runtime.board import Segment
 from pug_agent.skills import Intention
 from pug_agent.transport.codec import (
@@ -24,6 +25,7 @@ from pug_agent.transport.codec import (
     PlanReplyMsg,
     PlanRequestMsg,
     SegmentItem,
+    TrackItem,
 )
 
 KINDS = ("motion", "task")  # a planner's services: pug/<service>/plan/<kind>
@@ -43,6 +45,15 @@ def goal_items(goals: Collection[InstanceKey] | None) -> tuple[GoalItem, ...] | 
 
 def goals_of(msg: PlanRequestMsg) -> frozenset[InstanceKey] | None:
     return None if msg.goals is None else frozenset((g.name, g.id) for g in msg.goals)
+
+
+def track_items(memory: Memory) -> tuple[TrackItem, ...]:
+    ordered = sorted(memory.items(), key=lambda it: (it[0].skill, it[0].args))
+    return tuple(TrackItem(i.skill, i.args, t.integral, t.mismatch, t.rate) for i, t in ordered)
+
+
+def memory_of(msg: PlanRequestMsg) -> Memory:
+    return {Intention(t.skill, tuple(t.args)): Track(t.integral, t.mismatch, t.rate) for t in msg.memory}
 
 
 def entity_items(percepts: Sequence[Entity]) -> tuple[EntityMsg, ...]:

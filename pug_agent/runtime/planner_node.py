@@ -230,19 +230,20 @@ class PlannerNode:
     def plan(self, kind: str, interp: Interpreter, msg: PlanRequestMsg) -> dict[str, Any]:
         """The search: the reply's ``intentions`` or ``segments``."""
         percepts = [e.entity() for e in msg.items]
-        ledger, goals = plan_wire.ledger_of(msg), plan_wire.goals_of(msg)
+        ledger, goals, memory = plan_wire.ledger_of(msg), plan_wire.goals_of(msg), plan_wire.memory_of(msg)
         seconds = msg.seconds if msg.seconds > 0 else math.inf
         if kind == "motion":
             from pug_agent.planning.motion import MotionParams, plan_motion
 
-            found = plan_motion(interp, percepts, ledger, MotionParams(seconds=seconds), goals=goals)
+            params = MotionParams(seconds=seconds)
+            found = plan_motion(interp, percepts, ledger, params, goals=goals, memory=memory)
             intentions = list(found.intentions)
             interp.execution.check(intentions)
             return {"intentions": plan_wire.intention_items(intentions)}
         from pug_agent.planning.task import TaskParams, plan_task
         from pug_agent.runtime.levels.task import goal_agenda
 
-        result = plan_task(interp, percepts, ledger, TaskParams(n_plans=1, seconds=seconds))
+        result = plan_task(interp, percepts, ledger, TaskParams(n_plans=1, seconds=seconds), memory=memory)
         if result.plans:
             segments = [
                 Segment(s.goal, tuple(s.intentions), s.utility, s.steps) for s in result.plans[0].segments

@@ -22,6 +22,7 @@ from pug_agent.cycle import Interpreter
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.pid import Memory
 from pug_agent.runtime.board import Segment
 from pug_agent.runtime.levels.motion import Planner, goal_planner
 from pug_agent.runtime.levels.task import TaskPlanner, goal_agenda
@@ -52,8 +53,11 @@ def motion_adapter(motion: Any, simulated_time: bool = False) -> Planner:
         interpreter: Interpreter,
         ledger: Ledger,
         goals: Collection[InstanceKey] | None = None,
+        *,
+        memory: Memory | None = None,
     ) -> list[Intention]:
-        return list(motion.plan_motion(interpreter, percepts, ledger, params, goals=goals).intentions)
+        found = motion.plan_motion(interpreter, percepts, ledger, params, goals=goals, memory=memory)
+        return list(found.intentions)
 
     return plan
 
@@ -61,8 +65,10 @@ def motion_adapter(motion: Any, simulated_time: bool = False) -> Planner:
 def task_adapter(task: Any, simulated_time: bool = False) -> TaskPlanner:
     params = task.TaskParams(n_plans=1, seconds=math.inf if simulated_time else TASK_SECONDS)
 
-    def agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Segment]:
-        result = task.plan_task(interpreter, percepts, ledger, params)
+    def agenda(
+        percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger, *, memory: Memory | None = None
+    ) -> list[Segment]:
+        result = task.plan_task(interpreter, percepts, ledger, params, memory=memory)
         if not result.plans:
             return goal_agenda(percepts, interpreter, ledger)
         return [Segment(s.goal, tuple(s.intentions), s.utility, s.steps) for s in result.plans[0].segments]

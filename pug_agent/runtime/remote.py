@@ -41,6 +41,7 @@ from pug_agent.errors import PugError
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
+from pug_agent.pid import Memory
 from pug_agent.runtime import plan_wire
 from pug_agent.runtime.board import Segment
 from pug_agent.runtime.children import Child, mesh_flags
@@ -150,12 +151,21 @@ class RemotePlanner:
         interpreter: Interpreter,
         ledger: Ledger,
         goals: Collection[InstanceKey] | None = None,
+        *,
+        memory: Memory | None = None,
     ) -> list[Intention]:
-        return plan_wire.intentions_of(self.ask("motion", percepts, ledger, goals).intentions)
+        return plan_wire.intentions_of(self.ask("motion", percepts, ledger, goals, memory).intentions)
 
-    def task(self, percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Segment]:
+    def task(
+        self,
+        percepts: Sequence[Entity],
+        interpreter: Interpreter,
+        ledger: Ledger,
+        *,
+        memory: Memory | None = None,
+    ) -> list[Segment]:
         try:
-            return plan_wire.segments_of(self.ask("task", percepts, ledger, None))
+            return plan_wire.segments_of(self.ask("task", percepts, ledger, None, memory))
         except PlannerError as exc:  # said by ask(); the goal agenda stands in
             log.info("task planning by %s: %s; the goal agenda stands in", self.name, exc.reason)
             return goal_agenda(percepts, interpreter, ledger)
@@ -163,7 +173,12 @@ class RemotePlanner:
     # ------------------------------------------------------------------ one request
 
     def request(
-        self, kind: str, percepts: Sequence[Entity], ledger: Ledger, goals: Collection[InstanceKey] | None
+        self,
+        kind: str,
+        percepts: Sequence[Entity],
+        ledger: Ledger,
+        goals: Collection[InstanceKey] | None,
+        memory: Memory | None = None,
     ) -> PlanRequestMsg:
         return PlanRequestMsg(
             next(self._seq),
@@ -175,17 +190,23 @@ class RemotePlanner:
             plan_wire.paid_items(ledger),
             plan_wire.goal_items(goals),
             self.seconds[kind],
+            plan_wire.track_items(memory or {}),
             publisher=self.publisher,
         )
 
     def ask(
-        self, kind: str, percepts: Sequence[Entity], ledger: Ledger, goals: Collection[InstanceKey] | None
+        self,
+        kind: str,
+        percepts: Sequence[Entity],
+        ledger: Ledger,
+        goals: Collection[InstanceKey] | None,
+        memory: Memory | None = None,
     ) -> PlanReplyMsg:
         """The planner's reply with a plan; :class:`PlannerError` when there is none (said once per
         change of the link's state)."""
         from pug_agent.transport.codec import encode
 
-        payload = encode(self.request(kind, percepts, ledger, goals))
+        payload = encode(self.request(kind, percepts, ledger, goals, memory))
         key = f"{self.topics.prefix}/plan/{kind}"
         deadline = time.monotonic() + self.wait
         timeout = self.wait if self.lockstep else self.seconds[kind] + ANSWER_MARGIN

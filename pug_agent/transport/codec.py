@@ -114,7 +114,7 @@ FIELDS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
     ),
     # a planner's query and its answer (pug/<service>/plan/motion and .../task), and their maps
     "plan-request": (
-        frozenset({"robot", "knowledge", "threshold", "entities", "ledger", "goals", "seconds"}),
+        frozenset({"robot", "knowledge", "threshold", "entities", "ledger", "goals", "seconds", "memory"}),
         frozenset({"robot", "knowledge", "threshold", "entities", "ledger", "seconds"}),
     ),
     "plan-reply": (
@@ -124,6 +124,10 @@ FIELDS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
     "paid": (frozenset({"motive", "name", "id"}), frozenset({"motive", "name", "id"})),
     "goal": (frozenset({"name", "id"}), frozenset({"name", "id"})),
     "intention": (frozenset({"skill", "args"}), frozenset({"skill", "args"})),
+    "track": (
+        frozenset({"skill", "args", "integral", "mismatch", "rate"}),
+        frozenset({"skill", "args", "integral", "mismatch", "rate"}),
+    ),
     "segment": (
         frozenset({"name", "id", "intentions", "utility", "steps"}),
         frozenset({"name", "id", "intentions", "utility", "steps"}),
@@ -801,6 +805,38 @@ def _intentions(value: object, where: str) -> tuple[IntentionItem, ...]:
 
 
 @dataclass(frozen=True, slots=True)
+class TrackItem:
+    """What the intention of a PID skill (``skill`` with ``args``) carries after its last cycle: the
+    integral of its mismatch, that mismatch and its rate."""
+
+    skill: str
+    args: tuple[str, ...]
+    integral: float
+    mismatch: float
+    rate: float
+
+    def __post_init__(self) -> None:
+        _set(self, "skill", _name(self.skill, "skill"))
+        args = _seq(self.args, f"{self.skill} args", MAX_ATTRIBUTES)
+        _set(self, "args", tuple(_name(a, f"{self.skill} args[{i}]") for i, a in enumerate(args)))
+        for name in ("integral", "mismatch", "rate"):
+            _set(self, name, _float(getattr(self, name), f"{self.skill} {name}"))
+        for name in ("integral", "mismatch"):  # a mismatch is never negative, nor its integral
+            value = getattr(self, name)
+            if value < 0:
+                raise MessageError(f"{self.skill} {name}: expected 0 or more, got {value}", "range")
+
+    def wire(self) -> dict[str, Any]:
+        return {
+            "skill": self.skill,
+            "args": list(self.args),
+            "integral": self.integral,
+            "mismatch": self.mismatch,
+            "rate": self.rate,
+        }
+
+
+@dataclass(frozen=True, slots=True)
 class SegmentItem:
     """One motion plan of a task plan: the goal ``(name id)`` it pursues, its intentions, and what the
     task planner's simulation of it gave (``utility``, ``steps``)."""
@@ -843,7 +879,8 @@ class PlanRequestMsg:
     """A query to a planner (``pug/<service>/plan/motion`` or ``.../task``): plan for ``robot`` from its
     percepts (``items``), with the achievements it has paid (``ledger``), for ``goals`` (None: every
     outstanding goal), with the knowledge whose SHA-256 is ``knowledge`` read at ``threshold``, within
-    ``seconds`` of wall clock (0: no wall-clock budget, as in lockstep)."""
+    ``seconds`` of wall clock (0: no wall-clock budget, as in lockstep), going on from what the
+    intentions of PID skills under way carry (``memory``)."""
 
     seq: int
     stamp: float
@@ -854,6 +891,7 @@ class PlanRequestMsg:
     ledger: tuple[PaidItem, ...] = ()
     goals: tuple[GoalItem, ...] | None = None
     seconds: float = 0.0
+    memory: tuple[TrackItem, ...] = ()
     publisher: str = field(kw_only=True)
 
     SCHEMA = "pug.plan-request"
@@ -871,6 +909,7 @@ class PlanRequestMsg:
         _set(self, "seconds", _float(self.seconds, "seconds"))
         if self.seconds < 0:
             raise MessageError(f"seconds: expected 0 or more, got {self.seconds}", "range")
+        _set(self, "memory", _items(self.memory, "memory", TrackItem, "track"))
 
     def fields(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -883,6 +922,8 @@ class PlanRequestMsg:
         }
         if self.goals is not None:
             out["goals"] = [g.wire() for g in self.goals]
+        if self.memory:
+            out["memory"] = [t.wire() for t in self.memory]
         return out
 
 

@@ -10,6 +10,7 @@ import os
 import signal
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
@@ -17,12 +18,22 @@ import zenoh
 from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import read_percepts
 from pug_agent.motives import Ledger
+from pug_agent.pid import Track
 from pug_agent.planning.motion import MotionParams, plan_motion
 from pug_agent.runtime.children import Child
 from pug_agent.runtime.planner_node import PlannerNode
 from pug_agent.runtime.reload import load_knowledge
 from pug_agent.runtime.remote import PlannerError, RemotePlanner
-from pug_agent.transport.codec import ControlMsg, EventMsg, PlanReplyMsg, decode
+from pug_agent.skills import Intention
+from pug_agent.transport.codec import (
+    ControlMsg,
+    EventMsg,
+    MessageError,
+    PlanReplyMsg,
+    decode,
+    from_wire,
+    to_wire,
+)
 from pug_agent.transport.counters import Counters
 from pug_agent.transport.session import endpoint, free_tcp_port, loopback_config
 from pug_agent.transport.topics import Topics
@@ -82,6 +93,41 @@ def test_the_service_plans_what_the_agent_would_plan_itself(
         assert said == [("planner-up", "planner@shared answers")]
         values = node.status().values
         assert values["requests_answered"] == 2.0 and values["robots"] == 1.0
+    finally:
+        node.stop()
+
+
+def test_the_memory_of_pid_intentions_crosses_the_wire_to_the_search(
+    pair: tuple[zenoh.Session, zenoh.Session], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pug_agent.planning import motion, task
+
+    searched: list[object] = []
+
+    def recording(plan: Any) -> Any:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            searched.append(kwargs.get("memory"))
+            return plan(*args, **kwargs)
+
+        return run
+
+    monkeypatch.setattr(motion, "plan_motion", recording(motion.plan_motion))
+    monkeypatch.setattr(task, "plan_task", recording(task.plan_task))
+    node = serve(pair[0], ROBOT2D)
+    try:
+        remote, _ = asker(pair[1])
+        kb = load_knowledge([ROBOT2D], 1).kb
+        percepts = read_percepts(TABLE1)
+        memory = {Intention("move-to", ("R1", "O3")): Track(2.5, 0.25, -0.125)}
+        assert remote.motion(percepts, Interpreter(kb, 0.5), Ledger(), memory=memory)
+        assert remote.task(percepts, Interpreter(kb, 0.5), Ledger(), memory=memory)
+        assert remote.motion(percepts, Interpreter(kb, 0.5), Ledger())
+        assert searched == [memory, memory, {}]  # as the asker's state level carries it; none: empty
+        bad = remote.request("motion", percepts, Ledger(), None, memory)
+        wire = to_wire(bad)
+        wire["memory"][0]["integral"] = -1.0  # a mismatch is never negative, nor its integral
+        with pytest.raises(MessageError, match="move-to integral: expected 0 or more"):
+            from_wire("plan-request", wire)
     finally:
         node.stop()
 

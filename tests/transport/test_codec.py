@@ -31,6 +31,7 @@ from pug_agent.transport.codec import (
     TopicCount,
     TraceItem,
     TraceMsg,
+    TrackItem,
     WorldMsg,
     decode,
     encode,
@@ -96,6 +97,7 @@ SAMPLES: dict[str, Message] = {
         (PaidItem(0, "robot-at", ("R1", "O3")),),
         (GoalItem("robot-at", ("R1", "O4")),),
         2.0,
+        (TrackItem("warm-up", ("H1",), 1.5, 0.25, -0.125),),
         publisher=PUB,
     ),
     "plan-reply": PlanReplyMsg(

@@ -33,6 +33,7 @@ OBJECTS = {
     ("plan-request", "/$defs/entity"): "entity",
     ("plan-request", "/$defs/paid"): "paid",
     ("plan-request", "/$defs/goal"): "goal",
+    ("plan-request", "/$defs/track"): "track",
     ("plan-reply", "/$defs/intention"): "intention",
     ("plan-reply", "/$defs/segment"): "segment",
 }
@@ -78,6 +79,8 @@ BOUNDS.update({
     ("plan-request", "/$defs/paid/properties/id/oneOf/1", "minItems"): 1,
     ("plan-request", "/$defs/goal/properties/id/oneOf/1", "maxItems"): codec.MAX_ID_PARTS,
     ("plan-request", "/$defs/goal/properties/id/oneOf/1", "minItems"): 1,
+    ("plan-request", "/properties/memory", "maxItems"): codec.MAX_ITEMS,
+    ("plan-request", "/$defs/track/properties/args", "maxItems"): codec.MAX_ATTRIBUTES,
     ("plan-reply", "/properties/code/oneOf/0", "enum"): list(codec.PLAN_REFUSALS),
     ("plan-reply", "/properties/error", "maxLength"): codec.MAX_TEXT,
     ("plan-reply", "/properties/intentions", "maxItems"): codec.MAX_ATTRIBUTES,

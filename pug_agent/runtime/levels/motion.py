@@ -36,7 +36,7 @@ import logging
 import math
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 from pug_agent import skills
 from pug_agent.cycle import Interpreter
@@ -44,6 +44,7 @@ from pug_agent.inference import InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger
+from pug_agent.pid import Memory
 from pug_agent.runtime.board import Beliefs, Board, Plan, PlanPath, paid, pending_goals
 from pug_agent.simulation import DEFAULT_HORIZON, Trajectory, simulate
 from pug_agent.skills import Intention
@@ -55,12 +56,14 @@ NEAR_TROUBLE_CYCLES = 1  # how long a provisional plan drives when it is predict
 PROVISIONAL_AFTER = ("initial", "restart", "reload")  # the holds a provisional plan may end
 
 
-
 class Planner(Protocol):
-    """``plan(percepts, interpreter, ledger, goals=None) -> intentions``: what the motion level calls.
+    """``plan(percepts, interpreter, ledger, goals=None, *, memory=None) -> intentions``: what the
+    motion level calls.
 
     ``goals``, when given, are the goal instances to plan for now (the task level's agenda); None
-    means every outstanding goal.
+    means every outstanding goal.  ``memory`` is what the intentions of PID skills under way carry
+    (:mod:`pug_agent.pid`), given only when there is some: a planner for knowledge without PID
+    skills needs no such parameter.
     """
 
     def __call__(
@@ -69,7 +72,14 @@ class Planner(Protocol):
         interpreter: Interpreter,
         ledger: Ledger,
         goals: Collection[InstanceKey] | None = None,
+        *,
+        memory: Memory | None = None,
     ) -> list[Intention]: ...
+
+
+def memory_kw(memory: Memory) -> dict[str, Any]:
+    """The ``memory`` keyword of a planner's call: only when there is some (see :class:`Planner`)."""
+    return {"memory": memory} if memory else {}
 
 
 def intentions_for(kb: KnowledgeBase, key: InstanceKey) -> list[Intention]:
@@ -82,8 +92,11 @@ def goal_planner(
     interpreter: Interpreter,
     ledger: Ledger,
     goals: Collection[InstanceKey] | None = None,
+    *,
+    memory: Memory | None = None,
 ) -> list[Intention]:
-    """The fallback planner: for each pending goal (of ``goals``), the skills that target it."""
+    """The fallback planner: for each pending goal (of ``goals``), the skills that target it (which
+    skills those are does not depend on ``memory``)."""
     state = interpreter.infer(percepts)
     entries, _ = interpreter.utilities.run(state, ledger)
     out: list[Intention] = []
@@ -173,6 +186,7 @@ class MotionLevel:
             interp = self.interpreter  # the knowledge this plan is made with
             generation = board.generation
             plan, path = board.plan, board.path
+            memory = board.memory  # replaced, never changed in place, by the state level
         if beliefs is None:
             return MotionReport(None)
         reason, self.reason = self.reason, "periodic"
@@ -190,7 +204,7 @@ class MotionLevel:
         )  # a plan in force that a new one can be compared with
         here: Simulated | None = None  # the plan in force, simulated from the newest percepts
         if recheck and current:
-            here = self._simulate(interp, plan.intentions, beliefs, ledger, focus)
+            here = self._simulate(interp, plan.intentions, beliefs, ledger, focus, memory)
             if here.works:
                 self.kept += 1
                 self._set_path(plan, beliefs, here)
@@ -218,7 +232,7 @@ class MotionLevel:
             elif not pathless:
                 return MotionReport(plan, False, beliefs=beliefs, searched=False)
         if focus is not None and reason == "periodic" and not provisional and pathless:
-            here = self._simulate(interp, plan.intentions, beliefs, ledger, focus)
+            here = self._simulate(interp, plan.intentions, beliefs, ledger, focus, memory)
             self._set_path(plan, beliefs, here)
             return MotionReport(
                 plan,
@@ -237,10 +251,11 @@ class MotionLevel:
         errors: tuple[str, ...] = ()
         t0 = clock()
         try:
+            kw = memory_kw(memory)
             if focus is None:
-                intentions = self.planner(beliefs.sample.entities, interp, ledger)
+                intentions = self.planner(beliefs.sample.entities, interp, ledger, **kw)
             else:
-                intentions = self.planner(beliefs.sample.entities, interp, ledger, goals=focus)
+                intentions = self.planner(beliefs.sample.entities, interp, ledger, goals=focus, **kw)
             interp.execution.check(intentions)
         except Exception as exc:  # a planner's failure: say so and fall back
             self.failures += 1
@@ -268,11 +283,11 @@ class MotionLevel:
         found = (
             here
             if same and here is not None
-            else self._simulate(interp, tuple(intentions), beliefs, ledger, focus)
+            else self._simulate(interp, tuple(intentions), beliefs, ledger, focus, memory)
         )
         if current and not same:
             # the plan in force is one more candidate: it stays only if it does better from here
-            here = here or self._simulate(interp, plan.intentions, beliefs, ledger, focus)
+            here = here or self._simulate(interp, plan.intentions, beliefs, ledger, focus, memory)
             if here.trajectory is not None and (found.trajectory is None or here.score > found.score):
                 self.kept += 1
                 self._set_path(plan, beliefs, here)
@@ -325,13 +340,14 @@ class MotionLevel:
         the newest percepts (when newer, of the same epoch), it predicts negative utility for an
         instance its own prediction ``own`` did not."""
         with self.board.lock:
-            newest, ledger = self.board.beliefs, self.board.ledger.copy()
+            newest, ledger, memory = self.board.beliefs, self.board.ledger.copy(), self.board.memory
         if own is None or newest is None or newest.epoch != beliefs.epoch:
             return ""
         if newest.sample.seq == beliefs.sample.seq:
             return ""
         try:
-            now = simulate(interp, newest.sample.entities, intentions, DEFAULT_HORIZON, ledger, until=focus)
+            percepts = newest.sample.entities
+            now = simulate(interp, percepts, intentions, DEFAULT_HORIZON, ledger, until=focus, memory=memory)
         except Exception as exc:  # the check cannot be made: the plan stands, as it did before
             self.trajectory_errors += 1
             log.warning("a plan not checked against the newest percepts: %s: %s", type(exc).__name__, exc)
@@ -404,11 +420,14 @@ class MotionLevel:
         beliefs: Beliefs,
         ledger: Ledger,
         focus: Collection[InstanceKey] | None,
+        memory: Memory,
     ) -> Simulated:
-        """What ``intentions`` predict from ``beliefs``: one more simulation, with the knowledge and the
-        ledger they are planned with (a failure says why; the plan stands, only its path is missing)."""
+        """What ``intentions`` predict from ``beliefs``: one more simulation, with the knowledge, the
+        ledger and the PID memory they are planned with (a failure says why; the plan stands, only its
+        path is missing)."""
         try:
-            traj = simulate(interp, beliefs.sample.entities, intentions, DEFAULT_HORIZON, ledger, until=focus)
+            percepts = beliefs.sample.entities
+            traj = simulate(interp, percepts, intentions, DEFAULT_HORIZON, ledger, until=focus, memory=memory)
         except Exception as exc:  # the plan stands; the report says why its trajectory is missing
             self.trajectory_errors += 1
             return Simulated(None, f"{type(exc).__name__}: {exc}")

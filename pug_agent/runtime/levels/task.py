@@ -9,22 +9,38 @@ reached, and monitoring asks for a new task plan when a segment fails.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 from pug_agent.cycle import Interpreter
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger
+from pug_agent.pid import Memory
 from pug_agent.runtime.board import Agenda, Board, Plan, Segment, paid, pending_goals
-from pug_agent.runtime.levels.motion import intentions_for
-
-TaskPlanner = Callable[[Sequence[Entity], Interpreter, Ledger], list[Segment]]
-"""``agenda(percepts, interpreter, ledger) -> segments``: what the task level calls."""
+from pug_agent.runtime.levels.motion import intentions_for, memory_kw
 
 
-def goal_agenda(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Segment]:
+class TaskPlanner(Protocol):
+    """``plan(percepts, interpreter, ledger, *, memory=None) -> segments``: what the task level calls;
+    ``memory`` as for the motion level's :class:`~pug_agent.runtime.levels.motion.Planner` (given only
+    when there is some)."""
+
+    def __call__(
+        self,
+        percepts: Sequence[Entity],
+        interpreter: Interpreter,
+        ledger: Ledger,
+        *,
+        memory: Memory | None = None,
+    ) -> list[Segment]: ...
+
+
+def goal_agenda(
+    percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger, *, memory: Memory | None = None
+) -> list[Segment]:
     """The fallback task planner: one segment per pending goal, in order, with the skills that target
-    it."""
+    it (``memory`` changes nothing of that)."""
     state = interpreter.infer(percepts)
     entries, _ = interpreter.utilities.run(state, ledger)
     return [
@@ -103,10 +119,11 @@ class TaskLevel:
             ledger = board.ledger.copy()
             interp = self.interpreter
             generation = board.generation
+            memory = board.memory
         if beliefs is None:
             return TaskReport(None)
         reason, self.reason = self.reason, "on demand"
-        segments = tuple(self.planner(beliefs.sample.entities, interp, ledger))
+        segments = tuple(self.planner(beliefs.sample.entities, interp, ledger, **memory_kw(memory)))
         self.runs += 1
         old = board.agenda
         if (
