@@ -85,6 +85,13 @@ def register_knowledge(sub: argparse._SubParsersAction) -> None:
     )
     _cycle_args(p, intentions=True)
     p.add_argument("--steps", type=int, required=True, metavar="N", help="number of cycles")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="sample the knowledge's random draws with this seed (default: each draw nominal, its mean)",
+    )
     p.set_defaults(func=cmd_simulate)
 
 
@@ -332,7 +339,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.steps < 0:
         raise PugError(f"--steps must be at least 0, got {args.steps}")
     interp, percepts = _interpreter(args)
-    results = interp.simulate(percepts, _intentions(args), args.steps)
+    if args.seed is not None and not 0 <= args.seed < 2**64:
+        raise PugError(f"--seed must be an integer from 0 to 2**64-1, got {args.seed}")
+    results = interp.simulate(percepts, _intentions(args), args.steps, seed=args.seed)
     steps = [cycle_json(r) for r in results]
     final = results[-1].next_percepts if results else percepts
     running = 0.0

@@ -14,6 +14,7 @@ from pug_agent.compiler import reference as ref
 from pug_agent.compiler.columnar import ColumnarBackend
 from pug_agent.compiler.ground import Unsupported
 from pug_agent.compiler.scalar import ScalarBackend
+from pug_agent.draws import CURRENT, Draws
 from pug_agent.frame import Frame
 from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
@@ -126,11 +127,30 @@ class Interpreter:
         *,
         record: bool = True,
         memory: Memory | None = None,
+        draws: Draws | None = None,
     ) -> CycleResult:
         """Infer, compute utilities, controls and predictions for one cycle.
 
         ``memory`` is what the intentions of PID skills carry from the previous cycle (the
-        previous result's :attr:`CycleResult.memory`; None: every intention starts afresh)."""
+        previous result's :attr:`CycleResult.memory`; None: every intention starts afresh).
+        ``draws``: the cycle's random draws, for knowledge that draws (:mod:`pug_agent.draws`;
+        None: every draw nominal)."""
+        if draws is None or not self.program.stochastic:
+            return self._cycle(percepts, intentions, ledger, record, memory)
+        token = CURRENT.set(draws)
+        try:
+            return self._cycle(percepts, intentions, ledger, record, memory)
+        finally:
+            CURRENT.reset(token)
+
+    def _cycle(
+        self,
+        percepts: Sequence[Entity],
+        intentions: Sequence[Intention],
+        ledger: Ledger | None,
+        record: bool,
+        memory: Memory | None,
+    ) -> CycleResult:
         large = self.choice == "columnar" or (
             self.choice == "auto"
             and len(percepts) >= (COLUMNAR_FRAME_FROM if isinstance(percepts, Frame) else COLUMNAR_FROM)
@@ -150,13 +170,18 @@ class Interpreter:
         intentions: Sequence[Intention],
         steps: int,
         ledger: Ledger | None = None,
+        *,
+        seed: int | None = None,
+        sample: int = 0,
     ) -> list[CycleResult]:
-        """Repeat the cycle on its own predictions: the simplest mental simulation."""
+        """Repeat the cycle on its own predictions: the simplest mental simulation.  With ``seed``,
+        draws are sampled (``sample`` of that seed; step ``n`` the ``n``-th cycle), else nominal."""
         out = []
         ledger = ledger or Ledger()
         memory: Memory = NONE
-        for _ in range(steps):
-            r = self.cycle(percepts, intentions, ledger, memory=memory)
+        for n in range(steps):
+            draws = None if seed is None else Draws(seed, sample, n)
+            r = self.cycle(percepts, intentions, ledger, memory=memory, draws=draws)
             out.append(r)
             percepts, ledger, memory = r.next_percepts, r.ledger, r.memory
         return out

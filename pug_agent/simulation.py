@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 from pug_agent.compiler.reference import apply_changes, with_controls
 from pug_agent.cycle import CycleResult, Interpreter
+from pug_agent.draws import Draws
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger, UtilityEntry, goals
@@ -102,6 +103,8 @@ def simulate(
     dt: float = 1.0,
     give_up: tuple[InstanceKey, float] | None = None,
     memory: Memory | None = None,
+    seed: int | None = None,
+    sample: int = 0,
 ) -> Trajectory:
     """Simulate ``intentions`` from ``percepts`` for at most ``horizon`` steps.
 
@@ -120,6 +123,9 @@ def simulate(
 
     ``memory`` is what the intentions of PID skills carry into the first step (None: they start
     afresh); each step's memory goes into the next, one step counting as one cycle whatever ``dt``.
+
+    With ``seed``, the knowledge's random draws are sampled: ``sample`` of that seed, step ``n``
+    drawing as cycle ``n`` (:mod:`pug_agent.draws`); without, every draw is nominal.
     """
     if not dt > 0.0:
         raise ValueError(f"dt must be positive, got {dt}")
@@ -135,7 +141,8 @@ def simulate(
     stopped = "horizon"
     current: Sequence[Entity] = list(percepts)
     for n in range(horizon):
-        r = interpreter.cycle(current, intentions, ledger, record=False, memory=memory)
+        draws = None if seed is None else Draws(seed, sample, n)
+        r = interpreter.cycle(current, intentions, ledger, record=False, memory=memory, draws=draws)
         per, pending = r.utility_totals(dt)
         if dt == 1.0:
             nxt = r.next_percepts

@@ -9,6 +9,8 @@
 #   6. `pug run` in one container: exit 0 when the robot reaches its target;
 #   7. the compose file's three containers until they are healthy and the robot arrives, then stop them;
 #   8. the log in the volume: complete, with the arrival, owned by the image's user;
+#   9. the fleet's compose file: a router, a planner service and two robots, until both arrive through
+#      the router and every container is healthy, then stop them;
 # then remove what it started (containers, the compose project and its volume, dockerd) on every exit.
 #
 #   bash scripts/test-containers.sh          exit 0: passed; 77: skipped (no engine can run here); else failed
@@ -59,6 +61,7 @@ until_ok() {
 }
 
 compose() { docker-compose --project-name "$PROJECT" --file docker/compose.yaml "$@"; }
+fleet() { docker-compose --project-name "${PROJECT}fleet" --file docker/compose.fleet.yaml "$@"; }
 # `tools ARGS...`: a `pug` command in a one-off container on the log volume; compose's progress lines go
 # to a file, shown if the command fails
 tools() {
@@ -75,9 +78,11 @@ cleanup() {
     if [ "$rc" -ne 0 ] && [ "$rc" -ne "$SKIP" ]; then
       say "container logs, for the failure:"
       compose logs --no-color --tail 40 2>&1 | sed 's/^/    /'
+      [ -n "${fleet_up:-}" ] && fleet logs --no-color --tail 20 2>&1 | sed 's/^/    /'
     fi
     $DOCKER rm --force "$RUN_NAME" >/dev/null 2>&1
     compose down --volumes --remove-orphans --timeout 10 >/dev/null 2>&1
+    [ -n "${fleet_up:-}" ] && fleet down --volumes --remove-orphans --timeout 10 >/dev/null 2>&1
   fi
   [ -n "${rootfs:-}" ] && rm -rf "$rootfs"
   if [ -n "$started_dockerd" ]; then
@@ -249,4 +254,45 @@ events=$(tools log show /logs/R1.mcap --topic pug/R1/events) || fail "pug log sh
 [[ "$events" == *"arrival"* ]] || fail "no arrival event in the log"
 say "the log $where/R1.mcap (uid $owner) holds the arrival"
 phase "log in the volume"
+
+# ---- 9. the fleet: two robots share one planner service through a router
+compose down --volumes --remove-orphans --timeout 10 >/dev/null 2>&1
+fleet_up=1
+fleet up --detach --no-build >/dev/null 2>&1 || { fleet up --detach --no-build; fail "fleet up"; }
+fleet_services=(router planner agent-r1 sim-r1 agent-r2 sim-r2)
+fleet_ids=()
+for s in "${fleet_services[@]}"; do fleet_ids+=("$(fleet ps -q "$s")"); done
+fleet_arrived() {  # each robot's simulator says so, asked through the router
+  local robot reply
+  for robot in R1 R2; do
+    reply=$(fleet exec -T "sim-${robot,,}" pug status --check sim --robot "$robot" --json --mode client \
+      --no-multicast-scouting --connect tcp/router:7447) || return 1
+    [[ "$reply" == *'"arrived": "O3"'* ]] || return 1
+  done
+}
+fleet_healthy() {
+  [ "$($DOCKER inspect --format '{{.State.Health.Status}}' "${fleet_ids[@]}" | sort -u)" = healthy ]
+}
+until_ok 180 "arrival of R1 and R2 at O3 in the fleet" fleet_arrived || fail "a robot of the fleet did not arrive"
+phase "fleet up to arrival"
+until_ok 120 "healthy state of the fleet's six containers" fleet_healthy || {
+  $DOCKER inspect --format '{{.Name}} {{.State.Health.Status}}: {{range .State.Health.Log}}{{.Output}}{{end}}' \
+    "${fleet_ids[@]}"
+  fail "a container of the fleet is not healthy"
+}
+planned=$(fleet exec -T planner pug status --check planner --robot fleet --json --mode client \
+  --no-multicast-scouting --connect tcp/router:7447) || fail "the planner's status"
+PLANNED="$planned" python3 - <<'EOF' || fail "the planner did not serve both robots"
+import json, os
+s = json.loads(os.environ["PLANNED"])
+values = next(m["values"] for m in s if m["process"] == "planner")
+assert values["robots"] >= 2, f"the planner served {values['robots']} robot(s)"
+print(f"[test-containers] the fleet's planner answered {values.get('requests_answered', 0.0):g} requests of "
+      f"{values['robots']:g} robots")
+EOF
+say "router, planner and two robots: arrived and healthy"
+fleet stop --timeout 20 >/dev/null 2>&1
+codes=$($DOCKER inspect --format '{{.State.ExitCode}}' "${fleet_ids[@]}" | sort -u)
+[ "$codes" = 0 ] || fail "the fleet's daemons stopped with exit codes $(echo "$codes" | tr '\n' ' ')"
+phase "fleet"
 say "PASSED"

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from pug_agent import draws
 from pug_agent.errors import InternalError
 
 
@@ -312,6 +313,9 @@ class Builtin:
     atoms: bool = False  # its code repeats an argument: arguments must be plain names or numbers
     helpers: Mapping[str, Callable[..., Any]] = field(default_factory=dict)
     doc: str = ""
+    # a random draw (pug_agent.draws): lowered with its site and its rule's arguments after the
+    # written arguments, allowed in a skill's :control and a process's :changes only, never folded
+    draw: bool = False
 
     def arity_text(self) -> str:
         if self.max_args == self.min_args:
@@ -339,6 +343,13 @@ def _fmax(a: float, b: float) -> float:
 
 
 _NUM, _BOOL, _ANY = Type.NUM, Type.BOOL, Type.ANY
+
+
+def _no_vector(name: str) -> Callable[..., Any]:
+    def refuse(*xs: Any) -> Any:
+        raise InternalError(f"'{name}' has no vector meaning: knowledge with draws runs on the scalar one")
+
+    return refuse
 
 
 def _b(name: str, lo: int, hi: int | None, arg: Type, result: Type, scalar: Callable[..., Value],
@@ -394,6 +405,12 @@ BUILTINS: Mapping[str, Builtin] = {
            helpers={"_log": math.log}, doc="natural log; fails unless positive"),
         _b("sign", 1, 1, _NUM, _NUM, sign, np.sign, _sign_code, _vcall("_np.sign"), absorbs="all",
            atoms=True),
+        _b("normal", 2, 2, _NUM, _NUM, draws.normal, _no_vector("normal"), _call("_normal"),
+           _call("_vnormal"), absorbs="none", helpers={"_normal": draws.normal}, draw=True,
+           doc="a normal draw of mean and standard deviation (its mean when not sampling)"),
+        _b("uniform", 2, 2, _NUM, _NUM, draws.uniform, _no_vector("uniform"), _call("_uniform"),
+           _call("_vuniform"), absorbs="none", helpers={"_uniform": draws.uniform}, draw=True,
+           doc="a uniform draw from lo (included) to hi (its middle when not sampling)"),
         _b("*dd", 3, 3, _NUM, _NUM, delta_distance, _vdd, _call("_dd"), _call("_vdd"), absorbs="all",
            helpers={"_dd": delta_distance, "_vdd": _vdd},
            doc="change of distance of a point at (distance, angle) when the agent moves forward"),

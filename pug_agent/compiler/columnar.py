@@ -51,6 +51,8 @@ class ColumnarBackend:
         self.unsupported = ""
         if any(s.recursive for s in program.strata):
             self.unsupported = "recursive concepts"
+        elif program.stochastic:  # a draw is keyed by its instance's names, which columns hold as codes
+            self.unsupported = "random draws (normal, uniform)"
         self.levels = [_groups([r for s in level for r in s.rules]) for level in _levels(program)]
         self.motive_groups = _groups(list(program.motives))
         self.process_groups = _groups(list(program.processes))

@@ -18,6 +18,7 @@ compute the same thing faster.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -191,6 +192,7 @@ class Rule:
     rate: int | None = None  # a skill's $mismatch-rate slot, when its :control uses it
     integral_limit: float = math.inf  # the bound of the integral (:integral-limit)
     achievement: bool = False
+    draws: int = 0  # its random draws (normal, uniform): a skill's in :control, a process's in :changes
     span: Span | None = field(default=None, compare=False, repr=False)
     source: object = field(default=None, compare=False, repr=False)  # the element it was lowered from
 
@@ -229,6 +231,11 @@ class Program:
     controls: Mapping[str, tuple[str, ...]]  # declared control attributes by entity type
     # declared limits (lo, hi) of the summed controls, by entity type and attribute
     limits: Mapping[str, Mapping[str, tuple[float, float]]] = field(default_factory=dict)
+
+    @functools.cached_property
+    def stochastic(self) -> bool:
+        """Some skill or process draws random numbers (pug_agent.draws)."""
+        return any(r.draws for r in (*self.skills.values(), *self.processes))
 
     def rules(self) -> Iterator[Rule]:
         for s in self.strata:

@@ -16,7 +16,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from pug_agent.compiler import ir
-from pug_agent.compiler.builtins import BUILTINS, EvaluationError, Type, is_number
+from pug_agent.compiler.builtins import BUILTINS, Builtin, EvaluationError, Type, is_number
 from pug_agent.errors import LanguageError, PugError, Span
 from pug_agent.language import expressions as syn
 from pug_agent.language.elements import Bind, Concept, IdPattern, Motive, Pattern, Process, Skill
@@ -49,6 +49,9 @@ class _Scope:
 class Lowering:
     def __init__(self) -> None:
         self.errors: list[PugError] = []
+        self.sites = 0  # random draws numbered in the program (pug_agent.draws)
+        self._keys: tuple[ir.Var, ...] | None = None  # the instance a draw here is made for; None: none here
+        self._drawn = 0  # draws of the rule being lowered
 
     def error(self, message: str, span: Span | None) -> None:
         self.errors.append(LanguageError(message, span))
@@ -89,7 +92,24 @@ class Lowering:
             kinds = {a.type is BOOL for a in args}
             if len(kinds) > 1:
                 self.error(f"'{fn.name}' compares truth values with other values", e.span)
+        if fn.draw:
+            return self.draw(fn, args, e.span)
         return fold(ir.Call(fn, args, e.span))
+
+    def draw(self, fn: Builtin, args: tuple[ir.Expr, ...], span: Span | None) -> ir.Expr:
+        """A random draw: its written arguments, then its site and the instance it is drawn for
+        (the rule's arguments); never folded, as it is not a function of its arguments alone."""
+        if self._keys is None:
+            self.error(
+                f"'{fn.name}' draws a random number: it may stand in a skill's :control and a process's "
+                ":changes only",
+                span,
+            )
+            return ir.Const(0.0, NUM, span)
+        site = ir.Const(float(self.sites), NUM, span)
+        self.sites += 1
+        self._drawn += 1
+        return ir.Call(fn, (*args, site, *self._keys), span)
 
     def cond(self, e: syn.Cond, scope: _Scope) -> ir.Expr:
         clauses: list[tuple[ir.Expr, ir.Expr]] = []
@@ -230,10 +250,17 @@ class Lowering:
                 terms.append(ir.Const(t.name, NAME, t.span))
         return ir.IdSpec(tuple(terms), p.compound)
 
-    def output(self, p: Pattern, scope: _Scope, want: Type, what: str) -> ir.Output:
+    def output(
+        self, p: Pattern, scope: _Scope, want: Type, what: str, keys: tuple[ir.Var, ...] | None = None
+    ) -> ir.Output:
+        """``keys``: where draws may stand, the instance they are made for (the rule's arguments)."""
         # the form builder requires an id and has reported its absence; lowering goes on to find more
         ident = ir.IdSpec((), False) if p.id is None else self.id_spec(p.id, scope)
-        attrs = tuple((name, self.root(e, scope, want, f"{what} ^{name}")) for name, e in p.attrs)
+        self._keys = keys
+        try:
+            attrs = tuple((name, self.root(e, scope, want, f"{what} ^{name}")) for name, e in p.attrs)
+        finally:
+            self._keys = None
         return ir.Output(p.type, ident, attrs, p.span)
 
     # ------------------------------------------------------------------ rules
@@ -265,7 +292,9 @@ class Lowering:
         mismatch = scope.add(syn.MISMATCH, NUM)
         integral = scope.add(syn.INTEGRAL, NUM) if s.uses(syn.INTEGRAL) else None
         rate = scope.add(syn.RATE, NUM) if s.uses(syn.RATE) else None
-        outputs = tuple(self.output(p, scope, NUM, "the control") for p in s.control)
+        keys = tuple(ir.Var(slot, scope.names[slot], NAME) for slot in args)
+        self._drawn = 0
+        outputs = tuple(self.output(p, scope, NUM, "the control", keys) for p in s.control)
         # the form builder requires the target's id and has reported its absence
         ident = ir.IdSpec((), False) if s.target.id is None else self.id_spec(s.target.id, scope)
         target = ir.Output(s.target.type, ident, (), s.target.span)
@@ -273,7 +302,7 @@ class Lowering:
             ir.Kind.SKILL, s.name, index, tuple(scope.names), tuple(scope.types), join,
             outputs=outputs, target=target, args=args, mismatch=mismatch, integral=integral, rate=rate,
             integral_limit=s.integral_limit if s.integral_limit is not None else math.inf,
-            span=s.span, source=s,
+            draws=self._drawn, span=s.span, source=s,
         )  # fmt: skip
 
     def process(self, p: Process, index: int) -> ir.Rule:
@@ -282,11 +311,13 @@ class Lowering:
         for a in p.args:
             if a.name not in scope.index:
                 self.error(f"process argument {a.name} is not matched by any element", a.span)
-        outputs = tuple(self.output(c, scope, NUM, "the change") for c in p.changes)
         args = tuple(scope.index[a.name] for a in p.args if a.name in scope.index)
+        keys = tuple(scope.var(scope.names[slot], None) for slot in args)
+        self._drawn = 0
+        outputs = tuple(self.output(c, scope, NUM, "the change", keys) for c in p.changes)
         return ir.Rule(
             ir.Kind.PROCESS, p.name, index, tuple(scope.names), tuple(scope.types), join,
-            outputs=outputs, args=args, span=p.span, source=p,
+            outputs=outputs, args=args, draws=self._drawn, span=p.span, source=p,
         )  # fmt: skip
 
 

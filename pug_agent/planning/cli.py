@@ -20,6 +20,7 @@ from typing import Any
 from pug_agent.cli import dump_json
 from pug_agent.errors import PugError
 from pug_agent.planning.motion import MotionParams
+from pug_agent.planning.rollout import RISKS, Sampling
 from pug_agent.planning.task import TaskParams
 
 Json = dict[str, Any]
@@ -77,6 +78,26 @@ def _common(p: argparse.ArgumentParser) -> None:
         "--interpreter",
         action="store_true",
         help="simulate one plan after another on the scalar backend, never in batches on the columnar one",
+    )
+    s = d.sampling
+    r = p.add_argument_group("knowledge that draws (normal, uniform): docs/semantics.md")
+    r.add_argument(
+        "--samples",
+        type=int,
+        default=s.samples,
+        metavar="K",
+        help=f"sampled simulations per candidate ({s.samples})",
+    )
+    r.add_argument("--seed", type=int, default=s.seed, metavar="N", help=f"the samples' seed ({s.seed})")
+    r.add_argument(
+        "--risk", choices=RISKS, default=s.risk, help=f"a candidate's score over its samples ({s.risk})"
+    )
+    r.add_argument(
+        "--tail",
+        type=float,
+        default=s.tail,
+        metavar="F",
+        help=f"the worst fraction cvar averages ({s.tail:g})",
     )
 
 
@@ -180,6 +201,7 @@ def _motion_params(args: argparse.Namespace) -> MotionParams:
             if args.seconds is not None and not getattr(args, "task", False)
             else d.seconds,
             max_steps=args.max_steps if args.max_steps is not None else d.max_steps,
+            sampling=Sampling(args.samples, args.seed, args.risk, args.tail),
         )
     except ValueError as exc:
         raise PugError(f"bad planning parameter: {exc}") from exc

@@ -33,6 +33,7 @@ knows any domain.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 
@@ -42,7 +43,16 @@ from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.pid import Memory
-from pug_agent.planning.rollout import BatchEvaluator, Budget, Evaluator, InterpreterEvaluator, Plan, Rollout
+from pug_agent.planning.rollout import (
+    BatchEvaluator,
+    Budget,
+    Evaluator,
+    InterpreterEvaluator,
+    Plan,
+    Rollout,
+    Sampling,
+    sampled_rollouts,
+)
 from pug_agent.planning.trace import Candidate, Trace, show_key, show_plan
 from pug_agent.simulation import outstanding
 from pug_agent.skills import Intention, intentions_for
@@ -65,6 +75,8 @@ class MotionParams:
     seconds: float = 2.0  # wall-clock budget
     max_steps: int = 500_000  # simulated-step budget
     give_up: bool = True  # stop simulating a repair as soon as it can no longer be effective
+    # for knowledge that draws random numbers: how often a candidate is simulated, and its score
+    sampling: Sampling = field(default_factory=Sampling)
 
     def __post_init__(self) -> None:
         for name in ("horizon", "max_rounds", "max_intentions", "max_candidates", "max_steps"):
@@ -157,9 +169,10 @@ def plan_motion(
     def run(
         plans: Sequence[Plan], give_up: Sequence[tuple[InstanceKey, float] | None] | None = None
     ) -> list[Rollout]:
-        return evaluator.rollouts(
-            percepts, ledger, plans, params.horizon, until, budget, params.dt, give_up, memory=memory
-        )
+        return sampled_rollouts(
+            evaluator, params.sampling, percepts, ledger, plans, params.horizon, until, budget, params.dt,
+            give_up, memory,
+        )  # fmt: skip
 
     # 1. seeds
     seeds: list[tuple[Plan, InstanceKey | None]] = []
@@ -304,17 +317,9 @@ def _pruned(ro: Rollout) -> Rollout:
     plan = tuple(i for i in ro.plan if i in ro.applicable)
     if plan == ro.plan:
         return ro
-    return Rollout(
-        plan,
-        ro.utility,
-        ro.steps,
-        ro.negative,
-        ro.pending,
-        ro.applicable,
-        ro.final_percepts,
-        ro.final_ledger,
-        ro.stopped,
-    )
+    # (a draw is keyed by its own instance: the others' draws are the same without them too)
+    memory = {i: t for i, t in ro.final_memory.items() if i in plan}
+    return dataclasses.replace(ro, plan=plan, final_memory=memory)
 
 
 def motion_planner(percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger) -> list[Intention]:

@@ -13,6 +13,7 @@ the first for knowledge the columnar backend does not run.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
@@ -29,7 +30,7 @@ from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.pid import Memory
-from pug_agent.simulation import simulate
+from pug_agent.simulation import Trajectory, simulate
 from pug_agent.skills import Intention
 
 Plan = tuple[Intention, ...]
@@ -47,6 +48,9 @@ class Rollout:
     final_ledger: Ledger
     stopped: str
     final_memory: Memory = field(default_factory=dict)  # what PID skills' intentions carry on
+    # knowledge that draws: the utility of each sampled simulation (``utility`` is their risk
+    # measure, the rest is the nominal simulation's; see sampled_rollouts)
+    samples: tuple[float, ...] = ()
 
     def score(self) -> tuple[float, int]:
         """Higher is better: utility first, then fewer steps."""
@@ -106,6 +110,107 @@ class Evaluator(Protocol):
         ...
 
 
+RISKS = ("expected", "cvar")
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """How a candidate is scored when the knowledge draws random numbers (:mod:`pug_agent.draws`):
+    simulated ``samples`` times (samples 0 to K-1 of ``seed``), besides once with nominal draws, and
+    scored by the ``risk`` measure of the sampled utilities: ``expected``, their mean, or ``cvar``,
+    the mean of the worst ``tail`` of them (at least one)."""
+
+    samples: int = 16
+    seed: int = 0
+    risk: str = "expected"
+    tail: float = 0.1
+
+    def __post_init__(self) -> None:
+        if self.samples < 1:
+            raise ValueError(f"samples must be at least 1, got {self.samples}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**64:
+            raise ValueError(f"seed must be an integer from 0 to 2**64-1, got {self.seed!r}")
+        if self.risk not in RISKS:
+            raise ValueError(f"risk is one of {', '.join(RISKS)}, got {self.risk!r}")
+        if not 0.0 < self.tail <= 1.0:
+            raise ValueError(f"tail must be within (0, 1], got {self.tail}")
+
+    def score(self, utilities: Sequence[float]) -> float:
+        """The risk measure of sampled utilities."""
+        if self.risk == "expected":
+            return sum(utilities) / len(utilities)
+        worst = sorted(utilities)[: max(1, math.ceil(self.tail * len(utilities) - 1e-9))]
+        return sum(worst) / len(worst)
+
+
+def sampled_rollouts(
+    evaluator: Evaluator,
+    sampling: Sampling,
+    percepts: Sequence[Entity],
+    ledger: Ledger,
+    plans: Sequence[Plan],
+    horizon: int,
+    until: Collection[InstanceKey] | None,
+    budget: Budget,
+    dt: float = 1.0,
+    give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
+    memory: Memory | None = None,
+) -> list[Rollout]:
+    """``evaluator.rollouts`` for knowledge without draws.  For knowledge that draws, each plan is
+    simulated with nominal draws (its path: final percepts, pending goals, the steps) and
+    ``sampling.samples`` times sampled; its utility is the samples' risk measure, and its negative
+    utilities per instance are the samples' mean (so that repairs aim at what the samples meet,
+    a near miss the nominal path only grazes).  Nothing gives up early: a truncated sample would
+    bias the measure."""
+    interp = evaluator.interpreter
+    if not interp.program.stochastic:
+        return evaluator.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up, memory=memory)
+    nominal = evaluator.rollouts(percepts, ledger, plans, horizon, until, budget, dt, None, memory=memory)
+    for ro in nominal:
+        runs = []
+        for k in range(sampling.samples):
+            t = simulate(
+                interp, percepts, ro.plan, horizon, ledger,
+                until=until, dt=dt, memory=memory, seed=sampling.seed, sample=k,
+            )  # fmt: skip
+            runs.append(summary(ro.plan, t, budget))
+        negative: dict[InstanceKey, tuple[int, float]] = {}
+        for r in runs:
+            for key, (first, total) in r.negative.items():
+                was_first, was_total = negative.get(key, (first, 0.0))
+                negative[key] = (min(first, was_first), was_total + total / len(runs))
+        ro.samples = tuple(r.utility for r in runs)
+        ro.utility = sampling.score(ro.samples)
+        ro.negative = negative
+    return nominal
+
+
+def summary(plan: Plan, t: Trajectory, budget: Budget) -> Rollout:
+    """A simulated plan as a rollout (its steps counted in ``budget``)."""
+    negative: dict[InstanceKey, tuple[int, float]] = {}
+    for s in t.steps:
+        for key, u in s.utilities.items():
+            if u < 0.0:
+                first, tot = negative.get(key, (s.index, 0.0))
+                negative[key] = (first, tot + u)
+    last = t.steps[-1].result if t.steps else None
+    pending = {e.key for e in last.utilities.values() if e.pending_achievement} if last else set()
+    budget.steps += len(t.steps)
+    budget.sims += 1
+    return Rollout(
+        plan,
+        t.total_utility,
+        len(t.steps),
+        negative,
+        pending,
+        t.applicable(),
+        t.final_percepts,
+        t.final_ledger,
+        t.stopped,
+        t.final_memory,
+    )
+
+
 class InterpreterEvaluator:
     """Simulate each plan on the interpreter (its scalar backend), one after another."""
 
@@ -134,30 +239,7 @@ class InterpreterEvaluator:
                 self.interpreter, percepts, plan, horizon, ledger,
                 until=until, dt=dt, give_up=cut, memory=memory,
             )  # fmt: skip
-            negative: dict[InstanceKey, tuple[int, float]] = {}
-            for s in t.steps:
-                for key, u in s.utilities.items():
-                    if u < 0.0:
-                        first, tot = negative.get(key, (s.index, 0.0))
-                        negative[key] = (first, tot + u)
-            last = t.steps[-1].result if t.steps else None
-            pending = {e.key for e in last.utilities.values() if e.pending_achievement} if last else set()
-            out.append(
-                Rollout(
-                    plan,
-                    t.total_utility,
-                    len(t.steps),
-                    negative,
-                    pending,
-                    t.applicable(),
-                    t.final_percepts,
-                    t.final_ledger,
-                    t.stopped,
-                    t.final_memory,
-                )
-            )
-            budget.steps += len(t.steps)
-            budget.sims += 1
+            out.append(summary(plan, t, budget))
         return out
 
 
