@@ -21,6 +21,8 @@ from pug_agent.planning.motion import MotionParams, plan_motion
 from pug_agent.planning.rollout import Budget, InterpreterEvaluator, Sampling, sampled_rollouts
 from pug_agent.skills import Intention
 
+from .schema_util import validate
+
 DRIFT = Path(__file__).parent / "fixtures" / "knowledge" / "drift"
 RETURN = Intention("return", ("C1",))
 
@@ -199,6 +201,16 @@ def test_pug_simulate_and_pug_plan_sample_with_a_seed(
     worst = planned("--samples", "8", "--seed", "3", "--risk", "cvar", "--tail", "0.25")
     assert expected["intentions"] == worst["intentions"] == [{"skill": "return", "args": ["C1"]}]
     assert float(worst["utility"]) < float(expected["utility"])  # type: ignore[arg-type]  # a number in the JSON
+    explained = planned("--samples", "8", "--seed", "3", "--explain")
+    validate(explained, "cli/plan.json")
+    (seed_round, *_) = explained["trace"]["rounds"]  # type: ignore[index]  # the trace's JSON
+    chosen = seed_round["candidates"][seed_round["chosen"]]
+    assert chosen["samples"]["risk"] == "expected" and len(chosen["samples"]["utilities"]) == 8
+    assert chosen["utility"] == pytest.approx(statistics.fmean(chosen["samples"]["utilities"]))
+    main(["plan", str(DRIFT), "--percepts", str(scene), "--horizon", "30", "--samples", "8", "--risk", "cvar",
+          "--explain"])  # fmt: skip
+    text = capsys.readouterr().out
+    assert "utility: mean of the worst 10% of 8 samples; they range" in text
     with pytest.raises(SystemExit) as info:
         main(["plan", str(DRIFT), "--percepts", str(scene), "--risk", "worst"])
     assert info.value.code == 2 and "invalid choice: 'worst'" in capsys.readouterr().err

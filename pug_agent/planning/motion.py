@@ -192,7 +192,10 @@ def plan_motion(
     rnd = trace.round("seed")
     results = run([s for s, _ in seeds])
     for (plan, about), ro in zip(seeds, results, strict=True):
-        rnd.candidates.append(Candidate(plan, None, "goal", about, None, ro.utility, ro.steps))
+        sampled = params.sampling.explain(ro)
+        rnd.candidates.append(
+            Candidate(plan, None, "goal", about, None, ro.utility, ro.steps, sampled=sampled)
+        )
     best_i = max(range(len(results)), key=lambda n: results[n].score())
     current = _pruned(results[best_i])
     best = current
@@ -261,7 +264,18 @@ def plan_motion(
             if ro.stopped == "gave up":
                 note = f"stopped at step {ro.steps}: no less negative than the current plan"
             rnd.candidates.append(
-                Candidate(ro.plan, i, purpose, key, first_step, ro.utility, ro.steps, effective, note)
+                Candidate(
+                    ro.plan,
+                    i,
+                    purpose,
+                    key,
+                    first_step,
+                    ro.utility,
+                    ro.steps,
+                    effective,
+                    note,
+                    params.sampling.explain(ro),
+                )
             )
             rank = (removed, ro.score())  # eliminating beats merely reducing, then utility
             if effective and (pick is None or rank > pick_rank):

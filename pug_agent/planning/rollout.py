@@ -30,6 +30,7 @@ from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.pid import Memory
+from pug_agent.planning.trace import Sampled
 from pug_agent.simulation import Trajectory, simulate
 from pug_agent.skills import Intention
 
@@ -51,6 +52,7 @@ class Rollout:
     # knowledge that draws: the utility of each sampled simulation (``utility`` is their risk
     # measure, the rest is the nominal simulation's; see sampled_rollouts)
     samples: tuple[float, ...] = ()
+    nominal: float = 0.0  # with samples: the nominal simulation's utility
 
     def score(self) -> tuple[float, int]:
         """Higher is better: utility first, then fewer steps."""
@@ -135,6 +137,12 @@ class Sampling:
         if not 0.0 < self.tail <= 1.0:
             raise ValueError(f"tail must be within (0, 1], got {self.tail}")
 
+    def explain(self, ro: Rollout) -> Sampled | None:
+        """What a rollout's utility measures, for the planning trace (None: it was not sampled)."""
+        if not ro.samples:
+            return None
+        return Sampled(ro.samples, self.risk, self.tail, ro.nominal)
+
     def score(self, utilities: Sequence[float]) -> float:
         """The risk measure of sampled utilities."""
         if self.risk == "expected":
@@ -180,6 +188,7 @@ def sampled_rollouts(
                 was_first, was_total = negative.get(key, (first, 0.0))
                 negative[key] = (min(first, was_first), was_total + total / len(runs))
         ro.samples = tuple(r.utility for r in runs)
+        ro.nominal = ro.utility
         ro.utility = sampling.score(ro.samples)
         ro.negative = negative
     return nominal

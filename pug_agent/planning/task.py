@@ -220,6 +220,7 @@ def plan_task(
                     ("goal paid" if achieved else "goal not paid")
                     + f"; motion planning: {mp.candidates_considered} candidates in {mp.rounds} repair"
                     + f" round(s), {mp.halted}",
+                    params.motion.sampling.explain(ro),
                 )
             )
             if mp.intentions:

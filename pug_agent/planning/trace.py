@@ -46,9 +46,10 @@ class Candidate:
     steps: int
     effective: bool = True  # for a repair: did the instance's negative utility shrink?
     note: str = ""
+    sampled: Sampled | None = None  # knowledge that draws: what its utility is the measure of
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "intentions": [intention_json(i) for i in self.plan],
             "added": None if self.added is None else intention_json(self.added),
             "purpose": self.purpose,
@@ -58,6 +59,36 @@ class Candidate:
             "steps": self.steps,
             "effective": self.effective,
             "note": self.note,
+        }
+        if self.sampled is not None:
+            out["samples"] = self.sampled.to_json()
+        return out
+
+
+@dataclass(frozen=True)
+class Sampled:
+    """A candidate of knowledge that draws: the utility of each of its sampled simulations, the risk
+    measure its score is (``expected``, or ``cvar`` of the worst ``tail``) and its nominal utility."""
+
+    utilities: tuple[float, ...]
+    risk: str
+    tail: float
+    nominal: float
+
+    def describe(self) -> str:
+        u = self.utilities
+        measure = "mean" if self.risk == "expected" else f"mean of the worst {self.tail:.0%}"
+        return (
+            f"{measure} of {len(u)} samples; they range {min(u):+.2f} to {max(u):+.2f}, "
+            f"mean {sum(u) / len(u):+.2f}; nominal {self.nominal:+.2f}"
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "risk": self.risk,
+            "tail": self.tail,
+            "nominal": self.nominal,
+            "utilities": list(self.utilities),
         }
 
 
@@ -127,6 +158,8 @@ class Trace:
                 tail = "" if c.effective else "  [did not help]"
                 note = f"  ({c.note})" if c.note else ""
                 out.append(f" {mark} {what} {why}: utility {c.utility:+.2f} in {c.steps} steps{tail}{note}")
+                if c.sampled is not None:
+                    out.append(f"       utility: {c.sampled.describe()}")
             if r.decision:
                 out.append(f"   => {r.decision}")
         for text in self.notes:
