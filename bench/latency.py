@@ -371,6 +371,9 @@ JITTER_CONFIGS: list[tuple[str, list[str], float]] = [  # what the agent runs, p
     ("goal planner, --control-nice 0", ["--planner", "goals", "--control-nice", "0"], 50.0),
     ("motion 1 Hz, planner process", [], 50.0),
     ("motion 5 Hz, planner process", ["--motion-rate", "5"], 50.0),
+    ("same, --switch-interval 0.2", ["--motion-rate", "5", "--switch-interval", "0.2"], 50.0),
+    ("same, --control-realtime 10", ["--motion-rate", "5", "--control-realtime", "10"], 50.0),
+    ("same, both", ["--motion-rate", "5", "--switch-interval", "0.2", "--control-realtime", "10"], 50.0),
     ("motion 5 Hz, agent's threads", ["--motion-rate", "5", "--planning", "threads"], 50.0),
 ]
 

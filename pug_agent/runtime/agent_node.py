@@ -59,7 +59,7 @@ from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
 from pug_agent.runtime.collector import Collector
 from pug_agent.runtime.confirm import DEFAULT_CYCLES
-from pug_agent.runtime.control_clock import DEFAULT_NICE, ControlClock, raise_priority
+from pug_agent.runtime.control_clock import DEFAULT_NICE, ControlClock, raise_priority, realtime_priority
 from pug_agent.runtime.levels.execution import Tolerance, parse_noise, parse_tolerance, tolerances
 from pug_agent.runtime.levels.motion import Planner
 from pug_agent.runtime.levels.task import TaskPlanner
@@ -99,6 +99,7 @@ ON_DEMAND_PERIOD = 3600.0  # an on-demand loop's "period": it runs when woken
 # the planners have budgets of a few seconds; the control loops take milliseconds
 STALL_AFTER = {"belief": 5.0, "state": 5.0, "control": 5.0, "monitor": 5.0, "motion": 60.0, "task": 60.0}
 WATCH_INTERVAL = 0.5  # seconds between looks at the knowledge files with --watch
+DEFAULT_SWITCH_MS = 1.0  # sys.setswitchinterval of the daemon, in ms (docs/runtime.md, "Jitter")
 RELOAD_REPLY_TIMEOUT = 30.0  # what `pug reload` waits for the agent's answer
 LOCKSTEP_MAILBOX = 256  # payloads kept unread in lockstep (beyond that the oldest go, counted)
 PLANNER_CHECK = 0.5  # seconds between two looks at the planner process
@@ -204,11 +205,13 @@ class AgentNode:
         link: PlannerLink | None = None,
         collector: Collector | None = None,
         control_nice: int = DEFAULT_NICE,
+        control_realtime: int = 0,
     ) -> None:
         """``link``: the planner service the planning levels ask (None: in-process planners);
         ``collector``: the process's collector, settled at start and after each reload (a daemon's
         choice; None leaves it alone); ``control_nice``: the control clock thread's nice value, where
-        the process may set it (0 leaves it)."""
+        the process may set it (0 leaves it); ``control_realtime`` 1 to 99: that thread under
+        SCHED_FIFO at this priority instead (0: not)."""
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.order import Order
         from pug_agent.transport.topics import Topics
@@ -262,7 +265,13 @@ class AgentNode:
         self.tracer = Tracer(self.out, trace_period)
         self.collector = collector
         self.control_nice = control_nice
+        if not 0 <= control_realtime <= 99:
+            raise ValueError(
+                f"control_realtime must be a priority from 1 to 99 (0: none), got {control_realtime}"
+            )
+        self.control_realtime = control_realtime
         self.control_thread_nice = math.nan  # the control clock thread's nice value, once it runs
+        self.control_thread_realtime = 0  # its SCHED_FIFO priority, once it runs (0: not)
         # every control goes out through the control clock, which sends the newest again on time
         self.controls = ControlClock(
             self.out.control, self.clock.now, stale_after, lambda text: self._say("state-late", text, {})
@@ -692,7 +701,8 @@ class AgentNode:
 
     def _control_thread(self) -> None:
         """The control clock's loop, at a raised priority where the process may raise it."""
-        self.control_thread_nice, done = raise_priority(self.control_nice)
+        self.control_thread_nice, done = raise_priority(self.control_nice, self.control_realtime)
+        self.control_thread_realtime = realtime_priority()
         log.info("control clock thread %d: priority %s", threading.get_native_id(), done)
         self.loops["control"].run()
 
@@ -781,6 +791,11 @@ class AgentNode:
             **self.controls.values(),
             "held_controls": float(self.lockstep.held if self.lockstep is not None else self.controls.held),
             **({"control_nice": self.control_thread_nice} if math.isfinite(self.control_thread_nice) else {}),
+            **(
+                {"control_realtime": float(self.control_thread_realtime)}
+                if self.control_thread_realtime
+                else {}
+            ),
             **(self.collector.values() if self.collector is not None else {}),
             **(self.link.values() if self.link is not None else {"planner_state": "in-process"}),
         }
@@ -901,6 +916,22 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
         f"({DEFAULT_NICE}; Linux, where the process may: root or CAP_SYS_NICE; 0 leaves it)",
     )
     p.add_argument(
+        "--control-realtime",
+        type=int,
+        default=0,
+        metavar="PRIO",
+        help="run the control clock's thread under the real-time policy SCHED_FIFO at PRIO (1-99) instead "
+        'of --control-nice (0: not; Linux, root or CAP_SYS_NICE; docs/runtime.md, "Jitter")',
+    )
+    p.add_argument(
+        "--switch-interval",
+        type=float,
+        default=DEFAULT_SWITCH_MS,
+        metavar="MS",
+        help="how long a thread may hold the interpreter lock while another waits for it, in ms "
+        f"({DEFAULT_SWITCH_MS:g}; Python's own is 5): shorter, the control clock waits less",
+    )
+    p.add_argument(
         "--gc-as-is",
         action="store_true",
         help="leave Python's garbage collector as it is (default: collect once and freeze what is loaded, "
@@ -956,6 +987,12 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
         checked = tolerances(limits, dict(parse_noise(n) for n in args.sensor_noise))
         if not -20 <= args.control_nice <= 19:
             raise ValueError(f"--control-nice must be a nice value from -20 to 19, got {args.control_nice}")
+        if not 0 <= args.control_realtime <= 99:
+            raise ValueError(
+                f"--control-realtime must be a priority from 1 to 99 (0: none), got {args.control_realtime}"
+            )
+        if not (math.isfinite(args.switch_interval) and 0.05 <= args.switch_interval <= 100.0):
+            raise ValueError(f"--switch-interval must be from 0.05 to 100 ms, got {args.switch_interval}")
         if args.confirm < 1:
             raise ValueError(f"--confirm must be at least 1, got {args.confirm}")
         if args.planner_at is not None:
@@ -966,8 +1003,8 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 )
     except ValueError as exc:
         raise PugError(str(exc)) from None
-    # a CPU-bound planner thread hands the GIL back sooner (default 5 ms): the control loop waits less
-    sys.setswitchinterval(0.001)
+    # a CPU-bound thread hands the GIL back sooner (Python's default 5 ms): the control clock waits less
+    sys.setswitchinterval(args.switch_interval / 1000.0)
     with open_session(conf) as session:
         link = planner_link(args, paths, session, conf)
         try:
@@ -991,6 +1028,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 link=link,
                 collector=Collector(freeze=not args.gc_as_is),
                 control_nice=args.control_nice,
+                control_realtime=args.control_realtime,
             )
         except ValueError as exc:
             if link is not None:

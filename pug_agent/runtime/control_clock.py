@@ -115,19 +115,37 @@ class ControlClock:
         return {"controls_computed": float(self.computed), "late_controls": float(self.late)}
 
 
-def raise_priority(nice: int) -> tuple[float, str]:
+def raise_priority(nice: int, realtime: int = 0) -> tuple[float, str]:
     """Give the calling thread the nice value ``nice`` (Linux, where each thread has its own) when the
-    process may: the thread's nice value then (NaN where it cannot be read), and what was done, in
-    words.  A process without the right (not root, no CAP_SYS_NICE) keeps its own priority: never an
-    error."""
+    process may, or with ``realtime`` 1 to 99 the real-time policy SCHED_FIFO at that priority: the
+    thread's nice value then (NaN where it cannot be read), and what was done, in words.  A process
+    without the right (not root, no CAP_SYS_NICE) keeps its own priority: never an error.  (A
+    SCHED_FIFO thread runs before every ordinary one whenever it is ready: the control clock sleeps
+    between its deadlines, so it takes little; the interpreter lock it still waits for.)"""
     if not sys.platform.startswith("linux"):
         return math.nan, f"left as it is: a thread's own priority is Linux's ({sys.platform})"
     tid = threading.get_native_id()
     done = "left as it is"
-    if nice != 0:
+    if realtime > 0:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(realtime))
+            done = f"SCHED_FIFO {realtime}"
+        except OSError as exc:  # EPERM without the right
+            done = f"left as it is: SCHED_FIFO {realtime} refused ({exc.strerror})"
+    elif nice != 0:
         try:
             os.setpriority(os.PRIO_PROCESS, tid, nice)
             done = f"nice {nice}"
         except OSError as exc:  # EACCES/EPERM without the right: the thread runs at the process's priority
             done = f"left as it is: nice {nice} refused ({exc.strerror})"
     return float(os.getpriority(os.PRIO_PROCESS, tid)), done
+
+
+def realtime_priority() -> int:
+    """The calling thread's SCHED_FIFO priority (0: another policy; Linux)."""
+    if not sys.platform.startswith("linux"):
+        return 0
+    tid = threading.get_native_id()
+    if os.sched_getscheduler(tid) != os.SCHED_FIFO:
+        return 0
+    return int(os.sched_getparam(tid).sched_priority)

@@ -15,7 +15,7 @@ import zenoh
 from pug_agent.runtime.agent_node import AgentNode
 from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.collector import Collector
-from pug_agent.runtime.control_clock import HELD, LATE, ControlClock, raise_priority
+from pug_agent.runtime.control_clock import HELD, LATE, ControlClock, raise_priority, realtime_priority
 from pug_agent.runtime.loops import FakeClock
 from pug_agent.skills import Controls
 from pug_agent.transport.codec import ControlMsg, EventMsg
@@ -277,3 +277,27 @@ def test_the_control_thread_takes_its_own_priority() -> None:
     assert os.getpriority(os.PRIO_PROCESS, 0) != 5  # the thread's, not the process's
     nice, done = raise_priority(0)
     assert done == "left as it is" and nice == float(os.getpriority(os.PRIO_PROCESS, 0))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a thread's own policy is Linux's")
+def test_the_control_thread_may_take_the_real_time_policy_where_the_process_may() -> None:
+    got: list[tuple[str, int]] = []
+
+    def run() -> None:
+        _, done = raise_priority(-10, realtime=7)
+        got.append((done, realtime_priority()))
+
+    t = threading.Thread(target=run)
+    t.start()
+    t.join(10.0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))  # may this process at all?
+        allowed = True
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except OSError:
+        allowed = False
+    if allowed:
+        assert got == [("SCHED_FIFO 7", 7)]
+    else:
+        assert got[0][0].startswith("left as it is: SCHED_FIFO 7 refused") and got[0][1] == 0
+    assert realtime_priority() == 0  # the thread's policy, not the process's
