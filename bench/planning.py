@@ -9,7 +9,10 @@ Prints, in one run:
    side by side hand-written loops that integrate the same dynamics (a plain
    Python loop, and a numpy loop batched over the same number of candidates),
    all checked to give the same total utility before timing;
-3. how plan time grows with 1, 2, 4 and 8 obstacles along the way.
+3. how plan time grows with 1, 2, 4 and 8 obstacles along the way;
+4. repeated mental simulation with noise in the robot2d processes (a variant whose moves draw
+   ``normal`` errors): K sampled rollouts of the Figure 1 plan in one columnar batch against one
+   rollout, and against K on the scalar backend one after another; and the plan time with samples.
 
     python bench/planning.py [--quick] [--section N ...]
 """
@@ -286,14 +289,83 @@ def section3(interp: Interpreter, runs: int) -> None:
         )
 
 
+NOISE = (  # robot2d's processes with an error drawn on each move (per object, docs/semantics.md)
+    ("^distance (*dd ?d ?a ?m)", "^distance (+ (*dd ?d ?a ?m) (normal 0.0 0.004))"),
+    ("^angle    (*da ?d ?a ?m)", "^angle    (+ (*da ?d ?a ?m) (normal 0.0 0.3))"),
+)
+
+
+def noisy_robot2d(where: Path) -> Interpreter:
+    """The robot2d knowledge with noise in its move process, written under ``where``."""
+    import shutil
+
+    shutil.copytree(
+        ROOT / "knowledge" / "robot2d", where, dirs_exist_ok=True, ignore=shutil.ignore_patterns("scenes")
+    )
+    processes = where / "processes.lisp"
+    text = processes.read_text()
+    for old, new in NOISE:
+        assert old in text, old
+        text = text.replace(old, new)
+    processes.write_text(text)
+    return Interpreter(load(where))
+
+
+def section4(runs: int) -> None:
+    import tempfile
+
+    from pug_agent.planning.motion import MotionParams
+    from pug_agent.planning.rollout import Budget, Sampling, sampled_rollouts
+
+    print("\n== 4. repeated mental simulation, noise in the moves (the Figure 1 plan, to its goal)")
+    with tempfile.TemporaryDirectory() as tmp:
+        interp = noisy_robot2d(Path(tmp))
+        percepts = read_percepts(TABLE1)
+        plan = tuple(parse_intentions(PLAN))
+        batch = BatchEvaluator(interp)
+        scalar = InterpreterEvaluator(interp)
+
+        def one(ev: object, k: int) -> list[object]:
+            sampling = Sampling(samples=k, seed=1)
+            return sampled_rollouts(ev, sampling, percepts, Ledger(), [plan], 250, None, Budget(60, 10**8))  # type: ignore[arg-type]  # an evaluator
+
+        def nominal(ev: object) -> list[object]:
+            return ev.rollouts(percepts, Ledger(), [plan], 250, None, Budget(60, 10**8))  # type: ignore[attr-defined, no-any-return]  # an evaluator
+
+        base = best_of(lambda: nominal(batch), runs)
+        print(f"  {'what':<52} {'seconds':>9} {'vs one':>8}")
+        print(f"  {'one rollout, columnar (nominal)':<52} {base:>9.4f} {1.0:>7.1f}x")
+        for k in (8, 32):
+            t = best_of(lambda k=k: one(batch, k), runs)
+            print(f"  {f'one + {k} sampled, one columnar batch':<52} {t:>9.4f} {t / base:>7.1f}x")
+        t1 = best_of(lambda: nominal(scalar), runs)
+        t = best_of(lambda: one(scalar, 32), max(1, runs // 2))
+        print(f"  {'one rollout, scalar backend':<52} {t1:>9.4f} {t1 / base:>7.1f}x")
+        print(f"  {'one + 32 sampled, scalar backend one after another':<52} {t:>9.4f} {t / base:>7.1f}x")
+        (ro,) = one(batch, 32)
+        u = ro.samples  # type: ignore[attr-defined]
+        print(f"  (32 samples' utilities from {min(u):+.1f} to {max(u):+.1f}, mean {sum(u) / len(u):+.1f};"
+              f" nominal {ro.nominal:+.1f})")  # type: ignore[attr-defined]  # fmt: skip
+        for k in (1, 16):
+            params = MotionParams(sampling=Sampling(samples=k, seed=1))
+            t = best_of(lambda params=params: plan_motion(interp, percepts, params=params), max(1, runs // 2))
+            mp = plan_motion(interp, percepts, params=params)
+            print(f"  plan Figure 1 with {k:>2} sample(s): {t:.3f} s, utility {mp.utility:+.1f}, "
+                  f"{' '.join(str(i) for i in mp.intentions)}")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
     ap.add_argument(
-        "--section", type=int, action="append", choices=(1, 2, 3), help="run only this section (repeatable)"
+        "--section",
+        type=int,
+        action="append",
+        choices=(1, 2, 3, 4),
+        help="run only this section (repeatable)",
     )
     args = ap.parse_args(argv)
-    sections = set(args.section or (1, 2, 3))
+    sections = set(args.section or (1, 2, 3, 4))
     runs = 2 if args.quick else 5
     interp = Interpreter(load(ROOT / "knowledge" / "robot2d"))
     percepts = read_percepts(TABLE1)
@@ -303,6 +375,8 @@ def main(argv: list[str] | None = None) -> int:
         section2(interp, percepts, runs)
     if 3 in sections:
         section3(interp, runs)
+    if 4 in sections:
+        section4(runs)
     return 0
 
 

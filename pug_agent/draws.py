@@ -22,6 +22,11 @@ import functools
 import hashlib
 import math
 from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from pug_agent.errors import InternalError
 
 MASK = (1 << 64) - 1
 _GOLDEN = 0x9E3779B97F4A7C15
@@ -40,11 +45,21 @@ def mix(x: int) -> int:
 
 
 @functools.lru_cache(maxsize=65536)
-def instance_key(values: tuple[object, ...]) -> int:
-    """A 64-bit number for the values of a rule's arguments (names or numbers), the same on every
-    run (Python's own ``hash`` of a string changes from process to process)."""
-    text = "\x1f".join(v if isinstance(v, str) else f"#{float(v)!r}" for v in values)  # type: ignore[arg-type]  # a name or a number
+def value_key(value: object) -> int:
+    """A 64-bit number for a name or a number, the same on every run (Python's own ``hash`` of a
+    string changes from process to process)."""
+    text = value if isinstance(value, str) else f"#{float(value)!r}"  # type: ignore[arg-type]  # a number
     return int.from_bytes(hashlib.blake2b(text.encode("utf-8"), digest_size=8).digest(), "little")
+
+
+@functools.lru_cache(maxsize=65536)
+def instance_key(values: tuple[object, ...]) -> int:
+    """A 64-bit number for the values of a rule's arguments: each value's key mixed in, in order
+    (so that the columnar backend, which holds names as codes, makes it from a table of codes)."""
+    acc = 0
+    for v in values:
+        acc = mix(acc ^ value_key(v))
+    return acc
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,7 +93,65 @@ class Draws:
         return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
-CURRENT: contextvars.ContextVar[Draws | None] = contextvars.ContextVar("pug_draws", default=None)
+CURRENT: contextvars.ContextVar[Draws | BatchDraws | None] = contextvars.ContextVar("pug_draws", default=None)
+
+
+def _vmix(x: Any) -> Any:
+    """:func:`mix` over an array of uint64 (which wraps around as the masks do)."""
+    z = x + np.uint64(_GOLDEN)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(_M1)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(_M2)
+    return z ^ (z >> np.uint64(31))
+
+
+@dataclass(frozen=True)
+class BatchDraws:
+    """The draws of one step of a batch of rollouts: row ``b`` is sample ``samples[b]`` of ``seed``
+    at ``step`` (what :class:`Draws` is for one cycle)."""
+
+    seed: int
+    samples: Any  # uint64, one per row
+    step: int
+
+    def bases(self) -> Any:
+        s = np.array([mix(self.seed)], dtype=np.uint64)
+        return _vmix(_vmix(s ^ self.samples.astype(np.uint64)) ^ np.uint64(self.step))[:, None]
+
+
+# The key of each code of the columnar backend's vocabulary (:func:`value_key`), while it runs a
+# step: set with the draws (``Grounding.key_table``).
+KEYS: contextvars.ContextVar[Any] = contextvars.ContextVar("pug_draw_keys", default=None)
+
+
+def _vbits(site: float, codes: tuple[Any, ...]) -> Any:
+    d = CURRENT.get()
+    assert d is not None
+    base = d.bases() if isinstance(d, BatchDraws) else np.array([d.base], dtype=np.uint64)
+    table = KEYS.get()
+    key: Any = np.zeros((), dtype=np.uint64)
+    for c in codes:
+        if table is None:
+            raise InternalError("a columnar draw without the vocabulary's keys")
+        key = _vmix(key ^ table[np.asarray(c).astype(np.int64)])
+    return _vmix(_vmix(base ^ np.uint64(int(site))) ^ key)
+
+
+def vnormal(mean: Any, sd: Any, site: float, *codes: Any) -> Any:
+    """:func:`normal` over arrays: the instance's names as codes of the columnar vocabulary."""
+    if CURRENT.get() is None:
+        return mean + sd * 0.0
+    x = _vbits(site, codes)
+    u1 = ((x >> np.uint64(11)) + np.uint64(1)).astype(np.float64) * _UNIT
+    u2 = (_vmix(x ^ np.uint64(_SECOND)) >> np.uint64(11)).astype(np.float64) * _UNIT
+    return mean + sd * (np.sqrt(-2.0 * np.log(u1)) * np.cos(2.0 * math.pi * u2))
+
+
+def vuniform(lo: Any, hi: Any, site: float, *codes: Any) -> Any:
+    """:func:`uniform` over arrays."""
+    if CURRENT.get() is None:
+        return lo + (hi - lo) * 0.5
+    x = _vbits(site, codes)
+    return lo + (hi - lo) * ((x >> np.uint64(11)).astype(np.float64) * _UNIT)
 
 
 def normal(mean: float, sd: float, site: float, *key: object) -> float:
@@ -86,6 +159,7 @@ def normal(mean: float, sd: float, site: float, *key: object) -> float:
     d = CURRENT.get()
     if d is None:
         return mean + sd * 0.0  # (a name raises, as in arithmetic)
+    assert isinstance(d, Draws)  # (a batch's draws are the columnar backend's)
     return mean + sd * d.normal(int(site), key)
 
 
@@ -94,4 +168,5 @@ def uniform(lo: float, hi: float, site: float, *key: object) -> float:
     d = CURRENT.get()
     if d is None:
         return lo + (hi - lo) * 0.5
+    assert isinstance(d, Draws)
     return lo + (hi - lo) * d.uniform(int(site), key)

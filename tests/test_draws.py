@@ -47,7 +47,7 @@ def variant(tmp_path: Path, *swaps: tuple[str, str]) -> Interpreter:
 
 
 def test_a_draw_is_nominal_unless_the_cycle_samples(interp: Interpreter) -> None:
-    assert interp.program.stochastic and interp.columnar.unsupported
+    assert interp.program.stochastic
     r = interp.cycle([cart(2.0)], [RETURN])
     assert r.controls[("cart", "C1")]["push"] == -2.0  # uniform -0.2..0.2: its middle
     assert r.changes[("cart", "C1")]["pos"] == pytest.approx(-2.0 + 1.0)  # normal 1.0 0.5: its mean
@@ -98,11 +98,32 @@ def test_the_reference_semantics_and_the_scalar_backend_draw_alike(interp: Inter
         got = interp.cycle(scene, [RETURN], draws=d)
         assert got.controls == want.controls and got.changes == want.changes
         assert got.next_percepts == want.next_percepts
+
+
+def test_the_columnar_backend_draws_the_scalar_backend_s_numbers(interp: Interpreter) -> None:
     columnar = Interpreter(interp.kb, backend="columnar")
-    assert (
-        columnar.cycle(scenes[0], [RETURN], draws=Draws(9)).changes
-        == interp.cycle(scenes[0], [RETURN], draws=Draws(9)).changes
-    )  # the columnar backend leaves knowledge that draws to the scalar one
+    scene = [cart(0.5), cart(-1.0, "C2", 0.3), cart(2.0, "C3")]
+    both = [RETURN, Intention("return", ("C2",))]
+    for d in (None, Draws(9), Draws(9, 4, 7)):
+        want = interp.cycle(scene, both, draws=d)
+        got = columnar.cycle(scene, both, draws=d)
+        assert not columnar.unsupported
+        assert got.controls == want.controls and got.changes == want.changes  # to the bit
+
+
+def test_sampled_rollouts_in_a_columnar_batch_are_the_scalar_ones(interp: Interpreter) -> None:
+    from pug_agent.planning.rollout import BatchEvaluator
+
+    plans = [(RETURN,), ()]
+    sampling = Sampling(samples=6, seed=8)
+    args = ([cart(3.0), cart(-2.0, "C2")], Ledger(), plans, 20, None)
+    one_by_one = sampled_rollouts(InterpreterEvaluator(interp), sampling, *args, Budget(60, 10**7))
+    batch = BatchEvaluator(interp)
+    together = sampled_rollouts(batch, sampling, *args, Budget(60, 10**7))
+    assert not batch.fallbacks
+    for a, b in zip(one_by_one, together, strict=True):
+        assert b.samples == pytest.approx(a.samples, rel=1e-12) and len(set(a.samples)) == 6
+        assert b.utility == pytest.approx(a.utility, rel=1e-12) and b.nominal == pytest.approx(a.nominal)
 
 
 @pytest.mark.parametrize(

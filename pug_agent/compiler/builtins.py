@@ -345,13 +345,6 @@ def _fmax(a: float, b: float) -> float:
 _NUM, _BOOL, _ANY = Type.NUM, Type.BOOL, Type.ANY
 
 
-def _no_vector(name: str) -> Callable[..., Any]:
-    def refuse(*xs: Any) -> Any:
-        raise InternalError(f"'{name}' has no vector meaning: knowledge with draws runs on the scalar one")
-
-    return refuse
-
-
 def _b(name: str, lo: int, hi: int | None, arg: Type, result: Type, scalar: Callable[..., Value],
        vector: Callable[..., Any], code: Callable[[Sequence[str]], str],
        vcode: Callable[[Sequence[str]], str], **more: Any) -> Builtin:  # fmt: skip
@@ -405,11 +398,13 @@ BUILTINS: Mapping[str, Builtin] = {
            helpers={"_log": math.log}, doc="natural log; fails unless positive"),
         _b("sign", 1, 1, _NUM, _NUM, sign, np.sign, _sign_code, _vcall("_np.sign"), absorbs="all",
            atoms=True),
-        _b("normal", 2, 2, _NUM, _NUM, draws.normal, _no_vector("normal"), _call("_normal"),
-           _call("_vnormal"), absorbs="none", helpers={"_normal": draws.normal}, draw=True,
+        _b("normal", 2, 2, _NUM, _NUM, draws.normal, draws.vnormal, _call("_normal"),
+           _call("_vnormal"), absorbs="none", helpers={"_normal": draws.normal, "_vnormal": draws.vnormal},
+           draw=True,
            doc="a normal draw of mean and standard deviation (its mean when not sampling)"),
-        _b("uniform", 2, 2, _NUM, _NUM, draws.uniform, _no_vector("uniform"), _call("_uniform"),
-           _call("_vuniform"), absorbs="none", helpers={"_uniform": draws.uniform}, draw=True,
+        _b("uniform", 2, 2, _NUM, _NUM, draws.uniform, draws.vuniform, _call("_uniform"),
+           _call("_vuniform"), absorbs="none",
+           helpers={"_uniform": draws.uniform, "_vuniform": draws.vuniform}, draw=True,
            doc="a uniform draw from lo (included) to hi (its middle when not sampling)"),
         _b("*dd", 3, 3, _NUM, _NUM, delta_distance, _vdd, _call("_dd"), _call("_vdd"), absorbs="all",
            helpers={"_dd": delta_distance, "_vdd": _vdd},

@@ -35,6 +35,7 @@ from pug_agent.compiler.ground import (
 )
 from pug_agent.compiler.npcode import KernelMember, member_outputs
 from pug_agent.compiler.npstep import StepFn, step_function
+from pug_agent.draws import value_key
 from pug_agent.frame import Arr, Frame
 from pug_agent.inference import Diagnostic, InstanceKey
 from pug_agent.memory import EntityId
@@ -61,6 +62,7 @@ class Grounding:
             t: percept_source(tb, layout, vocab) for t, tb in frame.tables.items()
         }
         self.codes: dict[str, int] = {}
+        self._key_table: Arr | None = None  # draws: the key of each code (key_table)
         self.diagnostics: list[Diagnostic] = []  # of steps run once, before any element
         self.checks: dict[int, list[GroupRun]] = {}  # a rule's steps before its last element, on their own
         self.kept: dict[int, list[int]] = {}  # a skill's intentions its first steps let through
@@ -258,6 +260,16 @@ class Grounding:
         return got
 
     # ------------------------------------------------------------------ pieces
+
+    def key_table(self) -> Arr:
+        """The draw key (:func:`pug_agent.draws.value_key`) of each code of the vocabulary, what a
+        random draw makes its instance's key of (made again when the vocabulary has grown)."""
+        values = self.vocab.values
+        got = self._key_table
+        if got is None or len(got) < len(values):
+            keys = (value_key(v) if isinstance(v, (str, int, float)) else 0 for v in values)
+            got = self._key_table = np.fromiter(keys, dtype=np.uint64, count=len(values))
+        return got
 
     def again(self, frame: Frame) -> Grounding | None:
         """This grounding for another frame of the same entities, names and attributes present

@@ -11,6 +11,7 @@ import numpy as np
 
 from pug_agent.compiler.colgrounding import Grounding
 from pug_agent.compiler.colmemory import write_prior
+from pug_agent.draws import CURRENT, KEYS, BatchDraws
 from pug_agent.frame import Arr, Frame
 from pug_agent.inference import InstanceKey
 from pug_agent.motives import Ledger
@@ -32,10 +33,38 @@ def rollouts(
     give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
     stop_on_goals: bool = True,
     memory: Memory | None = None,
+    draws: tuple[int, Arr] | None = None,
 ) -> dict[str, Any]:
     """Simulate ``include.shape[0]`` plans (which intentions, how many times) together, the
     intentions of PID skills starting from ``memory`` (each row carries its own from step to step
-    in its working array: colmemory)."""
+    in its working array: colmemory).  With ``draws`` (a seed, and the sample each row is of), the
+    knowledge's random draws are sampled, step ``t`` drawing as cycle ``t``; else nominal."""
+    if not backend.program.stochastic:
+        return _rollouts(backend, g, include, horizon, ledger, until, threshold, dt, give_up, stop_on_goals,
+                         memory, None)  # fmt: skip
+    keys, current = KEYS.set(g.key_table()), CURRENT.set(None)
+    try:
+        return _rollouts(backend, g, include, horizon, ledger, until, threshold, dt, give_up, stop_on_goals,
+                         memory, draws)  # fmt: skip
+    finally:
+        CURRENT.reset(current)
+        KEYS.reset(keys)
+
+
+def _rollouts(
+    backend: ColumnarBackend,
+    g: Grounding,
+    include: Arr,
+    horizon: int,
+    ledger: Ledger,
+    until: Collection[InstanceKey] | None,
+    threshold: float,
+    dt: float,
+    give_up: Sequence[tuple[InstanceKey, float] | None] | None,
+    stop_on_goals: bool,
+    memory: Memory | None,
+    draws: tuple[int, Arr] | None,
+) -> dict[str, Any]:
     b = include.shape[0]
     nk = len(g.ukeys)
     uindex = {k: i for i, k in enumerate(g.ukeys)}
@@ -79,6 +108,8 @@ def rollouts(
     pending = pending_end
     with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
         for t in range(horizon):
+            if draws is not None:
+                CURRENT.set(BatchDraws(draws[0], draws[1], t))  # reset by the caller
             st = step(w, include, threshold, b)
             util = np.zeros((b, nk))
             pending = np.zeros((b, nk), dtype=bool)

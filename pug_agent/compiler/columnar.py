@@ -32,6 +32,7 @@ from pug_agent.compiler.colstep import Detail
 from pug_agent.compiler.ground import Unsupported
 from pug_agent.compiler.npcode import Kernel, KernelMember, kernel
 from pug_agent.compiler.scalar import _groups, _levels
+from pug_agent.draws import KEYS
 from pug_agent.frame import Arr, Frame
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
@@ -51,8 +52,6 @@ class ColumnarBackend:
         self.unsupported = ""
         if any(s.recursive for s in program.strata):
             self.unsupported = "recursive concepts"
-        elif program.stochastic:  # a draw is keyed by its instance's names, which columns hold as codes
-            self.unsupported = "random draws (normal, uniform)"
         self.levels = [_groups([r for s in level for r in s.rules]) for level in _levels(program)]
         self.motive_groups = _groups(list(program.motives))
         self.process_groups = _groups(list(program.processes))
@@ -114,8 +113,13 @@ class ColumnarBackend:
         detail = Detail()
         w = g.initial[None, :] if g.owns_initial else g.initial[None, :].copy()
         write_prior(g.memory, w, g.intentions, memory or NONE)
-        st = g.step(w, include, threshold, detail)
-        return Report(g, st, detail, ledger, threshold, record).result()
+        token = KEYS.set(g.key_table()) if self.program.stochastic else None  # (the draws: the caller's)
+        try:
+            st = g.step(w, include, threshold, detail)
+            return Report(g, st, detail, ledger, threshold, record).result()
+        finally:
+            if token is not None:
+                KEYS.reset(token)
 
     # ------------------------------------------------------------------ rollouts
 
@@ -131,12 +135,13 @@ class ColumnarBackend:
         give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
         stop_on_goals: bool = True,
         memory: Memory | None = None,
+        draws: tuple[int, Arr] | None = None,
     ) -> dict[str, Any]:
         """Simulate ``include.shape[0]`` plans (which intentions, how many times) together
         (:func:`pug_agent.compiler.colrollouts.rollouts`), PID skills' intentions starting from
-        ``memory``."""
+        ``memory``; ``draws`` (seed, the sample of each row): sampled, else nominal."""
         return rollouts(
-            self, g, include, horizon, ledger, until, threshold, dt, give_up, stop_on_goals, memory
+            self, g, include, horizon, ledger, until, threshold, dt, give_up, stop_on_goals, memory, draws
         )
 
     def percepts_at(self, g: Grounding, row: Arr) -> Frame:

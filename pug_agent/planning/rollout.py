@@ -106,9 +106,11 @@ class Evaluator(Protocol):
         dt: float = 1.0,
         give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
         memory: Memory | None = None,
+        draws: tuple[int, Sequence[int]] | None = None,
     ) -> list[Rollout]:
         """Simulate each plan; ``give_up[b]`` and ``memory`` (what PID skills' intentions carry
-        into the first step) as in :func:`pug_agent.simulation.simulate`."""
+        into the first step) as in :func:`pug_agent.simulation.simulate`; ``draws``, for knowledge
+        that draws: (a seed, the sample each plan is simulated as), else nominal."""
         ...
 
 
@@ -170,18 +172,16 @@ def sampled_rollouts(
     utilities per instance are the samples' mean (so that repairs aim at what the samples meet,
     a near miss the nominal path only grazes).  Nothing gives up early: a truncated sample would
     bias the measure."""
-    interp = evaluator.interpreter
-    if not interp.program.stochastic:
+    if not evaluator.interpreter.program.stochastic:
         return evaluator.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up, memory=memory)
     nominal = evaluator.rollouts(percepts, ledger, plans, horizon, until, budget, dt, None, memory=memory)
-    for ro in nominal:
-        runs = []
-        for k in range(sampling.samples):
-            t = simulate(
-                interp, percepts, ro.plan, horizon, ledger,
-                until=until, dt=dt, memory=memory, seed=sampling.seed, sample=k,
-            )  # fmt: skip
-            runs.append(summary(ro.plan, t, budget))
+    k = sampling.samples
+    every = evaluator.rollouts(
+        percepts, ledger, [ro.plan for ro in nominal for _ in range(k)], horizon, until, budget, dt, None,
+        memory=memory, draws=(sampling.seed, [s for _ in nominal for s in range(k)]),
+    )  # fmt: skip
+    for n, ro in enumerate(nominal):
+        runs = every[n * k : (n + 1) * k]
         negative: dict[InstanceKey, tuple[int, float]] = {}
         for r in runs:
             for key, (first, total) in r.negative.items():
@@ -240,13 +240,15 @@ class InterpreterEvaluator:
         dt: float = 1.0,
         give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
         memory: Memory | None = None,
+        draws: tuple[int, Sequence[int]] | None = None,
     ) -> list[Rollout]:
         out = []
         for n, plan in enumerate(plans):
             cut = give_up[n] if give_up is not None else None
+            seed, sample = (None, 0) if draws is None else (draws[0], draws[1][n])
             t = simulate(
                 self.interpreter, percepts, plan, horizon, ledger,
-                until=until, dt=dt, give_up=cut, memory=memory,
+                until=until, dt=dt, give_up=cut, memory=memory, seed=seed, sample=sample,
             )  # fmt: skip
             out.append(summary(plan, t, budget))
         return out
@@ -315,6 +317,7 @@ class BatchEvaluator:
         dt: float = 1.0,
         give_up: Sequence[tuple[InstanceKey, float] | None] | None = None,
         memory: Memory | None = None,
+        draws: tuple[int, Sequence[int]] | None = None,
     ) -> list[Rollout]:
         if not plans:
             return []
@@ -326,7 +329,7 @@ class BatchEvaluator:
             self.fallbacks += 1
             self.last_unsupported = str(exc)
             return self.fallback.rollouts(
-                percepts, ledger, plans, horizon, until, budget, dt, give_up, memory
+                percepts, ledger, plans, horizon, until, budget, dt, give_up, memory, draws
             )
         index = {i: n for n, i in enumerate(union)}
         include = np.zeros((len(plans), len(union)))
@@ -335,6 +338,12 @@ class BatchEvaluator:
                 include[b, index[i]] += 1.0
         threshold = self.interpreter.threshold
         size = len(plans) * len(percepts)
+        if self.interpreter.program.stochastic:  # generated rollouts draw nothing: batches do
+            out = self.backend.rollouts(
+                g, include, horizon, ledger, until, threshold, dt, give_up, memory=memory,
+                draws=None if draws is None else (draws[0], np.asarray(draws[1], dtype=np.uint64)),
+            )  # fmt: skip
+            return [self._rollout(g, out, b, plan, index, ledger, budget) for b, plan in enumerate(plans)]
         if size < self.min_batch and not pyrollout.fits(g):
             # too many matches for a rollout function to be worth writing: a columnar batch from
             # SCALAR_BELOW candidates x percepts, else the scalar backend one plan after another
