@@ -4,8 +4,9 @@ what is still pending, payments, where each plan ended)."""
 
 from __future__ import annotations
 
-from collections.abc import Collection, Sequence
-from typing import TYPE_CHECKING, Any
+import functools
+from collections.abc import Callable, Collection, Sequence
+from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, TypeVar
 
 import numpy as np
 
@@ -20,7 +21,31 @@ from pug_agent.pid import NONE, Memory
 if TYPE_CHECKING:
     from pug_agent.compiler.columnar import ColumnarBackend
 
+P = ParamSpec("P")
+R = TypeVar("R")
 
+
+def _drawing(
+    fn: Callable[Concatenate[ColumnarBackend, Grounding, P], R],
+) -> Callable[Concatenate[ColumnarBackend, Grounding, P], R]:
+    """Run ``fn`` with the grounding's draw keys set, and nominal draws unless it sets others, for
+    knowledge that draws (pug_agent.draws); as it is for knowledge that does not."""
+
+    @functools.wraps(fn)
+    def run(backend: ColumnarBackend, g: Grounding, *args: P.args, **kwargs: P.kwargs) -> R:
+        if not backend.program.stochastic:
+            return fn(backend, g, *args, **kwargs)
+        keys, current = KEYS.set(g.key_table()), CURRENT.set(None)
+        try:
+            return fn(backend, g, *args, **kwargs)
+        finally:
+            CURRENT.reset(current)
+            KEYS.reset(keys)
+
+    return run
+
+
+@_drawing
 def rollouts(
     backend: ColumnarBackend,
     g: Grounding,
@@ -39,32 +64,6 @@ def rollouts(
     intentions of PID skills starting from ``memory`` (each row carries its own from step to step
     in its working array: colmemory).  With ``draws`` (a seed, and the sample each row is of), the
     knowledge's random draws are sampled, step ``t`` drawing as cycle ``t``; else nominal."""
-    if not backend.program.stochastic:
-        return _rollouts(backend, g, include, horizon, ledger, until, threshold, dt, give_up, stop_on_goals,
-                         memory, None)  # fmt: skip
-    keys, current = KEYS.set(g.key_table()), CURRENT.set(None)
-    try:
-        return _rollouts(backend, g, include, horizon, ledger, until, threshold, dt, give_up, stop_on_goals,
-                         memory, draws)  # fmt: skip
-    finally:
-        CURRENT.reset(current)
-        KEYS.reset(keys)
-
-
-def _rollouts(
-    backend: ColumnarBackend,
-    g: Grounding,
-    include: Arr,
-    horizon: int,
-    ledger: Ledger,
-    until: Collection[InstanceKey] | None,
-    threshold: float,
-    dt: float,
-    give_up: Sequence[tuple[InstanceKey, float] | None] | None,
-    stop_on_goals: bool,
-    memory: Memory | None,
-    draws: tuple[int, Arr] | None,
-) -> dict[str, Any]:
     b = include.shape[0]
     nk = len(g.ukeys)
     uindex = {k: i for i, k in enumerate(g.ukeys)}
