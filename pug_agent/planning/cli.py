@@ -79,7 +79,13 @@ def _common(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="simulate one plan after another on the scalar backend, never in batches on the columnar one",
     )
-    s = d.sampling
+    add_sampling_args(p)
+
+
+def add_sampling_args(p: argparse.ArgumentParser) -> None:
+    """The options of a planner's sampling, for knowledge that draws (``pug plan``, ``pug agent``,
+    ``pug planner``)."""
+    s = Sampling()
     r = p.add_argument_group("knowledge that draws (normal, uniform): docs/semantics.md")
     r.add_argument(
         "--samples",
@@ -99,6 +105,19 @@ def _common(p: argparse.ArgumentParser) -> None:
         metavar="F",
         help=f"the worst fraction cvar averages ({s.tail:g})",
     )
+
+
+def sampling_of(args: argparse.Namespace) -> Sampling:
+    """The sampling the options say; :class:`PugError` for a bad one."""
+    try:
+        return Sampling(args.samples, args.seed, args.risk, args.tail)
+    except ValueError as exc:
+        raise PugError(f"bad planning parameter: {exc}") from None
+
+
+def sampling_argv(s: Sampling) -> list[str]:
+    """The options that say ``s`` (for a planner process another one starts)."""
+    return ["--samples", str(s.samples), "--seed", str(s.seed), "--risk", s.risk, "--tail", repr(s.tail)]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -201,7 +220,7 @@ def _motion_params(args: argparse.Namespace) -> MotionParams:
             if args.seconds is not None and not getattr(args, "task", False)
             else d.seconds,
             max_steps=args.max_steps if args.max_steps is not None else d.max_steps,
-            sampling=Sampling(args.samples, args.seed, args.risk, args.tail),
+            sampling=sampling_of(args),
         )
     except ValueError as exc:
         raise PugError(f"bad planning parameter: {exc}") from exc

@@ -193,6 +193,7 @@ class AgentNode:
         clock: Clock | None = None,
         state_on_deadlines: bool = False,
         planner_kind: str = "auto",
+        sampling: Any = None,
         window: Window | None = None,
         paths: Sequence[PathLike] = (),
         watch: bool = False,
@@ -249,7 +250,9 @@ class AgentNode:
         self.reload_failures = 0
         self._reload_lock = threading.Lock()
         self._reload_requests: queue.Queue[tuple[str, Any]] = queue.Queue()
-        default_motion, default_name, default_task, task_name = resolve_planners(planner_kind, lockstep)
+        default_motion, default_name, default_task, task_name = resolve_planners(
+            planner_kind, lockstep, sampling
+        )
         self.link = link
         if link is not None:
             link.bind(self._say, lambda: self.knowledge.digest, self.counters)
@@ -940,6 +943,9 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=float, default=0.0, metavar="S", help="stop after S seconds (0: never)")
     p.set_defaults(default_log_level="INFO")  # -v, -q and --log-level come with every command
     add_window_args(p)
+    from pug_agent.planning.cli import add_sampling_args
+
+    add_sampling_args(p)
     add_zenoh_args(p)
 
 
@@ -966,6 +972,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
 
 
 def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
+    from pug_agent.planning.cli import sampling_of
     from pug_agent.runtime.defaults import knowledge_dir
     from pug_agent.transport.order import window_from_args
     from pug_agent.transport.session import config_from_args, open_session
@@ -978,6 +985,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
     )
     paths: list[PathLike] = list(args.kb) or [knowledge_dir("robot2d")]
     knowledge = load_knowledge(paths, 1)
+    sampling = sampling_of(args)  # (a PugError for a bad one)
     try:
         conf = config_from_args(args)
         rates = Rates(args.state_rate, args.monitor_rate, args.motion_rate, args.task_rate, args.trace_rate)
@@ -1017,6 +1025,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
                 stale_after=args.stale_after,
                 state_on_deadlines=args.state_on_deadlines,
                 planner_kind=args.planner,
+                sampling=sampling,
                 window=window,
                 paths=paths,
                 watch=args.watch,
@@ -1065,6 +1074,7 @@ def planner_link(
     In a secured profile the private link is mutual TLS too: the agent's session on it takes the agent's
     role configuration (``--config``), the planner the ``planner`` role's file beside it.  Without that
     file, the agent plans on its threads (and says why)."""
+    from pug_agent.planning.cli import sampling_of
     from pug_agent.transport.counters import Counters
     from pug_agent.transport.protected import is_secured
 
@@ -1086,7 +1096,9 @@ def planner_link(
             )
             return None
         secured = (str(args.config), str(planner_config))
-    own = OwnPlanner([str(p) for p in paths], args.robot, args.threshold, secured, args.log_level)
+    own = OwnPlanner(
+        [str(p) for p in paths], args.robot, args.threshold, secured, args.log_level, sampling_of(args)
+    )
     remote = RemotePlanner(
         own.session, args.robot, args.robot, str, args.threshold, Counters(), lockstep=lockstep
     )

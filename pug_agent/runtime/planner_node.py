@@ -68,6 +68,7 @@ class PlannerNode:
         *,
         threshold: float = DEFAULT_THRESHOLD,
         exit_after: float | None = None,
+        sampling: Any = None,
     ) -> None:
         from pug_agent.runtime.loops import LoopStats
         from pug_agent.runtime.supervise import Presence, Supervisor
@@ -78,6 +79,7 @@ class PlannerNode:
             raise ValueError(f"--threshold must be a finite number, got {threshold}")
         self.knowledge = knowledge
         self.threshold = threshold
+        self.sampling = sampling  # for knowledge that draws (None: the planners' default)
         self.session = session
         self.topics = Topics(service)
         self.service = self.topics.robot
@@ -235,15 +237,19 @@ class PlannerNode:
         if kind == "motion":
             from pug_agent.planning.motion import MotionParams, plan_motion
 
-            params = MotionParams(seconds=seconds)
+            more = {} if self.sampling is None else {"sampling": self.sampling}
+            params = MotionParams(seconds=seconds, **more)
             found = plan_motion(interp, percepts, ledger, params, goals=goals, memory=memory)
             intentions = list(found.intentions)
             interp.execution.check(intentions)
             return {"intentions": plan_wire.intention_items(intentions)}
+        from pug_agent.planning.motion import MotionParams
         from pug_agent.planning.task import TaskParams, plan_task
         from pug_agent.runtime.levels.task import goal_agenda
 
-        result = plan_task(interp, percepts, ledger, TaskParams(n_plans=1, seconds=seconds), memory=memory)
+        more = {} if self.sampling is None else {"motion": MotionParams(sampling=self.sampling)}
+        task_params = TaskParams(n_plans=1, seconds=seconds, **more)
+        result = plan_task(interp, percepts, ledger, task_params, memory=memory)
         if result.plans:
             segments = [
                 Segment(s.goal, tuple(s.intentions), s.utility, s.steps) for s in result.plans[0].segments
@@ -328,11 +334,19 @@ class PlannerNode:
 
 
 def planner_argv(
-    kb: Sequence[PathLike], service: str, threshold: float, log_level: str = "INFO"
+    kb: Sequence[PathLike],
+    service: str,
+    threshold: float,
+    log_level: str = "INFO",
+    sampling: Any = None,
 ) -> list[str]:
-    """The arguments of ``pug planner`` for these knowledge files, service, threshold and log level (what
-    the agent starts)."""
+    """The arguments of ``pug planner`` for these knowledge files, service, threshold, log level and
+    sampling (what the agent starts)."""
     flags = ["--service", service, "--threshold", repr(threshold), "--log-level", log_level]
+    if sampling is not None:
+        from pug_agent.planning.cli import sampling_argv
+
+        flags += sampling_argv(sampling)
     return ["planner", *map(str, kb), *flags]
 
 
@@ -356,11 +370,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--threshold", type=float, default=DEFAULT_THRESHOLD, metavar="X",
         help=f"veracity at which a belief is held ({DEFAULT_THRESHOLD:g}; the agents' --threshold)",
     )  # fmt: skip
+    from pug_agent.planning.cli import add_sampling_args
+
+    add_sampling_args(p)
     add_zenoh_args(p)
     p.set_defaults(func=cmd_planner, default_log_level="INFO")
 
 
 def cmd_planner(args: argparse.Namespace) -> int:
+    from pug_agent.planning import cli as planning_cli
     from pug_agent.runtime.defaults import knowledge_dir
     from pug_agent.runtime.supervise import EXIT_FAILED, EXIT_GRACE, Signals
     from pug_agent.transport.session import config_from_args, open_session
@@ -384,7 +402,12 @@ def cmd_planner(args: argparse.Namespace) -> int:
         with open_session(conf) as session:
             try:
                 node = PlannerNode(
-                    knowledge, service, session, threshold=args.threshold, exit_after=EXIT_GRACE
+                    knowledge,
+                    service,
+                    session,
+                    threshold=args.threshold,
+                    exit_after=EXIT_GRACE,
+                    sampling=planning_cli.sampling_of(args),
                 )
             except ValueError as exc:
                 raise PugError(str(exc)) from None

@@ -44,9 +44,10 @@ def _module(name: str) -> Any:
         return None
 
 
-def motion_adapter(motion: Any, simulated_time: bool = False) -> Planner:
+def motion_adapter(motion: Any, simulated_time: bool = False, sampling: Any = None) -> Planner:
     # in lockstep the budget counts simulated time, which stands still while the planner thinks
-    params = motion.MotionParams(seconds=math.inf) if simulated_time else motion.MotionParams()
+    more = {} if sampling is None else {"sampling": sampling}
+    params = motion.MotionParams(seconds=math.inf, **more) if simulated_time else motion.MotionParams(**more)
 
     def plan(
         percepts: Sequence[Entity],
@@ -62,8 +63,9 @@ def motion_adapter(motion: Any, simulated_time: bool = False) -> Planner:
     return plan
 
 
-def task_adapter(task: Any, simulated_time: bool = False) -> TaskPlanner:
-    params = task.TaskParams(n_plans=1, seconds=math.inf if simulated_time else TASK_SECONDS)
+def task_adapter(task: Any, simulated_time: bool = False, sampling: Any = None) -> TaskPlanner:
+    more = {} if sampling is None else {"motion": task.MotionParams(sampling=sampling)}
+    params = task.TaskParams(n_plans=1, seconds=math.inf if simulated_time else TASK_SECONDS, **more)
 
     def agenda(
         percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger, *, memory: Memory | None = None
@@ -77,19 +79,21 @@ def task_adapter(task: Any, simulated_time: bool = False) -> TaskPlanner:
 
 
 def resolve_planners(
-    kind: str = "auto", simulated_time: bool = False
+    kind: str = "auto", simulated_time: bool = False, sampling: Any = None
 ) -> tuple[Planner, str, TaskPlanner, str]:
     """(motion planner, its name, task planner, its name); ``kind`` ``"goals"`` forces the fallbacks.
 
     ``simulated_time`` (lockstep): the planners' time budgets count simulated time, which does not pass
-    while they plan, so only their step and node budgets and their own stopping rules end a search."""
+    while they plan, so only their step and node budgets and their own stopping rules end a search.
+    ``sampling``: how knowledge that draws is sampled (``pug_agent.planning.rollout.Sampling``; None:
+    the planners' default)."""
     if kind == "goals":
         return goal_planner, "goal-fallback", goal_agenda, "goal-agenda"
     motion = _module("pug_agent.planning.motion")
     task = _module("pug_agent.planning.task")
     return (
-        motion_adapter(motion, simulated_time) if motion else goal_planner,
+        motion_adapter(motion, simulated_time, sampling) if motion else goal_planner,
         "motion-planner" if motion else "goal-fallback",
-        task_adapter(task, simulated_time) if task else goal_agenda,
+        task_adapter(task, simulated_time, sampling) if task else goal_agenda,
         "task-planner" if task else "goal-agenda",
     )

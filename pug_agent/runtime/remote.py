@@ -285,9 +285,11 @@ class OwnPlanner:
         threshold: float,
         secured: tuple[str, str] | None = None,
         log_level: str = "INFO",
+        sampling: Any = None,
     ) -> None:
         """``secured``: (the agent's role configuration, the planner's) of a secured profile, for a
-        link of mutual TLS under the profile's access control; None: plain TCP on loopback."""
+        link of mutual TLS under the profile's access control; None: plain TCP on loopback.
+        ``sampling``: the planner's for knowledge that draws (None: its default)."""
         import zenoh
 
         from pug_agent.runtime.planner_node import planner_argv
@@ -297,7 +299,8 @@ class OwnPlanner:
         self.own = endpoint(free_tcp_port(), self.scheme)
         self.planner_config = None if secured is None else Path(secured[1])
         self.session = zenoh.open(loopback_config([self.own], [], None if secured is None else secured[0]))
-        self.argv = [sys.executable, "-m", "pug_agent.cli", *planner_argv(paths, robot, threshold, log_level)]
+        argv = planner_argv(paths, robot, threshold, log_level, sampling)
+        self.argv = [sys.executable, "-m", "pug_agent.cli", *argv]
         self.status_key = Topics(robot).status("planner")
         self.child: Child | None = None
         self.starts = 0

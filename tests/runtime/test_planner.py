@@ -132,6 +132,45 @@ def test_the_memory_of_pid_intentions_crosses_the_wire_to_the_search(
         node.stop()
 
 
+def test_a_planner_service_and_the_process_an_agent_starts_plan_with_the_sampling_given(
+    pair: tuple[zenoh.Session, zenoh.Session], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from pug_agent.planning import motion, task
+    from pug_agent.planning.rollout import Sampling
+    from pug_agent.runtime.planner_node import planner_argv
+    from pug_agent.runtime.planners import resolve_planners
+
+    given = Sampling(samples=4, seed=9, risk="cvar", tail=0.25)
+    argv = planner_argv([ROBOT2D], "R1", 0.5, "INFO", given)
+    assert argv[-8:] == ["--samples", "4", "--seed", "9", "--risk", "cvar", "--tail", "0.25"]
+    used: list[object] = []
+
+    def recording(plan: Any, of: Any) -> Any:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            used.append(of(args[3]))
+            return plan(*args, **kwargs)
+
+        return run
+
+    monkeypatch.setattr(motion, "plan_motion", recording(motion.plan_motion, lambda p: p.sampling))
+    monkeypatch.setattr(task, "plan_task", recording(task.plan_task, lambda p: p.motion.sampling))
+    node = PlannerNode(load_knowledge([ROBOT2D], 1), "shared", pair[0], sampling=given)
+    node.start()
+    try:
+        remote, _ = asker(pair[1])
+        kb = load_knowledge([ROBOT2D], 1).kb
+        percepts = read_percepts(TABLE1)
+        assert remote.motion(percepts, Interpreter(kb, 0.5), Ledger())
+        assert remote.task(percepts, Interpreter(kb, 0.5), Ledger())
+    finally:
+        node.stop()
+    assert used == [given, given]
+    plan_in_threads, _, agenda_in_threads, _ = resolve_planners("auto", False, given)
+    assert plan_in_threads(percepts, Interpreter(kb, 0.5), Ledger())
+    assert agenda_in_threads(percepts, Interpreter(kb, 0.5), Ledger())
+    assert used[2:] == [given, given]
+
+
 def test_a_planner_with_other_knowledge_refuses_with_the_reason(
     pair: tuple[zenoh.Session, zenoh.Session],
 ) -> None:
