@@ -75,6 +75,7 @@ def register_knowledge(sub: argparse._SubParsersAction) -> None:
         "intentions (their controls, summed), and predict the next percepts with the processes.",
     )
     _cycle_args(p, intentions=True)
+    _seed_arg(p, "sample the knowledge's random draws of this cycle with this seed (default: each nominal)")
     p.set_defaults(func=cmd_step)
 
     p = sub.add_parser(
@@ -85,13 +86,7 @@ def register_knowledge(sub: argparse._SubParsersAction) -> None:
     )
     _cycle_args(p, intentions=True)
     p.add_argument("--steps", type=int, required=True, metavar="N", help="number of cycles")
-    p.add_argument(
-        "--seed",
-        type=int,
-        default=None,
-        metavar="N",
-        help="sample the knowledge's random draws with this seed (default: each draw nominal, its mean)",
-    )
+    _seed_arg(p, "sample the knowledge's random draws with this seed (default: each draw nominal, its mean)")
     p.set_defaults(func=cmd_simulate)
 
 
@@ -320,11 +315,24 @@ def cmd_infer(args: argparse.Namespace) -> int:
     return 0
 
 
+def _seed_arg(p: argparse.ArgumentParser, text: str) -> None:
+    p.add_argument("--seed", type=int, default=None, metavar="N", help=text)
+
+
+def _seed(args: argparse.Namespace) -> int | None:
+    if args.seed is not None and not 0 <= args.seed < 2**64:
+        raise PugError(f"--seed must be an integer from 0 to 2**64-1, got {args.seed}")
+    seed: int | None = args.seed
+    return seed
+
+
 def cmd_step(args: argparse.Namespace) -> int:
+    from pug_agent.draws import Draws
     from pug_agent.report import cycle_json
 
     interp, percepts = _interpreter(args)
-    result = interp.cycle(percepts, _intentions(args))
+    seed = _seed(args)
+    result = interp.cycle(percepts, _intentions(args), draws=None if seed is None else Draws(seed))
     data = cycle_json(result)
     if args.json:
         dump_json(data)
@@ -339,9 +347,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.steps < 0:
         raise PugError(f"--steps must be at least 0, got {args.steps}")
     interp, percepts = _interpreter(args)
-    if args.seed is not None and not 0 <= args.seed < 2**64:
-        raise PugError(f"--seed must be an integer from 0 to 2**64-1, got {args.seed}")
-    results = interp.simulate(percepts, _intentions(args), args.steps, seed=args.seed)
+    results = interp.simulate(percepts, _intentions(args), args.steps, seed=_seed(args))
     steps = [cycle_json(r) for r in results]
     final = results[-1].next_percepts if results else percepts
     running = 0.0

@@ -196,6 +196,13 @@ def test_one_sample_without_spread_gives_the_deterministic_plan(tmp_path: Path) 
     )
 
 
+def interp_of_drift_step(scene: Path, seed: int) -> float:
+    from pug_agent.knowledge import read_percepts
+
+    r = Interpreter(load(DRIFT)).cycle(read_percepts(scene), draws=Draws(seed))
+    return float(r.next_percepts[0].attrs["pos"])
+
+
 def test_pug_simulate_and_pug_plan_sample_with_a_seed(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -212,6 +219,9 @@ def test_pug_simulate_and_pug_plan_sample_with_a_seed(
         return float(data["final_percepts"][0]["attributes"]["pos"])
 
     assert final() == pytest.approx(6.0)  # nominal: 1.0 a cycle
+    assert main(["step", str(DRIFT), "--percepts", str(scene), "--json", "--seed", "5"]) == 0
+    stepped = json.loads(capsys.readouterr().out)["next_percepts"][0]["attributes"]["pos"]
+    assert stepped == interp_of_drift_step(scene, 5)
     assert final("--seed", "5") == final("--seed", "5") != final("--seed", "6")
 
     def planned(*flags: str) -> dict[str, object]:
