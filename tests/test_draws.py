@@ -171,6 +171,32 @@ def test_the_expected_utility_of_a_known_distribution_is_its_analytic_value(inte
     assert worst == pytest.approx(statistics.fmean(sorted(utilities)[: k // 10]))
 
 
+def test_an_intention_that_applies_only_in_some_samples_is_kept(tmp_path: Path) -> None:
+    # drifting around 0 on average: nominally the cart stays at 0.3, short of 0.5 where return applies
+    wobbly = variant(
+        tmp_path,
+        ("(normal 1.0 0.5)", "(normal 0.0 1.0)"),
+        (
+            ":elements ((cart ^id ?c ^pos ?p))\n   :control",
+            ":elements ((cart ^id ?c ^pos ?p))\n   :tests ((> (abs ?p) 0.5))\n   :control",
+        ),
+    )
+    (ro,) = sampled_rollouts(
+        InterpreterEvaluator(wobbly),
+        Sampling(8, 3),
+        [cart(0.3)],
+        Ledger(),
+        [(RETURN,)],
+        10,
+        None,
+        Budget(60, 10**7),
+    )
+    nominal = InterpreterEvaluator(wobbly).rollouts(
+        [cart(0.3)], Ledger(), [(RETURN,)], 10, None, Budget(60, 10**7)
+    )
+    assert RETURN not in nominal[0].applicable and RETURN in ro.applicable
+
+
 def test_the_same_seed_gives_the_same_plan_and_another_seed_other_samples(interp: Interpreter) -> None:
     def plan(seed: int) -> tuple[tuple[Intention, ...], float]:
         found = plan_motion(interp, [cart(3.0)], params=MotionParams(horizon=30, sampling=Sampling(8, seed)))

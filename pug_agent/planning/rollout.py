@@ -168,10 +168,11 @@ def sampled_rollouts(
 ) -> list[Rollout]:
     """``evaluator.rollouts`` for knowledge without draws.  For knowledge that draws, each plan is
     simulated with nominal draws (its path: final percepts, pending goals, the steps) and
-    ``sampling.samples`` times sampled; its utility is the samples' risk measure, and its negative
+    ``sampling.samples`` times sampled; its utility is the samples' risk measure, its negative
     utilities per instance are the samples' mean (so that repairs aim at what the samples meet,
-    a near miss the nominal path only grazes).  Nothing gives up early: a truncated sample would
-    bias the measure."""
+    a near miss the nominal path only grazes), and an intention applies when it applies in any
+    of them (the planner drops the intentions that never apply).  Nothing gives up early: a
+    truncated sample would bias the measure."""
     if not evaluator.interpreter.program.stochastic:
         return evaluator.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up, memory=memory)
     nominal = evaluator.rollouts(percepts, ledger, plans, horizon, until, budget, dt, None, memory=memory)
@@ -187,6 +188,8 @@ def sampled_rollouts(
             for key, (first, total) in r.negative.items():
                 was_first, was_total = negative.get(key, (first, 0.0))
                 negative[key] = (min(first, was_first), was_total + total / len(runs))
+        for r in runs:  # an intention that applies in some sample is not one that changes nothing
+            ro.applicable |= r.applicable
         ro.samples = tuple(r.utility for r in runs)
         ro.nominal = ro.utility
         ro.utility = sampling.score(ro.samples)
