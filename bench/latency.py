@@ -368,12 +368,19 @@ JITTER_CONFIGS: list[tuple[str, list[str], float]] = [  # what the agent runs, p
     ("goal planner, no percepts", ["--planner", "goals"], 0.0),
     ("goal planner", ["--planner", "goals"], 50.0),
     ("goal planner, --gc-as-is", ["--planner", "goals", "--gc-as-is"], 50.0),
-    ("goal planner, --control-nice 0", ["--planner", "goals", "--control-nice", "0"], 50.0),
+    (
+        "goal planner, process priority",
+        ["--planner", "goals", "--control-realtime", "0", "--control-nice", "0"],
+        50.0,
+    ),
     ("motion 1 Hz, planner process", [], 50.0),
     ("motion 5 Hz, planner process", ["--motion-rate", "5"], 50.0),
-    ("same, --switch-interval 0.2", ["--motion-rate", "5", "--switch-interval", "0.2"], 50.0),
-    ("same, --control-realtime 10", ["--motion-rate", "5", "--control-realtime", "10"], 50.0),
-    ("same, both", ["--motion-rate", "5", "--switch-interval", "0.2", "--control-realtime", "10"], 50.0),
+    ("same, --control-realtime 0", ["--motion-rate", "5", "--control-realtime", "0"], 50.0),
+    (
+        "same, and --switch-interval 1",
+        ["--motion-rate", "5", "--control-realtime", "0", "--switch-interval", "1"],
+        50.0,
+    ),
     ("motion 5 Hz, agent's threads", ["--motion-rate", "5", "--planning", "threads"], 50.0),
 ]
 
@@ -743,9 +750,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--echo", metavar="ENDPOINT", help=argparse.SUPPRESS)
     p.add_argument("--floor", type=int, metavar="NICE", help=argparse.SUPPRESS)
     p.add_argument("--seconds", type=float, default=4.0, help=argparse.SUPPRESS)
-    p.add_argument(
-        "--only", choices=["jitter"], help="only this part (the control loop's jitter, section 3)"
-    )
+    p.add_argument("--only", choices=["jitter"], help="only this part (the control loop's jitter, section 3)")
     args = p.parse_args(argv)
     if args.echo:
         return echo(args.echo)

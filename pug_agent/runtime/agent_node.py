@@ -59,7 +59,13 @@ from pug_agent.runtime.board import PerceptSample
 from pug_agent.runtime.cascade import Cascade, Interpreters, compile_levels
 from pug_agent.runtime.collector import Collector
 from pug_agent.runtime.confirm import DEFAULT_CYCLES
-from pug_agent.runtime.control_clock import DEFAULT_NICE, ControlClock, raise_priority, realtime_priority
+from pug_agent.runtime.control_clock import (
+    DEFAULT_NICE,
+    DEFAULT_REALTIME,
+    ControlClock,
+    raise_priority,
+    realtime_priority,
+)
 from pug_agent.runtime.levels.execution import Tolerance, parse_noise, parse_tolerance, tolerances
 from pug_agent.runtime.levels.motion import Planner
 from pug_agent.runtime.levels.task import TaskPlanner
@@ -99,7 +105,7 @@ ON_DEMAND_PERIOD = 3600.0  # an on-demand loop's "period": it runs when woken
 # the planners have budgets of a few seconds; the control loops take milliseconds
 STALL_AFTER = {"belief": 5.0, "state": 5.0, "control": 5.0, "monitor": 5.0, "motion": 60.0, "task": 60.0}
 WATCH_INTERVAL = 0.5  # seconds between looks at the knowledge files with --watch
-DEFAULT_SWITCH_MS = 1.0  # sys.setswitchinterval of the daemon, in ms (docs/runtime.md, "Jitter")
+DEFAULT_SWITCH_MS = 0.2  # sys.setswitchinterval of the daemon, in ms (docs/runtime.md, "The control loop")
 RELOAD_REPLY_TIMEOUT = 30.0  # what `pug reload` waits for the agent's answer
 LOCKSTEP_MAILBOX = 256  # payloads kept unread in lockstep (beyond that the oldest go, counted)
 PLANNER_CHECK = 0.5  # seconds between two looks at the planner process
@@ -206,13 +212,13 @@ class AgentNode:
         link: PlannerLink | None = None,
         collector: Collector | None = None,
         control_nice: int = DEFAULT_NICE,
-        control_realtime: int = 0,
+        control_realtime: int = DEFAULT_REALTIME,
     ) -> None:
         """``link``: the planner service the planning levels ask (None: in-process planners);
         ``collector``: the process's collector, settled at start and after each reload (a daemon's
         choice; None leaves it alone); ``control_nice``: the control clock thread's nice value, where
         the process may set it (0 leaves it); ``control_realtime`` 1 to 99: that thread under
-        SCHED_FIFO at this priority instead (0: not)."""
+        SCHED_FIFO at this priority first, where the process may (0: not)."""
         from pug_agent.transport.counters import Counters
         from pug_agent.transport.order import Order
         from pug_agent.transport.topics import Topics
@@ -921,10 +927,11 @@ def add_agent_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--control-realtime",
         type=int,
-        default=0,
+        default=DEFAULT_REALTIME,
         metavar="PRIO",
-        help="run the control clock's thread under the real-time policy SCHED_FIFO at PRIO (1-99) instead "
-        'of --control-nice (0: not; Linux, root or CAP_SYS_NICE; docs/runtime.md, "Jitter")',
+        help=f"run the control clock's thread under the real-time policy SCHED_FIFO at PRIO, 1-99 "
+        f"({DEFAULT_REALTIME}; Linux, root or CAP_SYS_NICE; where refused, --control-nice; 0: never; "
+        'docs/runtime.md, "The control loop")',
     )
     p.add_argument(
         "--switch-interval",

@@ -38,6 +38,7 @@ log = logging.getLogger("pug.agent")
 HELD = "held"  # the note of a control sent again on the clock's deadline
 LATE = "state-late"  # the note of the zero controls sent when no control has been computed for too long
 DEFAULT_NICE = -10  # the control thread's nice value, where the process may lower it
+DEFAULT_REALTIME = 10  # its SCHED_FIFO priority, where the process may give it one (else the nice value)
 
 
 @dataclass(frozen=True)
@@ -126,18 +127,20 @@ def raise_priority(nice: int, realtime: int = 0) -> tuple[float, str]:
         return math.nan, f"left as it is: a thread's own priority is Linux's ({sys.platform})"
     tid = threading.get_native_id()
     done = "left as it is"
+    refused = ""
     if realtime > 0:
         try:
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(realtime))
-            done = f"SCHED_FIFO {realtime}"
-        except OSError as exc:  # EPERM without the right
-            done = f"left as it is: SCHED_FIFO {realtime} refused ({exc.strerror})"
-    elif nice != 0:
+            return float(os.getpriority(os.PRIO_PROCESS, tid)), f"SCHED_FIFO {realtime}"
+        except OSError as exc:  # EPERM without the right: the nice value, then
+            refused = f"SCHED_FIFO {realtime} refused ({exc.strerror}); "
+            done = f"left as it is: {refused}".rstrip("; ")
+    if nice != 0:
         try:
             os.setpriority(os.PRIO_PROCESS, tid, nice)
-            done = f"nice {nice}"
+            done = f"{refused}nice {nice}"
         except OSError as exc:  # EACCES/EPERM without the right: the thread runs at the process's priority
-            done = f"left as it is: nice {nice} refused ({exc.strerror})"
+            done = f"left as it is: {refused}nice {nice} refused ({exc.strerror})"
     return float(os.getpriority(os.PRIO_PROCESS, tid)), done
 
 
