@@ -112,10 +112,12 @@ class BatchDraws:
     seed: int
     samples: Any  # uint64, one per row
     step: int
+    base: Any = field(init=False, repr=False, compare=False)  # (rows, 1): Draws.base per row
 
-    def bases(self) -> Any:
+    def __post_init__(self) -> None:
         s = np.array([mix(self.seed)], dtype=np.uint64)
-        return _vmix(_vmix(s ^ self.samples.astype(np.uint64)) ^ np.uint64(self.step))[:, None]
+        base = _vmix(_vmix(s ^ self.samples.astype(np.uint64)) ^ np.uint64(self.step))[:, None]
+        object.__setattr__(self, "base", base)
 
 
 # The key of each code of the columnar backend's vocabulary (:func:`value_key`), while it runs a
@@ -126,12 +128,12 @@ KEYS: contextvars.ContextVar[Any] = contextvars.ContextVar("pug_draw_keys", defa
 def _vbits(site: float, codes: tuple[Any, ...]) -> Any:
     d = CURRENT.get()
     assert d is not None
-    base = d.bases() if isinstance(d, BatchDraws) else np.array([d.base], dtype=np.uint64)
+    base = d.base if isinstance(d, BatchDraws) else np.array([d.base], dtype=np.uint64)
     table = KEYS.get()
+    if table is None and codes:
+        raise InternalError("a columnar draw without the vocabulary's keys")
     key: Any = np.zeros((), dtype=np.uint64)
     for c in codes:
-        if table is None:
-            raise InternalError("a columnar draw without the vocabulary's keys")
         key = _vmix(key ^ table[np.asarray(c).astype(np.int64)])
     return _vmix(_vmix(base ^ np.uint64(int(site))) ^ key)
 

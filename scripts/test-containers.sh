@@ -218,21 +218,29 @@ arrived() {  # the simulator's status says so (its value `arrived`)
   reply=$(compose exec -T sim pug status --check sim --json --mode client --no-multicast-scouting \
     --connect tcp/127.0.0.1:7447) && [[ "$reply" == *'"arrived": "O3"'* ]]
 }
-healthy() {
-  [ "$($DOCKER inspect --format '{{.State.Health.Status}}' "${ids[@]}" | sort -u)" = healthy ]
+healthy() {  # healthy ID...: every container given is
+  [ "$($DOCKER inspect --format '{{.State.Health.Status}}' "$@" | sort -u)" = healthy ]
+}
+wait_healthy() {  # wait_healthy WHAT ID...: until every container given is healthy; else say why, fail
+  local what=$1
+  shift
+  until_ok 120 "healthy state of $what" healthy "$@" || {
+    $DOCKER inspect --format '{{.Name}} {{.State.Health.Status}}: {{range .State.Health.Log}}{{.Output}}{{end}}' "$@"
+    fail "a container of $what is not healthy"
+  }
+}
+stopped_cleanly() {  # stopped_cleanly WHAT ID...: every container given exited 0
+  local codes
+  codes=$($DOCKER inspect --format '{{.State.ExitCode}}' "${@:2}" | sort -u)
+  [ "$codes" = 0 ] || fail "$1 stopped with exit codes $(echo "$codes" | tr '\n' ' ')"
 }
 until_ok 120 "arrival at O3 in the compose run" arrived || fail "the robot did not arrive"
 phase "compose up to arrival"
-until_ok 120 "healthy state of all three containers" healthy || {
-  $DOCKER inspect --format '{{.Name}} {{.State.Health.Status}}: {{range .State.Health.Log}}{{.Output}}{{end}}' \
-    "${ids[@]}"
-  fail "a container is not healthy"
-}
+wait_healthy "all three containers" "${ids[@]}"
 say "logger, agent and sim: healthy"
 phase "compose healthy"
 compose stop --timeout 20 >/dev/null 2>&1
-codes=$($DOCKER inspect --format '{{.State.ExitCode}}' "${ids[@]}" | sort -u)
-[ "$codes" = 0 ] || fail "the daemons stopped with exit codes $(echo "$codes" | tr '\n' ' ')"
+stopped_cleanly "the daemons" "${ids[@]}"
 phase "compose stop"
 
 # ---- 8. the log in the volume
@@ -270,16 +278,9 @@ fleet_arrived() {  # each robot's simulator says so, asked through the router
     [[ "$reply" == *'"arrived": "O3"'* ]] || return 1
   done
 }
-fleet_healthy() {
-  [ "$($DOCKER inspect --format '{{.State.Health.Status}}' "${fleet_ids[@]}" | sort -u)" = healthy ]
-}
 until_ok 180 "arrival of R1 and R2 at O3 in the fleet" fleet_arrived || fail "a robot of the fleet did not arrive"
 phase "fleet up to arrival"
-until_ok 120 "healthy state of the fleet's six containers" fleet_healthy || {
-  $DOCKER inspect --format '{{.Name}} {{.State.Health.Status}}: {{range .State.Health.Log}}{{.Output}}{{end}}' \
-    "${fleet_ids[@]}"
-  fail "a container of the fleet is not healthy"
-}
+wait_healthy "the fleet's six containers" "${fleet_ids[@]}"
 planned=$(fleet exec -T planner pug status --check planner --robot fleet --json --mode client \
   --no-multicast-scouting --connect tcp/router:7447) || fail "the planner's status"
 PLANNED="$planned" python3 - <<'EOF' || fail "the planner did not serve both robots"
@@ -292,7 +293,6 @@ print(f"[test-containers] the fleet's planner answered {values.get('requests_ans
 EOF
 say "router, planner and two robots: arrived and healthy"
 fleet stop --timeout 20 >/dev/null 2>&1
-codes=$($DOCKER inspect --format '{{.State.ExitCode}}' "${fleet_ids[@]}" | sort -u)
-[ "$codes" = 0 ] || fail "the fleet's daemons stopped with exit codes $(echo "$codes" | tr '\n' ' ')"
+stopped_cleanly "the fleet's daemons" "${fleet_ids[@]}"
 phase "fleet"
 say "PASSED"

@@ -325,6 +325,11 @@ class Builtin:
             return f"at least {self.min_args} argument{'s' if self.min_args != 1 else ''}"
         return f"{self.min_args} to {self.max_args} arguments"
 
+    def written(self, i: int) -> bool:
+        """Is argument ``i`` one the knowledge wrote?  A draw's site and instance, which lowering
+        appends, are not: they are never checked as the written ones are (a number, not a name)."""
+        return not self.draw or i < (self.max_args or 0)
+
     def absorbing(self, i: int, n: int) -> bool:
         """Can argument ``i`` of ``n`` hide a non-finite value from the result?"""
         if self.absorbs == "all":

@@ -388,8 +388,8 @@ def needs_numbers(rule: ir.Rule, kinds: dict[int, str]) -> None:
             if kinds.get(e.slot) == STATIC and not ok:
                 raise Unsupported(f"{rule.title()}: {e.name} holds names where a number is needed")
         elif isinstance(e, ir.Call):
-            for i, a in enumerate(e.args):  # (a draw's instance, after its site, is names)
-                walk(a, e.fn.arg is Type.ANY or (e.fn.draw and i > (e.fn.max_args or 0)))
+            for i, a in enumerate(e.args):  # (a draw's instance is names)
+                walk(a, e.fn.arg is Type.ANY or not e.fn.written(i))
         elif isinstance(e, ir.Cond):
             for t, v in e.clauses:
                 walk(t, False)

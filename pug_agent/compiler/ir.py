@@ -192,7 +192,6 @@ class Rule:
     rate: int | None = None  # a skill's $mismatch-rate slot, when its :control uses it
     integral_limit: float = math.inf  # the bound of the integral (:integral-limit)
     achievement: bool = False
-    draws: int = 0  # its random draws (normal, uniform): a skill's in :control, a process's in :changes
     span: Span | None = field(default=None, compare=False, repr=False)
     source: object = field(default=None, compare=False, repr=False)  # the element it was lowered from
 
@@ -200,6 +199,17 @@ class Rule:
     def remembers(self) -> bool:
         """A skill whose intentions carry memory from cycle to cycle (its integral or rate)."""
         return self.integral is not None or self.rate is not None
+
+    @property
+    def draws(self) -> int:
+        """Its random draws (``normal``, ``uniform``): a skill's in :control, a process's in :changes."""
+        return sum(
+            1
+            for o in self.outputs
+            for _, e in o.attrs
+            for x in subexpressions(e)
+            if isinstance(x, Call) and x.fn.draw
+        )
 
     @property
     def reads(self) -> frozenset[str]:

@@ -51,7 +51,6 @@ class Lowering:
         self.errors: list[PugError] = []
         self.sites = 0  # random draws numbered in the program (pug_agent.draws)
         self._keys: tuple[ir.Var, ...] | None = None  # the instance a draw here is made for; None: none here
-        self._drawn = 0  # draws of the rule being lowered
 
     def error(self, message: str, span: Span | None) -> None:
         self.errors.append(LanguageError(message, span))
@@ -108,7 +107,6 @@ class Lowering:
             return ir.Const(0.0, NUM, span)
         site = ir.Const(float(self.sites), NUM, span)
         self.sites += 1
-        self._drawn += 1
         return ir.Call(fn, (*args, site, *self._keys), span)
 
     def cond(self, e: syn.Cond, scope: _Scope) -> ir.Expr:
@@ -293,7 +291,6 @@ class Lowering:
         integral = scope.add(syn.INTEGRAL, NUM) if s.uses(syn.INTEGRAL) else None
         rate = scope.add(syn.RATE, NUM) if s.uses(syn.RATE) else None
         keys = tuple(ir.Var(slot, scope.names[slot], NAME) for slot in args)
-        self._drawn = 0
         outputs = tuple(self.output(p, scope, NUM, "the control", keys) for p in s.control)
         # the form builder requires the target's id and has reported its absence
         ident = ir.IdSpec((), False) if s.target.id is None else self.id_spec(s.target.id, scope)
@@ -302,7 +299,7 @@ class Lowering:
             ir.Kind.SKILL, s.name, index, tuple(scope.names), tuple(scope.types), join,
             outputs=outputs, target=target, args=args, mismatch=mismatch, integral=integral, rate=rate,
             integral_limit=s.integral_limit if s.integral_limit is not None else math.inf,
-            draws=self._drawn, span=s.span, source=s,
+            span=s.span, source=s,
         )  # fmt: skip
 
     def process(self, p: Process, index: int) -> ir.Rule:
@@ -313,11 +310,10 @@ class Lowering:
                 self.error(f"process argument {a.name} is not matched by any element", a.span)
         args = tuple(scope.index[a.name] for a in p.args if a.name in scope.index)
         keys = tuple(scope.var(scope.names[slot], None) for slot in args)
-        self._drawn = 0
         outputs = tuple(self.output(c, scope, NUM, "the change", keys) for c in p.changes)
         return ir.Rule(
             ir.Kind.PROCESS, p.name, index, tuple(scope.names), tuple(scope.types), join,
-            outputs=outputs, args=args, draws=self._drawn, span=p.span, source=p,
+            outputs=outputs, args=args, span=p.span, source=p,
         )  # fmt: skip
 
 

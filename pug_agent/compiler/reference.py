@@ -84,9 +84,9 @@ def evaluate(e: ir.Expr, env: Env) -> Any:
                 return stop
         return not stop
     values = [evaluate(a, env) for a in e.args]
-    if fn.arg is Type.NUM:  # (a draw's site and instance, after its written arguments, are not)
-        for v in values[: fn.max_args] if fn.draw else values:
-            if not is_number(v):
+    if fn.arg is Type.NUM:
+        for i, v in enumerate(values):
+            if fn.written(i) and not is_number(v):
                 raise MatchError(e.span, f"'{fn.name}' expects a number, found {_show(v)}")
     try:
         out = fn.scalar(*values)

@@ -188,8 +188,7 @@ def sampled_rollouts(
             for key, (first, total) in r.negative.items():
                 was_first, was_total = negative.get(key, (first, 0.0))
                 negative[key] = (min(first, was_first), was_total + total / len(runs))
-        for r in runs:  # an intention that applies in some sample is not one that changes nothing
-            ro.applicable |= r.applicable
+            ro.applicable |= r.applicable  # one that applies in some sample does not change nothing
         ro.samples = tuple(r.utility for r in runs)
         ro.nominal = ro.utility
         ro.utility = sampling.score(ro.samples)
@@ -341,13 +340,9 @@ class BatchEvaluator:
                 include[b, index[i]] += 1.0
         threshold = self.interpreter.threshold
         size = len(plans) * len(percepts)
-        if self.interpreter.program.stochastic:  # generated rollouts draw nothing: batches do
-            out = self.backend.rollouts(
-                g, include, horizon, ledger, until, threshold, dt, give_up, memory=memory,
-                draws=None if draws is None else (draws[0], np.asarray(draws[1], dtype=np.uint64)),
-            )  # fmt: skip
-            return [self._rollout(g, out, b, plan, index, ledger, budget) for b, plan in enumerate(plans)]
-        if size < self.min_batch and not pyrollout.fits(g):
+        # small calls go one plan after another, but for knowledge that draws: generated rollouts draw nothing
+        small = size < self.min_batch and not self.interpreter.program.stochastic
+        if small and not pyrollout.fits(g):
             # too many matches for a rollout function to be worth writing: a columnar batch from
             # SCALAR_BELOW candidates x percepts, else the scalar backend one plan after another
             if size < min(SCALAR_BELOW, self.min_batch):
@@ -355,7 +350,7 @@ class BatchEvaluator:
                 return self.fallback.rollouts(
                     percepts, ledger, plans, horizon, until, budget, dt, give_up, memory
                 )
-        elif size < self.min_batch:
+        elif small:
             self.small += 1
             rollouts = []
             for b, plan in enumerate(plans):
@@ -371,7 +366,10 @@ class BatchEvaluator:
                     )
                 rollouts.append(self._rollout(g, out, 0, plan, index, ledger, budget))
             return rollouts
-        out = self.backend.rollouts(g, include, horizon, ledger, until, threshold, dt, give_up, memory=memory)
+        rows = None if draws is None else (draws[0], np.asarray(draws[1], dtype=np.uint64))
+        out = self.backend.rollouts(
+            g, include, horizon, ledger, until, threshold, dt, give_up, memory=memory, draws=rows
+        )
         return [self._rollout(g, out, b, plan, index, ledger, budget) for b, plan in enumerate(plans)]
 
     def _rollout(

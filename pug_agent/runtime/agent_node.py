@@ -1021,7 +1021,7 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
     # a CPU-bound thread hands the GIL back sooner (Python's default 5 ms): the control clock waits less
     sys.setswitchinterval(args.switch_interval / 1000.0)
     with open_session(conf) as session:
-        link = planner_link(args, paths, session, conf)
+        link = planner_link(args, paths, session, conf, sampling)
         try:
             node = AgentNode(
                 knowledge.kb,
@@ -1073,15 +1073,19 @@ def _run_agent(args: argparse.Namespace, signals: Signals) -> int:
 
 
 def planner_link(
-    args: argparse.Namespace, paths: Sequence[PathLike], session: Any, conf: zenoh.Config
+    args: argparse.Namespace,
+    paths: Sequence[PathLike],
+    session: Any,
+    conf: zenoh.Config,
+    sampling: Any = None,
 ) -> PlannerLink | None:
     """The planner service the agent asks: one named by ``--planner-at`` on the agent's session, or
     (by default) its own planner process on a private loopback link; None for in-process planning.
 
     In a secured profile the private link is mutual TLS too: the agent's session on it takes the agent's
     role configuration (``--config``), the planner the ``planner`` role's file beside it.  Without that
-    file, the agent plans on its threads (and says why)."""
-    from pug_agent.planning.cli import sampling_of
+    file, the agent plans on its threads (and says why).  ``sampling``: its own planner process's, for
+    knowledge that draws (None: the planner's default)."""
     from pug_agent.transport.counters import Counters
     from pug_agent.transport.protected import is_secured
 
@@ -1103,9 +1107,7 @@ def planner_link(
             )
             return None
         secured = (str(args.config), str(planner_config))
-    own = OwnPlanner(
-        [str(p) for p in paths], args.robot, args.threshold, secured, args.log_level, sampling_of(args)
-    )
+    own = OwnPlanner([str(p) for p in paths], args.robot, args.threshold, secured, args.log_level, sampling)
     remote = RemotePlanner(
         own.session, args.robot, args.robot, str, args.threshold, Counters(), lockstep=lockstep
     )

@@ -22,12 +22,9 @@ import gc
 import threading
 import time
 from collections import deque
-from collections.abc import Iterable
-from typing import Any, TypeVar
+from typing import Any
 
 from pug_agent.runtime.loops import percentile
-
-T = TypeVar("T")
 
 WINDOW = 2000  # pauses kept for the figures
 
@@ -91,8 +88,10 @@ class Collector:
 
     def values(self) -> dict[str, float]:
         """For ``status`` -> ``values``: collections per generation and their pauses in ms."""
-        d = _copy(self.durations)
-        counts = _copy(self.collections)
+        # one C call each, under the GIL: a collection (and its callback) can start only at the
+        # list's allocation, before the copying, never in the middle of it
+        d = list(self.durations)
+        counts = list(self.collections)
         out = {f"gc_collections_gen{g}": float(n) for g, n in enumerate(counts)}
         if d:
             out["gc_pause_median_ms"] = round(percentile(d, 50) * 1000.0, 4)
@@ -108,13 +107,3 @@ class Collector:
             gc.callbacks.remove(self._on_gc)
         except ValueError:  # closed twice
             return
-
-
-def _copy(items: Iterable[T]) -> list[T]:
-    """A copy of what a collector's callback may append to meanwhile (then copied again)."""
-    for _ in range(100):
-        try:
-            return list(items)
-        except RuntimeError:  # "deque mutated during iteration"
-            continue
-    return []

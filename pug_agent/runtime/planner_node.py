@@ -235,20 +235,19 @@ class PlannerNode:
         ledger, goals, memory = plan_wire.ledger_of(msg), plan_wire.goals_of(msg), plan_wire.memory_of(msg)
         seconds = msg.seconds if msg.seconds > 0 else math.inf
         if kind == "motion":
-            from pug_agent.planning.motion import MotionParams, plan_motion
+            from pug_agent.planning.motion import MotionParams, Sampling, plan_motion
 
-            more = {} if self.sampling is None else {"sampling": self.sampling}
-            params = MotionParams(seconds=seconds, **more)
+            params = MotionParams(seconds=seconds, sampling=self.sampling or Sampling())
             found = plan_motion(interp, percepts, ledger, params, goals=goals, memory=memory)
             intentions = list(found.intentions)
             interp.execution.check(intentions)
             return {"intentions": plan_wire.intention_items(intentions)}
-        from pug_agent.planning.motion import MotionParams
+        from pug_agent.planning.motion import MotionParams, Sampling
         from pug_agent.planning.task import TaskParams, plan_task
         from pug_agent.runtime.levels.task import goal_agenda
 
-        more = {} if self.sampling is None else {"motion": MotionParams(sampling=self.sampling)}
-        task_params = TaskParams(n_plans=1, seconds=seconds, **more)
+        motion = MotionParams(sampling=self.sampling or Sampling())
+        task_params = TaskParams(n_plans=1, seconds=seconds, motion=motion)
         result = plan_task(interp, percepts, ledger, task_params, memory=memory)
         if result.plans:
             segments = [

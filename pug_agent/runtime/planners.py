@@ -46,8 +46,9 @@ def _module(name: str) -> Any:
 
 def motion_adapter(motion: Any, simulated_time: bool = False, sampling: Any = None) -> Planner:
     # in lockstep the budget counts simulated time, which stands still while the planner thinks
-    more = {} if sampling is None else {"sampling": sampling}
-    params = motion.MotionParams(seconds=math.inf, **more) if simulated_time else motion.MotionParams(**more)
+    sampling = sampling or motion.Sampling()
+    seconds = math.inf if simulated_time else motion.MotionParams.seconds
+    params = motion.MotionParams(seconds=seconds, sampling=sampling)
 
     def plan(
         percepts: Sequence[Entity],
@@ -64,8 +65,8 @@ def motion_adapter(motion: Any, simulated_time: bool = False, sampling: Any = No
 
 
 def task_adapter(task: Any, simulated_time: bool = False, sampling: Any = None) -> TaskPlanner:
-    more = {} if sampling is None else {"motion": task.MotionParams(sampling=sampling)}
-    params = task.TaskParams(n_plans=1, seconds=math.inf if simulated_time else TASK_SECONDS, **more)
+    motion = task.MotionParams() if sampling is None else task.MotionParams(sampling=sampling)
+    params = task.TaskParams(n_plans=1, seconds=math.inf if simulated_time else TASK_SECONDS, motion=motion)
 
     def agenda(
         percepts: Sequence[Entity], interpreter: Interpreter, ledger: Ledger, *, memory: Memory | None = None
