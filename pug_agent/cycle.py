@@ -16,6 +16,7 @@ from pug_agent.compiler.ground import Unsupported
 from pug_agent.compiler.scalar import ScalarBackend
 from pug_agent.draws import CURRENT, Draws
 from pug_agent.frame import Frame
+from pug_agent.hierarchy import expand, finish, has_composites
 from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity
@@ -151,6 +152,8 @@ class Interpreter:
         record: bool,
         memory: Memory | None,
     ) -> CycleResult:
+        if has_composites(self.program, intentions):
+            return self._composite_cycle(percepts, intentions, ledger, record, memory or NONE)
         large = self.choice == "columnar" or (
             self.choice == "auto"
             and len(percepts) >= (COLUMNAR_FRAME_FROM if isinstance(percepts, Frame) else COLUMNAR_FROM)
@@ -163,6 +166,22 @@ class Interpreter:
             except Unsupported as exc:
                 self.unsupported = str(exc)
         return self.backend.cycle(percepts, intentions, ledger, self.threshold, record=record, memory=memory)
+
+    def _composite_cycle(
+        self,
+        percepts: Sequence[Entity],
+        intentions: Sequence[Intention],
+        ledger: Ledger | None,
+        record: bool,
+        memory: Memory,
+    ) -> CycleResult:
+        """A cycle whose intentions include composite skills: the backend runs the parts under way
+        (:mod:`pug_agent.hierarchy`), and the result has one entry per intention given."""
+        expansion = expand(self.program, intentions, memory)
+        r = self._cycle(percepts, expansion.primitives, ledger, record, memory)
+        by_intention = {x.intention: x for x in r.intentions}
+        r.intentions = finish(self.program, expansion, by_intention.__getitem__, r.state, r.ledger)
+        return r
 
     def simulate(
         self,

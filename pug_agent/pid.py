@@ -26,11 +26,13 @@ from pug_agent.skills import Intention
 
 @dataclass(frozen=True, slots=True)
 class Track:
-    """One intention's memory after a cycle: the integral, the mismatch and the rate of that cycle."""
+    """One intention's memory after a cycle: a PID skill's integral, mismatch and rate of that
+    cycle; a composite skill's mismatch and the parts it has done (:mod:`pug_agent.hierarchy`)."""
 
     integral: float
     mismatch: float
     rate: float = 0.0
+    done: tuple[int, ...] = ()  # a composite's parts done, by position
 
 
 Memory = Mapping[Intention, Track]

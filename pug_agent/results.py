@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
+from pug_agent.hierarchy import walk
 from pug_agent.inference import BeliefState, Diagnostic, InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger, UtilityEntry, goals
@@ -107,9 +108,10 @@ class CycleResult:
 
     @property
     def memory(self) -> dict[Intention, Track]:
-        """What the intentions of PID skills carry into the next cycle (:mod:`pug_agent.pid`): this
-        cycle's intentions only, so one that is not in the next cycle's set starts again from 0."""
-        return {r.intention: r.memory for r in self.intentions if r.memory is not None}
+        """What the intentions of PID skills and composite skills (and their parts under way) carry
+        into the next cycle (:mod:`pug_agent.pid`, :mod:`pug_agent.hierarchy`): this cycle's
+        intentions only, so one that is not in the next cycle's set starts again from 0."""
+        return {r.intention: r.memory for r in walk(self.intentions) if r.memory is not None}
 
     @property
     def beliefs(self) -> list[Entity]:

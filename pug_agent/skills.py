@@ -104,3 +104,5 @@ class IntentionResult:
     activation: float
     controls: Controls = field(default_factory=dict)
     memory: Track | None = None  # a PID skill's: its integral and rate this cycle (pug_agent.pid)
+    # a composite skill's: the results of its parts under way this cycle, with their positions
+    parts: tuple[tuple[int, IntentionResult], ...] = ()

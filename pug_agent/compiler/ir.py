@@ -224,6 +224,47 @@ class Rule:
 
 
 @dataclass(frozen=True, slots=True)
+class Aim:
+    """A skill's target as its arguments name it: the instance an intention of it aims at."""
+
+    pred: str
+    terms: tuple[int | str, ...]  # the position of one of the skill's arguments, or a name
+    compound: bool
+
+    def key(self, args: tuple[str, ...]) -> tuple[str, str | tuple[str, ...]]:
+        ids = tuple(args[t] if isinstance(t, int) else t for t in self.terms)
+        return (self.pred, ids if self.compound else ids[0])
+
+
+@dataclass(frozen=True, slots=True)
+class PartCall:
+    """One part of a composite skill: a skill and its arguments (the composite's, by position, or names)."""
+
+    skill: str
+    args: tuple[int | str, ...]
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+    def bind(self, args: tuple[str, ...]) -> tuple[str, ...]:
+        return tuple(args[t] if isinstance(t, int) else t for t in self.args)
+
+
+@dataclass(frozen=True, slots=True)
+class Composite:
+    """A skill defined by parts, run one after another (``sequence``) or all at once (``parallel``)."""
+
+    name: str
+    index: int  # its position among the knowledge's skills
+    args: tuple[str, ...]  # its variables
+    order: str  # "sequence" or "parallel"
+    parts: tuple[PartCall, ...]
+    aim: Aim
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+    def where(self) -> str:
+        return self.span.where() if self.span is not None else "<knowledge>"
+
+
+@dataclass(frozen=True, slots=True)
 class Stratum:
     """Concepts run together: one predicate, or predicates that depend on one another (recursive)."""
 
@@ -241,6 +282,18 @@ class Program:
     controls: Mapping[str, tuple[str, ...]]  # declared control attributes by entity type
     # declared limits (lo, hi) of the summed controls, by entity type and attribute
     limits: Mapping[str, Mapping[str, tuple[float, float]]] = field(default_factory=dict)
+    # skills made of parts (pug_agent.hierarchy), and the aim of every skill whose target its
+    # arguments name (what tells when a part is done)
+    composites: Mapping[str, Composite] = field(default_factory=dict)
+    aims: Mapping[str, Aim] = field(default_factory=dict)
+
+    def arity(self, skill: str) -> int | None:
+        """How many arguments the skill, primitive or composite, takes (None: no such skill)."""
+        rule = self.skills.get(skill)
+        if rule is not None:
+            return len(rule.args)
+        comp = self.composites.get(skill)
+        return None if comp is None else len(comp.args)
 
     @functools.cached_property
     def stochastic(self) -> bool:

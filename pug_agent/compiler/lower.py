@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 from pug_agent.compiler import ir
 from pug_agent.compiler.builtins import BUILTINS, Builtin, EvaluationError, Type, is_number
+from pug_agent.compiler.composites import lower_composites
 from pug_agent.errors import LanguageError, PugError, Span
 from pug_agent.language import expressions as syn
 from pug_agent.language.elements import Bind, Concept, IdPattern, Motive, Pattern, Process, Skill
@@ -385,15 +386,19 @@ def lower_elements(
     """The program of these elements and every problem found (the program is only usable without)."""
     lw = Lowering()
     rules = [lw.concept(c, i) for i, c in enumerate(concepts)]
+    skills = tuple(skills)
+    composites, aims, problems = lower_composites(skills)
     program = ir.Program(
         stratify(rules),
         tuple(lw.motive(m, i) for i, m in enumerate(motives)),
-        {s.name: lw.skill(s, i) for i, s in enumerate(skills)},
+        {s.name: lw.skill(s, i) for i, s in enumerate(skills) if s.order is None},
         tuple(lw.process(p, i) for i, p in enumerate(processes)),
         dict(controls),
         {t: dict(by_attr) for t, by_attr in (limits or {}).items()},
+        composites,
+        aims,
     )
-    return program, lw.errors
+    return program, lw.errors + problems
 
 
 def lower_expr(e: syn.Expr, variables: Mapping[str, Type] | None = None) -> tuple[ir.Expr, list[PugError]]:

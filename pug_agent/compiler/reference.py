@@ -655,15 +655,16 @@ def check_intentions(program: ir.Program, intentions: Sequence[Intention]) -> No
     """Raise :class:`PugError` for an intention naming no skill or with the wrong number of arguments."""
     for i in intentions:
         rule = program.skills.get(i.skill)
-        if rule is None:
-            known = ", ".join(sorted(program.skills)) or "none"
+        comp = program.composites.get(i.skill)
+        if rule is None and comp is None:
+            known = ", ".join(sorted([*program.skills, *program.composites])) or "none"
             raise PugError(f"intention {i}: no skill named '{i.skill}' (skills: {known})")
-        if len(i.args) != len(rule.args):
-            names = " ".join(rule.slots[s] for s in rule.args)
+        names = comp.args if comp is not None else tuple(rule.slots[s] for s in rule.args)  # type: ignore[union-attr]  # one of the two is there
+        if len(i.args) != len(names):
             raise PugError(
-                f"intention {i}: skill {rule.name} takes {len(rule.args)} argument(s) ({names}), "
+                f"intention {i}: skill {i.skill} takes {len(names)} argument(s) ({' '.join(names)}), "
                 f"got {len(i.args)}",
-                rule.span,
+                comp.span if comp is not None else rule.span,  # type: ignore[union-attr]  # one of the two is there
             )
 
 

@@ -84,7 +84,22 @@ class Motive:
 
 
 @dataclass(frozen=True, slots=True)
+class Part:
+    """A part of a composite skill: another skill, its arguments the composite's variables or names."""
+
+    skill: str
+    args: tuple[Term, ...]
+    span: Span | None = field(default=None, compare=False, repr=False)
+
+
+Order = Literal["sequence", "parallel"]
+
+
+@dataclass(frozen=True, slots=True)
 class Skill:
+    """A skill: primitive (``:elements``, ``:tests`` and ``:control``) or composite (``order`` and
+    ``parts``: ``:sequence`` or ``:parallel``, its conditions those of its parts)."""
+
     name: str
     args: tuple[Var, ...]
     elements: tuple[Pattern, ...]
@@ -93,6 +108,8 @@ class Skill:
     target: Pattern
     span: Span | None = field(default=None, compare=False, repr=False)
     integral_limit: float | None = None  # the bound of $mismatch-integral (:integral-limit)
+    order: Order | None = None  # a composite skill's: its parts one after another, or all at once
+    parts: tuple[Part, ...] = ()
 
     def uses(self, name: str) -> ex.Mismatch | None:
         """The first use of the skill term ``name`` (``$mismatch-integral`` ...) in its :control."""

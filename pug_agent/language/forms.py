@@ -25,6 +25,8 @@ from pug_agent.language.elements import (
     IdPattern,
     KnowledgeFile,
     Motive,
+    Order,
+    Part,
     Pattern,
     PerceptForm,
     Process,
@@ -38,7 +40,11 @@ SECTIONS = ("concepts", "motives", "skills", "processes", "controls")
 FIELDS = {
     "concepts": ((":elements", ":veracity"), (":tests", ":binds")),
     "motives": ((":conditions", ":utility", ":type"), (":tests",)),
-    "skills": ((":elements", ":control", ":target"), (":tests", ":integral-limit")),
+    # a primitive skill has :elements and :control, a composite one :sequence or :parallel (Builder.skill)
+    "skills": (
+        (":target",),
+        (":elements", ":tests", ":control", ":integral-limit", ":sequence", ":parallel"),
+    ),
     "processes": ((":elements", ":changes"), (":tests",)),
 }
 KIND_WORD = {"concepts": "concept", "motives": "motive", "skills": "skill", "processes": "process"}
@@ -178,6 +184,16 @@ class Builder:
         return first.name, tuple(args)
 
     def skill(self, head_node: SList, f: dict[str, Node], span: Span | None) -> Skill | None:
+        orders: list[str] = [k for k in (":sequence", ":parallel") if k in f]
+        if orders:
+            return self.composite(head_node, f, orders, span)
+        missing = [k for k in (":elements", ":control") if k not in f]
+        for k in missing:
+            self.error(
+                f"this skill has no {k} (skills need a {k} field, or :sequence or :parallel parts)", span
+            )
+        if missing:
+            return None
         named = self._named_head(head_node, "skill")
         elements = self.patterns(f[":elements"], "match")
         bound = _bound_by(elements) | {a.name for a in (named[1] if named else ())}
@@ -201,6 +217,60 @@ class Builder:
             skill = dataclasses.replace(skill, integral_limit=limit)
         self.check_memory(skill, f.get(":integral-limit"))
         return skill
+
+    def composite(
+        self, head_node: SList, f: dict[str, Node], orders: list[str], span: Span | None
+    ) -> Skill | None:
+        """A skill made of parts: ``:sequence`` (one after another) or ``:parallel`` (all at once),
+        each part ``(SKILL TERM ...)`` over the skill's arguments; its conditions are its parts'."""
+        named = self._named_head(head_node, "skill")
+        if len(orders) > 1:
+            self.error("a skill has :sequence or :parallel parts, not both", f[orders[1]].span)
+        for k in (":elements", ":tests", ":control", ":integral-limit"):
+            if k in f:
+                self.error(
+                    f"a composite skill has no {k}: its parts' conditions and controls are its own",
+                    f[k].span,
+                )
+        args = {a.name for a in (named[1] if named else ())}
+        parts = self.parts(f[orders[0]], args)
+        targets = self.patterns(f[":target"], "match", args, target=True)
+        if len(targets) != 1:
+            self.error("a skill has exactly one :target concept", f[":target"].span)
+            return None
+        if named is None or not parts:
+            return None
+        order: Order = "sequence" if orders[0] == ":sequence" else "parallel"
+        return Skill(named[0], named[1], (), (), (), targets[0], span, order=order, parts=parts)
+
+    def parts(self, node: Node, args: set[str]) -> tuple[Part, ...]:
+        if not isinstance(node, SList) or not node.items:
+            self.error(f"expected a list of parts such as ((move-to ?r ?o) ...), found {_show(node)}",
+                       node.span)  # fmt: skip
+            return ()
+        out = []
+        for item in node.items:
+            first = item.items[0] if isinstance(item, SList) and item.items else None
+            if not isinstance(first, Symbol) or first.name.startswith(("?", "^", ":", "$")):
+                self.error(f"a part is (SKILL ?ARG ...), found {_show(item)}", item.span)
+                continue
+            assert isinstance(item, SList)
+            terms: list[Term] = []
+            for t in item.items[1:]:
+                if isinstance(t, Symbol) and t.name.startswith("?"):
+                    if t.name not in args:
+                        self.error(
+                            f"{t.name} is not an argument of this skill (a part's arguments are the "
+                            "skill's, or names)",
+                            t.span,
+                        )
+                    terms.append(ex.Var(t.name, t.span))
+                elif isinstance(t, Symbol) and not t.name.startswith(("^", ":", "$")):
+                    terms.append(ex.Const(t.name, t.span))
+                else:
+                    self.error(f"a part's arguments are variables or names, found {_show(t)}", t.span)
+            out.append(Part(first.name, tuple(terms), item.span))
+        return tuple(out)
 
     def integral_limit(self, node: Node | None) -> float | None:
         """``:integral-limit L``: a positive number, the bound of ``$mismatch-integral``."""

@@ -1,0 +1,183 @@
+"""Composite skills: skills made of parts, run one after another or all at once.
+
+A composite skill names other skills as its parts, with its arguments (or names) as theirs:
+
+    ((deliver ?r ?p ?q)
+     :sequence ((go-to ?r ?p) (go-to ?r ?q))
+     :target   ((delivered ^id (?r ?p ?q))))
+
+An intention of it runs, on each cycle, the parts *under way*: in a ``:sequence`` the first part
+not done yet, in a ``:parallel`` every part not done yet; a part that is composite runs its own
+parts the same way, so only primitive skills ever reach a backend.  A part is **done** once its
+target is *achieved* on a cycle (:func:`achieved`): an achievement motive has paid for the target
+instance, or its mismatch is at most :data:`DONE_MISMATCH`; a composite part is also done when
+all its parts are.  Done is for good (the intention remembers it, in :attr:`Track.done
+<pug_agent.pid.Track>`): a sequence moves on and does not come back; a parallel part stops while
+the others go on.  The composite itself is done when its own target is achieved or all its parts
+are; then it runs nothing.
+
+The cycle stays a function of its inputs: what the intention has done is part of the memory that
+goes in and comes out (as a PID skill's integral is), so the live state level, a mental simulation
+and a planner's rollouts run the same parts at the same steps.  A part's progress is judged on the
+cycle that ran it (its beliefs and the ledger after that cycle's payments); the next part starts on
+the next cycle.  A composite intention's result (:class:`IntentionResult`) applies when a part under
+way applies; its activation is its own target's mismatch; its controls are its parts' sum; its
+``parts`` are the results of the parts under way, with their positions (docs/semantics.md,
+"Composite skills").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+
+from pug_agent.compiler import ir
+from pug_agent.inference import BeliefState, InstanceKey
+from pug_agent.motives import Ledger
+from pug_agent.pid import Memory, Track
+from pug_agent.skills import Controls, Intention, IntentionResult
+
+DONE_MISMATCH = 1e-9  # a target fully true (to rounding) is achieved, paid or not
+
+__all__ = ["DONE_MISMATCH", "Expansion", "achieved", "expand", "finish", "leaves", "place", "walk"]
+
+
+@dataclass(frozen=True, slots=True)
+class Node:
+    """One intention of the cycle and, for a composite, its parts under way."""
+
+    intention: Intention
+    composite: ir.Composite | None
+    done: tuple[int, ...]  # parts done before this cycle
+    active: tuple[tuple[int, Node], ...]  # parts under way: (position, node)
+
+
+@dataclass(frozen=True, slots=True)
+class Expansion:
+    """The intentions of a cycle as trees, and the primitive ones the backend runs (each once)."""
+
+    roots: tuple[Node, ...]
+    primitives: tuple[Intention, ...]
+
+
+def has_composites(program: ir.Program, intentions: Sequence[Intention]) -> bool:
+    return bool(program.composites) and any(i.skill in program.composites for i in intentions)
+
+
+def expand(program: ir.Program, intentions: Sequence[Intention], memory: Memory) -> Expansion:
+    """The parts under way of every composite intention, from what it has done (``memory``)."""
+    primitives: dict[Intention, None] = {}
+
+    def node(it: Intention, depth: int) -> Node:
+        comp = program.composites.get(it.skill)
+        if comp is None:
+            primitives.setdefault(it)
+            return Node(it, None, (), ())
+        track = memory.get(it)
+        done = _valid(comp, track.done if track is not None else ())
+        if depth > len(program.composites):  # a loop the loader refuses; never reached
+            raise RecursionError(f"skill {it.skill} is a part of itself")
+        todo = [n for n in range(len(comp.parts)) if n not in done]
+        if comp.order == "sequence":
+            todo = todo[:1]
+        active = tuple(
+            (n, node(Intention(comp.parts[n].skill, comp.parts[n].bind(it.args)), depth + 1)) for n in todo
+        )
+        return Node(it, comp, done, active)
+
+    roots = tuple(node(i, 0) for i in intentions)
+    return Expansion(roots, tuple(primitives))
+
+
+def _valid(comp: ir.Composite, done: tuple[int, ...]) -> tuple[int, ...]:
+    """The parts done as memory says, kept to what can be: a sequence's are a prefix of its parts."""
+    got = sorted({n for n in done if 0 <= n < len(comp.parts)})
+    if comp.order == "sequence":
+        got = [n for k, n in enumerate(got) if n == k]
+    return tuple(got)
+
+
+def achieved(key: InstanceKey, state: BeliefState, ledger: Ledger) -> bool:
+    """A target is achieved when an achievement motive has paid for it or it is all but fully true."""
+    return any(k == key for _, k in ledger.paid) or 1.0 - state.veracity(key) <= DONE_MISMATCH
+
+
+def finish(
+    program: ir.Program,
+    expansion: Expansion,
+    results: Callable[[Intention], IntentionResult],
+    state: BeliefState,
+    ledger: Ledger,
+) -> list[IntentionResult]:
+    """The result of every intention of the cycle, a composite's with its parts' and its progress.
+    ``results``: a primitive intention's result from the backend."""
+
+    def aim(it: Intention) -> InstanceKey | None:
+        a = program.aims.get(it.skill)
+        return None if a is None else a.key(it.args)
+
+    def reached(it: Intention) -> bool:
+        key = aim(it)
+        return key is not None and achieved(key, state, ledger)
+
+    def result(n: Node) -> IntentionResult:
+        if n.composite is None:
+            return results(n.intention)
+        comp = n.composite
+        parts = tuple((k, result(child)) for k, child in n.active)
+        done = set(n.done)
+        for k, r in parts:
+            if (r.intention.skill in program.composites and _complete(program, r)) or reached(r.intention):
+                done.add(k)
+        if comp.order == "sequence":  # parts already achieved further on are done too
+            k = len(n.done) + (1 if n.active and n.active[0][0] in done else 0)
+            while k < len(comp.parts) and k not in done:
+                if not reached(Intention(comp.parts[k].skill, comp.parts[k].bind(n.intention.args))):
+                    break
+                done.add(k)
+                k += 1
+        key = aim(n.intention)
+        mismatch = 1.0 - state.veracity(key) if key is not None else 0.0
+        if key is not None and achieved(key, state, ledger):
+            done = set(range(len(comp.parts)))
+        controls: Controls = {}
+        for _, r in parts:
+            for ent, values in r.controls.items():
+                mine = controls.setdefault(ent, {})
+                for attr, v in values.items():
+                    mine[attr] = mine.get(attr, 0.0) + v
+        applicable = any(r.applicable for _, r in parts)
+        track = Track(0.0, mismatch, 0.0, tuple(sorted(done)))
+        return IntentionResult(n.intention, applicable, mismatch, controls, track, parts)
+
+    return [result(n) for n in expansion.roots]
+
+
+def _complete(program: ir.Program, r: IntentionResult) -> bool:
+    comp = program.composites[r.intention.skill]
+    return r.memory is not None and len(r.memory.done) == len(comp.parts)
+
+
+Path = tuple[tuple[int, IntentionResult], ...]  # from a composite down to one of its parts
+
+
+def walk(results: Sequence[IntentionResult]) -> Iterator[IntentionResult]:
+    """Every result, and every part's under it, depth first."""
+    for r in results:
+        yield r
+        yield from walk([p for _, p in r.parts])
+
+
+def place(path: Path, root: IntentionResult) -> str:
+    """Where a part is in its composite: ``(deliver R1 P D) > 2 (go-to R1 D) > 1 (move-to R1 D)``."""
+    return " > ".join([str(root.intention), *(f"{k + 1} {r.intention}" for k, r in path)])
+
+
+def leaves(program: ir.Program, root: IntentionResult) -> Iterator[tuple[Path, IntentionResult]]:
+    """The primitive results under ``root`` with their paths from it (root itself when primitive)."""
+    if root.intention.skill not in program.composites:
+        yield (), root
+        return
+    for k, r in root.parts:
+        for path, leaf in leaves(program, r):
+            yield ((k, r), *path), leaf
