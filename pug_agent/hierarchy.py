@@ -39,7 +39,10 @@ from pug_agent.skills import Controls, Intention, IntentionResult
 
 DONE_MISMATCH = 1e-9  # a target fully true (to rounding) is achieved, paid or not
 
-__all__ = ["DONE_MISMATCH", "Expansion", "achieved", "expand", "finish", "leaves", "place", "walk"]
+__all__ = [
+    "DONE_MISMATCH", "Expansion", "Stage", "achieved", "expand", "finish", "leaves", "place", "progress",
+    "stages", "walk",
+]  # fmt: skip
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,11 +176,64 @@ def place(path: Path, root: IntentionResult) -> str:
     return " > ".join([str(root.intention), *(f"{k + 1} {r.intention}" for k, r in path)])
 
 
-def leaves(program: ir.Program, root: IntentionResult) -> Iterator[tuple[Path, IntentionResult]]:
-    """The primitive results under ``root`` with their paths from it (root itself when primitive)."""
-    if root.intention.skill not in program.composites:
-        yield (), root
+def leaves(root: IntentionResult) -> Iterator[tuple[Path, IntentionResult]]:
+    """The primitive results under ``root`` with their paths from it (root itself when primitive;
+    nothing under a composite that is done)."""
+    if not root.parts:
+        if root.memory is None or not root.memory.done:  # a done composite has done parts, no others
+            yield (), root
         return
     for k, r in root.parts:
-        for path, leaf in leaves(program, r):
+        for path, leaf in leaves(r):
             yield ((k, r), *path), leaf
+
+
+def progress(results: Sequence[IntentionResult]) -> tuple[tuple[Intention, tuple[int, ...]], ...]:
+    """What the composite intentions have done: it changes when a part is done."""
+    return tuple(
+        (r.intention, r.memory.done)
+        for r in walk(results)
+        if r.memory is not None and (r.parts or r.memory.done)
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Stage:
+    """A part of a composite intention along a simulation: from which step to which it was under
+    way, and whether it was done then."""
+
+    place: str  # "(deliver R1 P S D) > 1 (fetch R1 P S)"
+    depth: int  # 1: a part of the intention itself, 2: a part of that part, ...
+    start: int
+    end: int
+    done: bool
+
+    def describe(self) -> str:
+        steps = f"step {self.start}" if self.start == self.end else f"steps {self.start}-{self.end}"
+        last = self.place.rsplit(" > ", 1)[-1]
+        return f"{'  ' * (self.depth - 1)}{last}: {steps}, {'done' if self.done else 'not done'}"
+
+    def to_json(self) -> dict[str, object]:
+        return {"place": self.place, "depth": self.depth, "start": self.start, "end": self.end,
+                "done": self.done}  # fmt: skip
+
+
+def stages(steps: Sequence[Sequence[IntentionResult]]) -> tuple[Stage, ...]:
+    """The parts of the composite intentions along a simulation (each step's results), in the
+    order they were first under way."""
+    first: dict[str, tuple[int, int]] = {}  # place -> (depth, first step)
+    last: dict[str, tuple[int, bool]] = {}  # place -> (last step, done then)
+
+    def visit(r: IntentionResult, path: Path, root: IntentionResult, step: int) -> None:
+        done = r.memory.done if r.memory is not None else ()
+        for k, child in r.parts:
+            here = (*path, (k, child))
+            key = place(here, root)
+            first.setdefault(key, (len(here), step))
+            last[key] = (step, k in done)
+            visit(child, here, root, step)
+
+    for n, results in enumerate(steps):
+        for root in results:
+            visit(root, (), root, n)
+    return tuple(Stage(k, d, a, *last[k]) for k, (d, a) in first.items())

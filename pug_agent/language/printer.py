@@ -101,10 +101,8 @@ def element(e: Element) -> str:
         )
     if isinstance(e, Skill) and e.order is not None:
         head = "(" + " ".join([e.name, *(a.name for a in e.args)]) + ")"
-        parts = "(" + " ".join(
-            "(" + " ".join([p.skill, *(expr(t) for t in p.args)]) + ")" for p in e.parts
-        ) + ")"
-        return _fields(head, [(f":{e.order}", parts), (":target", _patterns([e.target], col))])
+        calls = " ".join("(" + " ".join([p.skill, *(expr(t) for t in p.args)]) + ")" for p in e.parts)
+        return _fields(head, [(f":{e.order}", f"({calls})"), (":target", _patterns([e.target], col))])
     if isinstance(e, (Skill, Process)):
         head = "(" + " ".join([e.name, *(a.name for a in e.args)]) + ")"
         fields = [(":elements", _patterns(e.elements, col)), (":tests", _exprs(e.tests) if e.tests else None)]

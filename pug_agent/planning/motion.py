@@ -194,7 +194,9 @@ def plan_motion(
     for (plan, about), ro in zip(seeds, results, strict=True):
         sampled = params.sampling.explain(ro)
         rnd.candidates.append(
-            Candidate(plan, None, "goal", about, None, ro.utility, ro.steps, sampled=sampled)
+            Candidate(
+                plan, None, "goal", about, None, ro.utility, ro.steps, sampled=sampled, stages=ro.stages
+            )
         )
     best_i = max(range(len(results)), key=lambda n: results[n].score())
     current = _pruned(results[best_i])
@@ -275,6 +277,7 @@ def plan_motion(
                     effective,
                     note,
                     params.sampling.explain(ro),
+                    ro.stages,
                 )
             )
             rank = (removed, ro.score())  # eliminating beats merely reducing, then utility

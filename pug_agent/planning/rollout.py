@@ -8,7 +8,8 @@ every round of a planning call, see :meth:`BatchEvaluator.prepare`) once, and
 simulates them together on the columnar backend
 (:mod:`pug_agent.compiler.columnar`), or for smaller calls one after another
 as generated scalar rollouts (:mod:`pug_agent.compiler.pyrollout`); it uses
-the first for knowledge the columnar backend does not run.
+the first for knowledge the columnar backend does not run, and for plans with
+composite skills (their parts under way change from step to step).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pug_agent.compiler.colgrounding import Grounding
 from pug_agent.compiler.colmemory import tracks
 from pug_agent.compiler.ground import Unsupported
 from pug_agent.cycle import Interpreter, columnar_backend
+from pug_agent.hierarchy import Stage, has_composites, stages
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
@@ -53,6 +55,7 @@ class Rollout:
     # measure, the rest is the nominal simulation's; see sampled_rollouts)
     samples: tuple[float, ...] = ()
     nominal: float = 0.0  # with samples: the nominal simulation's utility
+    stages: tuple[Stage, ...] = ()  # the parts of its composite intentions along the way
 
     def score(self) -> tuple[float, int]:
         """Higher is better: utility first, then fewer steps."""
@@ -219,6 +222,7 @@ def summary(plan: Plan, t: Trajectory, budget: Budget) -> Rollout:
         t.final_ledger,
         t.stopped,
         t.final_memory,
+        stages=stages([s.result.intentions for s in t.steps]),
     )
 
 
@@ -279,6 +283,7 @@ class BatchEvaluator:
         self.fallback = InterpreterEvaluator(interpreter)
         self.min_batch = min_batch
         self.fallbacks = 0  # calls the columnar backend could not run
+        self.composite = 0  # calls with composite skills: simulated on the scalar backend
         self.small = 0  # calls too small to batch: each plan a generated scalar rollout
         self.careful = 0  # plans whose generated rollout raised: simulated on the columnar backend
         self.last_unsupported = ""
@@ -325,6 +330,11 @@ class BatchEvaluator:
             return []
         self.interpreter.execution.check([i for p in plans for i in p])
         union = list(dict.fromkeys(i for p in plans for i in p))
+        if has_composites(self.interpreter.program, union):  # parts change along the way: cycle by cycle
+            self.composite += 1
+            return self.fallback.rollouts(
+                percepts, ledger, plans, horizon, until, budget, dt, give_up, memory, draws
+            )
         try:
             g, union = self._ground(percepts, union)
         except Unsupported as exc:

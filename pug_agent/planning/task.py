@@ -221,6 +221,7 @@ def plan_task(
                     + f"; motion planning: {mp.candidates_considered} candidates in {mp.rounds} repair"
                     + f" round(s), {mp.halted}",
                     params.motion.sampling.explain(ro),
+                    ro.stages,
                 )
             )
             if mp.intentions:

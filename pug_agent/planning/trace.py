@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from pug_agent.hierarchy import Stage
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import format_id
 from pug_agent.report import json_id
@@ -47,6 +48,7 @@ class Candidate:
     effective: bool = True  # for a repair: did the instance's negative utility shrink?
     note: str = ""
     sampled: Sampled | None = None  # knowledge that draws: what its utility is the measure of
+    stages: tuple[Stage, ...] = ()  # its composite intentions' parts along its simulation
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -62,6 +64,8 @@ class Candidate:
         }
         if self.sampled is not None:
             out["samples"] = self.sampled.to_json()
+        if self.stages:
+            out["parts"] = [s.to_json() for s in self.stages]
         return out
 
 
@@ -160,6 +164,9 @@ class Trace:
                 out.append(f" {mark} {what} {why}: utility {c.utility:+.2f} in {c.steps} steps{tail}{note}")
                 if c.sampled is not None:
                     out.append(f"       utility: {c.sampled.describe()}")
+                if c.stages:
+                    out.append("       parts, in mental simulation:")
+                    out.extend(f"         {s.describe()}" for s in c.stages)
             if r.decision:
                 out.append(f"   => {r.decision}")
         for text in self.notes:

@@ -49,11 +49,14 @@ def goals_of(msg: PlanRequestMsg) -> frozenset[InstanceKey] | None:
 
 def track_items(memory: Memory) -> tuple[TrackItem, ...]:
     ordered = sorted(memory.items(), key=lambda it: (it[0].skill, it[0].args))
-    return tuple(TrackItem(i.skill, i.args, t.integral, t.mismatch, t.rate) for i, t in ordered)
+    return tuple(TrackItem(i.skill, i.args, t.integral, t.mismatch, t.rate, t.done) for i, t in ordered)
 
 
 def memory_of(msg: PlanRequestMsg) -> Memory:
-    return {Intention(t.skill, tuple(t.args)): Track(t.integral, t.mismatch, t.rate) for t in msg.memory}
+    return {
+        Intention(t.skill, tuple(t.args)): Track(t.integral, t.mismatch, t.rate, tuple(t.done))
+        for t in msg.memory
+    }
 
 
 def entity_items(percepts: Sequence[Entity]) -> tuple[EntityMsg, ...]:

@@ -109,15 +109,21 @@ def goal_items(state: BeliefState, entries: Sequence[UtilityEntry]) -> list[Item
 
 
 def intention_items(results: Sequence[IntentionResult]) -> list[Item]:
-    return [
-        (
-            "intention",
-            r.intention.skill,
-            r.intention.args,
-            {"applicable": 1.0 if r.applicable else 0.0, "activation": r.activation},
-        )
-        for r in results
-    ]
+    """Each intention, and after a composite one each of its parts under way (``part``: its
+    ``depth`` under the intention and its ``position`` in its parent, from 1)."""
+    out: list[Item] = []
+
+    def add(kind: str, r: IntentionResult, depth: int, position: int) -> None:
+        values: dict[str, Value] = {"applicable": 1.0 if r.applicable else 0.0, "activation": r.activation}
+        if depth:
+            values |= {"depth": float(depth), "position": float(position)}
+        out.append((kind, r.intention.skill, r.intention.args, values))
+        for k, part in r.parts:
+            add("part", part, depth + 1, k + 1)
+
+    for r in results:
+        add("intention", r, 0, 0)
+    return out
 
 
 def control_items(controls: Controls) -> list[Item]:

@@ -125,7 +125,7 @@ FIELDS: dict[str, tuple[frozenset[str], frozenset[str]]] = {
     "goal": (frozenset({"name", "id"}), frozenset({"name", "id"})),
     "intention": (frozenset({"skill", "args"}), frozenset({"skill", "args"})),
     "track": (
-        frozenset({"skill", "args", "integral", "mismatch", "rate"}),
+        frozenset({"skill", "args", "integral", "mismatch", "rate", "done"}),
         frozenset({"skill", "args", "integral", "mismatch", "rate"}),
     ),
     "segment": (
@@ -807,13 +807,15 @@ def _intentions(value: object, where: str) -> tuple[IntentionItem, ...]:
 @dataclass(frozen=True, slots=True)
 class TrackItem:
     """What the intention of a PID skill (``skill`` with ``args``) carries after its last cycle: the
-    integral of its mismatch, that mismatch and its rate."""
+    integral of its mismatch, that mismatch and its rate; a composite skill's: its mismatch and
+    the positions of the parts it has done (``done``)."""
 
     skill: str
     args: tuple[str, ...]
     integral: float
     mismatch: float
     rate: float
+    done: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         _set(self, "skill", _name(self.skill, "skill"))
@@ -825,15 +827,20 @@ class TrackItem:
             value = getattr(self, name)
             if value < 0:
                 raise MessageError(f"{self.skill} {name}: expected 0 or more, got {value}", "range")
+        done = _seq(self.done, f"{self.skill} done", MAX_ATTRIBUTES)
+        _set(self, "done", tuple(_count(n, f"{self.skill} done[{i}]") for i, n in enumerate(done)))
 
     def wire(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "skill": self.skill,
             "args": list(self.args),
             "integral": self.integral,
             "mismatch": self.mismatch,
             "rate": self.rate,
         }
+        if self.done:
+            out["done"] = list(self.done)
+        return out
 
 
 @dataclass(frozen=True, slots=True)

@@ -81,6 +81,7 @@ BOUNDS.update({
     ("plan-request", "/$defs/goal/properties/id/oneOf/1", "minItems"): 1,
     ("plan-request", "/properties/memory", "maxItems"): codec.MAX_ITEMS,
     ("plan-request", "/$defs/track/properties/args", "maxItems"): codec.MAX_ATTRIBUTES,
+    ("plan-request", "/$defs/track/properties/done", "maxItems"): codec.MAX_ATTRIBUTES,
     ("plan-reply", "/properties/code/oneOf/0", "enum"): list(codec.PLAN_REFUSALS),
     ("plan-reply", "/properties/error", "maxLength"): codec.MAX_TEXT,
     ("plan-reply", "/properties/intentions", "maxItems"): codec.MAX_ATTRIBUTES,

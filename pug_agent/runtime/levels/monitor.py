@@ -7,6 +7,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from pug_agent.hierarchy import leaves, place, progress
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import id_key
 from pug_agent.runtime.board import Board, Plan, StateOutcome, pending_goals
@@ -37,9 +38,11 @@ class MonitorLevel:
     * an intention inapplicable for ``inapplicable_for`` seconds after it had applied under
       this plan, its target still unmet (skills apply only in their conditions, so one that
       has not applied yet is waiting, not failing), or no intention of the plan applying
-      for that long;
-    * no progress: the summed mismatch (one minus veracity) of the pending goals has not
-      fallen by ``progress_eps`` within ``progress_window`` seconds;
+      for that long; of a composite intention, a part under way, named with its place in it
+      (``(deliver R1 P S D) > 2 (go-to R1 D) > 2 (head-for R1 D)``);
+    * no progress: the summed mismatch (one minus veracity) of the pending goals, and of the
+      targets of composite intentions' parts under way, has not fallen by ``progress_eps``
+      within ``progress_window`` seconds, and no part has been done;
     * no plan while goals are pending.
 
     After reporting a failure (``request_plan(text)``, and ``request_task(text)`` while a segment of
@@ -72,6 +75,7 @@ class MonitorLevel:
         self.inapplicable_since: dict[Intention, float] = {}
         self.applied: set[Intention] = set()  # intentions that have applied under the current plan
         self.none_since: float | None = None
+        self.done: tuple[tuple[Intention, tuple[int, ...]], ...] = ()  # composite intentions' progress
         self.history: deque[tuple[float, float]] = deque()  # (time, goal mismatch)
         self.plan_version = -1
         self.last_report = -math.inf
@@ -96,14 +100,16 @@ class MonitorLevel:
             found = Failure(
                 "negative-utility", f"({k[0]} {id_key(k[1])}) {outcome.utilities[k].utility:+.3g}"
             )
-        for r in outcome.intentions:
-            if r.applicable:
-                self.applied.add(r.intention)
-                self.inapplicable_since.pop(r.intention, None)
-            elif r.intention in self.applied and r.activation > self.progress_eps:
-                since = self.inapplicable_since.setdefault(r.intention, now)
-                if found is None and now - since >= self.inapplicable_for:
-                    found = Failure("inapplicable", f"{r.intention} stopped applying {now - since:.2f} s ago")
+        for root in outcome.intentions:  # each primitive intention, a composite's parts under way
+            for path, r in leaves(root):
+                if r.applicable:
+                    self.applied.add(r.intention)
+                    self.inapplicable_since.pop(r.intention, None)
+                elif r.intention in self.applied and r.activation > self.progress_eps:
+                    since = self.inapplicable_since.setdefault(r.intention, now)
+                    if found is None and now - since >= self.inapplicable_for:
+                        where = place(path, root) if path else str(r.intention)
+                        found = Failure("inapplicable", f"{where} stopped applying {now - since:.2f} s ago")
         if outcome.intentions and not any(r.applicable for r in outcome.intentions):
             if self.none_since is None:
                 self.none_since = now
@@ -119,9 +125,16 @@ class MonitorLevel:
         segment = None if agenda is None else agenda.current
         if segment is not None and state is not None:  # a task plan's segment: progress toward its goal
             pending = [segment.goal]
+        done = progress(outcome.intentions)
+        if done != self.done:  # a part of a composite intention done: progress, judged afresh
+            self.done = done
+            self.history.clear()
         if plan.intentions and pending and state is not None:
-            # how far the pending goals are from held: their summed mismatch should fall
-            gap = sum(1.0 - state.veracity(g) for g in pending)
+            # how far the pending goals are from held: their summed mismatch should fall, with that
+            # of the parts of composite intentions under way (their own goals on the way)
+            gap = sum(1.0 - state.veracity(g) for g in pending) + sum(
+                r.activation for root in outcome.intentions for path, r in leaves(root) if path
+            )
             self.history.append((now, gap))
             while self.history and now - self.history[0][0] > self.progress_window:
                 self.history.popleft()
@@ -132,7 +145,8 @@ class MonitorLevel:
                 and first - gap < self.progress_eps
             ):
                 found = Failure(
-                    "no-progress", f"goal mismatch {first:.3f} -> {gap:.3f} in {now - first_t:.1f} s"
+                    "no-progress",
+                    f"goal mismatch {first:.3f} -> {gap:.3f} in {now - first_t:.1f} s" + _under_way(outcome),
                 )
         else:
             self.history.clear()
@@ -160,3 +174,9 @@ class MonitorLevel:
         if agenda is not None and agenda.current is not None:
             self.request_task(f"{show_segment(agenda, agenda.index)} failing: {failure.text()}")
         return Failure(failure.kind, failure.detail, plan.version, True, self.checks)
+
+
+def _under_way(outcome: StateOutcome) -> str:
+    """``; under way: (deliver R1 P S D) > 1 (fetch R1 P S) > 2 (go-to R1 P) > ...`` (or nothing)."""
+    places = [place(path, root) for root in outcome.intentions for path, _ in leaves(root) if path]
+    return "; under way: " + ", ".join(places) if places else ""
