@@ -105,8 +105,8 @@ def test_a_composite_skill_prints_as_it_reads() -> None:
     assert deliver is not None and deliver.order == "sequence"
     text = element(deliver)
     assert ":sequence" in text and "((fetch ?r ?p ?s) (go-to ?r ?q))" in text
-    reread = loads(ROBOT + "(concepts ((delivered ^id (?r ?p ?s ?q)) :elements ((robot ^id ?r) (object ^id ?p)"
-                   " (object ^id ?s) (object ^id ?q)) :veracity 1.0))"
+    reread = loads(ROBOT + "(concepts ((delivered ^id (?r ?p ?s ?q)) :veracity 1.0"
+                   " :elements ((robot ^id ?r) (object ^id ?p) (object ^id ?s) (object ^id ?q))))"
                    "(skills ((fetch ?r ?p ?s) :sequence ((go ?r ?p)) :target ((near ^id (?r ?p))))"
                    " ((go-to ?r ?o) :parallel ((go ?r ?o)) :target ((near ^id (?r ?o))))"
                    f" {text})", "b.lisp")
@@ -140,7 +140,7 @@ def test_a_composite_s_controls_are_its_parts_sum_and_what_the_backend_sends(int
     assert face.applicable and not head.applicable  # the door is 90 degrees to the left: turn first
     assert top.applicable and top.controls == goto.controls == face.controls
     assert face.controls[("robot", "R1")] == {"turn-rate": 15.0}  # 30 x 0.5: asked for ...
-    assert r.controls[("robot", "R1")] == {"move-rate": 0.0, "turn-rate": 6.0}  # ... and sent within the limit
+    assert r.controls[("robot", "R1")] == {"move-rate": 0.0, "turn-rate": 6.0}  # ... sent within the limit
     assert top.activation == 1.0  # nothing delivered yet
 
 
