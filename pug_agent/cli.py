@@ -410,10 +410,19 @@ def print_cycle(out: TextIO, data: dict[str, Any], brief: bool = False) -> None:
         print_instances(out, "beliefs", data["beliefs"])
         print_instances(out, "goals", data["goals"])
     print("intentions:", file=out)
-    for i in data["intentions"]:
+
+    def intention(i: dict[str, Any], indent: str, position: str) -> None:
         state = "applicable" if i["applicable"] else "not applicable"
         terms = f"  integral {i['integral']:.3f}  rate {i['rate']:+.3f}" if "integral" in i else ""
-        print(f"  ({' '.join([i['skill'], *i['args']])})  [{i['activation']:.3f}]  {state}{terms}", file=out)
+        if "done" in i:
+            terms = "  parts done: " + (" ".join(map(str, i["done"])) or "none")
+        call = f"({' '.join([i['skill'], *i['args']])})"
+        print(f"{indent}{position}{call}  [{i['activation']:.3f}]  {state}{terms}", file=out)
+        for p in i.get("parts", []):
+            intention(p, indent + "  ", f"{p['position']} ")
+
+    for i in data["intentions"]:
+        intention(i, "  ", "")
     print("controls:", file=out)
     for ent, attrs in data["controls"].items():
         print(f"  {ent}: {_fmt_attrs(attrs)}", file=out)

@@ -78,11 +78,23 @@ class ExecutionPhase:
         ref.check_intentions(self._interpreter.program, intentions)
 
     def run(
-        self, state: BeliefState, intentions: Sequence[Intention], memory: Memory = NONE
+        self,
+        state: BeliefState,
+        intentions: Sequence[Intention],
+        memory: Memory = NONE,
+        ledger: Ledger | None = None,
     ) -> tuple[list[IntentionResult], Controls]:
-        """The intentions' results and summed controls; ``memory``: what PID skills' intentions
-        carry from the previous cycle (:mod:`pug_agent.pid`)."""
-        return self._interpreter.backend.execute(state, intentions, memory)
+        """The intentions' results and summed controls; ``memory``: what PID skills' and composite
+        skills' intentions carry from the previous cycle (:mod:`pug_agent.pid`,
+        :mod:`pug_agent.hierarchy`); ``ledger``: the achievements paid, which end parts."""
+        program = self._interpreter.program
+        backend = self._interpreter.backend
+        if not has_composites(program, intentions):
+            return backend.execute(state, intentions, memory)
+        expansion = expand(program, intentions, memory)
+        results, controls = backend.execute(state, expansion.primitives, memory)
+        by_intention = {r.intention: r for r in results}
+        return finish(program, expansion, by_intention.__getitem__, state, ledger or Ledger()), controls
 
 
 class Interpreter:

@@ -40,8 +40,8 @@ from pug_agent.skills import Controls, Intention, IntentionResult
 DONE_MISMATCH = 1e-9  # a target fully true (to rounding) is achieved, paid or not
 
 __all__ = [
-    "DONE_MISMATCH", "Expansion", "Stage", "achieved", "expand", "finish", "leaves", "place", "progress",
-    "stages", "walk",
+    "DONE_MISMATCH", "Expansion", "Stage", "achieved", "expand", "finish", "is_composite", "leaves", "place",
+    "progress", "stages", "walk",
 ]  # fmt: skip
 
 
@@ -164,6 +164,11 @@ def _complete(program: ir.Program, r: IntentionResult) -> bool:
 Path = tuple[tuple[int, IntentionResult], ...]  # from a composite down to one of its parts
 
 
+def is_composite(r: IntentionResult) -> bool:
+    """The result of a composite intention: parts under way, or parts done."""
+    return bool(r.parts) or (r.memory is not None and bool(r.memory.done))
+
+
 def walk(results: Sequence[IntentionResult]) -> Iterator[IntentionResult]:
     """Every result, and every part's under it, depth first."""
     for r in results:
@@ -193,7 +198,7 @@ def progress(results: Sequence[IntentionResult]) -> tuple[tuple[Intention, tuple
     return tuple(
         (r.intention, r.memory.done)
         for r in walk(results)
-        if r.memory is not None and (r.parts or r.memory.done)
+        if r.memory is not None and is_composite(r)
     )
 
 

@@ -9,6 +9,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from pug_agent.cycle import CycleResult
+from pug_agent.hierarchy import is_composite
 from pug_agent.inference import BeliefState, InstanceKey
 from pug_agent.memory import Entity, EntityId, id_key
 from pug_agent.motives import UtilityEntry
@@ -80,14 +81,18 @@ def infer_json(
 
 
 def intention_json(i: IntentionResult) -> Json:
-    """An intention's result; a PID skill's also says its mismatch's integral and rate this cycle."""
+    """An intention's result; a PID skill's also says its mismatch's integral and rate this cycle; a
+    composite skill's, the parts it has done and the results of those under way (with positions)."""
     out: Json = {
         "skill": i.intention.skill,
         "args": list(i.intention.args),
         "applicable": i.applicable,
         "activation": i.activation,
     }
-    if i.memory is not None:
+    if is_composite(i):
+        out["done"] = [n + 1 for n in i.memory.done] if i.memory is not None else []
+        out["parts"] = [{"position": k + 1, **intention_json(p)} for k, p in i.parts]
+    elif i.memory is not None:
         out["integral"] = i.memory.integral
         out["rate"] = i.memory.rate
     return out

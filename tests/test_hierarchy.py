@@ -11,6 +11,7 @@ from pug_agent.cycle import Interpreter
 from pug_agent.errors import ErrorList
 from pug_agent.hierarchy import leaves, place, progress
 from pug_agent.knowledge import load, loads, read_percepts
+from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.pid import Memory, Track
 from pug_agent.planning.motion import plan_motion
@@ -267,3 +268,20 @@ def test_a_failure_inside_a_part_is_reported_with_its_place_and_the_delivery_goe
     )
     assert r.reached and [o for _, o in r.arrived] == ["S", "P", "D"]  # not back to the door: progress kept
 
+
+
+def test_parts_nested_too_deep_are_refused_at_load_time_without_exhausting_the_stack() -> None:
+    chain = " ".join(
+        f"((c{n} ?r ?o) :sequence (({'go' if n == 0 else f'c{n - 1}'} ?r ?o)) :target ((near ^id (?r ?o))))"
+        for n in range(2000)
+    )
+    with pytest.raises(ErrorList, match=r"parts nest more than 32 deep"):
+        loads(ROBOT + f"(skills {chain})", "deep.lisp")
+    ok = " ".join(
+        f"((c{n} ?r ?o) :sequence (({'go' if n == 0 else f'c{n - 1}'} ?r ?o)) :target ((near ^id (?r ?o))))"
+        for n in range(32)
+    )
+    kb = loads(ROBOT + f"(skills {ok})", "ok.lisp")
+    percepts = [Entity("robot", "R1", {"move-rate": 0.0}), Entity("object", "O", {"distance": 5.0})]
+    r = Interpreter(kb).cycle(percepts, [Intention("c31", ("R1", "O"))])
+    assert r.controls[("robot", "R1")]["move-rate"] == 0.1  # go, 32 composites down

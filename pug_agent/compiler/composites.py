@@ -17,6 +17,8 @@ from pug_agent.errors import LanguageError, PugError
 from pug_agent.language import expressions as ex
 from pug_agent.language.elements import Skill
 
+MAX_DEPTH = 32  # composites within composites: deeper knowledge is refused at load time
+
 
 def aim_of(skill: Skill) -> ir.Aim | None:
     """The skill's target as its arguments name it, or None when a variable of it is not one of them."""
@@ -83,28 +85,44 @@ def lower_composites(
         out[s.name] = ir.Composite(
             s.name, index, tuple(a.name for a in s.args), s.order, tuple(parts), aim, s.span
         )
-    errors.extend(_cycles(out))
+    errors.extend(_structure(out))
     return out, aims, errors
 
 
-def _cycles(composites: Mapping[str, ir.Composite]) -> list[PugError]:
-    """A part that leads back to its own skill, once for each cycle, at the part that closes it."""
-    errors: list[PugError] = []
-    state: dict[str, int] = {}  # 1: on the path being followed, 2: done
+class _TooDeepError(Exception):
+    """Parts nested deeper than MAX_DEPTH: the check stops there."""
 
-    def visit(name: str, path: list[str]) -> None:
-        state[name] = 1
+
+def _structure(composites: Mapping[str, ir.Composite]) -> list[PugError]:
+    """A part that leads back to its own skill (at the part that closes the loop), and parts nested
+    more than :data:`MAX_DEPTH` deep (the cycle expands them recursively).  Each composite is
+    followed once, never deeper than the bound."""
+    errors: list[PugError] = []
+    height: dict[str, int] = {}
+
+    def follow(name: str, path: list[str]) -> int:
+        if name in height:
+            return height[name]
+        if len(path) > MAX_DEPTH:
+            raise _TooDeepError
+        h = 1
         for part in composites[name].parts:
             if part.skill not in composites:
                 continue
-            if state.get(part.skill) == 1:
+            if part.skill in path:
                 loop = " > ".join([*path[path.index(part.skill) :], part.skill])
                 errors.append(LanguageError(f"skill {part.skill} is a part of itself ({loop})", part.span))
-            elif part.skill not in state:
-                visit(part.skill, [*path, part.skill])
-        state[name] = 2
+                continue
+            h = max(h, 1 + follow(part.skill, [*path, part.skill]))
+        height[name] = h
+        return h
 
-    for name in composites:
-        if name not in state:
-            visit(name, [name])
+    for name, comp in composites.items():
+        try:
+            deep = follow(name, [name]) > MAX_DEPTH
+        except _TooDeepError:
+            deep = True
+        if deep:
+            errors.append(LanguageError(f"skill {name}'s parts nest more than {MAX_DEPTH} deep", comp.span))
+            break
     return errors

@@ -97,7 +97,10 @@ SAMPLES: dict[str, Message] = {
         (PaidItem(0, "robot-at", ("R1", "O3")),),
         (GoalItem("robot-at", ("R1", "O4")),),
         2.0,
-        (TrackItem("warm-up", ("H1",), 1.5, 0.25, -0.125), TrackItem("deliver", ("R1", "P"), 0.0, 1.0, 0.0, (0, 1))),
+        (
+            TrackItem("warm-up", ("H1",), 1.5, 0.25, -0.125),
+            TrackItem("deliver", ("R1", "P"), 0.0, 1.0, 0.0, (0, 1)),
+        ),
         publisher=PUB,
     ),
     "plan-reply": PlanReplyMsg(
