@@ -128,6 +128,26 @@ def test_simulate_shows_the_integral_and_rate_of_a_pid_skill(capsys: pytest.Capt
     assert all("integral" not in i for i in json.loads(out)["intentions"])  # no PID skill: no terms
 
 
+def test_simulate_shows_a_composite_skill_s_parts_done_and_under_way(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    delivery = ROBOT2D.parent / "delivery"
+    scene = delivery / "scenes" / "office.percepts.lisp"
+    argv = ["simulate", str(ROBOT2D), str(delivery), "--percepts", str(scene)]
+    argv += ["--intentions", "(deliver R1 P S D)"]
+    code, out, _ = run(capsys, *argv, "--steps", "60", "--json")
+    assert code == 0
+    data = json.loads(out)
+    validate(data, "cli/simulate.json")
+    tops = [s["intentions"][0] for s in data["steps"]]
+    assert tops[0]["done"] == [] and [p["skill"] for p in tops[0]["parts"]] == ["fetch"]
+    assert tops[-1]["done"] == [1] and tops[-1]["parts"][0]["skill"] == "go-to"  # fetched: off to the place
+    assert tops[-1]["parts"][0]["position"] == 2 and "integral" not in tops[-1]
+    code, text, _ = run(capsys, *argv, "--steps", "1")
+    assert code == 0 and "(deliver R1 P S D)  [1.000]  applicable  parts done: none" in text
+    assert "\n        2 (head-for R1 S)  [0.090]  not applicable" in text
+
+
 def test_bad_intention_is_an_error(capsys: pytest.CaptureFixture[str]) -> None:
     code, _, err = run(capsys, "step", KB, "--percepts", P, "--intentions", "(fly-to R1 O3)")
     assert code == 2 and "no skill named 'fly-to'" in err
