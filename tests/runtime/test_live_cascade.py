@@ -23,6 +23,7 @@ R1 = Topics("R1")
 KNOWLEDGE = ROOT / "knowledge"
 FIGURE1 = KNOWLEDGE / "robot2d" / "scenes" / "figure1.world.lisp"
 ERRANDS = KNOWLEDGE / "errands" / "scenes" / "deliver.world.lisp"
+OFFICE = KNOWLEDGE / "delivery" / "scenes" / "office.world.lisp"
 
 
 def events(c: Collector, kind: str) -> list[EventMsg]:
@@ -110,3 +111,25 @@ def test_the_errands_task_plan_is_executed_live_both_goals_paid_in_the_planned_o
     assert said.wait_for(lambda c: {m.data.get("object") for m in events(c, "arrival")} >= {"P", "D"}, 20.0)
     assert [m.data["object"] for m in events(said, "arrival")] == ["P", "D"]
     assert events(said, "collision") == []
+
+
+def test_the_delivery_s_composite_skills_run_live_through_the_door_the_package_and_the_place(
+    mesh: Mesh,
+) -> None:
+    said = Collector(mesh.session, R1.events)
+    traces = Collector(mesh.session, R1.trace("intentions"))
+    kb = [str(KNOWLEDGE / "robot2d"), str(KNOWLEDGE / "delivery")]
+    mesh.spawn("agent", ["agent", *kb, "--lockstep"], wait_for="pug/R1/alive/agent")
+    mesh.spawn("sim", ["sim", "--world", str(OFFICE), "--lockstep"], wait_for="pug/R1/alive/sim")
+    paid = said.wait_for(lambda c: bool(events(c, "achieved")), 120.0)
+    assert paid, [m.text for m in said.messages(EventMsg)]
+    assert [m.text for m in events(said, "achieved")] == ["(delivered R1 P S D) achieved: paid +20"]
+    three = {"S", "P", "D"}
+    assert said.wait_for(lambda c: {m.data.get("object") for m in events(c, "arrival")} >= three, 20.0)
+    # first the door, then the package, then the place (on the way back it passes the door again)
+    assert list(dict.fromkeys(m.data["object"] for m in events(said, "arrival"))) == ["S", "P", "D"]
+    assert events(said, "collision") == []
+    # the state level's trace names the parts under way, each with its depth and position
+    assert traces.wait_for(lambda c: any(i.kind == "part" for m in c.messages(TraceMsg) for i in m.items))
+    parts = {(i.name, tuple(i.args)) for m in traces.messages(TraceMsg) for i in m.items if i.kind == "part"}
+    assert {("fetch", ("R1", "P", "S")), ("go-to", ("R1", "S")), ("head-for", ("R1", "D"))} <= parts
