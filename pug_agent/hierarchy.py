@@ -212,6 +212,7 @@ class Stage:
     start: int
     end: int
     done: bool
+    intention: Intention  # the part's (the last of its place)
 
     def describe(self) -> str:
         steps = f"step {self.start}" if self.start == self.end else f"steps {self.start}-{self.end}"
@@ -226,7 +227,7 @@ class Stage:
 def stages(steps: Sequence[Sequence[IntentionResult]]) -> tuple[Stage, ...]:
     """The parts of the composite intentions along a simulation (each step's results), in the
     order they were first under way."""
-    first: dict[str, tuple[int, int]] = {}  # place -> (depth, first step)
+    first: dict[str, tuple[int, int, Intention]] = {}  # place -> (depth, first step, the part)
     last: dict[str, tuple[int, bool]] = {}  # place -> (last step, done then)
 
     def visit(r: IntentionResult, path: Path, root: IntentionResult, step: int) -> None:
@@ -234,11 +235,11 @@ def stages(steps: Sequence[Sequence[IntentionResult]]) -> tuple[Stage, ...]:
         for k, child in r.parts:
             here = (*path, (k, child))
             key = place(here, root)
-            first.setdefault(key, (len(here), step))
+            first.setdefault(key, (len(here), step, child.intention))
             last[key] = (step, k in done)
             visit(child, here, root, step)
 
     for n, results in enumerate(steps):
         for root in results:
             visit(root, (), root, n)
-    return tuple(Stage(k, d, a, *last[k]) for k, (d, a) in first.items())
+    return tuple(Stage(k, d, a, *last[k], part) for k, (d, a, part) in first.items())

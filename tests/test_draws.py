@@ -14,13 +14,14 @@ from pug_agent.compiler.reference import Reference
 from pug_agent.cycle import Interpreter
 from pug_agent.draws import Draws
 from pug_agent.errors import PugError
-from pug_agent.knowledge import load
+from pug_agent.knowledge import load, read_percepts
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.planning.motion import MotionParams, plan_motion
 from pug_agent.planning.rollout import Budget, InterpreterEvaluator, Sampling, sampled_rollouts
 from pug_agent.skills import Intention
 
+from .conftest import ROBOT2D, TABLE1
 from .schema_util import validate
 
 DRIFT = Path(__file__).parent / "fixtures" / "knowledge" / "drift"
@@ -273,3 +274,22 @@ def test_pug_simulate_and_pug_plan_sample_with_a_seed(
     assert info.value.code == 2 and "invalid choice: 'worst'" in capsys.readouterr().err
     assert main(["plan", str(DRIFT), "--percepts", str(scene), "--samples", "0"]) == 2
     assert "samples must be at least 1, got 0" in capsys.readouterr().err
+
+
+def test_the_live_planner_says_which_samples_and_risk_figure_decided_its_plan(interp: Interpreter) -> None:
+    from pug_agent.planning import motion
+    from pug_agent.runtime.levels.motion import Planned
+    from pug_agent.runtime.planners import motion_adapter
+
+    plan = motion_adapter(motion, sampling=Sampling(8, 3, "cvar", 0.25))
+    got = plan([cart(3.0)], interp, Ledger())
+    assert isinstance(got, Planned) and got.intentions
+    ((_, name, args, values),) = [w for w in got.why if w[0] == "risk"]
+    assert (name, args, values["samples"], values["tail"]) == ("cvar", (), 8.0, 0.25)
+    found = plan_motion(interp, [cart(3.0)], params=MotionParams(sampling=Sampling(8, 3, "cvar", 0.25)))
+    assert values["measure"] == found.rollout.utility  # the score the plan was chosen by
+    assert values["min"] == min(found.rollout.samples) <= values["mean"] <= values["max"]
+    assert values["nominal"] == found.rollout.nominal
+    # knowledge that does not draw: no risk figure
+    plain = motion_adapter(motion)(read_percepts(TABLE1), Interpreter(load(ROBOT2D)), Ledger())
+    assert plain.intentions and not [w for w in plain.why if w[0] == "risk"]

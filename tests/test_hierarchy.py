@@ -255,6 +255,13 @@ def test_the_delivery_runs_live_to_completion_through_the_door_the_package_and_t
     parts = [i for _, level, _, items in r.traces if level == "intentions" for i in items if i[0] == "part"]
     assert {(i[1], i[2]) for i in parts} >= {("fetch", ("R1", "P", "S")), ("head-for", ("R1", "D"))}
     assert all(i[3]["depth"] >= 1 and i[3]["position"] >= 1 for i in parts)
+    # the plan's trace says which parts its simulation ran, from which step to which
+    plans = [items for _, level, _, items in r.traces if level == "plans"]
+    stages = [i for i in plans[0] if i[0] == "stage"]
+    assert [(i[1], i[2], i[3]["depth"]) for i in stages[:2]] == [
+        ("fetch", ("R1", "P", "S"), 1.0), ("go-to", ("R1", "S"), 2.0)
+    ]
+    assert all(i[3]["done"] == 1.0 and i[3]["start"] <= i[3]["end"] for i in stages)
 
 
 def test_a_failure_inside_a_part_is_reported_with_its_place_and_the_delivery_goes_on() -> None:

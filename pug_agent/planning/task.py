@@ -33,7 +33,7 @@ from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.pid import Memory
 from pug_agent.planning.motion import MotionParams, default_evaluator, goal_keys, plan_motion
-from pug_agent.planning.rollout import Budget, Evaluator, Plan
+from pug_agent.planning.rollout import Budget, Evaluator, Plan, Rollout
 from pug_agent.planning.trace import Candidate, Trace, show_key, show_plan
 
 
@@ -69,6 +69,7 @@ class Segment:
     final_percepts: Sequence[Entity]
     final_ledger: Ledger
     final_memory: Memory = field(default_factory=dict)  # what PID skills' intentions carry on
+    rollout: Rollout | None = None  # its simulation (what its risk figure and stages come from)
 
 
 @dataclass
@@ -206,6 +207,7 @@ def plan_task(
                 ro.final_percepts,
                 ro.final_ledger,
                 ro.final_memory,
+                ro,
             )
             rnd.candidates.append(
                 Candidate(

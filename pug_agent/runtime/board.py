@@ -39,6 +39,10 @@ from pug_agent.motives import Ledger, UtilityEntry, goals
 from pug_agent.pid import Memory
 from pug_agent.skills import Controls, Intention, IntentionResult
 
+# one item of a trace message (pug_agent.runtime.trace, docs/topics.md): kind, name, args, values
+Value = float | str
+Item = tuple[str, str, tuple[str, ...], dict[str, Value]]
+
 
 @dataclass(frozen=True)
 class PerceptSample:
@@ -132,6 +136,7 @@ class Segment:
     intentions: tuple[Intention, ...]
     utility: float = 0.0  # what the task planner's simulation of it gave
     steps: int = 0
+    why: tuple[Item, ...] = ()  # what decided it, as trace items (its risk figure, its stages)
 
 
 @dataclass(frozen=True)

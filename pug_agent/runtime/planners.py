@@ -1,7 +1,8 @@
 """The planners the agent's planning levels call: ``pug_agent.planning``'s, or the fallbacks.
 
 The motion level calls ``plan(percepts, interpreter, ledger, goals=None) -> intentions``
-(:class:`pug_agent.runtime.levels.motion.Planner`); the task level calls
+(:class:`pug_agent.runtime.levels.motion.Planner`; here with what decided them, ``Planned``); the
+task level calls
 ``agenda(percepts, interpreter, ledger) -> segments``: the motion plans of the best task plan, each
 with the goal it pursues, in the order to execute them.  Here they
 are adapters over :func:`pug_agent.planning.motion.plan_motion` and
@@ -23,10 +24,9 @@ from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
 from pug_agent.pid import Memory
-from pug_agent.runtime.board import Segment
-from pug_agent.runtime.levels.motion import Planner, goal_planner
+from pug_agent.runtime.board import Item, Segment
+from pug_agent.runtime.levels.motion import Planned, Planner, goal_planner
 from pug_agent.runtime.levels.task import TaskPlanner, goal_agenda
-from pug_agent.skills import Intention
 
 log = logging.getLogger("pug.agent")
 
@@ -57,11 +57,30 @@ def motion_adapter(motion: Any, simulated_time: bool = False, sampling: Any = No
         goals: Collection[InstanceKey] | None = None,
         *,
         memory: Memory | None = None,
-    ) -> list[Intention]:
+    ) -> Planned:
         found = motion.plan_motion(interpreter, percepts, ledger, params, goals=goals, memory=memory)
-        return list(found.intentions)
+        return Planned(tuple(found.intentions), decided(found.rollout, params.sampling))
 
     return plan
+
+
+def decided(rollout: Any, sampling: Any) -> tuple[Item, ...]:
+    """What decided a plan, as trace items: ``risk``, the measure of its sampled utilities (knowledge
+    that draws), and a ``stage`` for each part of its composite intentions along its simulation."""
+    out: list[Item] = []
+    sampled = sampling.explain(rollout)
+    if sampled is not None:
+        u = sampled.utilities
+        out.append(("risk", sampled.risk, (), {
+            "measure": rollout.utility, "nominal": sampled.nominal, "samples": float(len(u)),
+            "min": min(u), "max": max(u), "mean": sum(u) / len(u), "tail": sampled.tail,
+        }))  # fmt: skip
+    for st in rollout.stages:
+        out.append(("stage", st.intention.skill, st.intention.args, {
+            "depth": float(st.depth), "start": float(st.start), "end": float(st.end),
+            "done": 1.0 if st.done else 0.0,
+        }))  # fmt: skip
+    return tuple(out)
 
 
 def task_adapter(task: Any, simulated_time: bool = False, sampling: Any = None) -> TaskPlanner:
@@ -74,7 +93,10 @@ def task_adapter(task: Any, simulated_time: bool = False, sampling: Any = None) 
         result = task.plan_task(interpreter, percepts, ledger, params, memory=memory)
         if not result.plans:
             return goal_agenda(percepts, interpreter, ledger)
-        return [Segment(s.goal, tuple(s.intentions), s.utility, s.steps) for s in result.plans[0].segments]
+        return [
+            Segment(s.goal, tuple(s.intentions), s.utility, s.steps, decided(s.rollout, motion.sampling))
+            for s in result.plans[0].segments
+        ]
 
     return agenda
 

@@ -21,7 +21,7 @@ from typing import Any, ParamSpec, Protocol, TypeVar
 from pug_agent.inference import BeliefState
 from pug_agent.memory import EntityId, id_key
 from pug_agent.motives import UtilityEntry
-from pug_agent.runtime.board import Beliefs, PerceptSample, Plan, StateOutcome
+from pug_agent.runtime.board import Agenda, Beliefs, Item, PerceptSample, Plan, StateOutcome, Value
 from pug_agent.runtime.levels.execution import Deviation, ExecutionReport
 from pug_agent.runtime.levels.monitor import Failure
 from pug_agent.runtime.levels.motion import MotionReport
@@ -29,8 +29,6 @@ from pug_agent.runtime.levels.task import TaskReport
 from pug_agent.simulation import Trajectory
 from pug_agent.skills import Controls, IntentionResult
 
-Value = float | str
-Item = tuple[str, str, tuple[str, ...], dict[str, Value]]
 """A trace item: (kind, name, args, values), e.g. ``("belief", "robot-at", ("R1", "O3"), {...})``."""
 
 
@@ -340,12 +338,16 @@ class Tracer:
         if r.finished and r.agenda is not None:
             out.event("task-done", f"task plan {r.agenda.version}: every segment done", {})
         if r.new and r.plan is not None and o is not None and o.beliefs is not None:
-            self.new_plan(r.plan, r.plan.source, r.plan.reason, 0.0, o.beliefs.sample.seq)
+            why = segment_why(r.agenda, r.plan)
+            self.new_plan(r.plan, r.plan.source, r.plan.reason, 0.0, o.beliefs.sample.seq, why)
 
-    def new_plan(self, plan: Plan, source: str, reason: str, ms: float, percept_seq: int) -> None:
+    def new_plan(
+        self, plan: Plan, source: str, reason: str, ms: float, percept_seq: int, why: Sequence[Item] = ()
+    ) -> None:
         items: list[Item] = [
             ("plan-step", i.skill, i.args, {"index": float(n)}) for n, i in enumerate(plan.intentions)
         ]
+        items += why  # what decided it, as the planner said (risk, stages)
         items.append(
             (
                 "plan",
@@ -374,7 +376,7 @@ class Tracer:
         if plan is None or beliefs is None:
             return
         if r.new:
-            self.new_plan(plan, r.source, r.reason, r.ms, beliefs.sample.seq)
+            self.new_plan(plan, r.source, r.reason, r.ms, beliefs.sample.seq, r.why)
         elif r.kept:
             out.event(
                 "plan-kept",
@@ -408,7 +410,14 @@ class Tracer:
         )
         self.out.event("task-plan", f"task plan {agenda.version} ({r.reason}): {text or 'no goal'}", {})
         if r.new and r.plan is not None:
-            self.new_plan(r.plan, r.plan.source, r.plan.reason, 0.0, r.percept_seq)
+            why = segment_why(agenda, r.plan)
+            self.new_plan(r.plan, r.plan.source, r.plan.reason, 0.0, r.percept_seq, why)
+
+
+def segment_why(agenda: Agenda | None, plan: Plan) -> tuple[Item, ...]:
+    """What decided the task plan's segment under way, when ``plan`` is its plan."""
+    seg = agenda.current if agenda is not None else None
+    return seg.why if seg is not None and seg.intentions == plan.intentions else ()
 
 
 def prediction_items(deviations: Sequence[Deviation], path: Sequence[Deviation]) -> list[Item]:

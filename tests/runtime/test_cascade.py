@@ -240,6 +240,7 @@ FIGURE1_PLAN = "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-
 
 
 def test_the_planning_package_adapters(interp: Interpreter) -> None:
+    from pug_agent.runtime.levels.motion import intentions_of
     from pug_agent.runtime.planners import resolve_planners
 
     motion, mname, task, tname = resolve_planners()
@@ -248,7 +249,7 @@ def test_the_planning_package_adapters(interp: Interpreter) -> None:
     (segment,) = task(percepts, interp, Ledger())
     assert segment.goal == ("robot-at", ("R1", "O3")) and segment.utility == 10.0
     assert Intention("avoid-on-left", ("R1", "O1")) in segment.intentions
-    plan = motion(percepts, interp, Ledger(), goals={("robot-at", ("R1", "O3"))})
+    plan = intentions_of(motion(percepts, interp, Ledger(), goals={("robot-at", ("R1", "O3"))}))
     assert Intention("move-to", ("R1", "O3")) in plan
     assert resolve_planners("goals")[1] == "goal-fallback"
 

@@ -45,7 +45,7 @@ from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import Entity, id_key
 from pug_agent.motives import Ledger
 from pug_agent.pid import Memory
-from pug_agent.runtime.board import Beliefs, Board, Plan, PlanPath, paid, pending_goals
+from pug_agent.runtime.board import Beliefs, Board, Item, Plan, PlanPath, paid, pending_goals
 from pug_agent.simulation import DEFAULT_HORIZON, Trajectory, simulate
 from pug_agent.skills import Intention
 
@@ -56,9 +56,19 @@ NEAR_TROUBLE_CYCLES = 1  # how long a provisional plan drives when it is predict
 PROVISIONAL_AFTER = ("initial", "restart", "reload")  # the holds a provisional plan may end
 
 
+@dataclass(frozen=True)
+class Planned:
+    """A planner's intentions with what decided them, for the live trace: ``why``, trace items
+    (``risk``: the sampled utilities' measure; ``stage``: a part of a composite intention along the
+    plan's simulation; docs/topics.md).  A planner may return this or a plain list."""
+
+    intentions: tuple[Intention, ...]
+    why: tuple[Item, ...] = ()
+
+
 class Planner(Protocol):
     """``plan(percepts, interpreter, ledger, goals=None, *, memory=None) -> intentions``: what the
-    motion level calls.
+    motion level calls (the intentions, or them :class:`Planned` with what decided them).
 
     ``goals``, when given, are the goal instances to plan for now (the task level's agenda); None
     means every outstanding goal.  ``memory`` is what the intentions of PID skills under way carry
@@ -74,7 +84,11 @@ class Planner(Protocol):
         goals: Collection[InstanceKey] | None = None,
         *,
         memory: Memory | None = None,
-    ) -> list[Intention]: ...
+    ) -> list[Intention] | Planned: ...
+
+
+def intentions_of(got: list[Intention] | Planned) -> list[Intention]:
+    return list(got.intentions) if isinstance(got, Planned) else got
 
 
 def memory_kw(memory: Memory) -> dict[str, Any]:
@@ -134,6 +148,7 @@ class MotionReport:
     searched: bool = True
     kept: bool = False  # asked again after a divergence, the plan in force still works from here
     refused: str = ""  # why the plan made was not installed (the robot holds): see the module
+    why: tuple[Item, ...] = ()  # what decided the plan, as the planner said (Planned)
 
 
 class MotionLevel:
@@ -250,19 +265,22 @@ class MotionLevel:
         source = self.planner_name
         errors: tuple[str, ...] = ()
         t0 = clock()
+        decided: tuple[Item, ...] = ()
         try:
             kw = memory_kw(memory)
             if focus is None:
-                intentions = self.planner(beliefs.sample.entities, interp, ledger, **kw)
+                got = self.planner(beliefs.sample.entities, interp, ledger, **kw)
             else:
-                intentions = self.planner(beliefs.sample.entities, interp, ledger, goals=focus, **kw)
+                got = self.planner(beliefs.sample.entities, interp, ledger, goals=focus, **kw)
+            intentions = intentions_of(got)
+            decided = got.why if isinstance(got, Planned) else ()
             interp.execution.check(intentions)
         except Exception as exc:  # a planner's failure: say so and fall back
             self.failures += 1
             errors = (f"{source}: {type(exc).__name__}: {exc}",)
             if self.fallback is None:
                 return MotionReport(None, source=source, beliefs=beliefs, errors=errors)
-            intentions = self.fallback(beliefs.sample.entities, interp, ledger, focus)
+            intentions = intentions_of(self.fallback(beliefs.sample.entities, interp, ledger, focus))
             source = "fallback"
         ms = (clock() - t0) * 1000.0
         self.runs += 1
@@ -325,8 +343,9 @@ class MotionLevel:
         # a new plan, or the same one asked for again (after a failure): its path from here
         self._set_path(installed, beliefs, found)
         return MotionReport(
-            installed, new, source, reason, ms, beliefs, errors, False, found.trajectory, found.error
-        )
+            installed, new, source, reason, ms, beliefs, errors, False, found.trajectory, found.error,
+            why=decided,
+        )  # fmt: skip
 
     def _trouble(
         self,
@@ -376,7 +395,7 @@ class MotionLevel:
         if beliefs is None or not plan.hold or plan.source not in PROVISIONAL_AFTER or self.fallback is None:
             return MotionReport(None)  # (never after a refusal: the robot holds where it is)
         focus = self.focus()
-        intentions = self.fallback(beliefs.sample.entities, interpreter, ledger, focus)
+        intentions = intentions_of(self.fallback(beliefs.sample.entities, interpreter, ledger, focus))
         if not intentions:
             return MotionReport(None)
         horizon = max(1, min(DEFAULT_HORIZON, round(FALLBACK_SECONDS / cycle)))
