@@ -269,8 +269,14 @@ def show_code(kb: Any, name: str | None, out: TextIO) -> int:
     from pug_agent.language.printer import element
 
     found = scalar_backend(kb).rule_code(name)
-    if not found:
+    composites = [c for c in kb.program().composites.values() if name is None or c.name == name]
+    if not found and not composites:
         raise PugError(f"no concept, motive, skill or process named '{name}'")
+    for comp in composites:  # no code of its own: the cycle runs its parts under way (pug_agent.hierarchy)
+        print(f"\n;; composite skill {comp.name}, {comp.where()}", file=out)
+        for line in element(kb.skill(comp.name)).splitlines():
+            print(f";;   {line}", file=out)
+        print(f";; no code of its own: a cycle runs its parts under way ({comp.order})", file=out)
     backend = scalar_backend(kb)
     for rule, code in found:
         print(f"\n;; {rule.kind.value} {rule.name}, {rule.where()}", file=out)

@@ -161,3 +161,11 @@ def test_bad_percepts_file_names_the_place(capsys: pytest.CaptureFixture[str], t
     code, _, err = run(capsys, "infer", KB, "--percepts", str(bad))
     assert code == 2
     assert f"{bad}:2:26: error: a percept holds values, not variables, found ?d" in err
+
+
+def test_check_show_code_of_a_composite_skill_shows_its_parts(capsys: pytest.CaptureFixture[str]) -> None:
+    delivery = ROBOT2D.parent / "delivery"
+    code, out, _ = run(capsys, "check", str(ROBOT2D), str(delivery), "--show-code", "deliver")
+    assert code == 0
+    assert ";; composite skill deliver, " in out and ":sequence   ((fetch ?r ?p ?s) (go-to ?r ?q))" in out
+    assert "def " not in out  # no generated code of its own
