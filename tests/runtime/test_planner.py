@@ -118,15 +118,24 @@ def test_the_memory_of_pid_intentions_crosses_the_wire_to_the_search(
         remote, _ = asker(pair[1])
         kb = load_knowledge([ROBOT2D], 1).kb
         percepts = read_percepts(TABLE1)
-        memory = {Intention("move-to", ("R1", "O3")): Track(2.5, 0.25, -0.125)}
+        memory = {
+            Intention("move-to", ("R1", "O3")): Track(2.5, 0.25, -0.125),
+            Intention("deliver", ("R1", "P", "S", "D")): Track(0.0, 1.0, 0.0, (0,)),  # a composite's
+        }
         assert remote.motion(percepts, Interpreter(kb, 0.5), Ledger(), memory=memory)
         assert remote.task(percepts, Interpreter(kb, 0.5), Ledger(), memory=memory)
         assert remote.motion(percepts, Interpreter(kb, 0.5), Ledger())
         assert searched == [memory, memory, {}]  # as the asker's state level carries it; none: empty
         bad = remote.request("motion", percepts, Ledger(), None, memory)
         wire = to_wire(bad)
-        wire["memory"][0]["integral"] = -1.0  # a mismatch is never negative, nor its integral
+        track = {t["skill"]: t for t in wire["memory"]}
+        track["move-to"]["integral"] = -1.0  # a mismatch is never negative, nor its integral
         with pytest.raises(MessageError, match="move-to integral: expected 0 or more"):
+            from_wire("plan-request", wire)
+        wire = to_wire(bad)
+        assert {t["skill"]: t for t in wire["memory"]}["deliver"]["done"] == [0]
+        next(t for t in wire["memory"] if t["skill"] == "deliver")["done"] = [-1]  # positions count from 0
+        with pytest.raises(MessageError, match=r"deliver done\[0\]: expected an integer from 0"):
             from_wire("plan-request", wire)
     finally:
         node.stop()
