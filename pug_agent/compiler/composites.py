@@ -89,10 +89,6 @@ def lower_composites(
     return out, aims, errors
 
 
-class _TooDeepError(Exception):
-    """Parts nested deeper than MAX_DEPTH: the check stops there."""
-
-
 def _structure(composites: Mapping[str, ir.Composite]) -> list[PugError]:
     """A part that leads back to its own skill (at the part that closes the loop), and parts nested
     more than :data:`MAX_DEPTH` deep (the cycle expands them recursively).  Each composite is
@@ -103,8 +99,8 @@ def _structure(composites: Mapping[str, ir.Composite]) -> list[PugError]:
     def follow(name: str, path: list[str]) -> int:
         if name in height:
             return height[name]
-        if len(path) > MAX_DEPTH:
-            raise _TooDeepError
+        if len(path) > MAX_DEPTH:  # deep enough to refuse: no further
+            return len(path)
         h = 1
         for part in composites[name].parts:
             if part.skill not in composites:
@@ -118,11 +114,7 @@ def _structure(composites: Mapping[str, ir.Composite]) -> list[PugError]:
         return h
 
     for name, comp in composites.items():
-        try:
-            deep = follow(name, [name]) > MAX_DEPTH
-        except _TooDeepError:
-            deep = True
-        if deep:
+        if follow(name, [name]) > MAX_DEPTH:
             errors.append(LanguageError(f"skill {name}'s parts nest more than {MAX_DEPTH} deep", comp.span))
             break
     return errors
