@@ -4,6 +4,7 @@ planned, explained, executed live and monitored (knowledge/delivery)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import pytest
 
@@ -292,3 +293,16 @@ def test_parts_nested_too_deep_are_refused_at_load_time_without_exhausting_the_s
     percepts = [Entity("robot", "R1", {"move-rate": 0.0}), Entity("object", "O", {"distance": 5.0})]
     r = Interpreter(kb).cycle(percepts, [Intention("c31", ("R1", "O"))])
     assert r.controls[("robot", "R1")]["move-rate"] == 0.1  # go, 32 composites down
+
+
+def test_repairs_add_intentions_beside_a_composite(tmp_path: Path) -> None:
+    (tmp_path / "reach.lisp").write_text(
+        "(skills ((reach ?r ?o) :parallel ((turn-to ?r ?o) (move-to ?r ?o)) :target ((robot-at ^id (?r ?o)))))"
+    )
+    interp = Interpreter(load([KNOWLEDGE / "robot2d", tmp_path / "reach.lisp"]))
+    found = plan_motion(interp, read_percepts(KNOWLEDGE / "robot2d" / "scenes" / "table1.percepts.lisp"))
+    assert Intention("reach", ("R1", "O3")) in found.intentions
+    assert {Intention("avoid-on-left", ("R1", "O1")), Intention("avoid-on-right", ("R1", "O2"))} <= set(
+        found.intentions
+    )
+    assert found.rollout.utility == 10.0 and not found.rollout.negative  # Figure 1's goal, no contact
