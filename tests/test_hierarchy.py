@@ -297,7 +297,8 @@ def test_parts_nested_too_deep_are_refused_at_load_time_without_exhausting_the_s
 
 def test_repairs_add_intentions_beside_a_composite(tmp_path: Path) -> None:
     (tmp_path / "reach.lisp").write_text(
-        "(skills ((reach ?r ?o) :parallel ((turn-to ?r ?o) (move-to ?r ?o)) :target ((robot-at ^id (?r ?o)))))"
+        "(skills ((reach ?r ?o) :parallel ((turn-to ?r ?o) (move-to ?r ?o))"
+        " :target ((robot-at ^id (?r ?o)))))"
     )
     interp = Interpreter(load([KNOWLEDGE / "robot2d", tmp_path / "reach.lisp"]))
     found = plan_motion(interp, read_percepts(KNOWLEDGE / "robot2d" / "scenes" / "table1.percepts.lisp"))
