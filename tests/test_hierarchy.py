@@ -307,3 +307,12 @@ def test_repairs_add_intentions_beside_a_composite(tmp_path: Path) -> None:
         found.intentions
     )
     assert found.rollout.utility == 10.0 and not found.rollout.negative  # Figure 1's goal, no contact
+
+
+def test_both_backends_run_the_parts_under_way_alike() -> None:
+    kb = load(DELIVERY)
+    start = read_percepts(OFFICE)
+    runs = [Interpreter(kb, backend=b).simulate(start, [DELIVER], 80) for b in ("scalar", "columnar")]
+    assert [r.controls for r in runs[0]] == [r.controls for r in runs[1]]
+    assert [r.memory for r in runs[0]] == [r.memory for r in runs[1]]
+    assert runs[0][-1].ledger.paid == runs[1][-1].ledger.paid != set()
