@@ -11,8 +11,8 @@
 ;;;
 ;;; so the planners need not find the order, and a failure is reported with its
 ;;; place in it, such as "(deliver R1 P S D) > 1 (fetch R1 P S) > 2 (go-to R1 P)
-;;; > 2 (head-for R1 P)".  Within reach of the package with nothing on board, the
-;;; robot loads it (`pick-up`, as the simulator does on arrival).
+;;; > 2 (head-for R1 P)".  Once it has reached the package with nothing on board,
+;;; the robot loads it (`pick-up`, as the simulator does on arrival).
 
 (concepts
   ;; Within reach: fully true once the gap between their edges is under 0.25.
@@ -88,9 +88,11 @@
    :target   ((delivered ^id (?r ?p ?s ?q)))))
 
 (processes
-  ;; Within reach of a package with nothing on board, the robot loads it.
+  ;; Once it has reached a package (within reach), with nothing on board, the
+  ;; robot loads it.
   ((pick-up ?r ?p)
-   :elements ((robot ^id ?r ^radius ?rr ^cargo ?c)
-              (object ^id ?p ^type package ^distance ?d ^radius ?pr))
-   :tests    ((< ?d (+ ?rr ?pr 0.25)) (< ?c 0.5))
+   :elements ((robot ^id ?r ^cargo ?c)
+              (object ^id ?p ^type package)
+              (reached ^id (?r ?p) ^veracity ?v))
+   :tests    ((>= ?v 1.0) (< ?c 0.5))
    :changes  ((robot ^id ?r ^cargo 1.0))))
