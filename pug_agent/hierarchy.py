@@ -28,6 +28,7 @@ way applies; its activation is its own target's mismatch; its controls are its p
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -80,20 +81,31 @@ def expand(program: ir.Program, intentions: Sequence[Intention], memory: Memory)
         done = _valid(comp, track.done if track is not None else ())
         if depth > len(program.composites):  # a loop the loader refuses; never reached
             raise RecursionError(f"skill {it.skill} is a part of itself")
-        todo = [n for n in range(len(comp.parts)) if n not in done]
+        calls = part_intentions(comp, it.args)
+        todo = [n for n in range(len(calls)) if n not in done]
         if comp.order == "sequence":
             todo = todo[:1]
-        active = tuple(
-            (n, node(Intention(comp.parts[n].skill, comp.parts[n].bind(it.args)), depth + 1)) for n in todo
-        )
-        return Node(it, comp, done, active)
+        return Node(it, comp, done, tuple((n, node(calls[n], depth + 1)) for n in todo))
 
     roots = tuple(node(i, 0) for i in intentions)
     return Expansion(roots, tuple(primitives))
 
 
+@functools.lru_cache(maxsize=4096)
+def part_intentions(comp: ir.Composite, args: tuple[str, ...]) -> tuple[Intention, ...]:
+    """The intentions of an intention's parts, in order (made once for each intention)."""
+    return tuple(Intention(p.skill, p.bind(args)) for p in comp.parts)
+
+
+@functools.lru_cache(maxsize=4096)
+def aim_key(aim: ir.Aim, args: tuple[str, ...]) -> InstanceKey:
+    return aim.key(args)
+
+
 def _valid(comp: ir.Composite, done: tuple[int, ...]) -> tuple[int, ...]:
     """The parts done as memory says, kept to what can be: a sequence's are a prefix of its parts."""
+    if not done:
+        return done
     got = sorted({n for n in done if 0 <= n < len(comp.parts)})
     if comp.order == "sequence":
         got = [n for k, n in enumerate(got) if n == k]
@@ -115,13 +127,19 @@ def finish(
     """The result of every intention of the cycle, a composite's with its parts' and its progress.
     ``results``: a primitive intention's result from the backend."""
 
+    aims = program.aims
+    paid = {k for _, k in ledger.paid}
+
     def aim(it: Intention) -> InstanceKey | None:
-        a = program.aims.get(it.skill)
-        return None if a is None else a.key(it.args)
+        a = aims.get(it.skill)
+        return None if a is None else aim_key(a, it.args)
+
+    def achieved(key: InstanceKey) -> bool:  # as the module's achieved(), with the ledger's keys made once
+        return key in paid or 1.0 - state.veracity(key) <= DONE_MISMATCH
 
     def reached(it: Intention) -> bool:
         key = aim(it)
-        return key is not None and achieved(key, state, ledger)
+        return key is not None and achieved(key)
 
     def result(n: Node) -> IntentionResult:
         if n.composite is None:
@@ -134,14 +152,15 @@ def finish(
                 done.add(k)
         if comp.order == "sequence":  # parts already achieved further on are done too
             k = len(n.done) + (1 if n.active and n.active[0][0] in done else 0)
-            while k < len(comp.parts) and k not in done:
-                if not reached(Intention(comp.parts[k].skill, comp.parts[k].bind(n.intention.args))):
+            calls = part_intentions(comp, n.intention.args)
+            while k < len(calls) and k not in done:
+                if not reached(calls[k]):
                     break
                 done.add(k)
                 k += 1
         key = aim(n.intention)
         mismatch = 1.0 - state.veracity(key) if key is not None else 0.0
-        if key is not None and achieved(key, state, ledger):
+        if key is not None and achieved(key):
             done = set(range(len(comp.parts)))
         controls: Controls = {}
         for _, r in parts:
