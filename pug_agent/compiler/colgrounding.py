@@ -237,6 +237,7 @@ class Grounding:
         # beyond them: the instances' blocks, which a single cycle's step writes in full, and constants
         self.tail_consts = np.array([c for c in self.layout.consts if c >= p], dtype=np.int64)
         self._fused: list[tuple[str, StepFn]] = []  # the generated step, shared with copies (again)
+        self.rollout_motives: object = None  # colrollouts' layout of the motives' instances, when made
         # the predicates whose instances a later rule matches, or a skill aims at
         self.read = {src.type for runs in (*self.concepts, self.motives, self.processes) for run in runs
                      for src in run.join.sources if src is not None and src.exists is not None}  # fmt: skip

@@ -11,7 +11,9 @@ from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, TypeVar
 import numpy as np
 
 from pug_agent.compiler.colgrounding import Grounding
+from pug_agent.compiler.colgroup import full
 from pug_agent.compiler.colmemory import write_prior
+from pug_agent.compiler.colstep import Step
 from pug_agent.draws import CURRENT, KEYS, BatchDraws
 from pug_agent.frame import Arr, Frame
 from pug_agent.inference import InstanceKey
@@ -67,17 +69,10 @@ def rollouts(
     b = include.shape[0]
     nk = len(g.ukeys)
     uindex = {k: i for i, k in enumerate(g.ukeys)}
-    paid = {
-        mi: np.broadcast_to(
-            np.array(
-                [(mi, (g.motive_inst[mi].pred, i)) in ledger.paid for i in g.motive_inst[mi].ids],
-                dtype=bool,
-            ),
-            (b, len(g.motive_inst[mi].ids)),
-        ).copy()
-        for mi in g.motive_order
-    }
-    achievement = {r.index: r.achievement for r in backend.program.motives}
+    mo = _motive_columns(backend, g)
+    paid = np.zeros((b, mo.width), dtype=bool)  # every motive's instances side by side
+    for mi, cols in mo.cols.items():
+        paid[:, cols] = [(mi, (g.motive_inst[mi].pred, i)) in ledger.paid for i in g.motive_inst[mi].ids]
     focus = (
         None if until is None else np.array([uindex.get(k, -1) for k in until if k in uindex], dtype=np.int64)
     )
@@ -88,7 +83,8 @@ def rollouts(
             if cut is not None and cut[0] in uindex:
                 cut_k[i], cut_floor[i] = uindex[cut[0]], cut[1]
     cutting = bool((cut_k >= 0).any())
-    w = np.broadcast_to(g.initial, (b, g.width)).copy()
+    # column-major: a step reads and writes blocks of columns, each one piece of memory so
+    w = np.broadcast_to(g.initial, (b, g.width)).copy(order="F")
     write_prior(g.memory, w, g.intentions, memory or NONE)
     total = np.zeros(b)
     steps = np.zeros(b, dtype=np.int64)
@@ -99,9 +95,9 @@ def rollouts(
     alive = np.ones(b, dtype=bool)
     gave_up = np.zeros(b, dtype=bool)
     final_w = w.copy()
-    final_paid = {mi: p.copy() for mi, p in paid.items()}
+    final_paid = paid.copy()
     step = g.fused()[1]
-    plan = [(mi, g.ukey_of[mi], achievement[mi]) for mi in g.motive_order]
+    scale = dt != 1.0 and mo.upkeep
     everyone = True
     ran = 0
     pending = pending_end
@@ -110,23 +106,26 @@ def rollouts(
             if draws is not None:
                 CURRENT.set(BatchDraws(draws[0], draws[1], t))  # reset by the caller
             st = step(w, include, threshold, b)
+            u, exists = (st.utilities, st.exists) if st.utilities is not None else mo.of(st, b)
+            assert exists is not None
+            # an achievement pays once, when it first rates its instance nonzero; an upkeep
+            # motive every step its instance exists (times dt)
+            if mo.achieves:
+                fresh = exists & ~paid & mo.achieving
+                nonzero = u != 0.0
+                pays = fresh & nonzero
+                waiting = fresh & ~nonzero
+                paid = paid | pays
+                take = (pays | (exists & mo.upkeep_cols)) if mo.upkeep else pays
+            else:
+                take = exists
+            gain = np.where(take, np.where(mo.achieving, u, u * dt) if scale else u, 0.0)
             util = np.zeros((b, nk))
             pending = np.zeros((b, nk), dtype=bool)
-            new_paid = {}
-            for mi, uk, achieving in plan:
-                u, exists, _, _ = st.motives[mi]
-                if not len(uk):
-                    new_paid[mi] = paid[mi]
-                    continue
-                if achieving:
-                    before = paid[mi]
-                    pays = exists & (u != 0.0) & ~before
-                    pending[:, uk] |= exists & (u == 0.0) & ~before
-                    util[:, uk] += np.where(pays, u, 0.0)
-                    new_paid[mi] = before | pays
-                else:
-                    util[:, uk] += np.where(exists, u * dt if dt != 1.0 else u, 0.0)
-                    new_paid[mi] = paid[mi]
+            for at, keys in mo.runs:  # the motives' instances onto their utility instances, in order
+                util[:, keys] += gain[:, at]
+                if mo.achieves:
+                    pending[:, keys] |= waiting[:, at]
             nxt = st.next if dt == 1.0 else st.wc + (st.next - st.wc) * dt
             if everyone:  # no row has stopped yet
                 applicable |= st.applicable
@@ -139,7 +138,6 @@ def rollouts(
             if neg.any():
                 neg_total += np.where(neg, util, 0.0)
                 neg_first = np.where(neg & (neg_first < 0), t, neg_first)
-            paid = new_paid
             stop: Arr | None = None
             if stop_on_goals:
                 left = pending if focus is None else pending[:, focus]
@@ -161,8 +159,7 @@ def rollouts(
                     final_w[rows] = nxt[rows]
                     steps[rows] = ran
                     pending_end[rows] = pending[rows]
-                    for mi in paid:
-                        final_paid[mi][rows] = paid[mi][rows]
+                    final_paid[rows] = paid[rows]
                     alive = alive & ~stop
                     everyone = False
                     if not alive.any():
@@ -172,8 +169,7 @@ def rollouts(
         final_w[rows] = w[rows]
         steps[rows] = ran
         pending_end[rows] = pending[rows]
-        for mi in paid:
-            final_paid[mi][rows] = paid[mi][rows]
+        final_paid[rows] = paid[rows]
     return {
         "total": total,
         "steps": steps,
@@ -182,10 +178,63 @@ def rollouts(
         "applicable": applicable,
         "pending": pending_end,
         "final_w": final_w,
-        "paid": final_paid,
+        "paid": {mi: final_paid[:, cols] for mi, cols in mo.cols.items()},
         "alive": alive,
         "gave_up": gave_up,
     }
+
+
+class _Motives:
+    """Every motive's instances side by side (the columns of ``Step.utilities``), in the
+    grounding's motive order, and how they land on the utility instances (``Grounding.ukeys``)."""
+
+    def __init__(self, backend: ColumnarBackend, g: Grounding) -> None:
+        from pug_agent.compiler.npstep import distinct_runs
+
+        achievement = {r.index: r.achievement for r in backend.program.motives}
+        self.cols: dict[int, slice] = {}
+        at = 0
+        for mi in g.motive_order:
+            n = len(g.ukey_of[mi])
+            self.cols[mi] = slice(at, at + n)
+            at += n
+        self.width = at
+        self.order = list(g.motive_order)
+        self.achieving = np.zeros(at, dtype=bool)
+        for mi, cols in self.cols.items():
+            self.achieving[cols] = achievement[mi]
+        self.upkeep_cols = ~self.achieving
+        self.achieves = bool(self.achieving.any())
+        self.upkeep = bool(self.upkeep_cols.any())
+        keys = np.concatenate([g.ukey_of[mi] for mi in g.motive_order]) if at else np.zeros(0, dtype=np.int64)
+        # runs of columns whose instances are distinct, each added at once in motive order
+        self.runs = [(_slice_of(r), _slice_of(keys[r])) for r in distinct_runs(keys)]
+
+    def of(self, st: Step, b: int) -> tuple[Arr, Arr]:
+        """The utilities and existence of a step the general path made (``Step.motives``)."""
+        if not self.order:
+            return np.zeros((b, 0)), np.zeros((b, 0), dtype=bool)
+        us, es = [], []
+        for mi in self.order:
+            n = self.cols[mi].stop - self.cols[mi].start
+            u, exists, _, _ = st.motives[mi]
+            us.append(full(u, b, n))
+            es.append(full(exists, b, n))
+        return np.concatenate(us, axis=1), np.concatenate(es, axis=1)
+
+
+def _slice_of(idx: Arr) -> Any:
+    """``idx`` as a slice when it is a run of columns, else itself."""
+    if len(idx) and bool((np.diff(idx) == 1).all()):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
+
+
+def _motive_columns(backend: ColumnarBackend, g: Grounding) -> _Motives:
+    got = g.rollout_motives
+    if not isinstance(got, _Motives):
+        got = g.rollout_motives = _Motives(backend, g)
+    return got
 
 
 def percepts_at(g: Grounding, row: Arr) -> Frame:

@@ -143,6 +143,10 @@ class Step:
     applicable: Arr  # (b, intentions)
     controls: Arr  # (b, width) control totals (a single cycle: up to the perceived entities' columns)
     before: tuple[Arr, Arr] | None = None  # a single cycle: the control columns and their values in w
+    # the generated step (npstep): every motive's best utilities and existence (b, instances), the
+    # motives in the grounding's motive order, side by side
+    utilities: Arr | None = None
+    exists: Arr | None = None
 
     def entities_before(self) -> Arr:
         """Row 0 of the working array as the entities were perceived (controls not yet written)."""

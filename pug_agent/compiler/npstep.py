@@ -34,6 +34,23 @@ StepFn = Callable[[Arr, Arr, float, int], "Step"]
 _ERRORS = (FloatingPointError, ArithmeticError, ValueError)  # as in GroupRun.run
 
 
+MAX_RUNS = 24  # past this many runs of values to add, sums are made by one scatter
+
+
+def distinct_runs(cols: Arr) -> list[Arr]:
+    """Positions 0..len(cols)-1 cut into consecutive runs in none of which a column repeats."""
+    out: list[Arr] = []
+    start, seen = 0, set[int]()
+    for j, c in enumerate(cols.tolist()):
+        if c in seen:
+            out.append(np.arange(start, j))
+            start, seen = j, set[int]()
+        seen.add(c)
+    if len(cols):
+        out.append(np.arange(start, len(cols)))
+    return out
+
+
 def _hcat(parts: list[Arr]) -> Arr:
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
@@ -53,6 +70,7 @@ class _Code:
             ("_best", colinstances.best), ("_scatter", colgroup.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
             ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
             ("_madv", colmemory.advance), ("_mcar", colmemory.carry),
+            ("_orr", np.logical_or.reduce), ("_zl", np.zeros_like),
         ):  # fmt: skip
             ns.helper(name, obj)
 
@@ -75,6 +93,30 @@ class _Code:
         if kind == "take":
             return f"{self.src}[:, {self.const(x)}]"
         return f"{self.src}[:, {self.const(slice(0, 0))}]"
+
+    def sel(self, idx: Arr) -> str:
+        """Columns ``idx`` of an array: a slice (a view) when they are a run, else the indices."""
+        if len(idx) and bool((np.diff(idx) == 1).all()):
+            return self.const(slice(int(idx[0]), int(idx[0]) + len(idx)))
+        return self.const(idx)
+
+    def sums(self, out: str, like: str, parts: list[tuple[str, Arr]], cols: Arr) -> None:
+        """``out`` (b, width): the sums of ``parts`` (each (b, k), its values landing on columns of
+        the working array) in the order given, as :func:`colgroup.scatter` of them sums them (so to
+        the same bits): a run of a part's values landing on distinct columns is added at once; past
+        :data:`MAX_RUNS` runs, the scatter itself."""
+        width = self.g.width
+        runs = [(part, r, c[r]) for part, c in parts for r in distinct_runs(c)]
+        if not parts:
+            self.add(f"{out} = _zeros((b, {width}))")
+        elif len(runs) > MAX_RUNS:
+            ca = self.const(cols)
+            vals = f"_hcat([{', '.join(part for part, _ in parts)}])"
+            self.add(f"{out} = _scatter(b, {width}, {ca}, {vals}, _flat(b, {ca}, {width}))")
+        else:
+            self.add(f"{out} = _zl({like})")
+            for part, r, c in runs:
+                self.add(f"{out}[:, {self.sel(c)}] += {part}[:, {self.sel(r)}]")
 
     def block(self, start: int, n: int) -> str:
         return self.const(slice(start, start + n))
@@ -158,7 +200,7 @@ class _Code:
             return self.where(ok, v), ok, [self.where(ok, a) for a in attrs]
         if inst.ordered is not None and len(got) == 1:
             ((v, ok, attrs),) = got
-            sel = self.const(inst.ordered)
+            sel = self.sel(inst.ordered)
             oks = "True"
             if ok != "True":
                 oks = self.temp("m")
@@ -199,7 +241,8 @@ class _Code:
                 self.add(f"w[:, {self.block(ecol, inst.n)}] = {ok}")
                 for name, a in zip(inst.numeric, attrs, strict=True):
                     self.add(f"w[:, {self.block(acols[name], inst.n)}] = {a}")
-        motives = []
+        motives: list[tuple[int, str]] = []
+        mnames: dict[int, tuple[str, str]] = {}
         for run in g.motives:
             for mem, (values, ok) in zip(run.members, self.run(run), strict=True):
                 inst = g.motive_inst[mem.rule.index]
@@ -208,72 +251,78 @@ class _Code:
                 okn, un = self.temp("e"), self.temp("u")
                 self.add(f"{okn} = {self.full(ok2, inst.n)}")
                 self.add(f"{un} = {self.full(u, inst.n)}")
-                motives.append(f"{mem.rule.index}: ({un}, {okn}, (), None)")
+                motives.append((mem.rule.index, f"({un}, {okn}, (), None)"))
+                mnames[mem.rule.index] = (un, okn)
+        if mnames:  # every motive's utilities and existence, in motive order, for a rollout
+            self.add(f"U = _hcat([{', '.join(mnames[mi][0] for mi in g.motive_order)}])")
+            self.add(f"E = _hcat([{', '.join(mnames[mi][1] for mi in g.motive_order)}])")
+        else:
+            self.add("U = _zeros((b, 0))")
+            self.add(f"E = _zeros((b, 0), {self.const(bool)})")
         # the included intentions' controls, written onto their entities
         n_int = len(g.intentions)
         if g.memory is not None:  # the PID skills' integrals and rates first (colmemory)
             self.add(f"mI, mE = _madv({self.const(g.memory, 'i')}, w, inc)")
-        oks, parts = [], []
+        self.add(f"app = _zeros((b, {n_int}), {self.const(bool)})")
+        written: set[int] = set()
+        parts: list[tuple[str, Arr]] = []  # (a name of (b, k) values, the column each lands on)
         for (run, which), lands in zip(g.skills, g.skill_outs, strict=True):
             ((values, ok),) = self.run(run)
             wt, okw = self.temp("h"), self.temp("m")
-            self.add(f"{wt} = inc[:, {self.const(which)}]")
+            one = bool(len(which)) and bool((which == which[0]).all())  # one intention: (b, 1)
+            self.add(f"{wt} = inc[:, {self.sel(which[:1] if one else which)}]")
             test = f"{wt} > 0" if ok == "True" else f"_and({ok}, {wt} > 0)"
             self.add(f"{okw} = {self.full(test, run.n)}")
-            oks.append(okw)
-            for k, keep, _ in lands:
+            for i in dict.fromkeys(which.tolist()):  # applicable: any match of the intention holds
+                pos = np.flatnonzero(which == i)
+                got_ = f"{okw}[:, {int(pos[0])}]" if len(pos) == 1 else f"_orr({okw}[:, {self.sel(pos)}], 1)"
+                op = "|=" if i in written else "="
+                written.add(i)
+                self.add(f"app[:, {int(i)}] {op} {got_}")
+            for k, keep, cols in lands:
+                part = self.temp("p")
                 if len(keep) == run.n:
-                    parts.append(self.full(self.where(okw, f"{values[k]} * {wt}"), run.n))
+                    self.add(f"{part} = {self.full(self.where(okw, f'{values[k]} * {wt}'), run.n)}")
                 else:
-                    kp = self.const(keep)
-                    parts.append(
-                        f"_where({okw}[:, {kp}], {self.full(values[k], run.n)}[:, {kp}] * {wt}[:, {kp}], 0.0)"
-                    )
-        if oks:
-            wa = self.const(g.which_all)
-            okd = f"_hcat([{', '.join(oks)}]) * 1.0"
-            self.add(f"app = _scatter(b, {n_int}, {wa}, {okd}, _flat(b, {wa}, {n_int})) > 0")
-        else:
-            self.add(f"app = _zeros((b, {n_int}), {self.const(bool)})")
-        width = g.width
-        if parts:
-            ca = self.const(g.ctl_all)
-            self.add(
-                f"tot = _scatter(b, {width}, {ca}, _hcat([{', '.join(parts)}]), _flat(b, {ca}, {width}))"
-            )
-        else:
-            self.add(f"tot = _zeros((b, {width}))")
+                    kp = self.sel(keep)
+                    wk = wt if one else f"{wt}[:, {kp}]"
+                    v = f"{self.full(values[k], run.n)}[:, {kp}] * {wk}"
+                    self.add(f"{part} = _where({okw}[:, {kp}], {v}, 0.0)")
+                parts.append((part, cols))
+        self.sums("tot", "w", parts, g.ctl_all)
         if g.ctl_limited is not None:  # the declared limits of the summed controls
-            cols, lo, hi = (self.const(x) for x in g.ctl_limited)
-            self.add(f"tot[:, {cols}] = _min(_max(tot[:, {cols}], {lo}), {hi})")
+            cols, lo, hi = g.ctl_limited
+            c, lo_, hi_ = self.sel(cols), self.const(lo), self.const(hi)
+            self.add(f"tot[:, {c}] = _min(_max(tot[:, {c}], {lo_}), {hi_})")
         self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
         if g.memory is not None:
             self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
         if len(g.ctl_written):
-            cw = self.const(g.ctl_written)
+            cw = self.sel(g.ctl_written)
             self.add(f"wc[:, {cw}] = tot[:, {cw}]")
         # predictions
         self.src = "wc"
         parts = []
         for run, per_member in zip(g.processes, g.change_outs, strict=True):
             for (values, ok), per_output in zip(self.run(run), per_member, strict=True):
-                for v, (keep, _) in zip(values, per_output, strict=True):
+                for v, (keep, cols) in zip(values, per_output, strict=True):
                     if not len(keep):
                         continue
+                    part = self.temp("p")
                     if len(keep) == run.n:
-                        parts.append(self.full(self.where(ok, v), run.n))
+                        self.add(f"{part} = {self.full(self.where(ok, v), run.n)}")
                     else:
-                        kp = self.const(keep)
-                        parts.append(
-                            f"_where({self.full(ok, run.n)}[:, {kp}], {self.full(v, run.n)}[:, {kp}], 0.0)"
-                        )
+                        kp = self.sel(keep)
+                        okk, vk = f"{self.full(ok, run.n)}[:, {kp}]", f"{self.full(v, run.n)}[:, {kp}]"
+                        self.add(f"{part} = _where({okk}, {vk}, 0.0)")
+                    parts.append((part, cols))
         if parts:
-            ch = self.const(g.chg_all)
-            self.add(f"dl = _scatter(b, {width}, {ch}, _hcat([{', '.join(parts)}]), _flat(b, {ch}, {width}))")
+            self.sums("dl", "wc", parts, g.chg_all)
             self.add("nx = wc + dl")
         else:
             self.add("nx = wc + 0.0")
-        self.add(f"return _Step(w, wc, nx, {{{', '.join(motives)}}}, app, tot)")
+        by_motive = ", ".join(f"{mi}: {v}" for mi, v in motives)
+        self.add(f"return _Step(w, wc, nx, {{{by_motive}}}, app, tot, None, U, E)")
         head = Lines()
         head.add("def stp(w, inc, thr, b):")
         head.add("try:", 1)

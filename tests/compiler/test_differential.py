@@ -169,7 +169,9 @@ def test_a_backend_that_computes_one_operation_differently_is_caught() -> None:
     assert caught > 0
 
 
-ROLLOUTS = {"batched": 0, "worlds": 0, "generated": 0, "careful": 0, "limited": 0, "remembered": 0}
+ROLLOUTS = {
+    "batched": 0, "scattered": 0, "worlds": 0, "generated": 0, "careful": 0, "limited": 0, "remembered": 0
+}  # fmt: skip
 
 
 @settings(
@@ -184,6 +186,28 @@ def test_batched_rollouts_agree_with_one_plan_after_another(
 ) -> None:
     ROLLOUTS["worlds"] += 1
     ROLLOUTS["batched"] += compare_rollouts(world, data, threshold, min_batch=1)
+
+
+@settings(
+    max_examples=60,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(world=worlds(exact=True, names=False), data=st.data(), threshold=st.sampled_from([0.5, 0.3]))
+def test_batched_rollouts_agree_when_the_generated_step_sums_by_one_scatter(
+    world: World, data: st.DataObject, threshold: float
+) -> None:
+    # the generated step adds runs of controls and changes column block by column block; past
+    # npstep.MAX_RUNS runs it sums them all by one scatter instead, as here for every grounding
+    from pug_agent.compiler import npstep
+
+    kept = npstep.MAX_RUNS
+    npstep.MAX_RUNS = 0
+    try:
+        ROLLOUTS["scattered"] += compare_rollouts(world, data, threshold, min_batch=1)
+    finally:
+        npstep.MAX_RUNS = kept
 
 
 @settings(
@@ -254,6 +278,8 @@ def test_the_rollout_comparison_covered_enough_plans() -> None:
         assert ROLLOUTS["batched"] >= 300, ROLLOUTS
         assert ROLLOUTS["limited"] >= 20, ROLLOUTS
         assert ROLLOUTS["remembered"] >= 20, ROLLOUTS  # PID intentions' memory over several steps
+    if ROLLOUTS["scattered"]:
+        assert ROLLOUTS["scattered"] >= 60, ROLLOUTS
     if ROLLOUTS["generated"]:
         assert ROLLOUTS["generated"] >= 300, ROLLOUTS
         assert ROLLOUTS["careful"] > 0, ROLLOUTS  # generated code that raised, handed on
