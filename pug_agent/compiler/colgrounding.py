@@ -34,7 +34,7 @@ from pug_agent.compiler.ground import (
     percept_source,
 )
 from pug_agent.compiler.npcode import KernelMember, member_outputs
-from pug_agent.compiler.npstep import StepFn, step_function
+from pug_agent.compiler.npstep import PreFn, StepFn, step_function
 from pug_agent.draws import value_key
 from pug_agent.frame import Arr, Frame
 from pug_agent.inference import Diagnostic, InstanceKey
@@ -236,7 +236,7 @@ class Grounding:
         self.percept_width = p = max(ends)
         # beyond them: the instances' blocks, which a single cycle's step writes in full, and constants
         self.tail_consts = np.array([c for c in self.layout.consts if c >= p], dtype=np.int64)
-        self._fused: list[tuple[str, StepFn]] = []  # the generated step, shared with copies (again)
+        self._fused: list[tuple[str, StepFn, PreFn]] = []  # the generated step, shared with copies (again)
         self.rollout_motives: object = None  # colrollouts' layout of the motives' instances, when made
         # the predicates whose instances a later rule matches, or a skill aims at
         self.read = {src.type for runs in (*self.concepts, self.motives, self.processes) for run in runs
@@ -244,7 +244,7 @@ class Grounding:
         self.read |= {src.type for run, _ in self.skills for src in run.join.sources if src is not None}
         self.read |= {r.target.type for run, _ in self.skills for r in run.rules if r.target is not None}
 
-    def fused(self) -> tuple[str, StepFn]:
+    def fused(self) -> tuple[str, StepFn, PreFn]:
         """The generated source of a simulated step on this grounding, and its function
         (:mod:`pug_agent.compiler.npstep`), made when first asked for."""
         if not self._fused:

@@ -96,7 +96,8 @@ def rollouts(
     gave_up = np.zeros(b, dtype=bool)
     final_w = w.copy()
     final_paid = paid.copy()
-    step = g.fused()[1]
+    _, step, prepare = g.fused()
+    given = prepare(w, include, b)
     scale = dt != 1.0 and mo.upkeep
     everyone = True
     ran = 0
@@ -105,7 +106,7 @@ def rollouts(
         for t in range(horizon):
             if draws is not None:
                 CURRENT.set(BatchDraws(draws[0], draws[1], t))  # reset by the caller
-            st = step(w, include, threshold, b)
+            st = step(w, include, threshold, b, given)
             u, exists = (st.utilities, st.exists) if st.utilities is not None else mo.of(st, b)
             assert exists is not None
             # an achievement pays once, when it first rates its instance nonzero; an upkeep

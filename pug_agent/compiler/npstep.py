@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from pug_agent.compiler.codegen import Lines, Namespace, compile_source
-from pug_agent.compiler.colgroup import MEMORY
+from pug_agent.compiler.colgroup import MEMORY, gather_spec
 
 if TYPE_CHECKING:
     from pug_agent.compiler.colgrounding import Grounding
@@ -30,7 +30,8 @@ if TYPE_CHECKING:
     from pug_agent.compiler.colstep import Step
 
 Arr = np.ndarray[Any, Any]
-StepFn = Callable[[Arr, Arr, float, int], "Step"]
+StepFn = Callable[[Arr, Arr, float, int, tuple[Any, ...]], "Step"]
+PreFn = Callable[[Arr, Arr, int], tuple[Any, ...]]
 _ERRORS = (FloatingPointError, ArithmeticError, ValueError)  # as in GroupRun.run
 
 
@@ -51,6 +52,35 @@ def distinct_runs(cols: Arr) -> list[Arr]:
     return out
 
 
+def read_columns(g: Grounding) -> set[int]:
+    """The columns of the working array some rule of a step reads (its inputs, conditions and
+    mismatches, the PID skills' targets)."""
+    cols: set[int] = set()
+
+    def add(gather: tuple[str, Any] | None) -> None:
+        if gather is None:
+            return
+        kind, x = gather
+        if kind == "col":
+            cols.add(int(x))
+        elif kind == "slice":
+            cols.update(range(x[0], x[1]))
+        elif kind == "take":
+            cols.update(np.asarray(x).tolist())
+
+    runs = [*(r for level in g.concepts for r in level), *g.motives, *(r for r, _ in g.skills), *g.processes]
+    for run in runs:
+        for gather in (*run.gathers.values(), run.mismatch, run.integral, run.rate):
+            add(gather)
+        for m in run.members:
+            for a, b in (*m.equal, *m.held):
+                cols.update(np.asarray(a).tolist())
+                cols.update(np.asarray(b).tolist())
+    if g.memory is not None:
+        cols.update(np.asarray(g.memory.target).tolist())
+    return cols
+
+
 def _hcat(parts: list[Arr]) -> Arr:
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
@@ -62,6 +92,9 @@ class _Code:
         self.g = g
         self.ns = ns = Namespace()
         self.body = Lines()
+        self.pre = Lines()  # once per batch: what depends on the plans only
+        self.given: list[str] = []  # the names pre makes for the step
+        self.reads = read_columns(g)
         self.count = 0
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
         for name, obj in (
@@ -70,7 +103,7 @@ class _Code:
             ("_best", colinstances.best), ("_scatter", colgroup.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
             ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
             ("_madv", colmemory.advance), ("_mcar", colmemory.carry),
-            ("_orr", np.logical_or.reduce), ("_zl", np.zeros_like),
+            ("_orr", np.logical_or.reduce), ("_zl", np.zeros_like), ("_bin", _binary),
         ):  # fmt: skip
             ns.helper(name, obj)
 
@@ -84,8 +117,12 @@ class _Code:
     def const(self, value: object, prefix: str = "c") -> str:
         return self.ns.bind(prefix, value)
 
-    def read(self, gather: tuple[str, Any]) -> str:
+    def read(self, gather: tuple[str, Any], live: Arr | None = None) -> str:
+        """Code reading ``gather`` from the working array (only the matches ``live``, if given)."""
         kind, x = gather
+        if live is not None and kind in ("slice", "take"):
+            cols = np.arange(x[0], x[1], dtype=np.int64) if kind == "slice" else x
+            kind, x = gather_spec(cols[live])
         if kind == "col":
             return f"{self.src}[:, {self.const(slice(x, x + 1))}]"
         if kind == "slice":
@@ -100,7 +137,7 @@ class _Code:
             return self.const(slice(int(idx[0]), int(idx[0]) + len(idx)))
         return self.const(idx)
 
-    def sums(self, out: str, like: str, parts: list[tuple[str, Arr]], cols: Arr) -> None:
+    def sums(self, out: str, like: str, parts: list[tuple[str, Arr]]) -> None:
         """``out`` (b, width): the sums of ``parts`` (each (b, k), its values landing on columns of
         the working array) in the order given, as :func:`colgroup.scatter` of them sums them (so to
         the same bits): a run of a part's values landing on distinct columns is added at once; past
@@ -110,7 +147,7 @@ class _Code:
         if not parts:
             self.add(f"{out} = _zeros((b, {width}))")
         elif len(runs) > MAX_RUNS:
-            ca = self.const(cols)
+            ca = self.const(np.concatenate([c for _, c in parts]))
             vals = f"_hcat([{', '.join(part for part, _ in parts)}])"
             self.add(f"{out} = _scatter(b, {width}, {ca}, {vals}, _flat(b, {ca}, {width}))")
         else:
@@ -123,8 +160,9 @@ class _Code:
 
     # ------------------------------------------------------------------ one group
 
-    def run(self, run: GroupRun) -> list[tuple[list[str], str]]:
-        """Code calling the group's kernel; per member, the names of its values and its mask."""
+    def run(self, run: GroupRun, live: Arr | None = None) -> list[tuple[list[str], str]]:
+        """Code calling the group's kernel (on the matches ``live`` only, if given); per member,
+        the names of its values and its mask."""
         masks: dict[int, str] = {}
         inputs = []
         for key in run.kernel.inputs:
@@ -133,17 +171,18 @@ class _Code:
                 place: Any = key[1]
                 if place == ("mismatch",):
                     assert run.mismatch is not None
-                    inputs.append(f"1.0 - {self.read(run.mismatch)}")
+                    inputs.append(f"1.0 - {self.read(run.mismatch, live)}")
                 elif place in MEMORY:
-                    inputs.append(self.read(run.memory(place)))
+                    inputs.append(self.read(run.memory(place), live))
                 elif place in run.gathers:
-                    inputs.append(self.read(run.gathers[place]))
+                    inputs.append(self.read(run.gathers[place], live))
                 else:
-                    inputs.append(self.const(run.statics[place]))
+                    static = run.statics[place]
+                    inputs.append(self.const(static if live is None else static[live]))
             elif kind == "mask":
                 i: int = key[1]  # type: ignore[assignment]  # a member's place
                 if i not in masks:
-                    masks[i] = self.mask(run, i)
+                    masks[i] = self.mask(run, i, live)
                 inputs.append(masks[i])
             else:
                 inputs.append(self.const(self.g.code(key[1])))  # type: ignore[arg-type]  # a name
@@ -164,15 +203,18 @@ class _Code:
             result.append((values, ok))
         return result
 
-    def mask(self, run: GroupRun, i: int) -> str:
+    def mask(self, run: GroupRun, i: int, live: Arr | None = None) -> str:
         m = run.members[i]
-        tests = [] if m.static.all() else [self.const(m.static)]
+        static = m.static if live is None else m.static[live]
+        tests = [] if static.all() else [self.const(static)]
         if not m.equal and not m.held:
             return tests[0] if tests else "True"
+        pick = (lambda x: x) if live is None else (lambda x: x[live])
         for a, b in m.equal:
-            tests.append(f"{self.src}[:, {self.const(a)}] == {self.src}[:, {self.const(b)}]")
+            tests.append(f"{self.src}[:, {self.const(pick(a))}] == {self.src}[:, {self.const(pick(b))}]")
         for e, v in m.held:
-            tests.append(f"_and({self.src}[:, {self.const(e)}] > 0.5, {self.src}[:, {self.const(v)}] >= thr)")
+            e_, v_ = self.const(pick(e)), self.const(pick(v))
+            tests.append(f"_and({self.src}[:, {e_}] > 0.5, {self.src}[:, {v_}] >= thr)")
         expr = tests[0]
         for more in tests[1:]:
             expr = f"_and({expr}, {more})"
@@ -237,10 +279,14 @@ class _Code:
                 width = len(inst.of_match[0]) if inst.of_match else 0
                 v, ok, attrs = self.best(inst, got, width)
                 vcol, ecol, acols = g.inst_blocks[pred]
-                self.add(f"w[:, {self.block(vcol, inst.n)}] = {v}")
-                self.add(f"w[:, {self.block(ecol, inst.n)}] = {ok}")
-                for name, a in zip(inst.numeric, attrs, strict=True):
-                    self.add(f"w[:, {self.block(acols[name], inst.n)}] = {a}")
+                blocks = [(vcol, v), (ecol, ok)]
+                blocks += [(acols[a], x) for a, x in zip(inst.numeric, attrs, strict=True)]
+                for start, value in blocks:
+                    if not self.reads.intersection(range(start, start + inst.n)):
+                        continue  # no rule reads these columns during a simulation
+                    # the same at every step: written once, before the first (pre)
+                    out = self.pre if value == "True" else self.body
+                    out.add(f"w[:, {self.block(start, inst.n)}] = {value}")
         motives: list[tuple[int, str]] = []
         mnames: dict[int, tuple[str, str]] = {}
         for run in g.motives:
@@ -259,7 +305,8 @@ class _Code:
         else:
             self.add("U = _zeros((b, 0))")
             self.add(f"E = _zeros((b, 0), {self.const(bool)})")
-        # the included intentions' controls, written onto their entities
+        # the included intentions' controls, written onto their entities; what depends on the
+        # plans alone (each match's weight, whether it is included) is made once per batch (pre)
         n_int = len(g.intentions)
         if g.memory is not None:  # the PID skills' integrals and rates first (colmemory)
             self.add(f"mI, mE = _madv({self.const(g.memory, 'i')}, w, inc)")
@@ -267,12 +314,24 @@ class _Code:
         written: set[int] = set()
         parts: list[tuple[str, Arr]] = []  # (a name of (b, k) values, the column each lands on)
         for (run, which), lands in zip(g.skills, g.skill_outs, strict=True):
-            ((values, ok),) = self.run(run)
-            wt, okw = self.temp("h"), self.temp("m")
-            one = bool(len(which)) and bool((which == which[0]).all())  # one intention: (b, 1)
-            self.add(f"{wt} = inc[:, {self.sel(which[:1] if one else which)}]")
-            test = f"{wt} > 0" if ok == "True" else f"_and({ok}, {wt} > 0)"
-            self.add(f"{okw} = {self.full(test, run.n)}")
+            (mem,) = run.members
+            live = np.flatnonzero(mem.static)  # a match whose ids and names fail never holds
+            if not len(live):
+                continue
+            at = np.full(run.n, -1, dtype=np.int64)
+            at[live] = np.arange(len(live))
+            n = len(live)
+            ((values, ok),) = self.run(run, None if n == run.n else live)
+            which = which[live]
+            wt, inc_ = self.temp("h"), self.temp("q")
+            one = bool((which == which[0]).all())  # one intention: its weight (b, 1) for every match
+            self.pre.add(f"{wt} = inc[:, {self.sel(which[:1] if one else which)}]")
+            self.pre.add(f"{inc_} = _full({wt} > 0, b, {n})")
+            self.given.extend((wt, inc_))
+            okw = inc_
+            if ok != "True":
+                okw = self.temp("m")
+                self.add(f"{okw} = _and({ok}, {inc_})")
             for i in dict.fromkeys(which.tolist()):  # applicable: any match of the intention holds
                 pos = np.flatnonzero(which == i)
                 got_ = f"{okw}[:, {int(pos[0])}]" if len(pos) == 1 else f"_orr({okw}[:, {self.sel(pos)}], 1)"
@@ -280,16 +339,22 @@ class _Code:
                 written.add(i)
                 self.add(f"app[:, {int(i)}] {op} {got_}")
             for k, keep, cols in lands:
+                mine = at[keep] >= 0
+                keep, cols = at[keep][mine], cols[mine]
+                if not len(keep):
+                    continue
                 part = self.temp("p")
-                if len(keep) == run.n:
-                    self.add(f"{part} = {self.full(self.where(okw, f'{values[k]} * {wt}'), run.n)}")
+                if len(keep) == n:  # a weight of 1 multiplies exactly: left out when all are 0 or 1
+                    v = values[k]
+                    self.add(f"{part} = _where({okw}, {v}, 0.0) if bw else _where({okw}, {v} * {wt}, 0.0)")
                 else:
                     kp = self.sel(keep)
                     wk = wt if one else f"{wt}[:, {kp}]"
-                    v = f"{self.full(values[k], run.n)}[:, {kp}] * {wk}"
-                    self.add(f"{part} = _where({okw}[:, {kp}], {v}, 0.0)")
+                    v = f"{self.full(values[k], n)}[:, {kp}]"
+                    ok_ = f"{okw}[:, {kp}]"
+                    self.add(f"{part} = _where({ok_}, {v}, 0.0) if bw else _where({ok_}, {v} * {wk}, 0.0)")
                 parts.append((part, cols))
-        self.sums("tot", "w", parts, g.ctl_all)
+        self.sums("tot", "w", parts)
         if g.ctl_limited is not None:  # the declared limits of the summed controls
             cols, lo, hi = g.ctl_limited
             c, lo_, hi_ = self.sel(cols), self.const(lo), self.const(hi)
@@ -304,38 +369,58 @@ class _Code:
         self.src = "wc"
         parts = []
         for run, per_member in zip(g.processes, g.change_outs, strict=True):
-            for (values, ok), per_output in zip(self.run(run), per_member, strict=True):
+            live = np.flatnonzero(np.logical_or.reduce([m.static for m in run.members]))
+            if not len(live):
+                continue
+            n = len(live)
+            at = np.full(run.n, -1, dtype=np.int64)
+            at[live] = np.arange(n)
+            outs = self.run(run, None if n == run.n else live)
+            for (values, ok), per_output in zip(outs, per_member, strict=True):
                 for v, (keep, cols) in zip(values, per_output, strict=True):
+                    mine = at[keep] >= 0
+                    keep, cols = at[keep][mine], cols[mine]
                     if not len(keep):
                         continue
                     part = self.temp("p")
-                    if len(keep) == run.n:
-                        self.add(f"{part} = {self.full(self.where(ok, v), run.n)}")
+                    if len(keep) == n:
+                        self.add(f"{part} = {self.full(self.where(ok, v), n)}")
                     else:
                         kp = self.sel(keep)
-                        okk, vk = f"{self.full(ok, run.n)}[:, {kp}]", f"{self.full(v, run.n)}[:, {kp}]"
+                        okk, vk = f"{self.full(ok, n)}[:, {kp}]", f"{self.full(v, n)}[:, {kp}]"
                         self.add(f"{part} = _where({okk}, {vk}, 0.0)")
                     parts.append((part, cols))
         if parts:
-            self.sums("dl", "wc", parts, g.chg_all)
+            self.sums("dl", "wc", parts)
             self.add("nx = wc + dl")
         else:
             self.add("nx = wc + 0.0")
         by_motive = ", ".join(f"{mi}: {v}" for mi, v in motives)
         self.add(f"return _Step(w, wc, nx, {{{by_motive}}}, app, tot, None, U, E)")
         head = Lines()
-        head.add("def stp(w, inc, thr, b):")
+        head.add("def pre(w, inc, b):")
+        head.extend(self.pre, 1)
+        head.add(f"return ({''.join(f'{x}, ' for x in self.given)}_bin(inc), )", 1)
+        head.add("def stp(w, inc, thr, b, P):")
         head.add("try:", 1)
+        head.add(f"{''.join(f'{x}, ' for x in self.given)}bw, = P", 2)
         head.extend(self.body, 2)
         head.add("except _err:", 1)
         head.add("return _slow(w, inc, thr, None)", 2)
         return head.text()
 
 
-def step_function(g: Grounding) -> tuple[str, StepFn]:
-    """The generated source of one simulated step on ``g`` and the function compiled from it:
-    ``fn(w, include, threshold, b)`` for ``w`` of ``b`` rows, numpy's errors raising."""
+def step_function(g: Grounding) -> tuple[str, StepFn, PreFn]:
+    """The generated source of one simulated step on ``g`` and the functions compiled from it:
+    ``pre(w, include, b)``, once per batch, what the step needs of the plans (and the blocks of
+    ``w`` that hold the same at every step, written); ``step(w, include, threshold, b, pre)`` for
+    ``w`` of ``b`` rows, numpy's errors raising."""
     code = _Code(g)
     text = code.step()
     scope = compile_source(text, code.ns.values, "<pug columnar step>")
-    return text, scope["stp"]
+    return text, scope["stp"], scope["pre"]
+
+
+def _binary(include: Arr) -> bool:
+    """Is every weight of the plans 0 or 1 (so that multiplying by it changes nothing)?"""
+    return bool(np.logical_or(include == 0.0, include == 1.0).all())

@@ -100,7 +100,8 @@ def test_the_columnar_backend_generates_only_checked_tokens(kb_path, scene: str,
     kb = load(kb_path)
     percepts = read_percepts(kb_path / "scenes" / f"{scene}.percepts.lisp")
     sources = columnar_sources(kb, percepts, parse_intentions(plan))
-    assert len(sources) >= 4 and sources[-1].startswith("def stp(") and sources[-2].startswith("def rol(")
+    assert len(sources) >= 4 and sources[-2].startswith("def rol(")
+    assert sources[-1].startswith("def pre(") and "\ndef stp(" in sources[-1]  # once per batch, per step
     names = knowledge_names(kb.program())
     for source in sources:
         check_tokens(source)
