@@ -97,12 +97,12 @@ def rollouts(
     final_w = w.copy()
     final_paid = paid.copy()
     _, step, prepare = g.fused()
-    given = prepare(w, include, b)
     scale = dt != 1.0 and mo.upkeep
     everyone = True
     ran = 0
     pending = pending_end
     with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
+        given = prepare(w, include, b)
         for t in range(horizon):
             if draws is not None:
                 CURRENT.set(BatchDraws(draws[0], draws[1], t))  # reset by the caller

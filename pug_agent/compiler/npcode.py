@@ -155,6 +155,17 @@ class KernelCode:
     # ------------------------------------------------------------------ the kernel
 
     def source(self, name: str) -> str:
+        returns = ["(" + "".join(f"{o}, " for o in outs) + f"), {mask}" for outs, mask in self.emit()]
+        head = Lines()
+        params = ", ".join(f"p{i}" for i in range(len(self.inputs)))
+        head.add(f"def {name}({params}):")
+        head.extend(self.lines, 1)
+        head.add("return (" + "".join(f"({r}), " for r in returns) + ")", 1)
+        return head.text()
+
+    def emit(self) -> list[tuple[list[str], str]]:
+        """The lines computing every member's values (into ``lines``); per member, the code of
+        its values and of its mask."""
         returns = []
         for i, m in enumerate(self.members):
             binds: dict[int, object] = {}
@@ -179,14 +190,9 @@ class KernelCode:
                     self.lines.add(f"{t} = _np.minimum(_np.maximum({code}, 0.0), 1.0)")
                     code = t
                 outs.append(code)
-            returns.append("(" + "".join(f"{o}, " for o in outs) + f"), {mask}")
+            returns.append((outs, mask))
             self.unmasked.append(mask == "True")
-        head = Lines()
-        params = ", ".join(f"p{i}" for i in range(len(self.inputs)))
-        head.add(f"def {name}({params}):")
-        head.extend(self.lines, 1)
-        head.add("return (" + "".join(f"({r}), " for r in returns) + ")", 1)
-        return head.text()
+        return returns
 
     def _and(self, a: str, b: str) -> str:
         t = self.temp()

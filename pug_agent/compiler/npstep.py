@@ -16,13 +16,16 @@ cycles one plan at a time; its generated cases reach the careful path too.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from pug_agent.compiler.codegen import Lines, Namespace, compile_source
+from pug_agent.compiler.builtins import BUILTINS, vmoved, vwrap180
+from pug_agent.compiler.codegen import GENERATED, Lines, Namespace, compile_source
 from pug_agent.compiler.colgroup import MEMORY, gather_spec
+from pug_agent.compiler.npcode import KernelCode
 
 if TYPE_CHECKING:
     from pug_agent.compiler.colgrounding import Grounding
@@ -49,6 +52,43 @@ def distinct_runs(cols: Arr) -> list[Arr]:
         seen.add(c)
     if len(cols):
         out.append(np.arange(start, len(cols)))
+    return out
+
+
+_ASSIGN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*) = (.*)")
+_INTO = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)\[")  # a statement writing into an array
+_READ = re.compile(r"w\[:, (c[0-9]+)\]")
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_NUMBERS = re.compile(r"[0-9]+\.[0-9]*(?:e[-+]?[0-9]+)?")  # literals, whose digits are no names
+# random draws differ from step to step (pug_agent.draws): never computed once for all
+_DRAWS = frozenset(h for b in BUILTINS.values() if b.draw for h in b.helpers)
+_STEADY = frozenset({"b", "True", "False", "None", "if", "else", "and", "or", "not"})
+
+
+def _columns(x: object) -> set[int] | None:
+    """The columns a constant index (a slice or an index array) picks."""
+    if isinstance(x, slice):
+        return set(range(x.start, x.stop))
+    if isinstance(x, np.ndarray) and x.dtype.kind == "i":
+        return set(x.tolist())
+    return None
+
+
+def live_only(stmts: list[str], forced: set[str]) -> list[str]:
+    """``stmts`` without the assignments to a local neither ``forced`` (every value and mask of
+    a rule the step reads: a match fails where any of its values would) nor read by a later
+    statement (what is left out is of rules nothing reads, which change nothing in a
+    simulation: a rollout reports no diagnostics).  Every other statement (writes into arrays,
+    the return) stays."""
+    live = set(forced)
+    out = []
+    for line in reversed(stmts):
+        got = _ASSIGN.fullmatch(line)
+        if got is not None and got.group(1) not in live:
+            continue
+        out.append(line)
+        live.update(_NAME.findall(line if got is None else got.group(2)))
+    out.reverse()
     return out
 
 
@@ -85,34 +125,66 @@ def _hcat(parts: list[Arr]) -> Arr:
     return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
 
 
+class _Inline(KernelCode):
+    """A group's kernel (:class:`~pug_agent.compiler.npcode.KernelCode`) written into the step
+    itself: its inputs read where the step is, its temporaries the step's."""
+
+    def __init__(self, code: _Code, run: GroupRun, live: Arr | None) -> None:
+        super().__init__(code.ns, run.kmembers)
+        self.code, self.run, self.live = code, run, live
+        self.bound: dict[tuple[object, ...], str] = {}
+
+    def temp(self) -> str:
+        return self.code.temp("t")
+
+    def input(self, key: tuple[object, ...]) -> str:
+        got = self.bound.get(key)
+        if got is None:
+            expr = self.code.input(self.run, key, self.live)
+            if expr == "True" or GENERATED.fullmatch(expr):
+                got = expr
+            else:
+                got = self.code.temp("p")
+                self.code.add(f"{got} = {expr}")
+            self.bound[key] = got
+        return got
+
+
 class _Code:
     def __init__(self, g: Grounding) -> None:
         from pug_agent.compiler import colgroup, colinstances, colmemory, colstep
 
         self.g = g
         self.ns = ns = Namespace()
-        self.body = Lines()
-        self.pre = Lines()  # once per batch: what depends on the plans only
+        self.stmts: list[str] = []  # the step's statements, in order
+        self.pre: list[str] = []  # once per batch: what depends on the plans only
         self.given: list[str] = []  # the names pre makes for the step
+        self.forced: set[str] = set()  # the values and masks of the rules the step reads
         self.reads = read_columns(g)
         self.count = 0
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
         for name, obj in (
             ("_where", np.where), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", colgroup.full),
-            ("_min", np.minimum), ("_max", np.maximum),
+            ("_vmin", np.minimum), ("_vmax", np.maximum),
             ("_best", colinstances.best), ("_scatter", colgroup.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
             ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
             ("_madv", colmemory.advance), ("_mcar", colmemory.carry),
             ("_orr", np.logical_or.reduce), ("_zl", np.zeros_like), ("_bin", _binary),
         ):  # fmt: skip
             ns.helper(name, obj)
+        ns.helper("_np", np)  # what the kernels' code calls
+        ns.helper("_vmoved", vmoved)
+        ns.helper("_vwrap180", vwrap180)
+        for bi in BUILTINS.values():
+            for hname, fn in bi.helpers.items():
+                ns.helper(hname, fn)
 
     def temp(self, prefix: str = "t") -> str:
         self.count += 1
         return f"{prefix}{self.count}"
 
     def add(self, text: str) -> None:
-        self.body.add(text)
+        self.stmts.append(text)
 
     def const(self, value: object, prefix: str = "c") -> str:
         return self.ns.bind(prefix, value)
@@ -130,6 +202,49 @@ class _Code:
         if kind == "take":
             return f"{self.src}[:, {self.const(x)}]"
         return f"{self.src}[:, {self.const(slice(0, 0))}]"
+
+    def hoist(self) -> None:
+        """Move to ``pre`` the statements whose values are the same at every step: made of
+        constants and of columns no step writes (percepts' attributes that are neither controls
+        nor changed), so computed once per batch."""
+        g = self.g
+        fixed = {0, 1}  # Layout.ZERO and Layout.ONE
+        for t in g.frame.tables:
+            src = g.sources[t]
+            fixed.update(range(src.veracity, src.veracity + src.n))
+            for start, _ in src.numbers.values():
+                fixed.update(range(start, start + src.n))
+        fixed -= set(g.ctl_written.tolist()) | set(g.chg_all.tolist())
+        values = self.ns.values
+        # a local some statement writes into is made afresh at every step
+        mutated = {m.group(1) for line in self.stmts if (m := _INTO.match(line)) is not None}
+        known: set[str] = set()  # locals the same at every step
+        kept = []
+        for line in self.stmts:
+            got = _ASSIGN.fullmatch(line)
+            if got is not None:
+                name, expr = got.groups()
+                read = _READ.fullmatch(expr)
+                if read is not None:
+                    cols = _columns(values[read.group(1)])
+                    ok = cols is not None and cols <= fixed
+                else:
+                    names = _NAME.findall(_NUMBERS.sub("", expr))
+                    ok = all(x in known or (x in values and x not in _DRAWS) or x in _STEADY for x in names)
+                if ok and name not in mutated:
+                    known.add(name)
+                    self.pre.append(line)
+                    continue
+            kept.append(line)
+        used = {x for line in kept for x in _NAME.findall(line)}
+        self.given.extend(x for x in sorted(known, key=self.pre_order) if x in used)
+        self.stmts = kept
+
+    def pre_order(self, name: str) -> int:
+        for i, line in enumerate(self.pre):
+            if line.startswith(f"{name} = "):
+                return i
+        return len(self.pre)
 
     def sel(self, idx: Arr) -> str:
         """Columns ``idx`` of an array: a slice (a view) when they are a run, else the indices."""
@@ -161,47 +276,35 @@ class _Code:
     # ------------------------------------------------------------------ one group
 
     def run(self, run: GroupRun, live: Arr | None = None) -> list[tuple[list[str], str]]:
-        """Code calling the group's kernel (on the matches ``live`` only, if given); per member,
-        the names of its values and its mask."""
-        masks: dict[int, str] = {}
-        inputs = []
-        for key in run.kernel.inputs:
-            kind = key[0]
-            if kind == "in":
-                place: Any = key[1]
-                if place == ("mismatch",):
-                    assert run.mismatch is not None
-                    inputs.append(f"1.0 - {self.read(run.mismatch, live)}")
-                elif place in MEMORY:
-                    inputs.append(self.read(run.memory(place), live))
-                elif place in run.gathers:
-                    inputs.append(self.read(run.gathers[place], live))
-                else:
-                    static = run.statics[place]
-                    inputs.append(self.const(static if live is None else static[live]))
-            elif kind == "mask":
-                i: int = key[1]  # type: ignore[assignment]  # a member's place
-                if i not in masks:
-                    masks[i] = self.mask(run, i, live)
-                inputs.append(masks[i])
-            else:
-                inputs.append(self.const(self.g.code(key[1])))  # type: ignore[arg-type]  # a name
-        out = self.temp("o")
-        self.add(f"{out} = {self.const(run.kernel.fn, 'k')}({', '.join(inputs)})")
-        result = []
-        for j, km in enumerate(run.kmembers):
-            values = []
-            for k in range(len(km.outputs)):
-                v = self.temp("v")
-                self.add(f"{v} = {out}[{j}][0][{k}]")
-                values.append(v)
-            if run.kernel.unmasked[j]:
-                ok = "True"
-            else:
-                ok = self.temp("m")
-                self.add(f"{ok} = {out}[{j}][1]")
-            result.append((values, ok))
-        return result
+        """The group's kernel written into the step (on the matches ``live`` only, if given); per
+        member, the code of its values and of its mask."""
+        kc = _Inline(self, run, live)
+        out = kc.emit()
+        self.stmts.extend(item for _, item in kc.lines.items)  # type: ignore[misc]  # flat: str only
+        return out
+
+    def use(self, values: list[str], mask: str) -> None:
+        """A rule's values and mask, which the step reads: all of them are made (a match fails
+        where any of its values does), even those nothing reads."""
+        self.forced.update(x for x in (*values, mask) if GENERATED.fullmatch(x) and x != "True")
+
+    def input(self, run: GroupRun, key: tuple[object, ...], live: Arr | None) -> str:
+        """Code of one input of a group's kernel."""
+        kind = key[0]
+        if kind == "in":
+            place: Any = key[1]
+            if place == ("mismatch",):
+                assert run.mismatch is not None
+                return f"1.0 - {self.read(run.mismatch, live)}"
+            if place in MEMORY:
+                return self.read(run.memory(place), live)
+            if place in run.gathers:
+                return self.read(run.gathers[place], live)
+            static = run.statics[place]
+            return self.const(static if live is None else static[live])
+        if kind == "mask":
+            return self.mask(run, key[1], live)  # type: ignore[arg-type]  # a member's place
+        return self.const(self.g.code(key[1]))  # type: ignore[arg-type]  # a name
 
     def mask(self, run: GroupRun, i: int, live: Arr | None = None) -> str:
         m = run.members[i]
@@ -275,6 +378,8 @@ class _Code:
             for pred, got in per_pred.items():
                 if pred not in g.read:
                     continue  # nothing reads its instances during a simulation
+                for v0, ok0, rest in got:
+                    self.use([v0, *rest], ok0)
                 inst = g.instances[pred]
                 width = len(inst.of_match[0]) if inst.of_match else 0
                 v, ok, attrs = self.best(inst, got, width)
@@ -285,12 +390,13 @@ class _Code:
                     if not self.reads.intersection(range(start, start + inst.n)):
                         continue  # no rule reads these columns during a simulation
                     # the same at every step: written once, before the first (pre)
-                    out = self.pre if value == "True" else self.body
-                    out.add(f"w[:, {self.block(start, inst.n)}] = {value}")
+                    out = self.pre if value == "True" else self.stmts
+                    out.append(f"w[:, {self.block(start, inst.n)}] = {value}")
         motives: list[tuple[int, str]] = []
         mnames: dict[int, tuple[str, str]] = {}
         for run in g.motives:
             for mem, (values, ok) in zip(run.members, self.run(run), strict=True):
+                self.use(values, ok)
                 inst = g.motive_inst[mem.rule.index]
                 n = len(inst.of_match[0])
                 u, ok2, _ = self.best(inst, [(values[0], ok, values[1:])], n)
@@ -322,11 +428,12 @@ class _Code:
             at[live] = np.arange(len(live))
             n = len(live)
             ((values, ok),) = self.run(run, None if n == run.n else live)
+            self.use(values, ok)
             which = which[live]
             wt, inc_ = self.temp("h"), self.temp("q")
             one = bool((which == which[0]).all())  # one intention: its weight (b, 1) for every match
-            self.pre.add(f"{wt} = inc[:, {self.sel(which[:1] if one else which)}]")
-            self.pre.add(f"{inc_} = _full({wt} > 0, b, {n})")
+            self.pre.append(f"{wt} = inc[:, {self.sel(which[:1] if one else which)}]")
+            self.pre.append(f"{inc_} = _full({wt} > 0, b, {n})")
             self.given.extend((wt, inc_))
             okw = inc_
             if ok != "True":
@@ -358,7 +465,7 @@ class _Code:
         if g.ctl_limited is not None:  # the declared limits of the summed controls
             cols, lo, hi = g.ctl_limited
             c, lo_, hi_ = self.sel(cols), self.const(lo), self.const(hi)
-            self.add(f"tot[:, {c}] = _min(_max(tot[:, {c}], {lo_}), {hi_})")
+            self.add(f"tot[:, {c}] = _vmin(_vmax(tot[:, {c}], {lo_}), {hi_})")
         self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
         if g.memory is not None:
             self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
@@ -377,6 +484,8 @@ class _Code:
             at[live] = np.arange(n)
             outs = self.run(run, None if n == run.n else live)
             for (values, ok), per_output in zip(outs, per_member, strict=True):
+                if any((at[keep] >= 0).any() for keep, _ in per_output):
+                    self.use(values, ok)  # some change lands
                 for v, (keep, cols) in zip(values, per_output, strict=True):
                     mine = at[keep] >= 0
                     keep, cols = at[keep][mine], cols[mine]
@@ -397,14 +506,23 @@ class _Code:
             self.add("nx = wc + 0.0")
         by_motive = ", ".join(f"{mi}: {v}" for mi, v in motives)
         self.add(f"return _Step(w, wc, nx, {{{by_motive}}}, app, tot, None, U, E)")
+        self.stmts = live_only(self.stmts, self.forced)
+        self.hoist()
         head = Lines()
         head.add("def pre(w, inc, b):")
-        head.extend(self.pre, 1)
+        head.add("try:", 1)
+        for line in self.pre:
+            head.add(line, 2)
+        head.add("except _err:", 1)
+        head.add("return None", 2)  # every step then goes the general way
         head.add(f"return ({''.join(f'{x}, ' for x in self.given)}_bin(inc), )", 1)
         head.add("def stp(w, inc, thr, b, P):")
+        head.add("if P is None:", 1)
+        head.add("return _slow(w, inc, thr, None)", 2)
         head.add("try:", 1)
         head.add(f"{''.join(f'{x}, ' for x in self.given)}bw, = P", 2)
-        head.extend(self.body, 2)
+        for line in self.stmts:
+            head.add(line, 2)
         head.add("except _err:", 1)
         head.add("return _slow(w, inc, thr, None)", 2)
         return head.text()

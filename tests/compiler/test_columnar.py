@@ -97,3 +97,33 @@ def test_over_several_steps_numbers_may_not_appear(robot_kb) -> None:  # type: i
     assert_same(
         Interpreter(robot_kb, backend="scalar").cycle(percepts, parse_intentions("(turn-to R1 O1)")), one
     )
+
+
+NOWHERE = """
+(controls (a ^u))
+(concepts ((c2 ^id (?x ?x)) :elements ((a ^id ?x ^x ?v)) :veracity 0.5))
+(skills
+  ((s0 ?r) :elements ((b ^id ?o ^z ?z)) :control ((a ^id ?o ^u (* ?z ?z))) :target ((c2 ^id (?r ?r))))
+  ((s1 ?r) :elements ((a ^id ?r ^x ?v)) :control ((a ^id ?r ^u (* 2.0 ?v))) :target ((c2 ^id (?r ?r)))))
+(processes ((p0 ?r) :elements ((a ^id ?r ^x ?v ^u ?u)) :changes ((a ^id ?r ^x ?u))))
+"""
+
+
+@pytest.mark.parametrize("z", [1e200, 3.0])
+def test_a_batch_s_generated_step_computes_what_lands_nowhere_where_it_may_fail(z: float) -> None:
+    # s0's control lands on no entity (no a has B1's id), so nothing reads its value; yet where
+    # it overflows, the match fails and the intention is not applicable, as one cycle says
+    from pug_agent.motives import Ledger
+    from pug_agent.planning.rollout import BatchEvaluator, Budget, InterpreterEvaluator
+
+    interp = Interpreter(loads(NOWHERE))
+    percepts = parse_percepts(f"(a ^id A1 ^x 1.0 ^u 0.0)\n(b ^id B1 ^z {z!r})")
+    plans = [tuple(parse_intentions("(s0 A1) (s1 A1)")), tuple(parse_intentions("(s0 A1)"))]
+    args = (percepts, Ledger(), plans, 3, None, Budget(60, 10**6))
+    batch = BatchEvaluator(interp, min_batch=1)
+    got = batch.rollouts(*args)
+    want = InterpreterEvaluator(interp).rollouts(*args)
+    assert not batch.fallbacks
+    assert [r.applicable for r in got] == [r.applicable for r in want]
+    assert {i.skill for i in got[0].applicable} == ({"s1"} if z > 1e100 else {"s0", "s1"})
+    assert [r.final_percepts[0].attrs["x"] for r in got] == [r.final_percepts[0].attrs["x"] for r in want]

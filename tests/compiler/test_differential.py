@@ -258,7 +258,7 @@ def compare_rollouts(world: World, data: st.DataObject, threshold: float, min_ba
             for k in x.negative:
                 assert x.negative[k][0] == y.negative[k][0]
                 assert math.isclose(x.negative[k][1], y.negative[k][1], rel_tol=1e-9, abs_tol=1e-9)
-            assert x.pending == y.pending and x.applicable == y.applicable
+            assert x.pending == y.pending and x.applicable == y.applicable, (x, y)
             assert x.final_ledger.paid == y.final_ledger.paid
             assert x.final_memory.keys() == y.final_memory.keys(), (x.final_memory, y.final_memory)
             for k, t in x.final_memory.items():  # PID intentions' memory, carried through the steps
