@@ -83,6 +83,8 @@ def rollouts(
             if cut is not None and cut[0] in uindex:
                 cut_k[i], cut_floor[i] = uindex[cut[0]], cut[1]
     cutting = bool((cut_k >= 0).any())
+    unpaid = ~paid & mo.achieving  # the achievements still to pay, the rest of paid kept as it is
+    kept_paid = paid & ~mo.achieving
     # column-major: a step reads and writes blocks of columns, each one piece of memory so
     w = np.broadcast_to(g.initial, (b, g.width)).copy(order="F")
     write_prior(g.memory, w, g.intentions, memory or NONE)
@@ -112,11 +114,10 @@ def rollouts(
             # an achievement pays once, when it first rates its instance nonzero; an upkeep
             # motive every step its instance exists (times dt)
             if mo.achieves:
-                fresh = exists & ~paid & mo.achieving
-                nonzero = u != 0.0
-                pays = fresh & nonzero
-                waiting = fresh & ~nonzero
-                paid = paid | pays
+                fresh = exists & unpaid
+                pays = fresh & (u != 0.0)
+                waiting = fresh ^ pays
+                unpaid = unpaid ^ pays  # pays only where unpaid
                 take = (pays | (exists & mo.upkeep_cols)) if mo.upkeep else pays
             else:
                 take = exists
@@ -160,7 +161,7 @@ def rollouts(
                     final_w[rows] = nxt[rows]
                     steps[rows] = ran
                     pending_end[rows] = pending[rows]
-                    final_paid[rows] = paid[rows]
+                    final_paid[rows] = ~unpaid[rows] & mo.achieving | kept_paid[rows]
                     alive = alive & ~stop
                     everyone = False
                     if not alive.any():
@@ -170,7 +171,7 @@ def rollouts(
         final_w[rows] = w[rows]
         steps[rows] = ran
         pending_end[rows] = pending[rows]
-        final_paid[rows] = paid[rows]
+        final_paid[rows] = ~unpaid[rows] & mo.achieving | kept_paid[rows]
     return {
         "total": total,
         "steps": steps,

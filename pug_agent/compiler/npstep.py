@@ -392,22 +392,30 @@ class _Code:
                     # the same at every step: written once, before the first (pre)
                     out = self.pre if value == "True" else self.stmts
                     out.append(f"w[:, {self.block(start, inst.n)}] = {value}")
-        motives: list[tuple[int, str]] = []
-        mnames: dict[int, tuple[str, str]] = {}
+        # the motives' utilities and existence side by side, in motive order (a rollout reads
+        # those, not Step.motives): one where for them all
+        picked: dict[int, tuple[str, str]] = {}
         for run in g.motives:
             for mem, (values, ok) in zip(run.members, self.run(run), strict=True):
                 self.use(values, ok)
                 inst = g.motive_inst[mem.rule.index]
                 n = len(inst.of_match[0])
-                u, ok2, _ = self.best(inst, [(values[0], ok, values[1:])], n)
-                okn, un = self.temp("e"), self.temp("u")
-                self.add(f"{okn} = {self.full(ok2, inst.n)}")
-                self.add(f"{un} = {self.full(u, inst.n)}")
-                motives.append((mem.rule.index, f"({un}, {okn}, (), None)"))
-                mnames[mem.rule.index] = (un, okn)
-        if mnames:  # every motive's utilities and existence, in motive order, for a rollout
-            self.add(f"U = _hcat([{', '.join(mnames[mi][0] for mi in g.motive_order)}])")
-            self.add(f"E = _hcat([{', '.join(mnames[mi][1] for mi in g.motive_order)}])")
+                if inst.ordered is not None:  # the value at each instance's match, unmasked
+                    sel = self.sel(inst.ordered)
+                    e = ok if ok == "True" else f"{self.full(ok, n)}[:, {sel}]"
+                    picked[mem.rule.index] = (f"{self.full(values[0], n)}[:, {sel}]", e)
+                else:  # masked already
+                    u, e, _ = self.best(inst, [(values[0], ok, values[1:])], n)
+                    picked[mem.rule.index] = (u, e)
+        if picked:
+            es, us = [], []
+            for mi in g.motive_order:
+                n = g.motive_inst[mi].n
+                u, e = picked[mi]
+                es.append(self.full(e, n))
+                us.append(self.full(u, n))
+            self.add(f"E = _hcat([{', '.join(es)}])")
+            self.add(f"U = _where(E, _hcat([{', '.join(us)}]), 0.0)")
         else:
             self.add("U = _zeros((b, 0))")
             self.add(f"E = _zeros((b, 0), {self.const(bool)})")
@@ -504,8 +512,7 @@ class _Code:
             self.add("nx = wc + dl")
         else:
             self.add("nx = wc + 0.0")
-        by_motive = ", ".join(f"{mi}: {v}" for mi, v in motives)
-        self.add(f"return _Step(w, wc, nx, {{{by_motive}}}, app, tot, None, U, E)")
+        self.add(f"return _Step(w, wc, nx, {self.const({})}, app, tot, None, U, E)")
         self.stmts = live_only(self.stmts, self.forced)
         self.hoist()
         head = Lines()
