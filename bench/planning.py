@@ -160,11 +160,15 @@ def numpy_loop(steps: int, b: int) -> np.ndarray:
 # --------------------------------------------------------------------------- the benchmark
 
 
-def cold() -> None:
-    """Forget the generated code made so far, as a process planning for the first time has none."""
+def cold(interp: Interpreter) -> None:
+    """Forget the generated code and the groundings made so far, as a process planning for the
+    first time has none."""
     from pug_agent.compiler import codegen
 
     codegen._COMPILED.clear()
+    backend = columnar_backend(interp.kb)
+    backend._groundings.clear()
+    backend._by_entities.clear()
 
 
 def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
@@ -175,7 +179,7 @@ def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
         lambda: plan_motion(interp, percepts, evaluator=BatchEvaluator(interp, min_batch=1)), runs
     )
     t_interp = best_of(lambda: plan_motion(interp, percepts, evaluator=InterpreterEvaluator(interp)), runs)
-    t_cold = best_of(lambda: (cold(), plan_motion(interp, percepts)), 1)
+    t_cold = best_of(lambda: (cold(interp), plan_motion(interp, percepts)), 1)
     print(f"  plan: {' '.join(str(i) for i in mp.intentions)}; utility {mp.utility:+.1f}")
     print(f"  {'evaluator':<46} {'seconds':>9} {'candidates':>11} {'sim. steps':>11}")
     rows = (

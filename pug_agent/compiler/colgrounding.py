@@ -238,6 +238,7 @@ class Grounding:
         self.tail_consts = np.array([c for c in self.layout.consts if c >= p], dtype=np.int64)
         self._fused: list[tuple[str, StepFn, PreFn]] = []  # the generated step, shared with copies (again)
         self.rollout_motives: object = None  # colrollouts' layout of the motives' instances, when made
+        self._rollouts: dict[object, Any] = {}  # pyrollout's generated rollouts, shared with copies too
         # the predicates whose instances a later rule matches, or a skill aims at
         self.read = {src.type for runs in (*self.concepts, self.motives, self.processes) for run in runs
                      for src in run.join.sources if src is not None and src.exists is not None}  # fmt: skip

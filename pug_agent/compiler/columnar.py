@@ -33,7 +33,7 @@ from pug_agent.compiler.ground import Unsupported
 from pug_agent.compiler.npcode import Kernel, KernelMember, kernel
 from pug_agent.compiler.scalar import _groups, _levels
 from pug_agent.draws import KEYS
-from pug_agent.frame import Arr, Frame
+from pug_agent.frame import Arr, Frame, Table
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import Entity
 from pug_agent.motives import Ledger
@@ -58,6 +58,7 @@ class ColumnarBackend:
         self.ns = Namespace()
         self._kernels: dict[object, Kernel] = {}
         self._groundings: dict[object, Grounding] = {}
+        self._by_entities: dict[object, Grounding] = {}  # by what the entities are (_same_entities)
 
     def kernel_for(self, rules: list[ir.Rule], members: list[KernelMember]) -> Kernel:
         key = tuple(
@@ -88,10 +89,23 @@ class ColumnarBackend:
             again = got.again(frame)
             if again is not None:
                 return again
+        # for a simulation, the same entities and names in new objects (as each call of a planner
+        # on new percepts has them): the grounding of the first, its numbers these (and its
+        # generated code kept)
+        same = _same_entities(frame, intentions, steps) if steps else None
+        got = self._by_entities.get(same) if steps else None
+        if got is not None:
+            again = got.again(_renumbered(got.frame, frame))
+            if again is not None:
+                return again
         g = Grounding(self, frame, intentions, steps=steps)
         if len(self._groundings) >= 8:
             self._groundings.clear()
+        if len(self._by_entities) >= 8:
+            self._by_entities.clear()
         self._groundings[key] = g
+        if steps:
+            self._by_entities[same] = g
         return g
 
     # ------------------------------------------------------------------ one cycle
@@ -147,3 +161,33 @@ class ColumnarBackend:
     def percepts_at(self, g: Grounding, row: Arr) -> Frame:
         """The percepts with the numbers of one row of the working array (controls written on)."""
         return percepts_at(g, row)
+
+
+def _same_entities(frame: Frame, intentions: Sequence[Intention], steps: bool) -> object:
+    """What a grounding depends on besides numbers: the entities (types, ids, order), their
+    names and which attributes hold numbers, the intentions."""
+    values = frame.vocab.values
+
+    def names(codes: Arr) -> tuple[object, ...]:
+        return tuple(values[c] if c >= 0 else None for c in codes.tolist())
+
+    tables = tuple(
+        (
+            t,
+            tuple(tb.ids),
+            tuple((a, names(codes)) for a, codes in tb.names.items()),
+            tuple(tb.numbers),
+            tb.veracity is None,
+        )
+        for t, tb in frame.tables.items()
+    )
+    return (tables, tuple(frame.order), tuple(intentions), steps)
+
+
+def _renumbered(mine: Frame, other: Frame) -> Frame:
+    """``mine`` (its ids and names, the same as ``other``'s) with ``other``'s numbers and veracities."""
+    tables = {}
+    for t, tb in mine.tables.items():
+        new = other.tables[t]
+        tables[t] = Table(tb.type, tb.ids, tb.id_codes, new.numbers, tb.names, new.veracity)
+    return Frame(tables, mine.order, mine.vocab)

@@ -12,7 +12,7 @@ from pug_agent.frame import Frame
 from pug_agent.knowledge import load, loads, parse_percepts, read_percepts
 from pug_agent.skills import parse_intentions
 
-from ..conftest import FIXTURES, TABLE1
+from ..conftest import FIXTURES, ROBOT2D, TABLE1
 from .compare import assert_same
 
 PLAN = "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)"
@@ -127,3 +127,43 @@ def test_a_batch_s_generated_step_computes_what_lands_nowhere_where_it_may_fail(
     assert [r.applicable for r in got] == [r.applicable for r in want]
     assert {i.skill for i in got[0].applicable} == ({"s1"} if z > 1e100 else {"s0", "s1"})
     assert [r.final_percepts[0].attrs["x"] for r in got] == [r.final_percepts[0].attrs["x"] for r in want]
+
+
+def test_a_simulation_on_new_percepts_of_the_same_entities_reuses_their_grounding(robot_kb) -> None:  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    from pug_agent.compiler import pyrollout
+    from pug_agent.cycle import columnar_backend
+    from pug_agent.memory import Entity
+
+    first = read_percepts(TABLE1)
+    moved = [  # new objects, the same entities and names, other numbers (as a planner's next call)
+        Entity(e.type, e.id, {k: v + 0.5 if k == "distance" else v for k, v in e.attrs.items()}, e.veracity)
+        for e in first
+    ]
+    intentions = parse_intentions(PLAN)
+    backend = columnar_backend(robot_kb)
+    g1 = backend.ground(first, intentions, steps=True)
+    g2 = backend.ground(moved, intentions, steps=True)
+    assert g2.frame.tables["object"].ids is g1.frame.tables["object"].ids  # the first's, renumbered
+    assert pyrollout.rollout_function(g2, 1.0) is pyrollout.rollout_function(g1, 1.0)  # its code made once
+    fresh = ColumnarBackend(robot_kb.program()).ground(moved, intentions, steps=True)
+    assert np.array_equal(g2.initial, fresh.initial) and not np.array_equal(g1.initial, g2.initial)
+    assert [(e.key, e.attrs, e.veracity) for e in g2.frame] == [(e.key, e.attrs, e.veracity) for e in moved]
+    # a planner's rollouts on them are a fresh process's
+    from pug_agent.motives import Ledger
+    from pug_agent.planning.rollout import BatchEvaluator, Budget
+
+    plans = [tuple(intentions), tuple(intentions[:2])]
+    args = (moved, Ledger(), plans, 40, None, Budget(60, 10**6))
+    for min_batch in (1, 10**6):  # a columnar batch, generated rollouts
+        got = BatchEvaluator(Interpreter(robot_kb), min_batch=min_batch).rollouts(*args)
+        want = BatchEvaluator(Interpreter(load(ROBOT2D)), min_batch=min_batch).rollouts(*args)
+        assert [(r.utility, r.steps, r.final_percepts[1].attrs) for r in got] == [
+            (r.utility, r.steps, r.final_percepts[1].attrs) for r in want
+        ]
+    # a name that differs is another grounding
+    renamed = [Entity(e.type, e.id, {**e.attrs, "type": "target"}) if e.id == "O1" else e for e in moved]
+    g3 = backend.ground(renamed, intentions, steps=True)
+    assert g3.frame.tables["object"].ids is not g1.frame.tables["object"].ids
+    assert g3.frame.vocab.values[int(g3.frame.tables["object"].names["type"][0])] == "target"
