@@ -462,8 +462,8 @@ class Grounding:
                     kinds[slot] = NUM
             masked = not mem.static.all() or bool(mem.equal) or bool(mem.held)
             kms.append(KernelMember(mem.rule, places, kinds, masked, member_outputs(mem.rule, kinds)))
-        kern = self.backend.kernel_for(rules, kms)
-        run = GroupRun(rules, j, members, kern, kms)
+        backend = self.backend
+        run = GroupRun(rules, j, members, lambda: backend.kernel_for(rules, kms), kms)
         for mem in members:
             for slot, place in mem.places.items():
                 if mem.kinds[slot] == NUM:

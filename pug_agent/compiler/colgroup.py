@@ -4,7 +4,7 @@ careful evaluation when the kernel raises.  Also the small array helpers every c
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -71,7 +71,7 @@ class GroupRun:
     rules: list[ir.Rule]
     join: Join
     members: list[Member]
-    kernel: Kernel
+    make_kernel: Callable[[], Kernel]  # the group's kernel, made when first needed (``kernel``)
     kmembers: list[KernelMember]
     gathers: dict[tuple[object, ...], Gather] = field(default_factory=dict)  # numeric places
     statics: dict[tuple[object, ...], Arr] = field(default_factory=dict)  # places of names and ids
@@ -79,6 +79,16 @@ class GroupRun:
     integral: Gather | None = None  # PID skills: their intention's integral per match (colmemory)
     rate: Gather | None = None  # PID skills: their intention's rate per match
     _statics: list[Any] | None = None
+    _kernel: Kernel | None = None
+
+    @property
+    def kernel(self) -> Kernel:
+        """The group's kernel (a simulation's generated step writes its code in itself and needs
+        none: made only for a single cycle, and where a simulated step goes the general way)."""
+        got = self._kernel
+        if got is None:
+            got = self._kernel = self.make_kernel()
+        return got
 
     @property
     def n(self) -> int:

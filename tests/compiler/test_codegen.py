@@ -83,6 +83,9 @@ def columnar_sources(kb, percepts, intentions) -> list[str]:  # type: ignore[no-
     and a rollout of one plan in generated scalar code on its grounding."""
     backend = ColumnarBackend(kb.program())
     g = backend.ground(percepts, intentions, steps=True)
+    runs = [*(r for level in g.concepts for r in level), *g.motives, *(r for r, _ in g.skills), *g.processes]
+    for run in runs:
+        assert run.kernel.fn is not None  # made when first needed
     kernels = [k.source for k in backend._kernels.values()]
     rollouts = [pyrollout.rollout_function(g, dt)[0] for dt in (1.0, 0.5)]
     return [*kernels, *rollouts, g.fused()[0]]
