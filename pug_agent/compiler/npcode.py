@@ -155,7 +155,7 @@ class KernelCode:
     # ------------------------------------------------------------------ the kernel
 
     def source(self, name: str) -> str:
-        returns = ["(" + "".join(f"{o}, " for o in outs) + f"), {mask}" for outs, mask in self.emit()]
+        returns = ["(" + "".join(f"{o}, " for o in outs) + f"), {mask}" for outs, mask, _ in self.emit()]
         head = Lines()
         params = ", ".join(f"p{i}" for i in range(len(self.inputs)))
         head.add(f"def {name}({params}):")
@@ -163,9 +163,9 @@ class KernelCode:
         head.add("return (" + "".join(f"({r}), " for r in returns) + ")", 1)
         return head.text()
 
-    def emit(self) -> list[tuple[list[str], str]]:
+    def emit(self) -> list[tuple[list[str], str, list[str]]]:
         """The lines computing every member's values (into ``lines``); per member, the code of
-        its values and of its mask."""
+        its values, of its mask and of its binds (which may fail though no value reads them)."""
         returns = []
         for i, m in enumerate(self.members):
             binds: dict[int, object] = {}
@@ -190,7 +190,7 @@ class KernelCode:
                     self.lines.add(f"{t} = _np.minimum(_np.maximum({code}, 0.0), 1.0)")
                     code = t
                 outs.append(code)
-            returns.append((outs, mask))
+            returns.append((outs, mask, list(names.values())))
             self.unmasked.append(mask == "True")
         return returns
 

@@ -160,6 +160,7 @@ class _Code:
         self.pre: list[str] = []  # once per batch: what depends on the plans only
         self.given: list[str] = []  # the names pre makes for the step
         self.forced: set[str] = set()  # the values and masks of the rules the step reads
+        self.binds: dict[int, tuple[list[str], list[str]]] = {}  # by (the id of) a rule's values: its binds
         self.reads = read_columns(g)
         self.count = 0
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
@@ -281,12 +282,15 @@ class _Code:
         kc = _Inline(self, run, live)
         out = kc.emit()
         self.stmts.extend(item for _, item in kc.lines.items)  # type: ignore[misc]  # flat: str only
-        return out
+        for values, _, binds in out:
+            self.binds[id(values)] = (values, binds)  # the list kept, so its id stays its own
+        return [(values, mask) for values, mask, _ in out]
 
     def use(self, values: list[str], mask: str) -> None:
-        """A rule's values and mask, which the step reads: all of them are made (a match fails
-        where any of its values does), even those nothing reads."""
-        self.forced.update(x for x in (*values, mask) if GENERATED.fullmatch(x) and x != "True")
+        """A rule's values and mask, which the step reads: all of them are made, and its binds,
+        even those nothing reads (a match fails where any of them does)."""
+        binds = self.binds[id(values)][1]
+        self.forced.update(x for x in (*values, mask, *binds) if GENERATED.fullmatch(x) and x != "True")
 
     def input(self, run: GroupRun, key: tuple[object, ...], live: Arr | None) -> str:
         """Code of one input of a group's kernel."""
@@ -372,14 +376,16 @@ class _Code:
         g = self.g
         for runs in g.concepts:
             per_pred: dict[str, list[tuple[str, str, list[str]]]] = {}
+            made: dict[str, list[tuple[list[str], str]]] = {}
             for run in runs:
                 for mem, (values, ok) in zip(run.members, self.run(run), strict=True):
                     per_pred.setdefault(mem.rule.name, []).append((values[0], ok, values[1:]))
+                    made.setdefault(mem.rule.name, []).append((values, ok))
             for pred, got in per_pred.items():
                 if pred not in g.read:
                     continue  # nothing reads its instances during a simulation
-                for v0, ok0, rest in got:
-                    self.use([v0, *rest], ok0)
+                for values, ok in made[pred]:
+                    self.use(values, ok)
                 inst = g.instances[pred]
                 width = len(inst.of_match[0]) if inst.of_match else 0
                 v, ok, attrs = self.best(inst, got, width)

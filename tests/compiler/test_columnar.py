@@ -167,3 +167,27 @@ def test_a_simulation_on_new_percepts_of_the_same_entities_reuses_their_groundin
     g3 = backend.ground(renamed, intentions, steps=True)
     assert g3.frame.tables["object"].ids is not g1.frame.tables["object"].ids
     assert g3.frame.vocab.values[int(g3.frame.tables["object"].names["type"][0])] == "target"
+
+
+UNUSED_BIND = """
+(controls (a ^u))
+(concepts ((c3 ^id ?x) :elements ((a ^id ?x ^x ?v)) :binds ((?q (sqrt (- ?v)))) :veracity 0.5))
+(skills ((s2 ?r) :elements ((a ^id ?r ^x ?v)) :control ((a ^id ?r ^u (* 2.0 $mismatch))) :target ((c3 ^id ?r))))
+"""
+
+
+@pytest.mark.parametrize(("x", "u"), [(1.0, 2.0), (-1.0, 1.0)])
+def test_a_batch_s_generated_step_computes_a_bind_no_value_reads(x: float, u: float) -> None:
+    # c3's bind is read by nothing, yet where it fails (a square root of -1) the instance does
+    # not exist, so s2's mismatch is 1
+    from pug_agent.motives import Ledger
+    from pug_agent.planning.rollout import BatchEvaluator, Budget, InterpreterEvaluator
+
+    interp = Interpreter(loads(UNUSED_BIND))
+    percepts = parse_percepts(f"(a ^id A1 ^x {x!r} ^u 0.0)")
+    args = (percepts, Ledger(), [tuple(parse_intentions("(s2 A1)"))], 2, None, Budget(60, 10**6))
+    batch = BatchEvaluator(interp, min_batch=1)
+    (got,) = batch.rollouts(*args)
+    (want,) = InterpreterEvaluator(interp).rollouts(*args)
+    assert not batch.fallbacks
+    assert got.final_percepts[0].attrs["u"] == want.final_percepts[0].attrs["u"] == u
