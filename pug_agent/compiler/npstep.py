@@ -2,16 +2,20 @@
 
 :meth:`Grounding.step` decides at every call what each rule group, instance block, skill and
 process needs, and a rollout repeats those decisions at each of its steps.  :func:`step_function`
-makes them once: one straight-line function per grounding that calls the kernels, writes the
-instances' blocks, and sums the controls and changes.  The grounding's columns, masks and index
-arrays are bound as constants, under the rules of :mod:`pug_agent.compiler.codegen` (no text of
-any file in the source).  It computes what ``Grounding.step`` computes without a ``Detail``
-(the motives' numeric attributes aside, which a rollout does not read), and is run with numpy's
-floating-point errors raising, as that is.  Where anything raises (a value somewhere not finite),
-it leaves the step to ``Grounding.step`` itself, which evaluates the failing rules carefully: it
-writes only instance blocks into ``w`` (made again from the same entities) before it could raise,
-and the controls into a copy.  tests/compiler/test_differential.py checks rollouts against
-cycles one plan at a time; its generated cases reach the careful path too.
+makes them once: one straight-line function per grounding with every group's kernel code written
+in (no calls), which writes the instances' blocks some rule reads and sums the controls and
+changes; and one run once per batch with what depends only on the plans or is the same at every
+step.  The rules nothing reads in a simulation are left out, whole (docs/architecture.md, "The
+generated step of a simulation").  The grounding's columns, masks and index arrays are bound as
+constants, under the rules of :mod:`pug_agent.compiler.codegen` (no text of any file in the
+source).  It computes what ``Grounding.step`` computes without a ``Detail`` (the motives'
+numeric attributes aside, which a rollout does not read; their utilities side by side), and is
+run with numpy's floating-point errors raising, as that is.  Where anything raises (a value
+somewhere not finite), it leaves the step to ``Grounding.step`` itself, which evaluates the
+failing rules carefully: it writes only instance blocks into ``w`` (made again from the same
+entities) before it could raise, and the controls into a copy.
+tests/compiler/test_differential.py checks rollouts against cycles one plan at a time; its
+generated cases reach the careful path too.
 """
 
 from __future__ import annotations
@@ -395,9 +399,9 @@ class _Code:
                 for start, value in blocks:
                     if not self.reads.intersection(range(start, start + inst.n)):
                         continue  # no rule reads these columns during a simulation
-                    # the same at every step: written once, before the first (pre)
-                    out = self.pre if value == "True" else self.stmts
-                    out.append(f"w[:, {self.block(start, inst.n)}] = {value}")
+                    # written at every step, even when always True: a step gone the general
+                    # way may have written there where a match failed
+                    self.add(f"w[:, {self.block(start, inst.n)}] = {value}")
         # the motives' utilities and existence side by side, in motive order (a rollout reads
         # those, not Step.motives): one where for them all
         picked: dict[int, tuple[str, str]] = {}
@@ -543,9 +547,9 @@ class _Code:
 
 def step_function(g: Grounding) -> tuple[str, StepFn, PreFn]:
     """The generated source of one simulated step on ``g`` and the functions compiled from it:
-    ``pre(w, include, b)``, once per batch, what the step needs of the plans (and the blocks of
-    ``w`` that hold the same at every step, written); ``step(w, include, threshold, b, pre)`` for
-    ``w`` of ``b`` rows, numpy's errors raising."""
+    ``pre(w, include, b)``, once per batch, what the step needs of the plans and what is the same
+    at every step (None where it raises); ``step(w, include, threshold, b, pre)`` for ``w`` of
+    ``b`` rows, numpy's errors raising."""
     code = _Code(g)
     text = code.step()
     scope = compile_source(text, code.ns.values, "<pug columnar step>")

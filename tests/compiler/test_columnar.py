@@ -172,7 +172,8 @@ def test_a_simulation_on_new_percepts_of_the_same_entities_reuses_their_groundin
 UNUSED_BIND = """
 (controls (a ^u))
 (concepts ((c3 ^id ?x) :elements ((a ^id ?x ^x ?v)) :binds ((?q (sqrt (- ?v)))) :veracity 0.5))
-(skills ((s2 ?r) :elements ((a ^id ?r ^x ?v)) :control ((a ^id ?r ^u (* 2.0 $mismatch))) :target ((c3 ^id ?r))))
+(skills
+  ((s2 ?r) :elements ((a ^id ?r ^x ?v)) :control ((a ^id ?r ^u (* 2.0 $mismatch))) :target ((c3 ^id ?r))))
 """
 
 
@@ -191,3 +192,32 @@ def test_a_batch_s_generated_step_computes_a_bind_no_value_reads(x: float, u: fl
     (want,) = InterpreterEvaluator(interp).rollouts(*args)
     assert not batch.fallbacks
     assert got.final_percepts[0].attrs["u"] == want.final_percepts[0].attrs["u"] == u
+
+
+AFTER_A_FAILURE = """
+(controls (a ^u))
+(concepts
+  ((c4 ^id ?x) :elements ((a ^id ?x ^x ?v)) :veracity (/ ?v ?v))
+  ((c5 ^id ?x) :elements ((c4 ^id ?x)) :veracity 1.0))
+(motives
+  ((c5 ^id ?x) :conditions ((c5 ^id ?x)) :utility 1.0 :type maintenance)
+  ((c6 ^id ?x) :conditions ((a ^id ?x)) :utility 0.0 :type achievement))
+(processes ((p4 ?x) :elements ((a ^id ?x ^x ?v)) :changes ((a ^id ?x ^x 1.0))))
+"""
+
+
+def test_a_batch_s_generated_step_after_a_step_gone_the_general_way() -> None:
+    # at the first step c4's veracity fails (0/0): that step goes the general way, which writes
+    # c4 A1 as not existing; from the second (x = 1) the generated step writes it again
+    from pug_agent.motives import Ledger
+    from pug_agent.planning.rollout import BatchEvaluator, Budget, InterpreterEvaluator
+
+    interp = Interpreter(loads(AFTER_A_FAILURE))
+    percepts = parse_percepts("(a ^id A1 ^x 0.0 ^u 0.0)")
+    args = (percepts, Ledger(), [()], 4, None, Budget(60, 10**6))
+    batch = BatchEvaluator(interp, min_batch=1)
+    (got,) = batch.rollouts(*args)
+    (want,) = InterpreterEvaluator(interp).rollouts(*args)
+    assert not batch.fallbacks
+    assert got.steps == want.steps == 4  # c6 never paid
+    assert got.utility == want.utility == 3.0  # c5 from the second step on
