@@ -210,9 +210,9 @@ class PlannerNode:
             log.warning("%s planning for %s failed: %s: %s", kind, msg.robot, type(exc).__name__, exc)
             self._reply(query, kind, msg.robot, received, code="failed", error=f"{type(exc).__name__}: {exc}")
             return
-        self._reply(query, kind, msg.robot, received, **reply)
-        with self._lock:
+        with self._lock:  # counted before the reply goes: an asker that has it reads the count with it
             self.counts["answered"] += 1
+        self._reply(query, kind, msg.robot, received, **reply)
 
     def refusal(self, msg: PlanRequestMsg) -> str:
         """Why this planner must not plan for ``msg`` ("" when it may)."""
