@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.runtime.board import PerceptSample
@@ -36,6 +36,9 @@ from pug_agent.skills import Controls
 from pug_sim.env import Env
 from pug_sim.faults import Fault
 from pug_sim.world import ZERO, Control, WorldState
+
+if TYPE_CHECKING:  # (the planning package is optional: the levels' fallbacks stand in without it)
+    from pug_agent.planning.rollout import Sampling
 
 EPS = 1e-9
 
@@ -58,6 +61,9 @@ class LoopOptions:
     stale_after: float = 0.5
     faults: tuple[Fault, ...] = ()
     delay: int = 0  # world ticks before a control takes effect (0: from the next tick on)
+    # how the planners sample knowledge that draws (pug_agent.planning.rollout.Sampling; None: their
+    # default; Sampling(samples=0): the nominal simulation only, a deterministic planner)
+    sampling: Sampling | None = None
 
 
 @dataclass
@@ -149,7 +155,9 @@ def run_closed_loop(
     """Run the agent on ``kb`` in ``world`` until every destination is reached (and ``settle`` more
     seconds), or ``max_time``."""
     o = options or LoopOptions()
-    motion_default, motion_name, task_default, _ = resolve_planners()
+    # planning takes no simulated time: the planners' budgets count it, so only their machine-
+    # independent budgets end a search, whatever the machine's load (as in lockstep)
+    motion_default, motion_name, task_default, _ = resolve_planners(simulated_time=True, sampling=o.sampling)
     clock = [0.0]
     outs = _Outputs(world.robot.id, clock)
     due = {
@@ -263,6 +271,17 @@ def summary(result: LoopResult) -> dict[str, Any]:
         "plans": result.kinds().count("new-plan"),
         "divergences": result.kinds().count("diverging"),
         "achieved": [e[2] for e in result.events if e[1] == "achieved"],
+    }
+
+
+def clearance(result: LoopResult, world: WorldState) -> dict[str, float]:
+    """The least gap between the robot's edge and each object it can collide with (every object but
+    the destinations) over the run's poses, per object: negative while they overlapped."""
+    r = world.robot.radius
+    return {
+        o.id: min(math.hypot(x - o.x, y - o.y) - r - o.radius for _, x, y, _ in result.poses)
+        for o in world.objects
+        if o.margin is None
     }
 
 

@@ -223,6 +223,39 @@ def test_one_sample_without_spread_gives_the_deterministic_plan(tmp_path: Path) 
     )
 
 
+def test_no_samples_plans_on_the_nominal_draws_as_a_deterministic_planner(
+    interp: Interpreter, tmp_path: Path
+) -> None:
+    plain = variant(tmp_path, ("(normal 1.0 0.5)", "1.0"), ("(uniform -0.2 0.2)", "0.0"))
+    params = MotionParams(horizon=30, sampling=Sampling(samples=0))
+    a = plan_motion(interp, [cart(3.0)], params=params)
+    b = plan_motion(plain, [cart(3.0)], params=params)
+    assert a.intentions == b.intentions == (RETURN,)
+    assert a.utility == pytest.approx(b.utility, abs=1e-9) and a.rollout.samples == ()
+    sampled = plan_motion(interp, [cart(3.0)], params=MotionParams(horizon=30, sampling=Sampling(8, 1)))
+    assert sampled.utility != pytest.approx(a.utility) and len(sampled.rollout.samples) == 8
+
+
+def test_the_share_of_samples_clear_of_an_instance_counts_the_samples_without_its_negative_utility(
+    tmp_path: Path,
+) -> None:
+    from pug_agent.simulation import simulate
+
+    # away from home costs only beyond 2.5: drifting N(1, 0.5^2) a cycle from 0.3, some samples
+    # get there within 2 cycles and some do not
+    far = variant(tmp_path, ("(- (* ?p ?p))", "(cond ((> ?p 2.5) -1.0) (t 0.0))"))
+    home = ("home", "C1")
+    (ro,) = sampled_rollouts(
+        InterpreterEvaluator(far), Sampling(16, 3), [cart(0.3)], Ledger(), [()], 2, None, Budget(60, 10**7)
+    )
+    runs = [simulate(far, [cart(0.3)], (), 2, seed=3, sample=s) for s in range(16)]
+    away = [any(st.utilities.get(home, 0.0) < 0.0 for st in t.steps) for t in runs]
+    assert 0 < sum(away) < 16 and ro.negative_in[home] == sum(away)
+    assert ro.clear_of(home) == pytest.approx(1.0 - sum(away) / 16)
+    (nominal,) = InterpreterEvaluator(far).rollouts([cart(3.0)], Ledger(), [()], 2, None, Budget(60, 10**7))
+    assert nominal.samples == () and nominal.clear_of(home) == 0.0 and nominal.clear_of(("x", "y")) == 1.0
+
+
 def interp_of_drift_step(scene: Path, seed: int) -> float:
     from pug_agent.knowledge import read_percepts
 
@@ -272,8 +305,8 @@ def test_pug_simulate_and_pug_plan_sample_with_a_seed(
     with pytest.raises(SystemExit) as info:
         main(["plan", str(DRIFT), "--percepts", str(scene), "--risk", "worst"])
     assert info.value.code == 2 and "invalid choice: 'worst'" in capsys.readouterr().err
-    assert main(["plan", str(DRIFT), "--percepts", str(scene), "--samples", "0"]) == 2
-    assert "samples must be at least 1, got 0" in capsys.readouterr().err
+    assert main(["plan", str(DRIFT), "--percepts", str(scene), "--samples", "-1"]) == 2
+    assert "samples must be 0 or more, got -1" in capsys.readouterr().err
 
 
 def test_the_live_planner_says_which_samples_and_risk_figure_decided_its_plan(interp: Interpreter) -> None:

@@ -92,7 +92,7 @@ def add_sampling_args(p: argparse.ArgumentParser) -> None:
         type=int,
         default=s.samples,
         metavar="K",
-        help=f"sampled simulations per candidate ({s.samples})",
+        help=f"sampled simulations per candidate ({s.samples}; 0: only the nominal one, deterministic)",
     )
     r.add_argument("--seed", type=int, default=s.seed, metavar="N", help=f"the samples' seed ({s.seed})")
     r.add_argument(

@@ -15,7 +15,11 @@ The search follows the paper's "Cascaded Integration in PUG":
    instance it was retrieved for loses some of its negative utility.  The
    chosen elaboration is an effective one that removes its instance's negative
    utility altogether if there is one, and the best scoring among those (ties:
-   the one for the earliest instance); it becomes the current plan even when
+   the one for the earliest instance; for knowledge that draws, one that
+   removes it from the largest share of the samples, then the best scoring
+   among those: a sampled instance is seldom gone from every sample at once,
+   and a repair that removes it from 15 of 16 must not lose to one that only
+   shortens it in all of them); it becomes the current plan even when
    its total is lower, because removing one source of negative utility can
    uncover another, which the next round repairs.
 3. **Halting.**  The best plan seen is kept.  The search halts when no
@@ -252,17 +256,17 @@ def plan_motion(
         ]
         results = run([(*current.plan, c[0]) for c in cands], floors)
         pick: int | None = None
-        pick_rank: tuple[bool, tuple[float, int]] = (False, (0.0, 0))
+        pick_rank: tuple[float, tuple[float, int]] = (0.0, (0.0, 0))
         for n, ((i, purpose, key, first_step), ro) in enumerate(zip(cands, results, strict=True)):
-            removed = False
+            removed = 0.0  # the share of its simulations it removes the instance from
             if purpose == "repair":
                 before = current.negative.get(key, (0, 0.0))[1]
                 after = ro.negative.get(key, (0, 0.0))[1]
                 effective = after > before + 1e-9
-                removed = key not in ro.negative
+                removed = ro.clear_of(key)
             else:
                 effective = ro.score() > current.score()
-            note = "removes it" if removed else ""
+            note = _removal(removed, ro)
             if ro.stopped == "gave up":
                 note = f"stopped at step {ro.steps}: no less negative than the current plan"
             rnd.candidates.append(
@@ -280,7 +284,7 @@ def plan_motion(
                     ro.stages,
                 )
             )
-            rank = (removed, ro.score())  # eliminating beats merely reducing, then utility
+            rank = (removed, ro.score())  # eliminating (from more samples) beats reducing, then utility
             if effective and (pick is None or rank > pick_rank):
                 pick, pick_rank = n, rank
         if pick is None:
@@ -291,8 +295,9 @@ def plan_motion(
         current = _pruned(results[pick])
         history.append(current.plan)
         c = rnd.candidates[pick]
+        verb = "removes" if pick_rank[0] == 1.0 else "reduces"
         why = (
-            f"it {'removes' if pick_rank[0] else 'reduces'} the negative utility of {show_key(c.about)}"
+            f"it {verb} the negative utility of {show_key(c.about)}"
             if c.purpose == "repair" and c.about is not None
             else f"it serves goal {show_key(c.about)}"
             if c.about is not None
@@ -327,6 +332,15 @@ def plan_motion(
         rounds,
         history,
     )
+
+
+def _removal(share: float, ro: Rollout) -> str:
+    """The trace's note on a repair that removes its instance from ``share`` of its simulations."""
+    if share == 1.0:
+        return "removes it"
+    if share > 0.0 and ro.samples:
+        return f"removes it in {round(share * len(ro.samples))} of {len(ro.samples)} samples"
+    return ""
 
 
 def _pruned(ro: Rollout) -> Rollout:

@@ -56,10 +56,19 @@ class Rollout:
     samples: tuple[float, ...] = ()
     nominal: float = 0.0  # with samples: the nominal simulation's utility
     stages: tuple[Stage, ...] = ()  # the parts of its composite intentions along the way
+    # with samples: per instance of ``negative``, how many of them gave it negative utility
+    negative_in: dict[InstanceKey, int] = field(default_factory=dict)
 
     def score(self) -> tuple[float, int]:
         """Higher is better: utility first, then fewer steps."""
         return (round(self.utility, 9), -self.steps)
+
+    def clear_of(self, key: InstanceKey) -> float:
+        """The share of its simulations without negative utility for ``key``: 1 or 0 for one that
+        was not sampled, else the share of its samples."""
+        if not self.samples:
+            return 0.0 if key in self.negative else 1.0
+        return 1.0 - self.negative_in.get(key, 0) / len(self.samples)
 
 
 @dataclass
@@ -125,7 +134,8 @@ class Sampling:
     """How a candidate is scored when the knowledge draws random numbers (:mod:`pug_agent.draws`):
     simulated ``samples`` times (samples 0 to K-1 of ``seed``), besides once with nominal draws, and
     scored by the ``risk`` measure of the sampled utilities: ``expected``, their mean, or ``cvar``,
-    the mean of the worst ``tail`` of them (at least one)."""
+    the mean of the worst ``tail`` of them (at least one).  ``samples`` 0: the nominal simulation
+    only, as for knowledge without draws (a deterministic planner, which sees no spread)."""
 
     samples: int = 16
     seed: int = 0
@@ -133,8 +143,8 @@ class Sampling:
     tail: float = 0.1
 
     def __post_init__(self) -> None:
-        if self.samples < 1:
-            raise ValueError(f"samples must be at least 1, got {self.samples}")
+        if self.samples < 0:
+            raise ValueError(f"samples must be 0 or more, got {self.samples}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**64:
             raise ValueError(f"seed must be an integer from 0 to 2**64-1, got {self.seed!r}")
         if self.risk not in RISKS:
@@ -174,9 +184,11 @@ def sampled_rollouts(
     ``sampling.samples`` times sampled; its utility is the samples' risk measure, its negative
     utilities per instance are the samples' mean (so that repairs aim at what the samples meet,
     a near miss the nominal path only grazes), and an intention applies when it applies in any
-    of them (the planner drops the intentions that never apply).  Nothing gives up early: a
-    truncated sample would bias the measure."""
-    if not evaluator.interpreter.program.stochastic:
+    of them (the planner drops the intentions that never apply; and a repair removes an instance
+    in the share of the samples without its negative utility, :meth:`Rollout.clear_of`).  Nothing
+    gives up early: a truncated sample would bias the measure.  With ``sampling.samples`` 0 every
+    plan is simulated nominally, once, as for knowledge without draws."""
+    if not evaluator.interpreter.program.stochastic or sampling.samples == 0:
         return evaluator.rollouts(percepts, ledger, plans, horizon, until, budget, dt, give_up, memory=memory)
     nominal = evaluator.rollouts(percepts, ledger, plans, horizon, until, budget, dt, None, memory=memory)
     k = sampling.samples
@@ -187,15 +199,18 @@ def sampled_rollouts(
     for n, ro in enumerate(nominal):
         runs = every[n * k : (n + 1) * k]
         negative: dict[InstanceKey, tuple[int, float]] = {}
+        negative_in: dict[InstanceKey, int] = {}
         for r in runs:
             for key, (first, total) in r.negative.items():
                 was_first, was_total = negative.get(key, (first, 0.0))
                 negative[key] = (min(first, was_first), was_total + total / len(runs))
+                negative_in[key] = negative_in.get(key, 0) + 1
             ro.applicable |= r.applicable  # one that applies in some sample does not change nothing
         ro.samples = tuple(r.utility for r in runs)
         ro.nominal = ro.utility
         ro.utility = sampling.score(ro.samples)
         ro.negative = negative
+        ro.negative_in = negative_in
     return nominal
 
 

@@ -21,7 +21,7 @@ from pug_agent.runtime.defaults import figure1_world, knowledge_dir
         (["agent", "--control-realtime", "100"], "--control-realtime must be a priority from 1 to 99"),
         (["agent", "--switch-interval", "0"], "--switch-interval must be from 0.05 to 100 ms, got 0.0"),
         (["agent", "--switch-interval", "inf"], "--switch-interval must be from 0.05 to 100 ms"),
-        (["agent", "--samples", "0"], "samples must be at least 1, got 0"),
+        (["agent", "--samples", "-1"], "samples must be 0 or more, got -1"),
         (["planner", "--tail", "1.5"], "tail must be within (0, 1], got 1.5"),
         (["run", "--timeout", "0"], "--timeout must be a positive number"),
         (["run", "--world", "/nonexistent/world.lisp"], "/nonexistent/world.lisp"),
