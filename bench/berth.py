@@ -5,7 +5,8 @@ and skills that widen a swerve.  The deterministic planner simulates each candid
 draws (``Sampling(samples=0)``, ``pug plan --samples 0``); the stochastic planner samples it K
 times and scores it by a risk measure (``expected`` or ``cvar``).  Prints, in one run:
 
-1. the plans for Figure 1 from Table 1's percepts: the intentions, how many steps, and the planned
+1. the plans for Figure 1 from Table 1's percepts, and for knowledge/berth's pass (one obstacle
+   beside the way): the intentions, how many steps, and the planned
    path's clearance past each obstacle (the least gap between the robot's edge and the obstacle's
    along the nominal simulation), and the plan time;
 2. seeded closed-loop runs of Figure 1's world (``pug_sim.closed_loop``: the world with sensor
@@ -15,11 +16,13 @@ times and scores it by a risk measure (``expected`` or ``cvar``).  Prints, in on
    the share of runs that arrived, plans per run and wall seconds per run.
 
     python bench/berth.py [--seeds N] [--noise SD SA ...] [--samples K] [--risk expected|cvar ...]
+                          [--section 1|2] [--world FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import math
 import statistics
 import sys
@@ -37,10 +40,13 @@ from pug_agent.planning.rollout import Sampling  # noqa: E402
 from pug_agent.simulation import simulate  # noqa: E402
 from pug_agent.skills import Intention  # noqa: E402
 from pug_sim.closed_loop import LoopOptions, clearance, run_closed_loop  # noqa: E402
-from pug_sim.world import WorldState, load_world  # noqa: E402
+from pug_sim.world import load_world  # noqa: E402
 
 KNOWLEDGE = [ROOT / "knowledge" / "robot2d", ROOT / "knowledge" / "berth"]
-TABLE1 = ROOT / "knowledge" / "robot2d" / "scenes" / "table1.percepts.lisp"
+SCENES = {  # a scene's percepts, for section 1
+    "Figure 1": ROOT / "knowledge" / "robot2d" / "scenes" / "table1.percepts.lisp",
+    "pass": ROOT / "knowledge" / "berth" / "scenes" / "pass.percepts.lisp",
+}
 FIGURE1 = ROOT / "knowledge" / "robot2d" / "scenes" / "figure1.world.lisp"
 
 
@@ -68,21 +74,24 @@ def planners(samples: int, risks: list[str]) -> list[tuple[str, Sampling]]:
 
 
 def section1(kb: KnowledgeBase, which: list[tuple[str, Sampling]]) -> None:
-    print("== 1. Figure 1 planned from Table 1's percepts")
+    print("== 1. planned from the scenes' percepts (Figure 1: Table 1; pass: knowledge/berth/scenes)")
     print()
-    print("| planner | intentions | steps | utility | clearance O1 | clearance O2 | plan s |")
-    print("|---|---|---|---|---|---|---|")
+    print("| scene | planner | intentions | steps | utility | clearance O1 | clearance O2 | plan s |")
+    print("|---|---|---|---|---|---|---|---|")
     interp = Interpreter(kb)
-    percepts = read_percepts(TABLE1)
-    for name, sampling in which:
-        plan_motion(interp, percepts, params=MotionParams(sampling=sampling))  # warm: code made once
+    for (scene, path), (name, sampling) in itertools.product(SCENES.items(), which):
+        percepts = read_percepts(path)
+        # no wall-clock budget (the closed loop's planners have none either): the same plan on any machine
+        params = MotionParams(seconds=math.inf, sampling=sampling)
+        plan_motion(interp, percepts, params=params)  # warm: code made once
         t0 = time.perf_counter()
-        mp = plan_motion(interp, percepts, params=MotionParams(sampling=sampling))
+        mp = plan_motion(interp, percepts, params=params)
         took = time.perf_counter() - t0
         gaps = planned_clearance(interp, percepts, mp.intentions)
         plan = " ".join(str(i) for i in mp.intentions)
-        print(f"| {name} | {plan} | {mp.rollout.steps} | {mp.utility:+.2f} | {gaps['O1']:.3f} | "
-              f"{gaps['O2']:.3f} | {took:.2f} |", flush=True)  # fmt: skip
+        o1, o2 = (f"{gaps[o]:.3f}" if o in gaps else "-" for o in ("O1", "O2"))
+        print(f"| {scene} | {name} | {plan} | {mp.rollout.steps} | {mp.utility:+.2f} | {o1} | {o2} | "
+              f"{took:.2f} |", flush=True)  # fmt: skip
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -93,13 +102,14 @@ def percentile(values: list[float], q: float) -> float:
 
 def section2(
     kb: KnowledgeBase,
-    world: WorldState,
+    where: Path,
     which: list[tuple[str, Sampling]],
     noises: list[tuple[float, float]],
     seeds: int,
 ) -> None:
+    world = load_world(where)
     print()
-    print(f"== 2. closed loop, Figure 1's world, {seeds} seeds per row (0 to {seeds - 1}), simulated time")
+    print(f"== 2. closed loop in {where.name}, {seeds} seeds per row (0 to {seeds - 1}), simulated time")
     print()
     head = ("noise (m, deg)", "planner", "collided", "clearance mean", "p5", "least", "arrived",
             "plans/run", "wall s/run")  # fmt: skip
@@ -142,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         "--risk", choices=("expected", "cvar"), action="append", help="its risk measure (repeatable)"
     )
     p.add_argument("--section", type=int, choices=(1, 2), action="append", help="run only this section")
+    p.add_argument("--world", type=Path, default=FIGURE1, help="section 2's world (Figure 1's)")
     args = p.parse_args(argv)
     noises = [(a, b) for a, b in (args.noise or [(0.05, 3.0), (0.1, 6.0)])]
     which = planners(args.samples, args.risk or ["expected"])
@@ -150,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     if 1 in sections:
         section1(kb, which)
     if 2 in sections:
-        section2(kb, load_world(FIGURE1), which, noises, args.seeds)
+        section2(kb, args.world, which, noises, args.seeds)
     return 0
 
 

@@ -266,7 +266,7 @@ def plan_motion(
                 removed = ro.clear_of(key)
             else:
                 effective = ro.score() > current.score()
-            note = _removal(removed, ro)
+            note = _removal(removed, ro) if effective else ""
             if ro.stopped == "gave up":
                 note = f"stopped at step {ro.steps}: no less negative than the current plan"
             rnd.candidates.append(

@@ -46,7 +46,8 @@ def percepts() -> list[Entity]:
 
 
 def planned(interp: Interpreter, percepts: list[Entity], sampling: Sampling) -> MotionPlan:
-    return plan_motion(interp, percepts, params=MotionParams(sampling=sampling))
+    # no wall-clock budget: the step budget and the search's own rules end it, whatever the load
+    return plan_motion(interp, percepts, params=MotionParams(seconds=math.inf, sampling=sampling))
 
 
 def gaps(interp: Interpreter, percepts: list[Entity], plan: tuple[Intention, ...]) -> dict[str, float]:
