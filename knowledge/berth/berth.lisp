@@ -17,16 +17,18 @@
 ;;; while the robot already turns their way (its ^turn-rate, the control it
 ;;; executes, beyond 0.5 degrees a cycle).  Alone they never apply to an
 ;;; obstacle dead ahead, so they remove no collision; added to a swerve they
-;;; keep it going until the obstacle is 0.6 clear (about 0.35 at the closest).
+;;; keep it going until the obstacle is seen 0.6 clear of the way ahead (the
+;;; path then passes it about 0.35 clear).
 ;;;
 ;;; So a deterministic planner (`pug plan --samples 0`: nominal draws, no drift)
-;;; finds Figure 1's plan, which leaves nothing to repair, and never tries a
-;;; berth skill.  A planner that samples (`--samples 16`) sees near misses and
-;;; overlaps in some samples of that plan; the robot2d motives against
-;;; approaching make them negative utility, repairs are retrieved for it, and a
-;;; berth skill removes it from every sample: the planner takes the wider berth
-;;; by itself, at the price of a few more steps (docs/planning.md, "A wider
-;;; berth under noise").
+;;; finds Figure 1's plan, which leaves nothing to repair, and never takes a
+;;; berth skill.  A planner that samples (`--samples 16`) sees near misses in
+;;; some samples of that plan (in 4 of 16, the robot comes within 0.1 of O1);
+;;; robot2d's motives against approaching make them negative utility, repairs
+;;; are retrieved for it, and a berth skill removes it from every sample (then
+;;; one for O2, which the wider swerve round O1 passes closer): the planner
+;;; takes the wider berth by itself, at the price of a few more steps
+;;; (docs/planning.md, "A wider berth under noise").
 
 (concepts
   ;; clear-on-left and clear-on-right (avoidance.lisp) with a margin of 0.6
