@@ -11,8 +11,9 @@ Prints, in one run:
    all checked to give the same total utility before timing;
 3. how plan time grows with 1, 2, 4 and 8 obstacles along the way;
 4. repeated mental simulation with noise in the robot2d processes (a variant whose moves draw
-   ``normal`` errors): K sampled rollouts of the Figure 1 plan in one columnar batch against one
-   rollout, and against K on the scalar backend one after another; and the plan time with samples.
+   ``normal`` errors): K sampled rollouts of the Figure 1 plan in one columnar batch (alone, and
+   with the nominal rollout a planner also makes) against one rollout, and against K on the scalar
+   backend one after another; and the plan time with samples.
 
     python bench/planning.py [--quick] [--section N ...]
 """
@@ -336,9 +337,16 @@ def section4(runs: int) -> None:
         def nominal(ev: object) -> list[object]:
             return ev.rollouts(percepts, Ledger(), [plan], 250, None, Budget(60, 10**8))  # type: ignore[attr-defined, no-any-return]  # an evaluator
 
+        def samples_only(k: int) -> list[object]:  # the K sampled rollouts alone, as one batch
+            return batch.rollouts(  # type: ignore[no-any-return]  # rollouts
+                percepts, Ledger(), [plan] * k, 250, None, Budget(60, 10**8), draws=(1, list(range(k)))
+            )
+
         base = best_of(lambda: nominal(batch), runs)
         print(f"  {'what':<52} {'seconds':>9} {'vs one':>8}")
         print(f"  {'one rollout, columnar (nominal)':<52} {base:>9.4f} {1.0:>7.1f}x")
+        t = best_of(lambda: samples_only(32), runs)
+        print(f"  {'32 sampled alone, one columnar batch':<52} {t:>9.4f} {t / base:>7.1f}x")
         for k in (8, 32):
             t = best_of(lambda k=k: one(batch, k), runs)
             print(f"  {f'one + {k} sampled, one columnar batch':<52} {t:>9.4f} {t / base:>7.1f}x")

@@ -21,6 +21,7 @@ import contextvars
 import functools
 import hashlib
 import math
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -96,12 +97,20 @@ class Draws:
 CURRENT: contextvars.ContextVar[Draws | BatchDraws | None] = contextvars.ContextVar("pug_draws", default=None)
 
 
+_S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
+_G, _N1, _N2 = np.uint64(_GOLDEN), np.uint64(_M1), np.uint64(_M2)
+
+
 def _vmix(x: Any) -> Any:
-    """:func:`mix` over an array of uint64 (which wraps around as the masks do)."""
-    z = x + np.uint64(_GOLDEN)
-    z = (z ^ (z >> np.uint64(30))) * np.uint64(_M1)
-    z = (z ^ (z >> np.uint64(27))) * np.uint64(_M2)
-    return z ^ (z >> np.uint64(31))
+    """:func:`mix` over an array of uint64 (which wraps around as the masks do), in place on a
+    new array (the argument is left as it is)."""
+    z = x + _G
+    z ^= z >> _S30
+    z *= _N1
+    z ^= z >> _S27
+    z *= _N2
+    z ^= z >> _S31
+    return z
 
 
 @dataclass(frozen=True)
@@ -132,10 +141,32 @@ def _vbits(site: float, codes: tuple[Any, ...]) -> Any:
     table = KEYS.get()
     if table is None and codes:
         raise InternalError("a columnar draw without the vocabulary's keys")
+    key = _instance_keys(table, codes) if codes else np.zeros((), dtype=np.uint64)
+    z = _vmix(base ^ np.uint64(int(site)))
+    return _vmix(z ^ key)
+
+
+_KEYS_MADE: dict[tuple[int, tuple[bytes, ...]], tuple[Any, Any]] = {}  # the last few instances' keys
+_KEYS_LOCK = threading.Lock()
+
+
+def _instance_keys(table: Any, codes: tuple[Any, ...]) -> Any:
+    """Each match's instance key from the codes of its names (as :func:`value_key` mixes them): the
+    same at every step of a batch, so made once for each table and codes (the last 64 kept)."""
+    arrays = [np.asarray(c).astype(np.int64) for c in codes]
+    cache_key = (id(table), tuple(a.tobytes() + str(a.shape).encode() for a in arrays))
+    with _KEYS_LOCK:  # planning threads may draw at once
+        got = _KEYS_MADE.get(cache_key)
+    if got is not None and got[0] is table:  # the table kept with it: its id cannot be another's
+        return got[1]
     key: Any = np.zeros((), dtype=np.uint64)
-    for c in codes:
-        key = _vmix(key ^ table[np.asarray(c).astype(np.int64)])
-    return _vmix(_vmix(base ^ np.uint64(int(site))) ^ key)
+    for a in arrays:
+        key = _vmix(key ^ table[a])
+    with _KEYS_LOCK:
+        if len(_KEYS_MADE) >= 64:
+            _KEYS_MADE.pop(next(iter(_KEYS_MADE)))
+        _KEYS_MADE[cache_key] = (table, key)
+    return key
 
 
 def vnormal(mean: Any, sd: Any, site: float, *codes: Any) -> Any:
