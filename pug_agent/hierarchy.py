@@ -69,7 +69,12 @@ def has_composites(program: ir.Program, intentions: Sequence[Intention]) -> bool
 
 
 def expand(program: ir.Program, intentions: Sequence[Intention], memory: Memory) -> Expansion:
-    """The parts under way of every composite intention, from what it has done (``memory``)."""
+    """The parts under way of every composite intention, from what it has done (``memory``);
+    :class:`PugError` for a composite intention with the wrong number of arguments (the backend
+    checks the primitive ones)."""
+    from pug_agent.compiler.reference import check_intentions  # (the reference's results need this module)
+
+    check_intentions(program, [i for i in intentions if i.skill in program.composites])
     primitives: dict[Intention, None] = {}
 
     def node(it: Intention, depth: int) -> Node:

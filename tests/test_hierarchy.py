@@ -316,3 +316,14 @@ def test_both_backends_run_the_parts_under_way_alike() -> None:
     assert [r.controls for r in runs[0]] == [r.controls for r in runs[1]]
     assert [r.memory for r in runs[0]] == [r.memory for r in runs[1]]
     assert runs[0][-1].ledger.paid == runs[1][-1].ledger.paid != set()
+
+
+def test_a_composite_intention_with_the_wrong_arguments_is_an_error_at_its_skill(interp: Interpreter) -> None:
+    from pug_agent.errors import PugError
+
+    for run_it in (
+        lambda: interp.cycle(read_percepts(OFFICE), [Intention("deliver", ("R1",))]),
+        lambda: interp.execution.check([Intention("deliver", ("R1",))]),
+    ):
+        with pytest.raises(PugError, match=r"skill deliver takes 4 argument\(s\) \(\?r \?p \?s \?q\), got 1"):
+            run_it()
