@@ -111,7 +111,10 @@ class CycleResult:
         """What the intentions of PID skills and composite skills (and their parts under way) carry
         into the next cycle (:mod:`pug_agent.pid`, :mod:`pug_agent.hierarchy`): this cycle's
         intentions only, so one that is not in the next cycle's set starts again from 0."""
-        return {r.intention: r.memory for r in walk(self.intentions) if r.memory is not None}
+        rs = self.intentions
+        if any(r.parts for r in rs):
+            rs = list(walk(rs))
+        return {r.intention: r.memory for r in rs if r.memory is not None}
 
     @property
     def beliefs(self) -> list[Entity]:
