@@ -3,8 +3,11 @@ whatever is read first, and each is the caller's own."""
 
 from __future__ import annotations
 
+import pytest
+
 from pug_agent.compiler.reference import Reference
 from pug_agent.cycle import Interpreter
+from pug_agent.errors import PugError
 from pug_agent.knowledge import KnowledgeBase, loads, parse_percepts
 from pug_agent.motives import Ledger
 from pug_agent.results import CycleResult
@@ -84,3 +87,20 @@ def test_a_utility_entry_s_attributes_are_its_own() -> None:
     assert all(first[k].attrs == {} for k in keys[1:])
     again = interp.cycle(percepts).utilities
     assert all(again[k].attrs == {} for k in keys)
+
+
+def test_the_scalar_backend_refuses_an_intention_the_reference_refuses(robot_kb: KnowledgeBase) -> None:
+    percepts = parse_percepts(SCENE)
+    ref = Reference(robot_kb.program())
+    interp = Interpreter(robot_kb, backend="scalar")
+    bad_ones = (
+        Intention("fly-to", ("R1", "O1")),
+        Intention("move-to", ("R1",)),
+        Intention("turn-to", ("R1", "O1", "O2")),
+    )
+    for bad in bad_ones:
+        for backend in (ref, interp):
+            with pytest.raises(PugError) as got:
+                backend.cycle(percepts, [INTENTIONS[0], bad])
+            assert bad.skill in str(got.value)
+    assert interp.cycle(percepts, INTENTIONS).intentions[1].intention == INTENTIONS[1]  # the well formed run

@@ -327,22 +327,27 @@ def utility_totals(
     paid = ledger.paid
     get = util.get
     if dt == 1.0:  # the scaled sums are the sums (the common case, made fast)
+        # A 0 adds nothing to a sum (x + 0.0 is x, and a sum of -0.0 is dropped as 0 either way), so
+        # only the utilities that are not 0 are summed: the same sums, in the same order.
         for rule, best in zip(motives, bests, strict=True):
             name = rule.name
             if not rule.achievement:
                 for ident, rec in best.items():
-                    key = (name, ident)
-                    util[key] = get(key, 0.0) + rec[0]
+                    u = rec[0]
+                    if u != 0.0:
+                        key = (name, ident)
+                        util[key] = get(key, 0.0) + u
                 continue
             index = rule.index
             for ident, rec in best.items():
                 key = (name, ident)
-                u = rec[0]
                 if paid and (index, key) in paid:
-                    u = 0.0
-                elif u == 0.0:
+                    continue
+                u = rec[0]
+                if u == 0.0:
                     pending.add(key)
-                util[key] = get(key, 0.0) + u
+                else:
+                    util[key] = get(key, 0.0) + u
         return {k: v for k, v in util.items() if v != 0.0}, pending
     for rule, best in zip(motives, bests, strict=True):
         name = rule.name

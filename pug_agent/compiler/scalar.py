@@ -752,6 +752,11 @@ class ScalarBackend:
         self._motives: Callable[..., Any] = f["mot"]
         self._skills: dict[str, Callable[..., None]] = f["SK"]
         self._cycle: Callable[..., Any] = f["cyc"]
+        # each skill's number of arguments: an intention that names a skill and gives as many is
+        # well formed without asking check_intentions (which says what is wrong with any other)
+        self._arity = {
+            name: len(rule.args) for name, rule in program.skills.items() if name not in program.composites
+        }
 
     # ------------------------------------------------------------------ generation
 
@@ -1063,7 +1068,11 @@ class ScalarBackend:
         record: bool = True,
         memory: Memory | None = None,
     ) -> CycleResult:
-        ref.check_intentions(self.program, intentions)
+        arity = self._arity
+        for it in intentions:
+            if arity.get(it.skill) != len(it.args):
+                ref.check_intentions(self.program, intentions)
+                break
         p = check_percepts(percepts)
         out = self._cycle(p, intentions, threshold, record, memory or NONE)
         made = _Made(self, p, threshold, ledger, out)
