@@ -158,16 +158,16 @@ def apply_changes(percepts: Sequence[Entity], changes: Changes, d: list[Diagnost
         return PerceptList(percepts)
     out = PerceptList(percepts)
     get = changes.get
-    ids = {i for _, i in changes}  # a percept whose id is not one of these has no change
     make = Entity
-    for n, p in enumerate(percepts):
-        if p.id not in ids:
-            continue
+    n = -1
+    for p in percepts:
+        n += 1
         delta = get((p.type, p.id))
         if delta:
             attrs = p.attrs.copy()
+            at = attrs.get
             for attr, change in delta.items():
-                old: Any = attrs.get(attr, 0.0)
+                old: Any = at(attr, 0.0)
                 if old.__class__ is not float:
                     old = old if is_number(old) else 0.0
                 new = old + change
@@ -542,15 +542,19 @@ class NestCode:
         if conds and len(self.members) > 1:
             blk2 = blk.child()
             blk.nest(f"if {' and '.join(conds)}:", blk2)
-        go = self.fresh("g")
-        blk2.add(f"{go} = False")
         inner = blk2.child()
         deepest = self._steps(rule.join.after[-1] if rule.join.matches else (), inner)
         store = getattr(self, f"_emit_{rule.kind.value}")(m, deepest)
-        deepest.add(f"{go} = True")
-        self._try(blk2, inner, m, len(rule.join.matches) - 1)
         done = blk2.child()
         store(done)
+        if deepest is inner:  # no test nests: the steps all ran when nothing was raised
+            self._try(blk2, inner, m, len(rule.join.matches) - 1)
+            blk2.nest("else:", done)
+            return
+        go = self.fresh("g")
+        blk2.add(f"{go} = False")
+        deepest.add(f"{go} = True")
+        self._try(blk2, inner, m, len(rule.join.matches) - 1)
         blk2.nest(f"if {go}:", done)
 
     def _emit_concept(self, m: Member, blk: Block) -> Callable[[Block], None]:
