@@ -93,8 +93,7 @@ class ExecutionPhase:
             return backend.execute(state, intentions, memory)
         expansion = expand(program, intentions, memory)
         results, controls = backend.execute(state, expansion.primitives, memory)
-        by_intention = {r.intention: r for r in results}
-        return finish(program, expansion, by_intention.__getitem__, state, ledger or Ledger()), controls
+        return finish(program, expansion, results, state, ledger or Ledger()), controls
 
 
 class Interpreter:
@@ -191,8 +190,7 @@ class Interpreter:
         (:mod:`pug_agent.hierarchy`), and the result has one entry per intention given."""
         expansion = expand(self.program, intentions, memory)
         r = self._cycle(percepts, expansion.primitives, ledger, record, memory)
-        by_intention = {x.intention: x for x in r.intentions}
-        r.intentions = finish(self.program, expansion, by_intention.__getitem__, r.state, r.ledger)
+        r.intentions = finish(self.program, expansion, r.intentions, r.state, r.ledger)
         return r
 
     def simulate(

@@ -29,7 +29,7 @@ way applies; its activation is its own target's mismatch; its controls are its p
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from dataclasses import dataclass
 
 from pug_agent.compiler import ir
@@ -77,22 +77,20 @@ def expand(program: ir.Program, intentions: Sequence[Intention], memory: Memory)
     check_intentions(program, [i for i in intentions if i.skill in program.composites])
     primitives: dict[Intention, None] = {}
 
-    def node(it: Intention, depth: int) -> Node:
+    def node(it: Intention) -> Node:  # as deep as the parts nest: at most 32 (the loader's bound)
         comp = program.composites.get(it.skill)
         if comp is None:
             primitives.setdefault(it)
             return Node(it, None, (), ())
         track = memory.get(it)
         done = _valid(comp, track.done if track is not None else ())
-        if depth > len(program.composites):  # a loop the loader refuses; never reached
-            raise RecursionError(f"skill {it.skill} is a part of itself")
         calls = part_intentions(comp, it.args)
         todo = [n for n in range(len(calls)) if n not in done]
         if comp.order == "sequence":
             todo = todo[:1]
-        return Node(it, comp, done, tuple((n, node(calls[n], depth + 1)) for n in todo))
+        return Node(it, comp, done, tuple((n, node(calls[n])) for n in todo))
 
-    roots = tuple(node(i, 0) for i in intentions)
+    roots = tuple(node(i) for i in intentions)
     return Expansion(roots, tuple(primitives))
 
 
@@ -117,21 +115,22 @@ def _valid(comp: ir.Composite, done: tuple[int, ...]) -> tuple[int, ...]:
     return tuple(got)
 
 
-def achieved(key: InstanceKey, state: BeliefState, ledger: Ledger) -> bool:
-    """A target is achieved when an achievement motive has paid for it or it is all but fully true."""
-    return any(k == key for _, k in ledger.paid) or 1.0 - state.veracity(key) <= DONE_MISMATCH
+def achieved(key: InstanceKey, state: BeliefState, paid: Collection[InstanceKey]) -> bool:
+    """A target is achieved when an achievement motive has paid for it (``paid``: the instances the
+    ledger has paid) or it is fully true, to rounding."""
+    return key in paid or 1.0 - state.veracity(key) <= DONE_MISMATCH
 
 
 def finish(
     program: ir.Program,
     expansion: Expansion,
-    results: Callable[[Intention], IntentionResult],
+    results: Sequence[IntentionResult],
     state: BeliefState,
     ledger: Ledger,
 ) -> list[IntentionResult]:
     """The result of every intention of the cycle, a composite's with its parts' and its progress.
-    ``results``: a primitive intention's result from the backend."""
-
+    ``results``: the backend's, one for each of ``expansion.primitives``."""
+    by_intention = {r.intention: r for r in results}
     aims = program.aims
     paid = {k for _, k in ledger.paid}
 
@@ -139,16 +138,13 @@ def finish(
         a = aims.get(it.skill)
         return None if a is None else aim_key(a, it.args)
 
-    def achieved(key: InstanceKey) -> bool:  # as the module's achieved(), with the ledger's keys made once
-        return key in paid or 1.0 - state.veracity(key) <= DONE_MISMATCH
-
     def reached(it: Intention) -> bool:
         key = aim(it)
-        return key is not None and achieved(key)
+        return key is not None and achieved(key, state, paid)
 
     def result(n: Node) -> IntentionResult:
         if n.composite is None:
-            return results(n.intention)
+            return by_intention[n.intention]
         comp = n.composite
         parts = tuple((k, result(child)) for k, child in n.active)
         done = set(n.done)
@@ -165,7 +161,7 @@ def finish(
                 k += 1
         key = aim(n.intention)
         mismatch = 1.0 - state.veracity(key) if key is not None else 0.0
-        if key is not None and achieved(key):
+        if key is not None and achieved(key, state, paid):
             done = set(range(len(comp.parts)))
         controls: Controls = {}
         for _, r in parts:
@@ -209,7 +205,7 @@ def leaves(root: IntentionResult) -> Iterator[tuple[Path, IntentionResult]]:
     """The primitive results under ``root`` with their paths from it (root itself when primitive;
     nothing under a composite that is done)."""
     if not root.parts:
-        if root.memory is None or not root.memory.done:  # a done composite has done parts, no others
+        if not is_composite(root):  # a composite with nothing under way is done
             yield (), root
         return
     for k, r in root.parts:

@@ -7,12 +7,12 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from pug_agent.hierarchy import leaves, place, progress
+from pug_agent.hierarchy import Path, leaves, place, progress
 from pug_agent.inference import InstanceKey
 from pug_agent.memory import id_key
 from pug_agent.runtime.board import Board, Plan, StateOutcome, pending_goals
 from pug_agent.runtime.levels.task import show_segment
-from pug_agent.skills import Intention
+from pug_agent.skills import Intention, IntentionResult
 
 
 @dataclass(frozen=True)
@@ -100,16 +100,17 @@ class MonitorLevel:
             found = Failure(
                 "negative-utility", f"({k[0]} {id_key(k[1])}) {outcome.utilities[k].utility:+.3g}"
             )
-        for root in outcome.intentions:  # each primitive intention, a composite's parts under way
-            for path, r in leaves(root):
-                if r.applicable:
-                    self.applied.add(r.intention)
-                    self.inapplicable_since.pop(r.intention, None)
-                elif r.intention in self.applied and r.activation > self.progress_eps:
-                    since = self.inapplicable_since.setdefault(r.intention, now)
-                    if found is None and now - since >= self.inapplicable_for:
-                        where = place(path, root) if path else str(r.intention)
-                        found = Failure("inapplicable", f"{where} stopped applying {now - since:.2f} s ago")
+        # each primitive intention, and a composite's parts under way with their places
+        under_way = [(root, path, r) for root in outcome.intentions for path, r in leaves(root)]
+        for root, path, r in under_way:
+            if r.applicable:
+                self.applied.add(r.intention)
+                self.inapplicable_since.pop(r.intention, None)
+            elif r.intention in self.applied and r.activation > self.progress_eps:
+                since = self.inapplicable_since.setdefault(r.intention, now)
+                if found is None and now - since >= self.inapplicable_for:
+                    where = place(path, root) if path else str(r.intention)
+                    found = Failure("inapplicable", f"{where} stopped applying {now - since:.2f} s ago")
         if outcome.intentions and not any(r.applicable for r in outcome.intentions):
             if self.none_since is None:
                 self.none_since = now
@@ -132,9 +133,8 @@ class MonitorLevel:
         if plan.intentions and pending and state is not None:
             # how far the pending goals are from held: their summed mismatch should fall, with that
             # of the parts of composite intentions under way (their own goals on the way)
-            gap = sum(1.0 - state.veracity(g) for g in pending) + sum(
-                r.activation for root in outcome.intentions for path, r in leaves(root) if path
-            )
+            parts = sum(r.activation for _, path, r in under_way if path)
+            gap = sum(1.0 - state.veracity(g) for g in pending) + parts
             self.history.append((now, gap))
             while self.history and now - self.history[0][0] > self.progress_window:
                 self.history.popleft()
@@ -146,7 +146,7 @@ class MonitorLevel:
             ):
                 found = Failure(
                     "no-progress",
-                    f"goal mismatch {first:.3f} -> {gap:.3f} in {now - first_t:.1f} s" + _under_way(outcome),
+                    f"goal mismatch {first:.3f} -> {gap:.3f} in {now - first_t:.1f} s" + _parts(under_way),
                 )
         else:
             self.history.clear()
@@ -176,7 +176,7 @@ class MonitorLevel:
         return Failure(failure.kind, failure.detail, plan.version, True, self.checks)
 
 
-def _under_way(outcome: StateOutcome) -> str:
+def _parts(under_way: list[tuple[IntentionResult, Path, IntentionResult]]) -> str:
     """``; under way: (deliver R1 P S D) > 1 (fetch R1 P S) > 2 (go-to R1 P) > ...`` (or nothing)."""
-    places = [place(path, root) for root in outcome.intentions for path, _ in leaves(root) if path]
+    places = [place(path, root) for root, path, _ in under_way if path]
     return "; under way: " + ", ".join(places) if places else ""
