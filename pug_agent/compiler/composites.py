@@ -80,7 +80,7 @@ def lower_composites(
             )  # an unknown variable has been reported by the form builder
             parts.append(ir.PartCall(p.skill, args, p.span))
         aim = aims.get(s.name)
-        if aim is None:  # the form builder has reported a target variable that is not an argument
+        if aim is None:  # the form builder has reported its target (a variable not an argument, a number)
             aim = ir.Aim(s.target.type, (), False)
         out[s.name] = ir.Composite(
             s.name, index, tuple(a.name for a in s.args), s.order, tuple(parts), aim, s.span
