@@ -196,6 +196,56 @@ def with_controls(
     return out, (w.replaced(changed) if changed else w)
 
 
+def controlled_memory(w: WorkingMemory, controls: Controls) -> WorkingMemory:
+    """The working memory with this cycle's controls written onto its entities (as
+    :func:`with_controls` makes it), for a process's slow path in a cycle whose generated code
+    reads the controls from the totals themselves."""
+    changed = []
+    for (kind, ident), values in controls.items():
+        if values:
+            e = w.index(kind).get(ident)
+            if e is not None:
+                changed.append(Entity(e.type, e.id, {**e.attrs, **values}, e.veracity))
+    return w.replaced(changed) if changed else w
+
+
+def next_percepts(
+    percepts: Sequence[Entity], controls: Controls, changes: Changes, d: list[Diagnostic]
+) -> PerceptList:
+    """The next percepts: the controls written on (:func:`with_controls`), then the changes added
+    (:func:`apply_changes`), in one pass that makes one entity per percept that either touches."""
+    out: list[Entity] = []
+    add = out.append
+    cget = controls.get
+    tget = changes.get
+    make = Entity
+    for p in percepts:
+        key = (p.type, p.id)
+        values = cget(key)
+        delta = tget(key)
+        if not delta:
+            add(make(p.type, p.id, {**p.attrs, **values}, p.veracity) if values else p)
+            continue
+        attrs: dict[str, Any] = {**p.attrs, **values} if values else p.attrs.copy()
+        try:  # the common case: every changed attribute there, a number, and its sum finite
+            for attr, change in delta.items():
+                new = attrs[attr] + change  # KeyError: not there; TypeError: a name
+                if new - new:
+                    raise OverflowError
+                attrs[attr] = new
+        except (KeyError, TypeError, OverflowError):
+            attrs = {**p.attrs, **values} if values else p.attrs.copy()
+            for attr, change in delta.items():
+                old: Any = attrs.get(attr, 0.0)
+                new = (old if is_number(old) else 0.0) + change  # one not a number yet starts at 0
+                if new - new == 0.0:
+                    attrs[attr] = new
+                else:  # an overflow: as the reference says, with its diagnostic
+                    return ref.apply_changes(ref.with_controls(percepts, controls), changes, d)
+        add(make(p.type, p.id, attrs, p.veracity))
+    return PerceptList(out)
+
+
 # --------------------------------------------------------------------------- loop nests
 
 
@@ -227,6 +277,9 @@ def signature(rule: ir.Rule) -> tuple[object, ...] | None:
     return tuple(parts)
 
 
+ControlReads = dict[str, frozenset[str]]  # entity type -> its declared control attributes
+
+
 @dataclass
 class Member:
     """One rule in a loop nest."""
@@ -255,8 +308,18 @@ def unique_key(rule: ir.Rule) -> bool:
 class NestCode:
     """The source of one function running a loop nest for its members."""
 
-    def __init__(self, ns: Namespace, name: str, params: Sequence[str], members: Sequence[Member]) -> None:
+    def __init__(
+        self,
+        ns: Namespace,
+        name: str,
+        params: Sequence[str],
+        members: Sequence[Member],
+        controls: ControlReads | None = None,
+    ) -> None:
         self.ns = ns
+        # the types whose entities' control attributes this nest reads from the control totals
+        # ``C``, not from their percepts
+        self.controls = controls
         self.name = name
         self.params = list(params)
         self.members = list(members)
@@ -267,6 +330,7 @@ class NestCode:
         self._pending: dict[int, list[str]] = {}  # a member's conditions not yet tested
         self._id_locals: set[str] = set()  # locals holding a name from an entity's id, bound in the loops
         self._keys: dict[str, str] = {}  # a key's code -> the local computed once per match of the nest
+        self._slot_locals: set[str] = set()  # the locals made for slots
 
     def fresh(self, prefix: str) -> str:
         self._count += 1
@@ -282,6 +346,7 @@ class NestCode:
         name = m.names.get(slot)
         if name is None:
             name = m.names[slot] = self.fresh("s")
+            self._slot_locals.add(name)  # a slow path's env may read it before it is bound
         return name
 
     # ------------------------------------------------------------------ the function
@@ -314,11 +379,12 @@ class NestCode:
         blk = Block()
         self._before(first, blk)
         body.extend(blk.lines)
-        locals_ = sorted({n for m in self.members for n in m.names.values()} | set(self.locals))
+        # every slot bound, for the slow path's env (the other locals are set before they are read)
+        slots = sorted({n for m in self.members for n in m.names.values()} | self._slot_locals)
         head = Lines()
         head.add(f"def {self.name}(W, D, {', '.join(self.params)}):")
-        if locals_:
-            head.add(" = ".join(locals_) + " = None", 1)  # every slot bound, for the slow path's env
+        if slots:
+            head.add(" = ".join(slots) + " = None", 1)
         head.extend(fetch, 1)
         head.extend(body, 1)
         if not body:
@@ -359,7 +425,8 @@ class NestCode:
         blk.nest("try:", inner)
         handler = Block()
         outs = ", ".join([m.out, *m.extra])
-        handler.add(f"{m.slow}({k}, {self._env(m)}, W, D, {outs})")
+        memory = "_CW(W, C)" if self.controls else "W"
+        handler.add(f"{m.slow}({k}, {self._env(m)}, {memory}, D, {outs})")
         blk.nest("except Exception:", handler)
 
     def _steps(self, steps: Sequence[ir.Step], blk: Block) -> Block:
@@ -407,12 +474,21 @@ class NestCode:
         need_attrs = any(name != "veracity" for m in members for name, _ in m.rule.join.matches[k].attrs)
         if need_attrs:
             inner.add(f"a{k} = {e}.attrs")
+        declared = self.controls.get(el.type, frozenset()) if self.controls else frozenset()
+        if any(name in declared for m in members for name, _ in m.rule.join.matches[k].attrs):
+            inner.add(f"c{k} = C.get(({self.ns.const(el.type)}, {e}.id))")
         for m in members:
             for name, _ in m.rule.join.matches[k].attrs:
-                if name not in reads:
-                    reads[name] = self.fresh("r")
-                    src = f"{e}.veracity" if name == "veracity" else f"a{k}.get({self.ns.const(name)}, _M)"
-                    inner.add(f"{reads[name]} = {src}")
+                if name in reads:
+                    continue
+                r = reads[name] = self.fresh("r")
+                attr = self.ns.const(name)
+                if name == "veracity":
+                    inner.add(f"{r} = {e}.veracity")
+                elif name in declared:  # every perceived entity of its type has its totals
+                    inner.add(f"{r} = c{k}[{attr}] if c{k} is not None else a{k}.get({attr}, _M)")
+                else:
+                    inner.add(f"{r} = a{k}.get({attr}, _M)")
         # each member's conditions on this element
         for m in members:
             conds = []
@@ -514,6 +590,7 @@ class NestCode:
         for j, (t, part) in enumerate(zip(el.ids, parts, strict=True)):
             if t.op is ir.Op.BIND:
                 shared = self.fresh("s")
+                self._slot_locals.add(shared)
                 for m in self.members:
                     ids = m.rule.join.matches[k].ids
                     assert ids is not None
@@ -779,10 +856,15 @@ class ScalarBackend:
             writers[r.name] = writers.get(r.name, 0) + 1
         count = [0]
 
-        def nest(params: list[str], members: list[Member], prebound: str | None = None) -> str:
+        def nest(
+            params: list[str],
+            members: list[Member],
+            prebound: str | None = None,
+            controls: ControlReads | None = None,
+        ) -> str:
             name = f"nst{count[0]}"
             count[0] += 1
-            src.extend(_as_lines(NestCode(ns, name, params, members).source(prebound)))
+            src.extend(_as_lines(NestCode(ns, name, params, members, controls).source(prebound)))
             rule_fn.extend((m.rule, name) for m in members)
             return name
 
@@ -853,6 +935,8 @@ class ScalarBackend:
         ns.helper("_IR", IntentionResult)
         ns.helper("_WC", with_controls)
         ns.helper("_AC", apply_changes)
+        ns.helper("_CW", controlled_memory)
+        ns.helper("_NX", next_percepts)
         ns.helper("_EMPTY", {})
         ns.helper("_NA", {})
         dispatch = ns.helper("_SKD", {})
@@ -870,7 +954,7 @@ class ScalarBackend:
 
     def _cycle_source(
         self,
-        nest: Callable[[list[str], list[Member]], str],
+        nest: Callable[..., str],
         store: Callable[[str], str],
         writers: dict[str, int],
         skills: dict[str, str],
@@ -947,12 +1031,19 @@ class ScalarBackend:
         body.add("for it in I:")
         body.extend(loop, 1)
         body.extend(self._limits_source())
-        body.add("PP, WW = _WC(P, W, C)")
         body.add("T = {}")
         body.add("PR = [] if rec else None")
-        for g in _groups(list(program.processes)):
-            body.add(f"{nest(['T', 'PR'], [self._member(r, 'T', ('PR',)) for r in g])}(WW, D, T, PR)")
-        body.add("N = _AC(PP, T, D)")
+        reads = self._control_reads()
+        if reads is None:  # the processes match the percepts with the controls written on
+            body.add("PP, WW = _WC(P, W, C)")
+            for g in _groups(list(program.processes)):
+                body.add(f"{nest(['T', 'PR'], [self._member(r, 'T', ('PR',)) for r in g])}(WW, D, T, PR)")
+            body.add("N = _AC(PP, T, D)")
+        else:  # the processes read the controls from C, and the next percepts are made in one pass
+            for g in _groups(list(program.processes)):
+                members = [self._member(r, "T", ("PR",)) for r in g]
+                body.add(f"{nest(['T', 'PR', 'C'], members, None, reads)}(W, D, T, PR, C)")
+            body.add("N = _NX(P, C, T, D)")
         by_pred = ", ".join(f"{ns.const(p)}: {store(p)}" for p in self.preds)
         body.add(
             f"return W, {{{by_pred}}}, D, ["
@@ -962,6 +1053,17 @@ class ScalarBackend:
         out.extend(body, 1)
         runners.extend(out)
         return runners
+
+    def _control_reads(self) -> ControlReads | None:
+        """What the cycle's processes read from the control totals rather than from percepts with
+        the controls written on: each declared control type's control attributes (a skill writes
+        only declared ones: the loader refuses others).  None when that would not be the same: a
+        concept shares its name with a control type, so that its held beliefs are entities of that
+        type which the controls do not touch."""
+        program = self.program
+        if set(program.controls) & set(self.preds):
+            return None
+        return {t: frozenset(attrs) for t, attrs in program.controls.items()}
 
     def _control_totals_source(self) -> Lines:
         """``C``, :func:`reference.control_totals` of the percepts: every declared control
