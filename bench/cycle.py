@@ -340,6 +340,24 @@ def main() -> None:
         f"chosen: COLUMNAR_FROM = {pug_cycle.COLUMNAR_FROM} (entities), "
         f"COLUMNAR_FRAME_FROM = {pug_cycle.COLUMNAR_FRAME_FROM} (a frame)"
     )
+    fixed_and_marginal(scalar, budget)
+
+
+def fixed_and_marginal(scalar: Interpreter, budget: float) -> None:
+    """A small scene's cycle as a cost per cycle plus a cost per object, of the scalar backend and
+    of the hand-written function, from scenes of 1 and of 16 objects timed side by side."""
+    fns: list[Callable[[], object]] = []
+    for n in (1, 16):
+        percepts = scene(n)
+        intentions = [Intention("move-to", ("R1", "O0")), Intention("turn-to", ("R1", "O0"))]
+        fns.append(lambda p=percepts, i=intentions: touch(scalar.cycle(p, i, record=False)))
+        fns.append(lambda p=percepts: hand_written(p, "O0"))
+    s1, h1, s16, h16 = best_times(fns, budget)
+    ms, mh = (s16 - s1) / 15, (h16 - h1) / 15
+    print("a small scene's cycle: a cost per cycle and one per object (from 1 and 16 objects)")
+    print(f"{'':>9} {'scalar':>9} {'hand Py':>9} {'ratio':>9}   (microseconds)")
+    print(f"{'per cycle':>9} {(s1 - ms) * 1e6:>9.1f} {(h1 - mh) * 1e6:>9.1f} {(s1 - ms) / (h1 - mh):>9.2f}")
+    print(f"{'object':>9} {ms * 1e6:>9.2f} {mh * 1e6:>9.2f} {ms / mh:>9.2f}")
 
 
 if __name__ == "__main__":
