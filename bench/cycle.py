@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 from pug_agent import cycle as pug_cycle  # noqa: E402
 from pug_agent.cycle import Interpreter  # noqa: E402
 from pug_agent.frame import Frame  # noqa: E402
-from pug_agent.knowledge import load  # noqa: E402
+from pug_agent.knowledge import load, loads  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
 from pug_agent.results import CycleResult  # noqa: E402
 from pug_agent.skills import Intention  # noqa: E402
@@ -352,12 +352,23 @@ def fixed_and_marginal(scalar: Interpreter, budget: float) -> None:
         intentions = [Intention("move-to", ("R1", "O0")), Intention("turn-to", ("R1", "O0"))]
         fns.append(lambda p=percepts, i=intentions: touch(scalar.cycle(p, i, record=False)))
         fns.append(lambda p=percepts: hand_written(p, "O0"))
-    s1, h1, s16, h16 = best_times(fns, budget)
+    # the floor: a cycle of the same 4 objects with no rules (only the controls declared) and no
+    # intentions, what the hand-written function returns read: checking the percepts, the working
+    # memory, the control totals, the next percepts, the result and its belief state
+    bare = Interpreter(loads("(controls (robot ^move-rate ^turn-rate))"), backend="scalar")
+    four = scene(4)
+    fns.append(lambda: touch(bare.cycle(four, [], record=False)))
+    fns.append(lambda: hand_written(four, "O0"))
+    s1, h1, s16, h16, floor, h4 = best_times(fns, budget)
     ms, mh = (s16 - s1) / 15, (h16 - h1) / 15
     print("a small scene's cycle: a cost per cycle and one per object (from 1 and 16 objects)")
     print(f"{'':>9} {'scalar':>9} {'hand Py':>9} {'ratio':>9}   (microseconds)")
     print(f"{'per cycle':>9} {(s1 - ms) * 1e6:>9.1f} {(h1 - mh) * 1e6:>9.1f} {(s1 - ms) / (h1 - mh):>9.2f}")
     print(f"{'object':>9} {ms * 1e6:>9.2f} {mh * 1e6:>9.2f} {ms / mh:>9.2f}")
+    print(
+        f"a cycle with no rules and no intentions, 4 objects: {floor * 1e6:.1f} us, "
+        f"{floor / h4:.2f} times the hand-written function's whole cycle ({h4 * 1e6:.1f} us)"
+    )
 
 
 if __name__ == "__main__":
