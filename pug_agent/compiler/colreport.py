@@ -203,6 +203,7 @@ class Report:
         results = [IntentionResult(it, False, 0.0) for it in g.intentions]
         controls: Controls = {}
         unapplied: Controls = {}
+        assert st.controls is not None  # a single cycle's step (Grounding.step) sums them all
         for t, a, cols in g.control_cols:
             src = g.sources[t]
             values = st.controls[0, cols].tolist()

@@ -102,7 +102,10 @@ def rollouts(
     scale = dt != 1.0 and mo.upkeep
     everyone = True
     ran = 0
-    pending = pending_end
+    # what is still pending is made of the achievements waiting (each step's) only where it is
+    # read: the rows that end, and the end; whether a goal is left is read off them directly
+    waiting: Arr | None = None
+    left_cols = mo.left(focus)
     with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
         given = prepare(w, include, b)
         for t in range(horizon):
@@ -115,19 +118,14 @@ def rollouts(
             # motive every step its instance exists (times dt)
             if mo.achieves:
                 fresh = exists & unpaid
-                pays = fresh & (u != 0.0)
+                pays = fresh & (u != _ZERO)
                 waiting = fresh ^ pays
                 unpaid = unpaid ^ pays  # pays only where unpaid
                 take = (pays | (exists & mo.upkeep_cols)) if mo.upkeep else pays
             else:
                 take = exists
-            gain = np.where(take, np.where(mo.achieving, u, u * dt) if scale else u, 0.0)
-            util = np.zeros((b, nk))
-            pending = np.zeros((b, nk), dtype=bool)
-            for at, keys in mo.runs:  # the motives' instances onto their utility instances, in order
-                util[:, keys] += gain[:, at]
-                if mo.achieves:
-                    pending[:, keys] |= waiting[:, at]
+            gain = np.where(take, np.where(mo.achieving, u, u * dt) if scale else u, _ZERO)
+            util = mo.utilities(gain, b, nk)
             nxt = st.next if dt == 1.0 else st.wc + (st.next - st.wc) * dt
             if everyone:  # no row has stopped yet
                 applicable |= st.applicable
@@ -141,9 +139,12 @@ def rollouts(
                 neg_total += np.where(neg, util, 0.0)
                 neg_first = np.where(neg & (neg_first < 0), t, neg_first)
             stop: Arr | None = None
-            if stop_on_goals:
-                left = pending if focus is None else pending[:, focus]
-                stop = np.logical_not(left.any(axis=1))
+            if stop_on_goals:  # none of the goals' achievements waiting
+                stop = (
+                    np.ones(b, dtype=bool)
+                    if waiting is None or left_cols is None
+                    else np.logical_not(waiting[:, left_cols].any(axis=1))
+                )
             if cutting:
                 floor = neg_total[np.arange(b), np.maximum(cut_k, 0)]
                 quit_ = (cut_k >= 0) & (floor <= cut_floor)
@@ -160,7 +161,7 @@ def rollouts(
                     rows = np.flatnonzero(stop)
                     final_w[rows] = nxt[rows]
                     steps[rows] = ran
-                    pending_end[rows] = pending[rows]
+                    pending_end[rows] = mo.pending(waiting, b, nk)[rows]
                     final_paid[rows] = ~unpaid[rows] & mo.achieving | kept_paid[rows]
                     alive = alive & ~stop
                     everyone = False
@@ -170,7 +171,7 @@ def rollouts(
         rows = np.flatnonzero(alive)
         final_w[rows] = w[rows]
         steps[rows] = ran
-        pending_end[rows] = pending[rows]
+        pending_end[rows] = mo.pending(waiting, b, nk)[rows]
         final_paid[rows] = ~unpaid[rows] & mo.achieving | kept_paid[rows]
     return {
         "total": total,
@@ -211,6 +212,38 @@ class _Motives:
         keys = np.concatenate([g.ukey_of[mi] for mi in g.motive_order]) if at else np.zeros(0, dtype=np.int64)
         # runs of columns whose instances are distinct, each added at once in motive order
         self.runs = [(_slice_of(r), _slice_of(keys[r])) for r in distinct_runs(keys)]
+        self.keys = keys
+        # the first run lands on every utility instance in order: its sums are its values + 0.0
+        self.first_whole = bool(self.runs) and (
+            isinstance(self.runs[0][1], slice) and self.runs[0][1] == slice(0, len(g.ukeys))
+        )
+
+    def utilities(self, gain: Arr, b: int, nk: int) -> Arr:
+        """(b, utility instances): the sums of each's motives' ``gain``, from +0.0 in motive order."""
+        runs = self.runs
+        if self.first_whole:
+            util = gain[:, runs[0][0]] + _ZERO
+            runs = runs[1:]
+        else:
+            util = np.zeros((b, nk))
+        for at, keys in runs:  # the motives' instances onto their utility instances, in order
+            util[:, keys] += gain[:, at]
+        return util
+
+    def pending(self, waiting: Arr | None, b: int, nk: int) -> Arr:
+        """(b, utility instances): whether some achievement of each is still to pay, from what
+        ``waiting`` (a step's) says per motive instance (none without)."""
+        out = np.zeros((b, nk), dtype=bool)
+        if waiting is not None:
+            for at, keys in self.runs:
+                out[:, keys] |= waiting[:, at]
+        return out
+
+    def left(self, focus: Arr | None) -> Arr | None:
+        """The motive instances whose utility instances are the goals (``focus``; every one when
+        None), or None when there are none."""
+        cols = np.arange(self.width) if focus is None else np.flatnonzero(np.isin(self.keys, focus))
+        return cols if len(cols) else None
 
     def of(self, st: Step, b: int) -> tuple[Arr, Arr]:
         """The utilities and existence of a step the general path made (``Step.motives``)."""
@@ -223,6 +256,9 @@ class _Motives:
             us.append(full(u, b, n))
             es.append(full(exists, b, n))
         return np.concatenate(us, axis=1), np.concatenate(es, axis=1)
+
+
+_ZERO = np.array(0.0)  # a numpy operand, which costs less than a Python float in an operation
 
 
 def _slice_of(idx: Arr) -> Any:

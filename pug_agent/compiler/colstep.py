@@ -141,7 +141,9 @@ class Step:
         int, tuple[Arr, Arr, list[Arr], Arr | None]
     ]  # motive index -> (best u, exists, attrs, choice)
     applicable: Arr  # (b, intentions)
-    controls: Arr  # (b, width) control totals (a single cycle: up to the perceived entities' columns)
+    # (b, width) control totals (a single cycle: up to the perceived entities' columns); None from
+    # the generated step (npstep), which sums only the columns written onto entities, into wc
+    controls: Arr | None
     before: tuple[Arr, Arr] | None = None  # a single cycle: the control columns and their values in w
     # the generated step (npstep): every motive's best utilities and existence (b, instances), the
     # motives in the grounding's motive order, side by side

@@ -67,6 +67,9 @@ _NUMBERS = re.compile(r"[0-9]+\.[0-9]*(?:e[-+]?[0-9]+)?")  # literals, whose dig
 # random draws differ from step to step (pug_agent.draws): never computed once for all
 _DRAWS = frozenset(h for b in BUILTINS.values() if b.draw for h in b.helpers)
 _STEADY = frozenset({"b", "True", "False", "None", "if", "else", "and", "or", "not"})
+# a number written as source (codegen.literal: a float's repr, in parentheses when negative)
+_FLOAT = r"[0-9]+\.[0-9]*(?:e[-+]?[0-9]+)?|[0-9]+e[-+]?[0-9]+"
+_LITERAL = re.compile(rf"\(-(?:{_FLOAT})\)|(?<![A-Za-z0-9_.])(?:{_FLOAT})")
 
 
 def _columns(x: object) -> set[int] | None:
@@ -165,6 +168,7 @@ class _Code:
         self.given: list[str] = []  # the names pre makes for the step
         self.forced: set[str] = set()  # the values and masks of the rules the step reads
         self.binds: dict[int, tuple[list[str], list[str]]] = {}  # by (the id of) a rule's values: its binds
+        self.numbered: dict[str, str] = {}  # a number as written: the constant it is read from
         self.reads = read_columns(g)
         self.count = 0
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
@@ -175,6 +179,7 @@ class _Code:
             ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
             ("_madv", colmemory.advance), ("_mcar", colmemory.carry),
             ("_orr", np.logical_or.reduce), ("_zl", np.zeros_like), ("_bin", _binary),
+            ("_anyc", _any_column), ("_or", np.logical_or),
         ):  # fmt: skip
             ns.helper(name, obj)
         ns.helper("_np", np)  # what the kernels' code calls
@@ -245,6 +250,21 @@ class _Code:
         self.given.extend(x for x in sorted(known, key=self.pre_order) if x in used)
         self.stmts = kept
 
+    def numbers(self, line: str) -> str:
+        """``line`` with each number written in it read from a constant, a 0-d array of it: numpy
+        takes a Python float in an operation as a weak scalar, which costs a conversion each
+        time (the same number, so the same bits)."""
+
+        def bound(m: re.Match[str]) -> str:
+            text = m.group(0)
+            x = -float(text[2:-1]) if text.startswith("(-") else float(text)
+            got = self.numbered.get(text)
+            if got is None:
+                got = self.numbered[text] = self.const(np.array(x), "n")
+            return got
+
+        return _LITERAL.sub(bound, line)
+
     def pre_order(self, name: str) -> int:
         for i, line in enumerate(self.pre):
             if line.startswith(f"{name} = "):
@@ -274,6 +294,37 @@ class _Code:
             self.add(f"{out} = _zl({like})")
             for part, r, c in runs:
                 self.add(f"{out}[:, {self.sel(c)}] += {part}[:, {self.sel(r)}]")
+
+    def grouped(self, parts: list[tuple[str, Arr, int]]) -> list[tuple[Arr, str]] | None:
+        """The sums of ``parts`` (each the code of values of n matches, (b, n) or broadcasting to
+        it, the column each lands on, and n) as one expression per set of columns some runs of
+        them land on, sorted, each term in ``parts``' order and the sum plus ``+0.0``: so to the
+        bits of ``colgroup.scatter``'s, which start every sum from ``+0.0`` (a sum of the same
+        terms in the same order differs from that at most in the sign of a zero, which adding
+        ``+0.0`` makes the same).  None when two sets overlap without being the same, or past
+        :data:`MAX_RUNS` runs."""
+        terms: dict[tuple[int, ...], list[str]] = {}
+        count = 0
+        for part, c, n in parts:
+            for r in distinct_runs(c):
+                count += 1
+                whole = len(r) == n and int(r[0]) == 0  # the part itself, broadcast if narrower
+                term = part if whole else f"{self.full(part, n)}[:, {self.sel(r)}]"
+                terms.setdefault(tuple(c[r].tolist()), []).append(term)
+        if count > MAX_RUNS:
+            return None
+        seen: set[int] = set()
+        for cols in terms:
+            if seen.intersection(cols):
+                return None
+            seen.update(cols)
+        out = []
+        for cols, ts in sorted(terms.items()):
+            expr = ts[0]
+            for t in ts[1:]:
+                expr = f"({expr} + {t})"
+            out.append((np.array(cols, dtype=np.int64), f"({expr} + 0.0)"))
+        return out
 
     def block(self, start: int, n: int) -> str:
         return self.const(slice(start, start + n))
@@ -336,6 +387,17 @@ class _Code:
     def full(self, x: str, n: int) -> str:
         return f"_full({x}, b, {n})"
 
+    def picked(self, ok: str, sel: Arr) -> str | None:
+        """Mask ``ok`` at the matches ``sel`` when it is the same in every row: "True" where it
+        holds at all of them, else a constant; None when it is made at every step."""
+        if ok == "True":
+            return "True"
+        got = self.ns.values.get(ok)
+        if not isinstance(got, np.ndarray) or got.dtype != bool or got.ndim != 1:
+            return None
+        mine = got[sel]
+        return "True" if bool(mine.all()) else self.const(mine)
+
     @staticmethod
     def where(ok: str, v: str) -> str:
         """``v`` where ``ok``, else 0.0 (``v`` itself where ``ok`` always holds)."""
@@ -354,8 +416,8 @@ class _Code:
         if inst.ordered is not None and len(got) == 1:
             ((v, ok, attrs),) = got
             sel = self.sel(inst.ordered)
-            oks = "True"
-            if ok != "True":
+            oks = self.picked(ok, inst.ordered)
+            if oks is None:
                 oks = self.temp("m")
                 self.add(f"{oks} = {self.full(ok, width)}[:, {sel}]")
             return (
@@ -373,6 +435,96 @@ class _Code:
         )
         self.add(f"{t} = _best({self.const(inst, 'i')}, [{vs}], [{okays}], [{lists}], {self.const({})}, b)")
         return f"{t}[0]", f"{t}[1]", [f"{t}[2][{k}]" for k in range(len(inst.numeric))]
+
+    # ------------------------------------------------------------------ the step's sums
+
+    def applicable(self, applies: dict[int, list[str]], n_int: int) -> None:
+        """``app`` (b, intentions): whether any match of each intention holds, one array made of
+        the (b, 1) masks ``applies`` gives per intention (a column of False for one without)."""
+        cols = []
+        for i in range(n_int):
+            got = applies.get(i)
+            if not got:
+                no = self.temp("z")
+                self.pre.append(f"{no} = _zeros((b, 1), {self.const(bool)})")
+                self.given.append(no)
+                cols.append(no)
+                continue
+            expr = got[0]
+            for more in got[1:]:
+                expr = f"_or({expr}, {more})"
+            cols.append(expr)
+        if not cols:
+            self.add(f"app = _zeros((b, 0), {self.const(bool)})")
+        elif len(cols) == 1:
+            self.add(f"app = {cols[0]}")
+        else:
+            self.add(f"app = _hcat([{', '.join(cols)}])")
+
+    def controls(self, parts: list[tuple[str, Arr, int]]) -> None:
+        """``wc``: ``w`` with the sums of the controls ``parts`` written onto their entities,
+        within their declared limits.  Only the written columns are summed, each set of columns
+        some runs land on at once (:meth:`grouped`); where those overlap, or past
+        :data:`MAX_RUNS` runs, into a whole array first (:meth:`sums`)."""
+        g = self.g
+        written = g.ctl_written
+        limits: dict[int, tuple[float, float]] = {}
+        if g.ctl_limited is not None:
+            cols_, lo, hi = g.ctl_limited
+            limits = {int(c): (float(a), float(z)) for c, a, z in zip(cols_, lo, hi, strict=True)}
+        mine = set(written.tolist())
+        groups = self.grouped(parts)
+        if groups is not None:
+            groups = [(c, e) for c, e in groups if mine.intersection(c.tolist())]
+            if any(not mine.issuperset(c.tolist()) for c, _ in groups):
+                groups = None  # some columns written, some not: the general way
+        if groups is None:
+            self.sums("tot", "w", [(p, c) for p, c, _ in parts])
+            if g.ctl_limited is not None:  # the declared limits of the summed controls
+                cols, lo, hi = g.ctl_limited
+                c, lo_, hi_ = self.sel(cols), self.const(lo), self.const(hi)
+                self.add(f"tot[:, {c}] = _vmin(_vmax(tot[:, {c}], {lo_}), {hi_})")
+            self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
+            if g.memory is not None:
+                self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
+            if len(written):
+                cw = self.sel(written)
+                self.add(f"wc[:, {cw}] = tot[:, {cw}]")
+            return
+        covered = {int(c) for cols, _ in groups for c in cols}
+        rest = np.array([c for c in written.tolist() if c not in covered], dtype=np.int64)
+        if len(rest):  # written, but no control lands there: 0.0
+            z = self.temp("z")
+            self.pre.append(f"{z} = _zeros((b, {len(rest)}))")
+            self.given.append(z)
+            groups.append((rest, z))
+        groups.sort(key=lambda x: int(x[0][0]))
+        self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
+        if g.memory is not None:
+            self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
+        if not groups:
+            return
+        cols = np.concatenate([c for c, _ in groups])
+        vals = groups[0][1] if len(groups) == 1 else f"_hcat([{', '.join(e for _, e in groups)}])"
+        if limits.keys() & set(cols.tolist()):  # unlimited columns held within +-inf: as they are
+            lo = np.array([limits.get(int(c), (-np.inf, np.inf))[0] for c in cols])
+            hi = np.array([limits.get(int(c), (-np.inf, np.inf))[1] for c in cols])
+            vals = f"_vmin(_vmax({vals}, {self.const(lo)}), {self.const(hi)})"
+        self.add(f"wc[:, {self.sel(cols)}] = {vals}")
+
+    def changes(self, parts: list[tuple[str, Arr, int]]) -> None:
+        """``nx``: ``wc`` plus the sums of the changes ``parts``, each set of columns some runs
+        land on at once (:meth:`grouped`); where those overlap, or past :data:`MAX_RUNS` runs,
+        into a whole array first (:meth:`sums`)."""
+        groups = self.grouped(parts) if parts else []
+        if groups is None:
+            self.sums("dl", "wc", [(self.full(p, n), c) for p, c, n in parts])
+            self.add("nx = wc + dl")
+            return
+        self.add("nx = wc + 0.0")  # as wc + 0.0 where nothing lands, a -0.0 made +0.0
+        for cols, expr in groups:
+            c = self.sel(cols)
+            self.add(f"nx[:, {c}] = wc[:, {c}] + {expr}")
 
     # ------------------------------------------------------------------ the step
 
@@ -403,8 +555,10 @@ class _Code:
                     # way may have written there where a match failed
                     self.add(f"w[:, {self.block(start, inst.n)}] = {value}")
         # the motives' utilities and existence side by side, in motive order (a rollout reads
-        # those, not Step.motives): one where for them all
+        # those, not Step.motives): one where for them all, none where every instance exists in
+        # every row
         picked: dict[int, tuple[str, str]] = {}
+        at_match: dict[int, tuple[str, str, int, Arr]] = {}  # ordered: (value, mask, matches, picks)
         for run in g.motives:
             for mem, (values, ok) in zip(run.members, self.run(run), strict=True):
                 self.use(values, ok)
@@ -414,12 +568,34 @@ class _Code:
                     sel = self.sel(inst.ordered)
                     e = ok if ok == "True" else f"{self.full(ok, n)}[:, {sel}]"
                     picked[mem.rule.index] = (f"{self.full(values[0], n)}[:, {sel}]", e)
+                    at_match[mem.rule.index] = (values[0], ok, n, inst.ordered)
                 else:  # masked already
                     u, e, _ = self.best(inst, [(values[0], ok, values[1:])], n)
                     picked[mem.rule.index] = (u, e)
-        if picked:
+        order = g.motive_order
+        masks = [self.picked(at_match[mi][1], at_match[mi][3]) for mi in order if mi in at_match]
+        statics = [m for m in masks if m is not None]
+        if picked and len(at_match) == len(order) and len(statics) == len(order):
+            # every instance one match's, its mask the same in every row: the values picked by
+            # one index, existence made once per batch
+            exists = np.concatenate(
+                [np.ones(len(at_match[mi][3]), dtype=bool) if m == "True" else self.ns.values[m]
+                 for mi, m in zip(order, statics, strict=True)]
+            )  # fmt: skip
+            idx, offset, vs = [], 0, []
+            for mi in order:
+                v, _, n, sel_ = at_match[mi]
+                vs.append(self.full(v, n))
+                idx.append(sel_ + offset)
+                offset += n
+            pick = self.sel(np.concatenate(idx))
+            u = f"{vs[0]}[:, {pick}]" if len(vs) == 1 else f"_hcat([{', '.join(vs)}])[:, {pick}]"
+            self.pre.append(f"E = _full({self.const(exists)}, b, {len(exists)})")
+            self.given.append("E")
+            self.add(f"U = {u}" if exists.all() else f"U = _where(E, {u}, 0.0)")
+        elif picked:
             es, us = [], []
-            for mi in g.motive_order:
+            for mi in order:
                 n = g.motive_inst[mi].n
                 u, e = picked[mi]
                 es.append(self.full(e, n))
@@ -434,9 +610,8 @@ class _Code:
         n_int = len(g.intentions)
         if g.memory is not None:  # the PID skills' integrals and rates first (colmemory)
             self.add(f"mI, mE = _madv({self.const(g.memory, 'i')}, w, inc)")
-        self.add(f"app = _zeros((b, {n_int}), {self.const(bool)})")
-        written: set[int] = set()
-        parts: list[tuple[str, Arr]] = []  # (a name of (b, k) values, the column each lands on)
+        applies: dict[int, list[str]] = {}  # per intention, (b, 1) masks of its matches' holding
+        parts: list[tuple[str, Arr, int]] = []  # (a name of (b, k) values, the column each lands on, k)
         for (run, which), lands in zip(g.skills, g.skill_outs, strict=True):
             (mem,) = run.members
             live = np.flatnonzero(mem.static)  # a match whose ids and names fail never holds
@@ -459,10 +634,13 @@ class _Code:
                 self.add(f"{okw} = _and({ok}, {inc_})")
             for i in dict.fromkeys(which.tolist()):  # applicable: any match of the intention holds
                 pos = np.flatnonzero(which == i)
-                got_ = f"{okw}[:, {int(pos[0])}]" if len(pos) == 1 else f"_orr({okw}[:, {self.sel(pos)}], 1)"
-                op = "|=" if i in written else "="
-                written.add(i)
-                self.add(f"app[:, {int(i)}] {op} {got_}")
+                if n == 1:
+                    got_ = okw
+                elif len(pos) == 1:
+                    got_ = f"{okw}[:, {self.sel(pos)}]"
+                else:
+                    got_ = f"_anyc({okw}[:, {self.sel(pos)}])"
+                applies.setdefault(int(i), []).append(got_)
             for k, keep, cols in lands:
                 mine = at[keep] >= 0
                 keep, cols = at[keep][mine], cols[mine]
@@ -478,18 +656,9 @@ class _Code:
                     v = f"{self.full(values[k], n)}[:, {kp}]"
                     ok_ = f"{okw}[:, {kp}]"
                     self.add(f"{part} = _where({ok_}, {v}, 0.0) if bw else _where({ok_}, {v} * {wk}, 0.0)")
-                parts.append((part, cols))
-        self.sums("tot", "w", parts)
-        if g.ctl_limited is not None:  # the declared limits of the summed controls
-            cols, lo, hi = g.ctl_limited
-            c, lo_, hi_ = self.sel(cols), self.const(lo), self.const(hi)
-            self.add(f"tot[:, {c}] = _vmin(_vmax(tot[:, {c}], {lo_}), {hi_})")
-        self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
-        if g.memory is not None:
-            self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
-        if len(g.ctl_written):
-            cw = self.sel(g.ctl_written)
-            self.add(f"wc[:, {cw}] = tot[:, {cw}]")
+                parts.append((part, cols, len(keep)))
+        self.applicable(applies, n_int)
+        self.controls(parts)
         # predictions
         self.src = "wc"
         parts = []
@@ -509,22 +678,23 @@ class _Code:
                     keep, cols = at[keep][mine], cols[mine]
                     if not len(keep):
                         continue
-                    part = self.temp("p")
-                    if len(keep) == n:
-                        self.add(f"{part} = {self.full(self.where(ok, v), n)}")
+                    if len(keep) == n:  # (b, n), or a narrower value that broadcasts to it
+                        part = self.where(ok, v)
+                        if part != v:
+                            part = self.temp("p")
+                            self.add(f"{part} = {self.where(ok, v)}")
                     else:
+                        part = self.temp("p")
                         kp = self.sel(keep)
                         okk, vk = f"{self.full(ok, n)}[:, {kp}]", f"{self.full(v, n)}[:, {kp}]"
                         self.add(f"{part} = _where({okk}, {vk}, 0.0)")
-                    parts.append((part, cols))
-        if parts:
-            self.sums("dl", "wc", parts)
-            self.add("nx = wc + dl")
-        else:
-            self.add("nx = wc + 0.0")
-        self.add(f"return _Step(w, wc, nx, {self.const({})}, app, tot, None, U, E)")
+                    parts.append((part, cols, len(keep)))
+        self.changes(parts)
+        self.add(f"return _Step(w, wc, nx, {self.const({})}, app, None, None, U, E)")
         self.stmts = live_only(self.stmts, self.forced)
         self.hoist()
+        self.pre = [self.numbers(line) for line in self.pre]
+        self.stmts = [self.numbers(line) for line in self.stmts]
         head = Lines()
         head.add("def pre(w, inc, b):")
         head.add("try:", 1)
@@ -554,6 +724,11 @@ def step_function(g: Grounding) -> tuple[str, StepFn, PreFn]:
     text = code.step()
     scope = compile_source(text, code.ns.values, "<pug columnar step>")
     return text, scope["stp"], scope["pre"]
+
+
+def _any_column(masks: Arr) -> Arr:
+    """(b, 1): whether any of each row's ``masks`` holds."""
+    return np.logical_or.reduce(masks, axis=1, keepdims=True)
 
 
 def _binary(include: Arr) -> bool:
