@@ -124,18 +124,18 @@ def rollouts(
                 take = (pays | (exists & mo.upkeep_cols)) if mo.upkeep else pays
             else:
                 take = exists
-            gain = np.where(take, np.where(mo.achieving, u, u * dt) if scale else u, _ZERO)
+            gain = _WHERE(take, np.where(mo.achieving, u, u * dt) if scale else u, _ZERO)
             util = mo.utilities(gain, b, nk)
             nxt = st.next if dt == 1.0 else st.wc + (st.next - st.wc) * dt
             if everyone:  # no row has stopped yet
                 applicable |= st.applicable
-                total += util.sum(axis=1)
-                neg = util < 0.0
+                total += _SUM(util, 1)  # util.sum(axis=1), without its Python wrapper
+                neg = util < _ZERO
             else:
                 applicable |= st.applicable & alive[:, None]
                 total = np.where(alive, total + util.sum(axis=1), total)
                 neg = (util < 0.0) & alive[:, None]
-            if neg.any():
+            if _ANY(neg, None):
                 neg_total += np.where(neg, util, 0.0)
                 neg_first = np.where(neg & (neg_first < 0), t, neg_first)
             stop: Arr | None = None
@@ -143,7 +143,7 @@ def rollouts(
                 stop = (
                     np.ones(b, dtype=bool)
                     if waiting is None or left_cols is None
-                    else np.logical_not(waiting[:, left_cols].any(axis=1))
+                    else np.logical_not(_ANY(waiting if left_cols is ALL else waiting[:, left_cols], 1))
                 )
             if cutting:
                 floor = neg_total[np.arange(b), np.maximum(cut_k, 0)]
@@ -239,10 +239,12 @@ class _Motives:
                 out[:, keys] |= waiting[:, at]
         return out
 
-    def left(self, focus: Arr | None) -> Arr | None:
-        """The motive instances whose utility instances are the goals (``focus``; every one when
-        None), or None when there are none."""
-        cols = np.arange(self.width) if focus is None else np.flatnonzero(np.isin(self.keys, focus))
+    def left(self, focus: Arr | None) -> Arr | slice | None:
+        """The motive instances whose utility instances are the goals (``focus``; every one, ALL,
+        when None), or None when there are none."""
+        if focus is None:
+            return ALL if self.width else None
+        cols = np.flatnonzero(np.isin(self.keys, focus))
         return cols if len(cols) else None
 
     def of(self, st: Step, b: int) -> tuple[Arr, Arr]:
@@ -259,6 +261,11 @@ class _Motives:
 
 
 _ZERO = np.array(0.0)  # a numpy operand, which costs less than a Python float in an operation
+ALL = slice(None)
+# the functions themselves, without the Python wrappers of ndarray.sum and .any or the dispatch of np.where
+_SUM = np.add.reduce
+_ANY = np.logical_or.reduce
+_WHERE = getattr(np.where, "_implementation", np.where)
 
 
 def _slice_of(idx: Arr) -> Any:

@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pug_agent.compiler.builtins import BUILTINS, vmoved, vwrap180
-from pug_agent.compiler.codegen import GENERATED, Lines, Namespace, compile_source
+from pug_agent.compiler.codegen import ATTRIBUTES, GENERATED, Lines, Namespace, compile_source
 from pug_agent.compiler.colgroup import MEMORY, gather_spec
 from pug_agent.compiler.npcode import KernelCode
 
@@ -128,8 +129,19 @@ def read_columns(g: Grounding) -> set[int]:
     return cols
 
 
+# np.where and np.concatenate themselves, without the dispatch of __array_function__ (which
+# costs about a third of a where on the small arrays of a batch); the same functions, so the same bits
+_WHERE = getattr(np.where, "_implementation", np.where)
+_CONCATENATE = getattr(np.concatenate, "_implementation", np.concatenate)
+# what the kernels' code reads of numpy (``_np.where`` ...: codegen.ATTRIBUTES), the same way
+NUMPY = SimpleNamespace(
+    where=_WHERE,
+    **{a: getattr(np, a) for a in sorted(ATTRIBUTES) if isinstance(getattr(np, a, None), np.ufunc)},
+)
+
+
 def _hcat(parts: list[Arr]) -> Arr:
-    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=1)
+    return parts[0] if len(parts) == 1 else _CONCATENATE(parts, 1)
 
 
 class _Inline(KernelCode):
@@ -173,16 +185,16 @@ class _Code:
         self.count = 0
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
         for name, obj in (
-            ("_where", np.where), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", colgroup.full),
+            ("_where", _WHERE), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", colgroup.full),
             ("_vmin", np.minimum), ("_vmax", np.maximum),
             ("_best", colinstances.best), ("_scatter", colgroup.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
             ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
             ("_madv", colmemory.advance), ("_mcar", colmemory.carry),
             ("_orr", np.logical_or.reduce), ("_zl", np.zeros_like), ("_bin", _binary),
-            ("_anyc", _any_column), ("_or", np.logical_or),
+            ("_anyc", _any_column), ("_or", np.logical_or), ("_copy", _copy),
         ):  # fmt: skip
             ns.helper(name, obj)
-        ns.helper("_np", np)  # what the kernels' code calls
+        ns.helper("_np", NUMPY)  # what the kernels' code calls
         ns.helper("_vmoved", vmoved)
         ns.helper("_vwrap180", vwrap180)
         for bi in BUILTINS.values():
@@ -484,7 +496,7 @@ class _Code:
                 cols, lo, hi = g.ctl_limited
                 c, lo_, hi_ = self.sel(cols), self.const(lo), self.const(hi)
                 self.add(f"tot[:, {c}] = _vmin(_vmax(tot[:, {c}], {lo_}), {hi_})")
-            self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
+            self.add("wc = _copy(w)")  # the entities as they were stay in w, for the slow path
             if g.memory is not None:
                 self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
             if len(written):
@@ -499,7 +511,7 @@ class _Code:
             self.given.append(z)
             groups.append((rest, z))
         groups.sort(key=lambda x: int(x[0][0]))
-        self.add("wc = w + 0.0")  # the entities as they were stay in w, for the slow path
+        self.add("wc = _copy(w)")  # the entities as they were stay in w, for the slow path
         if g.memory is not None:
             self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
         if not groups:
@@ -724,6 +736,11 @@ def step_function(g: Grounding) -> tuple[str, StepFn, PreFn]:
     text = code.step()
     scope = compile_source(text, code.ns.values, "<pug columnar step>")
     return text, scope["stp"], scope["pre"]
+
+
+def _copy(w: Arr) -> Arr:
+    """A copy of ``w`` in its own order (a batch's is column-major), every bit as it is."""
+    return w.copy(order="K")
 
 
 def _any_column(masks: Arr) -> Arr:
