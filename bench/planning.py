@@ -13,7 +13,10 @@ Prints, in one run:
 4. repeated mental simulation with noise in the robot2d processes (a variant whose moves draw
    ``normal`` errors): K sampled rollouts of the Figure 1 plan in one columnar batch (alone, and
    with the nominal rollout a planner also makes) against one rollout, and against K on the scalar
-   backend one after another; and the plan time with samples.
+   backend one after another; and the plan time with samples;
+5. where a columnar batch overtakes generated rollouts one after another (``MIN_BATCH``): the
+   Figure 1 plan for 150 steps, and the planner's largest round on each scene of section 3 (its
+   candidates repeated), each both ways.
 
     python bench/planning.py [--quick] [--section N ...]
 """
@@ -26,6 +29,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -366,6 +370,69 @@ def section4(runs: int) -> None:
                   f"{' '.join(str(i) for i in mp.intentions)}")  # fmt: skip
 
 
+def section5(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
+    from pug_agent.planning import rollout
+
+    print(f"\n== 5. columnar batch / generated rollouts one after another (MIN_BATCH, now {MIN_BATCH})")
+    intentions = parse_intentions(PLAN)
+    backend = columnar_backend(interp.kb)
+    g = backend.ground(percepts, intentions, steps=True)
+    one = [1.0] * len(intentions)
+    steps = 150
+
+    def batch(b: int) -> object:
+        include = np.ones((b, len(intentions)))
+        return backend.rollouts(g, include, steps, Ledger(), None, interp.threshold, stop_on_goals=False)
+
+    def generated(b: int) -> object:
+        return [
+            pyrollout.rollout(g, one, steps, Ledger(), None, interp.threshold, stop_on_goals=False)
+            for _ in range(b)
+        ]
+
+    head = f"{'candidates':>10} {'x percepts':>10} {'batch ms':>9} {'generated ms':>13} {'gen./batch':>11}"
+    print("  the Figure 1 plan, 150 steps each (every candidate as long)")
+    print(f"  {head}")
+    for b in (8, 16, 24, 32, 48, 64):
+        tb = best_of(lambda b=b: batch(b), runs)  # type: ignore[misc]  # a lambda's default
+        tg = best_of(lambda b=b: generated(b), runs)  # type: ignore[misc]  # a lambda's default
+        print(f"  {b:>10} {b * len(percepts):>10} {1e3 * tb:>9.2f} {1e3 * tg:>13.2f} {tg / tb:>11.2f}")
+    # the planner's own rounds: plans of different lengths, each stopping on its goals (a batch
+    # runs until its longest stops)
+    largest: list[tuple[int, tuple[Any, ...]]] = []
+    real = rollout.BatchEvaluator.rollouts
+
+    def keep(self: BatchEvaluator, *args: Any, **kwargs: Any) -> Any:
+        assert not kwargs.get("give_up") and not kwargs.get("draws")
+        largest.append((len(args[2]) * len(args[0]), args))
+        return real(self, *args, **kwargs)
+
+    print("  the planner's largest round on a scene of section 3, its candidates repeated")
+    print(f"  {'obstacles':>10} {head}")
+    for n in (4, 8):
+        objects = [(f"O{k + 1}", "obstacle", 1.5 + 1.25 * k, 0.3 * (-1) ** k) for k in range(n)]
+        objects.append(("T", "target", 1.5 + 1.25 * n + 1.0, 0.0))
+        largest.clear()
+        rollout.BatchEvaluator.rollouts = keep  # type: ignore[method-assign]  # recording the rounds
+        try:
+            plan_motion(interp, scene(objects))
+        finally:
+            rollout.BatchEvaluator.rollouts = real  # type: ignore[method-assign]
+        _, args = max(largest, key=lambda x: x[0])
+        for rep in (1, 2, 4, 8):
+            more = list(args)
+            more[2] = list(args[2]) * rep
+            if len(more) > 7 and more[7] is not None:  # give_up, per candidate
+                more[7] = list(more[7]) * rep
+            tb, tg = (
+                best_of(lambda mb=mb, more=more: BatchEvaluator(interp, min_batch=mb).rollouts(*more), runs)  # type: ignore[misc]  # a lambda's default
+                for mb in (1, 10**9)
+            )
+            k = len(more[2])
+            row = f"{k:>10} {k * len(more[0]):>10} {1e3 * tb:>9.2f} {1e3 * tg:>13.2f} {tg / tb:>11.2f}"
+            print(f"  {n:>10} {row}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
@@ -373,11 +440,11 @@ def main(argv: list[str] | None = None) -> int:
         "--section",
         type=int,
         action="append",
-        choices=(1, 2, 3, 4),
+        choices=(1, 2, 3, 4, 5),
         help="run only this section (repeatable)",
     )
     args = ap.parse_args(argv)
-    sections = set(args.section or (1, 2, 3, 4))
+    sections = set(args.section or (1, 2, 3, 4, 5))
     runs = 2 if args.quick else 5
     interp = Interpreter(load(ROOT / "knowledge" / "robot2d"))
     percepts = read_percepts(TABLE1)
@@ -389,6 +456,8 @@ def main(argv: list[str] | None = None) -> int:
         section3(interp, runs)
     if 4 in sections:
         section4(runs)
+    if 5 in sections:
+        section5(interp, percepts, runs)
     return 0
 
 

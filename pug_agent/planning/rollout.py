@@ -280,7 +280,7 @@ class InterpreterEvaluator:
 # percept per step, and a batch runs until its longest candidate stops: with fewer than this many
 # candidates x percepts, generated rollouts one plan after another are as fast or faster
 # (measured by bench/planning.py, section 2: batches of 16, 64 and 256 candidates of 4 percepts).
-MIN_BATCH = 768
+MIN_BATCH = 512
 # Knowledge and percepts with more matches than pyrollout.MAX_MATCHES cost more to write out as a
 # rollout function than a planner's call simulates: below this many candidates x percepts they go
 # to the scalar backend, from it to a columnar batch (as a batch step costs about three or four
