@@ -134,10 +134,8 @@ def read_columns(g: Grounding) -> set[int]:
 _WHERE = getattr(np.where, "_implementation", np.where)
 _CONCATENATE = getattr(np.concatenate, "_implementation", np.concatenate)
 # what the kernels' code reads of numpy (``_np.where`` ...: codegen.ATTRIBUTES), the same way
-NUMPY = SimpleNamespace(
-    where=_WHERE,
-    **{a: getattr(np, a) for a in sorted(ATTRIBUTES) if isinstance(getattr(np, a, None), np.ufunc)},
-)
+NUMPY = SimpleNamespace(**{a: getattr(np, a) for a in sorted(ATTRIBUTES) if a[0] != "_" and hasattr(np, a)})
+NUMPY.where = _WHERE
 
 
 def _hcat(parts: list[Arr]) -> Arr:
