@@ -93,6 +93,12 @@ def columnar_sources(kb, percepts, intentions) -> list[str]:  # type: ignore[no-
 
 SCENES = [
     (KNOWLEDGE / "robot2d", "table1", "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1)"),
+    # every control summed on one column but move-to's, both avoidance skills (a batch's step)
+    (
+        KNOWLEDGE / "robot2d",
+        "table1",
+        "(move-to R1 O3) (turn-to R1 O3) (avoid-on-left R1 O1) (avoid-on-right R1 O2)",
+    ),
     (KNOWLEDGE / "thermostat", "cold-kitchen", ""),
     (KNOWLEDGE / "heating", "cold-room", "(heat-pid H1 lounge) (heat-pi H1 lounge) (heat H1 lounge)"),
 ]
