@@ -15,6 +15,7 @@ values (percepts, then held beliefs that later rules match); instances are kept 
 
 from __future__ import annotations
 
+import collections
 import functools
 import re
 from collections.abc import Callable, Sequence
@@ -280,6 +281,9 @@ def signature(rule: ir.Rule) -> tuple[object, ...] | None:
 ControlReads = dict[str, frozenset[str]]  # entity type -> its declared control attributes
 
 
+_STORED = (ir.Kind.CONCEPT, ir.Kind.MOTIVE)  # kinds whose matches go to stores, not sums
+
+
 @dataclass
 class Member:
     """One rule in a loop nest."""
@@ -331,6 +335,7 @@ class NestCode:
         self._id_locals: set[str] = set()  # locals holding a name from an entity's id, bound in the loops
         self._keys: dict[str, str] = {}  # a key's code -> the local computed once per match of the nest
         self._slot_locals: set[str] = set()  # the locals made for slots
+        self._target_mismatch: str | None = None  # a skill's, when its arguments name its target
 
     def fresh(self, prefix: str) -> str:
         self._count += 1
@@ -368,7 +373,9 @@ class NestCode:
                 rec = self.fresh("o")
                 body.extend(blk.lines)
                 body.add(f"{rec} = {first.out}.get({tid})")
-                body.add(f"{first.extra[0]}.activation = 1.0 - {rec}[0] if {rec} is not None else 1.0")
+                mm0 = self._target_mismatch = self.fresh("m")
+                body.add(f"{mm0} = 1.0 - {rec}[0] if {rec} is not None else 1.0")
+                body.add(f"{first.extra[0]}.activation = {mm0}")
                 if first.rule.remembers:
                     self._remember(first, body)
         matches = first.rule.join.matches
@@ -456,6 +463,9 @@ class NestCode:
                     if code not in self._keys:
                         local = self._keys[code] = self.fresh("h")
                         blk.add(f"{local} = {code}")
+            if len(members) > 1 and all(m.rule.kind in _STORED for m in members):
+                self._shared_tests([(m, self._pending.pop(id(m), [])) for m in members], blk)
+                return
             for m in members:
                 self._emit(m, blk)
             return
@@ -611,10 +621,33 @@ class NestCode:
 
     # ------------------------------------------------------------------ what a match produces
 
-    def _emit(self, m: Member, blk: Block) -> None:
+    def _shared_tests(self, todo: list[tuple[Member, list[str]]], blk: Block) -> None:
+        """Concepts' and motives' matches under their conditions, each condition that several share
+        tested once: the one most of them have first, then the rest within.  (A condition reads
+        locals and compares, so it neither fails nor depends on the order it is tested in; each
+        member stores into its own store, or keeps the best match of its instance, which no order
+        changes.)"""
+        while todo:
+            for m, conds in todo:
+                if not conds:
+                    self._emit(m, blk, [])
+            todo = [(m, conds) for m, conds in todo if conds]
+            if not todo:
+                return
+            counts = collections.Counter(c for _, conds in todo for c in conds)
+            first = max(counts, key=counts.__getitem__)  # the first of the most shared
+            group = [(m, conds) for m, conds in todo if first in conds]
+            common = [c for c in group[0][1] if all(c in conds for _, conds in group)]
+            inner = blk.child()
+            self._shared_tests([(m, [c for c in conds if c not in common]) for m, conds in group], inner)
+            blk.nest(f"if {' and '.join(common)}:", inner)
+            todo = [(m, conds) for m, conds in todo if first not in conds]
+
+    def _emit(self, m: Member, blk: Block, conds: list[str] | None = None) -> None:
         rule = m.rule
         self._current = m
-        conds = self._pending.pop(id(m), [])
+        if conds is None:
+            conds = self._pending.pop(id(m), [])
         blk2 = blk
         if conds and len(self.members) > 1:
             blk2 = blk.child()
@@ -727,11 +760,14 @@ class NestCode:
     def _emit_skill(self, m: Member, blk: Block) -> Callable[[Block], None]:
         rule = m.rule
         assert rule.target is not None and rule.mismatch is not None
-        tid = self.code.ident(rule.target.id, blk)
-        rec = self.fresh("o")
-        blk.add(f"{rec} = {m.out}.get({tid})")
         mm = self._slot_of_current(rule.mismatch)
-        blk.add(f"{mm} = 1.0 - {rec}[0] if {rec} is not None else 1.0")
+        if self._target_mismatch is not None:  # the target named by the arguments alone: read once
+            blk.add(f"{mm} = {self._target_mismatch}")
+        else:
+            tid = self.code.ident(rule.target.id, blk)
+            rec = self.fresh("o")
+            blk.add(f"{rec} = {m.out}.get({tid})")
+            blk.add(f"{mm} = 1.0 - {rec}[0] if {rec} is not None else 1.0")
         blk.floats.add(mm)
         outs = self._outputs(m, blk)
         res, totals = m.extra
