@@ -431,18 +431,7 @@ class Grounding:
         for k in range(len(matches) - 1):
             if not rule.join.after[k]:
                 continue
-            cut = dataclasses.replace(
-                rule,
-                join=ir.Join(rule.join.before, matches[: k + 1], rule.join.after[: k + 1]),
-                head=None,
-                value=None,
-                outputs=(),
-                target=None,
-                mismatch=None,
-                integral=None,
-                rate=None,
-            )
-            run = self._run([cut], prebound)
+            run = self._run([self.backend.cut(rule, k)], prebound)
             self.checks.setdefault(id(rule), []).append(run)
 
     def _run(self, rules: list[ir.Rule], prebound: list[tuple[int, ...]] | None) -> GroupRun:

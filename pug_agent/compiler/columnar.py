@@ -16,6 +16,7 @@ gets its diagnostics from the reference for exactly the matches that failed.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Collection, Sequence
 from typing import Any
 
@@ -57,12 +58,41 @@ class ColumnarBackend:
         self.process_groups = _groups(list(program.processes))
         self.ns = Namespace()
         self._kernels: dict[object, Kernel] = {}
+        self._cuts: dict[tuple[int, int], ir.Rule] = {}  # (id of a rule of the program, k) -> the rule cut
         self._groundings: dict[object, Grounding] = {}
         self._by_entities: dict[object, Grounding] = {}  # by what the entities are (_same_entities)
 
+    def cut(self, rule: ir.Rule, k: int) -> ir.Rule:
+        """``rule`` cut after its element ``k``, without its values (what a single cycle checks the
+        steps after element ``k`` with: :meth:`Grounding._checks`), made once: a kernel is kept by
+        the identity of its rules, so each must live as long as the backend (a rule made anew for
+        each grounding could take the place in memory of one gone, and its kernel)."""
+        key = (id(rule), k)  # the program's rules live as long as the backend
+        got = self._cuts.get(key)
+        if got is None:
+            matches = rule.join.matches
+            got = self._cuts[key] = dataclasses.replace(
+                rule,
+                join=ir.Join(rule.join.before, matches[: k + 1], rule.join.after[: k + 1]),
+                head=None,
+                value=None,
+                outputs=(),
+                target=None,
+                mismatch=None,
+                integral=None,
+                rate=None,
+            )
+        return got
+
     def kernel_for(self, rules: list[ir.Rule], members: list[KernelMember]) -> Kernel:
         key = tuple(
-            (id(m.rule), tuple(sorted(m.kinds.items())), m.masked, tuple(w for w, _ in m.outputs))
+            (
+                id(m.rule),  # a rule of the program, or one of its cuts (self.cut): alive as long as self
+                tuple(sorted(m.kinds.items())),
+                tuple(sorted(m.places.items())),
+                m.masked,
+                tuple(w for w, _ in m.outputs),
+            )
             for m in members
         )
         got = self._kernels.get(key)

@@ -7,6 +7,7 @@ import pytest
 from pug_agent import cycle
 from pug_agent.compiler.columnar import ColumnarBackend
 from pug_agent.compiler.ground import Unsupported
+from pug_agent.compiler.reference import Reference
 from pug_agent.cycle import Interpreter
 from pug_agent.frame import Frame
 from pug_agent.knowledge import load, loads, parse_percepts, read_percepts
@@ -221,3 +222,31 @@ def test_a_batch_s_generated_step_after_a_step_gone_the_general_way() -> None:
     assert not batch.fallbacks
     assert got.steps == want.steps == 4  # c6 never paid
     assert got.utility == want.utility == 3.0  # c5 from the second step on
+
+
+CUT_RULES = FIXTURES / "knowledge" / "cut-rules.lisp"
+
+
+def test_kernels_are_kept_only_for_rules_that_live_as_long_as_the_backend() -> None:
+    """A kernel is kept by the identity of its rules; the rules a single cycle cuts to check the
+    steps between elements are made once per backend, so no rule made for one grounding (gone with
+    it) can leave its kernel to another that takes its place in memory."""
+    kb = load([CUT_RULES])
+    backend = ColumnarBackend(kb.program())
+    scenes = [parse_percepts("(a ^id A1) (b ^id B1)"), parse_percepts("(a ^id A1 ^u 0.0) (b ^id B1)")]
+    for n in range(20):  # more groundings than the backend keeps
+        backend.cycle(scenes[n % 2], [], None, 0.3)
+    alive = {id(r) for r in kb.program().rules()} | {id(c) for c in backend._cuts.values()}
+    assert backend._cuts  # the world has rules with steps between elements
+    assert all(id_ in alive for key in backend._kernels for id_, *_ in key)
+    rule = next(r for r in kb.program().rules() if any(r.join.after[:-1]))
+    k = next(k for k, steps in enumerate(rule.join.after[:-1]) if steps)
+    assert backend.cut(rule, k) is backend.cut(rule, k)
+
+
+def test_a_cycle_after_many_groundings_gives_the_reference_s_results() -> None:
+    kb = load([CUT_RULES])
+    backend, ref = ColumnarBackend(kb.program()), Reference(kb.program(), 0.3)
+    scenes = [parse_percepts("(a ^id A1) (b ^id B1)"), parse_percepts("(a ^id A1 ^u 0.0) (b ^id B1)")]
+    for n in range(20):
+        assert_same(ref.cycle(scenes[n % 2], []), backend.cycle(scenes[n % 2], [], None, 0.3))
