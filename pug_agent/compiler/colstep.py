@@ -71,7 +71,10 @@ def run_step(g: Grounding, w: Arr, include: Arr, threshold: float, detail: Detai
         if detail is not None:
             (mem,) = run.members
             detail.failure(g, run, mem, bad, w, threshold, codes)
-            detail.skills.append((run, which, values, ok, full(1.0 - read(w, run.mismatch), b, run.n)))  # type: ignore[arg-type]  # the row of the detail is built from the same run
+            # a value may be a view of a column of w (a variable read from an element), which the
+            # controls written on below would change under the report: kept as it is now
+            kept = [np.array(v) for v in values]
+            detail.skills.append((run, which, kept, ok, full(1.0 - read(w, run.mismatch), b, run.n)))  # type: ignore[arg-type]  # the row of the detail is built from the same run
         for k, keep, _ in lands:
             if len(keep) == run.n:
                 ctl_parts.append(np.where(ok, values[k] * weight, 0.0))

@@ -275,11 +275,11 @@ class InterpreterEvaluator:
         return out
 
 
-# A columnar batch step costs some 200 microseconds whatever the batch size, plus about a third of
-# a microsecond per candidate x percept; a generated scalar rollout about half a microsecond per
-# percept per step, and a batch runs until its longest candidate stops: with fewer than this many
-# candidates x percepts, generated rollouts one plan after another are as fast or faster
-# (measured by bench/planning.py, section 2: batches of 16, 64 and 256 candidates of 4 percepts).
+# A columnar batch step costs about the same whatever the batch size, up to a few hundred plans; a
+# generated scalar rollout costs about half a microsecond per percept per step; and a batch runs
+# until its longest candidate stops: with fewer than this many candidates x percepts, generated
+# rollouts one plan after another are as fast or faster (bench/planning.py, section 5: a planner's
+# own rounds of Figure 1 cross over at about 500).
 MIN_BATCH = 512
 # Knowledge and percepts with more matches than pyrollout.MAX_MATCHES cost more to write out as a
 # rollout function than a planner's call simulates: below this many candidates x percepts they go

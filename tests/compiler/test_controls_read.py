@@ -1,9 +1,12 @@
-"""A cycle's processes see the controls its skills set: the scalar backend reads them from the
-control totals (not from copies of the percepts with the controls written on) and makes the next
-percepts in one pass.  Each case here gives the reference's results, including where that shortcut
-would not be the same and the backend takes the long way."""
+"""A cycle's skills see the percepts as perceived and its processes the controls the skills set.
+The scalar backend's processes read the controls from the control totals (not from copies of the
+percepts with the controls written on), and it makes the next percepts in one pass.  Each case
+here gives the reference's results, including where that shortcut would not be the same and the
+backend takes the long way."""
 
 from __future__ import annotations
+
+import pytest
 
 from pug_agent.compiler import reference as ref
 from pug_agent.compiler.reference import with_controls
@@ -13,7 +16,7 @@ from pug_agent.knowledge import loads, parse_percepts
 from pug_agent.memory import WorkingMemory
 from pug_agent.skills import Intention
 
-from .backends import reference, scalar
+from .backends import BACKENDS, Runner, reference, scalar
 from .compare import assert_same
 
 SKILL = """
@@ -101,3 +104,24 @@ def test_the_next_percepts_are_the_reference_s_for_a_missing_a_named_and_an_over
     want = ref.apply_changes(with_controls(p, controls), over, d2)
     assert [(e.id, e.attrs) for e in got] == [(e.id, e.attrs) for e in want]
     assert got[1].attrs["x"] == 1e308 and [x.message for x in d1] == [x.message for x in d2] != []
+
+
+PASS_ON = """
+(controls (a ^u (-1.0 1.0)))
+(concepts ((near ^id ?x) :elements ((a ^id ?x ^x ?v)) :veracity ?v))
+(skills ((copy ?x) :elements ((a ^id ?y ^k ?k ^u ?u)) :control ((a ^id ?x ^u ?u)) :target ((near ^id ?x))))
+"""
+
+
+@pytest.mark.parametrize("runner", BACKENDS)
+def test_an_intention_s_controls_are_what_its_match_read_before_controls_are_written(runner: Runner) -> None:
+    # copy reads A3's perceived ^u (0.7), which the controls then overwrite with A3's total (0.0):
+    # the intention's own controls stay 0.7 (the columnar backend once reported the overwritten 0.0)
+    k = loads(PASS_ON)
+    p = parse_percepts("(a ^id A1 ^x 0.2) (a ^id A3 ^x 0.5 ^k p ^u 0.7)")
+    plan = [Intention("copy", ("A1",))]
+    want = reference(k).cycle(p, plan)
+    got = runner(k).cycle(p, plan)
+    assert_same(want, got)
+    assert got.intentions[0].controls == {("a", "A1"): {"u": 0.7}}
+    assert got.controls[("a", "A3")] == {"u": 0.0}
