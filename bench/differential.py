@@ -2,9 +2,12 @@
 
 The test suite checks at least 2,000 cases per backend (tests/compiler/test_differential.py);
 this runs as many as asked, with a fresh random seed each time unless one is given, and prints
-how many cases agreed and why the columnar backend left some to the scalar one.
+how many cases agreed and why the columnar backend left some to the scalar one.  With
+``--rollouts N`` it also compares the planners' simulations on N more worlds: batched rollouts
+(columnar, generated step), and generated scalar rollouts, each against one plan after another on
+the interpreter (tests/compiler/test_differential.py::compare_rollouts).
 
-    python bench/differential.py [--worlds N] [--seed S]
+    python bench/differential.py [--worlds N] [--rollouts N] [--seed S]
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from pug_agent.knowledge import loads  # noqa: E402
 from pug_agent.motives import Ledger  # noqa: E402
 from tests.compiler.compare import assert_same  # noqa: E402
 from tests.compiler.strategies import World, intentions, scene, worlds  # noqa: E402
+from tests.compiler.test_differential import compare_rollouts  # noqa: E402
 
 SCENES = 5
 
@@ -75,9 +79,30 @@ def run(n: int, s: int) -> collections.Counter[str]:
     return counts
 
 
+def run_rollouts(n: int, s: int) -> collections.Counter[str]:
+    counts: collections.Counter[str] = collections.Counter()
+
+    @seed(s)
+    @settings(
+        max_examples=n,
+        deadline=None,
+        phases=[Phase.generate],
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(world=worlds(exact=True, names=False), data=st.data(), threshold=st.sampled_from([0.5, 0.3]))
+    def check(world: World, data: st.DataObject, threshold: float) -> None:
+        for what, min_batch in (("batched", 1), ("generated", 1 << 30)):  # every call batched, or none
+            counts[f"{what} rollouts: plans agreed"] += compare_rollouts(world, data, threshold, min_batch)
+
+    check()
+    return counts
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", type=int, default=2000, help="random knowledge bases per backend (2000)")
+    ap.add_argument("--rollouts", type=int, default=0, help="random knowledge bases for rollouts (0)")
     ap.add_argument("--seed", type=int, default=None, help="the random seed (a fresh one by default)")
     args = ap.parse_args(argv)
     s = args.seed if args.seed is not None else random.randrange(1 << 30)
@@ -87,6 +112,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"seed {s}: {args.worlds} knowledge bases x {SCENES} scenes x 2 cycles, {took:.0f} s")
     for what, n in sorted(counts.items(), key=lambda kv: -kv[1]):
         print(f"  {n:>8}  {what}")
+    if args.rollouts:
+        t0 = time.perf_counter()
+        counts = run_rollouts(args.rollouts, s)
+        took = time.perf_counter() - t0
+        print(f"seed {s}: {args.rollouts} knowledge bases x 2 scenes of plans, rolled out, {took:.0f} s")
+        for what, n in sorted(counts.items(), key=lambda kv: -kv[1]):
+            print(f"  {n:>8}  {what}")
     return 0
 
 
