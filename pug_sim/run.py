@@ -346,7 +346,9 @@ class Runner:
     ) -> dict[str, Any]:
         agent = statuses.get("agent") or {}
         sim = statuses.get("sim") or {}
-        state_loop = (agent.get("loops") or {}).get("state", {})
+        loops = agent.get("loops") or {}
+        state_loop = loops.get("state", {})
+        clock = loops.get("control")  # none in lockstep: every sample is answered, on simulated time
         rejected = {}
         for name, st in statuses.items():
             for topic, c in ((st or {}).get("counters") or {}).items():
@@ -366,6 +368,9 @@ class Runner:
                 k: state_loop.get(k)
                 for k in ("rate_hz", "overruns", "jitter_median_ms", "jitter_p99_ms", "step_p99_ms")
             },
+            "control_clock": None
+            if clock is None
+            else {k: clock.get(k) for k in ("rate_hz", "jitter_median_ms", "jitter_p99_ms")},
             "rejected": rejected,
             "sim_collisions": _count(sim.get("values", {}).get("collisions")),
             "sim_clamped": _count(sim.get("values", {}).get("clamped_controls")),
@@ -397,9 +402,15 @@ class Runner:
             self._line("in lockstep: simulated time advanced with the agent's answers, planning took none")
         else:
             self._line(
-                f"control loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
-                f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms"
+                f"state loop: {cl['rate_hz']} Hz, {cl['overruns']} overruns, jitter median "
+                f"{cl['jitter_median_ms']} ms, p99 {cl['jitter_p99_ms']} ms (its period follows the percepts)"
             )
+            cc = r["control_clock"]
+            if cc is not None:
+                self._line(
+                    f"control clock: {cc['rate_hz']} Hz, jitter median {cc['jitter_median_ms']} ms, "
+                    f"p99 {cc['jitter_p99_ms']} ms (controls sent on deadlines of its own)"
+                )
         if r["sim_clamped"]:
             self._line(f"clamped into the robot's limits by the simulator: {r['sim_clamped']} steps")
         if r["rejected"]:

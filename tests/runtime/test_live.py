@@ -80,6 +80,7 @@ def test_pug_run_reaches_o3_without_collision(tmp_path: Path) -> None:
     assert 2.0 < result["sim_time"] < 20.0
     # the control loop's figures are reported (its rate and jitter are measured in bench/latency.py)
     assert result["control_loop"] is not None  # the agent answered with its loop's figures
+    assert result["control_clock"] is None  # in lockstep the agent has no clock of its own
     assert set(result["exit_codes"]) == {"sim", "agent", "logger"}
     assert all(code == 0 for code in result["exit_codes"].values()), result["exit_codes"]
     log = Path(result["log"])
