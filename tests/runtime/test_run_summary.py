@@ -32,8 +32,9 @@ def summary(tmp_path: Path, argv: list[str], loops: dict[str, Any]) -> tuple[dic
 
 def test_the_state_loop_and_the_control_clock_are_reported_each_by_its_name(tmp_path: Path) -> None:
     r, text = summary(tmp_path, [], {"state": STATE, "control": CLOCK})
-    assert r["control_loop"]["jitter_p99_ms"] == 12.3  # the key kept for the state loop's figures
-    assert r["control_clock"] == {"rate_hz": 20.0, "jitter_median_ms": 0.02, "jitter_p99_ms": 0.6}
+    # figures made up for a status, no clock's: the state loop's under the key kept for them
+    assert r["control_loop"] == STATE
+    assert r["control_clock"] == {k: v for k, v in CLOCK.items() if k != "runs"}
     assert "state loop: 20.1 Hz, 0 overruns, jitter median 0.03 ms, p99 12.3 ms" in text
     assert "control clock: 20.0 Hz, jitter median 0.02 ms, p99 0.6 ms" in text
     assert "control loop:" not in text
