@@ -17,6 +17,7 @@ import collections
 import random
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -38,17 +39,22 @@ from tests.compiler.test_differential import compare_rollouts  # noqa: E402
 SCENES = 5
 
 
-def run(n: int, s: int) -> collections.Counter[str]:
-    counts: collections.Counter[str] = collections.Counter()
-
-    @seed(s)
-    @settings(
+def at_length(n: int, s: int) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """Hypothesis for a run at length: ``n`` examples drawn from seed ``s``, none shrunk or kept."""
+    keep = settings(
         max_examples=n,
         deadline=None,
         phases=[Phase.generate],
         database=None,
         suppress_health_check=list(HealthCheck),
     )
+    return lambda test: seed(s)(keep(test))
+
+
+def run(n: int, s: int) -> collections.Counter[str]:
+    counts: collections.Counter[str] = collections.Counter()
+
+    @at_length(n, s)
     @given(world=worlds(), exact=worlds(exact=True, names=False), data=st.data())
     def check(world: World, exact: World, data: st.DataObject) -> None:
         rnd = data.draw(st.randoms(use_true_random=False))
@@ -82,14 +88,7 @@ def run(n: int, s: int) -> collections.Counter[str]:
 def run_rollouts(n: int, s: int) -> collections.Counter[str]:
     counts: collections.Counter[str] = collections.Counter()
 
-    @seed(s)
-    @settings(
-        max_examples=n,
-        deadline=None,
-        phases=[Phase.generate],
-        database=None,
-        suppress_health_check=list(HealthCheck),
-    )
+    @at_length(n, s)
     @given(world=worlds(exact=True, names=False), data=st.data(), threshold=st.sampled_from([0.5, 0.3]))
     def check(world: World, data: st.DataObject, threshold: float) -> None:
         for what, min_batch in (("batched", 1), ("generated", 1 << 30)):  # every call batched, or none
@@ -106,19 +105,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=None, help="the random seed (a fresh one by default)")
     args = ap.parse_args(argv)
     s = args.seed if args.seed is not None else random.randrange(1 << 30)
-    t0 = time.perf_counter()
-    counts = run(args.worlds, s)
-    took = time.perf_counter() - t0
-    print(f"seed {s}: {args.worlds} knowledge bases x {SCENES} scenes x 2 cycles, {took:.0f} s")
-    for what, n in sorted(counts.items(), key=lambda kv: -kv[1]):
-        print(f"  {n:>8}  {what}")
+    parts = [(run, args.worlds, f"knowledge bases x {SCENES} scenes x 2 cycles")]
     if args.rollouts:
+        parts.append((run_rollouts, args.rollouts, "knowledge bases x 2 scenes of plans, rolled out"))
+    for fn, n, what in parts:
         t0 = time.perf_counter()
-        counts = run_rollouts(args.rollouts, s)
-        took = time.perf_counter() - t0
-        print(f"seed {s}: {args.rollouts} knowledge bases x 2 scenes of plans, rolled out, {took:.0f} s")
-        for what, n in sorted(counts.items(), key=lambda kv: -kv[1]):
-            print(f"  {n:>8}  {what}")
+        counts = fn(n, s)
+        print(f"seed {s}: {n} {what}, {time.perf_counter() - t0:.0f} s")
+        for case, k in sorted(counts.items(), key=lambda kv: -kv[1]):
+            print(f"  {k:>8}  {case}")
     return 0
 
 
