@@ -42,6 +42,11 @@ def read(w: Arr, g: Gather) -> Arr:
     return w[:, :0]
 
 
+# np.where itself, without the dispatch of __array_function__ (which costs about a third of a where
+# on the small arrays of a batch): the same function, so the same bits
+WHERE = getattr(np.where, "_implementation", np.where)
+
+
 def full(x: Any, b: int, n: int) -> Arr:
     """``x`` (an array or a number or truth value) as a (b, n) array (itself when it is one)."""
     if x.__class__ is np.ndarray:

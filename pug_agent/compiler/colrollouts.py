@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, TypeVar
 import numpy as np
 
 from pug_agent.compiler.colgrounding import Grounding
-from pug_agent.compiler.colgroup import full
+from pug_agent.compiler.colgroup import WHERE, full
 from pug_agent.compiler.colmemory import write_prior
 from pug_agent.compiler.colstep import Step
 from pug_agent.draws import CURRENT, KEYS, BatchDraws
@@ -124,7 +124,7 @@ def rollouts(
                 take = (pays | (exists & mo.upkeep_cols)) if mo.upkeep else pays
             else:
                 take = exists
-            gain = _WHERE(take, np.where(mo.achieving, u, u * dt) if scale else u, _ZERO)
+            gain = WHERE(take, np.where(mo.achieving, u, u * dt) if scale else u, _ZERO)
             util = mo.utilities(gain, b, nk)
             nxt = st.next if dt == 1.0 else st.wc + (st.next - st.wc) * dt
             if everyone:  # no row has stopped yet
@@ -262,10 +262,9 @@ class _Motives:
 
 _ZERO = np.array(0.0)  # a numpy operand, which costs less than a Python float in an operation
 ALL = slice(None)
-# the functions themselves, without the Python wrappers of ndarray.sum and .any or the dispatch of np.where
+# the functions themselves, without the Python wrappers of ndarray.sum and .any (and colgroup.WHERE)
 _SUM = np.add.reduce
 _ANY = np.logical_or.reduce
-_WHERE = getattr(np.where, "_implementation", np.where)
 
 
 def _slice_of(idx: Arr) -> Any:

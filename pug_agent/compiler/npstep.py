@@ -29,7 +29,7 @@ import numpy as np
 
 from pug_agent.compiler.builtins import BUILTINS, vmoved, vwrap180
 from pug_agent.compiler.codegen import ATTRIBUTES, GENERATED, Lines, Namespace, compile_source
-from pug_agent.compiler.colgroup import MEMORY, gather_spec
+from pug_agent.compiler.colgroup import MEMORY, WHERE, gather_spec
 from pug_agent.compiler.npcode import KernelCode
 
 if TYPE_CHECKING:
@@ -64,12 +64,14 @@ _ASSIGN = re.compile(r"([A-Za-z_][A-Za-z0-9_]*) = (.*)")
 _INTO = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)\[")  # a statement writing into an array
 _READ = re.compile(r"w\[:, (c[0-9]+)\]")
 _NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
-_NUMBERS = re.compile(r"[0-9]+\.[0-9]*(?:e[-+]?[0-9]+)?")  # literals, whose digits are no names
 # random draws differ from step to step (pug_agent.draws): never computed once for all
 _DRAWS = frozenset(h for b in BUILTINS.values() if b.draw for h in b.helpers)
 _STEADY = frozenset({"b", "True", "False", "None", "if", "else", "and", "or", "not"})
-# a number written as source (codegen.literal: a float's repr, in parentheses when negative)
-_FLOAT = r"[0-9]+\.[0-9]*(?:e[-+]?[0-9]+)?|[0-9]+e[-+]?[0-9]+"
+# a number written as source (codegen.literal: a float's repr, in parentheses when negative); those
+# with a point, whose digits are no names
+_POINTED = r"[0-9]+\.[0-9]*(?:e[-+]?[0-9]+)?"
+_NUMBERS = re.compile(_POINTED)
+_FLOAT = rf"{_POINTED}|[0-9]+e[-+]?[0-9]+"
 _LITERAL = re.compile(rf"\(-(?:{_FLOAT})\)|(?<![A-Za-z0-9_.])(?:{_FLOAT})")
 
 
@@ -129,13 +131,11 @@ def read_columns(g: Grounding) -> set[int]:
     return cols
 
 
-# np.where and np.concatenate themselves, without the dispatch of __array_function__ (which
-# costs about a third of a where on the small arrays of a batch); the same functions, so the same bits
-_WHERE = getattr(np.where, "_implementation", np.where)
+# np.concatenate itself, as colgroup.WHERE is np.where: without the dispatch of __array_function__
 _CONCATENATE = getattr(np.concatenate, "_implementation", np.concatenate)
 # what the kernels' code reads of numpy (``_np.where`` ...: codegen.ATTRIBUTES), the same way
 NUMPY = SimpleNamespace(**{a: getattr(np, a) for a in sorted(ATTRIBUTES) if a[0] != "_" and hasattr(np, a)})
-NUMPY.where = _WHERE
+NUMPY.where = WHERE
 
 
 def _hcat(parts: list[Arr]) -> Arr:
@@ -183,7 +183,7 @@ class _Code:
         self.count = 0
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
         for name, obj in (
-            ("_where", _WHERE), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", colgroup.full),
+            ("_where", WHERE), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", colgroup.full),
             ("_vmin", np.minimum), ("_vmax", np.maximum),
             ("_best", colinstances.best), ("_scatter", colgroup.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
             ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
@@ -488,15 +488,15 @@ class _Code:
             groups = [(c, e) for c, e in groups if mine.intersection(c.tolist())]
             if any(not mine.issuperset(c.tolist()) for c, _ in groups):
                 groups = None  # some columns written, some not: the general way
+        self.add("wc = _copy(w)")  # the entities as they were stay in w, for the slow path
+        if g.memory is not None:
+            self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
         if groups is None:
             self.sums("tot", "w", [(p, c) for p, c, _ in parts])
             if g.ctl_limited is not None:  # the declared limits of the summed controls
                 cols, lo, hi = g.ctl_limited
                 c, lo_, hi_ = self.sel(cols), self.const(lo), self.const(hi)
                 self.add(f"tot[:, {c}] = _vmin(_vmax(tot[:, {c}], {lo_}), {hi_})")
-            self.add("wc = _copy(w)")  # the entities as they were stay in w, for the slow path
-            if g.memory is not None:
-                self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
             if len(written):
                 cw = self.sel(written)
                 self.add(f"wc[:, {cw}] = tot[:, {cw}]")
@@ -509,9 +509,6 @@ class _Code:
             self.given.append(z)
             groups.append((rest, z))
         groups.sort(key=lambda x: int(x[0][0]))
-        self.add("wc = _copy(w)")  # the entities as they were stay in w, for the slow path
-        if g.memory is not None:
-            self.add(f"_mcar({self.const(g.memory, 'i')}, wc, inc, mI, mE)")
         if not groups:
             return
         cols = np.concatenate([c for c, _ in groups])

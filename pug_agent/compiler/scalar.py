@@ -153,33 +153,6 @@ def fixpoint(
     return found
 
 
-def apply_changes(percepts: Sequence[Entity], changes: Changes, d: list[Diagnostic]) -> PerceptList:
-    """:func:`pug_agent.compiler.reference.apply_changes`, on the way a cycle of this backend has."""
-    if not changes:
-        return PerceptList(percepts)
-    out = PerceptList(percepts)
-    get = changes.get
-    make = Entity
-    n = -1
-    for p in percepts:
-        n += 1
-        delta = get((p.type, p.id))
-        if delta:
-            attrs = p.attrs.copy()
-            at = attrs.get
-            for attr, change in delta.items():
-                old: Any = at(attr, 0.0)
-                if old.__class__ is not float:
-                    old = old if is_number(old) else 0.0
-                new = old + change
-                if new - new == 0.0:
-                    attrs[attr] = new
-                else:
-                    return ref.apply_changes(percepts, changes, d)  # an overflow: as the reference says
-            out[n] = make(p.type, p.id, attrs, p.veracity)
-    return out
-
-
 def with_controls(
     percepts: Sequence[Entity], w: WorkingMemory, controls: Controls
 ) -> tuple[list[Entity], WorkingMemory]:
@@ -213,8 +186,9 @@ def controlled_memory(w: WorkingMemory, controls: Controls) -> WorkingMemory:
 def next_percepts(
     percepts: Sequence[Entity], controls: Controls, changes: Changes, d: list[Diagnostic]
 ) -> PerceptList:
-    """The next percepts: the controls written on (:func:`with_controls`), then the changes added
-    (:func:`apply_changes`), in one pass that makes one entity per percept that either touches."""
+    """The next percepts: the controls written on, then the changes added (as
+    :func:`reference.with_controls` and :func:`reference.apply_changes` make them), in one pass that
+    makes one entity per percept that either touches."""
     out: list[Entity] = []
     add = out.append
     cget = controls.get
@@ -970,7 +944,6 @@ class ScalarBackend:
         ns.helper("_FIX", fixpoint)
         ns.helper("_IR", IntentionResult)
         ns.helper("_WC", with_controls)
-        ns.helper("_AC", apply_changes)
         ns.helper("_CW", controlled_memory)
         ns.helper("_NX", next_percepts)
         ns.helper("_EMPTY", {})
@@ -1071,15 +1044,14 @@ class ScalarBackend:
         body.add("PR = [] if rec else None")
         reads = self._control_reads()
         if reads is None:  # the processes match the percepts with the controls written on
-            body.add("PP, WW = _WC(P, W, C)")
+            body.add("WW = _WC(P, W, C)[1]")
             for g in _groups(list(program.processes)):
                 body.add(f"{nest(['T', 'PR'], [self._member(r, 'T', ('PR',)) for r in g])}(WW, D, T, PR)")
-            body.add("N = _AC(PP, T, D)")
-        else:  # the processes read the controls from C, and the next percepts are made in one pass
+        else:  # the processes read the controls from C
             for g in _groups(list(program.processes)):
                 members = [self._member(r, "T", ("PR",)) for r in g]
                 body.add(f"{nest(['T', 'PR', 'C'], members, None, reads)}(W, D, T, PR, C)")
-            body.add("N = _NX(P, C, T, D)")
+        body.add("N = _NX(P, C, T, D)")  # the next percepts, in one pass
         by_pred = ", ".join(f"{ns.const(p)}: {store(p)}" for p in self.preds)
         body.add(
             f"return W, {{{by_pred}}}, D, ["
