@@ -6,9 +6,12 @@ Prints, in one run:
    interpreter for comparison);
 2. simulated steps per second of mental simulation of the Figure 1 plan: the
    scalar backend, the columnar backend batched at several sizes, and
-   side by side hand-written loops that integrate the same dynamics (a plain
-   Python loop, and a numpy loop batched over the same number of candidates),
-   all checked to give the same total utility before timing;
+   side by side hand-written loops that compute the same plan on the same
+   knowledge (a plain Python loop; a numpy loop batched over the same number of
+   candidates, each expression as the knowledge writes it; and the same numpy
+   loop simplified by hand where the scene's numbers allow), each checked
+   against the interpreter's simulation (total utility, and the positions and
+   turn rate at the end) before timing;
 3. how plan time grows with 1, 2, 4 and 8 obstacles along the way;
 4. repeated mental simulation with noise in the robot2d processes (a variant whose moves draw
    ``normal`` errors): K sampled rollouts of the Figure 1 plan in one columnar batch (alone, and
@@ -77,89 +80,182 @@ def scene(objects: list[tuple[str, str, float, float]]) -> list[Entity]:
 # --------------------------------------------------------------------------- hand-written dynamics
 
 
-def _moved(d: float, a: float, m: float) -> tuple[float, float]:
-    rad = math.radians(a)
-    x = d * math.cos(rad) - m
-    y = d * math.sin(rad)
-    return math.hypot(x, y), math.degrees(math.atan2(y, x))
+D2R, R2D = 0.017453292519943295, 57.29577951308232  # as the knowledge's *dd and *da convert
+REACH, MARGIN = RR + OR + 0.25, RR + OR + 0.3  # the target reached; an obstacle cleared
 
 
-def _clear(d: float, s: float) -> float:
-    """clear-on-left veracity with s = -angle (clear-on-right: s = angle)."""
-    need = min(90.0, 57.2958 * (RR + OR + 0.15) / d)
-    if s >= need:
-        return 1.0
-    if s <= 0.0:
-        return 0.0
-    return s / need
+def _unit(v: float) -> float:
+    return 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
 
 
-def python_loop(steps: int) -> float:
-    """The Figure 1 plan, integrated by hand: O3 the target, O1 avoided on the left, O2 on the right."""
+def python_loop(steps: int) -> tuple[float, list[float], list[float], float]:
+    """The Figure 1 plan on robot2d's knowledge, written by hand: O3 the target, O1 avoided on the
+    left, O2 on the right; every value as the knowledge defines it (the veracities held within 0 and
+    1, the summed controls within their limits and perceived on the next step as the robot's rates,
+    the overlap and near-miss motives, the achievement paid once).  The total utility, the objects'
+    distances and angles at the end, and the robot's turn rate."""
     d = [2.0, 4.123, 6.0]
     a = [0.0, 14.032, 0.0]
+    tr = 0.0  # the robot's perceived turn rate: the last step's limited control
     paid = False
     total = 0.0
     for _ in range(steps):
-        gap3 = d[2] - (RR + OR)
-        at3 = 0.0 if gap3 > 10.0 else min(1.0, max(0.0, 1.0 - gap3 / 10.0))
-        a3 = a[2]
-        facing3 = 1.0 - a3 / -180.0 if a3 < 0.0 else (1.0 - a3 / 180.0 if a3 > 0.0 else 1.0)
-        u = 0.0
-        if not paid and d[2] < RR + OR + 0.25:
-            u += 10.0
+        d1, d2, d3 = d
+        a1, a2, a3 = a
+        if not paid and d3 < REACH:
+            total += 10.0
             paid = True
-        for k in (0, 1):
-            if d[k] < RR + OR:
-                u -= 20.0
-        total += u
-        move = 0.3 * (1.0 - at3) if -90.0 < a3 < 90.0 else 0.0
-        turn = 5.0 * (1.0 if a3 > 0 else (-1.0 if a3 < 0 else 0.0)) * (1.0 - facing3)
-        if -90.0 < a[0] <= 0.0 and d[0] < 2.5:
-            turn += 30.0 * (1.0 - _clear(d[0], -a[0])) * min(1.0, 1.5 / d[0])
-        if 0.0 < a[1] < 90.0 and d[1] < 2.5:
-            turn -= 30.0 * (1.0 - _clear(d[1], a[1])) * min(1.0, 1.5 / d[1])
+        for dk in (d1, d2):
+            if dk < RR + OR:
+                total += -20.0
+            elif dk < RR + OR + 0.1:
+                total += -1.0
+        gap = d3 - (RR + OR)
+        at = _unit(0.0 if gap > 10.0 else 1.0 - gap / 10.0)
+        facing = _unit(1.0 - a3 / -180.0 if a3 < 0.0 else (1.0 - a3 / 180.0 if a3 > 0.0 else 1.0))
+        move = 0.3 * (1.0 - at) if -90.0 < a3 < 90.0 else 0.0
+        turn = 5.0 * (1.0 if a3 > 0.0 else (-1.0 if a3 < 0.0 else 0.0)) * (1.0 - facing)
+        if (a1 <= a3 or a1 <= -10.0 or (abs(a1) < 10.0 and abs(a1 - a3) < 14.0 and tr >= -1.0)) and (
+            a1 > -90.0 and d1 < 2.5
+        ):
+            need = min(90.0, 57.2958 * (MARGIN / d1))
+            v = 1.0 if a1 <= -need else (0.0 if a1 >= 0.0 else -a1 / need)
+            turn += 30.0 * (1.0 - _unit(v)) * min(1.0, 1.5 / d1)
+        if (
+            (a2 > a3 or a2 > 10.0)
+            and (abs(a2) >= 10.0 or abs(a2 - a3) >= 14.0 or tr < -1.0)
+            and (a2 < 90.0 and d2 < 2.5)
+        ):
+            need = min(90.0, 57.2958 * (MARGIN / d2))
+            v = 1.0 if a2 >= need else (0.0 if a2 <= 0.0 else a2 / need)
+            turn += -30.0 * (1.0 - _unit(v)) * min(1.0, 1.5 / d2)
+        move = 0.2 if move > 0.2 else (0.0 if move < 0.0 else move)
+        tr = turn = 6.0 if turn > 6.0 else (-6.0 if turn < -6.0 else turn)
         for k in range(3):
-            nd, na = _moved(d[k], a[k], move)
-            da = (na - a[k] + 180.0) % 360.0 - 180.0
-            d[k], a[k] = nd, a[k] + da - turn
-    return total
+            dk, ak = d[k], a[k]
+            r = ak * D2R
+            x = dk * math.cos(r) - move
+            y = dk * math.sin(r)
+            d[k] = dk + (math.hypot(x, y) - dk)
+            a[k] = ak + (((math.atan2(y, x) * R2D - ak + 180.0) % 360.0 - 180.0) + -turn)
+    return total, d, a, tr
 
 
-def numpy_loop(steps: int, b: int) -> np.ndarray:
-    """The same dynamics for ``b`` copies at once, as arrays (b, 3)."""
+def numpy_loop(steps: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The same for ``b`` copies at once, as arrays ((b, 3) for the objects), each expression of the
+    knowledge as it is written."""
     d = np.tile([2.0, 4.123, 6.0], (b, 1))
     a = np.tile([0.0, 14.032, 0.0], (b, 1))
+    tr = np.zeros(b)
     paid = np.zeros(b, dtype=bool)
     total = np.zeros(b)
     for _ in range(steps):
-        gap3 = d[:, 2] - (RR + OR)
-        at3 = np.where(gap3 > 10.0, 0.0, np.clip(1.0 - gap3 / 10.0, 0.0, 1.0))
-        a3 = a[:, 2]
-        facing3 = 1.0 - np.abs(a3) / 180.0
-        pays = np.logical_and(~paid, d[:, 2] < RR + OR + 0.25)
+        d1, d2, d3 = d[:, 0], d[:, 1], d[:, 2]
+        a1, a2, a3 = a[:, 0], a[:, 1], a[:, 2]
+        pays = ~paid & (d3 < REACH)
         paid |= pays
-        total += np.where(pays, 10.0, 0.0) - 20.0 * (d[:, :2] < RR + OR).sum(axis=1)
-        move = np.where(np.abs(a3) < 90.0, 0.3 * (1.0 - at3), 0.0)
-        turn = 5.0 * np.sign(a3) * (1.0 - facing3)
-        need = np.minimum(90.0, 57.2958 * (RR + OR + 0.15) / d[:, :2])
-        s = np.stack([-a[:, 0], a[:, 1]], axis=1)
-        clear = np.where(s >= need, 1.0, np.where(s <= 0.0, 0.0, s / need))
-        left = np.logical_and.reduce([a[:, 0] <= 0.0, a[:, 0] > -90.0, d[:, 0] < 2.5])
-        right = np.logical_and.reduce([a[:, 1] > 0.0, a[:, 1] < 90.0, d[:, 1] < 2.5])
-        near = np.minimum(1.0, 1.5 / d[:, :2])
-        turn = (
-            turn
-            + np.where(left, 30.0 * (1.0 - clear[:, 0]) * near[:, 0], 0.0)
-            - np.where(right, 30.0 * (1.0 - clear[:, 1]) * near[:, 1], 0.0)
+        near = d[:, :2]
+        bumps = np.where(near < RR + OR, -20.0, np.where(near < RR + OR + 0.1, -1.0, 0.0))
+        total += np.where(pays, 10.0, 0.0) + bumps.sum(axis=1)
+        gap = d3 - (RR + OR)
+        at = np.clip(np.where(gap > 10.0, 0.0, 1.0 - gap / 10.0), 0.0, 1.0)
+        facing = np.where(a3 < 0.0, 1.0 - a3 / -180.0, np.where(a3 > 0.0, 1.0 - a3 / 180.0, 1.0))
+        facing = np.clip(facing, 0.0, 1.0)
+        move = np.where((a3 > -90.0) & (a3 < 90.0), 0.3 * (1.0 - at), 0.0)
+        turn = 5.0 * np.sign(a3) * (1.0 - facing)
+        need = np.minimum(90.0, 57.2958 * (MARGIN / near))
+        slow = np.minimum(1.0, 1.5 / near)
+        left = (
+            ((a1 <= a3) | (a1 <= -10.0) | ((np.abs(a1) < 10.0) & (np.abs(a1 - a3) < 14.0) & (tr >= -1.0)))
+            & (a1 > -90.0) & (d1 < 2.5)
+        )  # fmt: skip
+        right = (
+            ((a2 > a3) | (a2 > 10.0))
+            & ((np.abs(a2) >= 10.0) | (np.abs(a2 - a3) >= 14.0) | (tr < -1.0))
+            & (a2 < 90.0) & (d2 < 2.5)
+        )  # fmt: skip
+        n1, n2 = need[:, 0], need[:, 1]
+        v1 = np.clip(np.where(a1 <= -n1, 1.0, np.where(a1 >= 0.0, 0.0, -a1 / n1)), 0.0, 1.0)
+        v2 = np.clip(np.where(a2 >= n2, 1.0, np.where(a2 <= 0.0, 0.0, a2 / n2)), 0.0, 1.0)
+        turn = turn + np.where(left, 30.0 * (1.0 - v1) * slow[:, 0], 0.0)
+        turn = turn + np.where(right, -30.0 * (1.0 - v2) * slow[:, 1], 0.0)
+        move = np.clip(move, 0.0, 0.2)
+        tr = turn = np.clip(turn, -6.0, 6.0)
+        d, a = _moved(d, a, move, turn)
+    return total, d, a, tr
+
+
+def numpy_loop_folded(steps: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The same again, simplified by hand where the numbers allow it: each ``cond`` of a veracity
+    folded into one clamp (``1 - |a|/180`` for facing, ``s/need`` within 0 and 1 for clearing), the
+    two avoidances' veracities and pushes computed side by side, ``np.clip`` (a Python wrapper)
+    written as ``minimum`` and ``maximum``, and the lower limit of the move dropped (it is never
+    negative).  These hold for the values this scene has (positive distances, no NaN), which a
+    compiler cannot know of the knowledge."""
+    d = np.tile([2.0, 4.123, 6.0], (b, 1))
+    a = np.tile([0.0, 14.032, 0.0], (b, 1))
+    tr = np.zeros(b)
+    paid = np.zeros(b, dtype=bool)
+    total = np.zeros(b)
+    lo, hi, where, ab = np.maximum, np.minimum, np.where, np.abs
+    for _ in range(steps):
+        d1, d2, d3 = d[:, 0], d[:, 1], d[:, 2]
+        a1, a2, a3 = a[:, 0], a[:, 1], a[:, 2]
+        pays = ~paid & (d3 < REACH)
+        paid |= pays
+        near = d[:, :2]
+        bumps = where(near < RR + OR, -20.0, where(near < RR + OR + 0.1, -1.0, 0.0))
+        total += where(pays, 10.0, 0.0) + bumps.sum(axis=1)
+        at = lo(hi(1.0 - (d3 - (RR + OR)) / 10.0, 1.0), 0.0)
+        facing = lo(1.0 - ab(a3) / 180.0, 0.0)
+        move = where(ab(a3) < 90.0, 0.3 * (1.0 - at), 0.0)
+        turn = 5.0 * np.sign(a3) * (1.0 - facing)
+        need = hi(90.0, 57.2958 * (MARGIN / near))
+        slow = hi(1.0, 1.5 / near)
+        left = (
+            ((a1 <= a3) | (a1 <= -10.0) | ((ab(a1) < 10.0) & (ab(a1 - a3) < 14.0) & (tr >= -1.0)))
+            & (a1 > -90.0)
+            & (d1 < 2.5)
         )
-        rad = np.radians(a)
-        x = d * np.cos(rad) - move[:, None]
-        y = d * np.sin(rad)
-        nd = np.hypot(x, y)
-        da = np.remainder(np.degrees(np.arctan2(y, x)) - a + 180.0, 360.0) - 180.0
-        d, a = nd, a + da - turn[:, None]
-    return total
+        right = (
+            ((a2 > a3) | (a2 > 10.0))
+            & ((ab(a2) >= 10.0) | (ab(a2 - a3) >= 14.0) | (tr < -1.0))
+            & (a2 < 90.0)
+            & (d2 < 2.5)
+        )
+        v = lo(hi(np.stack((-a1, a2), axis=1) / need, 1.0), 0.0)
+        push = where(np.stack((left, right), axis=1), (1.0 - v) * slow, 0.0)
+        turn = turn + 30.0 * push[:, 0] - 30.0 * push[:, 1]
+        move = hi(move, 0.2)
+        tr = turn = lo(hi(turn, 6.0), -6.0)
+        d, a = _moved(d, a, move, turn)
+    return total, d, a, tr
+
+
+def _moved(d: np.ndarray, a: np.ndarray, move: np.ndarray, turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The objects' distances and angles after a step of the robot's move and turn (the move and
+    turn processes' changes added, as the knowledge sums them)."""
+    r = a * D2R
+    x = d * np.cos(r) - move[:, None]
+    y = d * np.sin(r)
+    da = np.remainder(np.arctan2(y, x) * R2D - a + 180.0, 360.0) - 180.0
+    return d + (np.hypot(x, y) - d), a + (da - turn[:, None])
+
+
+def check_hand_loops(interp: Interpreter, percepts: list[Entity], intentions: list[Any]) -> None:
+    """Each hand-written loop against the interpreter's simulation of the plan, step counts from 1
+    to past the goal: the same total utility, and the same distances, angles and turn rate at the
+    end (to 1e-9; numpy's cos and sin may differ from math's in the last bit)."""
+    for steps in (1, 5, 20, 60, 150):
+        sim = simulate(interp, percepts, intentions, steps, stop_on_goals=False)
+        end = {e.id: e.attrs for e in sim.final_percepts}
+        want_d = [end[o]["distance"] for o in ("O1", "O2", "O3")]
+        want_a = [end[o]["angle"] for o in ("O1", "O2", "O3")]
+        got = [python_loop(steps), *(loop(steps, 3) for loop in (numpy_loop, numpy_loop_folded))]
+        for total, d, a, tr in got:
+            assert np.all(np.asarray(total) == sim.total_utility), (steps, total, sim.total_utility)
+            assert np.allclose(d, want_d, rtol=0, atol=1e-9) and np.allclose(a, want_a, rtol=0, atol=1e-9)
+            assert np.allclose(tr, end["R1"]["turn-rate"], rtol=0, atol=1e-9), steps
 
 
 # --------------------------------------------------------------------------- the benchmark
@@ -228,7 +324,7 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     steps = 150
     want = simulate(interp, percepts, intentions, steps, stop_on_goals=False).total_utility
     assert want == 10.0, want
-    assert python_loop(steps) == want, (python_loop(steps), want)
+    check_hand_loops(interp, percepts, intentions)
     rows = []
     t = best_of(lambda: simulate(interp, percepts, intentions, steps, stop_on_goals=False), runs)
     rows.append(("scalar backend (simulate)", 1, steps / t))
@@ -248,6 +344,7 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     t = best_of(lambda: python_loop(steps), runs)
     py_rate = steps / t
     rows.append(("hand-written Python loop", 1, py_rate))
+    hands = (("hand-written numpy loop", numpy_loop), ("hand-written, folded", numpy_loop_folded))
     for b in (1, 16, 64, 256):
         g = backend.ground(percepts, intentions, steps=True)
         include = np.ones((b, len(intentions)))
@@ -257,25 +354,27 @@ def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
 
         out = run()
         assert np.all(out["total"] == want), (out["total"][:3], want)
-        assert np.all(numpy_loop(steps, b) == want)
         t = best_of(run, runs)
         rows.append(("columnar batch", b, b * steps / t))
         if b > 1:
             t = best_of(lambda b=b: [generated() for _ in range(b)], runs)
             rows.append(("generated, one after another", b, b * steps / t))
-        t = best_of(lambda b=b: numpy_loop(steps, b), runs)
-        rows.append(("hand-written numpy loop", b, b * steps / t))
-    print(f"  {'simulator':<28} {'batch':>6} {'steps/s':>12} {'vs hand loop':>13}")
+        for name, loop in hands:
+            t = best_of(lambda b=b, loop=loop: loop(steps, b), runs)  # type: ignore[misc]  # a lambda's default
+            rows.append((name, b, b * steps / t))
+    print(f"  {'simulator':<28} {'batch':>6} {'steps/s':>12} {'vs hand loop':>13} {'vs folded':>10}")
     hand = {b: r for name, b, r in rows if name == "hand-written numpy loop"}
+    folded = {b: r for name, b, r in rows if name == "hand-written, folded"}
     for name, b, rate in rows:
         if name in ("columnar batch", "generated, one after another"):
-            ratio = f"{hand[b] / rate:>12.1f}x"
+            ratio = f"{hand[b] / rate:>12.2f}x {folded[b] / rate:>9.2f}x"
         elif name in ("scalar backend (simulate)", "generated scalar rollout"):
-            ratio = f"{py_rate / rate:>12.1f}x"
+            ratio = f"{py_rate / rate:>12.2f}x"
         else:
             ratio = ""
-        print(f"  {name:<28} {b:>6} {rate:>12,.0f} {ratio:>13}")
-    print("  (vs hand loop: how many times faster the hand-written loop of the same kind and batch is)")
+        print(f"  {name:<28} {b:>6} {rate:>12,.0f} {ratio}")
+    print("  (vs hand loop: how many times faster the hand-written loop of the same kind and batch is;")
+    print("   every hand-written loop checked against the interpreter's simulation, numbers and all)")
     print(f"  (the generated rollout's code, made once per grounding: {1e3 * t_gen:.1f} ms)")
 
 
