@@ -195,8 +195,11 @@ def vmoved(d: Any, a: Any, m: Any) -> tuple[Any, Any]:
     return np.hypot(x, y), np.degrees(np.arctan2(y, x))
 
 
+_HALF, _TURN = np.array(180.0), np.array(360.0)  # 0-d: numpy converts a Python float at every call
+
+
 def vwrap180(x: Any) -> Any:
-    return np.remainder(x + 180.0, 360.0) - 180.0
+    return np.remainder(x + _HALF, _TURN) - _HALF
 
 
 def _vdd(d: Any, a: Any, m: Any) -> Any:

@@ -105,6 +105,8 @@ def rollouts(
     # what is still pending is made of the achievements waiting (each step's) only where it is
     # read: the rows that end, and the end; whether a goal is left is read off them directly
     waiting: Arr | None = None
+    kept_exists: Arr | None = None  # the last step's existence of the motives' instances, and
+    upkept: Arr | None = None  # where an upkeep motive's instance exists, made from it
     left_cols = mo.left(focus)
     with np.errstate(over="raise", invalid="raise", divide="raise", under="ignore"):
         given = prepare(w, include, b)
@@ -121,7 +123,12 @@ def rollouts(
                 pays = fresh & (u != _ZERO)
                 waiting = fresh ^ pays
                 unpaid = unpaid ^ pays  # pays only where unpaid
-                take = (pays | (exists & mo.upkeep_cols)) if mo.upkeep else pays
+                if mo.upkeep:
+                    if exists is not kept_exists:  # the generated step's is the same at every step
+                        kept_exists, upkept = exists, exists & mo.upkeep_cols
+                    take = pays | upkept
+                else:
+                    take = pays
             else:
                 take = exists
             gain = WHERE(take, np.where(mo.achieving, u, u * dt) if scale else u, _ZERO)
@@ -227,7 +234,11 @@ class _Motives:
         else:
             util = np.zeros((b, nk))
         for at, keys in runs:  # the motives' instances onto their utility instances, in order
-            util[:, keys] += gain[:, at]
+            if keys.__class__ is slice:  # a view: added where it is
+                view = util[:, keys]
+                view += gain[:, at]
+            else:
+                util[:, keys] += gain[:, at]
         return util
 
     def pending(self, waiting: Arr | None, b: int, nk: int) -> Arr:

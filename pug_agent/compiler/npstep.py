@@ -184,7 +184,7 @@ class _Code:
         self.src = "w"  # the working array kernels read: w, then (for predictions) wc
         for name, obj in (
             ("_where", WHERE), ("_and", np.logical_and), ("_zeros", np.zeros), ("_full", colgroup.full),
-            ("_vmin", np.minimum), ("_vmax", np.maximum),
+            ("_vmin", np.minimum), ("_vmax", np.maximum), ("_add", np.add),
             ("_best", colinstances.best), ("_scatter", colgroup.scatter), ("_hcat", _hcat), ("_err", _ERRORS),
             ("_Step", colstep.Step), ("_flat", g.flat), ("_slow", g._step),
             ("_madv", colmemory.advance), ("_mcar", colmemory.carry),
@@ -509,15 +509,24 @@ class _Code:
             self.given.append(z)
             groups.append((rest, z))
         groups.sort(key=lambda x: int(x[0][0]))
-        if not groups:
+        for cols, vals in groups:  # each set of columns written on its own, into wc where a view
+            self.limited(cols, vals, limits)
+
+    def limited(self, cols: Arr, vals: str, limits: dict[int, tuple[float, float]]) -> None:
+        """``wc``'s columns ``cols`` := ``vals`` within the limits of those columns (an unlimited
+        column, within +-inf, as it is): written by the clamp itself where the columns are a run,
+        so a view of ``wc``."""
+        where = self.sel(cols)
+        if not limits.keys() & set(cols.tolist()):
+            self.add(f"wc[:, {where}] = {vals}")
             return
-        cols = np.concatenate([c for c, _ in groups])
-        vals = groups[0][1] if len(groups) == 1 else f"_hcat([{', '.join(e for _, e in groups)}])"
-        if limits.keys() & set(cols.tolist()):  # unlimited columns held within +-inf: as they are
-            lo = np.array([limits.get(int(c), (-np.inf, np.inf))[0] for c in cols])
-            hi = np.array([limits.get(int(c), (-np.inf, np.inf))[1] for c in cols])
-            vals = f"_vmin(_vmax({vals}, {self.const(lo)}), {self.const(hi)})"
-        self.add(f"wc[:, {self.sel(cols)}] = {vals}")
+        lo = np.array([limits.get(int(c), (-np.inf, np.inf))[0] for c in cols])
+        hi = np.array([limits.get(int(c), (-np.inf, np.inf))[1] for c in cols])
+        low, high = (self.const(np.array(x[0]) if len(set(x.tolist())) == 1 else x) for x in (lo, hi))
+        if bool((np.diff(cols) == 1).all()):
+            self.add(f"_vmin(_vmax({vals}, {low}), {high}, out=wc[:, {where}])")
+        else:
+            self.add(f"wc[:, {where}] = _vmin(_vmax({vals}, {low}), {high})")
 
     def changes(self, parts: list[tuple[str, Arr, int]]) -> None:
         """``nx``: ``wc`` plus the sums of the changes ``parts``, each set of columns some runs
@@ -531,7 +540,10 @@ class _Code:
         self.add("nx = wc + 0.0")  # as wc + 0.0 where nothing lands, a -0.0 made +0.0
         for cols, expr in groups:
             c = self.sel(cols)
-            self.add(f"nx[:, {c}] = wc[:, {c}] + {expr}")
+            if bool((np.diff(cols) == 1).all()):  # a view of nx: the sum written there
+                self.add(f"_add(wc[:, {c}], {expr}, out=nx[:, {c}])")
+            else:
+                self.add(f"nx[:, {c}] = wc[:, {c}] + {expr}")
 
     # ------------------------------------------------------------------ the step
 
@@ -589,14 +601,12 @@ class _Code:
                 [np.ones(len(at_match[mi][3]), dtype=bool) if m == "True" else self.ns.values[m]
                  for mi, m in zip(order, statics, strict=True)]
             )  # fmt: skip
-            idx, offset, vs = [], 0, []
+            vs = []  # each motive's values at its instances' matches (a view where they are a run)
             for mi in order:
                 v, _, n, sel_ = at_match[mi]
-                vs.append(self.full(v, n))
-                idx.append(sel_ + offset)
-                offset += n
-            pick = self.sel(np.concatenate(idx))
-            u = f"{vs[0]}[:, {pick}]" if len(vs) == 1 else f"_hcat([{', '.join(vs)}])[:, {pick}]"
+                whole = len(sel_) == n and bool((sel_ == np.arange(n)).all())
+                vs.append(self.full(v, n) if whole else f"{self.full(v, n)}[:, {self.sel(sel_)}]")
+            u = vs[0] if len(vs) == 1 else f"_hcat([{', '.join(vs)}])"
             self.pre.append(f"E = _full({self.const(exists)}, b, {len(exists)})")
             self.given.append("E")
             self.add(f"U = {u}" if exists.all() else f"U = _where(E, {u}, 0.0)")

@@ -53,9 +53,11 @@ def stp_source(g: Grounding) -> str:
 def test_a_batch_s_step_of_figure_1_sums_only_the_written_controls_and_writes_no_float_literal() -> None:
     interp, g = grounding(None, None, PLAN)
     stp = stp_source(g)
-    # the controls: one statement writes both summed and limited, no whole array summed first
+    # the controls: no whole array summed first; each control column (the move's, the turn's)
+    # written once, summed and limited, by the clamp itself into wc
     assert "_zl(" not in stp and "_scatter(" not in stp and "tot" not in stp
-    assert len([line for line in stp.splitlines() if line.strip().startswith("wc[:, ")]) == 1
+    assert not [line for line in stp.splitlines() if line.strip().startswith("wc[:, ")]
+    assert len(re.findall(r"^ *_vmin\(_vmax\(.*\), c[0-9]+, out=wc\[:, c[0-9]+\]\)$", stp, re.M)) == 2
     # the changes land on wc's copy block by block, no array of deltas
     assert "dl" not in stp and stp.count("nx[:, ") == 2
     # applicability: one concatenation, no array written column by column
