@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 from pug_agent.compiler import ir
 from pug_agent.compiler.builtins import Type
@@ -118,6 +118,33 @@ class Block:
         self.lines.extend(body.lines, 1)
 
 
+class Steady:
+    """What a loop's code computes once, before the loop: the expressions over locals the loop
+    never assigns (``names``, each a float) and numbers, by builtins that cannot fail on finite numbers and do
+    not draw, each written once into ``before`` (``made``: its code, the local holding it)."""
+
+    __slots__ = ("before", "checked", "made", "names")
+
+    def __init__(self, names: Iterable[str]) -> None:
+        self.names = frozenset(names)
+        self.before = Block(set(self.names))  # the locals of a working array's columns: floats
+        self.made: dict[str, str] = {}
+        self.checked: set[str] = set()  # made locals checked finite (before the loop, once)
+
+    def holds(self, e: ir.Expr, slot: Callable[[int], str]) -> bool:
+        """Is ``e`` the same at every step of the loop, and safe to compute before it?"""
+        if isinstance(e, ir.Const):
+            return True
+        if isinstance(e, ir.Var):
+            return slot(e.slot) in self.names
+        if isinstance(e, ir.Call):
+            fn = e.fn
+            if fn.lazy or fn.draw or fn.may_fail or fn.name in ("*dd", "*da"):
+                return False
+            return all(self.holds(a, slot) for a in e.args)
+        return False
+
+
 class ExprCode:
     """Python source for the expressions of one generated function."""
 
@@ -125,6 +152,7 @@ class ExprCode:
         self.ns = ns
         self.slot = slot  # the local that holds a slot
         self.fresh = fresh  # a new local name
+        self.steady: Steady | None = None  # a loop's: what to compute before it
         ns.helper("_E", Fail)
         ns.helper("_M", MISSING)
         for hname, fn in (
@@ -185,13 +213,28 @@ class ExprCode:
             return self.cond(e, blk)
         if e.fn.lazy:
             return self.lazy(e, blk)
+        steady = self.steady
+        if steady is not None and blk is not steady.before and steady.holds(e, self.slot):
+            code = self.gen(e, steady.before)  # its statements and its code, before the loop
+            if is_atom(code):
+                return code
+            got = steady.made.get(code)
+            if got is None:
+                got = steady.made[code] = self.fresh("h")
+                steady.before.add(f"{got} = {code}")
+            return got
         fn, n = e.fn, len(e.args)
         codes: list[str] = []
         for i, a in enumerate(e.args):
             x = self.gen(a, blk)
             if fn.absorbing(i, n) and may_overflow(a):
                 x = self.atom(x, blk, force=not is_atom(x))
-                blk.add(f"if {x} - {x}: raise _E")  # inf or NaN, or a name (TypeError)
+                if steady is not None and x in steady.made.values():  # checked once, before the loop
+                    if x not in steady.checked:
+                        steady.checked.add(x)
+                        steady.before.add(f"if {x} - {x}: raise _E")
+                else:
+                    blk.add(f"if {x} - {x}: raise _E")  # inf or NaN, or a name (TypeError)
                 blk.floats.add(x)
             elif (fn.atoms or x.count("(") > MAX_INLINE_PARENS) and not is_atom(x):
                 x = self.atom(x, blk)

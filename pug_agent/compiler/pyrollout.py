@@ -19,6 +19,7 @@ tests/compiler/test_differential.py checks both against one cycle after another.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Collection, Sequence
 from typing import Any
 
@@ -31,7 +32,8 @@ from pug_agent.compiler.colgrounding import Grounding
 from pug_agent.compiler.colgroup import Gather, GroupRun
 from pug_agent.compiler.colmemory import write_prior
 from pug_agent.compiler.ground import NUM, Member
-from pug_agent.compiler.pycode import Block, ExprCode, Fail
+from pug_agent.compiler.pycode import Block, ExprCode, Fail, Steady
+from pug_agent.errors import InternalError
 from pug_agent.inference import InstanceKey
 from pug_agent.motives import Ledger
 from pug_agent.pid import NONE, Memory
@@ -46,6 +48,7 @@ ERRORS = (Fail, ArithmeticError, ValueError, TypeError, KeyError, IndexError, Re
 
 
 ALWAYS = None  # a column every plan's step reads
+_WRITES = re.compile(r"(?:^|: ) *(w[0-9]+) *[-+*/]?= ")  # a statement assigning a column's local
 
 
 def _needed(need: dict[int, frozenset[int] | None], cols: set[int], who: frozenset[int] | None) -> None:
@@ -431,9 +434,25 @@ class _Roll:
 
     # ------------------------------------------------------------------ the function
 
+    def steady_columns(self) -> set[int]:
+        """The columns no step writes: the percepts' numbers and veracities that are neither
+        controls nor changed (a rollout computes what is made of them alone once)."""
+        g = self.g
+        fixed: set[int] = set()
+        for t in g.frame.tables:
+            src = g.sources[t]
+            fixed.update(range(src.veracity, src.veracity + src.n))
+            for start, _ in src.numbers.values():
+                fixed.update(range(start, start + src.n))
+        return fixed - set(g.ctl_written.tolist()) - set(g.chg_all.tolist())
+
     def source(self) -> str:
         g = self.g
+        steady = self.code.steady = Steady(f"w{c}" for c in self.steady_columns())
         step, utils, pending, paid = self.step()
+        written = {m.group(1) for line in step.text().splitlines() for m in _WRITES.finditer(line)}
+        if written & steady.names:  # never so: the columns are read only (a guard all the same)
+            raise InternalError(f"a rollout's step writes {sorted(written & steady.names)}")
         nk = len(g.ukeys)
         ni = self.n_int
         out = Lines()
@@ -457,6 +476,7 @@ class _Roll:
         b.add("rn = 0")
         b.add("gv = False")
         b.add("al = True")
+        b.extend(steady.before.lines)  # what is the same at every step
         b.add("for t in _rg(H):")
         loop = Lines()
         for _, _, _, p in paid:
