@@ -279,8 +279,8 @@ class InterpreterEvaluator:
 # generated scalar rollout costs about half a microsecond per percept per step; and a batch runs
 # until its longest candidate stops: with fewer than this many candidates x percepts, generated
 # rollouts one plan after another are as fast or faster (bench/planning.py, section 5: a planner's
-# own rounds of Figure 1 cross over at about 500).
-MIN_BATCH = 512
+# own rounds on the scenes of its section 3 cross over at about 550 to 600).
+MIN_BATCH = 576
 # Knowledge and percepts with more matches than pyrollout.MAX_MATCHES cost more to write out as a
 # rollout function than a planner's call simulates: below this many candidates x percepts they go
 # to the scalar backend, from it to a columnar batch (as a batch step costs about three or four
