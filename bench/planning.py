@@ -291,16 +291,17 @@ def section1(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
     )
     for name, t in rows:
         print(f"  {name:<46} {t:>9.3f} {mp.candidates_considered:>11} {mp.simulated_steps:>11}")
-    hand = hand_cycle_time(percepts)
-    per_step = t_default / mp.simulated_steps
+    per_step, hand = plan_step_and_hand_cycle(interp, percepts, runs)
     print(
         f"  per simulated step (default): {1e6 * per_step:.1f} us; one hand-written cycle of this scene: "
-        f"{1e6 * hand:.1f} us; ratio {per_step / hand:.1f}x"
+        f"{1e6 * hand:.1f} us; ratio {per_step / hand:.1f}x (timed in turn)"
     )
 
 
-def hand_cycle_time(percepts: list[Entity]) -> float:
-    """One cycle of the scene by bench/cycle.py's hand-written Python function, best of several."""
+def plan_step_and_hand_cycle(interp: Interpreter, percepts: list[Entity], runs: int) -> tuple[float, float]:
+    """The default plan's time per simulated step, and one cycle of the scene by bench/cycle.py's
+    hand-written Python function, timed in turn (cycle.best_times) so that the machine's busy
+    spells fall on both alike."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("cycle_bench", ROOT / "bench" / "cycle.py")
@@ -308,14 +309,11 @@ def hand_cycle_time(percepts: list[Entity]) -> float:
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     target = next(e.id for e in percepts if e.attrs.get("type") == "target")
-    n = 2000
-    best = math.inf
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            mod.hand_written(percepts, target)
-        best = min(best, (time.perf_counter() - t0) / n)
-    return best
+    steps = plan_motion(interp, percepts).simulated_steps
+    t_plan, t_hand = mod.best_times(
+        [lambda: plan_motion(interp, percepts), lambda: mod.hand_written(percepts, target)], 0.2 * runs
+    )
+    return t_plan / steps, t_hand
 
 
 def section2(interp: Interpreter, percepts: list[Entity], runs: int) -> None:
