@@ -152,11 +152,8 @@ def numpy_loop(steps: int, b: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, 
     for _ in range(steps):
         d1, d2, d3 = d[:, 0], d[:, 1], d[:, 2]
         a1, a2, a3 = a[:, 0], a[:, 1], a[:, 2]
-        pays = ~paid & (d3 < REACH)
-        paid |= pays
+        total += _utility(d, paid)
         near = d[:, :2]
-        bumps = np.where(near < RR + OR, -20.0, np.where(near < RR + OR + 0.1, -1.0, 0.0))
-        total += np.where(pays, 10.0, 0.0) + bumps.sum(axis=1)
         gap = d3 - (RR + OR)
         at = np.clip(np.where(gap > 10.0, 0.0, 1.0 - gap / 10.0), 0.0, 1.0)
         facing = np.where(a3 < 0.0, 1.0 - a3 / -180.0, np.where(a3 > 0.0, 1.0 - a3 / 180.0, 1.0))
@@ -201,11 +198,8 @@ def numpy_loop_folded(steps: int, b: int) -> tuple[np.ndarray, np.ndarray, np.nd
     for _ in range(steps):
         d1, d2, d3 = d[:, 0], d[:, 1], d[:, 2]
         a1, a2, a3 = a[:, 0], a[:, 1], a[:, 2]
-        pays = ~paid & (d3 < REACH)
-        paid |= pays
+        total += _utility(d, paid)
         near = d[:, :2]
-        bumps = where(near < RR + OR, -20.0, where(near < RR + OR + 0.1, -1.0, 0.0))
-        total += where(pays, 10.0, 0.0) + bumps.sum(axis=1)
         at = lo(hi(1.0 - (d3 - (RR + OR)) / 10.0, 1.0), 0.0)
         facing = lo(1.0 - ab(a3) / 180.0, 0.0)
         move = where(ab(a3) < 90.0, 0.3 * (1.0 - at), 0.0)
@@ -232,6 +226,16 @@ def numpy_loop_folded(steps: int, b: int) -> tuple[np.ndarray, np.ndarray, np.nd
     return total, d, a, tr
 
 
+def _utility(d: np.ndarray, paid: np.ndarray) -> np.ndarray:
+    """A step's utility of each copy: the target reached pays 10 once (``paid`` updated), each
+    obstacle overlapped costs 20 and one missed by less than 0.1 costs 1."""
+    pays = ~paid & (d[:, 2] < REACH)
+    paid |= pays
+    near = d[:, :2]
+    bumps = np.where(near < RR + OR, -20.0, np.where(near < RR + OR + 0.1, -1.0, 0.0))
+    return np.where(pays, 10.0, 0.0) + bumps.sum(axis=1)
+
+
 def _moved(d: np.ndarray, a: np.ndarray, move: np.ndarray, turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The objects' distances and angles after a step of the robot's move and turn (the move and
     turn processes' changes added, as the knowledge sums them)."""
@@ -251,7 +255,8 @@ def check_hand_loops(interp: Interpreter, percepts: list[Entity], intentions: li
         end = {e.id: e.attrs for e in sim.final_percepts}
         want_d = [end[o]["distance"] for o in ("O1", "O2", "O3")]
         want_a = [end[o]["angle"] for o in ("O1", "O2", "O3")]
-        got = [python_loop(steps), *(loop(steps, 3) for loop in (numpy_loop, numpy_loop_folded))]
+        got: list[tuple[Any, Any, Any, Any]] = [python_loop(steps)]
+        got += [loop(steps, 3) for loop in (numpy_loop, numpy_loop_folded)]
         for total, d, a, tr in got:
             assert np.all(np.asarray(total) == sim.total_utility), (steps, total, sim.total_utility)
             assert np.allclose(d, want_d, rtol=0, atol=1e-9) and np.allclose(a, want_a, rtol=0, atol=1e-9)

@@ -120,8 +120,9 @@ class Block:
 
 class Steady:
     """What a loop's code computes once, before the loop: the expressions over locals the loop
-    never assigns (``names``, each a float) and numbers, by builtins that cannot fail on finite numbers and do
-    not draw, each written once into ``before`` (``made``: its code, the local holding it)."""
+    never assigns (``names``, each a float) and numbers, by builtins that cannot fail on finite
+    numbers and do not draw, each written once into ``before`` (``made``: its code, the local
+    holding it)."""
 
     __slots__ = ("before", "checked", "made", "names")
 
