@@ -112,16 +112,21 @@ def test_the_columnar_backend_draws_the_scalar_backend_s_numbers(interp: Interpr
         assert got.controls == want.controls and got.changes == want.changes  # to the bit
 
 
-def test_sampled_rollouts_in_a_columnar_batch_are_the_scalar_ones(interp: Interpreter) -> None:
+@pytest.mark.parametrize("min_batch", [1, 10**9], ids=["all in batches", "small calls generated"])
+def test_sampled_rollouts_in_a_columnar_batch_are_the_scalar_ones(
+    interp: Interpreter, min_batch: int
+) -> None:
     from pug_agent.planning.rollout import BatchEvaluator
 
     plans = [(RETURN,), ()]
     sampling = Sampling(samples=6, seed=8)
     args = ([cart(3.0), cart(-2.0, "C2")], Ledger(), plans, 20, None)
     one_by_one = sampled_rollouts(InterpreterEvaluator(interp), sampling, *args, Budget(60, 10**7))
-    batch = BatchEvaluator(interp)
+    batch = BatchEvaluator(interp, min_batch=min_batch)
     together = sampled_rollouts(batch, sampling, *args, Budget(60, 10**7))
-    assert not batch.fallbacks
+    assert not batch.fallbacks and not batch.careful
+    # the nominal rollouts of a small call generated (drawing nominally), the samples one batch
+    assert batch.small == (1 if min_batch > 1 else 0)
     for a, b in zip(one_by_one, together, strict=True):
         assert b.samples == pytest.approx(a.samples, rel=1e-12) and len(set(a.samples)) == 6
         assert b.utility == pytest.approx(a.utility, rel=1e-12) and b.nominal == pytest.approx(a.nominal)
@@ -326,3 +331,24 @@ def test_the_live_planner_says_which_samples_and_risk_figure_decided_its_plan(in
     # knowledge that does not draw: no risk figure
     plain = motion_adapter(motion)(read_percepts(TABLE1), Interpreter(load(ROBOT2D)), Ledger())
     assert plain.intentions and not [w for w in plain.why if w[0] == "risk"]
+
+
+def test_nominal_rollouts_of_knowledge_that_draws_are_generated_and_draw_nothing(interp: Interpreter) -> None:
+    from pug_agent.draws import CURRENT
+    from pug_agent.planning.rollout import BatchEvaluator
+
+    plans = [(RETURN,), ()]
+    args = ([cart(3.0), cart(-2.0, "C2")], Ledger(), plans, 20, None)
+    want = InterpreterEvaluator(interp).rollouts(*args, Budget(60, 10**7).start())
+    ev = BatchEvaluator(interp, min_batch=10**9)
+    token = CURRENT.set(Draws(5, 1, 1))  # a caller's draws are not the rollouts' (nominal)
+    try:
+        got = ev.rollouts(*args, Budget(60, 10**7).start())
+        assert CURRENT.get() == Draws(5, 1, 1)  # and left as they were
+    finally:
+        CURRENT.reset(token)
+    assert ev.small == 1 and not ev.careful and not ev.fallbacks
+    for a, b in zip(want, got, strict=True):
+        assert (a.utility, a.steps, a.applicable) == (b.utility, b.steps, b.applicable)
+        for e, f in zip(a.final_percepts, b.final_percepts, strict=True):
+            assert e.key == f.key and e.attrs == pytest.approx(f.attrs, abs=1e-12)

@@ -33,6 +33,7 @@ from pug_agent.compiler.colgroup import Gather, GroupRun
 from pug_agent.compiler.colmemory import write_prior
 from pug_agent.compiler.ground import NUM, Member
 from pug_agent.compiler.pycode import Block, ExprCode, Fail, Steady
+from pug_agent.draws import CURRENT
 from pug_agent.errors import InternalError
 from pug_agent.inference import InstanceKey
 from pug_agent.motives import Ledger
@@ -571,8 +572,8 @@ def rollout(
 ) -> dict[str, Any]:
     """One plan simulated as :func:`~pug_agent.compiler.colrollouts.rollouts` simulates a batch
     of one, with the same keys (arrays of one row), PID skills' intentions starting from
-    ``memory``.  Raises one of :data:`ERRORS` where the generated code could not go on; the
-    caller then asks the columnar backend."""
+    ``memory``, the knowledge's draws nominal (pug_agent.draws).  Raises one of :data:`ERRORS`
+    where the generated code could not go on; the caller then asks the columnar backend."""
     _, fn, paid_keys = rollout_function(g, dt)
     ukeys = g.ukeys
     uindex = {k: i for i, k in enumerate(ukeys)}
@@ -591,9 +592,13 @@ def rollout(
     else:
         w0 = g.initial.tolist()
     inc = [float(x) for x in include]
-    tot, ran, nf, ng, ap, pe, w, pa, alive, gave = fn(
-        w0, horizon, pd, fo, ck, cf, stop_on_goals, threshold, inc
-    )
+    token = CURRENT.set(None)  # nominal draws, whatever the caller's context holds
+    try:
+        tot, ran, nf, ng, ap, pe, w, pa, alive, gave = fn(
+            w0, horizon, pd, fo, ck, cf, stop_on_goals, threshold, inc
+        )
+    finally:
+        CURRENT.reset(token)
     paid = {}
     for m in g.motive_order:
         paid[m] = np.zeros((1, g.motive_inst[m].n), dtype=bool)

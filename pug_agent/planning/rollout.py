@@ -365,15 +365,16 @@ class BatchEvaluator:
                 include[b, index[i]] += 1.0
         threshold = self.interpreter.threshold
         size = len(plans) * len(percepts)
-        # small calls go one plan after another, but for knowledge that draws: generated rollouts draw nothing
-        small = size < self.min_batch and not self.interpreter.program.stochastic
+        # small calls go one plan after another, but samples of knowledge that draws in a batch
+        # (the generated scalar rollouts draw nominally; a batch draws for all its rows at once)
+        small = size < self.min_batch and (draws is None or not self.interpreter.program.stochastic)
         if small and not pyrollout.fits(g):
             # too many matches for a rollout function to be worth writing: a columnar batch from
             # SCALAR_BELOW candidates x percepts, else the scalar backend one plan after another
             if size < min(SCALAR_BELOW, self.min_batch):
                 self.small += 1
                 return self.fallback.rollouts(
-                    percepts, ledger, plans, horizon, until, budget, dt, give_up, memory
+                    percepts, ledger, plans, horizon, until, budget, dt, give_up, memory, draws
                 )
         elif small:
             self.small += 1
