@@ -15,8 +15,9 @@ Prints, in one run:
 3. how plan time grows with 1, 2, 4 and 8 obstacles along the way;
 4. repeated mental simulation with noise in the robot2d processes (a variant whose moves draw
    ``normal`` errors): K sampled rollouts of the Figure 1 plan in one columnar batch (alone, and
-   with the nominal rollout a planner also makes) against one rollout, and against K on the scalar
-   backend one after another; and the plan time with samples;
+   with the nominal rollout a planner also makes) against one nominal rollout on the columnar
+   backend (and generated, as a planner makes it), and against K on the scalar backend one after
+   another; and the plan time with samples;
 5. where a columnar batch overtakes generated rollouts one after another (``MIN_BATCH``): the
    Figure 1 plan for 150 steps, and the planner's largest round on each scene of section 3 (its
    candidates repeated), each both ways.
@@ -448,18 +449,20 @@ def section4(runs: int) -> None:
                 percepts, Ledger(), [plan] * k, 250, None, Budget(60, 10**8), draws=(1, list(range(k)))
             )
 
-        base = best_of(lambda: nominal(batch), runs)
+        base = best_of(lambda: nominal(BatchEvaluator(interp, min_batch=1)), runs)
         print(f"  {'what':<52} {'seconds':>9} {'vs one':>8}")
-        print(f"  {'one rollout, columnar (nominal)':<52} {base:>9.4f} {1.0:>7.1f}x")
+        print(f"  {'one rollout, columnar (nominal)':<52} {base:>9.4f} {1.0:>7.2f}x")
+        t = best_of(lambda: nominal(batch), runs)  # one plan: below MIN_BATCH, generated code
+        print(f"  {'one rollout, generated (nominal)':<52} {t:>9.4f} {t / base:>7.2f}x")
         t = best_of(lambda: samples_only(32), runs)
-        print(f"  {'32 sampled alone, one columnar batch':<52} {t:>9.4f} {t / base:>7.1f}x")
+        print(f"  {'32 sampled alone, one columnar batch':<52} {t:>9.4f} {t / base:>7.2f}x")
         for k in (8, 32):
             t = best_of(lambda k=k: one(batch, k), runs)
-            print(f"  {f'one + {k} sampled, one columnar batch':<52} {t:>9.4f} {t / base:>7.1f}x")
+            print(f"  {f'one + {k} sampled, the samples one columnar batch':<52} {t:>9.4f} {t / base:>7.2f}x")
         t1 = best_of(lambda: nominal(scalar), runs)
         t = best_of(lambda: one(scalar, 32), max(1, runs // 2))
-        print(f"  {'one rollout, scalar backend':<52} {t1:>9.4f} {t1 / base:>7.1f}x")
-        print(f"  {'one + 32 sampled, scalar backend one after another':<52} {t:>9.4f} {t / base:>7.1f}x")
+        print(f"  {'one rollout, scalar backend':<52} {t1:>9.4f} {t1 / base:>7.2f}x")
+        print(f"  {'one + 32 sampled, scalar backend one after another':<52} {t:>9.4f} {t / base:>7.2f}x")
         (ro,) = one(batch, 32)
         u = ro.samples  # type: ignore[attr-defined]
         print(f"  (32 samples' utilities from {min(u):+.1f} to {max(u):+.1f}, mean {sum(u) / len(u):+.1f};"
