@@ -172,8 +172,8 @@ def with_controls(
 
 def controlled_memory(w: WorkingMemory, controls: Controls) -> WorkingMemory:
     """The working memory with this cycle's controls written onto its entities (as
-    :func:`with_controls` makes it), for a process's slow path in a cycle whose generated code
-    reads the controls from the totals themselves."""
+    :func:`with_controls` makes it): what the processes match in a cycle that cannot read the
+    controls from their totals, and a process's slow path in one that does."""
     changed = []
     for (kind, ident), values in controls.items():
         if values:
@@ -943,7 +943,6 @@ class ScalarBackend:
         ns.helper("_HELD", add_held)
         ns.helper("_FIX", fixpoint)
         ns.helper("_IR", IntentionResult)
-        ns.helper("_WC", with_controls)
         ns.helper("_CW", controlled_memory)
         ns.helper("_NX", next_percepts)
         ns.helper("_EMPTY", {})
@@ -1044,7 +1043,7 @@ class ScalarBackend:
         body.add("PR = [] if rec else None")
         reads = self._control_reads()
         if reads is None:  # the processes match the percepts with the controls written on
-            body.add("WW = _WC(P, W, C)[1]")
+            body.add("WW = _CW(W, C)")
             for g in _groups(list(program.processes)):
                 body.add(f"{nest(['T', 'PR'], [self._member(r, 'T', ('PR',)) for r in g])}(WW, D, T, PR)")
         else:  # the processes read the controls from C

@@ -47,7 +47,8 @@ def both(kbase, percepts: str = CARTS):  # type: ignore[no-untyped-def]
 
 def direct(kbase) -> bool:  # type: ignore[no-untyped-def]
     """Does the scalar backend's cycle read the controls from the totals?"""
-    return "_WC(" not in ScalarBackend(kbase.program()).compiled.source  # no copies with the controls on
+    # the long way matches the processes against a working memory with the controls written on
+    return "WW = _CW(W, C)" not in ScalarBackend(kbase.program()).compiled.source
 
 
 def test_a_process_reads_the_limited_control_not_the_percept_s_value() -> None:
