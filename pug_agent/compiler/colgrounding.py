@@ -245,6 +245,18 @@ class Grounding:
         self.read |= {src.type for run, _ in self.skills for src in run.join.sources if src is not None}
         self.read |= {r.target.type for run, _ in self.skills for r in run.rules if r.target is not None}
 
+    def steady_columns(self) -> set[int]:
+        """The columns of the working array no simulated step writes: the constants and the
+        percepts' veracities and numbers that are neither controls nor changed.  What is made of
+        them alone is the same at every step (the generated steps compute it once)."""
+        fixed = {Layout.ZERO, Layout.ONE}
+        for t in self.frame.tables:
+            src = self.sources[t]
+            fixed.update(range(src.veracity, src.veracity + src.n))
+            for start, _ in src.numbers.values():
+                fixed.update(range(start, start + src.n))
+        return fixed - set(self.ctl_written.tolist()) - set(self.chg_all.tolist())
+
     def fused(self) -> tuple[str, StepFn, PreFn]:
         """The generated source of a simulated step on this grounding, and its function
         (:mod:`pug_agent.compiler.npstep`), made when first asked for."""

@@ -31,6 +31,14 @@ def gather_spec(cols: Arr) -> Gather:
     return ("take", cols)
 
 
+def run_of(idx: Arr) -> slice | None:
+    """``idx`` as a slice when its columns are a run (consecutive, at least one), else None: the
+    columns of an array as a view rather than a copy."""
+    if len(idx) and bool((np.diff(idx) == 1).all()):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return None
+
+
 def read(w: Arr, g: Gather) -> Arr:
     kind, x = g
     if kind == "col":

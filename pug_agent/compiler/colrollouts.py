@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any, Concatenate, ParamSpec, TypeVar
 import numpy as np
 
 from pug_agent.compiler.colgrounding import Grounding
-from pug_agent.compiler.colgroup import WHERE, full
+from pug_agent.compiler.colgroup import WHERE, full, run_of
 from pug_agent.compiler.colmemory import write_prior
 from pug_agent.compiler.colstep import Step
 from pug_agent.draws import CURRENT, KEYS, BatchDraws
@@ -280,9 +280,8 @@ _ANY = np.logical_or.reduce
 
 def _slice_of(idx: Arr) -> Any:
     """``idx`` as a slice when it is a run of columns, else itself."""
-    if len(idx) and bool((np.diff(idx) == 1).all()):
-        return slice(int(idx[0]), int(idx[0]) + len(idx))
-    return idx
+    run = run_of(idx)
+    return idx if run is None else run
 
 
 def _motive_columns(backend: ColumnarBackend, g: Grounding) -> _Motives:

@@ -29,7 +29,7 @@ import numpy as np
 
 from pug_agent.compiler.builtins import BUILTINS, vmoved, vwrap180
 from pug_agent.compiler.codegen import ATTRIBUTES, GENERATED, Lines, Namespace, compile_source
-from pug_agent.compiler.colgroup import MEMORY, WHERE, gather_spec
+from pug_agent.compiler.colgroup import MEMORY, WHERE, gather_spec, run_of
 from pug_agent.compiler.npcode import KernelCode
 
 if TYPE_CHECKING:
@@ -227,14 +227,7 @@ class _Code:
         """Move to ``pre`` the statements whose values are the same at every step: made of
         constants and of columns no step writes (percepts' attributes that are neither controls
         nor changed), so computed once per batch."""
-        g = self.g
-        fixed = {0, 1}  # Layout.ZERO and Layout.ONE
-        for t in g.frame.tables:
-            src = g.sources[t]
-            fixed.update(range(src.veracity, src.veracity + src.n))
-            for start, _ in src.numbers.values():
-                fixed.update(range(start, start + src.n))
-        fixed -= set(g.ctl_written.tolist()) | set(g.chg_all.tolist())
+        fixed = self.g.steady_columns()
         values = self.ns.values
         # a local some statement writes into is made afresh at every step
         mutated = {m.group(1) for line in self.stmts if (m := _INTO.match(line)) is not None}
@@ -283,9 +276,8 @@ class _Code:
 
     def sel(self, idx: Arr) -> str:
         """Columns ``idx`` of an array: a slice (a view) when they are a run, else the indices."""
-        if len(idx) and bool((np.diff(idx) == 1).all()):
-            return self.const(slice(int(idx[0]), int(idx[0]) + len(idx)))
-        return self.const(idx)
+        run = run_of(idx)
+        return self.const(idx if run is None else run)
 
     def sums(self, out: str, like: str, parts: list[tuple[str, Arr]]) -> None:
         """``out`` (b, width): the sums of ``parts`` (each (b, k), its values landing on columns of
@@ -523,7 +515,7 @@ class _Code:
         lo = np.array([limits.get(int(c), (-np.inf, np.inf))[0] for c in cols])
         hi = np.array([limits.get(int(c), (-np.inf, np.inf))[1] for c in cols])
         low, high = (self.const(np.array(x[0]) if len(set(x.tolist())) == 1 else x) for x in (lo, hi))
-        if bool((np.diff(cols) == 1).all()):
+        if run_of(cols) is not None:
             self.add(f"_vmin(_vmax({vals}, {low}), {high}, out=wc[:, {where}])")
         else:
             self.add(f"wc[:, {where}] = _vmin(_vmax({vals}, {low}), {high})")
@@ -540,7 +532,7 @@ class _Code:
         self.add("nx = wc + 0.0")  # as wc + 0.0 where nothing lands, a -0.0 made +0.0
         for cols, expr in groups:
             c = self.sel(cols)
-            if bool((np.diff(cols) == 1).all()):  # a view of nx: the sum written there
+            if run_of(cols) is not None:  # a view of nx: the sum written there
                 self.add(f"_add(wc[:, {c}], {expr}, out=nx[:, {c}])")
             else:
                 self.add(f"nx[:, {c}] = wc[:, {c}] + {expr}")

@@ -435,21 +435,9 @@ class _Roll:
 
     # ------------------------------------------------------------------ the function
 
-    def steady_columns(self) -> set[int]:
-        """The columns no step writes: the percepts' numbers and veracities that are neither
-        controls nor changed (a rollout computes what is made of them alone once)."""
-        g = self.g
-        fixed: set[int] = set()
-        for t in g.frame.tables:
-            src = g.sources[t]
-            fixed.update(range(src.veracity, src.veracity + src.n))
-            for start, _ in src.numbers.values():
-                fixed.update(range(start, start + src.n))
-        return fixed - set(g.ctl_written.tolist()) - set(g.chg_all.tolist())
-
     def source(self) -> str:
         g = self.g
-        steady = self.code.steady = Steady(f"w{c}" for c in self.steady_columns())
+        steady = self.code.steady = Steady(f"w{c}" for c in g.steady_columns())
         step, utils, pending, paid = self.step()
         written = {m.group(1) for line in step.text().splitlines() for m in _WRITES.finditer(line)}
         if written & steady.names:  # never so: the columns are read only (a guard all the same)
