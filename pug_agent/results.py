@@ -97,13 +97,14 @@ class CycleResult:
         simulation needs of :attr:`utilities`, without making them."""
         if self._totals is not None:
             return self._totals(dt)
-        per = {
-            k: sum(c.utility * (1.0 if c.motive.type == "achievement" else dt) for c in e.contributions)
-            if dt != 1.0
-            else e.utility
-            for k, e in self.utilities.items()
-            if e.utility != 0.0
-        }
+        if dt == 1.0:
+            per = {k: e.utility for k, e in self.utilities.items() if e.utility != 0.0}
+        else:  # not 0 once scaled: a maintenance motive's share scaled can leave an achievement's
+            scaled = {
+                k: sum(c.utility * (1.0 if c.motive.type == "achievement" else dt) for c in e.contributions)
+                for k, e in self.utilities.items()
+            }
+            per = {k: u for k, u in scaled.items() if u != 0.0}
         return per, {e.key for e in self.utilities.values() if e.pending_achievement}
 
     @property

@@ -120,3 +120,29 @@ def test_give_up_stops_once_the_negative_sum_reaches_the_floor(interp) -> None: 
     assert full.running[NEAR_O1] < -40.0 and len(full.steps) > len(t.steps)
     for a, b in zip(t.steps, full.steps[: len(t.steps)], strict=True):  # the same steps up to the cut
         assert a.percepts == b.percepts
+
+
+# An instance rated by a maintenance motive (1 a cycle) and an achievement (-1, once): at a step of
+# one cycle their sum is 0; at half a cycle the maintenance motive's share is 0.5, so -0.5.
+OFFSET = """
+(motives
+  ((seen ^id ?b) :conditions ((b ^id ?b)) :utility 1.0 :type maintenance)
+  ((seen ^id ?b) :conditions ((b ^id ?b ^z ?z)) :utility ?z :type achievement))
+"""
+
+
+@pytest.mark.parametrize("backend", ["scalar", "columnar"])
+def test_a_step_s_utility_is_zero_only_once_scaled(backend: str) -> None:
+    from pug_agent.knowledge import loads, parse_percepts
+    from pug_agent.motives import Ledger
+    from pug_agent.planning.rollout import BatchEvaluator, Budget, InterpreterEvaluator
+
+    interp = Interpreter(loads(OFFSET), backend=backend)
+    p = parse_percepts("(b ^id B1 ^z -1.0)")
+    r = interp.cycle(p, [])
+    assert r.utility(("seen", "B1")) == 0.0 and r.utility_totals(1.0)[0] == {}
+    assert r.utility_totals(0.5)[0] == {("seen", "B1"): -0.5}
+    assert simulate(interp, p, [], 1, dt=0.5, stop_on_goals=False).total_utility == -0.5
+    for ev in (InterpreterEvaluator(interp), BatchEvaluator(interp, min_batch=1), BatchEvaluator(interp)):
+        (ro,) = ev.rollouts(p, Ledger(), [()], 1, None, Budget(60, 10**6).start(), 0.5)
+        assert ro.utility == -0.5, ev

@@ -366,7 +366,7 @@ def utility_totals(
                 pending.add(key)
                 util.setdefault(key, 0.0)
                 scaled.setdefault(key, 0.0)
-    return {k: scaled[k] for k, v in util.items() if v != 0.0}, pending
+    return {k: v for k, v in scaled.items() if v != 0.0}, pending  # not 0 once scaled
 
 
 def payments(motives: Sequence[ir.Rule], bests: Sequence[Bests], ledger: Ledger) -> Ledger:
