@@ -461,6 +461,9 @@ class NestCode:
         declared = self.controls.get(el.type, frozenset()) if self.controls else frozenset()
         if any(name in declared for m in members for name, _ in m.rule.join.matches[k].attrs):
             inner.add(f"c{k} = C.get(({self.ns.const(el.type)}, {e}.id))")
+        # the common case, every attribute there, read by subscript; a missing one reads all of
+        # them again with the mark of a missing value
+        fast, slow = Block(), Block()
         for m in members:
             for name, _ in m.rule.join.matches[k].attrs:
                 if name in reads:
@@ -470,9 +473,16 @@ class NestCode:
                 if name == "veracity":
                     inner.add(f"{r} = {e}.veracity")
                 elif name in declared:  # every perceived entity of its type has its totals
-                    inner.add(f"{r} = c{k}[{attr}] if c{k} is not None else a{k}.get({attr}, _M)")
+                    fast.add(f"{r} = c{k}[{attr}] if c{k} is not None else a{k}[{attr}]")
+                    slow.add(f"{r} = c{k}[{attr}] if c{k} is not None else a{k}.get({attr}, _M)")
                 else:
-                    inner.add(f"{r} = a{k}.get({attr}, _M)")
+                    fast.add(f"{r} = a{k}[{attr}]")
+                    slow.add(f"{r} = a{k}.get({attr}, _M)")
+        if len(fast.lines.items) == 1:
+            inner.lines.extend(slow.lines)
+        elif fast.lines:
+            inner.nest("try:", fast)
+            inner.nest("except KeyError:", slow)
         # each member's conditions on this element
         for m in members:
             conds = []

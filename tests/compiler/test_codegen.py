@@ -25,6 +25,7 @@ from pug_agent.compiler.columnar import ColumnarBackend
 from pug_agent.compiler.scalar import ScalarBackend
 from pug_agent.errors import ErrorList, InternalError
 from pug_agent.knowledge import load, loads, parse_percepts, read_percepts
+from pug_agent.memory import Entity
 from pug_agent.skills import Intention, parse_intentions
 
 from ..conftest import FIXTURES, KNOWLEDGE
@@ -249,3 +250,26 @@ def test_rules_of_one_shape_share_one_loop_nest(robot_kb) -> None:  # type: igno
     # one in the whole cycle, where the motives (of the same shape) join them
     assert [names & concepts for names in runs.values() if names & concepts] == [concepts, concepts]
     assert any(names == concepts | {f"motive {m.name}" for m in robot_kb.motives} for names in runs.values())
+
+
+def test_an_entity_missing_one_of_the_attributes_read_matches_no_rule_that_needs_it() -> None:
+    """Attributes are read by subscript while all are there; an entity missing one is read again
+    with the mark of a missing value, so it matches only the rules that do not need it, and no
+    value of the entity before it is left in a read."""
+    kb = loads(
+        "(concepts ((both ^id ?o) :elements ((thing ^id ?o ^a ?a ^b ?b)) :veracity (/ (+ ?a ?b) 10.0))"
+        " ((just-a ^id ?o) :elements ((thing ^id ?o ^a ?a)) :veracity (/ ?a 10.0)))"
+    )
+    backend = ScalarBackend(kb.program())
+    assert "except KeyError:" in backend.compiled.source
+    things = [
+        Entity("thing", "T1", {"a": 1.0, "b": 2.0}),
+        Entity("thing", "T2", {"a": 4.0}),
+        Entity("thing", "T3", {"b": 5.0}),
+    ]
+    state = backend.cycle(things).state
+    assert {k: round(e.veracity, 9) for k, e in state.instances.items()} == {
+        ("both", "T1"): 0.3,
+        ("just-a", "T1"): 0.1,
+        ("just-a", "T2"): 0.4,
+    }
