@@ -45,7 +45,7 @@ from pug_agent.frame import Frame  # noqa: E402
 from pug_agent.knowledge import load, loads  # noqa: E402
 from pug_agent.memory import Entity  # noqa: E402
 from pug_agent.results import CycleResult  # noqa: E402
-from pug_agent.skills import Intention  # noqa: E402
+from pug_agent.skills import Intention, IntentionResult  # noqa: E402
 
 # The paper's Tables 1 to 4 (and the approaching concept), not the planning knowledge beside them.
 TABLES = ("concepts.lisp", "motives.lisp", "skills.lisp", "processes.lisp")
@@ -143,6 +143,103 @@ def hand_written(percepts: list[Entity], target: str, threshold: float = 0.5) ->
         )
     controls = (move, turn)
     return {"veracity": veracity, "utility": utility, "controls": controls, "changes": changes, "next": nxt}
+
+
+def hand_written_result(percepts: list[Entity], intentions: Sequence[Intention]) -> tuple[object, ...]:
+    """The same cycle written directly in Python for one robot, making what a cycle's result holds
+    and :func:`touch` reads: each concept's instances with their veracity and head attributes, the
+    utilities summed per instance, one result per intention (activation, applicability, controls),
+    the control totals, the changes and the next percepts.  The percepts are not checked and
+    nothing is matched: a floor for any backend that makes that result, not a rival to it."""
+    robot, objects = percepts[0], percepts[1:]
+    rid, rr = robot.id, robot.attrs["radius"]
+    at: dict[object, tuple[float, dict[str, object]]] = {}
+    facing: dict[object, tuple[float, dict[str, object]]] = {}
+    approaching: dict[object, tuple[float, dict[str, object]]] = {}
+    utility: dict[tuple[str, object], float] = {}
+    by_id = {}
+    for o in objects:
+        a = o.attrs
+        od, ang, orad = a["distance"], a["angle"], a["radius"]
+        by_id[o.id] = o
+        key = (rid, o.id)
+        near = rr + orad  # type: ignore[operator]
+        d = od - near  # type: ignore[operator]
+        v = 0.0 if d > 10.0 else 1.0 - d / 10.0
+        at[key] = (0.0 if v < 0.0 else (1.0 if v > 1.0 else v), {"distance": od})
+        v = (1.0 - ang / -180.0) if ang < 0.0 else ((1.0 - ang / 180.0) if ang > 0.0 else 1.0)  # type: ignore[operator]
+        facing[key] = (0.0 if v < 0.0 else (1.0 if v > 1.0 else v), {"angle": ang})
+        if a["type"] == "obstacle":
+            approaching[key] = (0.0 if d > 1.0 else (1.0 if d < 0.0 else 1.0 - d), {"distance": od})
+            u = (-20.0 if od < near else 0.0) + (0.0 if od < near else (-1.0 if od < near + 0.1 else 0.0))  # type: ignore[operator]
+            if u != 0.0:
+                utility[("approaching", key)] = u
+        elif a["type"] == "target" and od < near + 0.25:  # type: ignore[operator]
+            utility[("robot-at", key)] = 10.0
+    rkey = ("robot", rid)
+    totals = {"move-rate": 0.0, "turn-rate": 0.0}
+    results = []
+    for it in intentions:
+        r = IntentionResult(it, False, 0.0)
+        o = by_id[it.args[1]]
+        ang = o.attrs["angle"]
+        if it.skill == "move-to":
+            r.activation = m = 1.0 - at[(rid, o.id)][0]
+            if -90.0 < ang < 90.0:  # type: ignore[operator]
+                r.applicable = True
+                r.controls[rkey] = {"move-rate": 0.3 * m}
+                totals["move-rate"] += 0.3 * m
+        else:
+            r.activation = m = 1.0 - facing[(rid, o.id)][0]
+            r.applicable = True
+            x = 5.0 * (1.0 if ang > 0 else (-1.0 if ang < 0 else 0.0)) * m  # type: ignore[operator]
+            r.controls[rkey] = {"turn-rate": x}
+            totals["turn-rate"] += x
+        results.append(r)
+    move, turn = totals["move-rate"], totals["turn-rate"]
+    totals["move-rate"] = move = 0.2 if move > 0.2 else (0.0 if move < 0.0 else move)  # the declared limits
+    totals["turn-rate"] = turn = 6.0 if turn > 6.0 else (-6.0 if turn < -6.0 else turn)
+    changes: dict[tuple[str, object], dict[str, float]] = {}
+    nxt = [Entity("robot", rid, {**robot.attrs, **totals}, robot.veracity)]
+    for o in objects:
+        dd, da = _dd(o.attrs["distance"], o.attrs["angle"], move)  # type: ignore[arg-type]
+        changes[("object", o.id)] = {"distance": dd, "angle": da - turn}
+        attrs = o.attrs.copy()
+        attrs["distance"] += dd  # type: ignore[operator]
+        attrs["angle"] += da - turn  # type: ignore[operator]
+        nxt.append(Entity("object", o.id, attrs, o.veracity))
+    stores = {"robot-at": at, "robot-facing": facing, "approaching": approaching}
+    return stores, utility, results, {rkey: totals}, changes, nxt
+
+
+def check_result(interp: Interpreter, percepts: list[Entity], intentions: Sequence[Intention]) -> None:
+    """The scalar backend's result holds what :func:`hand_written_result` makes."""
+    r = interp.cycle(percepts, intentions)
+    stores, utility, results, controls, changes, nxt = hand_written_result(percepts, intentions)
+    got = r.state.stores
+    assert got is not None and set(got) == set(stores)  # type: ignore[arg-type]
+    for pred, store in stores.items():  # type: ignore[attr-defined]
+        assert set(got[pred]) == set(store), pred
+        for key, (v, attrs) in store.items():
+            mine = got[pred][key]
+            assert math.isclose(mine[0], v, abs_tol=1e-9) and mine[1] == attrs, (pred, key)
+    util = r.utility_totals()[0]
+    assert set(util) == set(utility) and all(math.isclose(util[k], u) for k, u in utility.items())  # type: ignore[attr-defined]
+    for a, b in zip(r.intentions, results, strict=True):  # type: ignore[call-overload]
+        assert (a.intention, a.applicable) == (b.intention, b.applicable)
+        assert math.isclose(a.activation, b.activation)
+        assert a.controls.keys() == b.controls.keys()
+    assert r.controls.keys() == controls.keys()  # type: ignore[attr-defined]
+    for key, values in r.controls.items():
+        assert all(math.isclose(v, controls[key][k], abs_tol=1e-12) for k, v in values.items())  # type: ignore[index]
+    assert r.changes.keys() == changes.keys()  # type: ignore[attr-defined]
+    for key, ch in changes.items():  # type: ignore[attr-defined]
+        assert all(math.isclose(r.changes[key][k], v, abs_tol=1e-9) for k, v in ch.items()), key
+    for a, b in zip(r.next_percepts, nxt, strict=True):  # type: ignore[call-overload]
+        assert a.key == b.key and a.attrs.keys() == b.attrs.keys(), a.key
+        for k, v in b.attrs.items():
+            same = a.attrs[k] == v if isinstance(v, str) else math.isclose(a.attrs[k], v, abs_tol=1e-9)
+            assert same, (a.key, k)
 
 
 def columns(percepts: list[Entity]) -> dict[str, object]:
@@ -291,19 +388,22 @@ def main() -> None:
     rows = []
     edge = edge_scene()
     check_same(scalar, edge, "O0")
+    check_result(scalar, edge, [Intention("move-to", ("R1", "O0")), Intention("turn-to", ("R1", "O0"))])
     check_numpy(columnar, Frame.of(edge), columns(edge), "O0")
     for n in args.sizes:
         percepts = scene(n)
         target = "O0"
         intentions = [Intention("move-to", ("R1", target)), Intention("turn-to", ("R1", target))]
         check_same(scalar, percepts, target)
+        check_result(scalar, percepts, intentions)
         frame = Frame.of(percepts)
         c = columns(percepts)
         check_numpy(columnar, frame, c, target)
-        t_sc, t_hand = best_times(
+        t_sc, t_hand, t_res = best_times(
             [
                 lambda p=percepts, i=intentions: touch(scalar.cycle(p, i, record=False)),
                 lambda p=percepts, t=target: hand_written(p, t),
+                lambda p=percepts, i=intentions: hand_written_result(p, i),
             ],
             budget,
         )
@@ -323,19 +423,26 @@ def main() -> None:
             ],
             budget / 2,
         )
-        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_sent, t_cent, t_sfr))
+        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_sent, t_cent, t_sfr, t_res))
     print("one full cycle of robot2d (infer, utilities, controls, predictions); same numbers checked equal")
     head = ("objects", "scalar", "hand Py", "ratio", "columnar", "hand np", "ratio", "auto")
     print(" ".join(f"{h:>9}" for h in head) + "   (microseconds; columnar on a frame, the rest on entities)")
-    for n, ts, th, tc, tn, ta, _, _, _ in rows:
+    for n, ts, th, tc, tn, ta, _, _, _, _ in rows:
         print(
             f"{n:>9} {ts * 1e6:>9.1f} {th * 1e6:>9.1f} {ts / th:>9.2f} {tc * 1e6:>9.1f} {tn * 1e6:>9.1f} "
             f"{tc / tn:>9.2f} {ta * 1e6:>9.1f}"
         )
     print("where the columnar backend overtakes the scalar one (scalar time / columnar time; > 1: columnar)")
     print(f"{'objects':>9} {'entities':>9} {'frame':>9}   (controls and next percepts read, 'auto' too)")
-    for n, _, _, tc, _, _, tse, tce, tsf in rows:
+    for n, _, _, tc, _, _, tse, tce, tsf, _ in rows:
         print(f"{n:>9} {tse / tce:>9.2f} {tsf / tc:>9.2f}")
+    print(
+        "the hand-written Python cycle that makes what the scalar result holds (its instances with their"
+        " attributes, a result per intention, ...), timed beside the two above"
+    )
+    print(" ".join(f"{h:>9}" for h in ("objects", "hand res", "/hand Py", "scalar/")) + "   (microseconds)")
+    for n, ts, th, _, _, _, _, _, _, tr in rows:
+        print(f"{n:>9} {tr * 1e6:>9.1f} {tr / th:>9.2f} {ts / tr:>9.2f}")
     print(
         f"chosen: COLUMNAR_FROM = {pug_cycle.COLUMNAR_FROM} (entities), "
         f"COLUMNAR_FRAME_FROM = {pug_cycle.COLUMNAR_FRAME_FROM} (a frame)"
