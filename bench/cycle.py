@@ -235,11 +235,7 @@ def check_result(interp: Interpreter, percepts: list[Entity], intentions: Sequen
     assert r.changes.keys() == changes.keys()  # type: ignore[attr-defined]
     for key, ch in changes.items():  # type: ignore[attr-defined]
         assert all(math.isclose(r.changes[key][k], v, abs_tol=1e-9) for k, v in ch.items()), key
-    for a, b in zip(r.next_percepts, nxt, strict=True):  # type: ignore[call-overload]
-        assert a.key == b.key and a.attrs.keys() == b.attrs.keys(), a.key
-        for k, v in b.attrs.items():
-            same = a.attrs[k] == v if isinstance(v, str) else math.isclose(a.attrs[k], v, abs_tol=1e-9)
-            assert same, (a.key, k)
+    same_entities(r.next_percepts, nxt)
 
 
 def columns(percepts: list[Entity]) -> dict[str, object]:
@@ -329,9 +325,16 @@ def check_same(interp: Interpreter, percepts: list[Entity], target: str) -> None
     for oid, (dd, da) in h["changes"].items():  # type: ignore[attr-defined]
         ch = r.changes[("object", oid)]
         assert math.isclose(ch["distance"], dd, abs_tol=1e-9) and math.isclose(ch["angle"], da, abs_tol=1e-9)
-    for a, b in zip(r.next_percepts, h["next"], strict=True):  # type: ignore[call-overload]
+    same_entities(r.next_percepts, h["next"])  # type: ignore[arg-type]
+
+
+def same_entities(got: Sequence[Entity], want: Sequence[Entity]) -> None:
+    """The same entities in the same order, their attributes equal (numbers to 1e-9)."""
+    for a, b in zip(got, want, strict=True):
+        assert a.key == b.key and a.attrs.keys() == b.attrs.keys(), a.key
         for k, v in b.attrs.items():
-            assert a.attrs[k] == v or math.isclose(a.attrs[k], v, abs_tol=1e-9), (a.id, k)
+            same = a.attrs[k] == v if isinstance(v, str) else math.isclose(a.attrs[k], v, abs_tol=1e-9)  # type: ignore[arg-type]
+            assert same, (a.key, k)
 
 
 def touch(r: CycleResult) -> object:

@@ -478,9 +478,7 @@ class NestCode:
                 else:
                     fast.add(f"{r} = a{k}[{attr}]")
                     slow.add(f"{r} = a{k}.get({attr}, _M)")
-        if len(fast.lines.items) == 1:
-            inner.lines.extend(slow.lines)
-        elif fast.lines:
+        if fast.lines:
             inner.nest("try:", fast)
             inner.nest("except KeyError:", slow)
         # each member's conditions on this element
