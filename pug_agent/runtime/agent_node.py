@@ -613,11 +613,13 @@ class AgentNode:
             return self._install(new, interpreters, reason)
 
     def _install(self, new: Knowledge, interpreters: Interpreters, reason: str) -> ReloadResult:
-        cycle = self.state.cycles
-        control_seq = self.out.sent.get("control", 0)  # the seq the next control message gets
+        cycle = control_seq = 0
 
-        def also() -> None:  # with the interpreters, under the board's lock
+        def also() -> None:  # with the interpreters, between two state steps, under the board's lock
+            nonlocal cycle, control_seq
             self.knowledge = new
+            cycle = self.state.cycles
+            control_seq = self.out.sent.get("control", 0)  # the seq the next control message gets
 
         dropped = self.cascade.install(interpreters, self.clock.now(), also)
         if self.collector is not None:  # the old knowledge freed, the new one frozen

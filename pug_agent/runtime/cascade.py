@@ -134,7 +134,9 @@ class Cascade:
 
     def install(self, interpreters: Interpreters, now: float, also: Callable[[], None] = lambda: None) -> str:
         """Replace every level's interpreter at once, between steps (and run ``also`` under the same
-        lock); the plan is kept if the new knowledge accepts it, else held.  Why it was dropped, or ""."""
+        lock); the plan is kept if the new knowledge accepts it, else held.  Why it was dropped, or "".
+        A state step under way finishes first: every control the state level sends after this
+        returns, and after ``also`` runs, is computed with the new knowledge."""
         control, planning, task = interpreters
 
         def assign() -> None:  # under the board's lock: no level sees half of it
@@ -144,4 +146,5 @@ class Cascade:
             self.task.interpreter = task
             also()
 
-        return self.board.swap(assign, control.execution.check, now)
+        with self.state.step_lock:
+            return self.board.swap(assign, control.execution.check, now)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -393,6 +394,55 @@ def test_swapping_the_knowledge_keeps_a_plan_it_accepts_and_takes_effect_on_the_
     assert board.plan.version == version and board.generation == 1 and board.plan.generation == 1
     out.run(state.step, 0.03)  # the beliefs were inferred with the old knowledge: this cycle infers again
     assert out.controls[-1][0][("robot", "R1")]["move-rate"] == pytest.approx(old_rate / 2)
+
+
+class _OwnedLock:
+    """A lock that says which thread holds it."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.owner: int | None = None
+
+    def __enter__(self) -> _OwnedLock:
+        self._lock.acquire()
+        self.owner = threading.get_ident()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.owner = None
+        self._lock.release()
+
+    def mine(self) -> bool:
+        return self.owner == threading.get_ident()
+
+
+def test_new_knowledge_is_installed_between_two_state_steps(robot_kb: Any) -> None:
+    """A state step holds its lock from reading the interpreter to sending its control, and the
+    cascade installs new knowledge under that lock: no control computed with the old knowledge
+    goes out after the install (what a reload's ``control_seq`` promises)."""
+    from pug_agent.runtime.cascade import Cascade, compile_levels
+
+    out = Recorder()
+    held: list[bool] = []
+    lock = _OwnedLock()
+
+    def send(controls: Controls, smp: PerceptSample | None, note: str) -> None:
+        held.append(lock.mine())
+        out.control(controls, smp, note)
+
+    cascade = Cascade(
+        compile_levels(robot_kb, 0.5), "R1", send, planner=goal_planner, planner_name="goals",
+        task_planner=goal_agenda,
+    )  # fmt: skip
+    cascade.state.step_lock = lock  # type: ignore[assignment]
+    cascade.belief.step(sample(read_percepts(TABLE1), seq=1, at=0.0), 0.0)
+    cascade.board.set_plan(parse_intentions("(move-to R1 O3)"), "test", "", 0.0, 0.0)
+    cascade.state.step(0.01)
+    installing: list[bool] = []
+    assert cascade.install(compile_levels(robot_kb, 0.5), 0.02, lambda: installing.append(lock.mine())) == ""
+    cascade.state.step(0.03)
+    assert held == [True, True] and installing == [True]
+    assert [note for _, _, note in out.controls] == ["", ""]
 
 
 def test_swapping_in_knowledge_that_refuses_the_plan_holds_it(interp: Interpreter, tmp_path: Any) -> None:

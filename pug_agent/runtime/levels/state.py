@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import replace
 
@@ -57,6 +58,9 @@ class StateLevel:
         self.cycles = 0
         self.stale_cycles = 0
         self.waiting_cycles = 0
+        # held for a whole step, from reading the interpreter to sending its control: new knowledge
+        # is installed between two steps (Cascade.install), never under one
+        self.step_lock = threading.Lock()
 
     def zero_controls(self, interpreter: Interpreter | None = None) -> Controls:
         out: Controls = {}
@@ -65,11 +69,12 @@ class StateLevel:
         return out
 
     def step(self, now: float) -> StateOutcome:
-        try:
-            return self._step(now)
-        except Exception:
-            self._fail_safe()
-            raise
+        with self.step_lock:
+            try:
+                return self._step(now)
+            except Exception:
+                self._fail_safe()
+                raise
 
     def _fail_safe(self) -> None:
         """A failed step stops the robot rather than let it coast on the last control."""
