@@ -40,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from pug_agent import cycle as pug_cycle  # noqa: E402
+from pug_agent.compiler import codegen, pyscene  # noqa: E402
 from pug_agent.cycle import Interpreter  # noqa: E402
 from pug_agent.frame import Frame  # noqa: E402
 from pug_agent.knowledge import load, loads  # noqa: E402
@@ -402,11 +403,12 @@ def main() -> None:
         frame = Frame.of(percepts)
         c = columns(percepts)
         check_numpy(columnar, frame, c, target)
-        t_sc, t_hand, t_res = best_times(
+        t_sc, t_hand, t_res, t_gen = best_times(
             [
                 lambda p=percepts, i=intentions: touch(scalar.cycle(p, i, record=False)),
                 lambda p=percepts, t=target: hand_written(p, t),
                 lambda p=percepts, i=intentions: hand_written_result(p, i),
+                lambda p=percepts, i=intentions: touch(scalar.backend.cycle(p, i, record=False)),
             ],
             budget,
         )
@@ -426,26 +428,43 @@ def main() -> None:
             ],
             budget / 2,
         )
-        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_sent, t_cent, t_sfr, t_res))
+        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_sent, t_cent, t_sfr, t_res, t_gen))
     print("one full cycle of robot2d (infer, utilities, controls, predictions); same numbers checked equal")
     head = ("objects", "scalar", "hand Py", "ratio", "columnar", "hand np", "ratio", "auto")
     print(" ".join(f"{h:>9}" for h in head) + "   (microseconds; columnar on a frame, the rest on entities)")
-    for n, ts, th, tc, tn, ta, _, _, _, _ in rows:
+    for n, ts, th, tc, tn, ta, _, _, _, _, _ in rows:
         print(
             f"{n:>9} {ts * 1e6:>9.1f} {th * 1e6:>9.1f} {ts / th:>9.2f} {tc * 1e6:>9.1f} {tn * 1e6:>9.1f} "
             f"{tc / tn:>9.2f} {ta * 1e6:>9.1f}"
         )
     print("where the columnar backend overtakes the scalar one (scalar time / columnar time; > 1: columnar)")
     print(f"{'objects':>9} {'entities':>9} {'frame':>9}   (controls and next percepts read, 'auto' too)")
-    for n, _, _, tc, _, _, tse, tce, tsf, _ in rows:
+    for n, _, _, tc, _, _, tse, tce, tsf, _, _ in rows:
         print(f"{n:>9} {tse / tce:>9.2f} {tsf / tc:>9.2f}")
     print(
         "the hand-written Python cycle that makes what the scalar result holds (its instances with their"
         " attributes, a result per intention, ...), timed beside the two above"
     )
     print(" ".join(f"{h:>9}" for h in ("objects", "hand res", "/hand Py", "scalar/")) + "   (microseconds)")
-    for n, ts, th, _, _, _, _, _, _, tr in rows:
+    for n, ts, th, _, _, _, _, _, _, tr, _ in rows:
         print(f"{n:>9} {tr * 1e6:>9.1f} {tr / th:>9.2f} {ts / tr:>9.2f}")
+    print(
+        f"the scalar backend's general cycle beside it: what a cycle costs on a scene of more than"
+        f" {pyscene.MAX_PERCEPTS} percepts, or before its scene function is written"
+    )
+    print(" ".join(f"{h:>9}" for h in ("objects", "general", "/hand Py", "scene fn")) + "   (microseconds)")
+    for n, _, th, _, _, _, _, _, _, _, tg in rows:
+        fast = "yes" if n + 1 <= pyscene.MAX_PERCEPTS else "no"
+        print(f"{n:>9} {tg * 1e6:>9.1f} {tg / th:>9.2f} {fast:>9}")
+    written = []
+    for n in (4, 16, 30):
+        percepts = scene(n)
+        intentions = [Intention("move-to", ("R1", "O0")), Intention("turn-to", ("R1", "O0"))]
+        codegen._COMPILED.clear()  # (a source written before is compiled once: time a first one)
+        t0 = time.perf_counter()
+        pyscene.scene_function(scalar.columnar, scalar.backend, percepts, intentions)
+        written.append(f"{n} objects {1e3 * (time.perf_counter() - t0):.1f} ms")
+    print("writing a scene function (grounding, source, token check, compile): " + ", ".join(written))
     print(
         f"chosen: COLUMNAR_FROM = {pug_cycle.COLUMNAR_FROM} (entities), "
         f"COLUMNAR_FRAME_FROM = {pug_cycle.COLUMNAR_FRAME_FROM} (a frame)"

@@ -5,9 +5,11 @@ this runs as many as asked, with a fresh random seed each time unless one is giv
 how many cases agreed and why the columnar backend left some to the scalar one.  With
 ``--rollouts N`` it also compares the planners' simulations on N more worlds: batched rollouts
 (columnar, generated step), and generated scalar rollouts, each against one plan after another on
-the interpreter (tests/compiler/test_differential.py::compare_rollouts).
+the interpreter (tests/compiler/test_differential.py::compare_rollouts); with ``--scenes N``, the
+functions written for scenes seen again against the scalar backend's general cycle
+(tests/compiler/test_scenes.py::compare_scenes).
 
-    python bench/differential.py [--worlds N] [--rollouts N] [--seed S]
+    python bench/differential.py [--worlds N] [--rollouts N] [--scenes N] [--seed S]
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from pug_agent.motives import Ledger  # noqa: E402
 from tests.compiler.compare import assert_same  # noqa: E402
 from tests.compiler.strategies import World, intentions, scene, worlds  # noqa: E402
 from tests.compiler.test_differential import compare_rollouts  # noqa: E402
+from tests.compiler.test_scenes import compare_scenes  # noqa: E402
 
 SCENES = 5
 
@@ -98,16 +101,31 @@ def run_rollouts(n: int, s: int) -> collections.Counter[str]:
     return counts
 
 
+def run_scenes(n: int, s: int) -> collections.Counter[str]:
+    counts: collections.Counter[str] = collections.Counter()
+
+    @at_length(n, s)
+    @given(world=worlds(), data=st.data(), threshold=st.sampled_from([0.5, 0.3, 0.8]))
+    def check(world: World, data: st.DataObject, threshold: float) -> None:
+        counts.update(compare_scenes(world, data, threshold))
+
+    check()
+    return counts
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", type=int, default=2000, help="random knowledge bases per backend (2000)")
     ap.add_argument("--rollouts", type=int, default=0, help="random knowledge bases for rollouts (0)")
+    ap.add_argument("--scenes", type=int, default=0, help="random knowledge bases for scene functions (0)")
     ap.add_argument("--seed", type=int, default=None, help="the random seed (a fresh one by default)")
     args = ap.parse_args(argv)
     s = args.seed if args.seed is not None else random.randrange(1 << 30)
-    parts = [(run, args.worlds, f"knowledge bases x {SCENES} scenes x 2 cycles")]
+    parts = [(run, args.worlds, f"knowledge bases x {SCENES} scenes x 2 cycles")] if args.worlds else []
     if args.rollouts:
         parts.append((run_rollouts, args.rollouts, "knowledge bases x 2 scenes of plans, rolled out"))
+    if args.scenes:
+        parts.append((run_scenes, args.scenes, "knowledge bases x 5 scenes, as scene functions"))
     for fn, n, what in parts:
         t0 = time.perf_counter()
         counts = fn(n, s)

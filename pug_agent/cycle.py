@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pug_agent.compiler import reference as ref
 from pug_agent.compiler.columnar import ColumnarBackend
 from pug_agent.compiler.ground import Unsupported
+from pug_agent.compiler.pyscene import SceneCycles
 from pug_agent.compiler.scalar import ScalarBackend
 from pug_agent.draws import CURRENT, Draws
 from pug_agent.frame import Frame
@@ -119,6 +120,7 @@ class Interpreter:
         self.backend = scalar_backend(kb)
         self.columnar = columnar_backend(kb)
         self.choice = backend
+        self.scenes = SceneCycles(self.backend, self.columnar)
         self.unsupported = ""  # why the last cycle asked of the columnar backend ran on the scalar one
         self.utilities = UtilitiesPhase(self)
         self.execution = ExecutionPhase(self)
@@ -165,6 +167,11 @@ class Interpreter:
     ) -> CycleResult:
         if has_composites(self.program, intentions):
             return self._composite_cycle(percepts, intentions, ledger, record, memory or NONE)
+        if not record and self.choice != "columnar":  # a scene seen again: its own function (pyscene)
+            paid = ledger.paid if ledger is not None else None
+            got = self.scenes.run(percepts, intentions, self.threshold, paid)
+            if got is not None:
+                return self.backend.result(got[0], self.threshold, ledger, got[1])
         large = self.choice == "columnar" or (
             self.choice == "auto"
             and len(percepts) >= (COLUMNAR_FRAME_FROM if isinstance(percepts, Frame) else COLUMNAR_FROM)

@@ -68,6 +68,29 @@ class BeliefState:
         self.wm = wm
         self.origin = origin
 
+    @classmethod
+    def stored(
+        cls,
+        percepts: Sequence[Entity],
+        threshold: float,
+        diagnostics: list[Diagnostic],
+        stores: Mapping[str, Mapping[EntityId, tuple[float, dict[str, AttrValue]]]],
+        wm: object,
+        origin: object,
+    ) -> BeliefState:
+        """A state a backend made in its own layout (as ``__init__`` with ``stores``, ``wm`` and
+        ``origin``), made the fast way: each cycle's result makes one."""
+        b = cls.__new__(cls)
+        b.percepts = percepts
+        b._memory = None
+        b._instances = None
+        b.threshold = threshold
+        b.diagnostics = diagnostics
+        b.stores = stores
+        b.wm = wm
+        b.origin = origin
+        return b
+
     @property
     def instances(self) -> dict[InstanceKey, Entity]:
         got = self._instances

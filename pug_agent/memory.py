@@ -197,6 +197,14 @@ class WorkingMemory:
         self.by_type = by_type
         self._index: dict[str, dict[EntityId, Entity]] = {}
 
+    @classmethod
+    def grouped(cls, by_type: dict[str, list[Entity]]) -> WorkingMemory:
+        """The working memory of entities already grouped by type (in their order)."""
+        w = cls.__new__(cls)
+        w.by_type = by_type
+        w._index = {}
+        return w
+
     def of_type(self, type: str) -> list[Entity]:
         return self.by_type.get(type, _EMPTY)
 

@@ -34,8 +34,8 @@ KEYWORDS = frozenset(
 PYTHON_NAMES = frozenset({"abs", "len", "float", "str", "tuple", "Exception", "KeyError", "isinstance"})
 # the attributes and methods generated code reads (entities, working memory, dicts, results)
 ATTRIBUTES = frozenset(
-    {"id", "attrs", "veracity", "of_type", "index", "get", "append", "applicable", "activation",
-     "controls", "__class__", "skill", "args", "memory", "integral", "rate",
+    {"type", "id", "attrs", "veracity", "of_type", "index", "get", "append", "applicable", "activation",
+     "controls", "__class__", "skill", "args", "memory", "integral", "rate", "items",
      # numpy, in the columnar backend's code
      "where", "minimum", "maximum", "logical_and", "logical_or", "logical_not", "abs", "sqrt", "exp",
      "log", "sign"}

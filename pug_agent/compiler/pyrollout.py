@@ -392,19 +392,20 @@ class _Roll:
         out |= {int(e[j]) for e, _ in mem.held} | {int(v[j]) for _, v in mem.held}
         return out
 
-    def _instance(self, pred: str, i: int, cands: list[tuple[GroupRun, int, int]], body: Block) -> None:
+    def _instance(self, pred: str, i: int, cands: list[tuple[GroupRun, int, int]], body: Block) -> bool:
         """An instance's veracity, existence and numeric attributes: its best match (ties to the
-        smaller attributes, name by name, then to the first)."""
+        smaller attributes, name by name, then to the first).  True: it always exists (one match,
+        with no condition)."""
         g = self.g
         inst = g.instances[pred]
         vcol, ecol, acols = g.inst_blocks[pred]
         v, ex = self.w(vcol + i), self.w(ecol + i)
         attrs = [self.w(acols[a] + i) for a in inst.numeric]
         rank = [attrs[inst.numeric.index(a)] for a in sorted(inst.numeric)]
-        body.add(f"{v} = 0.0")
-        body.add(f"{ex} = 0.0")
-        for a in attrs:
-            body.add(f"{a} = 0.0")
+        zeros = Lines()  # (none when one match always gives it)
+        body.lines.extend(zeros)
+        for name in (v, ex, *attrs):
+            zeros.add(f"{name} = 0.0")
         for run, mi, j in cands:
             inner, outs, ok = self.match(run, mi, j, body)
             val, got = outs[0], outs[1:]
@@ -421,6 +422,10 @@ class _Roll:
                 keep.add(f"{a} = {x}")
             if len(cands) > 1:
                 body.nest(_when(ok, f"{ex} == 0.0 or {better}"), keep)
+            elif not ok:
+                zeros.items.clear()
+                return True
+        return False
 
     def _sum(self, sums: dict[int, str], col: int, prefix: str, ok: str, v: str, body: Block) -> None:
         """Add ``v`` (where ``ok`` holds) into the sum of column ``col``, from 0.0 in order."""

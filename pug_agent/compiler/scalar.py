@@ -1196,6 +1196,11 @@ class ScalarBackend:
                 break
         p = check_percepts(percepts)
         out = self._cycle(p, intentions, threshold, record, memory or NONE)
+        return self.result(p, threshold, ledger, out)
+
+    def result(self, p: list[Entity], threshold: float, ledger: Ledger | None, out: Any) -> CycleResult:
+        """The result of a cycle on percepts ``p`` from what a generated cycle returned (this
+        backend's, or a scene's: :mod:`pug_agent.compiler.pyscene`)."""
         made = _Made(self, p, threshold, ledger, out)
         return CycleResult(
             made.state,
@@ -1259,16 +1264,7 @@ class _Made:
         if got is None:
             w, stores, d = self.out[0], self.out[1], self.out[2]
             b = self.backend
-            got = self._state = BeliefState(
-                list(self.percepts),
-                None,
-                None,
-                self.threshold,
-                d,
-                stores=stores,  # by predicate
-                wm=w,
-                origin=b,
-            )
+            got = self._state = BeliefState.stored(list(self.percepts), self.threshold, d, stores, w, b)
         return got
 
     def ledger(self) -> Ledger:
@@ -1278,6 +1274,9 @@ class _Made:
         return _entries(self.backend.program.motives, self.out[3], self._ledger_in(), self.state())()
 
     def totals(self, dt: float = 1.0) -> tuple[dict[InstanceKey, float], set[InstanceKey]]:
+        out = self.out
+        if dt == 1.0 and len(out) > 9:  # a scene's function summed them (pyscene)
+            return dict(out[9][0]), set(out[9][1])
         return ref.utility_totals(self.backend.program.motives, self.out[3], self._ledger_in(), dt)
 
 

@@ -44,8 +44,13 @@ Interpreters = tuple[Interpreter, Interpreter, Interpreter]
 
 
 def compile_levels(kb: KnowledgeBase, threshold: float) -> Interpreters:
-    """The three interpreters a cascade runs on: belief and state share the first."""
-    return (Interpreter(kb, threshold), Interpreter(kb, threshold), Interpreter(kb, threshold))
+    """The three interpreters a cascade runs on: belief and state share the first.  Each writes
+    the function of a scene it sees again on a worker thread (pug_agent.compiler.pyscene), so
+    that no level's step waits for it."""
+    out = (Interpreter(kb, threshold), Interpreter(kb, threshold), Interpreter(kb, threshold))
+    for interp in out:
+        interp.scenes.background = True
+    return out
 
 
 class Cascade:
