@@ -403,14 +403,20 @@ def main() -> None:
         frame = Frame.of(percepts)
         c = columns(percepts)
         check_numpy(columnar, frame, c, target)
-        t_sc, t_hand, t_res, t_gen = best_times(
+        t_sc, t_hand, t_res = best_times(
             [
                 lambda p=percepts, i=intentions: touch(scalar.cycle(p, i, record=False)),
                 lambda p=percepts, t=target: hand_written(p, t),
                 lambda p=percepts, i=intentions: hand_written_result(p, i),
-                lambda p=percepts, i=intentions: touch(scalar.backend.cycle(p, i, record=False)),
             ],
             budget,
+        )
+        t_gen, t_hand2 = best_times(  # (in a run of their own: each cycle's code evicts the other's)
+            [
+                lambda p=percepts, i=intentions: touch(scalar.backend.cycle(p, i, record=False)),
+                lambda p=percepts, t=target: hand_written(p, t),
+            ],
+            budget / 2,
         )
         t_col, t_np = best_times(
             [
@@ -428,7 +434,7 @@ def main() -> None:
             ],
             budget / 2,
         )
-        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_sent, t_cent, t_sfr, t_res, t_gen))
+        rows.append((n, t_sc, t_hand, t_col, t_np, t_auto, t_sent, t_cent, t_sfr, t_res, (t_gen, t_hand2)))
     print("one full cycle of robot2d (infer, utilities, controls, predictions); same numbers checked equal")
     head = ("objects", "scalar", "hand Py", "ratio", "columnar", "hand np", "ratio", "auto")
     print(" ".join(f"{h:>9}" for h in head) + "   (microseconds; columnar on a frame, the rest on entities)")
@@ -453,7 +459,7 @@ def main() -> None:
         f" {pyscene.MAX_PERCEPTS} percepts, or before its scene function is written"
     )
     print(" ".join(f"{h:>9}" for h in ("objects", "general", "/hand Py", "scene fn")) + "   (microseconds)")
-    for n, _, th, _, _, _, _, _, _, _, tg in rows:
+    for n, _, _, _, _, _, _, _, _, _, (tg, th) in rows:
         fast = "yes" if n + 1 <= pyscene.MAX_PERCEPTS else "no"
         print(f"{n:>9} {tg * 1e6:>9.1f} {tg / th:>9.2f} {fast:>9}")
     written = []

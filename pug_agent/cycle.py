@@ -168,10 +168,9 @@ class Interpreter:
         if has_composites(self.program, intentions):
             return self._composite_cycle(percepts, intentions, ledger, record, memory or NONE)
         if not record and self.choice != "columnar":  # a scene seen again: its own function (pyscene)
-            paid = ledger.paid if ledger is not None else None
-            got = self.scenes.run(percepts, intentions, self.threshold, paid)
+            got = self.scenes.run(percepts, intentions, self.threshold, ledger)
             if got is not None:
-                return self.backend.result(got[0], self.threshold, ledger, got[1])
+                return got
         large = self.choice == "columnar" or (
             self.choice == "auto"
             and len(percepts) >= (COLUMNAR_FRAME_FROM if isinstance(percepts, Frame) else COLUMNAR_FROM)

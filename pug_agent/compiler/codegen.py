@@ -35,7 +35,7 @@ PYTHON_NAMES = frozenset({"abs", "len", "float", "str", "tuple", "Exception", "K
 # the attributes and methods generated code reads (entities, working memory, dicts, results)
 ATTRIBUTES = frozenset(
     {"type", "id", "attrs", "veracity", "of_type", "index", "get", "append", "applicable", "activation",
-     "controls", "__class__", "skill", "args", "memory", "integral", "rate", "items",
+     "controls", "__class__", "skill", "args", "memory", "integral", "rate", "pop",
      # numpy, in the columnar backend's code
      "where", "minimum", "maximum", "logical_and", "logical_or", "logical_not", "abs", "sqrt", "exp",
      "log", "sign"}

@@ -24,6 +24,7 @@ tests/compiler/test_scenes.py checks it against the general way on generated kno
 from __future__ import annotations
 
 import logging
+import re
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -40,7 +41,10 @@ from pug_agent.compiler.ground import STATIC, Unsupported, decode
 from pug_agent.compiler.pycode import Block, Steady
 from pug_agent.compiler.pyrollout import ERRORS, _col, _Roll, fits
 from pug_agent.frame import Frame
+from pug_agent.hierarchy import has_composites
 from pug_agent.memory import Entity, PerceptList, WorkingMemory, check_percepts
+from pug_agent.motives import Ledger
+from pug_agent.results import CycleResult
 from pug_agent.skills import Intention, IntentionResult
 
 if TYPE_CHECKING:
@@ -197,22 +201,33 @@ class _Scene(_Roll):
                 first.add(f"{act} = {mm}")
                 inner.nest(f"if not {ap} or {mm} > {act}:", first)
                 inner.add(f"{ap} = True")
+                produced: dict[str, list[tuple[str, str]]] = {}  # entity key -> (attribute, value)
                 k = 0
                 for o in rule.outputs:
                     key = ns.const((o.type, self._one_id(o.id, mem, j)))
+                    for name, _ in o.attrs:
+                        col = lands.get((s, k, j))
+                        if col is None:
+                            raise Unsupported(f"a control of {o.type} for an entity not perceived")
+                        produced.setdefault(key, []).append((ns.const(name), outs[k]))
+                        inner.add(f"{sums[col]} += {outs[k]}")
+                        k += 1
+                once = len(by_intention[n]) == 1 and all(
+                    len({a for a, _ in values}) == len(values) for values in produced.values()
+                )
+                if once:  # the intention's one match: its controls at once
+                    items = (f"{key}: {{{', '.join(f'{a}: 0.0 + {x}' for a, x in values)}}}"
+                             for key, values in produced.items())  # fmt: skip
+                    inner.add(f"{rc} = {{{', '.join(items)}}}")
+                    continue
+                for key, values in produced.items():  # added to what other matches gave
                     d = self.fresh("d")
                     inner.add(f"{d} = {rc}.get({key})")
                     make = Block()
                     make.add(f"{d} = {rc}[{key}] = {{}}")
                     inner.nest(f"if {d} is None:", make)
-                    for name, _ in o.attrs:
-                        col = lands.get((s, k, j))
-                        if col is None:
-                            raise Unsupported(f"a control of {o.type} for an entity not perceived")
-                        a = ns.const(name)
-                        inner.add(f"{d}[{a}] = {d}.get({a}, 0.0) + {outs[k]}")
-                        inner.add(f"{sums[col]} += {outs[k]}")
-                        k += 1
+                    for a, x in values:
+                        inner.add(f"{d}[{a}] = {d}.get({a}, 0.0) + {x}")
             results.append(f"_IR({ns.const(it)}, {ap}, {act}, {rc})")
         limited: dict[int, tuple[float, float]] = {}
         if g.ctl_limited is not None:
@@ -391,17 +406,22 @@ class _Scene(_Roll):
                 by_entity.setdefault((t, src.ids[row]), []).append(f"{ns.const(a)}: {self.w(col)}")
         controls = [f"{ns.const(k)}: {{{', '.join(v)}}}" for k, v in by_entity.items()]
         tail.add("C = {" + ", ".join(controls) + "}")
-        tail.add("T = {}")
+        changes: list[tuple[str, str, str]] = []
+        later = Lines()
         for key, attrs_cols in self.changed.items():
             sums = [(ns.const(a), *self.deltas[c]) for a, c in attrs_cols.items()]
             if all(f is None for _, _, f in sums):
-                tail.add(f"T[{ns.const(key)}] = {{" + ", ".join(f"{a}: {d}" for a, d, _ in sums) + "}")
+                changes.append(
+                    ("True", ns.const(key), "{" + ", ".join(f"{a}: {d}" for a, d, _ in sums) + "}")
+                )
                 continue
             x = self.fresh("y")
-            tail.add(f"{x} = {{}}")
+            later.add(f"{x} = {{}}")
             for a, d, f in sums:
-                tail.add(f"{x}[{a}] = {d}" if f is None else f"if {f}: {x}[{a}] = {d}")
-            tail.add(f"if {x}: T[{ns.const(key)}] = {x}")
+                later.add(f"{x}[{a}] = {d}" if f is None else f"if {f}: {x}[{a}] = {d}")
+            later.add(f"if {x}: T[{ns.const(key)}] = {x}")
+        _store(tail, "T", changes)
+        tail.extend(later)
         tail.add("RS = [" + ", ".join(results) + "]")
         tail.add("ST = {" + ", ".join(stores) + "}")
         tail.add("return W, ST, [], [" + "".join(f"{b}, " for b in bests) + "], RS, C, None, T, N, (U, PE)")
@@ -440,8 +460,10 @@ class _Scene(_Roll):
                         tail.extend(held.lines)
                         continue
                 tail.extend(held.lines, 1)
-        if any(n > 1 for n in contributions.values()):  # a sum of several may be 0
-            tail.add("U = {k: v for k, v in U.items() if v != 0.0}")
+        for key, n in contributions.items():  # a sum of several may be 0: then it is left out
+            if n > 1:
+                k = ns.const(key)
+                tail.add(f"if U.get({k}) == 0.0: U.pop({k})")
 
     def _head_attrs(self, head: list[str], inst: Any, i: int, numeric: list[str], *, motive: bool) -> str:
         """An instance's head attributes as the scalar stores hold them: a dict in head order
@@ -461,9 +483,6 @@ class _Scene(_Roll):
 
     def _function(self, body: Block, tail: Lines, steady: Steady) -> str:
         g, ns = self.g, self.ns
-        out = Lines()
-        fast = ", ".join(f"{h}={h}" for h in sorted(n for n in ns.values if n.startswith("_")))
-        out.add(f"def scn(P, I, thr, PD, {fast}):")
         b = Lines()
         n_p, n_i = len(self.percepts), len(g.intentions)
         b.add(f"if len(P) != {n_p} or len(I) != {n_i}:")
@@ -472,7 +491,11 @@ class _Scene(_Roll):
             b.add(", ".join(f"e{n}" for n in range(n_p)) + ", = P")
         if n_i:
             b.add(", ".join(f"i{n}" for n in range(n_i)) + ", = I")
-            b.add("if " + " or ".join(f"i{n} != {ns.const(it)}" for n, it in enumerate(g.intentions)) + ":")
+            known = (
+                f"(i{n} is not {ns.const(it)} and i{n} != {ns.const(it)})"
+                for n, it in enumerate(g.intentions)
+            )
+            b.add("if " + " or ".join(known) + ":")
             b.add("return None", 1)
         # which column each percept's number is in, and each percept's veracity
         where: dict[tuple[int, str], int] = {}
@@ -528,8 +551,10 @@ class _Scene(_Roll):
         b.extend(steady.before.lines)
         b.extend(body.lines)
         b.extend(tail)
-        out.extend(b, 1)
-        return out.text()
+        text = b.text(1)
+        used = set(re.findall(r"\b_[A-Za-z]+[0-9]*\b", text))  # the helpers it calls, as locals
+        fast = "".join(f", {h}={h}" for h in sorted(n for n in ns.values if n.startswith("_") and n in used))
+        return f"def scn(P, I, thr, PD{fast}):\n" + text
 
 
 def _same_numbers(run: GroupRun, mi: int, inst: Any) -> None:
@@ -607,13 +632,17 @@ class SceneCycles:
         self._pool: ThreadPoolExecutor | None = None
 
     def run(
-        self, percepts: Sequence[Entity], intentions: Sequence[Intention], threshold: float, paid: object
-    ) -> Any:
-        """What the scalar backend's generated cycle returns for this cycle, from a scene function,
-        with the percepts it ran on; None: the cycle goes the general way.  ``paid``: the
-        achievements the cycle's ledger has paid."""
+        self,
+        percepts: Sequence[Entity],
+        intentions: Sequence[Intention],
+        threshold: float,
+        ledger: Ledger | None,
+    ) -> CycleResult | None:
+        """This cycle's result from a scene function (as the scalar backend's); None: the cycle
+        goes the general way."""
         if percepts.__class__ is Frame:
             return None
+        paid = ledger.paid if ledger is not None else None
         fn = self.last
         if fn is not None:
             try:
@@ -623,8 +652,11 @@ class SceneCycles:
                 return None
             if out is not None:
                 self.fast += 1
-                return percepts if percepts.__class__ is list else list(percepts), out
+                p = percepts if percepts.__class__ is list else list(percepts)
+                return self.scalar.result(p, threshold, ledger, out)
         if not self.enabled or len(percepts) > MAX_PERCEPTS:
+            return None
+        if has_composites(self.scalar.program, intentions):  # (their parts are what cycles run)
             return None
         p = check_percepts(percepts)
         key = shape(p, intentions)
@@ -662,7 +694,7 @@ class SceneCycles:
             return None
         self.fast += 1
         self.last = made[1]
-        return p, out
+        return self.scalar.result(p, threshold, ledger, out)
 
     def wait(self) -> None:
         """Wait until the scene functions being written on the worker thread are written."""
