@@ -388,7 +388,10 @@ def main() -> None:
     t2 = time.perf_counter()
     columnar = Interpreter(kb, backend="columnar")
     auto = Interpreter(kb)
+    for interp in (scalar, auto):  # a scene's function written once it is seen again (checked below)
+        interp.scenes.after = 1
     print(f"load {1e3 * (t1 - t0):.1f} ms, compile {1e3 * (t2 - t1):.1f} ms (the scalar backend's code)")
+    print("the scalar backend writes a scene's function once the scene is seen again (scenes.after = 1)")
     rows = []
     edge = edge_scene()
     check_same(scalar, edge, "O0")
@@ -400,6 +403,7 @@ def main() -> None:
         intentions = [Intention("move-to", ("R1", target)), Intention("turn-to", ("R1", target))]
         check_same(scalar, percepts, target)
         check_result(scalar, percepts, intentions)
+        check_result(scalar, percepts, intentions)  # (the scene seen again: its function's result)
         frame = Frame.of(percepts)
         c = columns(percepts)
         check_numpy(columnar, frame, c, target)
@@ -491,6 +495,7 @@ def fixed_and_marginal(scalar: Interpreter, budget: float) -> None:
     # intentions, what the hand-written function returns read: checking the percepts, the working
     # memory, the control totals, the next percepts, the result and its belief state
     bare = Interpreter(loads("(controls (robot ^move-rate ^turn-rate))"), backend="scalar")
+    bare.scenes.after = scalar.scenes.after
     four = scene(4)
     fns.append(lambda: touch(bare.cycle(four, [], record=False)))
     fns.append(lambda: hand_written(four, "O0"))

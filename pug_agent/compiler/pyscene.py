@@ -3,7 +3,7 @@ seen again.
 
 A live agent, a planner's candidates and a simulation run cycle after cycle on percepts of the
 same entities, with the same ids and names, where only numbers change.  Once such a scene has
-been seen twice (:class:`SceneCycles`), its grounding (:mod:`~pug_agent.compiler.colgrounding`:
+been seen often enough (:class:`SceneCycles`), its grounding (:mod:`~pug_agent.compiler.colgrounding`:
 every match of every rule, the names and ids resolved) is written as one Python function, as a
 rollout is (:mod:`~pug_agent.compiler.pyrollout`): every match a straight block over locals,
 every instance, utility, control and change a local, the stores, results and next percepts
@@ -54,11 +54,17 @@ if TYPE_CHECKING:
 SceneFn = Callable[..., Any]
 log = logging.getLogger("pug.compiler")
 MAX_PERCEPTS = 32  # scenes beyond it always go the general way (their shape is not even looked at)
-SEEN_BEFORE = 1  # a scene is written once it has been seen this many times before
 _KEPT = 8  # scene functions kept (the oldest forgotten first)
-# Writing a scene function costs milliseconds (bench/cycle.py's scene of 4 objects: 5-15 ms) and
-# saves some 10 us a cycle: it pays for itself after hundreds of cycles.  Past the first few
-# written, another is written only while those have run that many cycles on average.
+# Writing a scene function costs about as much as a thousand general cycles of its scene, whatever
+# its size (bench/cycle.py: 15-20 ms for 4 objects, a general cycle 20-35 us; 80-105 ms for 30,
+# 100 us): it pays for itself after some thousand cycles more.  A cycle that writes it waits that
+# long, so it is written once the scene has been seen that many times (then no run of cycles costs
+# more than twice what it would cost with the better choice made from the start); one written on
+# a worker thread keeps no cycle waiting, so it is written once the scene is seen again.
+WRITE_AFTER = 1000  # a scene is written once it has been seen this many times before
+WRITE_AFTER_IN_BACKGROUND = 1
+# Past the first few written, another is written only while those have run, on average, the
+# cycles that pay for one (scenes that change all the time are not written).
 WRITTEN_FREELY = 16
 PAYS_AFTER = 1000
 
@@ -610,14 +616,16 @@ class SceneCycles:
     """The scalar backend's fast path: each scene seen again written as one function
     (:func:`scene_function`), the last one that ran tried first.
 
-    ``background``: a scene function is written on a worker thread of its own, and the cycles go
-    the general way until it is ready (the live levels: no cycle waits the milliseconds it takes);
-    else by the cycle that sees the scene again."""
+    ``background``: a scene function is written on a worker thread of its own, once the scene is
+    seen again, and the cycles go the general way until it is ready (the live levels: no cycle
+    waits the milliseconds it takes); else by the cycle that has seen the scene ``after`` times
+    before (:data:`WRITE_AFTER`)."""
 
     def __init__(self, scalar: ScalarBackend, columnar: ColumnarBackend, *, background: bool = False) -> None:
         self.scalar = scalar
         self.columnar = columnar
         self.background = background
+        self.after = WRITE_AFTER_IN_BACKGROUND if background else WRITE_AFTER  # times seen before written
         program = scalar.program
         self.enabled = not program.stochastic and not columnar.unsupported
         self.last: SceneFn | None = None
@@ -666,7 +674,7 @@ class SceneCycles:
                 if key in self.why or not self._worth_writing():
                     return None  # a scene it does not write, or one being written
                 n = self.seen.get(key, 0)
-                if n < SEEN_BEFORE:
+                if n < self.after:
                     if len(self.seen) >= 64:
                         self.seen.clear()
                     self.seen[key] = n + 1

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 
+from pug_agent.compiler import pyscene
 from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import EntityId
@@ -50,6 +51,7 @@ def compile_levels(kb: KnowledgeBase, threshold: float) -> Interpreters:
     out = (Interpreter(kb, threshold), Interpreter(kb, threshold), Interpreter(kb, threshold))
     for interp in out:
         interp.scenes.background = True
+        interp.scenes.after = pyscene.WRITE_AFTER_IN_BACKGROUND
     return out
 
 

@@ -22,6 +22,7 @@ from pug_agent.errors import PugError
 from pug_agent.knowledge import load, loads
 from pug_agent.memory import Entity, check_percepts
 from pug_agent.motives import Ledger
+from pug_agent.runtime.cascade import compile_levels
 from pug_agent.skills import Intention
 
 from .compare import assert_same
@@ -149,6 +150,7 @@ def _robot_scene(distance: float, objects: int = 3) -> list[Entity]:
 def test_the_interpreter_writes_a_scene_seen_again_and_runs_it_while_it_lasts() -> None:
     kb = load(ROBOT)
     it = Interpreter(kb, backend="scalar")
+    it.scenes.after = 1  # written once seen again
     general = ScalarBackend(kb.program())
     plan = [Intention("move-to", ("R1", "O0")), Intention("turn-to", ("R1", "O0"))]
     percepts = _robot_scene(4.0)
@@ -186,6 +188,7 @@ def test_a_scene_function_that_raises_leaves_the_cycle_to_the_general_way() -> N
         """
     )
     it = Interpreter(kb, backend="scalar")
+    it.scenes.after = 1
     general = ScalarBackend(kb.program())
     ok = [Entity("robot", "R1", {}), Entity("object", "O1", {"distance": 5.0})]
     for _ in range(2):
@@ -205,6 +208,7 @@ def test_a_scene_function_that_raises_leaves_the_cycle_to_the_general_way() -> N
 def test_a_scene_function_sums_utilities_with_the_achievements_already_paid() -> None:
     kb = load(ROBOT)
     it = Interpreter(kb, backend="scalar")
+    it.scenes.after = 1
     general = ScalarBackend(kb.program())
     plan = [Intention("move-to", ("R1", "O0"))]
     near = _robot_scene(0.1)  # the robot at its target: the achievement pays
@@ -221,7 +225,7 @@ def test_a_scene_function_sums_utilities_with_the_achievements_already_paid() ->
 def test_a_scene_function_written_in_the_background_runs_once_ready() -> None:
     kb = load(ROBOT)
     it = Interpreter(kb, backend="scalar")
-    it.scenes.background = True
+    it.scenes.background, it.scenes.after = True, pyscene.WRITE_AFTER_IN_BACKGROUND
     general = ScalarBackend(kb.program())
     plan = [Intention("move-to", ("R1", "O0"))]
     percepts = _robot_scene(4.0)
@@ -237,12 +241,30 @@ def test_a_scene_function_written_in_the_background_runs_once_ready() -> None:
 def test_scenes_that_change_all_the_time_stop_being_written() -> None:
     kb = load(ROBOT)
     it = Interpreter(kb, backend="scalar")
+    it.scenes.after = 1
     for n in range(40):  # each scene twice (written), then never again
         percepts = _robot_scene(4.0)
         percepts[1] = Entity("object", f"O{n + 10}", percepts[1].attrs)
         for _ in range(2):
             it.cycle(percepts, [Intention("move-to", ("R1", f"O{n + 10}"))], record=False)
     assert it.scenes.written == pyscene.WRITTEN_FREELY  # then they had not paid for themselves
+
+
+def test_a_cycle_writes_a_scene_function_once_the_scene_has_been_seen_a_thousand_times() -> None:
+    kb = load(ROBOT)
+    it = Interpreter(kb, backend="scalar")
+    plan = [Intention("move-to", ("R1", "O0"))]
+    percepts = _robot_scene(4.0)
+    for _ in range(pyscene.WRITE_AFTER):  # as long as writing it would take: the general way
+        it.cycle(percepts, plan, record=False)
+    assert it.scenes.written == 0
+    it.cycle(percepts, plan, record=False)
+    assert it.scenes.written == 1 and it.scenes.fast == 1
+
+
+def test_the_live_levels_write_scene_functions_in_the_background() -> None:
+    for interp in compile_levels(load(ROBOT), 0.5):
+        assert interp.scenes.background and interp.scenes.after == pyscene.WRITE_AFTER_IN_BACKGROUND
 
 
 def test_knowledge_that_draws_always_goes_the_general_way() -> None:
@@ -255,6 +277,7 @@ def test_knowledge_that_draws_always_goes_the_general_way() -> None:
     )
     it = Interpreter(kb, backend="scalar")
     percepts = [Entity("object", "O1", {"distance": 5.0})]
+    it.scenes.after = 1
     for _ in range(3):
         it.cycle(percepts, (), record=False)
     assert it.scenes.fast == 0 and not it.scenes.enabled
