@@ -393,35 +393,51 @@ class _Roll:
         return out
 
     def _instance(self, pred: str, i: int, cands: list[tuple[GroupRun, int, int]], body: Block) -> bool:
-        """An instance's veracity, existence and numeric attributes: its best match (ties to the
-        smaller attributes, name by name, then to the first).  True: it always exists (one match,
-        with no condition)."""
+        """An instance's veracity, existence (1.0 or 0.0) and numeric attributes, in its columns:
+        its best match.  True: it always exists (one match, with no condition)."""
         g = self.g
         inst = g.instances[pred]
         vcol, ecol, acols = g.inst_blocks[pred]
-        v, ex = self.w(vcol + i), self.w(ecol + i)
         attrs = [self.w(acols[a] + i) for a in inst.numeric]
-        rank = [attrs[inst.numeric.index(a)] for a in sorted(inst.numeric)]
+        return self.best(inst.numeric, cands, self.w(vcol + i), self.w(ecol + i), attrs, body, ("1.0", "0.0"))
+
+    def best(
+        self,
+        numeric: list[str],
+        cands: list[tuple[GroupRun, int, int]],
+        v: str,
+        ex: str,
+        attrs: list[str],
+        body: Block,
+        truth: tuple[str, str],
+    ) -> bool:
+        """The best of the matches ``cands`` into locals: its value ``v``, ``ex`` set to
+        ``truth[0]`` (else ``truth[1]``), its numeric head attributes ``attrs`` (ties go to the
+        smaller attributes, name by name, then to the first).  True: one match, with no
+        condition, so that it always exists (``v``, ``ex`` and ``attrs`` then set by it alone)."""
+        rank = [attrs[numeric.index(a)] for a in sorted(numeric)]
         zeros = Lines()  # (none when one match always gives it)
         body.lines.extend(zeros)
-        for name in (v, ex, *attrs):
-            zeros.add(f"{name} = 0.0")
+        zeros.add(f"{v} = 0.0")
+        zeros.add(f"{ex} = {truth[1]}")
+        for a in attrs:
+            zeros.add(f"{a} = 0.0")
         for run, mi, j in cands:
             inner, outs, ok = self.match(run, mi, j, body)
             val, got = outs[0], outs[1:]
             better = f"{val} > {v}"
             if rank and len(cands) > 1:
-                mine = [got[inst.numeric.index(a)] for a in sorted(inst.numeric)]
+                mine = [got[numeric.index(a)] for a in sorted(numeric)]
                 lhs = "(" + ", ".join(mine) + ",)"
                 rhs = "(" + ", ".join(rank) + ",)"
                 better = f"{val} > {v} or ({val} == {v} and {lhs} < {rhs})"
             keep = inner if len(cands) == 1 else body.child()
             keep.add(f"{v} = {val}")
-            keep.add(f"{ex} = 1.0")
+            keep.add(f"{ex} = {truth[0]}")
             for a, x in zip(attrs, got, strict=True):
                 keep.add(f"{a} = {x}")
             if len(cands) > 1:
-                body.nest(_when(ok, f"{ex} == 0.0 or {better}"), keep)
+                body.nest(_when(ok, f"not {ex} or {better}"), keep)
             elif not ok:
                 zeros.items.clear()
                 return True

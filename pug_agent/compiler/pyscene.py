@@ -134,35 +134,12 @@ class _Scene(_Roll):
     def _best(
         self, inst: Any, cands: list[tuple[GroupRun, int, int]], body: Block
     ) -> tuple[str, str, list[str]]:
-        """A motive instance's best match, as :meth:`_instance` finds a concept's, in locals:
-        (utility, exists, numeric head attributes); exists is "True" when it always does."""
+        """A motive instance's best match, as a concept's (:meth:`best`), in locals: (utility,
+        exists, numeric head attributes); exists is "True" when it always does."""
         v, ex = self.fresh("u"), self.fresh("x")
         attrs = [self.fresh("z") for _ in inst.numeric]
-        rank = [attrs[inst.numeric.index(a)] for a in sorted(inst.numeric)]
-        zeros = Lines()  # (none when one match always gives it)
-        body.lines.extend(zeros)
-        zeros.add(f"{v} = 0.0")
-        zeros.add(f"{ex} = False")
-        for a in attrs:
-            zeros.add(f"{a} = 0.0")
-        for run, mi, j in cands:
-            inner, outs, ok = self.match(run, mi, j, body)
-            val, got = outs[0], outs[1:]
-            better = f"{val} > {v}"
-            if rank and len(cands) > 1:
-                mine = [got[inst.numeric.index(a)] for a in sorted(inst.numeric)]
-                better = f"{val} > {v} or ({val} == {v} and ({', '.join(mine)},) < ({', '.join(rank)},))"
-            keep = inner if len(cands) == 1 else body.child()
-            keep.add(f"{v} = {val}")
-            keep.add(f"{ex} = True")
-            for a, x in zip(attrs, got, strict=True):
-                keep.add(f"{a} = {x}")
-            if len(cands) > 1:
-                body.nest(f"if {ok} and (not {ex} or {better}):" if ok else f"if not {ex} or {better}:", keep)
-            elif not ok:
-                zeros.items.clear()
-                return v, "True", attrs
-        return v, ex, attrs
+        always = self.best(inst.numeric, cands, v, ex, attrs, body, ("True", "False"))
+        return v, "True" if always else ex, attrs
 
     def _checks(self, body: Block, *, processes: bool) -> None:
         for rule_runs in self.g.checks.values():
