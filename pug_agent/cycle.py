@@ -121,6 +121,8 @@ class Interpreter:
         self.columnar = columnar_backend(kb)
         self.choice = backend
         self.scenes = SceneCycles(self.backend, self.columnar)
+        # a cycle tries its scene's function first (knowledge with composite skills: their parts')
+        self._scenes_first = backend != "columnar" and not self.program.composites
         self.unsupported = ""  # why the last cycle asked of the columnar backend ran on the scalar one
         self.utilities = UtilitiesPhase(self)
         self.execution = ExecutionPhase(self)
@@ -149,6 +151,10 @@ class Interpreter:
         previous result's :attr:`CycleResult.memory`; None: every intention starts afresh).
         ``draws``: the cycle's random draws, for knowledge that draws (:mod:`pug_agent.draws`;
         None: every draw nominal)."""
+        if not record and self._scenes_first:  # a scene seen before: its own function (pyscene)
+            got = self.scenes.run(percepts, intentions, self.threshold, ledger)
+            if got is not None:
+                return got
         if draws is None or not self.program.stochastic:
             return self._cycle(percepts, intentions, ledger, record, memory)
         token = CURRENT.set(draws)
@@ -167,7 +173,7 @@ class Interpreter:
     ) -> CycleResult:
         if has_composites(self.program, intentions):
             return self._composite_cycle(percepts, intentions, ledger, record, memory or NONE)
-        if not record and self.choice != "columnar":  # a scene seen again: its own function (pyscene)
+        if not record and self.choice != "columnar" and self.program.composites:  # (their parts')
             got = self.scenes.run(percepts, intentions, self.threshold, ledger)
             if got is not None:
                 return got

@@ -49,6 +49,7 @@ ERRORS = (Fail, ArithmeticError, ValueError, TypeError, KeyError, IndexError, Re
 
 
 ALWAYS = None  # a column every plan's step reads
+_LOCAL = re.compile(r"[a-z][0-9]+")  # a local of generated code (a column's, a temporary, a slot's)
 _WRITES = re.compile(r"(?:^|: ) *(w[0-9]+) *[-+*/]?= ")  # a statement assigning a column's local
 
 
@@ -141,6 +142,9 @@ class _Roll:
             for s in steps:
                 if isinstance(s, ir.Bind):
                     x = self.code.value(s.expr, inner)
+                    if _LOCAL.fullmatch(x):  # a local the match does not write: the slot is it
+                        self.names[s.slot] = x
+                        continue
                     name = self.fresh("s")
                     self.names[s.slot] = name
                     inner.add(f"{name} = {x}")
@@ -158,6 +162,8 @@ class _Roll:
             v = self.fresh("v")
             if what == "value" and rule.kind is ir.Kind.CONCEPT:
                 inner.add(f"{v} = 0.0 if {x} < 0.0 else (1.0 if {x} > 1.0 else {x})")
+            elif _LOCAL.fullmatch(x):  # (read at once, before any column is written)
+                v = x
             else:
                 inner.add(f"{v} = {x}")
             outs.append(v)

@@ -1275,8 +1275,8 @@ class _Made:
 
     def totals(self, dt: float = 1.0) -> tuple[dict[InstanceKey, float], set[InstanceKey]]:
         out = self.out
-        if dt == 1.0 and len(out) > 9:  # a scene's function summed them (pyscene)
-            return dict(out[9][0]), set(out[9][1])
+        if dt == 1.0 and len(out) > 9:  # a scene's function summed them (pyscene); read only
+            return out[9][0], set(out[9][1])
         return ref.utility_totals(self.backend.program.motives, self.out[3], self._ledger_in(), dt)
 
 
