@@ -26,7 +26,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 
-from pug_agent.compiler import pyscene
 from pug_agent.cycle import Interpreter
 from pug_agent.knowledge import KnowledgeBase
 from pug_agent.memory import EntityId
@@ -45,13 +44,14 @@ Interpreters = tuple[Interpreter, Interpreter, Interpreter]
 
 
 def compile_levels(kb: KnowledgeBase, threshold: float) -> Interpreters:
-    """The three interpreters a cascade runs on: belief and state share the first.  Each writes
-    the function of a scene it sees again on a worker thread (pug_agent.compiler.pyscene), so
-    that no level's step waits for it."""
+    """The three interpreters a cascade runs on: belief and state share the first.  They write
+    no scene functions (pug_agent.compiler.pyscene): a level runs a few cycles a period, and its
+    time goes to planning, which runs generated rollouts; writing one takes milliseconds of the
+    process (a worker thread holds the interpreter's lock as it compiles) that a level's step or a
+    plan under way cannot spare, for microseconds a cycle the levels would not notice."""
     out = (Interpreter(kb, threshold), Interpreter(kb, threshold), Interpreter(kb, threshold))
     for interp in out:
-        interp.scenes.background = True
-        interp.scenes.after = pyscene.WRITE_AFTER_IN_BACKGROUND
+        interp.scenes.enabled = False
     return out
 
 

@@ -262,9 +262,13 @@ def test_a_cycle_writes_a_scene_function_once_the_scene_has_been_seen_a_thousand
     assert it.scenes.written == 1 and it.scenes.fast == 1
 
 
-def test_the_live_levels_write_scene_functions_in_the_background() -> None:
+def test_the_live_levels_write_no_scene_functions() -> None:
     for interp in compile_levels(load(ROBOT), 0.5):
-        assert interp.scenes.background and interp.scenes.after == pyscene.WRITE_AFTER_IN_BACKGROUND
+        for _ in range(3):
+            interp.cycle(_robot_scene(4.0), [Intention("move-to", ("R1", "O0"))], record=False)
+        interp.scenes.after = 1
+        interp.cycle(_robot_scene(4.0), [Intention("move-to", ("R1", "O0"))], record=False)
+        assert interp.scenes.written == 0 and interp.scenes.fast == 0
 
 
 def test_knowledge_that_draws_always_goes_the_general_way() -> None:
