@@ -615,6 +615,7 @@ class SceneCycles:
         self.failed = 0  # scene functions that could not be written (a bug of pug: logged)
         self._lock = threading.Lock()
         self._pool: ThreadPoolExecutor | None = None
+        self._remembering = {name for name, rule in program.skills.items() if rule.remembers}
 
     def run(
         self,
@@ -643,6 +644,8 @@ class SceneCycles:
             return None
         if has_composites(self.scalar.program, intentions):  # (their parts are what cycles run)
             return None
+        if self._remembering and any(it.skill in self._remembering for it in intentions):
+            return None  # PID skills' intentions: never written, so not worth a key each cycle
         p = check_percepts(percepts)
         key = shape(p, intentions)
         with self._lock:  # (levels on threads of their own may share an interpreter)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import collections
 import random
+from pathlib import Path
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -19,7 +20,7 @@ from pug_agent.compiler.pyscene import scene_function, shape
 from pug_agent.compiler.scalar import ScalarBackend
 from pug_agent.cycle import Interpreter
 from pug_agent.errors import PugError
-from pug_agent.knowledge import load, loads
+from pug_agent.knowledge import load, loads, read_percepts
 from pug_agent.memory import Entity, check_percepts
 from pug_agent.motives import Ledger
 from pug_agent.runtime.cascade import compile_levels
@@ -108,7 +109,7 @@ def compare_scenes(world: World, data: st.DataObject, threshold: float) -> colle
 
 
 @settings(
-    max_examples=1100,
+    max_examples=1300,
     deadline=None,
     derandomize=True,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
@@ -269,6 +270,28 @@ def test_the_live_levels_write_no_scene_functions() -> None:
         interp.scenes.after = 1
         interp.cycle(_robot_scene(4.0), [Intention("move-to", ("R1", "O0"))], record=False)
         assert interp.scenes.written == 0 and interp.scenes.fast == 0
+
+
+def test_the_intentions_of_pid_skills_always_go_the_general_way_without_a_key_each_cycle() -> None:
+    kb = load(["knowledge/heating/heating.lisp"])
+    percepts = read_percepts(Path("knowledge/heating/scenes/cold-room.percepts.lisp"))
+    heater = next(e for e in percepts if e.type == "heater")
+    general = ScalarBackend(kb.program())
+    for skill in ("heat", "heat-pi"):
+        it = Interpreter(kb, backend="scalar")
+        it.scenes.after = 1
+        plan = [Intention(skill, (str(heater.id), str(heater.attrs["room"])))]
+        want = general.cycle(percepts, plan, record=False)
+        r = it.cycle(percepts, plan, record=False)
+        assert_same(want, r)
+        for _ in range(2):
+            want = general.cycle(want.next_percepts, plan, record=False, memory=want.memory)
+            r = it.cycle(r.next_percepts, plan, record=False, memory=r.memory)
+            assert_same(want, r)
+        if skill == "heat":  # a plain skill: written once seen again
+            assert it.scenes.fast == 2
+        else:  # a PID skill: never looked up
+            assert it.scenes.fast == 0 and not it.scenes.seen and not it.scenes.why
 
 
 def test_knowledge_that_draws_always_goes_the_general_way() -> None:
