@@ -27,7 +27,6 @@ import logging
 import re
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -59,10 +58,14 @@ _KEPT = 8  # scene functions kept (the oldest forgotten first)
 # its size (bench/cycle.py: 15-20 ms for 4 objects, a general cycle 20-35 us; 80-105 ms for 30,
 # 100 us): it pays for itself after some thousand cycles more.  A cycle that writes it waits that
 # long, so it is written once the scene has been seen that many times (then no run of cycles costs
-# more than twice what it would cost with the better choice made from the start); one written on
-# a worker thread keeps no cycle waiting, so it is written once the scene is seen again.
+# more than twice what it would cost with the better choice made from the start).
 WRITE_AFTER = 1000  # a scene is written once it has been seen this many times before
-WRITE_AFTER_IN_BACKGROUND = 1
+# Looking a scene up costs its cycle the percepts' check and the shape it is looked up by (3-7 us
+# at 4 objects, a general cycle 20-35 us): a scene not written yet is looked at on one cycle in
+# LOOK_EVERY (fewer when it is written after fewer sightings), each look counted as that many
+# sightings, and a scene it does not write on one cycle in LOOK_EVERY; the others go the general
+# way unlooked.
+LOOK_EVERY = 32
 # Past the first few written, another is written only while those have run, on average, the
 # cycles that pay for one (scenes that change all the time are not written).
 WRITTEN_FREELY = 16
@@ -591,30 +594,25 @@ def scene_function(
 
 class SceneCycles:
     """The scalar backend's fast path: each scene seen again written as one function
-    (:func:`scene_function`), the last one that ran tried first.
+    (:func:`scene_function`), the last one that ran tried first.  A scene function is written by
+    the cycle that has seen its scene ``after`` times before (:data:`WRITE_AFTER`)."""
 
-    ``background``: a scene function is written on a worker thread of its own, once the scene is
-    seen again, and the cycles go the general way until it is ready (the live levels: no cycle
-    waits the milliseconds it takes); else by the cycle that has seen the scene ``after`` times
-    before (:data:`WRITE_AFTER`)."""
-
-    def __init__(self, scalar: ScalarBackend, columnar: ColumnarBackend, *, background: bool = False) -> None:
+    def __init__(self, scalar: ScalarBackend, columnar: ColumnarBackend) -> None:
         self.scalar = scalar
         self.columnar = columnar
-        self.background = background
-        self.after = WRITE_AFTER_IN_BACKGROUND if background else WRITE_AFTER  # times seen before written
+        self.after = WRITE_AFTER  # times a scene is seen before it is written
         program = scalar.program
         self.enabled = not program.stochastic and not columnar.unsupported
         self.last: SceneFn | None = None
         self.made: dict[object, tuple[str, SceneFn]] = {}  # by shape, the oldest first
-        self.seen: dict[object, int] = {}  # scenes not written yet: how many times seen
+        self.seen: dict[object, int] = {}  # scenes not written yet: how many times seen (about)
         self.why: dict[object, str] = {}  # scenes not written (or being written), and why
         self.fast = 0  # cycles the scene functions ran
         self.fell_back = 0  # cycles a scene function left to the general way (it raised)
         self.written = 0  # scene functions written
         self.failed = 0  # scene functions that could not be written (a bug of pug: logged)
+        self.idle = 0  # cycles left that go the general way unlooked (after a scene not written)
         self._lock = threading.Lock()
-        self._pool: ThreadPoolExecutor | None = None
         self._remembering = {name for name, rule in program.skills.items() if rule.remembers}
 
     def run(
@@ -642,6 +640,9 @@ class SceneCycles:
                 return self.scalar.result(p, threshold, ledger, out)
         if not self.enabled or len(percepts) > MAX_PERCEPTS:
             return None
+        if self.idle:
+            self.idle -= 1
+            return None
         if has_composites(self.scalar.program, intentions):  # (their parts are what cycles run)
             return None
         if self._remembering and any(it.skill in self._remembering for it in intentions):
@@ -652,12 +653,15 @@ class SceneCycles:
             made = self.made.get(key)
             if made is None:
                 if key in self.why or not self._worth_writing():
+                    self.idle = LOOK_EVERY - 1
                     return None  # a scene it does not write, or one being written
                 n = self.seen.get(key, 0)
                 if n < self.after:
                     if len(self.seen) >= 64:
                         self.seen.clear()
-                    self.seen[key] = n + 1
+                    every = min(LOOK_EVERY, 1 + self.after // LOOK_EVERY)
+                    self.seen[key] = n + every
+                    self.idle = every - 1
                     return None
                 self.seen.pop(key, None)
                 ref.check_intentions(self.scalar.program, intentions)  # what the general way raises
@@ -665,11 +669,6 @@ class SceneCycles:
                     self.why.clear()
                 self.why[key] = "being written"
         if made is None:
-            if self.background:
-                if self._pool is None:
-                    self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="pug-scenes")
-                self._pool.submit(self._write, key, p, list(intentions))
-                return None
             made = self._write(key, p, intentions)
             if made is None:
                 return None
@@ -683,12 +682,6 @@ class SceneCycles:
         self.fast += 1
         self.last = made[1]
         return self.scalar.result(p, threshold, ledger, out)
-
-    def wait(self) -> None:
-        """Wait until the scene functions being written on the worker thread are written."""
-        pool = self._pool
-        if pool is not None:
-            pool.submit(lambda: None).result()
 
     def _worth_writing(self) -> bool:
         """Whether to write another scene function: while the ones written have run, on average,

@@ -8,6 +8,7 @@ import collections
 import random
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -223,20 +224,32 @@ def test_a_scene_function_sums_utilities_with_the_achievements_already_paid() ->
     assert it.scenes.fast == 2 and ledger.paid  # the last cycles ran on a ledger that had paid
 
 
-def test_a_scene_function_written_in_the_background_runs_once_ready() -> None:
-    kb = load(ROBOT)
+def test_a_scene_not_written_is_looked_up_again_only_after_a_run_of_general_cycles(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    kb = loads(
+        """
+        (processes
+          ((spin ?o) :elements ((object ^id ?o ^distance ?d))
+           :changes ((object ^id ?o ^speed 1.0))))
+        """
+    )
     it = Interpreter(kb, backend="scalar")
-    it.scenes.background, it.scenes.after = True, pyscene.WRITE_AFTER_IN_BACKGROUND
+    it.scenes.after = 1
     general = ScalarBackend(kb.program())
-    plan = [Intention("move-to", ("R1", "O0"))]
-    percepts = _robot_scene(4.0)
-    for _ in range(2):  # seen again: given to the worker, and this cycle goes the general way
-        assert_same(general.cycle(percepts, plan, record=False), it.cycle(percepts, plan, record=False))
-    assert it.scenes.fast == 0
-    it.scenes.wait()
-    assert it.scenes.written == 1
-    assert_same(general.cycle(percepts, plan, record=False), it.cycle(percepts, plan, record=False))
-    assert it.scenes.fast == 1 and it.scenes.failed == 0
+    percepts = [Entity("object", "O1", {"distance": 5.0})]  # no ^speed: a scene it does not write
+    for _ in range(2):
+        assert_same(general.cycle(percepts, (), record=False), it.cycle(percepts, (), record=False))
+    assert it.scenes.written == 0 and len(it.scenes.why) == 1
+    assert "a change to an attribute an entity lacks" in next(iter(it.scenes.why.values()))
+    looked = []
+    shape = pyscene.shape
+    monkeypatch.setattr(pyscene, "shape", lambda p, i: looked.append(1) or shape(p, i))
+    cycles = 2 * pyscene.LOOK_EVERY
+    for _ in range(cycles):
+        assert_same(general.cycle(percepts, (), record=False), it.cycle(percepts, (), record=False))
+    assert len(looked) == cycles // pyscene.LOOK_EVERY == 2
+    assert it.scenes.fast == 0 and it.scenes.written == 0
 
 
 def test_scenes_that_change_all_the_time_stop_being_written() -> None:
@@ -251,16 +264,26 @@ def test_scenes_that_change_all_the_time_stop_being_written() -> None:
     assert it.scenes.written == pyscene.WRITTEN_FREELY  # then they had not paid for themselves
 
 
-def test_a_cycle_writes_a_scene_function_once_the_scene_has_been_seen_a_thousand_times() -> None:
+def test_a_cycle_writes_a_scene_function_once_the_scene_has_been_seen_a_thousand_times(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     kb = load(ROBOT)
     it = Interpreter(kb, backend="scalar")
     plan = [Intention("move-to", ("R1", "O0"))]
     percepts = _robot_scene(4.0)
+    looked = []
+    shape = pyscene.shape
+    monkeypatch.setattr(pyscene, "shape", lambda p, i: looked.append(1) or shape(p, i))
     for _ in range(pyscene.WRITE_AFTER):  # as long as writing it would take: the general way
         it.cycle(percepts, plan, record=False)
     assert it.scenes.written == 0
-    it.cycle(percepts, plan, record=False)
+    assert len(looked) == -(-pyscene.WRITE_AFTER // pyscene.LOOK_EVERY)  # looked at one cycle in 32
+    cycles = pyscene.WRITE_AFTER
+    while not it.scenes.written and cycles < pyscene.WRITE_AFTER + pyscene.LOOK_EVERY:
+        it.cycle(percepts, plan, record=False)
+        cycles += 1
     assert it.scenes.written == 1 and it.scenes.fast == 1
+    assert cycles % pyscene.LOOK_EVERY == 1  # on a cycle it looked at
 
 
 def test_the_live_levels_write_no_scene_functions() -> None:
