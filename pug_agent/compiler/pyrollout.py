@@ -200,16 +200,7 @@ class _Roll:
         # concepts, last level first: an instance is computed if something reads its columns
         plan: list[list[tuple[str, int, list[tuple[GroupRun, int, int]], frozenset[int] | None]]] = []
         for runs in reversed(g.concepts):
-            contributions: dict[str, dict[int, list[tuple[GroupRun, int, int]]]] = {}
-            for run in runs:
-                for mi, mem in enumerate(run.members):
-                    inst = g.instances[mem.rule.name]
-                    pos = run.members.index(mem)
-                    of = inst.of_match[self._member_index(inst, run, pos)]
-                    for j in np.flatnonzero(mem.static).tolist():
-                        i = int(of[j])
-                        if i >= 0:
-                            contributions.setdefault(mem.rule.name, {}).setdefault(i, []).append((run, mi, j))
+            contributions = self.candidates(runs)
             level: list[tuple[str, int, list[tuple[GroupRun, int, int]], frozenset[int] | None]] = []
             for pred, by_inst in contributions.items():
                 vcol, ecol, acols = g.inst_blocks[pred]
@@ -243,12 +234,7 @@ class _Roll:
             inst = g.motive_inst[m_index]
             uk = g.ukey_of[m_index]
             run, mi = motive_of[m_index]
-            mem = run.members[mi]
-            motive_matches: dict[int, list[int]] = {}
-            for j in np.flatnonzero(mem.static).tolist():
-                i = int(inst.of_match[0][j])
-                if i >= 0:
-                    motive_matches.setdefault(i, []).append(j)
+            motive_matches = self.motive_matches(inst, run.members[mi])
             for i in range(inst.n):
                 u, ex = self.fresh("u"), self.fresh("x")
                 body.add(f"{u} = 0.0")
@@ -295,17 +281,13 @@ class _Roll:
                         continue
                     outs, ok = oks[j]
                     self._sum(sums, col, "c", ok, f"{outs[k]} * i{int(which[j])}", body)
-        limited: dict[int, tuple[float, float]] = {}  # the declared limits of the summed controls
-        if g.ctl_limited is not None:
-            at, los, his = g.ctl_limited
-            limited = {int(c): (float(lo), float(hi)) for c, lo, hi in zip(at, los, his, strict=True)}
+        limited = self.limits()
         for col in g.ctl_written.tolist():
             total = sums.get(col, "0.0")
             if col in limited:  # as ref.limited: NaN stays NaN
-                lo, hi = limited[col]
+                lw, h = limited[col]
                 t = self.fresh("t")
                 body.add(f"{t} = {total}")
-                h, lw = literal(hi), literal(lo)
                 total = f"({h} if {t} > {h} else ({lw} if {t} < {lw} else {t}))"
             body.add(f"{self.w(col)} = {total}")
         self._carry(body, mism)
@@ -377,6 +359,39 @@ class _Roll:
             guarded.add(f"{self.w(mb.prior_integral + i)} = {self.w(mb.integral + i)}")
             guarded.add(f"{self.w(mb.prior_mismatch + i)} = {mism[n]}")
             guarded.add(f"{self.w(mb.prior_seen + i)} = 1.0")
+
+    def candidates(self, runs: list[GroupRun]) -> dict[str, dict[int, list[tuple[GroupRun, int, int]]]]:
+        """The matches of one level's concept rules by the instance each gives: predicate ->
+        instance -> (run, member, match), in order."""
+        out: dict[str, dict[int, list[tuple[GroupRun, int, int]]]] = {}
+        for run in runs:
+            for mi, mem in enumerate(run.members):
+                inst = self.g.instances[mem.rule.name]
+                of = inst.of_match[self._member_index(inst, run, mi)]
+                for j in np.flatnonzero(mem.static).tolist():
+                    i = int(of[j])
+                    if i >= 0:
+                        out.setdefault(mem.rule.name, {}).setdefault(i, []).append((run, mi, j))
+        return out
+
+    @staticmethod
+    def motive_matches(inst: Any, mem: Any) -> dict[int, list[int]]:
+        """A motive's matches by the utility instance each gives: instance -> matches, in order."""
+        out: dict[int, list[int]] = {}
+        for j in np.flatnonzero(mem.static).tolist():
+            i = int(inst.of_match[0][j])
+            if i >= 0:
+                out.setdefault(i, []).append(j)
+        return out
+
+    def limits(self) -> dict[int, tuple[str, str]]:
+        """The declared limits of the summed controls: column -> (low, high) as literals."""
+        g = self.g
+        if g.ctl_limited is None:
+            return {}
+        at, los, his = g.ctl_limited
+        limits = zip(at.tolist(), los.tolist(), his.tolist(), strict=True)
+        return {int(c): (literal(float(lo)), literal(float(hi))) for c, lo, hi in limits}
 
     def _member_index(self, inst: Any, run: GroupRun, pos: int) -> int:
         """Which of ``inst.of_match`` belongs to member ``pos`` of ``run`` (members in level order)."""

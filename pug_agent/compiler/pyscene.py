@@ -98,17 +98,10 @@ class _Scene(_Roll):
         self.always: set[tuple[str, int]] = set()  # those that always exist
         # inference: every possible instance, level by level (what it matches computed before)
         for runs in g.concepts:
-            cands: dict[str, dict[int, list[tuple[GroupRun, int, int]]]] = {}
             for run in runs:
                 for mi, mem in enumerate(run.members):
-                    inst = g.instances[mem.rule.name]
-                    _same_numbers(run, mi, inst)
-                    of = inst.of_match[self._member_index(inst, run, mi)]
-                    for j in np.flatnonzero(mem.static).tolist():
-                        i = int(of[j])
-                        if i >= 0:
-                            cands.setdefault(mem.rule.name, {}).setdefault(i, []).append((run, mi, j))
-            for pred, by_inst in cands.items():
+                    _same_numbers(run, mi, g.instances[mem.rule.name])
+            for pred, by_inst in self.candidates(runs).items():
                 for i, cs in sorted(by_inst.items()):
                     if self._instance(pred, i, cs, body):
                         self.always.add((pred, i))
@@ -121,11 +114,7 @@ class _Scene(_Roll):
             for mi, mem in enumerate(run.members):
                 inst = g.motive_inst[mem.rule.index]
                 _same_numbers(run, mi, inst)
-                per: dict[int, list[int]] = {}
-                for j in np.flatnonzero(mem.static).tolist():
-                    i = int(inst.of_match[0][j])
-                    if i >= 0:
-                        per.setdefault(i, []).append(j)
+                per = self.motive_matches(inst, mem)
                 self.bests[mem.rule.index] = [
                     self._best(inst, [(run, mi, j) for j in per.get(i, [])], body) for i in range(inst.n)
                 ]
@@ -215,13 +204,10 @@ class _Scene(_Roll):
                     for a, x in values:
                         inner.add(f"{d}[{a}] = {d}.get({a}, 0.0) + {x}")
             results.append(f"_IR({ns.const(it)}, {ap}, {act}, {rc})")
-        limited: dict[int, tuple[float, float]] = {}
-        if g.ctl_limited is not None:
-            at, los, his = g.ctl_limited
-            limited = {int(c): (float(lo), float(hi)) for c, lo, hi in zip(at, los, his, strict=True)}
+        limited = self.limits()
         for col, total in sums.items():
             if col in limited:  # as ref.limited: NaN stays NaN
-                lo, hi = (literal(x) for x in limited[col])
+                lo, hi = limited[col]
                 body.add(f"{self.w(col)} = {hi} if {total} > {hi} else ({lo} if {total} < {lo} else {total})")
             else:
                 body.add(f"{self.w(col)} = {total}")

@@ -47,8 +47,9 @@ def compile_levels(kb: KnowledgeBase, threshold: float) -> Interpreters:
     """The three interpreters a cascade runs on: belief and state share the first.  They write
     no scene functions (pug_agent.compiler.pyscene): a level runs a few cycles a period, and its
     time goes to planning, which runs generated rollouts; writing one takes milliseconds of the
-    process (a worker thread holds the interpreter's lock as it compiles) that a level's step or a
-    plan under way cannot spare, for microseconds a cycle the levels would not notice."""
+    process (on a worker thread too: compiling holds Python's global interpreter lock) that a
+    level's step or a plan under way cannot spare, for microseconds a cycle the levels would not
+    notice."""
     out = (Interpreter(kb, threshold), Interpreter(kb, threshold), Interpreter(kb, threshold))
     for interp in out:
         interp.scenes.enabled = False
